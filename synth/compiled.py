@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 
@@ -15,7 +16,12 @@ __all__ = ["compiled_function"]
 
 
 def compiled_function(
-    model: GeneratedModel, name: str, key: str, build: Callable[[], ca.Function], source: Path
+    model: GeneratedModel,
+    name: str,
+    key: str,
+    build: Callable[[], ca.Function],
+    source: Path,
+    options: dict[str, Any] | None = None,
 ) -> ca.Function:
     """Load the compiled ``name`` for ``model``, generating and compiling it if needed.
 
@@ -25,6 +31,8 @@ def compiled_function(
         key: Anything else the function depends on (domain, sizes, options).
         build: Builds the CasADi function when no compiled library is cached.
         source: The Python file defining ``build`` (its text enters the cache key).
+        options: Options of ``casadi.external`` (e.g. ``{"enable_fd": True}`` where an
+            integrator asks for derivatives it will not use).
 
     Returns:
         A ``casadi.external`` loaded by explicit path from ``<package>/_build``.
@@ -41,4 +49,4 @@ def compiled_function(
         generator.add(function)
         c_file.write_text(generator.dump())
         compile_library(c_file, lib)
-    return ca.external(name, str(lib))
+    return ca.external(name, str(lib), options or {})

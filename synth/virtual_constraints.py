@@ -48,6 +48,8 @@ __all__ = [
     "mirror_output_matrix",
     "SETTLING_TIME",
     "closed_loop_function",
+    "compiled_closed_loop",
+    "chebyshev_series_function",
     "control_expressions",
     "controller_symbols",
 ]
@@ -160,7 +162,7 @@ class PhaseCurve:
         return cls(float(tau_start), float(tau_end), np.ascontiguousarray(coefficients))
 
 
-def _chebyshev_sx(n: int, K: int) -> ca.Function:
+def chebyshev_series_function(n: int, K: int) -> ca.Function:
     """SX function (tau, C (n K), range (2)) -> (q*, dq*/dtau, d2q*/dtau2).
 
     The phase derivatives are CasADi's exact derivatives of the series in tau.
@@ -204,7 +206,7 @@ def control_expressions(
     F = model.casadi
     q, dq = x[:n], x[n:]
     tau, dtau, bias = F[f"phase_terms_{domain}"](q, dq)
-    qs, dqs, ddqs = _chebyshev_sx(n, K)(tau, C, rng)
+    qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
     H = ca.reshape(xi, m, n)  # vec(H) stacks columns, as CasADi's reshape reads them
     tau_rate = ca.mtimes(dtau, dq)
     z = ca.mtimes(H, q - qs)
@@ -249,14 +251,21 @@ def closed_loop_function(model: GeneratedModel, domain: str, K: int) -> ca.Funct
     )
 
 
-def _compiled(model: GeneratedModel, domain: str, K: int) -> ca.Function:
-    """The compiled closed loop of ``domain`` for series length ``K`` (cached by hash)."""
+def compiled_closed_loop(
+    model: GeneratedModel, domain: str, K: int, options: dict[str, Any] | None = None
+) -> ca.Function:
+    """The compiled ``closed_loop_function`` of ``domain`` for series length ``K``.
+
+    Cached by content hash; ``options`` go to ``casadi.external`` (``{"enable_fd": True}``
+    inside an integrator that builds, but never uses, derivatives).
+    """
     return compiled_function(
         model,
         f"closed_loop_{domain}",
         f"{domain}:{K}",
         lambda: closed_loop_function(model, domain, K),
         Path(__file__),
+        options,
     )
 
 
@@ -308,7 +317,7 @@ class VirtualConstraintController:
         K = self.curves[domain].coefficients.shape[1]
         key = (domain, K)
         if key not in self._functions:
-            self._functions[key] = _compiled(self.model, domain, K)
+            self._functions[key] = compiled_closed_loop(self.model, domain, K)
         return self._functions[key]
 
     def _args(self, domain: str, x: np.ndarray, xi: np.ndarray | None) -> list[np.ndarray]:

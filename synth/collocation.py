@@ -1,0 +1,266 @@
+r"""Gauss-Legendre collocation for linear time-varying systems, with exact derivatives.
+
+For ``Phi' = J(t) Phi``, ``Phi(0) = I`` on ``[0, T]`` split into ``N`` steps ``h_k``
+(equal, or graded by :func:`graded_edges`), the ``s = 3`` stage Gauss-Legendre method with ``J_ki = J(t_k + c_i
+h)`` tabulated at the stage times gives per step the propagator
+
+    R_k = I + h sum_i b_i J_ki Z_ki,     Z_k = S_k^-1 (1 (x) I),
+    S_k = I - h (A (x) I) blockdiag(J_k1, ..., J_ks)             ((s n) x (s n)),
+
+``Z_ki`` the stage values (``n x n``), and ``Phi(T) ~ R_{N-1} ... R_0``. The method is
+A-stable and of order ``2 s = 6`` at the step ends for smooth ``J``, so it handles the
+stiff output dynamics of a virtual-constraint loop (double pole near -292 rad/s) with
+steps far longer than an explicit method could take. Halving ``h`` shrinks the error by
+``2^6 = 64``, which :func:`richardson_error` uses as the error estimate.
+
+**Exact derivatives.** A perturbation ``dJ_ki`` of the tabulated Jacobians changes the
+propagator by ``dR_k = sum_i Lam_ki dJ_ki Z_ki`` with ``Lam_k = h (b^T (x) I)
+(I - h blockdiag(J_k) (A (x) I))^-1`` (push-through identity), so
+
+    d Phi(T) = sum_{k,i} P_k Lam_ki dJ_ki Z_ki Phi_k,
+
+``Phi_k = R_{k-1} ... R_0`` and ``P_k = R_{N-1} ... R_{k+1}``. These are the derivatives
+of the computed ``Phi(T)`` itself (forward sensitivity of the discrete scheme), not a
+separate approximation: they agree with central differences of this module's ``Phi(T)``
+up to the differencing error.
+
+**Block upper-triangular systems** ``[[J11, J12], [0, J22]]`` (Theorem 1's augmented
+loop): the propagator is ``[[R11, R12], [0, R22]]`` with ``R11`` and ``R22`` the
+propagators of ``J11`` and ``J22`` alone and ``R12`` from :func:`coupling_propagators`,
+so neither diagonal block costs the other's solves.
+
+Shapes: ``J`` is ``(N, s, n, n)``; every per-step result has a leading ``N``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "GAUSS_STAGES",
+    "GAUSS_A",
+    "GAUSS_B",
+    "GAUSS_C",
+    "ORDER",
+    "Propagators",
+    "stage_times",
+    "graded_edges",
+    "propagators",
+    "coupling_propagators",
+    "transition",
+    "suffix_products",
+    "richardson_error",
+    "pair_errors",
+    "refine_pairs",
+]
+
+Array = np.ndarray
+
+_r15 = np.sqrt(15.0)
+#: Number of stages.
+GAUSS_STAGES = 3
+#: Stage abscissae ``c`` in ``[0, 1]``.
+GAUSS_C = np.array([0.5 - _r15 / 10.0, 0.5, 0.5 + _r15 / 10.0])
+#: Weights ``b``.
+GAUSS_B = np.array([5.0 / 18.0, 4.0 / 9.0, 5.0 / 18.0])
+#: Butcher matrix ``A``.
+GAUSS_A = np.array(
+    [
+        [5.0 / 36.0, 2.0 / 9.0 - _r15 / 15.0, 5.0 / 36.0 - _r15 / 30.0],
+        [5.0 / 36.0 + _r15 / 24.0, 2.0 / 9.0, 5.0 / 36.0 - _r15 / 24.0],
+        [5.0 / 36.0 + _r15 / 30.0, 2.0 / 9.0 + _r15 / 15.0, 5.0 / 36.0],
+    ]
+)
+#: Order of the method at the step ends.
+ORDER = 2 * GAUSS_STAGES
+
+
+def stage_times(edges: Array) -> Array:
+    """Stage times ``t_k + c_i h_k`` of the steps between ``edges`` ``(N + 1,)``: ``(N, s)`` s."""
+    edges = np.asarray(edges, dtype=float)
+    h = np.diff(edges)
+    return edges[:-1, None] + GAUSS_C[None, :] * h[:, None]
+
+
+def graded_edges(T: float, steps: int, rate: float = 0.0, ratio: float = 1.0) -> Array:
+    """Step edges on ``[0, T]`` with density ``1 + (ratio - 1) exp(-rate t)`` (relative).
+
+    A fast decaying mode ``exp(-lam t)`` excited at ``t = 0`` gives local errors
+    ``~ (h lam)^(2s+1) exp(-lam t)``; density ``~ exp(-lam t / (2s + 1))`` spreads them
+    evenly, so ``rate = lam / (ORDER + 1)``. The first step is ``ratio`` times shorter
+    than the last ones; ``ratio = 1`` gives equal steps. The edges of ``steps / 2`` are
+    every other edge of ``steps`` (Richardson pairs share them).
+    """
+    sigma = np.linspace(0.0, 1.0, steps + 1)
+    if ratio == 1.0 or rate <= 0.0:
+        return sigma * T
+
+    def cumulative(t: Array) -> Array:
+        return t + (ratio - 1.0) * (1.0 - np.exp(-rate * t)) / rate
+
+    target = sigma * cumulative(np.array(T))
+    t = sigma * T
+    for _ in range(60):  # Newton on the monotone, convex-concave cumulative density
+        g = cumulative(t) - target
+        t = np.clip(t - g / (1.0 + (ratio - 1.0) * np.exp(-rate * t)), 0.0, T)
+    t[0], t[-1] = 0.0, T
+    return t
+
+
+@dataclass(frozen=True, eq=False)
+class Propagators:
+    """Per-step results of :func:`propagators` for one ``J`` table.
+
+    Attributes:
+        h: Step lengths ``(N,)``, s.
+        R: Step propagators ``(N, n, n)``.
+        Z: Stage values ``(N, s, n, n)`` (for ``Phi_k = I``).
+        stage_matrix: ``S_k`` ``(N, s n, s n)`` (kept for the coupling block).
+    """
+
+    h: Array
+    R: Array
+    Z: Array
+    stage_matrix: Array
+
+    def adjoint_weights(self, J: Array) -> Array:
+        """``Lam_ki`` ``(N, s, n, n)`` of the exact derivative (module docstring)."""
+        N, s, n, _ = J.shape
+        h = self.h[:, None, None]
+        # S~ = I - h blockdiag(J) (A (x) I);  Lam^T = h S~^-T (b (x) I)
+        St = np.zeros((N, s, n, s, n))
+        for i in range(s):
+            for j in range(s):
+                St[:, i, :, j, :] = -h * GAUSS_A[i, j] * J[:, i]
+            St[:, i, :, i, :] += np.eye(n)
+        St = St.reshape(N, s * n, s * n)
+        rhs = (h[:, :, :, None] * (GAUSS_B[:, None, None] * np.eye(n))[None]).reshape(N, s * n, n)
+        X = np.linalg.solve(np.swapaxes(St, 1, 2), rhs)  # (N, s n, n)
+        return np.swapaxes(X.reshape(N, s, n, n), 2, 3)
+
+
+def _stage_matrix(J: Array, h: Array) -> Array:
+    N, s, n, _ = J.shape
+    h = h[:, None, None]
+    S = np.zeros((N, s, n, s, n))
+    for i in range(s):
+        for j in range(s):
+            S[:, i, :, j, :] = -h * GAUSS_A[i, j] * J[:, j]
+        S[:, i, :, i, :] += np.eye(n)
+    return S.reshape(N, s * n, s * n)
+
+
+def propagators(J: Array, edges: Array) -> Propagators:
+    """Gauss-Legendre step propagators of ``Phi' = J Phi`` from ``J`` at :func:`stage_times`.
+
+    Args:
+        J: ``(N, s, n, n)`` Jacobians at the stage times of the steps.
+        edges: Step edges ``(N + 1,)``, s.
+    """
+    N, s, n, _ = J.shape
+    if s != GAUSS_STAGES:
+        raise ValueError(f"need {GAUSS_STAGES} stages per step, got {s}")
+    h = np.diff(np.asarray(edges, dtype=float))
+    if h.size != N:
+        raise ValueError(f"{N} steps of J but {h.size} between the edges")
+    S = _stage_matrix(J, h)
+    ones = np.broadcast_to(np.tile(np.eye(n), (s, 1)), (N, s * n, n))
+    Z = np.linalg.solve(S, ones).reshape(N, s, n, n)
+    R = np.eye(n) + np.einsum("k,i,kiab,kibc->kac", h, GAUSS_B, J, Z)
+    return Propagators(h=h, R=R, Z=Z, stage_matrix=S)
+
+
+def coupling_propagators(first: Propagators, J11: Array, J12: Array, Z2: Array) -> Array:
+    """Off-diagonal blocks ``R12`` ``(N, n1, n2)`` of a block-triangular system.
+
+    For ``[[J11, J12], [0, J22]]`` (or, transposed in roles, the lower block of a
+    lower-triangular one): ``first`` are the :func:`propagators` of ``J11``, ``J12`` is
+    ``(N, s, n1, n2)`` at the stage times and ``Z2`` ``(N, s, n2, n2)`` the stage values
+    of the driving block (its :class:`Propagators` ``Z``, or exact values when that block
+    is solved exactly). Stage equations of the coupled block: ``Z12 = S11^-1 h (A (x) I)
+    [J12_j Z2_j]``, ``R12 = h sum_i b_i (J11_i Z12_i + J12_i Z2_i)``.
+    """
+    N, s, n1, n2 = J12.shape
+    h = first.h
+    F = J12 @ Z2  # J12_j Z2_j
+    rhs = np.einsum("k,ij,kjab->kiab", h, GAUSS_A, F).reshape(N, s * n1, n2)
+    Z12 = np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
+    return np.einsum("k,i,kiab->kab", h, GAUSS_B, J11 @ Z12 + F)
+
+
+def transition(R: Array) -> tuple[Array, Array]:
+    """``(Phi(T), Phi_k)``: the product ``R_{N-1} ... R_0`` and the prefix products.
+
+    ``Phi_k = R_{k-1} ... R_0`` ``(N, n, n)`` (``Phi_0 = I``) is the transition matrix at the
+    start of step ``k``.
+    """
+    N, n, _ = R.shape
+    prefix = np.empty_like(R)
+    Phi = np.eye(n)
+    for k in range(N):
+        prefix[k] = Phi
+        Phi = R[k] @ Phi
+    return Phi, prefix
+
+
+def suffix_products(R: Array, left: Array | None = None) -> Array:
+    """``left @ R_{N-1} ... R_{k+1}`` for every step ``k``, ``(N, m, n)``.
+
+    ``left`` ``(m, n)`` (default ``I``) folds an outer factor in (e.g. the rest of a
+    multi-domain product), which is cheaper than multiplying afterwards.
+    """
+    N, n, _ = R.shape
+    acc = np.eye(n) if left is None else np.asarray(left, dtype=float)
+    out = np.empty((N, acc.shape[0], n))
+    for k in range(N - 1, -1, -1):
+        out[k] = acc
+        acc = acc @ R[k]
+    return out
+
+
+def pair_errors(fine: Array, coarse: Array) -> Array:
+    """Share of each pair of fine steps in the error of ``Phi(T)`` (relative, max norm).
+
+    ``fine`` ``(2 M, n, n)`` and ``coarse`` ``(M, n, n)`` are the step propagators on edges
+    ``e`` and ``e[::2]``. The local error of a pair is ``(R^c_p - R_2p+1 R_2p) / (2^p - 1)``
+    (order ``p`` = ``ORDER``); it reaches ``Phi(T)`` through the fine products after and
+    before the pair. Returns ``(M,)``.
+    """
+    Phi, prefix = transition(fine)
+    suffix = suffix_products(fine)
+    pair = fine[1::2] @ fine[0::2]
+    delta = suffix[1::2] @ (coarse - pair) @ prefix[0::2]
+    scale = float(np.max(np.abs(Phi))) or 1.0
+    return np.max(np.abs(delta), axis=(1, 2)) / (2**ORDER - 1) / scale
+
+
+def refine_pairs(edges: Array, errors: Array, tol: float) -> Array:
+    """Halve both steps of every pair whose error share exceeds its part of ``tol``.
+
+    ``edges`` ``(2 M + 1,)``, ``errors`` ``(M,)`` from :func:`pair_errors`. Shares above
+    ``tol / M`` (an even split) are refined, and always the largest, so each call makes
+    progress; pairs stay aligned with ``edges[::2]``.
+    """
+    M = errors.size
+    marked = errors > tol / M
+    marked[int(np.argmax(errors))] = True
+    out = [edges[0]]
+    for p in range(M):
+        e0, e1, e2 = edges[2 * p], edges[2 * p + 1], edges[2 * p + 2]
+        if marked[p]:
+            out += [0.5 * (e0 + e1), e1, 0.5 * (e1 + e2), e2]
+        else:
+            out += [e1, e2]
+    return np.array(out)
+
+
+def richardson_error(fine: Array, coarse: Array) -> float:
+    """Estimated max-norm error of ``fine`` (step ``h``) from ``coarse`` (step ``2 h``).
+
+    For a method of order ``p``, ``fine - exact ~ (coarse - fine) / (2^p - 1)``; returned
+    relative to ``max |fine|``.
+    """
+    scale = float(np.max(np.abs(fine))) or 1.0
+    return float(np.max(np.abs(coarse - fine))) / (2**ORDER - 1) / scale

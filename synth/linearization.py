@@ -1,0 +1,807 @@
+r"""Theorem 1's blocks A11(xi), A12, A22(eta) from one tabulation of the orbit.
+
+**What is tabulated once.** The orbit is the same for every output matrix H (hybrid
+invariance, Assumption 4) and the observer error is zero on it, so everything except H
+and L is evaluated once per orbit (:meth:`OrbitLinearization.prepare`), at the stage
+times of a Gauss-Legendre grid (:mod:`synth.collocation`) along the nominal orbit
+(integrated once by CVODES at ``NOMINAL_TOL``). With ``y = q - q*(tau)`` (the outputs for
+``H = I``), ``Y = dy/dx``, ``Yd = dy'/dx`` ``(n_q, n_x)``, ``G = dy''/du = N M^-1 B``
+``(n_q, n_u)`` and
+
+    W = d/dx [ y''(x, u*) + k1 y' + k0 y ]      (n_q, n_x), u* frozen,
+
+the feedback of eq. (7), ``u = -(H G)^-1 H (y''_0 + k1 y' + k0 y)``, has on the orbit
+(where ``y = y' = 0`` and ``y''(x*, u*) = 0`` for every H) the exact Jacobian
+
+    du/dx = K(H) = -(H G)^-1 H W,      J11 = F_x + F_u K,      J12 = -F_u K,
+    J22 = F_x - L C,                   F_x, F_u = d(f + g u)/d(x, u) at u = u*,
+
+``C = dh/dx`` the measurement Jacobian. ``Pi_v`` and ``D_v`` do not depend on (H, L).
+
+**Why output coordinates for Phi11.** ``J11`` is stiff and far from normal: the output
+dynamics ``z'' + k1 z' + k0 z = 0`` (double pole near -292 rad/s, ``k0 ~ 8.5e4``) ride
+on a slowly turning subspace. Gauss collocation of ``Phi11' = J11 Phi11`` in the original
+coordinates needs ~1000 steps per domain for 1e-8 (measured on fivelink). In the
+coordinates ``w = T x``, ``T = [O; Q]``, ``O = [H Y; H Yd]`` (the output variations
+``(dz, dz')``) and ``Q`` the unactuated coordinates and their rates, the linearized
+closed loop is exactly block lower triangular,
+
+    w1' = A_out w1,                   A_out = [[0, I], [-k0 I, -k1 I]]   (constant),
+    w2' = C21 w1 + C22 w2,            [C21, C22] = Q J11 T^-1,
+
+because ``d/dt (O dx) = A_out O dx`` holds identically. So ``w1`` is propagated by the
+exact ``exp(A_out t)``, and only the non-stiff zero-dynamics block ``w2``
+``(2 (n_q - n_u))`` is collocated, driven by the exact fast solution; the steps are graded
+towards each domain start, where that drive decays. ``Phi11 = T(T)^-1 Phi_w T(0)``.
+``Phi22`` (observer error, not stiff for the gains used) and the coupling ``Phi12`` are
+collocated directly (block-triangular stage equations in ``(w, e)``).
+
+Per domain ``v`` (post-impact section, later domains on the left, as in
+:mod:`synth.poincare`): ``M_v = D_v Pi_v Phi11_v(T_v)``, ``P = prod M_v``, ``A11`` is
+``P`` in the chart of :class:`synth.poincare_map.Section`; ``A22 = prod D_v Phi22_v``;
+``A = prod diag(D_v, D_v) diag(Pi_v, I) Phi_a,v`` ``(2 n_x, 2 n_x)``. ``A11`` never
+touches the observer tables, ``A22`` never the controller's.
+
+**Derivatives.** :meth:`OrbitLinearization.state_factors` also returns ``dPhi11/dH`` of
+the computed ``Phi11`` in rank-structured form ``sum_r alpha_r[:, a] beta_r[b, :]``
+(exact derivative of the discrete scheme; :mod:`synth.sensitivity` assembles eqs.
+35-36 from it), likewise ``dPhi22/dL``.
+
+**Accuracy.** Richardson estimates against the same tables on half as many steps
+(order 6); :meth:`OrbitLinearization.prepare` doubles the steps until the estimates for
+A11 at the reference xi (and A22 at a reference gain) are below ``tol``. The nominal orbit
+enters through ``NOMINAL_TOL`` and its invariance error (~1e-9 relative for biped3d).
+
+Units: rad, rad/s, s, N m.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm, null_space
+
+from synth import collocation
+from synth.errors import IntegrationFailed
+from synth.poincare import impact_jacobian, saltation_matrix
+from synth.poincare_map import Section, domain_cycle
+from synth.virtual_constraints import (
+    chebyshev_series_function,
+    compiled_closed_loop,
+)
+
+__all__ = [
+    "NOMINAL_TOL",
+    "COLLOCATION_TOL",
+    "INITIAL_STEPS",
+    "GRADING_RATIO",
+    "MAX_STEPS",
+    "CHART_MAX_COND",
+    "DomainTable",
+    "DomainState",
+    "DomainError",
+    "OrbitLinearization",
+    "StateJacobian",
+    "AugmentedJacobian",
+    "orbit_terms_function",
+    "node_terms",
+]
+
+Array = np.ndarray
+
+#: ``reltol = abstol`` of CVODES (Adams) on the nominal orbit at the stage times.
+NOMINAL_TOL = 1e-12
+#: Default bound on the Richardson estimate of the collocation error (relative, max norm).
+COLLOCATION_TOL = 1e-10
+#: Gauss steps per domain of the first mesh of ``prepare`` (then refined where needed).
+INITIAL_STEPS = 16
+#: Default grading: the first step is this many times shorter than the last ones.
+GRADING_RATIO = 30.0
+#: Most Gauss steps per domain (on average) ``prepare`` refines to before giving up.
+MAX_STEPS = 1024
+#: Output coordinates ``T = [O; Q]`` worse conditioned than this are refused (the chosen
+#: H makes the outputs nearly dependent on the unactuated coordinates).
+CHART_MAX_COND = 1e10
+
+
+# ---------------------------------------------------------------- symbolic tables
+def orbit_terms_function(model: Any, domain: str, K: int, measurement: Any = None) -> ca.Function:
+    """SX ``(x, v, u, C, range, gains, p) -> (M, R_x, N, B_x, Y, Yd, r[, C_h])``.
+
+    At a state ``x`` with acceleration ``v = ddq`` ``(n_q,)`` and torques ``u``: ``M``
+    ``(n_q, n_q)``; ``R_x = d(B u - h - M v)/dx`` at fixed ``(v, u)`` ``(n_q, n_x)`` (so
+    ``d ddq/dx = M^-1 R_x``: the derivative of the dynamics without a symbolic solve);
+    ``N = I - q*' dtau/dq``; ``B_x = d(N v + b)/dx`` at fixed ``v``, ``b = -(q*'' tau'^2 +
+    q*' bias)`` (so ``d y''/dx = B_x + N d ddq/dx``); ``Y = dy/dx``, ``Yd = dy'/dx``
+    ``(n_q, n_x)``; ``r = y'' + k1 y' + k0 y`` ``(n_q,)`` (zero on an exact orbit) and,
+    with a ``measurement`` model, ``C_h = dh/dx`` ``(zeta, n_x)``. Everything is a plain
+    SX graph (derivatives of M and h in one direction each, no elimination), cheap to
+    evaluate in CasADi's virtual machine: no compilation is needed.
+    """
+    n, m = model.n_q, model.n_u
+    Fm = model.casadi
+    x, v, u = ca.SX.sym("x", 2 * n), ca.SX.sym("v", n), ca.SX.sym("u", m)
+    C, rng = ca.SX.sym("C", n * K), ca.SX.sym("range", 2)
+    gains, p = ca.SX.sym("gains", 2), ca.SX.sym("p", 1)
+    q, dq = x[:n], x[n:]
+    M = Fm[f"M_{domain}"](q)
+    residual = ca.mtimes(ca.DM(model.B), u) - Fm[f"h_{domain}"](q, dq, p) - ca.mtimes(M, v)
+    tau, dtau, bias = Fm[f"phase_terms_{domain}"](q, dq)
+    qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
+    tau_rate = ca.mtimes(dtau, dq)
+    y = q - qs
+    dy = dq - dqs * tau_rate
+    N = ca.SX.eye(n) - ca.mtimes(dqs, dtau)
+    ddy = ca.mtimes(N, v) - (ddqs * tau_rate**2 + dqs * bias)
+    outs = [
+        M,
+        ca.jacobian(residual, x),
+        N,
+        ca.jacobian(ddy, x),
+        ca.jacobian(y, x),
+        ca.jacobian(dy, x),
+        ddy + gains[1] * dy + gains[0] * y,
+    ]
+    if measurement is not None:
+        outs.append(ca.jacobian(measurement.expression(model, q), x))
+    return ca.Function(f"orbit_terms_{domain}", [x, v, u, C, rng, gains, p], outs)
+
+
+def _passive_terms_function(model: Any, domain: str, measurement: Any = None) -> ca.Function:
+    """SX ``(x) -> (f, F_x[, C_h])`` of the unactuated model."""
+    n = model.n_q
+    x = ca.SX.sym("x", 2 * n)
+    q, dq = x[:n], x[n:]
+    Fm = model.casadi
+    f = ca.vertcat(dq, ca.solve(Fm[f"M_{domain}"](q), -Fm[f"h_{domain}"](q, dq, model.default_p)))
+    outs = [f, ca.jacobian(f, x)]
+    if measurement is not None:
+        outs.append(ca.jacobian(measurement.expression(model, q), x))
+    return ca.Function(f"passive_terms_{domain}", [x], outs)
+
+
+def node_terms(
+    model: Any, controller: Any, domain: str, xs: Array, measurement: Any = None
+) -> dict[str, Array]:
+    """The (H, L)-independent terms at orbit states ``xs`` ``(count, n_x)``.
+
+    Returns arrays with a leading ``count``: ``f`` ``(n_x,)`` (closed-loop field, u = u*),
+    ``F_x`` ``(n_x, n_x)``, ``F_u`` ``(n_x, n_u)``, ``G``, ``W``, ``Y``, ``Yd`` (module
+    docstring), ``r`` ``(n_q,)`` and, with ``measurement``, ``C`` ``(zeta, n_x)``. ``u*``
+    and ``ddq`` come from the controller's compiled closed loop (its reference xi; on
+    the orbit they are the same for every xi).
+    """
+    count, nq, n = xs.shape[0], model.n_q, model.n_x
+    if controller is None:
+        outs = _mapped(_passive_terms_function(model, domain, measurement), [xs.T])
+        terms = {"f": outs[0][..., 0], "F_x": outs[1]}
+        if measurement is not None:
+            terms["C"] = outs[2]
+        return terms
+    K = controller.curves[domain].coefficients.shape[1]
+    loop = compiled_closed_loop(model, domain, K)
+    args = controller._args(domain, xs[0], None)[1:]
+    dx, u = _mapped(loop, [xs.T, *args])[:2]
+    dx, u = dx[..., 0], u[..., 0]
+    curve_args = args[1:]  # C, range, gains, p
+    outs = _mapped(
+        orbit_terms_function(model, domain, K, measurement), [xs.T, dx[:, nq:].T, u.T, *curve_args]
+    )
+    M, R_x, N, B_x, Y, Yd, r = outs[:7]
+    Minv = np.linalg.solve(M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2))
+    Minv_B, ddq_x = Minv[..., : model.n_u], Minv[..., model.n_u :]
+    F_x = np.zeros((count, n, n))
+    F_x[:, :nq, nq:] = np.eye(nq)
+    F_x[:, nq:, :] = ddq_x
+    F_u = np.zeros((count, n, model.n_u))
+    F_u[:, nq:, :] = Minv_B
+    k0, k1 = (float(g) for g in controller.gains)
+    terms = {
+        "f": dx,
+        "F_x": F_x,
+        "F_u": F_u,
+        "G": N @ Minv_B,
+        "W": B_x + N @ ddq_x + k1 * Yd + k0 * Y,
+        "Y": Y,
+        "Yd": Yd,
+        "r": r[..., 0],
+    }
+    if measurement is not None:
+        terms["C"] = outs[7]
+    return terms
+
+
+def _mapped(fn: ca.Function, args: list[Any]) -> list[Array]:
+    """All outputs of ``fn`` at ``count`` points (columns of ``args[0]``) by one mapped
+    call, each ``(count, rows, cols)``; the other arguments are shared."""
+    count = np.asarray(args[0]).shape[1]
+    outs = fn.map(count)(*args)
+    outs = outs if isinstance(outs, (list, tuple)) else [outs]
+    result = []
+    for o in outs:
+        a = np.asarray(o)
+        result.append(a.reshape(a.shape[0], count, -1).transpose(1, 0, 2))
+    return result
+
+
+# ---------------------------------------------------------------- tables
+@dataclass(frozen=True, eq=False)
+class DomainTable:
+    """The (H, L)-independent terms of one domain at the stage times of its steps.
+
+    Stage arrays have the leading shape ``(N, s)`` (steps, Gauss stages).
+
+    Attributes:
+        domain: The domain. T: Its duration on the orbit, s.
+        edges: Step edges ``(N + 1,)``, s.
+        x: Nominal state ``(N, s, n_x)``.
+        F_x: ``(N, s, n_x, n_x)``. F_u: ``(N, s, n_x, n_u)``. G: ``(N, s, n_q, n_u)``.
+        W, Y, Yd: ``(N, s, n_q, n_x)``; Y_edges, Yd_edges: at the edges ``(N + 1, n_q, n_x)``.
+        C: Measurement Jacobian ``(N, s, zeta, n_x)`` or ``None``.
+        residual: ``max |r|`` over the stage times (rad/s^2; zero on an exact orbit).
+        x_start, x_minus: Post- and pre-impact states ``(n_x,)``.
+        guard_end: ``|s(x(T))|``, m: how well ``T`` lands on the guard.
+        Pi: Saltation matrix ``(n_x, n_x)``. D: Impact Jacobian ``(n_x, n_x)``.
+    """
+
+    domain: str
+    T: float
+    edges: Array
+    x: Array
+    F_x: Array
+    F_u: Array
+    G: Array
+    W: Array
+    Y: Array
+    Yd: Array
+    Y_edges: Array
+    Yd_edges: Array
+    C: Array | None
+    residual: float
+    x_start: Array
+    x_minus: Array
+    guard_end: float
+    Pi: Array
+    D: Array
+
+    @property
+    def steps(self) -> int:
+        """Gauss steps N."""
+        return self.edges.size - 1
+
+
+@dataclass(frozen=True, eq=False)
+class DomainState:
+    """``Phi11`` of one domain at one H, with what its derivatives and A12 reuse.
+
+    Attributes:
+        Phi: ``Phi11(T)`` ``(n_x, n_x)``.
+        J: ``J11`` ``(N, s, n_x, n_x)``. K: ``du/dx`` ``(N, s, n_u, n_x)``.
+        R: Step propagators in x ``(N, n_x, n_x)``.
+        slow: :class:`synth.collocation.Propagators` of the slow blocks ``C22``.
+        extra: Intermediate arrays (charts, ``w``-propagators) for derivatives and A12.
+    """
+
+    Phi: Array
+    J: Array
+    K: Array
+    R: Array
+    slow: collocation.Propagators | None
+    extra: dict[str, Array]
+
+
+@dataclass(frozen=True, eq=False)
+class DomainError:
+    """``Phi22`` of one domain at one L: ``Phi`` ``(n_x, n_x)``, its propagators, ``J22``."""
+
+    Phi: Array
+    prop: collocation.Propagators
+    J: Array
+
+
+def _nominal(field_fn: ca.Function, x0: Array, times: Array, tol: float) -> Array:
+    """CVODES (Adams) solution of ``x' = field(x)`` at ``times`` ``(len, n_x)``."""
+    xs = ca.MX.sym("x", x0.size)
+    integ = ca.integrator(
+        "nominal",
+        "cvodes",
+        {"x": xs, "ode": field_fn(xs)},
+        0.0,
+        [float(t) for t in times],
+        {
+            "abstol": tol,
+            "reltol": tol,
+            "linear_multistep_method": "adams",
+            "nonlinear_solver_iteration": "functional",
+            "max_num_steps": 1000000,
+        },
+    )
+    return np.asarray(integ(x0=x0)["xf"]).T
+
+
+@dataclass(frozen=True, eq=False)
+class StateJacobian:
+    """``A11`` of the state-feedback loop at one xi.
+
+    Attributes:
+        P: Full-state Jacobian ``(n_x, n_x)``. A11: Section chart ``(n_x - 1, n_x - 1)``.
+        eigenvalues: Of A11 by decreasing modulus. spectral_radius: ``max |eig|``.
+        factors: ``M_v = D_v Pi_v Phi_v`` of each domain ``(n_x, n_x)``.
+        error_estimate: Richardson estimate of the collocation error of P (relative),
+            or NaN when not asked for.
+    """
+
+    P: Array
+    A11: Array
+    eigenvalues: Array
+    spectral_radius: float
+    factors: tuple[Array, ...]
+    error_estimate: float = float("nan")
+
+
+@dataclass(frozen=True, eq=False)
+class AugmentedJacobian:
+    """Theorem 1's ``A`` of the observer-based loop at one (xi, L).
+
+    Attributes:
+        A: ``(2 n_x, 2 n_x)`` in ``(x, e)``. A_reduced: ``(2 n_x - 1, 2 n_x - 1)`` in
+            ``(z, e)``. A11 (section chart), A12 (full-state rows ``(n_x, n_x)``), A22.
+    """
+
+    A: Array
+    A_reduced: Array
+    A11: Array
+    A12: Array
+    A22: Array
+
+
+def _by_modulus(values: Array) -> Array:
+    return values[np.argsort(-np.abs(values), kind="stable")]
+
+
+def _chain(factors: list[Array]) -> Array:
+    """``M_N ... M_1`` of the per-domain factors (later domains on the left)."""
+    out = np.eye(factors[0].shape[0])
+    for M in factors:
+        out = M @ out
+    return out
+
+
+@dataclass(eq=False)
+class OrbitLinearization:
+    """Tabulated orbit of a (controller, fixed point): ``A11(xi)``, ``A22(L)``, ``A``.
+
+    Build with :meth:`prepare`. ``xi`` arguments map each domain to ``vec(H_v)`` ``(n_u
+    n_q,)`` (column-major, as ``controller.xi``; default the controller's); ``L``
+    arguments map each domain to ``L_v = L0_v / eps_v`` ``(n_x, zeta)``.
+
+    Attributes:
+        model: The ``GeneratedModel``. controller: The reference controller (or None).
+        domains: The cycle. tables: One :class:`DomainTable` per domain.
+        coarse: The same on half the steps (Richardson estimates).
+        section: Chart of the post-impact surface at ``x0``. x0: The fixed point.
+        measurement: Measurement model of the C tables (or None).
+        collocation_error: Richardson estimates at the reference parameters.
+    """
+
+    model: Any
+    controller: Any
+    domains: tuple[str, ...]
+    tables: tuple[DomainTable, ...]
+    coarse: tuple[DomainTable, ...]
+    section: Section
+    x0: Array
+    measurement: Any = None
+    collocation_error: dict[str, float] = field(default_factory=dict)
+
+    # ------------------------------------------------------------ construction
+    @classmethod
+    def prepare(
+        cls,
+        model: Any,
+        controller: Any,
+        x0: Array,
+        step_times: Any,
+        domain: str | None = None,
+        measurement: Any = None,
+        gain: Mapping[str, Array] | None = None,
+        steps: int | None = None,
+        grading: float = GRADING_RATIO,
+        tol: float = COLLOCATION_TOL,
+        nominal_tol: float = NOMINAL_TOL,
+    ) -> OrbitLinearization:
+        """Tabulate the orbit from its fixed point ``x0`` and step times.
+
+        Args:
+            model: A ``GeneratedModel``.
+            controller: Its ``VirtualConstraintController`` (reference xi for the nominal
+                orbit and u*), or ``None`` for a passive model.
+            x0: Post-impact fixed point of ``domain`` ``(n_x,)``.
+            step_times: ``T_v`` of each domain of the cycle, s (e.g. ``(orbit.step_time,)
+                * 2``); each domain starts at ``Delta`` of the previous end state.
+            domain: First domain; default ``model.domains[0]``.
+            measurement: Measurement model for the observer tables (``C``), or ``None``.
+            gain: Reference observer gain ``L_v`` for the step selection.
+            steps: Gauss steps per domain; default: doubled from ``INITIAL_STEPS`` until
+                the Richardson estimates are below ``tol``.
+            grading: First step this many times shorter than the last ones
+                (:func:`synth.collocation.graded_edges`; 1 for a passive model).
+            tol: Collocation error bound (relative, max norm) of the step selection.
+            nominal_tol: ``reltol = abstol`` of CVODES on the nominal orbit.
+
+        Raises:
+            IntegrationFailed: The nominal integration failed, or ``MAX_STEPS`` steps do
+                not reach ``tol``.
+        """
+        domain = model.domains[0] if domain is None else domain
+        cycle = tuple(domain_cycle(model, domain))
+        if len(step_times) != len(cycle):
+            raise ValueError(f"{model.name}: need {len(cycle)} step times for {cycle}")
+        x0 = np.asarray(x0, dtype=float)
+        section = Section.at(model, domain, x0)
+        fields = {d: _field_function(model, controller, d) for d in cycle}
+        # the drive of the slow block decays like exp(-k1 t / 2) from each domain start
+        rate = 0.0 if controller is None else controller.gains[1] / 2 / (collocation.ORDER + 1)
+
+        def build(meshes: dict[str, Array]) -> tuple[tuple[DomainTable, ...], ...]:
+            fine, coarse = [], []
+            x_start = x0
+            for d, T in zip(cycle, step_times, strict=True):
+                edges = meshes[d]
+                tf, tc = collocation.stage_times(edges), collocation.stage_times(edges[::2])
+                grid = np.concatenate([tf.ravel(), tc.ravel(), edges[1:]])
+                order = np.argsort(grid, kind="stable")
+                try:
+                    xs = np.empty((grid.size, model.n_x))
+                    xs[order] = _nominal(fields[d], x_start, grid[order], nominal_tol)
+                except RuntimeError as exc:
+                    raise IntegrationFailed(model.name, d, T, f"nominal orbit: {exc}") from None
+                nf, nc = tf.size, tc.size
+                x_edges = np.vstack([x_start, xs[nf + nc :]])
+                common = _domain_common(model, controller, measurement, d, float(T), x_edges)
+                fine.append(_table(model, controller, measurement, d, edges, xs[:nf], common, 1))
+                coarse.append(
+                    _table(model, controller, measurement, d, edges[::2], xs[nf : nf + nc], common, 2)
+                )
+                x_start = model.impact(d, x_edges[-1])[0]
+            return tuple(fine), tuple(coarse)
+
+        n0 = INITIAL_STEPS if steps is None else 2 * ((int(steps) + 1) // 2)
+        meshes = {
+            d: collocation.graded_edges(float(T), n0, rate, grading)
+            for d, T in zip(cycle, step_times, strict=True)
+        }
+        while True:
+            fine, coarse = build(meshes)
+            lin = cls(model, controller, cycle, fine, coarse, section, x0, measurement)
+            lin.collocation_error = lin.estimate_errors(None, gain)
+            if steps is not None:
+                return lin
+            local = lin.local_errors(None, gain)
+            if max(float(np.sum(e)) for e in local.values()) <= tol:
+                return lin
+            for d in cycle:
+                meshes[d] = collocation.refine_pairs(meshes[d], local[d], tol / len(cycle))
+            total = sum(m.size - 1 for m in meshes.values())
+            if total > MAX_STEPS * len(cycle):
+                worst = max(float(np.sum(e)) for e in local.values())
+                raise IntegrationFailed(
+                    model.name,
+                    domain,
+                    float(sum(step_times)),
+                    f"collocation error {worst:.1e} > {tol:.0e} with {total} steps",
+                )
+
+    @property
+    def steps(self) -> int:
+        """Gauss steps per domain."""
+        return self.tables[0].steps
+
+    def H(self, xi: Mapping[str, Array] | None, domain: str) -> Array | None:
+        """``H_v`` ``(n_u, n_q)`` from ``xi`` (default the controller's); None if passive."""
+        if self.controller is None:
+            return None
+        source = self.controller.xi if xi is None else xi
+        return np.asarray(source[domain], dtype=float).reshape(
+            self.model.n_u, self.model.n_q, order="F"
+        )
+
+    # ------------------------------------------------------------ Phi11
+    def state_factors(self, table: DomainTable, H: Array | None) -> DomainState:
+        """``Phi11(T)`` of one domain by the output-coordinate scheme (module docstring)."""
+        model = self.model
+        n, m = model.n_x, model.n_u
+        if H is None:  # passive: no outputs, plain collocation of F_x
+            prop = collocation.propagators(table.F_x, table.edges)
+            Phi, prefix = collocation.transition(prop.R)
+            K = np.zeros((*table.F_x.shape[:2], 0, n))
+            return DomainState(Phi, table.F_x, K, prop.R, prop, {"prefix": prefix})
+        HG = H @ table.G
+        E = np.linalg.inv(HG)  # (H G)^-1
+        K = -E @ (H @ table.W)
+        J = table.F_x + table.F_u @ K
+        f2, N, s = 2 * m, table.steps, collocation.GAUSS_STAGES
+        O = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
+        O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
+        Q = _slow_rows(O[:, s // 2])  # one chart per step: (N, n - 2m, n)
+        T_st = np.concatenate([O, np.broadcast_to(Q[:, None], (N, s, *Q.shape[1:]))], axis=-2)
+        T_left = np.concatenate([O_edges[:-1], Q], axis=-2)
+        T_right = np.concatenate([O_edges[1:], Q], axis=-2)
+        cond = np.linalg.cond(T_st[:, s // 2])
+        if not np.all(cond < CHART_MAX_COND):
+            raise ValueError(
+                f"{model.name}: domain {table.domain}: outputs H (q - q*) nearly singular "
+                f"on the orbit (cond [O; Q] = {np.max(cond):.1e})"
+            )
+        T_inv = np.linalg.inv(T_st)
+        C = Q[:, None] @ J @ T_inv  # the w2 rows of the w-system: [C21, C22]
+        C21, C22 = C[..., :f2], C[..., f2:]
+        h = np.diff(table.edges)
+        fast_step, fast_stage = self._fast_exponentials(h)
+        slow = collocation.propagators(C22, table.edges)
+        R21 = collocation.coupling_propagators(slow, C22, C21, fast_stage)
+        R_w = np.zeros((N, n, n))
+        R_w[:, :f2, :f2] = fast_step
+        R_w[:, f2:, :f2] = R21
+        R_w[:, f2:, f2:] = slow.R
+        T_right_inv = np.linalg.inv(T_right)
+        R = T_right_inv @ R_w @ T_left  # the step propagators in x
+        Phi, prefix = collocation.transition(R)
+        extra = {
+            "E": E,
+            "V": table.W + table.G @ K,
+            "Q": Q,
+            "T_st": T_st,
+            "T_inv": T_inv,
+            "T_left": T_left,
+            "T_right_inv": T_right_inv,
+            "C": C,
+            "fast_stage": fast_stage,
+            "R_w": R_w,
+            "prefix": prefix,
+        }
+        return DomainState(Phi, J, K, R, slow, extra)
+
+    def _fast_exponentials(self, h: Array) -> tuple[Array, Array]:
+        """``exp(A_out h_k)`` ``(N, 2m, 2m)`` and ``exp(A_out c_i h_k)`` ``(N, s, 2m, 2m)``."""
+        k0, k1 = (float(g) for g in self.controller.gains)
+        m = self.model.n_u
+        A2 = np.array([[0.0, 1.0], [-k0, -k1]])
+        eye = np.eye(m)
+        step = np.array([np.kron(expm(A2 * hk), eye) for hk in h])
+        stage = np.array([[np.kron(expm(A2 * c * hk), eye) for c in collocation.GAUSS_C] for hk in h])
+        return step, stage
+
+    def state_jacobian(
+        self, xi: Mapping[str, Array] | None = None, estimate_error: bool = False
+    ) -> StateJacobian:
+        """``A11(xi)``; no observer table is used. Optionally with a Richardson estimate."""
+        factors = [self._domain_factor(tab, self.H(xi, tab.domain)) for tab in self.tables]
+        P = _chain(factors)
+        err = float("nan")
+        if estimate_error:
+            coarse = [self._domain_factor(tab, self.H(xi, tab.domain)) for tab in self.coarse]
+            err = collocation.richardson_error(P, _chain(coarse))
+        A11 = self.reduce(P)
+        eig = _by_modulus(np.linalg.eigvals(A11))
+        return StateJacobian(P, A11, eig, float(np.max(np.abs(eig))), tuple(factors), err)
+
+    def _domain_factor(self, tab: DomainTable, H: Array | None) -> Array:
+        return tab.D @ tab.Pi @ self.state_factors(tab, H).Phi
+
+    def reduce(self, P: Array) -> Array:
+        """Full-state ``(n_x, n_x)`` Jacobian to the section chart ``(n_x - 1, n_x - 1)``."""
+        return np.delete(P, self.section.dependent, axis=0) @ self.section.tangent(self.x0)
+
+    # ------------------------------------------------------------ Phi22
+    def error_factors(self, table: DomainTable, L: Array) -> DomainError:
+        """``Phi22(T)`` of one domain, ``J22 = F_x - L C``, by plain collocation."""
+        if table.C is None:
+            raise ValueError(f"{self.model.name}: prepared without a measurement model")
+        J = table.F_x - np.asarray(L, dtype=float) @ table.C
+        prop = collocation.propagators(J, table.edges)
+        Phi, _ = collocation.transition(prop.R)
+        return DomainError(Phi, prop, J)
+
+    def error_jacobian(
+        self, L: Mapping[str, Array], estimate_error: bool = False
+    ) -> tuple[Array, float]:
+        """``(A22(L), estimate)``: ``A22 = prod D_v Phi22_v`` ``(n_x, n_x)``; no controller
+        table is used. The estimate is NaN unless asked for."""
+        A22 = _chain([tab.D @ self.error_factors(tab, L[tab.domain]).Phi for tab in self.tables])
+        err = float("nan")
+        if estimate_error:
+            coarse = _chain([t.D @ self.error_factors(t, L[t.domain]).Phi for t in self.coarse])
+            err = collocation.richardson_error(A22, coarse)
+        return A22, err
+
+    # ------------------------------------------------------------ full A
+    def augmented_jacobian(
+        self, L: Mapping[str, Array], xi: Mapping[str, Array] | None = None
+    ) -> AugmentedJacobian:
+        """Theorem 1's ``A(xi, L)`` ``(2 n_x, 2 n_x)``.
+
+        ``Phi12`` solves ``Phi12' = J11 Phi12 + J12 Phi22``; in ``w`` coordinates its fast
+        rows are driven by ``O J12 Phi22`` and its slow rows by ``C21 w1 + Q J12 Phi22``;
+        it is collocated with the block-triangular stage equations of ``[[J_w, T J12],
+        [0, J22]]`` (``J_w = [[A_out, 0], [C21, C22]]``), while the diagonal blocks keep
+        their own schemes.
+        """
+        n = self.model.n_x
+        factors = []
+        for tab in self.tables:
+            st = self.state_factors(tab, self.H(xi, tab.domain))
+            er = self.error_factors(tab, L[tab.domain])
+            Ra = np.zeros((tab.steps, 2 * n, 2 * n))
+            Ra[:, :n, :n], Ra[:, :n, n:], Ra[:, n:, n:] = st.R, self._coupling(tab, st, er), er.prop.R
+            Phi_a, _ = collocation.transition(Ra)
+            Ma = np.zeros((2 * n, 2 * n))
+            Ma[:n, :n] = tab.D @ tab.Pi @ Phi_a[:n, :n]
+            Ma[:n, n:] = tab.D @ tab.Pi @ Phi_a[:n, n:]
+            Ma[n:, n:] = tab.D @ Phi_a[n:, n:]
+            factors.append(Ma)
+        A = _chain(factors)
+        A11 = self.reduce(A[:n, :n])
+        A12, A22 = A[:n, n:], A[n:, n:]
+        j = self.section.dependent
+        A_red = np.block([[A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), A22]])
+        return AugmentedJacobian(A, A_red, A11, A12, A22)
+
+    def _coupling(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
+        """Upper-right step propagators ``R12`` in ``(x, e)`` ``(N, n_x, n_x)``.
+
+        Per step, in that step's ``w`` chart: the block-triangular stage equations of
+        ``[[J_w, T J12], [0, J22]]``, ``J_w = [[A_out, 0], [C21, C22]]``,
+        ``J12 = -F_u K``; then ``x = T(t_k+1)^-1 w``.
+        """
+        n, m = self.model.n_x, self.model.n_u
+        J12 = -tab.F_u @ st.K
+        if self.controller is None:
+            return np.zeros((tab.steps, n, n))
+        x = st.extra
+        Jw = np.zeros_like(st.J)
+        k0, k1 = (float(g) for g in self.controller.gains)
+        eye = np.eye(m)
+        Jw[..., :m, m : 2 * m] = eye
+        Jw[..., m : 2 * m, :m] = -k0 * eye
+        Jw[..., m : 2 * m, m : 2 * m] = -k1 * eye
+        Jw[..., 2 * m :, :] = x["C"]
+        first = collocation.propagators(Jw, tab.edges)
+        R12_w = collocation.coupling_propagators(first, Jw, x["T_st"] @ J12, er.prop.Z)
+        return x["T_right_inv"] @ R12_w
+
+    # ------------------------------------------------------------ accuracy
+    def local_errors(
+        self, xi: Mapping[str, Array] | None, L: Mapping[str, Array] | None
+    ) -> dict[str, Array]:
+        """Per pair of steps of each domain, its estimated share of the error of ``Phi(T)``.
+
+        For pair ``p`` (fine steps ``2p, 2p + 1`` = coarse step ``p``): ``max |P_p (R^c_p -
+        R_2p+1 R_2p) Phi_2p| / (2^6 - 1) / max |Phi(T)|`` with ``P_p`` and ``Phi_2p`` the
+        fine products after and before the pair; the larger of the ``Phi11(xi)`` and (with
+        ``L``) ``Phi22(L)`` indicators. Their sum estimates the domain's relative error.
+        """
+        out = {}
+        for fine, coarse in zip(self.tables, self.coarse, strict=True):
+            H = self.H(xi, fine.domain)
+            pairs = [(self.state_factors(fine, H).R, self.state_factors(coarse, H).R)]
+            if L is not None and self.measurement is not None:
+                Lv = L[fine.domain]
+                pairs.append(
+                    (self.error_factors(fine, Lv).prop.R, self.error_factors(coarse, Lv).prop.R)
+                )
+            share = np.zeros(coarse.steps)
+            for Rf, Rc in pairs:
+                share = np.maximum(share, collocation.pair_errors(Rf, Rc))
+            out[fine.domain] = share
+        return out
+
+    def estimate_errors(
+        self, xi: Mapping[str, Array] | None, L: Mapping[str, Array] | None
+    ) -> dict[str, float]:
+        """Richardson estimates of the collocation error of P(xi) (and of A22(L))."""
+        errors = {"A11": self.state_jacobian(xi, estimate_error=True).error_estimate}
+        if L is not None and self.measurement is not None:
+            errors["A22"] = self.error_jacobian(L, estimate_error=True)[1]
+        return errors
+
+
+def _slow_rows(O: Array) -> Array:
+    """``Q_k`` ``(N, n_x - 2 n_u, n_x)``: orthonormal rows spanning ``ker O`` of each step.
+
+    ``ker O(t)`` (the zero-dynamics tangent, where ``w2`` lives) turns along the step, so
+    no fixed chart serves a whole domain (the unactuated coordinates become singular where
+    they stop moving along the gait; one averaged chart still met cond ~1e5 on fivelink).
+    Within a step it barely turns, so the kernel at the step's middle stage (``O``
+    ``(N, 2 n_u, n_x)``) keeps ``[O; Q_k]`` near orthogonal. The charts are held fixed in
+    the derivatives (the exact ``Phi11`` does not depend on them).
+    """
+    f2 = O.shape[-2]
+    _, _, Vt = np.linalg.svd(np.real(O))
+    return np.ascontiguousarray(Vt[:, f2:, :])
+
+
+def _coupling_stage_values(first: collocation.Propagators, J12: Array, Z2: Array) -> Array:
+    """Stage values ``Z12`` ``(N, s, n1, n2)`` of :func:`synth.collocation.coupling_propagators`."""
+    N, s, n1, n2 = J12.shape
+    F = J12 @ Z2
+    rhs = np.einsum("k,ij,kjab->kiab", first.h, collocation.GAUSS_A, F).reshape(N, s * n1, n2)
+    return np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
+
+
+def _field_function(model: Any, controller: Any, domain: str) -> ca.Function:
+    """MX ``x -> x'`` of the closed loop (compiled) or of the passive model."""
+    x = ca.MX.sym("x", model.n_x)
+    if controller is None:
+        f = _passive_terms_function(model, domain)(x)[0]
+    else:
+        K = controller.curves[domain].coefficients.shape[1]
+        fn = compiled_closed_loop(model, domain, K, {"enable_fd": True})
+        args = controller._args(domain, np.zeros(model.n_x), None)[1:]
+        f = fn(x, *[ca.DM(a) for a in args])[0]
+    return ca.Function(f"field_{domain}", [x], [f])
+
+
+def _domain_common(
+    model: Any, controller: Any, measurement: Any, d: str, T: float, x_edges: Array
+) -> dict[str, Any]:
+    """Terms at the step edges ``x_edges`` ``(N + 1, n_x)`` of the fine grid."""
+    ends = node_terms(model, controller, d, x_edges)
+    x_start, x_minus = x_edges[0], x_edges[-1]
+    common: dict[str, Any] = {
+        "T": T,
+        "x_start": x_start,
+        "x_minus": x_minus,
+        "guard_end": abs(float(model.guard(d, x_minus)[0])),
+        "Pi": saltation_matrix(ends["f"][-1], model.guard_gradient(d, x_minus)),
+        "D": impact_jacobian(model, d, x_minus),
+    }
+    z = np.zeros((x_edges.shape[0], model.n_q, model.n_x))
+    common["Y_edges"] = ends.get("Y", z)
+    common["Yd_edges"] = ends.get("Yd", z)
+    return common
+
+
+def _table(
+    model: Any,
+    controller: Any,
+    measurement: Any,
+    d: str,
+    edges: Array,
+    xs: Array,
+    common: dict[str, Any],
+    stride: int,
+) -> DomainTable:
+    """Table on ``edges`` (every ``stride``-th fine edge) from the states at its stages."""
+    steps = edges.size - 1
+    terms = node_terms(model, controller, d, xs, measurement)
+
+    def grid(a: Array) -> Array:
+        return a.reshape(steps, collocation.GAUSS_STAGES, *a.shape[1:])
+
+    n, nq, m = model.n_x, model.n_q, model.n_u
+    F_x = grid(terms["F_x"])
+    shape = F_x.shape[:2]
+    zero = np.zeros((*shape, nq, n))
+    fields = dict(common)
+    fields["Y_edges"] = common["Y_edges"][::stride]
+    fields["Yd_edges"] = common["Yd_edges"][::stride]
+    return DomainTable(
+        domain=d,
+        edges=edges,
+        x=grid(xs),
+        F_x=F_x,
+        F_u=grid(terms["F_u"]) if "F_u" in terms else np.zeros((*shape, n, m)),
+        G=grid(terms["G"]) if "G" in terms else np.zeros((*shape, nq, m)),
+        W=grid(terms["W"]) if "W" in terms else zero,
+        Y=grid(terms["Y"]) if "Y" in terms else zero,
+        Yd=grid(terms["Yd"]) if "Yd" in terms else zero,
+        C=grid(terms["C"]) if "C" in terms else None,
+        residual=float(np.max(np.abs(terms["r"]))) if "r" in terms else 0.0,
+        **fields,
+    )
