@@ -528,11 +528,10 @@ class OrbitLinearization:
         f2, N, s = 2 * m, table.steps, collocation.GAUSS_STAGES
         O = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
         O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
-        Q = _slow_rows(O[:, s // 2])  # one chart per step: (N, n - 2m, n)
+        Q, cond = _slow_rows(O[:, s // 2])  # one chart per step: (N, n - 2m, n)
         T_st = np.concatenate([O, np.broadcast_to(Q[:, None], (N, s, *Q.shape[1:]))], axis=-2)
         T_left = np.concatenate([O_edges[:-1], Q], axis=-2)
         T_right = np.concatenate([O_edges[1:], Q], axis=-2)
-        cond = np.linalg.cond(T_st[:, s // 2])
         if not np.all(cond < CHART_MAX_COND):
             raise ValueError(
                 f"{model.name}: domain {table.domain}: outputs H (q - q*) nearly singular "
@@ -542,7 +541,7 @@ class OrbitLinearization:
         C = Q[:, None] @ J @ T_inv  # the w2 rows of the w-system: [C21, C22]
         C21, C22 = C[..., :f2], C[..., f2:]
         h = np.diff(table.edges)
-        fast_step, fast_stage = self._fast_exponentials(h)
+        fast_step, fast_stage = _fast_exponentials(self.controller.gains, m, h)
         slow = collocation.propagators(C22, table.edges)
         R21 = collocation.coupling_propagators(slow, C22, C21, fast_stage)
         R_w = np.zeros((N, n, n))
@@ -566,16 +565,6 @@ class OrbitLinearization:
             "prefix": prefix,
         }
         return DomainState(Phi, J, K, R, slow, extra)
-
-    def _fast_exponentials(self, h: Array) -> tuple[Array, Array]:
-        """``exp(A_out h_k)`` ``(N, 2m, 2m)`` and ``exp(A_out c_i h_k)`` ``(N, s, 2m, 2m)``."""
-        k0, k1 = (float(g) for g in self.controller.gains)
-        m = self.model.n_u
-        A2 = np.array([[0.0, 1.0], [-k0, -k1]])
-        eye = np.eye(m)
-        step = np.array([np.kron(expm(A2 * hk), eye) for hk in h])
-        stage = np.array([[np.kron(expm(A2 * c * hk), eye) for c in collocation.GAUSS_C] for hk in h])
-        return step, stage
 
     def state_jacobian(
         self, xi: Mapping[str, Array] | None = None, estimate_error: bool = False
@@ -711,19 +700,58 @@ class OrbitLinearization:
         return errors
 
 
-def _slow_rows(O: Array) -> Array:
-    """``Q_k`` ``(N, n_x - 2 n_u, n_x)``: orthonormal rows spanning ``ker O`` of each step.
+def _slow_rows(O: Array) -> tuple[Array, Array]:
+    """``(Q_k, cond)``: orthonormal rows ``(N, n_x - 2 n_u, n_x)`` spanning ``ker O`` of each
+    step, and ``cond [O; Q_k]`` at the step's middle stage ``(N,)``.
 
     ``ker O(t)`` (the zero-dynamics tangent, where ``w2`` lives) turns along the step, so
     no fixed chart serves a whole domain (the unactuated coordinates become singular where
     they stop moving along the gait; one averaged chart still met cond ~1e5 on fivelink).
     Within a step it barely turns, so the kernel at the step's middle stage (``O``
-    ``(N, 2 n_u, n_x)``) keeps ``[O; Q_k]`` near orthogonal. The charts are held fixed in
-    the derivatives (the exact ``Phi11`` does not depend on them).
+    ``(N, 2 n_u, n_x)``) keeps ``[O; Q_k]`` near orthogonal: there its singular values are
+    those of ``O`` and 1. The charts are held fixed in the derivatives (the exact
+    ``Phi11`` does not depend on them).
     """
     f2 = O.shape[-2]
-    _, _, Vt = np.linalg.svd(np.real(O))
-    return np.ascontiguousarray(Vt[:, f2:, :])
+    _, sv, Vt = np.linalg.svd(np.real(O))
+    big = np.maximum(sv[:, 0], 1.0)
+    small = np.minimum(sv[:, -1], 1.0)
+    return np.ascontiguousarray(Vt[:, f2:, :]), big / small
+
+
+def _expm2(A2: Array, times: Array) -> Array:
+    """``exp(A2 t)`` ``(..., 2, 2)`` for a real 2 x 2 ``A2`` at ``times`` ``(...)``.
+
+    ``exp(A t) = exp(mu t) (c(t) I + s(t) (A - mu I))`` with ``mu = tr A / 2``, ``d2 = mu^2 -
+    det A``: ``c = cosh, s = sinh(w t) / w`` for ``d2 = w^2 > 0``, ``cos`` and ``sin(w t) /
+    w`` for ``d2 = -w^2 < 0``; ``s -> t`` as ``w -> 0`` (the critically damped gains sit
+    at ``w ~ 0.6 rad/s``, far from both cases' round-off).
+    """
+    mu = 0.5 * np.trace(A2)
+    d2 = mu * mu - np.linalg.det(A2)
+    w = np.sqrt(abs(d2))
+    t = np.asarray(times, dtype=float)
+    if w * float(np.max(t, initial=0.0)) < 1e-8:
+        c, sn = np.ones_like(t), t
+    elif d2 > 0:
+        c, sn = np.cosh(w * t), np.sinh(w * t) / w
+    else:
+        c, sn = np.cos(w * t), np.sin(w * t) / w
+    B = A2 - mu * np.eye(2)
+    return np.exp(mu * t)[..., None, None] * (c[..., None, None] * np.eye(2) + sn[..., None, None] * B)
+
+
+def _fast_exponentials(gains: Any, m: int, h: Array) -> tuple[Array, Array]:
+    """``exp(A_out h_k)`` ``(N, 2m, 2m)`` and ``exp(A_out c_i h_k)`` ``(N, s, 2m, 2m)``.
+
+    ``A_out = A2 (x) I_m``, ``A2 = [[0, 1], [-k0, -k1]]`` (:func:`_expm2`).
+    """
+    k0, k1 = (float(g) for g in gains)
+    A2 = np.array([[0.0, 1.0], [-k0, -k1]])
+    times = np.concatenate([h[:, None], h[:, None] * collocation.GAUSS_C[None, :]], axis=1)
+    e2 = _expm2(A2, times)  # (N, 1 + s, 2, 2)
+    full = np.einsum("kcij,ab->kciajb", e2, np.eye(m)).reshape(*times.shape, 2 * m, 2 * m)
+    return full[:, 0], full[:, 1:]
 
 
 def _coupling_stage_values(first: collocation.Propagators, J12: Array, Z2: Array) -> Array:
