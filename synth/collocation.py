@@ -49,6 +49,7 @@ __all__ = [
     "graded_edges",
     "propagators",
     "coupling_propagators",
+    "coupling_stage_values",
     "transition",
     "suffix_products",
     "richardson_error",
@@ -188,6 +189,14 @@ def coupling_propagators(first: Propagators, J11: Array, J12: Array, Z2: Array) 
     rhs = np.einsum("k,ij,kjab->kiab", h, GAUSS_A, F).reshape(N, s * n1, n2)
     Z12 = np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
     return np.einsum("k,i,kiab->kab", h, GAUSS_B, J11 @ Z12 + F)
+
+
+def coupling_stage_values(first: Propagators, J12: Array, Z2: Array) -> Array:
+    """Stage values ``Z12`` ``(N, s, n1, n2)`` of :func:`coupling_propagators`."""
+    N, s, n1, n2 = J12.shape
+    F = J12 @ Z2
+    rhs = np.einsum("k,ij,kjab->kiab", first.h, GAUSS_A, F).reshape(N, s * n1, n2)
+    return np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
 
 
 def transition(R: Array) -> tuple[Array, Array]:

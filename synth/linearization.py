@@ -512,8 +512,15 @@ class OrbitLinearization:
         )
 
     # ------------------------------------------------------------ Phi11
-    def state_factors(self, table: DomainTable, H: Array | None) -> DomainState:
-        """``Phi11(T)`` of one domain by the output-coordinate scheme (module docstring)."""
+    def state_factors(
+        self, table: DomainTable, H: Array | None, charts: Array | None = None
+    ) -> DomainState:
+        """``Phi11(T)`` of one domain by the output-coordinate scheme (module docstring).
+
+        ``charts``: the slow rows ``Q_k`` ``(N, n_x - 2 n_u, n_x)`` to use instead of those
+        of ``H`` (``DomainState.extra["Q"]`` of another call): the computed ``Phi11`` is
+        then a smooth function of H alone, as its derivatives assume.
+        """
         model = self.model
         n, m = model.n_x, model.n_u
         if H is None:  # passive: no outputs, plain collocation of F_x
@@ -528,7 +535,7 @@ class OrbitLinearization:
         f2, N, s = 2 * m, table.steps, collocation.GAUSS_STAGES
         O = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
         O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
-        Q, cond = _slow_rows(O[:, s // 2])  # one chart per step: (N, n - 2m, n)
+        Q, cond = _slow_rows(O[:, s // 2], charts)  # one chart per step: (N, n - 2m, n)
         T_st = np.concatenate([O, np.broadcast_to(Q[:, None], (N, s, *Q.shape[1:]))], axis=-2)
         T_left = np.concatenate([O_edges[:-1], Q], axis=-2)
         T_right = np.concatenate([O_edges[1:], Q], axis=-2)
@@ -561,27 +568,112 @@ class OrbitLinearization:
             "T_right_inv": T_right_inv,
             "C": C,
             "fast_stage": fast_stage,
+            "Z21": collocation.coupling_stage_values(slow, C21, fast_stage),
             "R_w": R_w,
             "prefix": prefix,
         }
         return DomainState(Phi, J, K, R, slow, extra)
 
+    def state_derivative(self, table: DomainTable, st: DomainState) -> tuple[Array, Array]:
+        """``dPhi11(T)/dH`` of :meth:`state_factors` (charts held) in rank-structured form.
+
+        Returns ``(alpha, beta)``, ``(c, n_x, n_u)`` and ``(c, n_q, n_x)``, with
+        ``dPhi11/dH[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``: per step ``k``, with
+        ``R_k = T_r^-1 R_w T_l`` (``T = [O; Q_k]`` at the step's right and left edges),
+        ``dR_k = -T_r^-1 dT_r R_k + T_r^-1 dR_w T_l + R_k T_l^-1 dT_l``, ``dT = [dO; 0]``,
+        ``dO = [dH Y; dH Yd]``; the slow rows of ``dR_w = sum_j Lam_j dC_j Zw_j``
+        (:mod:`synth.collocation`) with ``dC = Q dJ T^-1 - C21 dO T^-1`` and ``dJ = F_u dK
+        = -F_u (H G)^-1 dH (W + G K)``; and ``dPhi = sum_k P_k dR_k Phi_k``.
+        """
+        x = st.extra
+        m = self.model.n_u
+        f2 = 2 * m
+        R, prefix = st.R, x["prefix"]
+        suffix = collocation.suffix_products(R)
+        T_r_inv = x["T_right_inv"]
+        T_l_inv = np.linalg.inv(x["T_left"])
+        after = suffix[:, None]  # (N, 1, n, n)
+        Y_l, Yd_l = table.Y_edges[:-1], table.Yd_edges[:-1]
+        Y_r, Yd_r = table.Y_edges[1:], table.Yd_edges[1:]
+        Phi_next = R @ prefix
+        left_R = suffix @ R  # P_k R_k
+        alphas = [
+            -suffix @ T_r_inv[..., :m],
+            -suffix @ T_r_inv[..., m:f2],
+            left_R @ T_l_inv[..., :m],
+            left_R @ T_l_inv[..., m:f2],
+        ]
+        betas = [Y_r @ Phi_next, Yd_r @ Phi_next, Y_l @ prefix, Yd_l @ prefix]
+        Lam = st.slow.adjoint_weights(x["C"][..., f2:])  # (N, s, ns, ns)
+        Lj = (after @ T_r_inv[:, None, :, f2:]) @ Lam  # (N, s, n, ns)
+        Zw = np.zeros_like(st.J)
+        Zw[..., :f2, :f2] = x["fast_stage"]
+        Zw[..., f2:, :f2] = x["Z21"]
+        Zw[..., f2:, f2:] = st.slow.Z
+        Rt = Zw @ (x["T_left"] @ prefix)[:, None]  # (N, s, n, n)
+        C21 = x["C"][..., :f2]
+        QFuE = x["Q"][:, None] @ table.F_u @ x["E"]
+        T_inv = x["T_inv"]
+        for a_part, b_part in (
+            (QFuE, x["V"] @ T_inv),
+            (C21[..., :m], table.Y @ T_inv),
+            (C21[..., m:], table.Yd @ T_inv),
+        ):
+            alphas.append(-(Lj @ a_part))
+            betas.append(b_part @ Rt)
+        n, nq = self.model.n_x, self.model.n_q
+        alpha = np.concatenate([a.reshape(-1, n, m) for a in alphas])
+        beta = np.concatenate([b.reshape(-1, nq, n) for b in betas])
+        return alpha, beta
+
+    def error_derivative(self, table: DomainTable, er: DomainError) -> tuple[Array, Array]:
+        """``dPhi22(T)/dL`` of :meth:`error_factors`: ``(alpha, beta)``, ``(c, n_x, n_x)`` and
+        ``(c, zeta, n_x)``, ``dPhi22/dL[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``, from
+        ``dJ22 = -dL C`` and ``dPhi = sum_kj P_k Lam_kj dJ_kj Z_kj Phi_k``."""
+        _, prefix = collocation.transition(er.prop.R)
+        suffix = collocation.suffix_products(er.prop.R)
+        Lam = er.prop.adjoint_weights(er.J)
+        alpha = -(suffix[:, None] @ Lam)
+        beta = table.C @ er.prop.Z @ prefix[:, None]
+        n = self.model.n_x
+        return alpha.reshape(-1, n, n), beta.reshape(-1, beta.shape[-2], n)
+
+    def charts(self, xi: Mapping[str, Array] | None = None) -> dict[str, Array]:
+        """The slow charts ``Q_k`` of each domain at ``xi`` (to hold them fixed)."""
+        return {
+            tab.domain: self.state_factors(tab, self.H(xi, tab.domain)).extra["Q"]
+            for tab in self.tables
+        }
+
     def state_jacobian(
-        self, xi: Mapping[str, Array] | None = None, estimate_error: bool = False
+        self,
+        xi: Mapping[str, Array] | None = None,
+        estimate_error: bool = False,
+        charts: Mapping[str, Array] | None = None,
     ) -> StateJacobian:
-        """``A11(xi)``; no observer table is used. Optionally with a Richardson estimate."""
-        factors = [self._domain_factor(tab, self.H(xi, tab.domain)) for tab in self.tables]
+        """``A11(xi)``; no observer table is used. Optionally with a Richardson estimate.
+
+        ``charts`` (:meth:`charts`) holds the slow charts fixed, which makes the computed
+        A11 a smooth function of xi (the chart of :func:`_slow_rows` is a kernel basis
+        and may jump; A11 changes then by its ~1e-9 discretization error).
+        """
+        factors = [
+            tab.D @ tab.Pi @ self.state_factors(
+                tab, self.H(xi, tab.domain), None if charts is None else charts[tab.domain]
+            ).Phi
+            for tab in self.tables
+        ]
         P = _chain(factors)
         err = float("nan")
         if estimate_error:
-            coarse = [self._domain_factor(tab, self.H(xi, tab.domain)) for tab in self.coarse]
+            coarse = [
+                tab.D @ tab.Pi @ self.state_factors(tab, self.H(xi, tab.domain)).Phi
+                for tab in self.coarse
+            ]
             err = collocation.richardson_error(P, _chain(coarse))
         A11 = self.reduce(P)
         eig = _by_modulus(np.linalg.eigvals(A11))
         return StateJacobian(P, A11, eig, float(np.max(np.abs(eig))), tuple(factors), err)
-
-    def _domain_factor(self, tab: DomainTable, H: Array | None) -> Array:
-        return tab.D @ tab.Pi @ self.state_factors(tab, H).Phi
 
     def reduce(self, P: Array) -> Array:
         """Full-state ``(n_x, n_x)`` Jacobian to the section chart ``(n_x - 1, n_x - 1)``."""
@@ -700,7 +792,7 @@ class OrbitLinearization:
         return errors
 
 
-def _slow_rows(O: Array) -> tuple[Array, Array]:
+def _slow_rows(O: Array, charts: Array | None = None) -> tuple[Array, Array]:
     """``(Q_k, cond)``: orthonormal rows ``(N, n_x - 2 n_u, n_x)`` spanning ``ker O`` of each
     step, and ``cond [O; Q_k]`` at the step's middle stage ``(N,)``.
 
@@ -713,6 +805,9 @@ def _slow_rows(O: Array) -> tuple[Array, Array]:
     ``Phi11`` does not depend on them).
     """
     f2 = O.shape[-2]
+    if charts is not None:
+        T = np.concatenate([np.real(O), charts], axis=-2)
+        return charts, np.linalg.cond(T)
     _, sv, Vt = np.linalg.svd(np.real(O))
     big = np.maximum(sv[:, 0], 1.0)
     small = np.minimum(sv[:, -1], 1.0)
@@ -752,14 +847,6 @@ def _fast_exponentials(gains: Any, m: int, h: Array) -> tuple[Array, Array]:
     e2 = _expm2(A2, times)  # (N, 1 + s, 2, 2)
     full = np.einsum("kcij,ab->kciajb", e2, np.eye(m)).reshape(*times.shape, 2 * m, 2 * m)
     return full[:, 0], full[:, 1:]
-
-
-def _coupling_stage_values(first: collocation.Propagators, J12: Array, Z2: Array) -> Array:
-    """Stage values ``Z12`` ``(N, s, n1, n2)`` of :func:`synth.collocation.coupling_propagators`."""
-    N, s, n1, n2 = J12.shape
-    F = J12 @ Z2
-    rhs = np.einsum("k,ij,kjab->kiab", first.h, collocation.GAUSS_A, F).reshape(N, s * n1, n2)
-    return np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
 
 
 def _field_function(model: Any, controller: Any, domain: str) -> ca.Function:

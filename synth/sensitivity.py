@@ -1,0 +1,262 @@
+r"""First-order sensitivities of Theorem 1's blocks (paper eqs. 35-36).
+
+``A11(xi + dxi) ~ A11(xi) + sum_k dxi_k dA11/dxi_k`` and ``A22(eta + deta) ~ A22(eta) +
+sum_k deta_k dA22/deta_k``, for every controller parameter (xi = vec H per domain) and
+every observer parameter (eta = (vec L0, eps) per domain, L = L0 / eps), computed by
+forward differentiation of the variational integration of
+:class:`synth.linearization.OrbitLinearization` (exact derivatives of the computed
+``A11`` and ``A22``; no finite differences).
+
+Each domain's ``dPhi/dH`` arrives as rank-structured pieces ``sum_c alpha_c[:, a]
+beta_c[b, :]`` (:meth:`~synth.linearization.OrbitLinearization.state_derivative`); the
+chain ``P = prod_v D_v Pi_v Phi_v`` and the section chart fold into ``alpha`` (on the
+left) and ``beta`` (on the right), and one matrix product contracts the pieces into the
+``(n_params, rows, cols)`` tensor.
+
+**Parameters.** With the left/right symmetry of a two-domain gait, the second domain's
+parameters are fixed linear images of the first's (``H_L = S_u H_R S``,
+:func:`synth.virtual_constraints.mirror_output_matrix`; ``L0_L = S_x L0_R S_y`` with
+``S_y`` the measurement mirror, ``eps_L = eps_R``), so biped3d has 54 controller and
+271 observer parameters. :func:`controller_parameter_maps` and
+:func:`observer_parameter_maps` give the linear maps ``p_v = Pi_v theta``; pass
+``symmetric=False`` for independent domains.
+
+**Gauge.** The closed loop of eq. (7) is unchanged by ``H -> T H`` for any invertible
+``T`` (the same outputs, recombined), so ``dA11/dxi`` vanishes along ``m^2`` directions
+at every xi (e.g. adding an actuated column of ``H0 = B^T`` to another row): 36 of
+biped3d's 54. With one degree of underactuation (fivelink) every direction is of this
+kind: ``dA11/dxi = 0`` identically.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from synth.linearization import OrbitLinearization
+from synth.poincare_map import domain_cycle
+from synth.virtual_constraints import mirror_output_matrix
+
+__all__ = [
+    "MIRROR_TOL",
+    "Sensitivity",
+    "measurement_mirror",
+    "controller_parameter_maps",
+    "observer_parameter_maps",
+    "controller_sensitivity",
+    "observer_sensitivity",
+]
+
+Array = np.ndarray
+
+#: ``max |h(S q) - S_y h(q)|`` (rad) below which ``S_y`` is accepted as the measurement
+#: mirror (the fit is exact up to round-off when the mirror exists).
+MIRROR_TOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Sensitivity:
+    """A block and its first-order sensitivities.
+
+    Attributes:
+        value: The block (``A11`` ``(n_x - 1, n_x - 1)`` or ``A22`` ``(n_x, n_x)``).
+        derivatives: ``(n_params, *value.shape)``: ``d value / d theta_k``.
+        parameters: The parameter vector ``theta`` ``(n_params,)`` at which they hold.
+        maps: Per domain, the ``(n_domain_params, n_params)`` map ``p_v = Pi_v theta``.
+    """
+
+    value: Array
+    derivatives: Array
+    parameters: Array
+    maps: dict[str, Array]
+
+    def first_order(self, delta: Array) -> Array:
+        """``value + sum_k delta_k derivatives[k]`` (eq. 35)."""
+        return self.value + np.tensordot(np.asarray(delta, dtype=float), self.derivatives, 1)
+
+
+# ---------------------------------------------------------------- parameter maps
+def measurement_mirror(model: Any, measurement: Any, samples: int = 8, seed: int = 0) -> Array | None:
+    """``S_y`` with ``h(S q) = S_y h(q)`` for the model's coordinate mirror ``S``, or None.
+
+    Fitted by least squares on seeded configurations within 0.3 rad of zero and accepted
+    only if it reproduces them to ``MIRROR_TOL`` and is a signed permutation (mirroring
+    swaps left and right bodies and flips the yaw and roll angles).
+    """
+    if model.symmetry is None:
+        return None
+    h = measurement.function(model)
+    rng = np.random.default_rng(seed)
+    qs = rng.uniform(-0.3, 0.3, size=(samples * measurement.size, model.n_q))
+    Y0 = np.array([np.asarray(h(q)).ravel() for q in qs]).T
+    Y1 = np.array([np.asarray(h(model.symmetry @ q)).ravel() for q in qs]).T
+    S_y = np.round(Y1 @ np.linalg.pinv(Y0))
+    if np.max(np.abs(Y1 - S_y @ Y0)) > MIRROR_TOL:
+        return None
+    if not np.all(np.sum(np.abs(S_y), axis=1) == 1):
+        return None
+    return S_y
+
+
+def controller_parameter_maps(
+    model: Any, domain: str | None = None, symmetric: bool = True
+) -> dict[str, Array]:
+    """Per domain ``Pi_v`` ``(n_u n_q, n_theta)`` with ``xi_v = Pi_v theta``.
+
+    Symmetric (two domains, ``model.symmetry``): ``theta = xi`` of the first domain and
+    ``xi_second = (S^T (x) S_u) theta`` (``vec(S_u H S)``, column-major vec), so
+    ``n_theta = n_u n_q``. Otherwise ``theta`` stacks every domain's xi.
+    """
+    cycle = domain_cycle(model, model.domains[0] if domain is None else domain)
+    size = model.n_u * model.n_q
+    if symmetric and len(cycle) == 2 and model.symmetry is not None:
+        basis = np.eye(size)
+        m, n = model.n_u, model.n_q
+        mirrored = np.column_stack(
+            [
+                mirror_output_matrix(e.reshape(m, n, order="F"), model.symmetry, model.B).ravel(
+                    order="F"
+                )
+                for e in basis.T
+            ]
+        )
+        return {cycle[0]: basis, cycle[1]: mirrored}
+    return _stacked(cycle, size)
+
+
+def observer_parameter_maps(
+    model: Any, measurement: Any, domain: str | None = None, symmetric: bool = True
+) -> dict[str, Array]:
+    """Per domain ``Pi_v`` ``(n_x zeta + 1, n_eta)`` with ``eta_v = (vec L0_v, eps_v) =
+    Pi_v eta``.
+
+    Symmetric (two domains and a :func:`measurement_mirror`): ``eta`` is the first
+    domain's, ``L0_second = S_x L0 S_y`` and ``eps_second = eps``: ``n_eta = n_x zeta + 1``
+    (271 for biped3d's 15 IMU angles). Otherwise ``eta`` stacks every domain's.
+    """
+    cycle = domain_cycle(model, model.domains[0] if domain is None else domain)
+    n, zeta = model.n_x, measurement.size
+    size = n * zeta + 1
+    S_y = measurement_mirror(model, measurement) if symmetric else None
+    if symmetric and len(cycle) == 2 and S_y is not None:
+        S = model.symmetry
+        S_x = np.block([[S, np.zeros_like(S)], [np.zeros_like(S), S]])
+        second = np.zeros((size, size))
+        second[:-1, :-1] = np.kron(S_y.T, S_x)  # vec(S_x L0 S_y) = (S_y^T (x) S_x) vec L0
+        second[-1, -1] = 1.0
+        return {cycle[0]: np.eye(size), cycle[1]: second}
+    return _stacked(cycle, size)
+
+
+def _stacked(cycle: list[str], size: int) -> dict[str, Array]:
+    total = size * len(cycle)
+    return {d: np.eye(total)[k * size : (k + 1) * size] for k, d in enumerate(cycle)}
+
+
+# ---------------------------------------------------------------- sensitivities
+def _contract(alpha: Array, beta: Array) -> Array:
+    """``D[b * a_dim + a] = sum_c alpha[c][:, a] beta[c][b, :]`` ``(a_dim b_dim, r, s)``."""
+    c, r, a_dim = alpha.shape
+    _, b_dim, s = beta.shape
+    X = alpha.reshape(c, r * a_dim).T @ beta.reshape(c, b_dim * s)
+    return X.reshape(r, a_dim, b_dim, s).transpose(2, 1, 0, 3).reshape(b_dim * a_dim, r, s)
+
+
+def controller_sensitivity(
+    lin: OrbitLinearization,
+    xi: Mapping[str, Array] | None = None,
+    maps: Mapping[str, Array] | None = None,
+) -> Sensitivity:
+    """``A11(xi)`` and ``dA11/dtheta`` ``(n_theta, n_x - 1, n_x - 1)`` (eq. 35).
+
+    Args:
+        lin: The tabulated orbit (with a controller).
+        xi: Per domain ``vec H_v``; default the controller's.
+        maps: :func:`controller_parameter_maps` (default: symmetric where possible).
+    """
+    if lin.controller is None:
+        raise ValueError(f"{lin.model.name}: a passive model has no controller parameters")
+    maps = dict(maps) if maps is not None else controller_parameter_maps(lin.model, lin.domains[0])
+    states = [lin.state_factors(tab, lin.H(xi, tab.domain)) for tab in lin.tables]
+    factors = [tab.D @ tab.Pi @ st.Phi for tab, st in zip(lin.tables, states, strict=True)]
+    P = _product(factors)
+    j = lin.section.dependent
+    chart = lin.section.tangent(lin.x0)
+    n_theta = next(iter(maps.values())).shape[1]
+    total = np.zeros((n_theta, P.shape[0] - 1, chart.shape[1]))
+    for v, (tab, st) in enumerate(zip(lin.tables, states, strict=True)):
+        left = _product(factors[v + 1 :], P.shape[0]) @ tab.D @ tab.Pi
+        right = _product(factors[:v], P.shape[0]) @ chart
+        alpha, beta = lin.state_derivative(tab, st)
+        per_xi = _contract(np.delete(left @ alpha, j, axis=1), beta @ right)
+        total += np.tensordot(maps[tab.domain].T, per_xi, 1)
+    theta = _parameters(lin, xi, maps)
+    return Sensitivity(lin.reduce(P), total, theta, maps)
+
+
+def observer_sensitivity(
+    lin: OrbitLinearization,
+    L0: Mapping[str, Array],
+    eps: Mapping[str, float],
+    maps: Mapping[str, Array] | None = None,
+) -> Sensitivity:
+    """``A22(eta)`` and ``dA22/deta`` ``(n_eta, n_x, n_x)`` (eq. 36), L = L0 / eps.
+
+    Args:
+        lin: The tabulated orbit, prepared with the measurement model.
+        L0: Per domain ``(n_x, zeta)``. eps: Per domain, > 0.
+        maps: :func:`observer_parameter_maps` (default: symmetric where possible).
+    """
+    if lin.measurement is None:
+        raise ValueError(f"{lin.model.name}: the orbit was tabulated without a measurement model")
+    if maps is None:
+        maps = observer_parameter_maps(lin.model, lin.measurement, lin.domains[0])
+    maps = dict(maps)
+    L = {d: np.asarray(L0[d], dtype=float) / float(eps[d]) for d in lin.domains}
+    errors = [lin.error_factors(tab, L[tab.domain]) for tab in lin.tables]
+    factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
+    A22 = _product(factors)
+    n = A22.shape[0]
+    n_eta = next(iter(maps.values())).shape[1]
+    total = np.zeros((n_eta, n, n))
+    for v, (tab, er) in enumerate(zip(lin.tables, errors, strict=True)):
+        left = _product(factors[v + 1 :], n) @ tab.D
+        right = _product(factors[:v], n)
+        alpha, beta = lin.error_derivative(tab, er)
+        per_L = _contract(left @ alpha, beta @ right)  # d/d vec(L), column-major
+        e = float(eps[tab.domain])
+        per_eta = np.concatenate(
+            [per_L / e, -np.tensordot(L[tab.domain].ravel(order="F"), per_L, 1)[None] / e]
+        )
+        total += np.tensordot(maps[tab.domain].T, per_eta, 1)
+    eta = {d: np.concatenate([np.ravel(L0[d], order="F"), [float(eps[d])]]) for d in lin.domains}
+    theta = _least_squares_parameters(eta, maps)
+    return Sensitivity(A22, total, theta, maps)
+
+
+def _product(factors: list[Array], size: int | None = None) -> Array:
+    """``M_k ... M_1`` (later on the left); the identity of ``size`` when empty."""
+    if not factors:
+        assert size is not None
+        return np.eye(size)
+    out = factors[0]
+    for M in factors[1:]:
+        out = M @ out
+    return out
+
+
+def _parameters(
+    lin: OrbitLinearization, xi: Mapping[str, Array] | None, maps: Mapping[str, Array]
+) -> Array:
+    source = lin.controller.xi if xi is None else xi
+    return _least_squares_parameters({d: np.ravel(source[d]) for d in lin.domains}, maps)
+
+
+def _least_squares_parameters(values: Mapping[str, Array], maps: Mapping[str, Array]) -> Array:
+    """``theta`` with ``Pi_v theta`` closest to the given per-domain parameters."""
+    Pi = np.vstack([maps[d] for d in values])
+    p = np.concatenate([values[d] for d in values])
+    return np.linalg.lstsq(Pi, p, rcond=None)[0]
