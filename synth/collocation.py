@@ -169,7 +169,7 @@ def propagators(J: Array, edges: Array) -> Propagators:
     S = _stage_matrix(J, h)
     ones = np.broadcast_to(np.tile(np.eye(n), (s, 1)), (N, s * n, n))
     Z = np.linalg.solve(S, ones).reshape(N, s, n, n)
-    R = np.eye(n) + np.einsum("k,i,kiab,kibc->kac", h, GAUSS_B, J, Z)
+    R = np.eye(n) + _weighted_sum(h, J @ Z)
     return Propagators(h=h, R=R, Z=Z, stage_matrix=S)
 
 
@@ -186,17 +186,27 @@ def coupling_propagators(first: Propagators, J11: Array, J12: Array, Z2: Array) 
     N, s, n1, n2 = J12.shape
     h = first.h
     F = J12 @ Z2  # J12_j Z2_j
-    rhs = np.einsum("k,ij,kjab->kiab", h, GAUSS_A, F).reshape(N, s * n1, n2)
-    Z12 = np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
-    return np.einsum("k,i,kiab->kab", h, GAUSS_B, J11 @ Z12 + F)
+    Z12 = np.linalg.solve(first.stage_matrix, _stage_rhs(h, F)).reshape(N, s, n1, n2)
+    return _weighted_sum(h, J11 @ Z12 + F)
 
 
 def coupling_stage_values(first: Propagators, J12: Array, Z2: Array) -> Array:
     """Stage values ``Z12`` ``(N, s, n1, n2)`` of :func:`coupling_propagators`."""
     N, s, n1, n2 = J12.shape
     F = J12 @ Z2
-    rhs = np.einsum("k,ij,kjab->kiab", first.h, GAUSS_A, F).reshape(N, s * n1, n2)
-    return np.linalg.solve(first.stage_matrix, rhs).reshape(N, s, n1, n2)
+    return np.linalg.solve(first.stage_matrix, _stage_rhs(first.h, F)).reshape(N, s, n1, n2)
+
+
+def _weighted_sum(h: Array, X: Array) -> Array:
+    """``h_k sum_i b_i X_ki`` ``(N, a, b)`` of stage arrays ``X`` ``(N, s, a, b)``."""
+    return np.tensordot(GAUSS_B, X, axes=(0, 1)) * h[:, None, None]
+
+
+def _stage_rhs(h: Array, F: Array) -> Array:
+    """``h_k sum_j a_ij F_kj`` stacked over ``i``: ``(N, s a, b)`` from ``F`` ``(N, s, a, b)``."""
+    N, s, a, b = F.shape
+    out = np.tensordot(GAUSS_A, F, axes=(1, 1))  # (s, N, a, b)
+    return (np.moveaxis(out, 0, 1) * h[:, None, None, None]).reshape(N, s * a, b)
 
 
 def transition(R: Array) -> tuple[Array, Array]:

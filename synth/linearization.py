@@ -398,6 +398,7 @@ class OrbitLinearization:
     x0: Array
     measurement: Any = None
     collocation_error: dict[str, float] = field(default_factory=dict)
+    _fast: dict[int, tuple[Array, Array, Array]] = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------ construction
     @classmethod
@@ -548,7 +549,7 @@ class OrbitLinearization:
         C = Q[:, None] @ J @ T_inv  # the w2 rows of the w-system: [C21, C22]
         C21, C22 = C[..., :f2], C[..., f2:]
         h = np.diff(table.edges)
-        fast_step, fast_stage = _fast_exponentials(self.controller.gains, m, h)
+        fast_step, fast_stage, _ = self._fast_terms(table)
         slow = collocation.propagators(C22, table.edges)
         R21 = collocation.coupling_propagators(slow, C22, C21, fast_stage)
         R_w = np.zeros((N, n, n))
@@ -637,6 +638,16 @@ class OrbitLinearization:
         beta = table.C @ er.prop.Z @ prefix[:, None]
         n = self.model.n_x
         return alpha.reshape(-1, n, n), beta.reshape(-1, beta.shape[-2], n)
+
+    def _fast_terms(self, table: DomainTable) -> tuple[Array, Array, Array]:
+        """H-independent fast-block terms of a table, cached: ``exp(A_out h)``,
+        ``exp(A_out c_i h)`` and the forced-response weights of :func:`_fast_response`."""
+        key = id(table)
+        if key not in self._fast:
+            h = np.diff(table.edges)
+            step, stage = _fast_exponentials(self.controller.gains, self.model.n_u, h)
+            self._fast[key] = (step, stage, _fast_response(self.controller.gains, self.model.n_u, h))
+        return self._fast[key]
 
     def charts(self, xi: Mapping[str, Array] | None = None) -> dict[str, Array]:
         """The slow charts ``Q_k`` of each domain at ``xi`` (to hold them fixed)."""
@@ -736,24 +747,27 @@ class OrbitLinearization:
     def _coupling(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
         """Upper-right step propagators ``R12`` in ``(x, e)`` ``(N, n_x, n_x)``.
 
-        Per step, in that step's ``w`` chart: the block-triangular stage equations of
-        ``[[J_w, T J12], [0, J22]]``, ``J_w = [[A_out, 0], [C21, C22]]``,
-        ``J12 = -F_u K``; then ``x = T(t_k+1)^-1 w``.
+        Per step, in that step's ``w`` chart with ``e(t_k) = I``, ``w(t_k) = 0``: the fast
+        rows ``w1' = A_out w1 + O J12 e`` are integrated exactly against the quadratic
+        through the stage values of the drive (:func:`_fast_response`); the slow rows
+        ``w2' = C21 w1 + C22 w2 + Q J12 e`` by collocation with that ``w1``; then ``x =
+        T(t_k+1)^-1 w``. ``J12 = -F_u K``.
         """
         n, m = self.model.n_x, self.model.n_u
-        J12 = -tab.F_u @ st.K
         if self.controller is None:
             return np.zeros((tab.steps, n, n))
         x = st.extra
-        Jw = np.zeros_like(st.J)
-        k0, k1 = (float(g) for g in self.controller.gains)
-        eye = np.eye(m)
-        Jw[..., :m, m : 2 * m] = eye
-        Jw[..., m : 2 * m, :m] = -k0 * eye
-        Jw[..., m : 2 * m, m : 2 * m] = -k1 * eye
-        Jw[..., 2 * m :, :] = x["C"]
-        first = collocation.propagators(Jw, tab.edges)
-        R12_w = collocation.coupling_propagators(first, Jw, x["T_st"] @ J12, er.prop.Z)
+        f2 = 2 * m
+        drive = (x["T_st"] @ (-tab.F_u @ st.K)) @ er.prop.Z  # T J12 Z22 at the stages
+        _, _, weights = self._fast_terms(tab)  # (N, s + 1, s, 2m, 2m)
+        w1 = np.einsum("kijab,kjbc->kiac", weights, drive[:, :, :f2])
+        C = x["C"]
+        F = C[..., :f2] @ w1[:, 1:] + drive[:, :, f2:]
+        Z2 = np.linalg.solve(st.slow.stage_matrix, collocation._stage_rhs(st.slow.h, F))
+        Z2 = Z2.reshape(F.shape)
+        R12_w = np.empty((tab.steps, n, n))
+        R12_w[:, :f2] = w1[:, 0]
+        R12_w[:, f2:] = collocation._weighted_sum(st.slow.h, C[..., f2:] @ Z2 + F)
         return x["T_right_inv"] @ R12_w
 
     # ------------------------------------------------------------ accuracy
@@ -847,6 +861,40 @@ def _fast_exponentials(gains: Any, m: int, h: Array) -> tuple[Array, Array]:
     e2 = _expm2(A2, times)  # (N, 1 + s, 2, 2)
     full = np.einsum("kcij,ab->kciajb", e2, np.eye(m)).reshape(*times.shape, 2 * m, 2 * m)
     return full[:, 0], full[:, 1:]
+
+
+#: Gauss-Legendre points of the quadrature in :func:`_fast_response` (exact to round-off
+#: for the exponential-times-quadratic integrands at ``|A_out| h`` of a few units).
+FAST_QUADRATURE = 16
+
+
+def _fast_response(gains: Any, m: int, h: Array) -> Array:
+    """Weights ``Psi`` ``(N, 1 + s, s, 2m, 2m)`` of the forced fast response.
+
+    For ``w1' = A_out w1 + g(t)`` on step ``k`` from ``w1 = 0``, with ``g`` the quadratic
+    through its stage values ``g_j``: ``w1(t_k + c h) = sum_j Psi[k, c, j] g_j`` at ``c =
+    1`` (index 0) and the stage abscissae (indices 1..s); ``Psi = int_0^{c h} exp(A_out
+    (c h - tau)) l_j(tau / h) dtau`` with ``l_j`` the Lagrange basis on the abscissae.
+    """
+    k0, k1 = (float(g) for g in gains)
+    A2 = np.array([[0.0, 1.0], [-k0, -k1]])
+    sig, wq = np.polynomial.legendre.leggauss(FAST_QUADRATURE)
+    sig, wq = 0.5 * (sig + 1.0), 0.5 * wq
+    ends = np.concatenate([[1.0], collocation.GAUSS_C])  # (1 + s,)
+    c = collocation.GAUSS_C
+    # Lagrange basis l_j at c_end * sigma_q: (1 + s, Q, s)
+    pts = ends[:, None] * sig[None, :]
+    basis = np.ones((*pts.shape, c.size))
+    for j in range(c.size):
+        for i in range(c.size):
+            if i != j:
+                basis[..., j] *= (pts - c[i]) / (c[j] - c[i])
+    times = h[:, None, None] * ends[None, :, None] * (1.0 - sig)[None, None, :]  # (N, 1+s, Q)
+    e2 = _expm2(A2, times)  # (N, 1 + s, Q, 2, 2)
+    scale = h[:, None, None] * ends[None, :, None] * wq[None, None, :]  # (N, 1+s, Q)
+    psi2 = np.einsum("kcq,cqj,kcqab->kcjab", scale, basis, e2)
+    full = np.einsum("kcjab,uv->kcjaubv", psi2, np.eye(m))
+    return full.reshape(*psi2.shape[:3], 2 * m, 2 * m)
 
 
 def _field_function(model: Any, controller: Any, domain: str) -> ca.Function:
