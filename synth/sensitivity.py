@@ -46,6 +46,7 @@ __all__ = [
     "measurement_mirror",
     "controller_parameter_maps",
     "observer_parameter_maps",
+    "observer_gains",
     "controller_sensitivity",
     "observer_sensitivity",
 ]
@@ -79,25 +80,39 @@ class Sensitivity:
 
 
 # ---------------------------------------------------------------- parameter maps
-def measurement_mirror(model: Any, measurement: Any, samples: int = 8, seed: int = 0) -> Array | None:
-    """``S_y`` with ``h(S q) = S_y h(q)`` for the model's coordinate mirror ``S``, or None.
+def measurement_mirror(model: Any, measurement: Any, samples: int = 40, seed: int = 0) -> Array | None:
+    """Signed permutation ``S_y`` with ``h(S q) = S_y h(q)`` for the coordinate mirror ``S``.
 
-    Fitted by least squares on seeded configurations within 0.3 rad of zero and accepted
-    only if it reproduces them to ``MIRROR_TOL`` and is a signed permutation (mirroring
-    swaps left and right bodies and flips the yaw and roll angles).
+    Each mirrored output ``h_i(S q)`` is matched, on seeded configurations within 0.3 rad
+    of zero, to an output ``+-h_j(q)`` to ``MIRROR_TOL`` (mirroring swaps left and right
+    bodies and flips two of the three angles). Outputs that coincide as functions (a
+    tibia's yaw and roll equal its femur's: the knee only pitches) are matched in order,
+    any choice being exact. Returns None without a symmetry or a complete matching.
     """
     if model.symmetry is None:
         return None
     h = measurement.function(model)
     rng = np.random.default_rng(seed)
-    qs = rng.uniform(-0.3, 0.3, size=(samples * measurement.size, model.n_q))
+    qs = rng.uniform(-0.3, 0.3, size=(samples, model.n_q))
     Y0 = np.array([np.asarray(h(q)).ravel() for q in qs]).T
     Y1 = np.array([np.asarray(h(model.symmetry @ q)).ravel() for q in qs]).T
-    S_y = np.round(Y1 @ np.linalg.pinv(Y0))
-    if np.max(np.abs(Y1 - S_y @ Y0)) > MIRROR_TOL:
-        return None
-    if not np.all(np.sum(np.abs(S_y), axis=1) == 1):
-        return None
+    size = Y0.shape[0]
+    S_y = np.zeros((size, size))
+    used: set[int] = set()
+    for i in range(size):
+        for j in range(size):
+            if j in used:
+                continue
+            sign = next(
+                (sg for sg in (1.0, -1.0) if np.max(np.abs(Y1[i] - sg * Y0[j])) <= MIRROR_TOL),
+                None,
+            )
+            if sign is not None:
+                S_y[i, j] = sign
+                used.add(j)
+                break
+        else:
+            return None
     return S_y
 
 
@@ -149,6 +164,18 @@ def observer_parameter_maps(
         second[-1, -1] = 1.0
         return {cycle[0]: np.eye(size), cycle[1]: second}
     return _stacked(cycle, size)
+
+
+def observer_gains(
+    eta: Array, maps: Mapping[str, Array], n_x: int, zeta: int
+) -> tuple[dict[str, Array], dict[str, float]]:
+    """``(L0, eps)`` per domain from the parameters ``eta`` through ``maps``."""
+    L0, eps = {}, {}
+    for d, Pi in maps.items():
+        p = Pi @ np.asarray(eta, dtype=float)
+        L0[d] = p[:-1].reshape(n_x, zeta, order="F")
+        eps[d] = float(p[-1])
+    return L0, eps
 
 
 def _stacked(cycle: list[str], size: int) -> dict[str, Array]:
