@@ -1,8 +1,9 @@
 r"""Gauss-Legendre collocation for linear time-varying systems, with exact derivatives.
 
 For ``Phi' = J(t) Phi``, ``Phi(0) = I`` on ``[0, T]`` split into ``N`` steps ``h_k``
-(equal, or graded by :func:`graded_edges`), the ``s = 3`` stage Gauss-Legendre method with ``J_ki = J(t_k + c_i
-h)`` tabulated at the stage times gives per step the propagator
+(equal, graded by :func:`graded_edges` or refined by :func:`refine_pairs`), the ``s =
+3`` stage Gauss-Legendre method with ``J_ki = J(t_k + c_i h)`` tabulated at the stage
+times gives per step the propagator
 
     R_k = I + h sum_i b_i J_ki Z_ki,     Z_k = S_k^-1 (1 (x) I),
     S_k = I - h (A (x) I) blockdiag(J_k1, ..., J_ks)             ((s n) x (s n)),
@@ -239,19 +240,26 @@ def suffix_products(R: Array, left: Array | None = None) -> Array:
     return out
 
 
-def pair_errors(fine: Array, coarse: Array) -> Array:
-    """Share of each pair of fine steps in the error of ``Phi(T)`` (relative, max norm).
+def pair_errors(
+    fine: Array, coarse: Array, left: Array | None = None, right: Array | None = None
+) -> Array:
+    """Share of each pair of fine steps in the error of ``left Phi(T) right`` (relative).
 
     ``fine`` ``(2 M, n, n)`` and ``coarse`` ``(M, n, n)`` are the step propagators on edges
     ``e`` and ``e[::2]``. The local error of a pair is ``(R^c_p - R_2p+1 R_2p) / (2^p - 1)``
     (order ``p`` = ``ORDER``); it reaches ``Phi(T)`` through the fine products after and
-    before the pair. Returns ``(M,)``.
+    before the pair, and the result through the outer factors ``left`` and ``right``
+    (e.g. the rest of a multi-domain product). Max norm relative to ``max |left Phi
+    right|``; returns ``(M,)``.
     """
+    n = fine.shape[-1]
+    left = np.eye(n) if left is None else left
+    right = np.eye(n) if right is None else right
     Phi, prefix = transition(fine)
-    suffix = suffix_products(fine)
+    suffix = suffix_products(fine, left)
     pair = fine[1::2] @ fine[0::2]
-    delta = suffix[1::2] @ (coarse - pair) @ prefix[0::2]
-    scale = float(np.max(np.abs(Phi))) or 1.0
+    delta = suffix[1::2] @ (coarse - pair) @ (prefix[0::2] @ right)
+    scale = float(np.max(np.abs(left @ Phi @ right))) or 1.0
     return np.max(np.abs(delta), axis=(1, 2)) / (2**ORDER - 1) / scale
 
 

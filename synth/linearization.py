@@ -59,12 +59,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm, null_space
 
 from synth import collocation
 from synth.errors import IntegrationFailed
@@ -193,7 +191,9 @@ def node_terms(
         orbit_terms_function(model, domain, K, measurement), [xs.T, dx[:, nq:].T, u.T, *curve_args]
     )
     M, R_x, N, B_x, Y, Yd, r = outs[:7]
-    Minv = np.linalg.solve(M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2))
+    Minv = np.linalg.solve(
+        M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2)
+    )
     Minv_B, ddq_x = Minv[..., : model.n_u], Minv[..., model.n_u :]
     F_x = np.zeros((count, n, n))
     F_x[:, :nq, nq:] = np.eye(nq)
@@ -217,8 +217,10 @@ def node_terms(
 
 
 def _mapped(fn: ca.Function, args: list[Any]) -> list[Array]:
-    """All outputs of ``fn`` at ``count`` points (columns of ``args[0]``) by one mapped
-    call, each ``(count, rows, cols)``; the other arguments are shared."""
+    """All outputs of ``fn`` at the columns of ``args[0]``, by one mapped call.
+
+    Each output comes back as ``(count, rows, cols)``; the other arguments are shared.
+    """
     count = np.asarray(args[0]).shape[1]
     outs = fn.map(count)(*args)
     outs = outs if isinstance(outs, (list, tuple)) else [outs]
@@ -364,9 +366,21 @@ def _by_modulus(values: Array) -> Array:
     return values[np.argsort(-np.abs(values), kind="stable")]
 
 
-def _chain(factors: list[Array]) -> Array:
-    """``M_N ... M_1`` of the per-domain factors (later domains on the left)."""
-    out = np.eye(factors[0].shape[0])
+def _augmented_outer(tab: DomainTable) -> Array:
+    """``diag(D, D) diag(Pi, I)`` ``(2 n_x, 2 n_x)`` of a domain (eq. 30)."""
+    n = tab.D.shape[0]
+    out = np.zeros((2 * n, 2 * n))
+    out[:n, :n] = tab.D @ tab.Pi
+    out[n:, n:] = tab.D
+    return out
+
+
+def _chain(factors: list[Array], size: int | None = None) -> Array:
+    """``M_N ... M_1`` of the per-domain factors (later domains on the left).
+
+    The identity of ``size`` for no factors.
+    """
+    out = np.eye(factors[0].shape[0] if size is None else size)
     for M in factors:
         out = M @ out
     return out
@@ -467,7 +481,9 @@ class OrbitLinearization:
                 common = _domain_common(model, controller, measurement, d, float(T), x_edges)
                 fine.append(_table(model, controller, measurement, d, edges, xs[:nf], common, 1))
                 coarse.append(
-                    _table(model, controller, measurement, d, edges[::2], xs[nf : nf + nc], common, 2)
+                    _table(
+                        model, controller, measurement, d, edges[::2], xs[nf : nf + nc], common, 2
+                    )
                 )
                 x_start = model.impact(d, x_edges[-1])[0]
             return tuple(fine), tuple(coarse)
@@ -484,13 +500,13 @@ class OrbitLinearization:
             if steps is not None:
                 return lin
             local = lin.local_errors(None, gain)
-            if max(float(np.sum(e)) for e in local.values()) <= tol:
+            if sum(float(np.sum(e)) for e in local.values()) <= tol:
                 return lin
             for d in cycle:
                 meshes[d] = collocation.refine_pairs(meshes[d], local[d], tol / len(cycle))
             total = sum(m.size - 1 for m in meshes.values())
             if total > MAX_STEPS * len(cycle):
-                worst = max(float(np.sum(e)) for e in local.values())
+                worst = sum(float(np.sum(e)) for e in local.values())
                 raise IntegrationFailed(
                     model.name,
                     domain,
@@ -534,10 +550,10 @@ class OrbitLinearization:
         K = -E @ (H @ table.W)
         J = table.F_x + table.F_u @ K
         f2, N, s = 2 * m, table.steps, collocation.GAUSS_STAGES
-        O = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
+        Oy = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
         O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
-        Q, cond = _slow_rows(O[:, s // 2], charts)  # one chart per step: (N, n - 2m, n)
-        T_st = np.concatenate([O, np.broadcast_to(Q[:, None], (N, s, *Q.shape[1:]))], axis=-2)
+        Q, cond = _slow_rows(Oy[:, s // 2], charts)  # one chart per step: (N, n - 2m, n)
+        T_st = np.concatenate([Oy, np.broadcast_to(Q[:, None], (N, s, *Q.shape[1:]))], axis=-2)
         T_left = np.concatenate([O_edges[:-1], Q], axis=-2)
         T_right = np.concatenate([O_edges[1:], Q], axis=-2)
         if not np.all(cond < CHART_MAX_COND):
@@ -548,7 +564,6 @@ class OrbitLinearization:
         T_inv = np.linalg.inv(T_st)
         C = Q[:, None] @ J @ T_inv  # the w2 rows of the w-system: [C21, C22]
         C21, C22 = C[..., :f2], C[..., f2:]
-        h = np.diff(table.edges)
         fast_step, fast_stage, _ = self._fast_terms(table)
         slow = collocation.propagators(C22, table.edges)
         R21 = collocation.coupling_propagators(slow, C22, C21, fast_stage)
@@ -628,9 +643,12 @@ class OrbitLinearization:
         return alpha, beta
 
     def error_derivative(self, table: DomainTable, er: DomainError) -> tuple[Array, Array]:
-        """``dPhi22(T)/dL`` of :meth:`error_factors`: ``(alpha, beta)``, ``(c, n_x, n_x)`` and
-        ``(c, zeta, n_x)``, ``dPhi22/dL[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``, from
-        ``dJ22 = -dL C`` and ``dPhi = sum_kj P_k Lam_kj dJ_kj Z_kj Phi_k``."""
+        """``dPhi22(T)/dL`` of :meth:`error_factors` in rank-structured form.
+
+        Returns ``(alpha, beta)``, ``(c, n_x, n_x)`` and ``(c, zeta, n_x)``, with
+        ``dPhi22/dL[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``, from ``dJ22 = -dL C`` and
+        ``dPhi = sum_kj P_k Lam_kj dJ_kj Z_kj Phi_k``.
+        """
         _, prefix = collocation.transition(er.prop.R)
         suffix = collocation.suffix_products(er.prop.R)
         Lam = er.prop.adjoint_weights(er.J)
@@ -640,13 +658,20 @@ class OrbitLinearization:
         return alpha.reshape(-1, n, n), beta.reshape(-1, beta.shape[-2], n)
 
     def _fast_terms(self, table: DomainTable) -> tuple[Array, Array, Array]:
-        """H-independent fast-block terms of a table, cached: ``exp(A_out h)``,
-        ``exp(A_out c_i h)`` and the forced-response weights of :func:`_fast_response`."""
+        """H-independent fast-block terms of a table, cached.
+
+        ``exp(A_out h)``, ``exp(A_out c_i h)`` and the forced-response weights of
+        :func:`_fast_response`.
+        """
         key = id(table)
         if key not in self._fast:
             h = np.diff(table.edges)
             step, stage = _fast_exponentials(self.controller.gains, self.model.n_u, h)
-            self._fast[key] = (step, stage, _fast_response(self.controller.gains, self.model.n_u, h))
+            self._fast[key] = (
+                step,
+                stage,
+                _fast_response(self.controller.gains, self.model.n_u, h),
+            )
         return self._fast[key]
 
     def charts(self, xi: Mapping[str, Array] | None = None) -> dict[str, Array]:
@@ -669,7 +694,9 @@ class OrbitLinearization:
         and may jump; A11 changes then by its ~1e-9 discretization error).
         """
         factors = [
-            tab.D @ tab.Pi @ self.state_factors(
+            tab.D
+            @ tab.Pi
+            @ self.state_factors(
                 tab, self.H(xi, tab.domain), None if charts is None else charts[tab.domain]
             ).Phi
             for tab in self.tables
@@ -703,8 +730,10 @@ class OrbitLinearization:
     def error_jacobian(
         self, L: Mapping[str, Array], estimate_error: bool = False
     ) -> tuple[Array, float]:
-        """``(A22(L), estimate)``: ``A22 = prod D_v Phi22_v`` ``(n_x, n_x)``; no controller
-        table is used. The estimate is NaN unless asked for."""
+        """``(A22(L), estimate)`` with ``A22 = prod D_v Phi22_v`` ``(n_x, n_x)``.
+
+        No controller table is used. The estimate is NaN unless asked for.
+        """
         A22 = _chain([tab.D @ self.error_factors(tab, L[tab.domain]).Phi for tab in self.tables])
         err = float("nan")
         if estimate_error:
@@ -727,22 +756,25 @@ class OrbitLinearization:
         n = self.model.n_x
         factors = []
         for tab in self.tables:
-            st = self.state_factors(tab, self.H(xi, tab.domain))
-            er = self.error_factors(tab, L[tab.domain])
-            Ra = np.zeros((tab.steps, 2 * n, 2 * n))
-            Ra[:, :n, :n], Ra[:, :n, n:], Ra[:, n:, n:] = st.R, self._coupling(tab, st, er), er.prop.R
-            Phi_a, _ = collocation.transition(Ra)
-            Ma = np.zeros((2 * n, 2 * n))
-            Ma[:n, :n] = tab.D @ tab.Pi @ Phi_a[:n, :n]
-            Ma[:n, n:] = tab.D @ tab.Pi @ Phi_a[:n, n:]
-            Ma[n:, n:] = tab.D @ Phi_a[n:, n:]
-            factors.append(Ma)
+            Phi_a, _ = collocation.transition(self._augmented_steps(tab, xi, L))
+            factors.append(_augmented_outer(tab) @ Phi_a)
         A = _chain(factors)
         A11 = self.reduce(A[:n, :n])
         A12, A22 = A[:n, n:], A[n:, n:]
         j = self.section.dependent
         A_red = np.block([[A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), A22]])
         return AugmentedJacobian(A, A_red, A11, A12, A22)
+
+    def _augmented_steps(
+        self, tab: DomainTable, xi: Mapping[str, Array] | None, L: Mapping[str, Array]
+    ) -> Array:
+        """Step propagators ``[[R11, R12], [0, R22]]`` of ``(x, e)`` ``(N, 2 n_x, 2 n_x)``."""
+        n = self.model.n_x
+        st = self.state_factors(tab, self.H(xi, tab.domain))
+        er = self.error_factors(tab, L[tab.domain])
+        Ra = np.zeros((tab.steps, 2 * n, 2 * n))
+        Ra[:, :n, :n], Ra[:, :n, n:], Ra[:, n:, n:] = st.R, self._coupling(tab, st, er), er.prop.R
+        return Ra
 
     def _coupling(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
         """Upper-right step propagators ``R12`` in ``(x, e)`` ``(N, n_x, n_x)``.
@@ -776,24 +808,39 @@ class OrbitLinearization:
     ) -> dict[str, Array]:
         """Per pair of steps of each domain, its estimated share of the error of ``Phi(T)``.
 
-        For pair ``p`` (fine steps ``2p, 2p + 1`` = coarse step ``p``): ``max |P_p (R^c_p -
-        R_2p+1 R_2p) Phi_2p| / (2^6 - 1) / max |Phi(T)|`` with ``P_p`` and ``Phi_2p`` the
-        fine products after and before the pair; the larger of the ``Phi11(xi)`` and (with
-        ``L``) ``Phi22(L)`` indicators. Their sum estimates the domain's relative error.
+        For pair ``p`` (fine steps ``2p, 2p + 1`` = coarse step ``p``): its local error
+        carried to the whole product ``P`` (or ``A22``) by everything after and before it
+        (:func:`synth.collocation.pair_errors`), relative to ``max |P|``; the larger of the
+        ``P(xi)`` and (with ``L``) ``A22(L)`` and augmented ``A(xi, L)`` indicators (the
+        last for the coupling ``A12``). The sum over the pairs of all domains estimates the
+        relative error of each.
         """
-        out = {}
-        for fine, coarse in zip(self.tables, self.coarse, strict=True):
-            H = self.H(xi, fine.domain)
-            pairs = [(self.state_factors(fine, H).R, self.state_factors(coarse, H).R)]
-            if L is not None and self.measurement is not None:
-                Lv = L[fine.domain]
-                pairs.append(
-                    (self.error_factors(fine, Lv).prop.R, self.error_factors(coarse, Lv).prop.R)
-                )
-            share = np.zeros(coarse.steps)
-            for Rf, Rc in pairs:
-                share = np.maximum(share, collocation.pair_errors(Rf, Rc))
-            out[fine.domain] = share
+        fine_s = [self.state_factors(t, self.H(xi, t.domain)) for t in self.tables]
+        coarse_s = [self.state_factors(t, self.H(xi, t.domain)) for t in self.coarse]
+        blocks = [
+            (
+                [st.R for st in fine_s],
+                [st.R for st in coarse_s],
+                [t.D @ t.Pi for t in self.tables],
+            )
+        ]
+        if L is not None and self.measurement is not None:
+            fine_e = [self.error_factors(t, L[t.domain]).prop.R for t in self.tables]
+            coarse_e = [self.error_factors(t, L[t.domain]).prop.R for t in self.coarse]
+            blocks.append((fine_e, coarse_e, [t.D for t in self.tables]))
+            if self.controller is not None:  # the coupling A12, relative to all of A
+                fine_a = [self._augmented_steps(t, xi, L) for t in self.tables]
+                coarse_a = [self._augmented_steps(t, xi, L) for t in self.coarse]
+                blocks.append((fine_a, coarse_a, [_augmented_outer(t) for t in self.tables]))
+        out = {t.domain: np.zeros(c.steps) for t, c in zip(self.tables, self.coarse, strict=True)}
+        for fine_R, coarse_R, outer in blocks:
+            factors = [o @ collocation.transition(R)[0] for o, R in zip(outer, fine_R, strict=True)]
+            size = factors[0].shape[0]
+            for v, tab in enumerate(self.tables):
+                left = _chain(factors[v + 1 :], size) @ outer[v]
+                right = _chain(factors[:v], size)
+                share = collocation.pair_errors(fine_R[v], coarse_R[v], left, right)
+                out[tab.domain] = np.maximum(out[tab.domain], share)
         return out
 
     def estimate_errors(
@@ -806,23 +853,25 @@ class OrbitLinearization:
         return errors
 
 
-def _slow_rows(O: Array, charts: Array | None = None) -> tuple[Array, Array]:
-    """``(Q_k, cond)``: orthonormal rows ``(N, n_x - 2 n_u, n_x)`` spanning ``ker O`` of each
-    step, and ``cond [O; Q_k]`` at the step's middle stage ``(N,)``.
+def _slow_rows(Oy: Array, charts: Array | None = None) -> tuple[Array, Array]:
+    """``(Q_k, cond)``: the slow chart of each step and its conditioning.
+
+    ``Q_k`` ``(N, n_x - 2 n_u, n_x)``: orthonormal rows spanning ``ker O`` of the step;
+    ``cond [O; Q_k]`` ``(N,)`` at the step's middle stage.
 
     ``ker O(t)`` (the zero-dynamics tangent, where ``w2`` lives) turns along the step, so
     no fixed chart serves a whole domain (the unactuated coordinates become singular where
     they stop moving along the gait; one averaged chart still met cond ~1e5 on fivelink).
-    Within a step it barely turns, so the kernel at the step's middle stage (``O``
+    Within a step it barely turns, so the kernel at the step's middle stage (``Oy``
     ``(N, 2 n_u, n_x)``) keeps ``[O; Q_k]`` near orthogonal: there its singular values are
     those of ``O`` and 1. The charts are held fixed in the derivatives (the exact
     ``Phi11`` does not depend on them).
     """
-    f2 = O.shape[-2]
+    f2 = Oy.shape[-2]
     if charts is not None:
-        T = np.concatenate([np.real(O), charts], axis=-2)
+        T = np.concatenate([np.real(Oy), charts], axis=-2)
         return charts, np.linalg.cond(T)
-    _, sv, Vt = np.linalg.svd(np.real(O))
+    _, sv, Vt = np.linalg.svd(np.real(Oy))
     big = np.maximum(sv[:, 0], 1.0)
     small = np.minimum(sv[:, -1], 1.0)
     return np.ascontiguousarray(Vt[:, f2:, :]), big / small
@@ -847,7 +896,9 @@ def _expm2(A2: Array, times: Array) -> Array:
     else:
         c, sn = np.cos(w * t), np.sin(w * t) / w
     B = A2 - mu * np.eye(2)
-    return np.exp(mu * t)[..., None, None] * (c[..., None, None] * np.eye(2) + sn[..., None, None] * B)
+    return np.exp(mu * t)[..., None, None] * (
+        c[..., None, None] * np.eye(2) + sn[..., None, None] * B
+    )
 
 
 def _fast_exponentials(gains: Any, m: int, h: Array) -> tuple[Array, Array]:

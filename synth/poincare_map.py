@@ -51,6 +51,7 @@ __all__ = [
     "poincare_simulation",
     "poincare_map",
     "fd_jacobian",
+    "closed_loop_fd_jacobian",
     "fixed_point",
 ]
 
@@ -139,6 +140,21 @@ def fd_jacobian(
         minus = poincare_map(model, x - e, p, domain=domain, **sim)
         J[:, j] = (plus - minus) / (2.0 * eps)
     return J
+
+
+def closed_loop_fd_jacobian(
+    controller: Any, x: Any, eps: float = FD_EPS, *, domain: str | None = None, **sim: Any
+) -> Array:
+    """:func:`fd_jacobian` of the closed loop of ``controller`` (its control and field)."""
+    return fd_jacobian(
+        controller.model,
+        x,
+        eps,
+        domain=domain,
+        control=lambda d, _t, xx: controller.control(d, xx),
+        vector_field=lambda d, _t, xx: controller.rhs(d, xx),
+        **sim,
+    )
 
 
 @dataclass(frozen=True)

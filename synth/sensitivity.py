@@ -80,7 +80,9 @@ class Sensitivity:
 
 
 # ---------------------------------------------------------------- parameter maps
-def measurement_mirror(model: Any, measurement: Any, samples: int = 40, seed: int = 0) -> Array | None:
+def measurement_mirror(
+    model: Any, measurement: Any, samples: int = 40, seed: int = 0
+) -> Array | None:
     """Signed permutation ``S_y`` with ``h(S q) = S_y h(q)`` for the coordinate mirror ``S``.
 
     Each mirrored output ``h_i(S q)`` is matched, on seeded configurations within 0.3 rad
@@ -145,8 +147,7 @@ def controller_parameter_maps(
 def observer_parameter_maps(
     model: Any, measurement: Any, domain: str | None = None, symmetric: bool = True
 ) -> dict[str, Array]:
-    """Per domain ``Pi_v`` ``(n_x zeta + 1, n_eta)`` with ``eta_v = (vec L0_v, eps_v) =
-    Pi_v eta``.
+    """Per domain ``Pi_v`` ``(n_x zeta + 1, n_eta)`` with ``(vec L0_v, eps_v) = Pi_v eta``.
 
     Symmetric (two domains and a :func:`measurement_mirror`): ``eta`` is the first
     domain's, ``L0_second = S_x L0 S_y`` and ``eps_second = eps``: ``n_eta = n_x zeta + 1``
@@ -234,7 +235,8 @@ def observer_sensitivity(
 
     Args:
         lin: The tabulated orbit, prepared with the measurement model.
-        L0: Per domain ``(n_x, zeta)``. eps: Per domain, > 0.
+        L0: Per domain ``(n_x, zeta)``.
+        eps: Per domain, > 0.
         maps: :func:`observer_parameter_maps` (default: symmetric where possible).
     """
     if lin.measurement is None:

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 
 from synth.poincare import output_feedback_jacobian, state_feedback_jacobian
-from synth.poincare_map import fd_jacobian, fixed_point
+from synth.poincare_map import closed_loop_fd_jacobian, fixed_point
+from synth.structure import spectrum_distance
+from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
 
 #: Central-difference step (rad, rad/s). With DOP853 at 1e-12 the map's integration
 #: error ~1e-12 gives a round-off part ~1e-12 / FD_EPS = 1e-7 and a truncation part
@@ -31,18 +33,6 @@ EIGENVALUE_ATOL = 1e-6
 #: The near-zero eigenvalues of the fivelink closed loop (the HZD collapses n_x - 2
 #: directions) are ill conditioned; only those above this modulus are compared.
 EIGENVALUE_FLOOR = 1e-3
-#: Compass eigenvalues of the stable 3 deg gait (tests/test_compass_gait.py, FD there):
-#: to the 5-6 digits quoted.
-COMPASS_EIGENVALUES = np.array([-0.19973 + 0.54448j, -0.19973 - 0.54448j, 0.131573])
-COMPASS_ATOL = 2e-5
-
-
-def _match(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest distance from an eigenvalue of one set to the nearest of the other."""
-    return max(
-        max(float(np.min(np.abs(b - x))) for x in a),
-        max(float(np.min(np.abs(a - x))) for x in b),
-    )
 
 
 def _sorted(values: np.ndarray) -> np.ndarray:
@@ -57,15 +47,8 @@ def fivelink() -> tuple:
     orbit = load_orbit(model)
     ctl = orbit.controller
     analytic = state_feedback_jacobian(model, ctl, orbit.x0, orbit.domain)
-    fd = fd_jacobian(
-        model,
-        orbit.x0,
-        FD_EPS,
-        domain=orbit.domain,
-        control=lambda d, _t, x: ctl.control(d, x),
-        vector_field=lambda d, _t, x: ctl.rhs(d, x),
-        rtol=SIM_TOL,
-        atol=SIM_TOL,
+    fd = closed_loop_fd_jacobian(
+        ctl, orbit.x0, FD_EPS, domain=orbit.domain, rtol=SIM_TOL, atol=SIM_TOL
     )
     return model, orbit, analytic, fd
 
@@ -90,7 +73,7 @@ def test_fivelink_eigenvalues_match_fd(fivelink: tuple) -> None:
     big = analytic.eigenvalues[np.abs(analytic.eigenvalues) > EIGENVALUE_FLOOR]
     big_fd = lam_fd[np.abs(lam_fd) > EIGENVALUE_FLOOR]
     assert big.size == big_fd.size >= 1
-    assert _match(big, big_fd) <= EIGENVALUE_ATOL
+    assert spectrum_distance(big, big_fd) <= EIGENVALUE_ATOL
     assert analytic.spectral_radius < 1.0  # the stored orbit is stable
 
 
@@ -101,8 +84,8 @@ def test_compass_passive_jacobian() -> None:
     analytic = state_feedback_jacobian(model, None, fp.x)
     scale = np.max(np.abs(analytic.P))
     assert np.max(np.abs(fp.jacobian - analytic.P)) <= JACOBIAN_RTOL * scale
-    assert _match(analytic.eigenvalues, fp.reduced_eigenvalues) <= EIGENVALUE_ATOL
-    assert _match(analytic.eigenvalues, COMPASS_EIGENVALUES) <= COMPASS_ATOL
+    assert spectrum_distance(analytic.eigenvalues, fp.reduced_eigenvalues) <= EIGENVALUE_ATOL
+    assert spectrum_distance(analytic.eigenvalues, np.array(COMPASS_EIGENVALUES)) <= COMPASS_ATOL
     assert analytic.spectral_radius < 1.0
 
 
@@ -122,7 +105,7 @@ def test_output_feedback_block_structure(fivelink: tuple) -> None:
     np.testing.assert_allclose(result.A[:n, :n], analytic.P, rtol=0, atol=1e-8 * scale)
     eig = np.linalg.eigvals(result.A_reduced)
     both = np.concatenate([result.eigenvalues_A11, result.eigenvalues_A22])
-    assert _match(eig, both) <= 1e-6 * max(1.0, float(np.max(np.abs(both))))
+    assert spectrum_distance(eig, both) <= 1e-6 * max(1.0, float(np.max(np.abs(both))))
     # the compiled route with the stored step time gives the same A (~1e-11 measured)
     fast = output_feedback_jacobian(
         observer, orbit.x0, orbit.domain, compiled=True, step_times=(orbit.step_time,)

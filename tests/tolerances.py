@@ -33,3 +33,8 @@ ROUNDTRIP_RTOL = 1e-12
 #: Second central differences at FD_STEP: round-off ~ eps * |f| / FD_STEP^2 ~ 2e-6 for
 #: |f| ~ 1 (rad), truncation ~ FD_STEP^2 |f''''| ~ 1e-10; 1e-4 leaves margin for both.
 FD2_TOL = 1e-4
+
+#: Compass eigenvalues of the stable 3 deg gait (tests/test_compass_gait.py, FD there,
+#: against the Goswami et al. reference): to the 5-6 digits quoted.
+COMPASS_EIGENVALUES = (-0.19973 + 0.54448j, -0.19973 - 0.54448j, 0.131573)
+COMPASS_ATOL = 2e-5

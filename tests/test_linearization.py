@@ -1,0 +1,287 @@
+"""Theorem 1's blocks and their sensitivities from the tabulated orbit (synth.linearization,
+synth.sensitivity, synth.structure), against independent computations.
+
+- compass (passive) and fivelink, biped3d (closed loop, stored orbits): the full-state
+  ``P`` agrees with central differences of the event-located nonlinear map
+  (``synth.poincare_map.fd_jacobian``, DOP853 at 1e-12); the compass eigenvalues are the
+  gait test's.
+- the augmented ``A`` (fivelink) agrees with central differences of the augmented
+  nonlinear map (plant + observer simulated together); biped3d's with the CVODES route
+  of ``synth.poincare`` (a different integrator of the whole 36-state system).
+- ``dA11/dxi`` and ``dA22/deta`` agree with central differences of the computed blocks.
+- Theorem 1's structure and Proposition 1's yaw column.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from synth.linearization import OrbitLinearization
+from synth.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
+from synth.poincare_map import closed_loop_fd_jacobian, fixed_point
+from synth.sensitivity import (
+    controller_sensitivity,
+    observer_gains,
+    observer_parameter_maps,
+    observer_sensitivity,
+)
+from synth.structure import (
+    block_independence,
+    eigenvalue_union_error,
+    lower_left_block,
+    spectrum_distance,
+    yaw_column_error,
+    yaw_dependence,
+)
+from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
+
+#: Collocation tolerance of the tabulations here (Richardson bound, relative).
+COLLOCATION_TOL = 1e-8
+#: Integrator tolerance of the finite-difference route (DOP853, rtol = atol).
+SIM_TOL = 1e-12
+#: Central-difference steps of the nonlinear map (rad, rad/s). fivelink/compass: the
+#: round-off part ~SIM_TOL / step = 1e-7 is relative to O(10) entries. biped3d (|P|
+#: ~1e3, rho = 18.5): truncation ~step^2 |P'''| gave 2.7e-5 at 1e-5 and 2.7e-7 at 1e-6.
+FD_STEP = 1e-5
+FD_STEP_BIPED = 1e-6
+#: Issue target for A against central differences of the nonlinear map.
+MAP_RTOL = 1e-6
+#: Issue target for dA/dxi, dA/deta against central differences of A.
+SENSITIVITY_RTOL = 1e-5
+#: Central-difference step in the parameters. A11 and A22 are smooth in xi and eta, and
+#: round-off in the computed blocks (~1e-13 relative) is what limits small steps: at 1e-4
+#: the measured agreement is 3e-9 to 8e-8.
+PARAMETER_STEP = 1e-4
+#: Proposition 1's yaw columns (issue target), relative to the block's size.
+YAW_COLUMN_TOL = 1e-10
+#: Repeatability of the CVODES route (reltol = abstol = 1e-12, accuracy ~4e-10 on Phi)
+#: between runs whose other blocks differ.
+CVODES_REPEAT_RTOL = 1e-8
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def _closed_loop_fd(orbit, step: float) -> np.ndarray:
+    return closed_loop_fd_jacobian(
+        orbit.controller, orbit.x0, step, domain=orbit.domain, rtol=SIM_TOL, atol=SIM_TOL
+    )
+
+
+# ---------------------------------------------------------------- compass
+def test_compass_passive_jacobian() -> None:
+    from generated.compass import model
+
+    fp = fixed_point(model, np.array([0.27, -0.54, -1.1, 0.7]), rtol=SIM_TOL, atol=SIM_TOL)
+    lin = OrbitLinearization.prepare(model, None, fp.x, (fp.period,), tol=COLLOCATION_TOL)
+    result = lin.state_jacobian()
+    assert _rel(result.P, fp.jacobian) <= MAP_RTOL
+    assert spectrum_distance(result.eigenvalues, np.array(COMPASS_EIGENVALUES)) <= COMPASS_ATOL
+    assert lin.tables[0].guard_end <= 1e-10  # the stored period lands on the guard
+
+
+def _linearize(model, orbit, strides: int, **options) -> OrbitLinearization:
+    """The orbit's linearization over `strides` steps of its stored step time."""
+    return OrbitLinearization.prepare(
+        model, orbit.controller, orbit.x0, (orbit.step_time,) * strides, orbit.domain, **options
+    )
+
+
+# ---------------------------------------------------------------- fivelink
+@pytest.fixture(scope="module")
+def fivelink() -> tuple:
+    from generated.fivelink import model
+    from synth.orbit import load_orbit
+
+    orbit = load_orbit(model)
+    # every link's pitch: C = dh/dq is invertible; error poles at -40 rad/s (a stable
+    # observer: with an unstable one the map's curvature swamps central differences)
+    measurement = MeasurementModel(model.bodies, ("pitch",))
+    observer = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
+    gain = {d: observer.L0[d] / observer.eps[d] for d in model.domains}
+    lin = _linearize(model, orbit, 1, measurement=measurement, gain=gain, tol=COLLOCATION_TOL)
+    return model, orbit, observer, gain, lin
+
+
+def test_fivelink_state_jacobian_matches_fd(fivelink: tuple) -> None:
+    model, orbit, _, _, lin = fivelink
+    result = lin.state_jacobian(estimate_error=True)
+    assert _rel(result.P, _closed_loop_fd(orbit, FD_STEP)) <= MAP_RTOL
+    assert result.error_estimate <= COLLOCATION_TOL
+    assert max(t.residual for t in lin.tables) <= 1e-8  # the orbit is exact (rad/s^2)
+
+
+def test_fivelink_augmented_jacobian_matches_fd(fivelink: tuple) -> None:
+    """A in (x, e) vs central differences of the map of (x, x_hat), transformed."""
+    from synth.poincare_map import fd_jacobian as fd
+
+    model, orbit, observer, gain, lin = fivelink
+    n = model.n_x
+    ctl = orbit.controller
+    x_aug = np.concatenate([orbit.x0, orbit.x0])
+    fd_aug = fd(
+        model,
+        x_aug,
+        FD_STEP,
+        domain=orbit.domain,
+        control=lambda d, _t, xa: ctl.control(d, xa[n:]),
+        vector_field=lambda d, _t, xa: observer.rhs(d, xa),
+        rtol=SIM_TOL,
+        atol=SIM_TOL,
+    )
+    T = np.block([[np.eye(n), np.zeros((n, n))], [np.eye(n), -np.eye(n)]])  # (x, e) = T (x, x^)
+    fd_xe = T @ fd_aug @ np.linalg.inv(T)
+    result = lin.augmented_jacobian(gain)
+    assert _rel(result.A, fd_xe) <= MAP_RTOL
+    assert lower_left_block(result.A, n) == 0.0  # by construction here; tested below
+    assert eigenvalue_union_error(result.A_reduced, result.A11, result.A22) <= 1e-8
+
+
+def test_fivelink_controller_sensitivity_vanishes(fivelink: tuple) -> None:
+    """One degree of underactuation: every change of H recombines the same outputs."""
+    _, _, _, _, lin = fivelink
+    sens = controller_sensitivity(lin)
+    assert sens.derivatives.shape == (20, 9, 9)
+    assert np.max(np.abs(sens.derivatives)) <= 1e-8 * np.max(np.abs(sens.value))
+
+
+def test_theorem1_structure_on_the_cvodes_route(fivelink: tuple) -> None:
+    """The whole augmented system integrated by CVODES keeps Theorem 1's structure."""
+    from synth.poincare import output_feedback_jacobian
+
+    model, orbit, observer, gain, lin = fivelink
+    n = model.n_x
+    rng = np.random.default_rng(7)
+
+    def compute(xi, L):
+        ctl = orbit.controller.__class__(model, orbit.controller.curves, xi, orbit.controller.gains)
+        obs = Observer(ctl, observer.measurement, {d: L[d] for d in L}, {d: 1.0 for d in L})
+        return output_feedback_jacobian(
+            obs, orbit.x0, orbit.domain, step_times=(orbit.step_time,)
+        ).A
+
+    xi = orbit.controller.xi
+    xi_other = {d: xi[d] + 0.05 * rng.normal(size=xi[d].shape) for d in xi}
+    L_other = {d: gain[d] * 1.3 for d in gain}
+    report = block_independence(compute, n, xi, gain, xi_other, L_other)
+    # CVODES picks its steps from the whole augmented state, so a change in L moves the
+    # A11 block by its integration error (~1e-10 at 1e-12), not more
+    assert report.A11_vs_eta <= CVODES_REPEAT_RTOL
+    assert report.A22_vs_xi <= CVODES_REPEAT_RTOL
+    assert report.A22_vs_eta >= 1e-3  # the changes were real
+    A = compute(xi, gain)
+    assert lower_left_block(A, n) <= 1e-12
+    # and the collocation route agrees with it
+    assert _rel(lin.augmented_jacobian(gain).A, A) <= 1e-7
+
+
+# ---------------------------------------------------------------- biped3d
+@pytest.fixture(scope="module")
+def biped3d() -> tuple:
+    from generated.biped3d import model
+    from synth.orbit import load_orbit
+
+    orbit = load_orbit(model)
+    measurement = MeasurementModel(IMU_BODIES)
+    seed = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
+    maps = observer_parameter_maps(model, measurement)
+    L0, eps = observer_gains(seed.eta(orbit.domain), maps, model.n_x, measurement.size)
+    gain = {d: L0[d] / eps[d] for d in model.domains}
+    lin = _linearize(model, orbit, 2, measurement=measurement, gain=gain, tol=COLLOCATION_TOL)
+    return model, orbit, lin, L0, eps, maps
+
+
+def test_biped3d_state_jacobian_matches_fd(biped3d: tuple) -> None:
+    model, orbit, lin, *_ = biped3d
+    result = lin.state_jacobian()
+    assert result.A11.shape == (17, 17)
+    assert _rel(result.P, _closed_loop_fd(orbit, FD_STEP_BIPED)) <= MAP_RTOL
+    # the unstable orbit of the initial controller (H = B^T): rho = 18.504
+    assert result.spectral_radius == pytest.approx(18.504, abs=1e-3)
+
+
+def test_biped3d_augmented_matches_cvodes(biped3d: tuple) -> None:
+    """Both diagonal blocks and the coupling vs the CVODES route (interpreted field)."""
+    from synth.poincare import output_feedback_jacobian
+
+    model, orbit, lin, L0, eps, _ = biped3d
+    observer = Observer(orbit.controller, lin.measurement, L0, eps)
+    ref = output_feedback_jacobian(
+        observer, orbit.x0, orbit.domain, step_times=(orbit.step_time,) * 2
+    )
+    ours = lin.augmented_jacobian({d: L0[d] / eps[d] for d in model.domains})
+    assert _rel(ours.A11, ref.A11) <= 1e-8
+    assert _rel(ours.A22, ref.A22) <= 1e-8
+    assert _rel(ours.A, ref.A) <= 1e-6
+    assert eigenvalue_union_error(ours.A_reduced, ours.A11, ours.A22) <= 1e-8
+
+
+def test_biped3d_controller_sensitivity(biped3d: tuple) -> None:
+    _, _, lin, *_ = biped3d
+    sens = controller_sensitivity(lin)
+    assert sens.derivatives.shape == (54, 17, 17)
+    charts = lin.charts()
+    theta = sens.parameters
+
+    def A11(t: np.ndarray) -> np.ndarray:
+        return lin.state_jacobian({d: sens.maps[d] @ t for d in sens.maps}, charts=charts).A11
+
+    rng = np.random.default_rng(11)
+    # H0 = B^T: its unactuated columns (qz, qy, qx: xi indices 0..17) change the loop
+    for k in rng.choice(18, 5, replace=False):
+        d = np.zeros_like(theta)
+        d[k] = PARAMETER_STEP
+        fd = (A11(theta + d) - A11(theta - d)) / (2 * PARAMETER_STEP)
+        scale = np.max(np.abs(sens.derivatives[k]))
+        assert np.max(np.abs(fd - sens.derivatives[k])) <= SENSITIVITY_RTOL * scale
+    # ... its actuated columns only recombine the same outputs (H -> T H): A11 is
+    # constant along them, also for finite changes
+    k = int(rng.integers(18, 54))
+    d = np.zeros_like(theta)
+    d[k] = 0.1
+    assert _rel(A11(theta + d), sens.value) <= 1e-9
+    assert np.max(np.abs(sens.derivatives[18:])) <= 1e-9 * np.max(np.abs(sens.derivatives))
+    # first order (eq. 35) along a random direction
+    step = 1e-3 * rng.normal(size=theta.shape)
+    assert _rel(sens.first_order(step), A11(theta + step)) <= 1e-4
+
+
+def test_biped3d_observer_sensitivity(biped3d: tuple) -> None:
+    model, _, lin, L0, eps, maps = biped3d
+    sens = observer_sensitivity(lin, L0, eps, maps)
+    assert sens.derivatives.shape == (271, 18, 18)
+    n, zeta = model.n_x, lin.measurement.size
+
+    def A22(eta: np.ndarray) -> np.ndarray:
+        L0_, eps_ = observer_gains(eta, maps, n, zeta)
+        return lin.error_jacobian({d: L0_[d] / eps_[d] for d in L0_})[0]
+
+    eta = sens.parameters
+    assert _rel(A22(eta), sens.value) <= 1e-13
+    rng = np.random.default_rng(13)
+    for k in (*rng.choice(270, 5, replace=False), 270):
+        step = PARAMETER_STEP * max(1.0, abs(eta[k]))
+        d = np.zeros_like(eta)
+        d[k] = step
+        fd = (A22(eta + d) - A22(eta - d)) / (2 * step)
+        assert np.max(np.abs(fd - sens.derivatives[k])) <= SENSITIVITY_RTOL * np.max(
+            np.abs(sens.derivatives[k])
+        )
+
+
+def test_proposition1_yaw_column(biped3d: tuple) -> None:
+    """Roll and pitch only: A22's yaw column is e_yaw. The model's F_x and D do not depend
+    on yaw; our controller does, through the world-frame phase variable tau."""
+    model, orbit, lin, *_ = biped3d
+    measurement = MeasurementModel(IMU_BODIES, ("roll", "pitch"))
+    yaw_free = _linearize(model, orbit, 2, measurement=measurement, steps=lin.steps)
+    C = measurement.jacobian(model, orbit.x0[: model.n_q])
+    Cp = np.linalg.pinv(C)  # yaw is unobservable: observe the rest at 40 rad/s
+    L = {d: np.vstack([80.0 * Cp, 1600.0 * Cp]) for d in model.domains}
+    A22, _ = yaw_free.error_jacobian(L)
+    assert yaw_column_error(A22) <= YAW_COLUMN_TOL
+    dependence = yaw_dependence(yaw_free)
+    assert dependence["F_x"] <= 1e-14 and dependence["D"] <= 1e-14 and dependence["C"] == 0.0
+    assert dependence["K"] > 1e-3  # so Proposition 1 does not apply to A11 here
