@@ -1,25 +1,33 @@
-"""Benchmark of the analytic Poincare-map Jacobian of biped3d; prints JSON to stdout.
+"""Benchmark of Theorem 1's Jacobians and their sensitivities for biped3d; prints JSON.
 
-Measures (seconds, wall clock, one run each: the FD route takes minutes):
+Setting (as tests/test_linearization.py): the stored orbit with its initial controller
+(xi_0: H = B^T selecting the actuated joints, section 6.3), the 15 IMU angles of
+``synth.observer.IMU_BODIES`` and a left/right-symmetric high-gain observer
+(``BANDWIDTH``, eps = 1) built through ``observer_parameter_maps``: 54 controller and 271
+observer parameters.
 
-- ``analytic``: ``synth.poincare.state_feedback_jacobian`` at the stored orbit with its
-  controller (xi_0 = actuated selection H = B^T in both domains), split into the nominal
-  event-located cycle, the SX field + CVODES integrator construction, and the
-  integration of the variational equations (both domains);
-- ``analytic_compiled``: the same with ``compiled=True`` (field and Jacobian as C at
-  -O1, cached under generated/biped3d/_build; the first run compiles, ~75 s per domain)
-  and the stored step time (``step_times``: no nominal simulation), plus a sweep of
-  looser CVODES tolerances (seconds and relative difference to the 1e-12 result);
-- ``fd``: central differences of the nonlinear stride map (``synth.poincare_map.
-  fd_jacobian``: 2 n_x = 36 event-located strides with scipy solve_ivp DOP853 at 1e-12
-  on the compiled closed loop, step 1e-5);
-- their ratio, the relative difference max |P_fd - P| / max |P|, the dominant eigenvalues
-  and the spectral radius of A11 (section basis of ``synth.poincare``);
-- with ``--augmented``: Theorem 1's A (36 x 36) with the IMU observer of bench/simulate.py.
+Ours (``synth.linearization`` + ``synth.sensitivity``), for each collocation tolerance
+of ``--tols``: seconds of ``prepare`` (nominal orbit, tables, mesh selection; once per
+orbit), of A11, A22, the full A (36 x 36), all dA11/dxi and all dA22/deta (median of
+``--repeat`` calls), the steps per domain, and the relative error max |X - X_ref| /
+max |X_ref| of A11, A22 and A against the CVODES route at 1e-12
+(``synth.poincare.output_feedback_jacobian``, also timed), and of the sensitivities
+against ours at the tightest tolerance.
 
-Not measured (not implemented yet): the sensitivities dA11/dxi (eqs. 35-36).
-Run (as a module: bench/modelgen.py would shadow the modelgen package):
-python -m bench.poincare [--augmented] [--skip-fd] > poincare.json
+Finite differences of the nonlinear, event-located map (the way a user would do it
+without this library: ``synth.hybrid.simulate``, scipy ``solve_ivp`` DOP853 at
+``SIM_TOL`` on the compiled closed loop, central step ``FD_EPS``):
+
+- A11: 2 n_x = 36 strides of the plant; A: 72 strides of plant + observer in (x, x_hat),
+  transformed to (x, e); A22 alone: 36 strides perturbing e at x = x*;
+- dA11/dxi_k and dA22/deta_k: central differences (step ``PARAMETER_STEP``, relative for
+  eta) of those FD Jacobians for ``--fd-parameters`` seeded parameters; the seconds for
+  all 54 and 271 are that per-parameter time times the count (labelled
+  ``extrapolated``: the full run would take hours).
+
+Ratios are FD seconds over ours at each tolerance, timed in the same run. The machine is
+shared: rerun for spread. Run as a module (bench/modelgen.py would shadow the package):
+python -m bench.poincare [--tols 1e-6 1e-8] [--skip-fd] > poincare.json
 """
 
 from __future__ import annotations
@@ -28,192 +36,350 @@ import argparse
 import importlib
 import json
 import platform
+import statistics
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from synth.observer import IMU_BODIES, MeasurementModel, high_gain_observer
+from synth.linearization import OrbitLinearization
+from synth.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
 from synth.orbit import load_orbit
-from synth.poincare import (
-    VARIATIONAL_TOL,
-    nominal_cycle,
-    output_feedback_jacobian,
-    state_feedback_jacobian,
-    variational_integrator,
+from synth.poincare import output_feedback_jacobian
+from synth.poincare_map import closed_loop_fd_jacobian, fd_jacobian
+from synth.sensitivity import (
+    controller_parameter_maps,
+    controller_sensitivity,
+    observer_gains,
+    observer_parameter_maps,
+    observer_sensitivity,
 )
-from synth.poincare_map import fd_jacobian
 
 MODEL = "biped3d"
-FD_EPS = 1e-5
+#: Central step of the FD Jacobians (rad, rad/s): the best one of tests/test_linearization.
+FD_EPS = 1e-6
+#: solve_ivp tolerance of the FD route (rtol = atol).
 SIM_TOL = 1e-12
-BANDWIDTH = 40.0
-#: Looser CVODES tolerances timed with the compiled field (cost vs accuracy).
-LOOSER_TOLS = (1e-10, 1e-9)
+#: Central step of the FD sensitivities (relative for eta).
+PARAMETER_STEP = 1e-3
+#: Observer bandwidth, rad/s: at 20 the initial observer is stable with A22 of order 1
+#: (rho ~ 0.013); at 40 (the tests') A22 ~ 1e-11 is below the FD route's noise, and
+#: below 20 this high-gain seed is unstable (rho 2.3 at 15).
+BANDWIDTH = 20.0
+#: CVODES tolerance of the reference A.
+REFERENCE_TOL = 1e-12
+SEED = 5
 
 
 def _complex(values: np.ndarray) -> list[list[float]]:
     return [[float(v.real), float(v.imag)] for v in values]
 
 
+def _rel(a: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.max(np.abs(a - ref)) / np.max(np.abs(ref)))
+
+
 def _log(msg: str) -> None:
     print(f"bench/poincare: {msg}", file=sys.stderr, flush=True)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--augmented", action="store_true", help="also time Theorem 1's A")
-    parser.add_argument("--skip-fd", action="store_true", help="skip the FD comparison")
-    args = parser.parse_args(argv)
-    model = importlib.import_module(f"generated.{MODEL}").model
-    orbit = load_orbit(model)
-    ctl = orbit.controller
-    out: dict = {
-        "model": MODEL,
-        "n_x": model.n_x,
-        "python": platform.python_version(),
-        "casadi": ca.__version__,
-        "variational_tol": VARIATIONAL_TOL,
-    }
-
-    # -- analytic route, split into its parts (the parts are redone inside the call)
-    t0 = time.perf_counter()
-    records = nominal_cycle(model, ctl, orbit.x0, orbit.domain)
-    t_nominal = time.perf_counter() - t0
-    t_build = t_integrate = 0.0
-    for rec in records:
+def _timed(fn: Callable[[], Any], repeat: int = 1) -> tuple[Any, float]:
+    """``(last result, median seconds)`` of ``repeat`` calls."""
+    times, out = [], None
+    for _ in range(repeat):
         t0 = time.perf_counter()
-        integ = variational_integrator(model, ctl, rec.domain, rec.t_impact - rec.t_start)
-        t_build += time.perf_counter() - t0
-        y0 = np.concatenate([rec.x_start, np.eye(model.n_x).ravel(order="F")])
-        t0 = time.perf_counter()
-        integ(x0=y0)
-        t_integrate += time.perf_counter() - t0
-    _log("analytic A11 ...")
-    t0 = time.perf_counter()
-    result = state_feedback_jacobian(model, ctl, orbit.x0, orbit.domain)
-    t_analytic = time.perf_counter() - t0
-    out["analytic"] = {
-        "seconds_total": t_analytic,
-        "seconds_nominal_cycle": t_nominal,
-        "seconds_build_field_and_integrators": t_build,
-        "seconds_integrate_variational": t_integrate,
-        "end_error": result.end_error,
-        "step_times": list(result.step_times),
-        "section_dependent_coordinate": model.coordinates[result.section.dependent],
-        "A11_shape": list(result.A11.shape),
-        "eigenvalues_A11": _complex(result.eigenvalues[:8]),
-        "spectral_radius_A11": result.spectral_radius,
-    }
-    _log(f"analytic {t_analytic:.2f} s, spectral radius {result.spectral_radius:.6g}")
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, statistics.median(times)
 
-    # -- compiled field (C, -O1; first use compiles ~75 s per domain) + stored T_v
-    _log("compiled analytic A11 (first use compiles) ...")
-    steps = (orbit.step_time,) * len(result.domains)
-    t0 = time.perf_counter()
-    state_feedback_jacobian(model, ctl, orbit.x0, orbit.domain, compiled=True, step_times=steps)
-    t_first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    fast = state_feedback_jacobian(
-        model, ctl, orbit.x0, orbit.domain, compiled=True, step_times=steps
+
+def _by_modulus(values: np.ndarray) -> np.ndarray:
+    return values[np.argsort(-np.abs(values), kind="stable")]
+
+
+class Setting:
+    """The orbit, controller, measurement, symmetric observer and parameter maps."""
+
+    def __init__(self) -> None:
+        self.model = importlib.import_module(f"generated.{MODEL}").model
+        self.orbit = load_orbit(self.model)
+        self.measurement = MeasurementModel(IMU_BODIES)
+        seed = high_gain_observer(
+            self.orbit.controller, self.measurement, self.orbit.x0[: self.model.n_q], BANDWIDTH
+        )
+        self.ctl_maps = controller_parameter_maps(self.model, self.orbit.domain)
+        self.obs_maps = observer_parameter_maps(self.model, self.measurement, self.orbit.domain)
+        self.eta = np.linalg.lstsq(
+            self.obs_maps[self.orbit.domain], seed.eta(self.orbit.domain), rcond=None
+        )[0]
+        self.L0, self.eps = self.gains(self.eta)
+
+    def gains(self, eta: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+        return observer_gains(eta, self.obs_maps, self.model.n_x, self.measurement.size)
+
+    def L(self) -> dict[str, np.ndarray]:
+        return {d: self.L0[d] / self.eps[d] for d in self.L0}
+
+    def step_times(self) -> tuple[float, ...]:
+        return (self.orbit.step_time,) * 2
+
+    def controller(self, theta: np.ndarray) -> Any:
+        ctl = self.orbit.controller
+        xi = {d: Pi @ theta for d, Pi in self.ctl_maps.items()}
+        return ctl.__class__(self.model, ctl.curves, xi, ctl.gains)
+
+    def observer(self, eta: np.ndarray, theta: np.ndarray | None = None) -> Observer:
+        ctl = self.orbit.controller if theta is None else self.controller(theta)
+        L0, eps = self.gains(eta)
+        return Observer(ctl, self.measurement, L0, eps)
+
+
+# ---------------------------------------------------------------- ours
+def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
+    """Timings and errors of the collocation route at ``tol``; also the sensitivities."""
+    lin, t_prep = _timed(
+        lambda: OrbitLinearization.prepare(
+            s.model,
+            s.orbit.controller,
+            s.orbit.x0,
+            s.step_times(),
+            s.orbit.domain,
+            measurement=s.measurement,
+            gain=s.L(),
+            tol=tol,
+        )
     )
-    t_fast = time.perf_counter() - t0
-    out["analytic_compiled"] = {
-        "seconds": t_fast,
-        "seconds_first_call_including_compile_or_load": t_first,
-        "relative_difference_to_analytic": float(
-            np.max(np.abs(fast.P - result.P)) / np.max(np.abs(result.P))
-        ),
-        "guard_at_end_m": fast.end_error,
-        "spectral_radius_A11": fast.spectral_radius,
+    L = s.L()
+    a11, t11 = _timed(lambda: lin.state_jacobian(), repeat)
+    (a22, _), t22 = _timed(lambda: lin.error_jacobian(L), repeat)
+    aug, ta = _timed(lambda: lin.augmented_jacobian(L), repeat)
+    d11, td11 = _timed(lambda: controller_sensitivity(lin, maps=s.ctl_maps), repeat)
+    d22, td22 = _timed(lambda: observer_sensitivity(lin, s.L0, s.eps, s.obs_maps), repeat)
+    eig22 = _by_modulus(np.linalg.eigvals(a22))
+    row = {
+        "tol": tol,
+        "steps_per_domain": [t.steps for t in lin.tables],
+        "seconds_prepare": t_prep,
+        "seconds_A11": t11,
+        "seconds_A22": t22,
+        "seconds_A": ta,
+        "seconds_all_dA11_dxi": td11,
+        "seconds_all_dA22_deta": td22,
+        "n_xi": int(d11.derivatives.shape[0]),
+        "n_eta": int(d22.derivatives.shape[0]),
+        "relative_error_A11_vs_cvodes": _rel(a11.A11, ref.A11),
+        "relative_error_A22_vs_cvodes": _rel(a22, ref.A22),
+        "relative_error_A_vs_cvodes": _rel(aug.A, ref.A),
+        "spectral_radius_A11": a11.spectral_radius,
+        "eigenvalues_A11": _complex(a11.eigenvalues[:6]),
+        "spectral_radius_A22": float(np.abs(eig22[0])),
+        "eigenvalues_A22": _complex(eig22[:6]),
     }
-    _log(f"compiled analytic {t_fast:.3f} s")
-    # looser tolerances: cost vs error (relative to the tol = 1e-12 result above)
-    sweep = []
-    for tol in LOOSER_TOLS:
-        t0 = time.perf_counter()
-        loose = state_feedback_jacobian(
-            model, ctl, orbit.x0, orbit.domain, tol=tol, compiled=True, step_times=steps
-        )
-        sweep.append(
-            {
-                "tol": tol,
-                "seconds": time.perf_counter() - t0,
-                "relative_difference": float(
-                    np.max(np.abs(loose.P - result.P)) / np.max(np.abs(result.P))
-                ),
-            }
-        )
-    out["analytic_compiled"]["tolerance_sweep"] = sweep
+    return row, {"lin": lin, "A11": a11.A11, "A": aug.A, "d11": d11, "d22": d22}
 
-    if not args.skip_fd:
-        _log("FD route (36 strides) ...")
-        t0 = time.perf_counter()
-        fd = fd_jacobian(
-            model,
-            orbit.x0,
-            FD_EPS,
-            domain=orbit.domain,
-            control=lambda d, _t, x: ctl.control(d, x),
-            vector_field=lambda d, _t, x: ctl.rhs(d, x),
+
+# ---------------------------------------------------------------- finite differences
+def fd_A11(s: Setting, theta: np.ndarray, lin: OrbitLinearization) -> np.ndarray:
+    P = closed_loop_fd_jacobian(
+        s.controller(theta), s.orbit.x0, FD_EPS, domain=s.orbit.domain, rtol=SIM_TOL, atol=SIM_TOL
+    )
+    return lin.reduce(P)
+
+
+def _augmented_map(observer: Observer, domain: str) -> Callable[[np.ndarray], np.ndarray]:
+    from synth.poincare_map import poincare_map
+
+    n = observer.model.n_x
+    ctl = observer.controller
+
+    def stride(x_aug: np.ndarray) -> np.ndarray:
+        return poincare_map(
+            observer.model,
+            x_aug,
+            domain=domain,
+            control=lambda d, _t, xa: ctl.control(d, xa[n:]),
+            vector_field=lambda d, _t, xa: observer.rhs(d, xa),
             rtol=SIM_TOL,
             atol=SIM_TOL,
         )
-        t_fd = time.perf_counter() - t0
-        sec = result.section
-        reduced = np.delete(fd, sec.dependent, axis=0) @ sec.tangent(orbit.x0)
-        lam = np.linalg.eigvals(reduced)
-        lam = lam[np.argsort(-np.abs(lam), kind="stable")]
-        out["fd"] = {
-            "seconds": t_fd,
-            "eps": FD_EPS,
-            "sim_tol": SIM_TOL,
-            "eigenvalues_reduced": _complex(lam[:8]),
-            "spectral_radius_reduced": float(np.max(np.abs(lam))),
-        }
-        out["speedup_fd_over_analytic"] = t_fd / t_analytic
-        out["speedup_fd_over_analytic_compiled"] = t_fd / t_fast
-        out["speedup_fd_over_analytic_compiled_loosest"] = t_fd / sweep[-1]["seconds"]
-        out["relative_difference_P"] = float(
-            np.max(np.abs(fd - result.P)) / np.max(np.abs(result.P))
-        )
-        out["relative_difference_A11"] = float(
-            np.max(np.abs(reduced - result.A11)) / np.max(np.abs(result.A11))
-        )
-        _log(f"FD {t_fd:.2f} s, relative difference {out['relative_difference_P']:.2e}")
 
-    if args.augmented:
-        _log("augmented A (36 x 36) ...")
-        observer = high_gain_observer(
-            orbit.controller, MeasurementModel(IMU_BODIES), orbit.x0[: model.n_q], BANDWIDTH
-        )
-        t0 = time.perf_counter()
-        aug = output_feedback_jacobian(observer, orbit.x0, orbit.domain)
-        t_aug = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        output_feedback_jacobian(observer, orbit.x0, orbit.domain, compiled=True, step_times=steps)
-        t_aug_first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        aug_fast = output_feedback_jacobian(
-            observer, orbit.x0, orbit.domain, compiled=True, step_times=steps
-        )
-        t_aug_fast = time.perf_counter() - t0
-        n = model.n_x
-        out["augmented"] = {
-            "seconds": t_aug,
-            "seconds_compiled": t_aug_fast,
-            "seconds_compiled_first_call_including_compile_or_load": t_aug_first,
-            "relative_difference_compiled": float(
-                np.max(np.abs(aug_fast.A - aug.A)) / np.max(np.abs(aug.A))
-            ),
-            "A_shape": list(aug.A.shape),
-            "lower_left_max": float(np.max(np.abs(aug.A[n:, :n]))),
-            "A11_difference": float(np.max(np.abs(aug.A[:n, :n] - result.P))),
-            "eigenvalues_A22": _complex(aug.eigenvalues_A22[:6]),
-            "spectral_radius_A22": float(np.max(np.abs(aug.eigenvalues_A22))),
+    return stride
+
+
+def fd_A(s: Setting, eta: np.ndarray) -> np.ndarray:
+    """A in (x, e) from 72 strides of (x, x_hat)."""
+    obs = s.observer(eta)
+    n = s.model.n_x
+    ctl = obs.controller
+    J = fd_jacobian(
+        s.model,
+        np.concatenate([s.orbit.x0, s.orbit.x0]),
+        FD_EPS,
+        domain=s.orbit.domain,
+        control=lambda d, _t, xa: ctl.control(d, xa[n:]),
+        vector_field=lambda d, _t, xa: obs.rhs(d, xa),
+        rtol=SIM_TOL,
+        atol=SIM_TOL,
+    )
+    T = np.block([[np.eye(n), np.zeros((n, n))], [np.eye(n), -np.eye(n)]])
+    return T @ J @ np.linalg.inv(T)
+
+
+def fd_A22(s: Setting, eta: np.ndarray) -> np.ndarray:
+    """A22 from 36 strides: e = x - x_hat perturbed at x = x*."""
+    stride = _augmented_map(s.observer(eta), s.orbit.domain)
+    n = s.model.n_x
+    x = s.orbit.x0
+    A22 = np.empty((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = FD_EPS
+        plus, minus = stride(np.concatenate([x, x - e])), stride(np.concatenate([x, x + e]))
+        A22[:, j] = ((plus[:n] - plus[n:]) - (minus[:n] - minus[n:])) / (2 * FD_EPS)
+    return A22
+
+
+def finite_differences(s: Setting, tightest: dict, n_params: int) -> dict:
+    lin = tightest["lin"]
+    theta = tightest["d11"].parameters
+    eta = tightest["d22"].parameters
+    rng = np.random.default_rng(SEED)
+    out: dict = {"eps": FD_EPS, "sim_tol": SIM_TOL, "parameter_step": PARAMETER_STEP}
+
+    _log("FD A11 (36 strides) ...")
+    A11, t11 = _timed(lambda: fd_A11(s, theta, lin))
+    _log(f"FD A11 {t11:.1f} s; FD A (72 augmented strides) ...")
+    A, ta = _timed(lambda: fd_A(s, eta))
+    _log(f"FD A {ta:.1f} s; FD A22 (36 augmented strides) ...")
+    A22, t22 = _timed(lambda: fd_A22(s, eta))
+    _log(f"FD A22 {t22:.1f} s")
+    out.update(
+        {
+            "seconds_A11": t11,
+            "seconds_A": ta,
+            "seconds_A22": t22,
+            "A11": A11,
+            "A": A,
+            "A22": A22,
         }
-    out["not_implemented"] = ["dA11/dxi sensitivities (eqs. 35-36)"]
+    )
+
+    # sensitivities: xi among the unactuated columns of H0 (the others are gauge, dA11 = 0)
+    ks = rng.choice(3 * s.model.n_u, n_params, replace=False)
+    t_xi, err_xi = [], []
+    for k in ks:
+        d = np.zeros_like(theta)
+        d[k] = PARAMETER_STEP
+        _log(f"FD dA11/dxi_{k} (72 strides) ...")
+        fd, t = _timed(
+            lambda d=d: (
+                (fd_A11(s, theta + d, lin) - fd_A11(s, theta - d, lin)) / (2 * PARAMETER_STEP)
+            )
+        )
+        t_xi.append(t)
+        err_xi.append(_rel(fd, tightest["d11"].derivatives[k]))
+    ms = rng.choice(eta.size, n_params, replace=False)
+    t_eta, err_eta = [], []
+    for k in ms:
+        step = PARAMETER_STEP * max(1.0, abs(eta[k]))
+        d = np.zeros_like(eta)
+        d[k] = step
+        _log(f"FD dA22/deta_{k} (72 augmented strides) ...")
+        fd, t = _timed(
+            lambda d=d, step=step: (fd_A22(s, eta + d) - fd_A22(s, eta - d)) / (2 * step)
+        )
+        t_eta.append(t)
+        err_eta.append(_rel(fd, tightest["d22"].derivatives[k]))
+    n_xi, n_eta = theta.size, eta.size
+    out.update(
+        {
+            "xi_indices": [int(k) for k in ks],
+            "seconds_per_dA11_dxi": statistics.mean(t_xi),
+            "seconds_all_dA11_dxi_extrapolated": statistics.mean(t_xi) * n_xi,
+            "relative_difference_dA11_dxi_vs_ours": err_xi,
+            "eta_indices": [int(k) for k in ms],
+            "seconds_per_dA22_deta": statistics.mean(t_eta),
+            "seconds_all_dA22_deta_extrapolated": statistics.mean(t_eta) * n_eta,
+            "relative_difference_dA22_deta_vs_ours": err_eta,
+        }
+    )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--tols", type=float, nargs="+", default=[1e-6, 1e-8, 1e-10])
+    parser.add_argument("--repeat", type=int, default=5, help="calls per timing (median)")
+    parser.add_argument("--fd-parameters", type=int, default=1, help="FD sensitivities timed")
+    parser.add_argument("--skip-fd", action="store_true", help="skip the FD route")
+    args = parser.parse_args(argv)
+    s = Setting()
+    out: dict = {
+        "model": MODEL,
+        "n_x": s.model.n_x,
+        "python": platform.python_version(),
+        "casadi": ca.__version__,
+        "numpy": np.__version__,
+        "observer_bandwidth_rad_s": BANDWIDTH,
+    }
+
+    _log("CVODES reference A (interpreted field, first call builds the integrators) ...")
+    ref, t_ref = _timed(
+        lambda: output_feedback_jacobian(
+            s.observer(s.eta), s.orbit.x0, s.orbit.domain, REFERENCE_TOL, step_times=s.step_times()
+        )
+    )
+    out["cvodes_reference"] = {"tol": REFERENCE_TOL, "seconds_A": t_ref}
+
+    rows, last = [], {}
+    for tol in sorted(args.tols, reverse=True):
+        _log(f"ours at tol {tol:g} ...")
+        row, last = ours(s, tol, args.repeat, ref)
+        rows.append(row)
+        _log(
+            f"  steps {row['steps_per_domain']}, A {1e3 * row['seconds_A']:.0f} ms, "
+            f"error {row['relative_error_A_vs_cvodes']:.1e}"
+        )
+    for row in rows[:-1]:  # sensitivities against the tightest tolerance
+        prev = ours(s, row["tol"], 1, ref)[1]
+        row["relative_error_dA11_vs_tightest"] = _rel(
+            prev["d11"].derivatives, last["d11"].derivatives
+        )
+        row["relative_error_dA22_vs_tightest"] = _rel(
+            prev["d22"].derivatives, last["d22"].derivatives
+        )
+    out["ours"] = rows
+    tight = rows[-1]
+    out["rho_A11"] = tight["spectral_radius_A11"]
+    out["rho_A22"] = tight["spectral_radius_A22"]
+
+    if not args.skip_fd:
+        fd = finite_differences(s, last, args.fd_parameters)
+        out["fd"] = {k: v for k, v in fd.items() if not isinstance(v, np.ndarray)}
+        out["fd"]["relative_error_A11_vs_cvodes"] = _rel(fd["A11"], ref.A11)
+        out["fd"]["relative_error_A22_vs_cvodes"] = _rel(fd["A22"], ref.A22)
+        out["fd"]["relative_error_A_vs_cvodes"] = _rel(fd["A"], ref.A)
+        out["relative_difference_fd_vs_ours"] = {  # ours at the tightest tolerance
+            "A11": _rel(fd["A11"], last["A11"]),
+            "A": _rel(fd["A"], last["A"]),
+            "A22": _rel(fd["A22"], last["A"][s.model.n_x :, s.model.n_x :]),
+        }
+        out["ratios_fd_over_ours"] = [
+            {
+                "tol": row["tol"],
+                "A11": fd["seconds_A11"] / row["seconds_A11"],
+                "A22": fd["seconds_A22"] / row["seconds_A22"],
+                "A": fd["seconds_A"] / row["seconds_A"],
+                "all_dA11_dxi": fd["seconds_all_dA11_dxi_extrapolated"]
+                / row["seconds_all_dA11_dxi"],
+                "all_dA22_deta": fd["seconds_all_dA22_deta_extrapolated"]
+                / row["seconds_all_dA22_deta"],
+            }
+            for row in rows
+        ]
     print(json.dumps(out, indent=1))
     return 0
 

@@ -50,6 +50,7 @@ __all__ = [
     "graded_edges",
     "propagators",
     "coupling_propagators",
+    "driven_propagators",
     "coupling_stage_values",
     "transition",
     "suffix_products",
@@ -184,11 +185,18 @@ def coupling_propagators(first: Propagators, J11: Array, J12: Array, Z2: Array) 
     is solved exactly). Stage equations of the coupled block: ``Z12 = S11^-1 h (A (x) I)
     [J12_j Z2_j]``, ``R12 = h sum_i b_i (J11_i Z12_i + J12_i Z2_i)``.
     """
-    N, s, n1, n2 = J12.shape
-    h = first.h
-    F = J12 @ Z2  # J12_j Z2_j
-    Z12 = np.linalg.solve(first.stage_matrix, _stage_rhs(h, F)).reshape(N, s, n1, n2)
-    return _weighted_sum(h, J11 @ Z12 + F)
+    return driven_propagators(first, J11, J12 @ Z2)
+
+
+def driven_propagators(first: Propagators, J11: Array, F: Array) -> Array:
+    """``R12`` ``(N, n1, n2)`` of ``X' = J11 X + F(t)``, ``X(t_k) = 0``, per step.
+
+    ``F`` ``(N, s, n1, n2)`` is the drive at the stage times (for a coupled block
+    ``J12 Z2``); ``first`` the :func:`propagators` of ``J11``.
+    """
+    N, s, n1, n2 = F.shape
+    Z12 = np.linalg.solve(first.stage_matrix, _stage_rhs(first.h, F)).reshape(N, s, n1, n2)
+    return _weighted_sum(first.h, J11 @ Z12 + F)
 
 
 def coupling_stage_values(first: Propagators, J12: Array, Z2: Array) -> Array:

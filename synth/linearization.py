@@ -47,10 +47,17 @@ the computed ``Phi11`` in rank-structured form ``sum_r alpha_r[:, a] beta_r[b, :
 (exact derivative of the discrete scheme; :mod:`synth.sensitivity` assembles eqs.
 35-36 from it), likewise ``dPhi22/dL``.
 
-**Accuracy.** Richardson estimates against the same tables on half as many steps
-(order 6); :meth:`OrbitLinearization.prepare` doubles the steps until the estimates for
-A11 at the reference xi (and A22 at a reference gain) are below ``tol``. The nominal orbit
-enters through ``NOMINAL_TOL`` and its invariance error (~1e-9 relative for biped3d).
+**Accuracy.** Every table has a coarse twin on every other edge (order 6 each): the
+difference of one fine pair of steps and its coarse step, carried to the whole product
+by the factors before and after it, estimates that pair's share of the error
+(:meth:`OrbitLinearization.local_errors`; for ``P(xi)``, ``A22(L)`` and the augmented
+``A``). :meth:`OrbitLinearization.prepare` splits the pairs whose share is too large
+(:func:`synth.collocation.refine_pairs`) until the shares sum to ``tol``; the mesh ends
+up dense near each domain start (the decaying fast drive) and before the impacts.
+Measured on biped3d against CVODES at 1e-12 (bench/poincare.py): ``tol`` 1e-6 gives
+160 + 104 steps and ``A`` to 2e-7, 1e-8 about 230 steps per domain and 8e-8 (6e-9 on
+``P``). The nominal orbit enters through ``NOMINAL_TOL`` and its invariance error (~1e-9
+relative for biped3d).
 
 Units: rad, rad/s, s, N m.
 """
@@ -442,11 +449,12 @@ class OrbitLinearization:
             domain: First domain; default ``model.domains[0]``.
             measurement: Measurement model for the observer tables (``C``), or ``None``.
             gain: Reference observer gain ``L_v`` for the step selection.
-            steps: Gauss steps per domain; default: doubled from ``INITIAL_STEPS`` until
-                the Richardson estimates are below ``tol``.
+            steps: Gauss steps per domain on the graded mesh, no refinement; default:
+                from ``INITIAL_STEPS``, pairs refined until the error shares sum to ``tol``.
             grading: First step this many times shorter than the last ones
                 (:func:`synth.collocation.graded_edges`; 1 for a passive model).
-            tol: Collocation error bound (relative, max norm) of the step selection.
+            tol: Bound on the estimated collocation error (relative to max |X|, for X =
+                P, A22 and A at the reference xi and gain) of the step selection.
             nominal_tol: ``reltol = abstol`` of CVODES on the nominal orbit.
 
         Raises:
@@ -516,7 +524,7 @@ class OrbitLinearization:
 
     @property
     def steps(self) -> int:
-        """Gauss steps per domain."""
+        """Gauss steps of the first domain (the others may differ: ``tables[i].steps``)."""
         return self.tables[0].steps
 
     def H(self, xi: Mapping[str, Array] | None, domain: str) -> Array | None:
@@ -795,11 +803,9 @@ class OrbitLinearization:
         w1 = np.einsum("kijab,kjbc->kiac", weights, drive[:, :, :f2])
         C = x["C"]
         F = C[..., :f2] @ w1[:, 1:] + drive[:, :, f2:]
-        Z2 = np.linalg.solve(st.slow.stage_matrix, collocation._stage_rhs(st.slow.h, F))
-        Z2 = Z2.reshape(F.shape)
         R12_w = np.empty((tab.steps, n, n))
         R12_w[:, :f2] = w1[:, 0]
-        R12_w[:, f2:] = collocation._weighted_sum(st.slow.h, C[..., f2:] @ Z2 + F)
+        R12_w[:, f2:] = collocation.driven_propagators(st.slow, C[..., f2:], F)
         return x["T_right_inv"] @ R12_w
 
     # ------------------------------------------------------------ accuracy

@@ -39,7 +39,12 @@ which is not assumed: both domains are integrated with the controller's own
 Measured (tests/test_poincare.py, bench/poincare.py): max |P_fd - P| / max |P| = 3.7e-9
 on fivelink and 2.7e-5 on biped3d with FD step 1e-5, the latter shrinking as eps^2
 (2.7e-3 at 1e-4, 2.7e-7 at 1e-6): FD truncation, while ``P`` changes by 1e-11 between
-``tol`` 1e-12 and 1e-13. Not implemented: the sensitivities dA11/dxi (eqs. 35-36).
+``tol`` 1e-12 and 1e-13.
+
+**Role.** This route integrates the state with ``Phi`` and redoes everything for each
+(xi, L): it is the reference. Synthesis uses :mod:`synth.linearization` (the orbit
+tabulated once, ``A11(xi)`` and ``A22(L)`` in milliseconds, tested against this module)
+and :mod:`synth.sensitivity` (eqs. 35-36).
 
 **Section basis.** ``DP`` maps onto the tangent space of the post-impact surface
 ``Sigma = {s_v1(q) = 0}`` and has the flow direction in its kernel. ``A11`` is the
