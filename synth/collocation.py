@@ -132,27 +132,26 @@ class Propagators:
         """``Lam_ki`` ``(N, s, n, n)`` of the exact derivative (module docstring)."""
         N, s, n, _ = J.shape
         h = self.h[:, None, None]
-        # S~ = I - h blockdiag(J) (A (x) I);  Lam^T = h S~^-T (b (x) I)
-        St = np.zeros((N, s, n, s, n))
-        for i in range(s):
-            for j in range(s):
-                St[:, i, :, j, :] = -h * GAUSS_A[i, j] * J[:, i]
-            St[:, i, :, i, :] += np.eye(n)
-        St = St.reshape(N, s * n, s * n)
+        # S~ = I - h blockdiag(J) (A (x) I): block (i, j) is -h a_ij J_i
+        St = (
+            -(self.h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None])
+            * J[:, :, :, None, :]
+        )
+        St = St.reshape(N, s * n, s * n) + np.eye(s * n)
+        # Lam^T = h S~^-T (b (x) I)
         rhs = (h[:, :, :, None] * (GAUSS_B[:, None, None] * np.eye(n))[None]).reshape(N, s * n, n)
         X = np.linalg.solve(np.swapaxes(St, 1, 2), rhs)  # (N, s n, n)
         return np.swapaxes(X.reshape(N, s, n, n), 2, 3)
 
 
 def _stage_matrix(J: Array, h: Array) -> Array:
+    """``S_k = I - h (A (x) I) blockdiag(J_k)`` ``(N, s n, s n)``: blocks ``-h a_ij J_j``."""
     N, s, n, _ = J.shape
-    h = h[:, None, None]
-    S = np.zeros((N, s, n, s, n))
-    for i in range(s):
-        for j in range(s):
-            S[:, i, :, j, :] = -h * GAUSS_A[i, j] * J[:, j]
-        S[:, i, :, i, :] += np.eye(n)
-    return S.reshape(N, s * n, s * n)
+    S = (
+        -(h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None])
+        * np.swapaxes(J, 1, 2)[:, None]
+    )
+    return S.reshape(N, s * n, s * n) + np.eye(s * n)
 
 
 def propagators(J: Array, edges: Array) -> Propagators:

@@ -678,7 +678,7 @@ class OrbitLinearization:
             self._fast[key] = (
                 step,
                 stage,
-                _fast_response(self.controller.gains, self.model.n_u, h),
+                _fast_response(self.controller.gains, h),
             )
         return self._fast[key]
 
@@ -799,8 +799,10 @@ class OrbitLinearization:
         x = st.extra
         f2 = 2 * m
         drive = (x["T_st"] @ (-tab.F_u @ st.K)) @ er.prop.Z  # T J12 Z22 at the stages
-        _, _, weights = self._fast_terms(tab)  # (N, s + 1, s, 2m, 2m)
-        w1 = np.einsum("kijab,kjbc->kiac", weights, drive[:, :, :f2])
+        _, _, weights = self._fast_terms(tab)  # (N, (1 + s) 2, s 2)
+        N, s = drive.shape[:2]
+        w1 = weights @ drive[:, :, :f2].reshape(N, s * 2, m * n)  # rows (pos, vel) x m
+        w1 = w1.reshape(N, 1 + s, f2, n)
         C = x["C"]
         F = C[..., :f2] @ w1[:, 1:] + drive[:, :, f2:]
         R12_w = np.empty((tab.steps, n, n))
@@ -925,13 +927,16 @@ def _fast_exponentials(gains: Any, m: int, h: Array) -> tuple[Array, Array]:
 FAST_QUADRATURE = 16
 
 
-def _fast_response(gains: Any, m: int, h: Array) -> Array:
-    """Weights ``Psi`` ``(N, 1 + s, s, 2m, 2m)`` of the forced fast response.
+def _fast_response(gains: Any, h: Array) -> Array:
+    """Weights ``Psi`` of the forced fast response, ``(N, (1 + s) 2, s 2)``.
 
     For ``w1' = A_out w1 + g(t)`` on step ``k`` from ``w1 = 0``, with ``g`` the quadratic
-    through its stage values ``g_j``: ``w1(t_k + c h) = sum_j Psi[k, c, j] g_j`` at ``c =
-    1`` (index 0) and the stage abscissae (indices 1..s); ``Psi = int_0^{c h} exp(A_out
-    (c h - tau)) l_j(tau / h) dtau`` with ``l_j`` the Lagrange basis on the abscissae.
+    through its stage values ``g_j``: ``w1(t_k + c h) = sum_j (Psi2[k, c, j] (x) I_m) g_j``
+    at ``c = 1`` (index 0) and the stage abscissae (indices 1..s); ``Psi2 = int_0^{c h}
+    exp(A2 (c h - tau)) l_j(tau / h) dtau`` ``(2, 2)`` with ``l_j`` the Lagrange basis on
+    the abscissae. Returned with rows ``(c, a)`` and columns ``(j, b)`` of ``Psi2[k, c, j,
+    a, b]``, so that one matrix product with the drive stacked as ``(j, b)`` rows and
+    ``(m, columns)`` columns applies every stage's 2 x 2 block (the ``I_m`` factor).
     """
     k0, k1 = (float(g) for g in gains)
     A2 = np.array([[0.0, 1.0], [-k0, -k1]])
@@ -950,8 +955,8 @@ def _fast_response(gains: Any, m: int, h: Array) -> Array:
     e2 = _expm2(A2, times)  # (N, 1 + s, Q, 2, 2)
     scale = h[:, None, None] * ends[None, :, None] * wq[None, None, :]  # (N, 1+s, Q)
     psi2 = np.einsum("kcq,cqj,kcqab->kcjab", scale, basis, e2)
-    full = np.einsum("kcjab,uv->kcjaubv", psi2, np.eye(m))
-    return full.reshape(*psi2.shape[:3], 2 * m, 2 * m)
+    N, ends_, s = psi2.shape[:3]
+    return np.ascontiguousarray(psi2.transpose(0, 1, 3, 2, 4)).reshape(N, ends_ * 2, s * 2)
 
 
 def _field_function(model: Any, controller: Any, domain: str) -> ca.Function:
