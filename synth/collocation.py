@@ -51,7 +51,6 @@ __all__ = [
     "propagators",
     "coupling_propagators",
     "driven_propagators",
-    "coupling_stage_values",
     "transition",
     "suffix_products",
     "richardson_error",
@@ -184,25 +183,19 @@ def coupling_propagators(first: Propagators, J11: Array, J12: Array, Z2: Array) 
     is solved exactly). Stage equations of the coupled block: ``Z12 = S11^-1 h (A (x) I)
     [J12_j Z2_j]``, ``R12 = h sum_i b_i (J11_i Z12_i + J12_i Z2_i)``.
     """
-    return driven_propagators(first, J11, J12 @ Z2)
+    return driven_propagators(first, J11, J12 @ Z2)[0]
 
 
-def driven_propagators(first: Propagators, J11: Array, F: Array) -> Array:
-    """``R12`` ``(N, n1, n2)`` of ``X' = J11 X + F(t)``, ``X(t_k) = 0``, per step.
+def driven_propagators(first: Propagators, J11: Array, F: Array) -> tuple[Array, Array]:
+    """``(R12, Z12)`` of ``X' = J11 X + F(t)``, ``X(t_k) = 0``, per step.
 
     ``F`` ``(N, s, n1, n2)`` is the drive at the stage times (for a coupled block
-    ``J12 Z2``); ``first`` the :func:`propagators` of ``J11``.
+    ``J12 Z2``); ``first`` the :func:`propagators` of ``J11``. ``R12`` ``(N, n1, n2)`` is
+    ``X`` at the step ends, ``Z12`` ``(N, s, n1, n2)`` the stage values.
     """
     N, s, n1, n2 = F.shape
     Z12 = np.linalg.solve(first.stage_matrix, _stage_rhs(first.h, F)).reshape(N, s, n1, n2)
-    return _weighted_sum(first.h, J11 @ Z12 + F)
-
-
-def coupling_stage_values(first: Propagators, J12: Array, Z2: Array) -> Array:
-    """Stage values ``Z12`` ``(N, s, n1, n2)`` of :func:`coupling_propagators`."""
-    N, s, n1, n2 = J12.shape
-    F = J12 @ Z2
-    return np.linalg.solve(first.stage_matrix, _stage_rhs(first.h, F)).reshape(N, s, n1, n2)
+    return _weighted_sum(first.h, J11 @ Z12 + F), Z12
 
 
 def _weighted_sum(h: Array, X: Array) -> Array:

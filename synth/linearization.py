@@ -54,10 +54,11 @@ by the factors before and after it, estimates that pair's share of the error
 ``A``). :meth:`OrbitLinearization.prepare` splits the pairs whose share is too large
 (:func:`synth.collocation.refine_pairs`) until the shares sum to ``tol``; the mesh ends
 up dense near each domain start (the decaying fast drive) and before the impacts.
-Measured on biped3d against CVODES at 1e-12 (bench/poincare.py): ``tol`` 1e-6 gives
-160 + 104 steps and ``A`` to 2e-7, 1e-8 about 230 steps per domain and 8e-8 (6e-9 on
-``P``). The nominal orbit enters through ``NOMINAL_TOL`` and its invariance error (~1e-9
-relative for biped3d).
+The estimate is conservative: on biped3d against CVODES at 1e-12 (bench/poincare.py,
+observer bandwidth 20 rad/s) ``tol`` 1e-6 gives 226 + 128 steps and ``A`` to 2.4e-8,
+1e-8 506 + 266 steps and 1.4e-9 (with the tests' 40 rad/s observer: 160 + 104 steps
+and 2.2e-7, 342 + 202 and 3.3e-9). The nominal orbit enters through ``NOMINAL_TOL``
+and its invariance error (~1e-9 relative for biped3d).
 
 Units: rad, rad/s, s, N m.
 """
@@ -574,7 +575,7 @@ class OrbitLinearization:
         C21, C22 = C[..., :f2], C[..., f2:]
         fast_step, fast_stage, _ = self._fast_terms(table)
         slow = collocation.propagators(C22, table.edges)
-        R21 = collocation.coupling_propagators(slow, C22, C21, fast_stage)
+        R21, Z21 = collocation.driven_propagators(slow, C22, C21 @ fast_stage)
         R_w = np.zeros((N, n, n))
         R_w[:, :f2, :f2] = fast_step
         R_w[:, f2:, :f2] = R21
@@ -592,7 +593,7 @@ class OrbitLinearization:
             "T_right_inv": T_right_inv,
             "C": C,
             "fast_stage": fast_stage,
-            "Z21": collocation.coupling_stage_values(slow, C21, fast_stage),
+            "Z21": Z21,
             "R_w": R_w,
             "prefix": prefix,
         }
@@ -807,7 +808,7 @@ class OrbitLinearization:
         F = C[..., :f2] @ w1[:, 1:] + drive[:, :, f2:]
         R12_w = np.empty((tab.steps, n, n))
         R12_w[:, :f2] = w1[:, 0]
-        R12_w[:, f2:] = collocation.driven_propagators(st.slow, C[..., f2:], F)
+        R12_w[:, f2:] = collocation.driven_propagators(st.slow, C[..., f2:], F)[0]
         return x["T_right_inv"] @ R12_w
 
     # ------------------------------------------------------------ accuracy
