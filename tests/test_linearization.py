@@ -36,7 +36,7 @@ from synth.structure import (
 )
 from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
 
-#: Collocation tolerance of the tabulations here (Richardson bound, relative).
+#: Collocation tolerance of the tabulations here (bound on the estimated error, relative).
 COLLOCATION_TOL = 1e-8
 #: Integrator tolerance of the finite-difference route (DOP853, rtol = atol).
 SIM_TOL = 1e-12
