@@ -82,6 +82,22 @@ def test_compass_passive_jacobian() -> None:
     assert lin.tables[0].guard_end <= 1e-10  # the stored period lands on the guard
 
 
+def test_misuse_is_named_in_one_line() -> None:
+    """Wrong step-time count, no controller, no measurement model: clear ValueErrors."""
+    from generated.compass import model
+
+    x = np.array([0.271, -0.542, -1.092, 0.715])
+    with pytest.raises(ValueError, match=r"^compass: need 1 step times for \('\w+',\)$"):
+        OrbitLinearization.prepare(model, None, x, (0.73, 0.73))
+    lin = OrbitLinearization.prepare(model, None, x, (0.73,), steps=16)
+    with pytest.raises(ValueError, match="^compass: a passive model has no controller"):
+        controller_sensitivity(lin)
+    with pytest.raises(ValueError, match="^compass: the orbit was tabulated without a measurement"):
+        observer_sensitivity(lin, {}, {})
+    with pytest.raises(ValueError, match="^compass: prepared without a measurement model"):
+        lin.error_jacobian({d: np.zeros((4, 1)) for d in model.domains})
+
+
 def _linearize(model, orbit, strides: int, **options) -> OrbitLinearization:
     """The orbit's linearization over `strides` steps of its stored step time."""
     return OrbitLinearization.prepare(
