@@ -42,6 +42,7 @@ from synth.virtual_constraints import mirror_output_matrix
 
 __all__ = [
     "MIRROR_TOL",
+    "PARAMETER_FIT_TOL",
     "Sensitivity",
     "measurement_mirror",
     "controller_parameter_maps",
@@ -56,6 +57,9 @@ Array = np.ndarray
 #: ``max |h(S q) - S_y h(q)|`` (rad) below which ``S_y`` is accepted as the measurement
 #: mirror (the fit is exact up to round-off when the mirror exists).
 MIRROR_TOL = 1e-9
+#: Largest misfit ``max |Pi theta - p|`` (relative to ``max(1, |p|)``) of the given
+#: per-domain parameters by one parameter vector (round-off when they are consistent).
+PARAMETER_FIT_TOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,10 +208,14 @@ def controller_sensitivity(
         lin: The tabulated orbit (with a controller).
         xi: Per domain ``vec H_v``; default the controller's.
         maps: :func:`controller_parameter_maps` (default: symmetric where possible).
+
+    Raises:
+        ValueError: A passive model, or output matrices that ``maps`` cannot represent.
     """
     if lin.controller is None:
         raise ValueError(f"{lin.model.name}: a passive model has no controller parameters")
     maps = dict(maps) if maps is not None else controller_parameter_maps(lin.model, lin.domains[0])
+    theta = _parameters(lin, xi, maps)
     states = [lin.state_factors(tab, lin.H(xi, tab.domain)) for tab in lin.tables]
     factors = [tab.D @ tab.Pi @ st.Phi for tab, st in zip(lin.tables, states, strict=True)]
     P = _product(factors)
@@ -221,7 +229,6 @@ def controller_sensitivity(
         alpha, beta = lin.state_derivative(tab, st)
         per_xi = _contract(np.delete(left @ alpha, j, axis=1), beta @ right)
         total += np.tensordot(maps[tab.domain].T, per_xi, 1)
-    theta = _parameters(lin, xi, maps)
     return Sensitivity(lin.reduce(P), total, theta, maps)
 
 
@@ -238,12 +245,17 @@ def observer_sensitivity(
         L0: Per domain ``(n_x, zeta)``.
         eps: Per domain, > 0.
         maps: :func:`observer_parameter_maps` (default: symmetric where possible).
+
+    Raises:
+        ValueError: No measurement model, or gains that ``maps`` cannot represent.
     """
     if lin.measurement is None:
         raise ValueError(f"{lin.model.name}: the orbit was tabulated without a measurement model")
     if maps is None:
         maps = observer_parameter_maps(lin.model, lin.measurement, lin.domains[0])
     maps = dict(maps)
+    eta = {d: np.concatenate([np.ravel(L0[d], order="F"), [float(eps[d])]]) for d in lin.domains}
+    theta = _least_squares_parameters(eta, maps, lin.model.name, "observer gains (L0, eps)")
     L = {d: np.asarray(L0[d], dtype=float) / float(eps[d]) for d in lin.domains}
     errors = [lin.error_factors(tab, L[tab.domain]) for tab in lin.tables]
     factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
@@ -261,8 +273,6 @@ def observer_sensitivity(
             [per_L / e, -np.tensordot(L[tab.domain].ravel(order="F"), per_L, 1)[None] / e]
         )
         total += np.tensordot(maps[tab.domain].T, per_eta, 1)
-    eta = {d: np.concatenate([np.ravel(L0[d], order="F"), [float(eps[d])]]) for d in lin.domains}
-    theta = _least_squares_parameters(eta, maps)
     return Sensitivity(A22, total, theta, maps)
 
 
@@ -281,11 +291,27 @@ def _parameters(
     lin: OrbitLinearization, xi: Mapping[str, Array] | None, maps: Mapping[str, Array]
 ) -> Array:
     source = lin.controller.xi if xi is None else xi
-    return _least_squares_parameters({d: np.ravel(source[d]) for d in lin.domains}, maps)
+    values = {d: np.ravel(source[d]) for d in lin.domains}
+    return _least_squares_parameters(values, maps, lin.model.name, "output matrices H")
 
 
-def _least_squares_parameters(values: Mapping[str, Array], maps: Mapping[str, Array]) -> Array:
-    """``theta`` with ``Pi_v theta`` closest to the given per-domain parameters."""
+def _least_squares_parameters(
+    values: Mapping[str, Array], maps: Mapping[str, Array], model: str, kind: str
+) -> Array:
+    """``theta`` with ``Pi_v theta`` equal to the given per-domain parameters.
+
+    Raises:
+        ValueError: No such ``theta`` (e.g. gains that are not left/right mirrors under
+            symmetric maps): the derivatives along ``maps`` would not be those of the
+            given point.
+    """
     Pi = np.vstack([maps[d] for d in values])
     p = np.concatenate([values[d] for d in values])
-    return np.linalg.lstsq(Pi, p, rcond=None)[0]
+    theta = np.linalg.lstsq(Pi, p, rcond=None)[0]
+    residual = float(np.max(np.abs(Pi @ theta - p)))
+    if residual > PARAMETER_FIT_TOL * max(1.0, float(np.max(np.abs(p)))):
+        raise ValueError(
+            f"{model}: the {kind} of the domains are not one parameter vector under these "
+            f"maps (residual {residual:.1e}); mirror them or pass maps with symmetric=False"
+        )
+    return theta

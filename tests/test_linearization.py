@@ -276,6 +276,10 @@ def test_biped3d_observer_sensitivity(biped3d: tuple) -> None:
 
     eta = sens.parameters
     assert _rel(A22(eta), sens.value) <= 1e-13
+    # the same L0 in both domains is not a mirrored pair: refused, not misdifferentiated
+    same = high_gain_observer(lin.controller, lin.measurement, lin.x0[: model.n_q], 40.0)
+    with pytest.raises(ValueError, match="^biped3d: the observer gains .* not one parameter"):
+        observer_sensitivity(lin, same.L0, same.eps, maps)
     rng = np.random.default_rng(13)
     for k in (*rng.choice(270, 5, replace=False), 270):
         step = PARAMETER_STEP * max(1.0, abs(eta[k]))
