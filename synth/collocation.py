@@ -132,11 +132,7 @@ class Propagators:
         N, s, n, _ = J.shape
         h = self.h[:, None, None]
         # S~ = I - h blockdiag(J) (A (x) I): block (i, j) is -h a_ij J_i
-        St = (
-            -(self.h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None])
-            * J[:, :, :, None, :]
-        )
-        St = St.reshape(N, s * n, s * n) + np.eye(s * n)
+        St = _identity_minus(self.h, J[:, :, :, None, :])
         # Lam^T = h S~^-T (b (x) I)
         rhs = (h[:, :, :, None] * (GAUSS_B[:, None, None] * np.eye(n))[None]).reshape(N, s * n, n)
         X = np.linalg.solve(np.swapaxes(St, 1, 2), rhs)  # (N, s n, n)
@@ -145,12 +141,23 @@ class Propagators:
 
 def _stage_matrix(J: Array, h: Array) -> Array:
     """``S_k = I - h (A (x) I) blockdiag(J_k)`` ``(N, s n, s n)``: blocks ``-h a_ij J_j``."""
-    N, s, n, _ = J.shape
-    S = (
-        -(h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None])
-        * np.swapaxes(J, 1, 2)[:, None]
-    )
-    return S.reshape(N, s * n, s * n) + np.eye(s * n)
+    return _identity_minus(h, np.swapaxes(J, 1, 2)[:, None])
+
+
+def _identity_minus(h: Array, blocks: Array) -> Array:
+    """``I - h_k a_ij X[k, i, :, j, :]`` ``(N, s n, s n)``.
+
+    ``X`` is ``blocks`` broadcast to ``(N, s, n, s, n)``. Written in place: these are the
+    largest arrays of a step sweep.
+    """
+    N, n = h.size, blocks.shape[-1]
+    s = GAUSS_STAGES
+    out = np.empty((N, s, n, s, n))
+    np.multiply(-(h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None]), blocks, out=out)
+    out = out.reshape(N, s * n, s * n)
+    diagonal = np.arange(s * n)
+    out[:, diagonal, diagonal] += 1.0
+    return out
 
 
 def propagators(J: Array, edges: Array) -> Propagators:
