@@ -95,6 +95,7 @@ __all__ = [
     "StateJacobian",
     "AugmentedJacobian",
     "orbit_terms_function",
+    "domain_product",
     "node_terms",
 ]
 
@@ -383,7 +384,7 @@ def _augmented_outer(tab: DomainTable) -> Array:
     return out
 
 
-def _chain(factors: list[Array], size: int | None = None) -> Array:
+def domain_product(factors: list[Array], size: int | None = None) -> Array:
     """``M_N ... M_1`` of the per-domain factors (later domains on the left).
 
     The identity of ``size`` for no factors.
@@ -710,14 +711,14 @@ class OrbitLinearization:
             ).Phi
             for tab in self.tables
         ]
-        P = _chain(factors)
+        P = domain_product(factors)
         err = float("nan")
         if estimate_error:
             coarse = [
                 tab.D @ tab.Pi @ self.state_factors(tab, self.H(xi, tab.domain)).Phi
                 for tab in self.coarse
             ]
-            err = collocation.richardson_error(P, _chain(coarse))
+            err = collocation.richardson_error(P, domain_product(coarse))
         A11 = self.reduce(P)
         eig = _by_modulus(np.linalg.eigvals(A11))
         return StateJacobian(P, A11, eig, float(np.max(np.abs(eig))), tuple(factors), err)
@@ -743,10 +744,14 @@ class OrbitLinearization:
 
         No controller table is used. The estimate is NaN unless asked for.
         """
-        A22 = _chain([tab.D @ self.error_factors(tab, L[tab.domain]).Phi for tab in self.tables])
+        A22 = domain_product(
+            [tab.D @ self.error_factors(tab, L[tab.domain]).Phi for tab in self.tables]
+        )
         err = float("nan")
         if estimate_error:
-            coarse = _chain([t.D @ self.error_factors(t, L[t.domain]).Phi for t in self.coarse])
+            coarse = domain_product(
+                [t.D @ self.error_factors(t, L[t.domain]).Phi for t in self.coarse]
+            )
             err = collocation.richardson_error(A22, coarse)
         return A22, err
 
@@ -765,22 +770,20 @@ class OrbitLinearization:
         n = self.model.n_x
         factors = []
         for tab in self.tables:
-            Phi_a, _ = collocation.transition(self._augmented_steps(tab, xi, L))
+            st = self.state_factors(tab, self.H(xi, tab.domain))
+            er = self.error_factors(tab, L[tab.domain])
+            Phi_a, _ = collocation.transition(self._augmented_steps(tab, st, er))
             factors.append(_augmented_outer(tab) @ Phi_a)
-        A = _chain(factors)
+        A = domain_product(factors)
         A11 = self.reduce(A[:n, :n])
         A12, A22 = A[:n, n:], A[n:, n:]
         j = self.section.dependent
         A_red = np.block([[A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), A22]])
         return AugmentedJacobian(A, A_red, A11, A12, A22)
 
-    def _augmented_steps(
-        self, tab: DomainTable, xi: Mapping[str, Array] | None, L: Mapping[str, Array]
-    ) -> Array:
+    def _augmented_steps(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
         """Step propagators ``[[R11, R12], [0, R22]]`` of ``(x, e)`` ``(N, 2 n_x, 2 n_x)``."""
         n = self.model.n_x
-        st = self.state_factors(tab, self.H(xi, tab.domain))
-        er = self.error_factors(tab, L[tab.domain])
         Ra = np.zeros((tab.steps, 2 * n, 2 * n))
         Ra[:, :n, :n], Ra[:, :n, n:], Ra[:, n:, n:] = st.R, self._coupling(tab, st, er), er.prop.R
         return Ra
@@ -834,20 +837,32 @@ class OrbitLinearization:
             )
         ]
         if L is not None and self.measurement is not None:
-            fine_e = [self.error_factors(t, L[t.domain]).prop.R for t in self.tables]
-            coarse_e = [self.error_factors(t, L[t.domain]).prop.R for t in self.coarse]
-            blocks.append((fine_e, coarse_e, [t.D for t in self.tables]))
+            fine_e = [self.error_factors(t, L[t.domain]) for t in self.tables]
+            coarse_e = [self.error_factors(t, L[t.domain]) for t in self.coarse]
+            blocks.append(
+                (
+                    [er.prop.R for er in fine_e],
+                    [er.prop.R for er in coarse_e],
+                    [t.D for t in self.tables],
+                )
+            )
             if self.controller is not None:  # the coupling A12, relative to all of A
-                fine_a = [self._augmented_steps(t, xi, L) for t in self.tables]
-                coarse_a = [self._augmented_steps(t, xi, L) for t in self.coarse]
+                fine_a = [
+                    self._augmented_steps(*args)
+                    for args in zip(self.tables, fine_s, fine_e, strict=True)
+                ]
+                coarse_a = [
+                    self._augmented_steps(*args)
+                    for args in zip(self.coarse, coarse_s, coarse_e, strict=True)
+                ]
                 blocks.append((fine_a, coarse_a, [_augmented_outer(t) for t in self.tables]))
         out = {t.domain: np.zeros(c.steps) for t, c in zip(self.tables, self.coarse, strict=True)}
         for fine_R, coarse_R, outer in blocks:
             factors = [o @ collocation.transition(R)[0] for o, R in zip(outer, fine_R, strict=True)]
             size = factors[0].shape[0]
             for v, tab in enumerate(self.tables):
-                left = _chain(factors[v + 1 :], size) @ outer[v]
-                right = _chain(factors[:v], size)
+                left = domain_product(factors[v + 1 :], size) @ outer[v]
+                right = domain_product(factors[:v], size)
                 share = collocation.pair_errors(fine_R[v], coarse_R[v], left, right)
                 out[tab.domain] = np.maximum(out[tab.domain], share)
         return out

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from synth.linearization import OrbitLinearization
+from synth.linearization import OrbitLinearization, domain_product
 from synth.poincare_map import domain_cycle
 from synth.virtual_constraints import mirror_output_matrix
 
@@ -218,14 +218,14 @@ def controller_sensitivity(
     theta = _parameters(lin, xi, maps)
     states = [lin.state_factors(tab, lin.H(xi, tab.domain)) for tab in lin.tables]
     factors = [tab.D @ tab.Pi @ st.Phi for tab, st in zip(lin.tables, states, strict=True)]
-    P = _product(factors)
+    P = domain_product(factors)
     j = lin.section.dependent
     chart = lin.section.tangent(lin.x0)
     n_theta = next(iter(maps.values())).shape[1]
     total = np.zeros((n_theta, P.shape[0] - 1, chart.shape[1]))
     for v, (tab, st) in enumerate(zip(lin.tables, states, strict=True)):
-        left = _product(factors[v + 1 :], P.shape[0]) @ tab.D @ tab.Pi
-        right = _product(factors[:v], P.shape[0]) @ chart
+        left = domain_product(factors[v + 1 :], P.shape[0]) @ tab.D @ tab.Pi
+        right = domain_product(factors[:v], P.shape[0]) @ chart
         alpha, beta = lin.state_derivative(tab, st)
         per_xi = _contract(np.delete(left @ alpha, j, axis=1), beta @ right)
         total += np.tensordot(maps[tab.domain].T, per_xi, 1)
@@ -259,13 +259,13 @@ def observer_sensitivity(
     L = {d: np.asarray(L0[d], dtype=float) / float(eps[d]) for d in lin.domains}
     errors = [lin.error_factors(tab, L[tab.domain]) for tab in lin.tables]
     factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
-    A22 = _product(factors)
+    A22 = domain_product(factors)
     n = A22.shape[0]
     n_eta = next(iter(maps.values())).shape[1]
     total = np.zeros((n_eta, n, n))
     for v, (tab, er) in enumerate(zip(lin.tables, errors, strict=True)):
-        left = _product(factors[v + 1 :], n) @ tab.D
-        right = _product(factors[:v], n)
+        left = domain_product(factors[v + 1 :], n) @ tab.D
+        right = domain_product(factors[:v], n)
         alpha, beta = lin.error_derivative(tab, er)
         per_L = _contract(left @ alpha, beta @ right)  # d/d vec(L), column-major
         e = float(eps[tab.domain])
@@ -274,17 +274,6 @@ def observer_sensitivity(
         )
         total += np.tensordot(maps[tab.domain].T, per_eta, 1)
     return Sensitivity(A22, total, theta, maps)
-
-
-def _product(factors: list[Array], size: int | None = None) -> Array:
-    """``M_k ... M_1`` (later on the left); the identity of ``size`` when empty."""
-    if not factors:
-        assert size is not None
-        return np.eye(size)
-    out = factors[0]
-    for M in factors[1:]:
-        out = M @ out
-    return out
 
 
 def _parameters(
