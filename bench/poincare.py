@@ -49,7 +49,7 @@ from synth.linearization import OrbitLinearization
 from synth.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
 from synth.orbit import load_orbit
 from synth.poincare import output_feedback_jacobian
-from synth.poincare_map import closed_loop_fd_jacobian, fd_jacobian
+from synth.poincare_map import closed_loop_fd_jacobian, fd_jacobian, poincare_map
 from synth.sensitivity import (
     controller_parameter_maps,
     controller_sensitivity,
@@ -131,10 +131,9 @@ class Setting:
         xi = {d: Pi @ theta for d, Pi in self.ctl_maps.items()}
         return ctl.__class__(self.model, ctl.curves, xi, ctl.gains)
 
-    def observer(self, eta: np.ndarray, theta: np.ndarray | None = None) -> Observer:
-        ctl = self.orbit.controller if theta is None else self.controller(theta)
+    def observer(self, eta: np.ndarray) -> Observer:
         L0, eps = self.gains(eta)
-        return Observer(ctl, self.measurement, L0, eps)
+        return Observer(self.orbit.controller, self.measurement, L0, eps)
 
 
 # ---------------------------------------------------------------- ours
@@ -189,40 +188,17 @@ def fd_A11(s: Setting, theta: np.ndarray, lin: OrbitLinearization) -> np.ndarray
     return lin.reduce(P)
 
 
-def _augmented_map(observer: Observer, domain: str) -> Callable[[np.ndarray], np.ndarray]:
-    from synth.poincare_map import poincare_map
-
-    n = observer.model.n_x
-    ctl = observer.controller
-
-    def stride(x_aug: np.ndarray) -> np.ndarray:
-        return poincare_map(
-            observer.model,
-            x_aug,
-            domain=domain,
-            control=lambda d, _t, xa: ctl.control(d, xa[n:]),
-            vector_field=lambda d, _t, xa: observer.rhs(d, xa),
-            rtol=SIM_TOL,
-            atol=SIM_TOL,
-        )
-
-    return stride
+def _augmented_sim(observer: Observer) -> dict[str, Any]:
+    """``synth.hybrid.simulate`` options of plant + observer in ``(x, x_hat)``."""
+    return {**observer.simulation_options(), "rtol": SIM_TOL, "atol": SIM_TOL}
 
 
 def fd_A(s: Setting, eta: np.ndarray) -> np.ndarray:
     """A in (x, e) from 72 strides of (x, x_hat)."""
-    obs = s.observer(eta)
     n = s.model.n_x
-    ctl = obs.controller
+    x_aug = np.concatenate([s.orbit.x0, s.orbit.x0])
     J = fd_jacobian(
-        s.model,
-        np.concatenate([s.orbit.x0, s.orbit.x0]),
-        FD_EPS,
-        domain=s.orbit.domain,
-        control=lambda d, _t, xa: ctl.control(d, xa[n:]),
-        vector_field=lambda d, _t, xa: obs.rhs(d, xa),
-        rtol=SIM_TOL,
-        atol=SIM_TOL,
+        s.model, x_aug, FD_EPS, domain=s.orbit.domain, **_augmented_sim(s.observer(eta))
     )
     T = np.block([[np.eye(n), np.zeros((n, n))], [np.eye(n), -np.eye(n)]])
     return T @ J @ np.linalg.inv(T)
@@ -230,14 +206,18 @@ def fd_A(s: Setting, eta: np.ndarray) -> np.ndarray:
 
 def fd_A22(s: Setting, eta: np.ndarray) -> np.ndarray:
     """A22 from 36 strides: e = x - x_hat perturbed at x = x*."""
-    stride = _augmented_map(s.observer(eta), s.orbit.domain)
+    sim = _augmented_sim(s.observer(eta))
     n = s.model.n_x
     x = s.orbit.x0
+
+    def stride(x_hat: np.ndarray) -> np.ndarray:
+        return poincare_map(s.model, np.concatenate([x, x_hat]), domain=s.orbit.domain, **sim)
+
     A22 = np.empty((n, n))
     for j in range(n):
         e = np.zeros(n)
         e[j] = FD_EPS
-        plus, minus = stride(np.concatenate([x, x - e])), stride(np.concatenate([x, x + e]))
+        plus, minus = stride(x - e), stride(x + e)
         A22[:, j] = ((plus[:n] - plus[n:]) - (minus[:n] - minus[n:])) / (2 * FD_EPS)
     return A22
 
@@ -334,17 +314,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     out["cvodes_reference"] = {"tol": REFERENCE_TOL, "seconds_A": t_ref}
 
-    rows, last = [], {}
+    rows, results = [], []
     for tol in sorted(args.tols, reverse=True):
         _log(f"ours at tol {tol:g} ...")
-        row, last = ours(s, tol, args.repeat, ref)
+        row, result = ours(s, tol, args.repeat, ref)
         rows.append(row)
+        results.append(result)
         _log(
             f"  steps {row['steps_per_domain']}, A {1e3 * row['seconds_A']:.0f} ms, "
             f"error {row['relative_error_A_vs_cvodes']:.1e}"
         )
-    for row in rows[:-1]:  # sensitivities against the tightest tolerance
-        prev = ours(s, row["tol"], 1, ref)[1]
+    last = results[-1]
+    for row, prev in zip(rows[:-1], results[:-1], strict=True):  # against the tightest tol
         row["relative_error_dA11_vs_tightest"] = _rel(
             prev["d11"].derivatives, last["d11"].derivatives
         )

@@ -185,6 +185,17 @@ class Observer:
         names = ("dx", "dx_hat", "u", "y_error")
         return {k: o.ravel() for k, o in zip(names, out, strict=True)}
 
+    def simulation_options(self) -> dict[str, Any]:
+        """``control`` and ``vector_field`` of :func:`synth.hybrid.simulate` for ``(x, x_hat)``.
+
+        The plant is driven by ``Gamma(x_hat)``; states are ``(2 n_x,)``.
+        """
+        n_x, ctl = self.model.n_x, self.controller
+        return {
+            "control": lambda d, _t, xa: ctl.control(d, xa[n_x:]),
+            "vector_field": lambda d, _t, xa: self.rhs(d, xa),
+        }
+
     def rhs(self, domain: str, x_aug: np.ndarray) -> np.ndarray:
         """Derivative of the stacked state ``(x, x_hat)``, ``(2 n_x,)``."""
         n_x = self.model.n_x
@@ -225,16 +236,12 @@ def simulate_output_feedback(
     """
     from synth.hybrid import simulate
 
-    model = observer.model
-    n_x = model.n_x
-    ctl = observer.controller
     return simulate(
-        model,
+        observer.model,
         domain,
         np.concatenate([x0, x_hat0]),
-        control=lambda d, _t, xa: ctl.control(d, xa[n_x:]),
-        vector_field=lambda d, _t, xa: observer.rhs(d, xa),
         steps=steps,
+        **observer.simulation_options(),
         **options,
     )
 

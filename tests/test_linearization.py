@@ -135,17 +135,15 @@ def test_fivelink_augmented_jacobian_matches_fd(fivelink: tuple) -> None:
 
     model, orbit, observer, gain, lin = fivelink
     n = model.n_x
-    ctl = orbit.controller
     x_aug = np.concatenate([orbit.x0, orbit.x0])
     fd_aug = fd(
         model,
         x_aug,
         FD_STEP,
         domain=orbit.domain,
-        control=lambda d, _t, xa: ctl.control(d, xa[n:]),
-        vector_field=lambda d, _t, xa: observer.rhs(d, xa),
         rtol=SIM_TOL,
         atol=SIM_TOL,
+        **observer.simulation_options(),
     )
     T = np.block([[np.eye(n), np.zeros((n, n))], [np.eye(n), -np.eye(n)]])  # (x, e) = T (x, x^)
     fd_xe = T @ fd_aug @ np.linalg.inv(T)
