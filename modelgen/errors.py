@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
-__all__ = ["ModelgenError", "SpecError", "BuildError"]
+__all__ = ["HzdsynthError", "ModelgenError", "SpecError", "BuildError"]
 
 
-class ModelgenError(Exception):
+class HzdsynthError(Exception):
+    """Base class of every user-facing error of the project (modelgen and synth).
+
+    Its message is one line naming the model, domain, file or field at fault; the CLIs
+    print it and exit with code 2.
+    """
+
+
+class ModelgenError(HzdsynthError):
     """Base class of the user-facing errors of modelgen."""
 
 

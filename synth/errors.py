@@ -13,7 +13,12 @@ from typing import Any
 
 import numpy as np
 
+from modelgen.errors import HzdsynthError
+
 __all__ = [
+    "SynthError",
+    "SynthesisError",
+    "BMIInfeasible",
     "HybridSimulationError",
     "GuardNotReached",
     "FootScuff",
@@ -23,7 +28,11 @@ __all__ = [
 ]
 
 
-class HybridSimulationError(RuntimeError):
+class SynthError(HzdsynthError):
+    """Base class of synth's user-facing errors: one line naming model, domain or file."""
+
+
+class HybridSimulationError(SynthError, RuntimeError):
     """Base class of the simulator's errors.
 
     Args:
@@ -70,5 +79,13 @@ class IntegrationFailed(HybridSimulationError):
     """``scipy.integrate.solve_ivp`` failed (e.g. the step size became too small)."""
 
 
-class FixedPointNotConverged(RuntimeError):
+class FixedPointNotConverged(SynthError, RuntimeError):
     """Newton's method on the Poincare map (or its section chart) did not converge."""
+
+
+class SynthesisError(SynthError):
+    """The BMI synthesis cannot proceed (bad input, a failed certificate check)."""
+
+
+class BMIInfeasible(SynthesisError):
+    """A BMI step found no feasible point (e.g. all sensitivities vanish)."""
