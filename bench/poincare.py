@@ -2,20 +2,20 @@
 
 Setting (as tests/test_linearization.py): the stored orbit with its initial controller
 (xi_0: H = B^T selecting the actuated joints, section 6.3), the 15 IMU angles of
-``synth.observer.IMU_BODIES`` and a left/right-symmetric high-gain observer
+``synth.control.observer.IMU_BODIES`` and a left/right-symmetric high-gain observer
 (``BANDWIDTH``, eps = 1) built through ``observer_parameter_maps``: 54 controller and 271
 observer parameters.
 
-Ours (``synth.linearization`` + ``synth.sensitivity``), for each collocation tolerance
-of ``--tols``: seconds of ``prepare`` (nominal orbit, tables, mesh selection; once per
-orbit), of A11, A22, the full A (36 x 36), all dA11/dxi and all dA22/deta (median of
+Ours (``synth.analysis.linearization`` + ``synth.analysis.sensitivity``), for each
+collocation tolerance of ``--tols``: seconds of ``prepare`` (nominal orbit, tables, mesh selection;
+once per orbit), of A11, A22, the full A (36 x 36), all dA11/dxi and all dA22/deta (median of
 ``--repeat`` calls), the steps per domain, and the relative error max |X - X_ref| /
 max |X_ref| of A11, A22 and A against the CVODES route at 1e-12
-(``synth.poincare.output_feedback_jacobian``, also timed), and of the sensitivities
+(``synth.analysis.reference.output_feedback_jacobian``, also timed), and of the sensitivities
 against ours at the tightest tolerance.
 
 Finite differences of the nonlinear, event-located map (the way a user would do it
-without this library: ``synth.hybrid.simulate``, scipy ``solve_ivp`` DOP853 at
+without this library: ``synth.sim.hybrid.simulate``, scipy ``solve_ivp`` DOP853 at
 ``SIM_TOL`` on the compiled closed loop, central step ``FD_EPS``):
 
 - A11: 2 n_x = 36 strides of the plant; A: 72 strides of plant + observer in (x, x_hat),
@@ -45,18 +45,18 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from synth.linearization import OrbitLinearization
-from synth.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
-from synth.orbit import load_orbit
-from synth.poincare import output_feedback_jacobian
-from synth.poincare_map import closed_loop_fd_jacobian, fd_jacobian, poincare_map
-from synth.sensitivity import (
+from synth.analysis.linearization import OrbitLinearization
+from synth.analysis.reference import output_feedback_jacobian
+from synth.analysis.sensitivity import (
     controller_parameter_maps,
     controller_sensitivity,
     observer_gains,
     observer_parameter_maps,
     observer_sensitivity,
 )
+from synth.control.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
+from synth.gaits.orbit import load_orbit
+from synth.sim.poincare_map import closed_loop_fd_jacobian, fd_jacobian, poincare_map
 
 MODEL = "biped3d"
 #: Central step of the FD Jacobians (rad, rad/s): the best one of tests/test_linearization.
@@ -189,7 +189,7 @@ def fd_A11(s: Setting, theta: np.ndarray, lin: OrbitLinearization) -> np.ndarray
 
 
 def _augmented_sim(observer: Observer) -> dict[str, Any]:
-    """``synth.hybrid.simulate`` options of plant + observer in ``(x, x_hat)``."""
+    """``synth.sim.hybrid.simulate`` options of plant + observer in ``(x, x_hat)``."""
     return {**observer.simulation_options(), "rtol": SIM_TOL, "atol": SIM_TOL}
 
 

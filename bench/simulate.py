@@ -19,14 +19,14 @@ import time
 import casadi as ca
 import numpy as np
 
-from synth.gait import load_gait
-from synth.observer import (
+from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
     high_gain_observer,
     simulate_output_feedback,
 )
-from synth.orbit import load_orbit, measure_exactness
+from synth.gaits.gait import load_gait
+from synth.gaits.orbit import load_orbit, measure_exactness
 
 MODEL = "biped3d"
 REPEATS = 5

@@ -1,4 +1,12 @@
-"""Compilation of generated C sources into shared libraries, cached by content hash."""
+"""The one compile-and-load path: C source -> cc -> atomic replace -> load, content-hashed.
+
+Every compiled library of the project goes through :func:`compile_library`: the model
+library of a generated package (:mod:`modelgen.runtime`, :mod:`modelgen.build`) and the
+CasADi functions synth generates beside it (:func:`casadi_library`: closed loops,
+observers, variational fields). Libraries live in ``<package>/_build/`` under a name that
+carries the content hash of what determines them and of the flags, so a stale library is
+never loaded and a changed one never overwritten in place.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +15,30 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from modelgen.errors import BuildError
 
-__all__ = ["C_FLAGS", "compiler", "library_path", "compile_library"]
+__all__ = [
+    "C_FLAGS",
+    "LARGE_FUNCTION_FLAGS",
+    "compiler",
+    "library_path",
+    "compile_library",
+    "casadi_library",
+]
 
 #: Flags for the model library. No -ffast-math: results must match IEEE evaluation order.
 C_FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
+#: Flags for very large generated functions (the variational fields of the reference
+#: route): -O3 takes minutes on them for little gain; same IEEE semantics as ``C_FLAGS``.
+LARGE_FUNCTION_FLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
+
+#: Libraries loaded in this process, by path (a path names its content) and load options.
+_LOADED: dict[tuple[Path, tuple[tuple[str, Any], ...]], Any] = {}
 
 
 def compiler() -> str:
@@ -25,20 +49,24 @@ def compiler() -> str:
     raise BuildError("no C compiler found (set CC, or install gcc: apt-get install gcc)")
 
 
+def _flags_tag(flags: tuple[str, ...]) -> str:
+    return hashlib.sha256(" ".join(flags).encode()).hexdigest()[:8]
+
+
 def library_path(package_dir: Path, name: str, digest: str) -> Path:
-    """Where the compiled library of a package with content hash ``digest`` lives."""
-    flags = hashlib.sha256(" ".join(C_FLAGS).encode()).hexdigest()[:8]
-    return package_dir / "_build" / f"lib{name}-{digest[:16]}-{flags}.so"
+    """Where the compiled model library of a package with content hash ``digest`` lives."""
+    return package_dir / "_build" / f"lib{name}-{digest[:16]}-{_flags_tag(C_FLAGS)}.so"
 
 
-def compile_library(c_file: Path, target: Path) -> float:
+def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS) -> float:
     """Compile ``c_file`` into the shared library ``target`` atomically.
+
+    Raises:
+        BuildError: One line naming the compiler, the file and its first error line.
 
     Returns:
         Seconds spent compiling.
     """
-    import time
-
     target.parent.mkdir(parents=True, exist_ok=True)
     cc = compiler()
     fd, tmp_name = tempfile.mkstemp(suffix=".so", dir=target.parent)
@@ -46,16 +74,71 @@ def compile_library(c_file: Path, target: Path) -> float:
     start = time.perf_counter()
     try:
         proc = subprocess.run(
-            [cc, *C_FLAGS, str(c_file), "-o", tmp_name, "-lm"],
+            [cc, *flags, str(c_file), "-o", tmp_name, "-lm"],
             capture_output=True,
             text=True,
             check=False,
         )
         if proc.returncode != 0:
             first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise BuildError(f"{cc} failed on {c_file.name}: {first}")
+            raise BuildError(f"{cc} failed on {c_file}: {first}")
         os.replace(tmp_name, target)
     finally:
         if os.path.exists(tmp_name):
             os.unlink(tmp_name)
     return time.perf_counter() - start
+
+
+def casadi_library(
+    directory: Path,
+    name: str,
+    build: Callable[[], Any],
+    key: str | None = None,
+    flags: tuple[str, ...] = C_FLAGS,
+    options: dict[str, Any] | None = None,
+) -> Any:
+    """Load the compiled CasADi function ``name``, generating and compiling it if needed.
+
+    Args:
+        directory: Package folder; the library goes to ``directory/_build``.
+        name: Function name, a C identifier.
+        build: Returns the ``casadi.Function`` to generate.
+        key: Everything the generated text depends on (model hash, source text,
+            parameters). ``None``: the generated C text itself is hashed, which needs
+            ``build`` on every first load in a process but can never be stale.
+        flags: Compiler flags (``C_FLAGS`` or ``LARGE_FUNCTION_FLAGS``); part of the key.
+        options: Options of ``casadi.external`` (e.g. ``{"enable_fd": True}``).
+
+    Returns:
+        A ``casadi.external`` loaded by explicit path.
+    """
+    import casadi as ca
+
+    text = None
+    if key is None:
+        text = _generate(name, build())
+        key = text
+    digest = hashlib.sha256((key + " ".join(flags)).encode()).hexdigest()[:16]
+    lib = Path(directory) / "_build" / f"{name}-{digest}.so"
+    memo = (lib, tuple(sorted((options or {}).items())))
+    cached = _LOADED.get(memo)
+    if cached is not None:
+        return cached
+    if not lib.exists():
+        text = _generate(name, build()) if text is None else text
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        c_file = lib.with_suffix(".c")
+        c_file.write_text(text)
+        compile_library(c_file, lib, flags)
+    function = ca.external(name, str(lib), options or {})
+    _LOADED[memo] = function
+    return function
+
+
+def _generate(name: str, function: Any) -> str:
+    """C text of ``function`` (CasADi code generation, no header)."""
+    import casadi as ca
+
+    generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    generator.add(function)
+    return str(generator.dump())

@@ -1,4 +1,4 @@
-"""Gauss-Legendre collocation of linear time-varying systems (synth.collocation).
+"""Gauss-Legendre collocation of linear time-varying systems (synth.analysis.collocation).
 
 Against independent computations on a seeded 5 x 5 system ``J(t) = A0 + sin(3 t) A1 - 5 I``:
 DOP853 at 1e-13 for ``Phi(T)``, central differences for the exact discrete derivative,
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from synth import collocation
+from synth.analysis import collocation
 
 N_STATE = 5
 T_END = 1.3

@@ -63,7 +63,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from generated.compass import model
-from synth.poincare_map import FixedPoint, fixed_point
+from synth.sim.poincare_map import FixedPoint, fixed_point
 
 # ---------------------------------------------------------------- tolerances (why)
 #: Newton's stopping residual ||P(x) - x||_inf (issue target); P is computed with

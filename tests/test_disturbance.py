@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson, solve_ivp
 
-from synth.disturbance import Disturbance, disturbed_field, point_jacobian
+from synth.sim.disturbance import Disturbance, disturbed_field, point_jacobian
 
 #: Work-energy balance over the push window, relative to the work done; the
 #: trajectory is integrated at 1e-12 and the work by Simpson's rule on 2001 samples

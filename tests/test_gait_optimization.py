@@ -1,7 +1,7 @@
 """Saved periodic gaits re-verified; a small optimization; the gait file format.
 
 The full biped3d optimization is NOT run here (about a minute or more): it runs from the
-command line, ``python -m synth.gait_optimization biped3d``.
+command line, ``python -m synth.gaits.optimization biped3d``.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from synth.gait import Gait, GaitFileError, gait_path, load_gait
-from synth.gait_optimization import MU, SETUPS, optimize_gait
+from synth.gaits.gait import Gait, GaitFileError, gait_path, load_gait
+from synth.gaits.optimization import MU, SETUPS, optimize_gait
 
 GAIT_MODELS = ("fivelink", "biped3d")
 
@@ -163,7 +163,7 @@ def test_saved_gait_symmetry(saved: tuple[Any, Gait]) -> None:
 
 
 def test_saved_gait_reintegration_is_reproducible(saved: tuple[Any, Gait]) -> None:
-    from synth.gait_optimization import verify_gait
+    from synth.gaits.optimization import verify_gait
 
     model, gait = saved
     v = verify_gait(model, gait)
@@ -267,7 +267,7 @@ def test_hash_mismatch(tmp_path: Path, good_file: dict[str, Any]) -> None:
 
 def test_cli_unknown_model() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "synth.gait_optimization", "no_such_robot"],
+        [sys.executable, "-m", "synth.gaits.optimization", "no_such_robot"],
         capture_output=True,
         text=True,
         check=False,

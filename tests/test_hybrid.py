@@ -1,4 +1,4 @@
-"""The event-driven hybrid simulator (synth.hybrid) on the passive compass.
+"""The event-driven hybrid simulator (synth.sim.hybrid) on the passive compass.
 
 Event location, the three one-line errors (GuardNotReached, FootScuff, ContactInfeasible),
 and the sanity of the step records. The compass states below are in compass.toml's
@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from generated.compass import model
 from synth.errors import ContactInfeasible, FootScuff, GuardNotReached, HybridSimulationError
-from synth.hybrid import Simulation, simulate, swing_foot_ahead
+from synth.sim.hybrid import Simulation, simulate, swing_foot_ahead
 
 # ---------------------------------------------------------------- tolerances (why)
 #: Impact times from different integrator grids (issue target): each is located to 1e-13 s

@@ -1,13 +1,15 @@
-"""Theorem 1's blocks and their sensitivities from the tabulated orbit (synth.linearization,
-synth.sensitivity, synth.structure), against independent computations.
+"""Theorem 1's blocks and their sensitivities from the tabulated orbit.
+
+Modules synth.analysis.linearization, .sensitivity and .structure, against independent
+computations.
 
 - compass (passive) and fivelink, biped3d (closed loop, stored orbits): the full-state
   ``P`` agrees with central differences of the event-located nonlinear map
-  (``synth.poincare_map.fd_jacobian``, DOP853 at 1e-12); the compass eigenvalues are the
+  (``synth.sim.poincare_map.fd_jacobian``, DOP853 at 1e-12); the compass eigenvalues are the
   gait test's.
 - the augmented ``A`` (fivelink) agrees with central differences of the augmented
   nonlinear map (plant + observer simulated together); biped3d's with the CVODES route
-  of ``synth.poincare`` (a different integrator of the whole 36-state system).
+  of ``synth.analysis.reference`` (a different integrator of the whole 36-state system).
 - ``dA11/dxi`` and ``dA22/deta`` agree with central differences of the computed blocks.
 - Theorem 1's structure and Proposition 1's yaw column.
 """
@@ -17,16 +19,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synth.linearization import OrbitLinearization
-from synth.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
-from synth.poincare_map import closed_loop_fd_jacobian, fixed_point
-from synth.sensitivity import (
+from synth.analysis.linearization import OrbitLinearization
+from synth.analysis.sensitivity import (
     controller_sensitivity,
     observer_gains,
     observer_parameter_maps,
     observer_sensitivity,
 )
-from synth.structure import (
+from synth.analysis.structure import (
     block_independence,
     eigenvalue_union_error,
     lower_left_block,
@@ -34,6 +34,8 @@ from synth.structure import (
     yaw_column_error,
     yaw_dependence,
 )
+from synth.control.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
+from synth.sim.poincare_map import closed_loop_fd_jacobian, fixed_point
 from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
 
 #: Collocation tolerance of the tabulations here (bound on the estimated error, relative).
@@ -109,7 +111,7 @@ def _linearize(model, orbit, strides: int, **options) -> OrbitLinearization:
 @pytest.fixture(scope="module")
 def fivelink() -> tuple:
     from generated.fivelink import model
-    from synth.orbit import load_orbit
+    from synth.gaits.orbit import load_orbit
 
     orbit = load_orbit(model)
     # every link's pitch: C = dh/dq is invertible; error poles at -40 rad/s (a stable
@@ -131,7 +133,7 @@ def test_fivelink_state_jacobian_matches_fd(fivelink: tuple) -> None:
 
 def test_fivelink_augmented_jacobian_matches_fd(fivelink: tuple) -> None:
     """A in (x, e) vs central differences of the map of (x, x_hat), transformed."""
-    from synth.poincare_map import fd_jacobian as fd
+    from synth.sim.poincare_map import fd_jacobian as fd
 
     model, orbit, observer, gain, lin = fivelink
     n = model.n_x
@@ -163,7 +165,7 @@ def test_fivelink_controller_sensitivity_vanishes(fivelink: tuple) -> None:
 
 def test_theorem1_structure_on_the_cvodes_route(fivelink: tuple) -> None:
     """The whole augmented system integrated by CVODES keeps Theorem 1's structure."""
-    from synth.poincare import output_feedback_jacobian
+    from synth.analysis.reference import output_feedback_jacobian
 
     model, orbit, observer, gain, lin = fivelink
     n = model.n_x
@@ -195,7 +197,7 @@ def test_theorem1_structure_on_the_cvodes_route(fivelink: tuple) -> None:
 @pytest.fixture(scope="module")
 def biped3d() -> tuple:
     from generated.biped3d import model
-    from synth.orbit import load_orbit
+    from synth.gaits.orbit import load_orbit
 
     orbit = load_orbit(model)
     measurement = MeasurementModel(IMU_BODIES)
@@ -218,7 +220,7 @@ def test_biped3d_state_jacobian_matches_fd(biped3d: tuple) -> None:
 
 def test_biped3d_augmented_matches_cvodes(biped3d: tuple) -> None:
     """Both diagonal blocks and the coupling vs the CVODES route (interpreted field)."""
-    from synth.poincare import output_feedback_jacobian
+    from synth.analysis.reference import output_feedback_jacobian
 
     model, orbit, lin, L0, eps, _ = biped3d
     observer = Observer(orbit.controller, lin.measurement, L0, eps)

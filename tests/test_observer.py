@@ -6,13 +6,13 @@ import importlib
 
 import numpy as np
 
-from synth.observer import (
+from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
     high_gain_observer,
     simulate_output_feedback,
 )
-from synth.orbit import load_orbit
+from synth.gaits.orbit import load_orbit
 
 #: Bandwidth of the high-gain observer (rad/s): the error dynamics linearize to
 #: e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e) with a double pole at -w, far

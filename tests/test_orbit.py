@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from modelgen.runtime import GeneratedModel
-from synth.orbit import ORBIT_FILE, load_orbit, measure_exactness
-from synth.phase import check_phase_monotone
+from synth.gaits.orbit import ORBIT_FILE, load_orbit, measure_exactness
+from synth.gaits.phase import check_phase_monotone
 
 #: Exactness targets of the gait issue, relative to the state and torque scales: the
 #: orbit is a solution of the closed loop for every xi to integration accuracy.
@@ -65,7 +65,7 @@ def test_orbit_file_errors(tmp_path: Path) -> None:
         load_orbit(model, tmp_path / "o.json")
 
 
-#: Friction coefficient of the gait design (synth.orbit.FRICTION, gait optimization).
+#: Friction coefficient of the gait design (synth.gaits.orbit.FRICTION, gait optimization).
 MU = 0.6
 
 

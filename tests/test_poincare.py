@@ -1,7 +1,7 @@
 """Analytic Poincare-map Jacobians (variational equations + saltation) vs finite differences.
 
-fivelink (closed loop, stored orbit): the full-state ``P`` of ``synth.poincare`` agrees
-with central differences of the event-located nonlinear map (``synth.poincare_map.
+fivelink (closed loop, stored orbit): the full-state ``P`` of ``synth.analysis.reference`` agrees
+with central differences of the event-located nonlinear map (``synth.sim.poincare_map.
 fd_jacobian``, closed-loop field, DOP853 at 1e-12), and the eigenvalues of ``A11`` with
 those of the FD reduced Jacobian. compass (passive, ``f = model.dynamics``): the same
 against ``fixed_point``'s FD Jacobians, and the eigenvalues of the stable 3 deg gait of
@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synth.poincare import output_feedback_jacobian, state_feedback_jacobian
-from synth.poincare_map import closed_loop_fd_jacobian, fixed_point
-from synth.structure import spectrum_distance
+from synth.analysis.reference import output_feedback_jacobian, state_feedback_jacobian
+from synth.analysis.structure import spectrum_distance
+from synth.sim.poincare_map import closed_loop_fd_jacobian, fixed_point
 from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
 
 #: Central-difference step (rad, rad/s). With DOP853 at 1e-12 the map's integration
@@ -42,7 +42,7 @@ def _sorted(values: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def fivelink() -> tuple:
     from generated.fivelink import model
-    from synth.orbit import load_orbit
+    from synth.gaits.orbit import load_orbit
 
     orbit = load_orbit(model)
     ctl = orbit.controller
@@ -91,7 +91,7 @@ def test_compass_passive_jacobian() -> None:
 
 def test_output_feedback_block_structure(fivelink: tuple) -> None:
     """Theorem 1: A = [[A11, A12], [0, A22]]; the A11 block equals the state feedback's."""
-    from synth.observer import MeasurementModel, Observer
+    from synth.control.observer import MeasurementModel, Observer
 
     model, orbit, analytic, _ = fivelink
     measurement = MeasurementModel(model.bodies[:2], ("pitch",))

@@ -10,8 +10,8 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from modelgen.runtime import GeneratedModel
-from synth.observer import MeasurementModel, Observer
-from synth.virtual_constraints import (
+from synth.control.observer import MeasurementModel, Observer
+from synth.control.virtual_constraints import (
     DecouplingSingular,
     PhaseCurve,
     VirtualConstraintController,

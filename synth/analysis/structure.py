@@ -10,8 +10,8 @@ the yaw column of ``A22`` is the unit vector ``e_yaw``; with a yaw-independent f
 Every check returns a number (relative to the size of the matrices involved) rather than
 a verdict, so callers choose their tolerance. ``compute`` arguments are any callable
 ``(xi, L) -> A`` ``(2 n_x, 2 n_x)`` in ``(x, e)`` coordinates: the collocation route
-(:meth:`synth.linearization.OrbitLinearization.augmented_jacobian`) or the CVODES one
-(:func:`synth.poincare.output_feedback_jacobian`), which integrates the 2 n_x-dimensional
+(:meth:`synth.analysis.linearization.OrbitLinearization.augmented_jacobian`) or the CVODES one
+(:func:`synth.analysis.reference.output_feedback_jacobian`), which integrates the 2 n_x-dimensional
 augmented system as a whole and so tests the structure rather than assuming it.
 """
 

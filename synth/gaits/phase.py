@@ -18,7 +18,7 @@ from numpy.polynomial import chebyshev
 from scipy.optimize import brentq
 
 from modelgen.runtime import GeneratedModel
-from synth.virtual_constraints import PhaseCurve
+from synth.control.virtual_constraints import PhaseCurve
 
 __all__ = ["PhaseNotMonotone", "PhaseFit", "check_phase_monotone", "phase_curve_from_trajectory"]
 

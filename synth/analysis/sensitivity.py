@@ -4,18 +4,18 @@ r"""First-order sensitivities of Theorem 1's blocks (paper eqs. 35-36).
 sum_k deta_k dA22/deta_k``, for every controller parameter (xi = vec H per domain) and
 every observer parameter (eta = (vec L0, eps) per domain, L = L0 / eps), computed by
 forward differentiation of the variational integration of
-:class:`synth.linearization.OrbitLinearization` (exact derivatives of the computed
+:class:`synth.analysis.linearization.OrbitLinearization` (exact derivatives of the computed
 ``A11`` and ``A22``; no finite differences).
 
 Each domain's ``dPhi/dH`` arrives as rank-structured pieces ``sum_c alpha_c[:, a]
-beta_c[b, :]`` (:meth:`~synth.linearization.OrbitLinearization.state_derivative`); the
+beta_c[b, :]`` (:meth:`~synth.analysis.linearization.OrbitLinearization.state_derivative`); the
 chain ``P = prod_v D_v Pi_v Phi_v`` and the section chart fold into ``alpha`` (on the
 left) and ``beta`` (on the right), and one matrix product contracts the pieces into the
 ``(n_params, rows, cols)`` tensor.
 
 **Parameters.** With the left/right symmetry of a two-domain gait, the second domain's
 parameters are fixed linear images of the first's (``H_L = S_u H_R S``,
-:func:`synth.virtual_constraints.mirror_output_matrix`; ``L0_L = S_x L0_R S_y`` with
+:func:`synth.control.virtual_constraints.mirror_output_matrix`; ``L0_L = S_x L0_R S_y`` with
 ``S_y`` the measurement mirror, ``eps_L = eps_R``), so biped3d has 54 controller and
 271 observer parameters. :func:`controller_parameter_maps` and
 :func:`observer_parameter_maps` give the linear maps ``p_v = Pi_v theta``; pass
@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from synth.linearization import OrbitLinearization, domain_product
-from synth.poincare_map import domain_cycle
-from synth.virtual_constraints import mirror_output_matrix
+from synth.analysis.linearization import OrbitLinearization, domain_product
+from synth.control.virtual_constraints import mirror_output_matrix
+from synth.sim.poincare_map import domain_cycle
 
 __all__ = [
     "MIRROR_TOL",

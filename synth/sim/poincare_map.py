@@ -2,7 +2,7 @@ r"""Poincare map on the post-impact surface, its fixed points and finite-differe
 
 For a cyclic domain sequence ``v_0 -> v_1 -> ... -> v_0`` (the compass has the single
 domain ``stance``), the Poincare map takes a post-impact state ``x+`` of ``v_0`` (in
-``v_0``'s coordinates), simulates one full cycle with :func:`synth.hybrid.simulate` and
+``v_0``'s coordinates), simulates one full cycle with :func:`synth.sim.hybrid.simulate` and
 returns the post-impact state at which the cycle closes:
 
     P(x) = Delta(phi(T(x), x)),    T(x) = time to the impact.
@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from synth.errors import FixedPointNotConverged
-from synth.hybrid import Simulation, StepRecord, simulate
+from synth.sim.hybrid import Simulation, StepRecord, simulate
 
 __all__ = [
     "FD_EPS",
@@ -84,10 +84,10 @@ def poincare_simulation(
         x: Post-impact state ``(n_x,)`` of ``domain``.
         p: Parameters ``(slope,)`` rad, ``None`` = model default.
         domain: First domain of the cycle; default ``model.domains[0]``.
-        **sim: Further options of :func:`synth.hybrid.simulate`.
+        **sim: Further options of :func:`synth.sim.hybrid.simulate`.
 
     Returns:
-        The :class:`~synth.hybrid.Simulation`; its ``x`` is ``P(x)``.
+        The :class:`~synth.sim.hybrid.Simulation`; its ``x`` is ``P(x)``.
     """
     domain = model.domains[0] if domain is None else domain
     n = len(domain_cycle(model, domain))
@@ -104,7 +104,7 @@ def poincare_map(
         x: Post-impact state ``(n_x,)`` of ``domain`` (rad, rad/s).
         p: Parameters ``(slope,)`` rad, ``None`` = model default.
         domain: First domain of the cycle; default ``model.domains[0]``.
-        **sim: Further options of :func:`synth.hybrid.simulate`.
+        **sim: Further options of :func:`synth.sim.hybrid.simulate`.
     """
     return poincare_simulation(model, x, p, domain=domain, **sim).x
 
@@ -129,7 +129,7 @@ def fd_jacobian(
         eps: Difference step (rad, rad/s).
         p: Parameters ``(slope,)`` rad, ``None`` = model default.
         domain: First domain of the cycle; default ``model.domains[0]``.
-        **sim: Further options of :func:`synth.hybrid.simulate`.
+        **sim: Further options of :func:`synth.sim.hybrid.simulate`.
     """
     x = np.asarray(x, dtype=float)
     J = np.empty((x.size, x.size))
@@ -280,7 +280,7 @@ def fixed_point(
         tol: Required ``||P(x) - x||_inf`` (rad, rad/s).
         max_iter: Newton iterations allowed.
         eps: Central-difference step of the Jacobians (rad, rad/s).
-        **sim: Further options of :func:`synth.hybrid.simulate`.
+        **sim: Further options of :func:`synth.sim.hybrid.simulate`.
 
     Returns:
         The :class:`FixedPoint` with the full and reduced FD Jacobians and eigenvalues.

@@ -38,7 +38,7 @@ from scipy.linalg import lapack
 from scipy.optimize import brentq
 
 from modelgen.runtime import FastCall, GeneratedModel
-from synth.compiled import compiled_function
+from synth.control.compiled import compiled_function
 
 __all__ = [
     "DecouplingSingular",
@@ -379,12 +379,12 @@ class VirtualConstraintController:
             domain: Domain of the first step.
             x0: Initial state ``(n_x,)``.
             steps: Number of impacts.
-            **options: Further options of :func:`synth.hybrid.simulate`.
+            **options: Further options of :func:`synth.sim.hybrid.simulate`.
 
         Returns:
-            The ``synth.hybrid.Simulation``.
+            The ``synth.sim.hybrid.Simulation``.
         """
-        from synth.hybrid import simulate
+        from synth.sim.hybrid import simulate
 
         return simulate(
             self.model,

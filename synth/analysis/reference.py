@@ -1,7 +1,7 @@
 r"""Analytic Jacobian of the Poincare map: variational equations and saltation matrices.
 
 Paper eqs. (18)-(34) (Akbari Hamed & Gregg, Theorem 1), in this package's convention of a
-**post-impact** section (:mod:`synth.poincare_map`): for the domain cycle
+**post-impact** section (:mod:`synth.sim.poincare_map`): for the domain cycle
 ``v_1 -> v_2 -> ... -> v_N -> v_1`` and a post-impact state ``x`` of ``v_1``,
 
     P(x) = Delta_vN(phi_vN(T_vN, ...Delta_v1(phi_v1(T_v1(x), x))...)),
@@ -16,7 +16,7 @@ with, for each domain ``v`` of the nominal cycle started at its post-impact stat
 * ``Phi_v(T_v)`` ``(n_x, n_x)``: the trajectory sensitivity, from the variational
   equation ``Phi' = J(x*(t)) Phi``, ``Phi(0) = I`` (eq. 22), ``J = d f_cl / dx`` by CasADi
   AD of the closed loop of eq. (7) (:func:`field_function`: the expressions of
-  :func:`synth.virtual_constraints.control_expressions` rebuilt in SX; ``f =
+  :func:`synth.control.virtual_constraints.control_expressions` rebuilt in SX; ``f =
   model.dynamics`` with no input for a passive model). The state and ``Phi`` are
   integrated together by CasADi's CVODES (Adams-Moulton, functional iteration,
   ``reltol = abstol = VARIATIONAL_TOL``; :func:`variational_integrator`), the field
@@ -29,10 +29,10 @@ with, for each domain ``v`` of the nominal cycle started at its post-impact stat
   (it includes the relabelling into the next domain's coordinates, eq. 21).
 
 ``T_v`` and ``x*_v(0)`` come from one event-located nominal simulation of the cycle
-(:func:`synth.hybrid.simulate`, impacts to 1e-13 s), or, with ``step_times`` (e.g. the
+(:func:`synth.sim.hybrid.simulate`, impacts to 1e-13 s), or, with ``step_times`` (e.g. the
 stored ``orbit.step_time`` per domain), from the given times with each domain started at
 ``Delta`` of the previous integrated end state. For a stored orbit they agree with
-the stride symmetry ``x*_L(t) = S_x x*_R(t)`` (:func:`synth.orbit.stride_mirror`),
+the stride symmetry ``x*_L(t) = S_x x*_R(t)`` (:func:`synth.gaits.orbit.stride_mirror`),
 which is not assumed: both domains are integrated with the controller's own
 ``curves[d]`` and ``xi[d]``.
 
@@ -42,25 +42,25 @@ on fivelink and 2.7e-5 on biped3d with FD step 1e-5, the latter shrinking as eps
 ``tol`` 1e-12 and 1e-13.
 
 **Role.** This route integrates the state with ``Phi`` and redoes everything for each
-(xi, L): it is the reference. Synthesis uses :mod:`synth.linearization` (the orbit
+(xi, L): it is the reference. Synthesis uses :mod:`synth.analysis.linearization` (the orbit
 tabulated once, ``A11(xi)`` and ``A22(L)`` in milliseconds, tested against this module)
-and :mod:`synth.sensitivity` (eqs. 35-36).
+and :mod:`synth.analysis.sensitivity` (eqs. 35-36).
 
 **Section basis.** ``DP`` maps onto the tangent space of the post-impact surface
 ``Sigma = {s_v1(q) = 0}`` and has the flow direction in its kernel. ``A11`` is the
-Jacobian of the section map in the chart of :class:`synth.poincare_map.Section`
+Jacobian of the section map in the chart of :class:`synth.sim.poincare_map.Section`
 (``Section.at(model, v1, x*)``): coordinates ``z = x`` without ``q[j]``, ``j`` the
 dependent coordinate (largest ``|ds/dq_j|``),
 
     A11 = (DP with row j deleted) @ Section.tangent(x*)      (n_x - 1, n_x - 1),
 
-exactly the reduced Jacobian of :func:`synth.poincare_map.fixed_point`. Its eigenvalues
+exactly the reduced Jacobian of :func:`synth.sim.poincare_map.fixed_point`. Its eigenvalues
 are the nonzero eigenvalues of ``DP``.
 
 **Output feedback (Theorem 1).** With ``e = x - x_hat`` and the observer
-``x_hat' = f + g Gamma(x_hat) + L (y - h(x_hat))``, ``L = L0 / eps`` (:mod:`synth.observer`),
-the augmented Jacobian along the orbit (``e = 0``) is ``J_a = [[J11, J12], [0, J22]]``
-(eq. 23) with
+``x_hat' = f + g Gamma(x_hat) + L (y - h(x_hat))``, ``L = L0 / eps``
+(:mod:`synth.control.observer`), the augmented Jacobian along the orbit (``e = 0``) is
+``J_a = [[J11, J12], [0, J22]]`` (eq. 23) with
 
     J11 = d/dx (f + g Gamma(x)),      J12 = -g dGamma/dx = J_ol - J11,
     J22 = J_ol - L dh/dx,             J_ol = d/dx (f(x) + g(x) u)|_{u = u*(t)}  (eq. 24),
@@ -79,16 +79,21 @@ Units: rad, rad/s, s. The Jacobians are dimensionless mixtures of these.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from modelgen.compiler import LARGE_FUNCTION_FLAGS
+from synth.control import virtual_constraints
+from synth.control.compiled import compiled_function
+from synth.control.virtual_constraints import control_expressions
 from synth.errors import IntegrationFailed
-from synth.hybrid import StepRecord, simulate
-from synth.poincare_map import Section, domain_cycle
-from synth.virtual_constraints import control_expressions
+from synth.sim.hybrid import StepRecord, simulate
+from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
     "VARIATIONAL_TOL",
@@ -98,7 +103,6 @@ __all__ = [
     "field_function",
     "variational_integrator",
     "compiled_field",
-    "FIELD_C_FLAGS",
     "nominal_cycle",
     "saltation_matrix",
     "impact_jacobian",
@@ -125,7 +129,7 @@ def field_function(model: Any, controller: Any, domain: str) -> ca.Function:
     ``f`` when ``controller`` is ``None``); ``J = df/dx`` ``(n_x, n_x)`` by AD; ``u =
     Gamma(x)`` ``(n_u,)`` (N m); ``J_ol = d/dx (f + g u)`` at frozen ``u = Gamma(x)``.
 
-    The expressions are :func:`synth.virtual_constraints.control_expressions` in SX with
+    The expressions are :func:`synth.control.virtual_constraints.control_expressions` in SX with
     symbolic linear solves (the MX QR solves cannot be expanded): SX evaluates ~5x
     faster in CasADi's virtual machine, which the integrator calls.
 
@@ -175,15 +179,6 @@ def _measurement_jacobian(model: Any, measurement: Any, x: ca.SX) -> ca.SX:
     return ca.jacobian(h, x)
 
 
-#: C flags of the optional compiled field (``compiled=True``): -O1, not modelgen's -O3,
-#: because gcc at -O3 takes over 10 minutes on biped3d's ~130k-operation Jacobian
-#: (-O1: ~75 s, cached) while -O1 code runs only modestly slower.
-FIELD_C_FLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
-
-
-_COMPILED: dict[tuple[Any, ...], ca.Function] = {}
-
-
 def compiled_field(
     model: Any, controller: Any, domain: str, measurement: Any = None
 ) -> ca.Function:
@@ -193,67 +188,44 @@ def compiled_field(
     (observer) variational equation.
 
     The controller's numbers (xi, q*(tau), gains, p) are constants of the C code, so a
-    new xi compiles anew (biped3d: ~75 s per domain at -O1). The library lives in
-    ``<package>/_build/poincare_field_<domain>-<digest>.so``. Derivatives of the loaded
-    function are by finite differences (``enable_fd``): CVODES builds, but never uses,
-    them with functional iteration.
+    new xi compiles anew (biped3d: ~75 s per domain). It compiles with
+    :data:`modelgen.compiler.LARGE_FUNCTION_FLAGS` (-O1): gcc at -O3 takes over 10
+    minutes on biped3d's ~130k-operation Jacobian, and -O1 code runs only modestly slower.
+    The library lives in ``<package>/_build/poincare_field_<domain>-<digest>.so``.
+    Derivatives of the loaded function are by finite differences (``enable_fd``): CVODES
+    builds, but never uses, them with functional iteration.
     """
-    import hashlib
-    import os
-    import subprocess
-    import tempfile
-    from pathlib import Path
-
-    from modelgen.compiler import compiler
-
-    key: tuple[Any, ...] = (model.meta["hash"], domain, "passive")
+    parts: list[bytes] = [domain.encode(), b"passive"]
     if controller is not None:
-        key = (
-            model.meta["hash"],
-            domain,
+        parts = [
+            domain.encode(),
             controller.xi[domain].tobytes(),
             controller.curves[domain].flat().tobytes(),
             np.asarray(controller.gains).tobytes(),
             np.asarray(controller.p).tobytes(),
-        )
+        ]
+    name = f"poincare_field_{domain}" if measurement is None else f"poincare_field_aug_{domain}"
     if measurement is not None:
-        key = (*key, measurement.key())
-    cached = _COMPILED.get(key)
-    if cached is not None:
-        return cached
-    field = field_function(model, controller, domain)
-    x = ca.SX.sym("x", model.n_x)
-    f, J, _, J_ol = field(x)
-    if measurement is None:
-        name = f"poincare_field_{domain}"
-        fj = ca.Function(name, [x], [f, J])
-    else:
-        name = f"poincare_field_aug_{domain}"
-        fj = ca.Function(name, [x], [f, J, J_ol, _measurement_jacobian(model, measurement, x)])
-    generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    generator.add(fj)
-    text = generator.dump()
-    digest = hashlib.sha256((text + " ".join(FIELD_C_FLAGS)).encode()).hexdigest()[:16]
-    lib = Path(model.package_dir) / "_build" / f"{name}-{digest}.so"
-    if not lib.exists():
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        c_file = lib.with_suffix(".c")
-        c_file.write_text(text)
-        handle, tmp = tempfile.mkstemp(suffix=".so", dir=lib.parent)
-        os.close(handle)
-        try:
-            subprocess.run(
-                [compiler(), *FIELD_C_FLAGS, str(c_file), "-o", tmp, "-lm"],
-                check=True,
-                capture_output=True,
-            )
-            os.replace(tmp, lib)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    function = ca.external(name, str(lib), {"enable_fd": True})
-    _COMPILED[key] = function
-    return function
+        parts.append(measurement.key().encode())
+    # the field's text follows from these numbers and the code of this module and of the
+    # control expressions it evaluates
+    key = (
+        hashlib.sha256(b"|".join(parts)).hexdigest()
+        + Path(virtual_constraints.__file__).read_text()
+    )
+
+    def build() -> ca.Function:
+        field = field_function(model, controller, domain)
+        x = ca.SX.sym("x", model.n_x)
+        f, J, _, J_ol = field(x)
+        if measurement is None:
+            return ca.Function(name, [x], [f, J])
+        dh = _measurement_jacobian(model, measurement, x)
+        return ca.Function(name, [x], [f, J, J_ol, dh])
+
+    return compiled_function(
+        model, name, key, build, Path(__file__), {"enable_fd": True}, LARGE_FUNCTION_FLAGS
+    )
 
 
 def variational_integrator(
@@ -584,7 +556,7 @@ def output_feedback_jacobian(
     """Theorem 1's ``A = [[A11, A12], [0, A22]]`` of the observer-based output feedback.
 
     Args:
-        observer: A ``synth.observer.Observer`` (its controller, measurement, L0, eps).
+        observer: A ``synth.control.observer.Observer`` (its controller, measurement, L0, eps).
         x0: Post-impact fixed point of ``domain`` ``(n_x,)``; the error is zero on it.
         domain: First domain of the cycle; default ``model.domains[0]``.
         tol: ``reltol = abstol`` of the variational integration (CVODES Adams).

@@ -9,7 +9,7 @@ A gait from trajectory optimization solves the dynamics only to collocation accu
 2. The period-one orbit of that closed loop is found by multiple-shooting Newton on the
    half-stride map P(x) = S Delta(phi(x)) on the post-impact surface (S the left/right
    mirror for two-domain symmetric gaits, the identity when the impact relabels legs).
-3. q*(tau) of *every* coordinate is re-interpolated from this orbit (``synth.phase``), so
+3. q*(tau) of *every* coordinate is re-interpolated from this orbit (``synth.gaits.phase``), so
    z = H (q - q*(tau)) vanishes on the orbit for every H: the orbit is a solution of the
    closed loop for every xi (paper Assumption 4), up to the measured interpolation error.
 
@@ -32,10 +32,10 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
 
 from modelgen.runtime import GeneratedModel
+from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintController
 from synth.errors import FixedPointNotConverged, HybridSimulationError
-from synth.phase import PhaseFit, phase_curve_from_trajectory
-from synth.poincare_map import Section, domain_cycle
-from synth.virtual_constraints import PhaseCurve, VirtualConstraintController
+from synth.gaits.phase import PhaseFit, phase_curve_from_trajectory
+from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
     "ClosedLoopOrbit",
@@ -96,7 +96,7 @@ def curves_for_cycle(
 
 
 def _xi_for_cycle(model: GeneratedModel, domain: str, H: np.ndarray) -> dict[str, np.ndarray]:
-    from synth.virtual_constraints import mirror_output_matrix
+    from synth.control.virtual_constraints import mirror_output_matrix
 
     xi = {}
     for k, d in enumerate(domain_cycle(model, domain)):
@@ -344,7 +344,7 @@ def closed_loop_orbit(
 
     Args:
         model: The generated model the gait belongs to.
-        gait: A ``synth.gait.Gait`` (t, x, u of the first domain, domains).
+        gait: A ``synth.gaits.gait.Gait`` (t, x, u of the first domain, domains).
         degree: Degree of the Chebyshev series of q*(tau).
         samples: Orbit samples for the invariance measure and stored samples.
         invariance_trials: Number of seeded random xi in the invariance measure.
@@ -589,7 +589,7 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> StoredOrbit:
         if record["model_hash"] != model.meta["hash"]:
             raise ValueError(
                 f"{source}: model_hash: made for another build of {model.name} "
-                "(recompute with python -m synth.orbit " + model.name + ")"
+                "(recompute with python -m synth.gaits.orbit " + model.name + ")"
             )
         coefficients = np.array(record["coefficients"], dtype=float)
         if coefficients.shape[0] != model.n_q:
@@ -613,13 +613,13 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> StoredOrbit:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    """``python -m synth.orbit MODEL``: compute and store the closed-loop orbit."""
+    """``python -m synth.gaits.orbit MODEL``: compute and store the closed-loop orbit."""
     import argparse
     import importlib
 
-    from synth.gait import load_gait
+    from synth.gaits.gait import load_gait
 
-    parser = argparse.ArgumentParser(prog="python -m synth.orbit", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m synth.gaits.orbit", description=__doc__)
     parser.add_argument("model", help="generated model with a stored gait (gait.json)")
     parser.add_argument("--degree", type=int, default=60, help="degree of q*(tau)")
     parser.add_argument(
@@ -630,7 +630,7 @@ def _main(argv: list[str] | None = None) -> int:
         model = importlib.import_module(f"generated.{args.model}").model
         gait = load_gait(model)
     except (ImportError, ValueError, OSError) as exc:
-        print(f"synth.orbit: error: {args.model}: {exc}", file=sys.stderr)
+        print(f"synth.gaits.orbit: error: {args.model}: {exc}", file=sys.stderr)
         return 2
     orbit = closed_loop_orbit(model, gait, degree=args.degree, mu=args.mu)
     path = save_orbit(orbit)

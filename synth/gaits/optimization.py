@@ -47,7 +47,7 @@ After IPOPT the gait is verified by re-integrating the open-loop dynamics (scipy
 ``solve_ivp``, DOP853, rtol 1e-10) under the collocation's own piecewise-quadratic torque
 interpolant, and the periodicity error of the re-integrated step is reported.
 
-Command line: ``python -m synth.gait_optimization {fivelink,biped3d} [--intervals N]
+Command line: ``python -m synth.gaits.optimization {fivelink,biped3d} [--intervals N]
 [--hessian exact|limited-memory] [--out FILE]`` writes ``generated/<model>/gait.json``
 and prints a summary; an unknown model gives one line on stderr and exit code 2.
 """
@@ -67,7 +67,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from synth.gait import Gait, gait_path
+from synth.gaits.gait import Gait, gait_path
 
 __all__ = [
     "GaitSetup",
@@ -81,7 +81,7 @@ __all__ = [
 Array = np.ndarray
 
 #: Friction coefficient of the friction-cone constraints: a design value below the
-#: ground's 0.6 (``synth.orbit.FRICTION``), so that the exact closed-loop orbit, which
+#: ground's 0.6 (``synth.gaits.orbit.FRICTION``), so that the exact closed-loop orbit, which
 #: differs slightly from the optimized gait, stays inside the physical cone (the impulse
 #: cone is active at the optimum).
 MU = 0.5
@@ -879,9 +879,9 @@ def verify_gait(
 
 # ---------------------------------------------------------------------- CLI
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m synth.gait_optimization MODEL``: optimize, save, print a summary."""
+    """``python -m synth.gaits.optimization MODEL``: optimize, save, print a summary."""
     parser = argparse.ArgumentParser(
-        prog="python -m synth.gait_optimization", description="Optimize a periodic gait."
+        prog="python -m synth.gaits.optimization", description="Optimize a periodic gait."
     )
     parser.add_argument("model", help=f"model name ({', '.join(SETUPS)})")
     parser.add_argument("--intervals", type=int, default=None, help="collocation intervals")
@@ -890,7 +890,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.model not in SETUPS:
         print(
-            f"synth.gait_optimization: unknown model {args.model!r} (have {', '.join(SETUPS)})",
+            f"synth.gaits.optimization: unknown model {args.model!r} (have {', '.join(SETUPS)})",
             file=sys.stderr,
         )
         return 2
@@ -898,7 +898,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         gait = optimize_gait(model, n_intervals=args.intervals, hessian=args.hessian)
     except ValueError as exc:
-        print(f"synth.gait_optimization: {exc}", file=sys.stderr)
+        print(f"synth.gaits.optimization: {exc}", file=sys.stderr)
         return 1
     out = args.out if args.out is not None else gait_path(model)
     gait.save(out)

@@ -21,8 +21,8 @@ import casadi as ca
 import numpy as np
 
 from modelgen.runtime import FastCall, GeneratedModel
-from synth.compiled import compiled_function
-from synth.virtual_constraints import (
+from synth.control.compiled import compiled_function
+from synth.control.virtual_constraints import (
     VirtualConstraintController,
     control_expressions,
     controller_symbols,
@@ -186,7 +186,7 @@ class Observer:
         return {k: o.ravel() for k, o in zip(names, out, strict=True)}
 
     def simulation_options(self) -> dict[str, Any]:
-        """``control`` and ``vector_field`` of :func:`synth.hybrid.simulate` for ``(x, x_hat)``.
+        """``control`` and ``vector_field`` of :func:`synth.sim.hybrid.simulate` for ``(x, x_hat)``.
 
         The plant is driven by ``Gamma(x_hat)``; states are ``(2 n_x,)``.
         """
@@ -229,12 +229,12 @@ def simulate_output_feedback(
         x0: Plant state ``(n_x,)``.
         x_hat0: Initial estimate ``(n_x,)``.
         steps: Number of impacts.
-        **options: Further options of :func:`synth.hybrid.simulate`.
+        **options: Further options of :func:`synth.sim.hybrid.simulate`.
 
     Returns:
-        The ``synth.hybrid.Simulation``; states are ``(x, x_hat)`` ``(2 n_x,)``.
+        The ``synth.sim.hybrid.Simulation``; states are ``(x, x_hat)`` ``(2 n_x,)``.
     """
-    from synth.hybrid import simulate
+    from synth.sim.hybrid import simulate
 
     return simulate(
         observer.model,

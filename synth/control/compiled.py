@@ -1,15 +1,14 @@
-"""Compile CasADi functions of synth into shared libraries, cached by content hash."""
+"""CasADi functions of synth compiled beside their model, through modelgen's one compile path."""
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 
-from modelgen.compiler import compile_library
+from modelgen.compiler import C_FLAGS, casadi_library
 from modelgen.runtime import GeneratedModel
 
 __all__ = ["compiled_function"]
@@ -22,31 +21,23 @@ def compiled_function(
     build: Callable[[], ca.Function],
     source: Path,
     options: dict[str, Any] | None = None,
+    flags: tuple[str, ...] = C_FLAGS,
 ) -> ca.Function:
     """Load the compiled ``name`` for ``model``, generating and compiling it if needed.
 
     Args:
         model: The generated model (its content hash enters the cache key).
         name: Function name, a C identifier.
-        key: Anything else the function depends on (domain, sizes, options).
+        key: Anything else the function depends on (domain, sizes, parameters).
         build: Builds the CasADi function when no compiled library is cached.
         source: The Python file defining ``build`` (its text enters the cache key).
         options: Options of ``casadi.external`` (e.g. ``{"enable_fd": True}`` where an
             integrator asks for derivatives it will not use).
+        flags: Compiler flags (:data:`modelgen.compiler.C_FLAGS` or ``LARGE_FUNCTION_FLAGS``).
 
     Returns:
-        A ``casadi.external`` loaded by explicit path from ``<package>/_build``.
+        A ``casadi.external`` loaded by explicit path from ``<package>/_build``
+        (:func:`modelgen.compiler.casadi_library`).
     """
-    digest = hashlib.sha256(
-        model.meta["hash"].encode() + source.read_bytes() + key.encode()
-    ).hexdigest()[:16]
-    lib = model.package_dir / "_build" / f"{name}-{digest}.so"
-    if not lib.exists():
-        function = build()
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        c_file = lib.with_suffix(".c")
-        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        generator.add(function)
-        c_file.write_text(generator.dump())
-        compile_library(c_file, lib)
-    return ca.external(name, str(lib), options or {})
+    full_key = model.meta["hash"] + source.read_text() + key
+    return casadi_library(model.package_dir, name, build, full_key, flags, options)

@@ -3,7 +3,7 @@ r"""Theorem 1's blocks A11(xi), A12, A22(eta) from one tabulation of the orbit.
 **What is tabulated once.** The orbit is the same for every output matrix H (hybrid
 invariance, Assumption 4) and the observer error is zero on it, so everything except H
 and L is evaluated once per orbit (:meth:`OrbitLinearization.prepare`), at the stage
-times of a Gauss-Legendre grid (:mod:`synth.collocation`) along the nominal orbit
+times of a Gauss-Legendre grid (:mod:`synth.analysis.collocation`) along the nominal orbit
 (integrated once by CVODES at ``NOMINAL_TOL``). With ``y = q - q*(tau)`` (the outputs for
 ``H = I``), ``Y = dy/dx``, ``Yd = dy'/dx`` ``(n_q, n_x)``, ``G = dy''/du = N M^-1 B``
 ``(n_q, n_u)`` and
@@ -37,14 +37,14 @@ towards each domain start, where that drive decays. ``Phi11 = T(T)^-1 Phi_w T(0)
 collocated directly (block-triangular stage equations in ``(w, e)``).
 
 Per domain ``v`` (post-impact section, later domains on the left, as in
-:mod:`synth.poincare`): ``M_v = D_v Pi_v Phi11_v(T_v)``, ``P = prod M_v``, ``A11`` is
-``P`` in the chart of :class:`synth.poincare_map.Section`; ``A22 = prod D_v Phi22_v``;
+:mod:`synth.analysis.reference`): ``M_v = D_v Pi_v Phi11_v(T_v)``, ``P = prod M_v``, ``A11`` is
+``P`` in the chart of :class:`synth.sim.poincare_map.Section`; ``A22 = prod D_v Phi22_v``;
 ``A = prod diag(D_v, D_v) diag(Pi_v, I) Phi_a,v`` ``(2 n_x, 2 n_x)``. ``A11`` never
 touches the observer tables, ``A22`` never the controller's.
 
 **Derivatives.** :meth:`OrbitLinearization.state_factors` also returns ``dPhi11/dH`` of
 the computed ``Phi11`` in rank-structured form ``sum_r alpha_r[:, a] beta_r[b, :]``
-(exact derivative of the discrete scheme; :mod:`synth.sensitivity` assembles eqs.
+(exact derivative of the discrete scheme; :mod:`synth.analysis.sensitivity` assembles eqs.
 35-36 from it), likewise ``dPhi22/dL``.
 
 **Accuracy.** Every table has a coarse twin on every other edge (order 6 each): the
@@ -52,7 +52,7 @@ difference of one fine pair of steps and its coarse step, carried to the whole p
 by the factors before and after it, estimates that pair's share of the error
 (:meth:`OrbitLinearization.local_errors`; for ``P(xi)``, ``A22(L)`` and the augmented
 ``A``). :meth:`OrbitLinearization.prepare` splits the pairs whose share is too large
-(:func:`synth.collocation.refine_pairs`) until the shares sum to ``tol``; the mesh ends
+(:func:`synth.analysis.collocation.refine_pairs`) until the shares sum to ``tol``; the mesh ends
 up dense near each domain start (the decaying fast drive) and before the impacts.
 The estimate is conservative: on biped3d against CVODES at 1e-12 (bench/poincare.py,
 observer bandwidth 20 rad/s) ``tol`` 1e-6 gives 226 + 128 steps and ``A`` to 2.4e-8,
@@ -72,14 +72,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from synth import collocation
-from synth.errors import IntegrationFailed
-from synth.poincare import impact_jacobian, saltation_matrix
-from synth.poincare_map import Section, domain_cycle
-from synth.virtual_constraints import (
+from synth.analysis import collocation
+from synth.analysis.reference import impact_jacobian, saltation_matrix
+from synth.control.virtual_constraints import (
     chebyshev_series_function,
     compiled_closed_loop,
 )
+from synth.errors import IntegrationFailed
+from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
     "NOMINAL_TOL",
@@ -294,7 +294,7 @@ class DomainState:
         Phi: ``Phi11(T)`` ``(n_x, n_x)``.
         J: ``J11`` ``(N, s, n_x, n_x)``. K: ``du/dx`` ``(N, s, n_u, n_x)``.
         R: Step propagators in x ``(N, n_x, n_x)``.
-        slow: :class:`synth.collocation.Propagators` of the slow blocks ``C22``.
+        slow: :class:`synth.analysis.collocation.Propagators` of the slow blocks ``C22``.
         extra: Intermediate arrays (charts, ``w``-propagators) for derivatives and A12.
     """
 
@@ -454,7 +454,7 @@ class OrbitLinearization:
             steps: Gauss steps per domain on the graded mesh, no refinement; default:
                 from ``INITIAL_STEPS``, pairs refined until the error shares sum to ``tol``.
             grading: First step this many times shorter than the last ones
-                (:func:`synth.collocation.graded_edges`; 1 for a passive model).
+                (:func:`synth.analysis.collocation.graded_edges`; 1 for a passive model).
             tol: Bound on the estimated collocation error (relative to max |X|, for X =
                 P, A22 and A at the reference xi and gain) of the step selection.
             nominal_tol: ``reltol = abstol`` of CVODES on the nominal orbit.
@@ -608,7 +608,7 @@ class OrbitLinearization:
         ``R_k = T_r^-1 R_w T_l`` (``T = [O; Q_k]`` at the step's right and left edges),
         ``dR_k = -T_r^-1 dT_r R_k + T_r^-1 dR_w T_l + R_k T_l^-1 dT_l``, ``dT = [dO; 0]``,
         ``dO = [dH Y; dH Yd]``; the slow rows of ``dR_w = sum_j Lam_j dC_j Zw_j``
-        (:mod:`synth.collocation`) with ``dC = Q dJ T^-1 - C21 dO T^-1`` and ``dJ = F_u dK
+        (:mod:`synth.analysis.collocation`) with ``dC = Q dJ T^-1 - C21 dO T^-1`` and ``dJ = F_u dK
         = -F_u (H G)^-1 dH (W + G K)``; and ``dPhi = sum_k P_k dR_k Phi_k``.
         """
         x = st.extra
@@ -822,7 +822,7 @@ class OrbitLinearization:
 
         For pair ``p`` (fine steps ``2p, 2p + 1`` = coarse step ``p``): its local error
         carried to the whole product ``P`` (or ``A22``) by everything after and before it
-        (:func:`synth.collocation.pair_errors`), relative to ``max |P|``; the larger of the
+        (:func:`synth.analysis.collocation.pair_errors`), relative to ``max |P|``; the larger of the
         ``P(xi)`` and (with ``L``) ``A22(L)`` and augmented ``A(xi, L)`` indicators (the
         last for the coupling ``A12``). The sum over the pairs of all domains estimates the
         relative error of each.

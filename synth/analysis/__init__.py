@@ -1,0 +1,11 @@
+"""Linear analysis of the closed-loop orbit: Theorem 1's Jacobian and its sensitivities.
+
+- :mod:`synth.analysis.reference`: the reference route, variational equations by CVODES
+  with saltation matrices (slow, independent; used to check the fast route).
+- :mod:`synth.analysis.collocation`: Gauss-Legendre propagators of Phi' = J(t) Phi with
+  exact derivatives and mesh refinement.
+- :mod:`synth.analysis.linearization`: the orbit tabulated once, then A11(xi), A22(L) and
+  the augmented A in milliseconds.
+- :mod:`synth.analysis.sensitivity`: dA11/dxi and dA22/deta (eqs. 35-36).
+- :mod:`synth.analysis.structure`: Theorem 1 and Proposition 1 checks.
+"""

@@ -1,0 +1,9 @@
+"""Periodic gaits: trajectory optimization, gait files and exact closed-loop orbits.
+
+- :mod:`synth.gaits.optimization`: Hermite-Simpson collocation with IPOPT (contact,
+  friction, clearance, transversal guard), cost of mechanical transport.
+- :mod:`synth.gaits.gait`: the stored gait file format.
+- :mod:`synth.gaits.orbit`: multiple-shooting Newton for the closed-loop orbit, q*(tau)
+  re-interpolated from it so that it holds for every xi (Assumption 4), orbit files.
+- :mod:`synth.gaits.phase`: the phasing variable along a trajectory and q*(tau).
+"""

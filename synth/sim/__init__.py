@@ -1,0 +1,9 @@
+"""Hybrid simulation: event-driven integration with impacts, disturbances, the Poincaré map.
+
+- :mod:`synth.sim.hybrid`: ``simulate`` over the domains of a generated model, per-step
+  records (impact time, clearance, normal force, friction ratio) and the one-line errors
+  of :mod:`synth.errors` when the walk fails.
+- :mod:`synth.sim.disturbance`: forces on a point or the centre of mass over a window.
+- :mod:`synth.sim.poincare_map`: the stride map on a section, its finite-difference
+  Jacobian and Newton fixed points.
+"""
