@@ -19,7 +19,8 @@ from pathlib import Path
 
 from modelgen.compiler import compile_library, library_path
 from modelgen.errors import SpecError
-from modelgen.spec import RobotSpec, load_spec
+from modelgen.loader import load_spec
+from modelgen.spec import RobotSpec
 
 __all__ = [
     "BuildResult",
@@ -70,7 +71,7 @@ def resolve_spec(name_or_path: str) -> RobotSpec:
     path = Path(name_or_path)
     if path.suffix in (".toml",) or path.exists():
         if not path.exists():
-            raise SpecError(path.name, "file", "does not exist")
+            raise SpecError(str(path.absolute()), "file", "does not exist")
         return load_spec(path)
     raise SpecError(
         name_or_path,

@@ -108,7 +108,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 def _cmd_urdf(args: argparse.Namespace) -> int:
     from modelgen.build import resolve_spec
-    from modelgen.urdf import export_urdf
+    from modelgen.urdf_export import export_urdf
 
     text = export_urdf(resolve_spec(args.model))
     if args.output:

@@ -6,43 +6,92 @@ hips), the walking domains and the left/right symmetry. Frames: world ``z`` is u
 the robot walks along ``+y`` (as in the paper, section 6.1); planar models
 (``dimension = 2``) move in the sagittal ``y``-``z`` plane and rotate about ``x``.
 
-Example (abridged)::
+Slope convention: the world frame is attached to the ground. On a slope, ``z`` is the
+slope *normal* and ``y`` runs along the slope, so absolute angles (the base angles) are
+measured from the slope normal, not from the true vertical, and the guard is the swing
+foot's height above the slope plane. The slope enters only through gravity, which is
+tilted: ``g_world = gravity * (0, sin(slope), -cos(slope))``; ``slope > 0`` is downhill
+along ``+y``. ``model.slope`` is the default of the runtime parameter ``p = (slope,)``.
+
+A complete example (a planar walker: torso, two massless legs with point masses)::
 
     [model]
-    name = "fivelink"
+    name = "walker"                 # a Python identifier: the package name
     dimension = 2                   # 2: sagittal plane, 3: spatial
     gravity = 9.81                  # m/s^2
-    slope = 0.0                     # default ground slope, rad, downhill along +y
-    coordinates = ["qT", "q1", "q2", "q3", "q4"]   # order of q
-    actuated = ["q1", "q2", "q3", "q4"]            # order of u
+    slope = 0.0                     # default ground slope, rad (> 0: downhill along +y)
+    coordinates = ["qT", "q1", "q2"]   # order of q: base angles and joints, each once
+    actuated = ["q1", "q2"]            # order of u: actuated joints
     [base]
     body = "torso"
     coordinates = [{ name = "qT", axis = "x" }]    # R_base = R_a1(q_a1) R_a2(q_a2) ...
     [[bodies]]
     name = "torso"
-    mass = 12.0                     # kg
-    com = [0.0, 0.0, 0.24]          # m, body frame
-    inertia = [1.33, 0, 0, 0, 0, 0] # Ixx Iyy Izz Ixy Ixz Iyz about the COM, kg m^2
+    mass = 10.0                     # kg, >= 0
+    com = [0.0, 0.0, 0.5]           # m, body frame (default: the frame origin)
+    inertia = [0.2, 0.2, 0.0, 0.0, 0.0, 0.0]   # Ixx Iyy Izz Ixy Ixz Iyz about the COM,
+                                    # kg m^2; positive semidefinite, triangle inequality
+    [[bodies]]
+    name = "leg1"
+    mass = 0.0                      # massless rod: its mass is the point mass below
+    [[bodies]]
+    name = "leg2"
+    mass = 0.0
+    [[point_masses]]                # a point mass lumped onto a body: merged into the
+    body = "leg1"                   # body's mass, COM and inertia (parallel-axis theorem)
+    mass = 5.0                      # kg, > 0
+    position = [0.0, 0.0, -0.5]     # m, body frame
+    [[point_masses]]
+    body = "leg2"
+    mass = 5.0
+    position = [0.0, 0.0, -0.5]
     [[joints]]
-    name = "q1"                     # the joint's generalized coordinate
+    name = "q1"                     # the joint's generalized coordinate (rad)
     parent = "torso"
-    child = "femur1"
-    origin = [0.0, 0.0, 0.0]        # joint position in the parent frame, m
+    child = "leg1"
+    origin = [0.0, 0.0, 0.0]        # joint position in the parent frame, m (default 0)
+    rpy = [0.0, 0.0, 0.0]           # fixed roll-pitch-yaw of the joint frame, rad (default 0)
     axis = [1.0, 0.0, 0.0]          # unit axis in the joint frame
+    [[joints]]
+    name = "q2"
+    parent = "torso"
+    child = "leg2"
+    axis = [1.0, 0.0, 0.0]
     [[points]]
     name = "foot1"
-    body = "tibia1"
-    position = [0.0, 0.0, -0.4]
+    body = "leg1"
+    position = [0.0, 0.0, -1.0]     # m, body frame
+    [[points]]
+    name = "foot2"
+    body = "leg2"
+    position = [0.0, 0.0, -1.0]
+    [[points]]
+    name = "hip"
+    body = "torso"
+    position = [0.0, 0.0, 0.0]
     [[domains]]
     name = "stance"
     stance = "foot1"                # pinned contact point
-    swing = "foot2"                 # its height is the guard
+    swing = "foot2"                 # its height above the ground is the guard
     hip = "hip"                     # phasing: virtual leg foot->hip in the sagittal plane
-    next = "stance"
-    [domains.relabel]               # coordinates after the impact, in terms of before
-    q1 = "q3"
+    next = "stance"                 # the domains form one cycle through ``next``
+    [domains.relabel]               # coordinates after the impact, in terms of before;
+    q1 = "q2"                       # linear, invertible; unlisted ones map to themselves
+    q2 = "q1"
 
-All lengths are metres, masses kilograms, angles radians.
+Optional: ``model.title``, ``model.sources`` (list of strings), ``model.sketch`` and
+``model.conventions`` (text copied into the generated package's docstring), and a
+``[symmetry]`` table (a linear coordinate map like ``relabel``: the left/right mirror).
+
+Validation rejects, with one :class:`~modelgen.errors.SpecError` line naming the file and
+the field, anything malformed, and also a mass distribution whose mass matrix is
+singular: a joint that moves no mass or inertia (e.g. a massless leaf body), named by its
+body. A massless body between two joints (the links of a two-axis hip) is fine as long
+as mass hangs below it.
+
+All lengths are metres, masses kilograms, angles radians. Load a file with
+:func:`modelgen.loader.load_spec`, which also reads URDF + sidecar descriptions
+(:mod:`modelgen.urdf_import`); :func:`parse_spec` parses TOML text.
 """
 
 from __future__ import annotations
@@ -50,7 +99,6 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -65,8 +113,11 @@ __all__ = [
     "BaseRotation",
     "Domain",
     "RobotSpec",
-    "load_spec",
+    "SpecParser",
+    "axis_vector",
     "parse_spec",
+    "read_toml",
+    "rpy_matrix",
 ]
 
 Vec3 = tuple[float, float, float]
@@ -200,40 +251,55 @@ class RobotSpec:
         return tuple(seen)
 
 
-def load_spec(path: str | Path) -> RobotSpec:
-    """Read and validate the TOML robot description at ``path``."""
-    path = Path(path)
+def read_toml(text: str, source: str) -> dict[str, Any]:
+    """Parse TOML text; a syntax error becomes a :class:`SpecError` naming ``source``."""
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise SpecError(path.name, "file", f"cannot read: {exc.strerror}") from None
-    return parse_spec(text, source=path.name, base_dir=path.parent)
-
-
-def parse_spec(text: str, source: str = "<spec>", base_dir: Path | None = None) -> RobotSpec:
-    """Parse and validate a TOML robot description given as text."""
-    try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(source, "toml", str(exc)) from None
+
+
+def parse_spec(text: str, source: str = "<spec>") -> RobotSpec:
+    """Parse and validate a TOML robot description given as text.
+
+    Args:
+        text: The TOML text (see the module docstring for the format).
+        source: Name used in error messages, normally the file's path.
+
+    Raises:
+        SpecError: One line naming ``source``, the field and the problem. A URDF sidecar
+            (a top-level ``urdf`` key) is refused here: it names a file relative to its
+            own folder, so it is loaded by path with :func:`modelgen.loader.load_spec`.
+    """
+    raw = read_toml(text, source)
     if "urdf" in raw:
-        from modelgen.urdf import spec_from_urdf_sidecar
+        raise SpecError(
+            source, "urdf", "a URDF sidecar: load it by path (modelgen.loader.load_spec)"
+        )
+    return SpecParser(source).robot(raw, text)
 
-        return spec_from_urdf_sidecar(raw, source, base_dir or Path("."), text)
-    return _Parser(source).robot(raw, text)
 
+class SpecParser:
+    """Turns parsed TOML tables into a validated RobotSpec.
 
-class _Parser:
-    """Turns the TOML tables into a RobotSpec; every error names source and field."""
+    Every error is a :class:`SpecError` naming ``source`` and the field. Used by
+    :func:`parse_spec` and by :mod:`modelgen.urdf_import`, which converts a URDF into the
+    same tables first.
+
+    Args:
+        source: Name of the description in error messages (normally the file's path).
+    """
 
     def __init__(self, source: str) -> None:
         self.source = source
 
     def fail(self, field: str, problem: str) -> SpecError:
+        """The error for ``field`` of this description."""
         return SpecError(self.source, field, problem)
 
     # --- scalars -------------------------------------------------------------------
     def table(self, raw: dict[str, Any], key: str, where: str) -> dict[str, Any]:
+        """The sub-table ``raw[key]`` (required)."""
         value = raw.get(key)
         if not isinstance(value, dict):
             raise self.fail(
@@ -242,6 +308,7 @@ class _Parser:
         return value
 
     def tables(self, raw: dict[str, Any], key: str, *, required: bool = True) -> list[Any]:
+        """The array of tables ``raw[key]`` (``[[key]]`` entries)."""
         value = raw.get(key, None)
         if value is None:
             if required:
@@ -252,6 +319,7 @@ class _Parser:
         return value
 
     def string(self, raw: dict[str, Any], key: str, where: str, default: str | None = None) -> str:
+        """A string field; non-empty unless it has a default."""
         value = raw.get(key, default)
         if value is None:
             raise self.fail(where + key, "missing")
@@ -262,6 +330,7 @@ class _Parser:
     def number(
         self, raw: dict[str, Any], key: str, where: str, default: float | None = None
     ) -> float:
+        """A finite number field (int or float, not bool)."""
         value = raw.get(key, default)
         if value is None:
             raise self.fail(where + key, "missing")
@@ -274,6 +343,7 @@ class _Parser:
     def vector(
         self, raw: dict[str, Any], key: str, where: str, default: Vec3 | None = None
     ) -> Vec3:
+        """A field of three finite numbers."""
         value = raw.get(key, default)
         if value is None:
             raise self.fail(where + key, "missing")
@@ -288,6 +358,7 @@ class _Parser:
         return (float(value[0]), float(value[1]), float(value[2]))
 
     def names(self, raw: dict[str, Any], key: str, where: str) -> tuple[str, ...]:
+        """A list of non-empty names."""
         value = raw.get(key)
         if value is None:
             raise self.fail(where + key, "missing")
@@ -296,6 +367,7 @@ class _Parser:
         return tuple(value)
 
     def check_unknown(self, raw: dict[str, Any], allowed: set[str], where: str) -> None:
+        """Refuse keys of ``raw`` outside ``allowed``."""
         for key in raw:
             if key not in allowed:
                 raise self.fail(
@@ -304,6 +376,7 @@ class _Parser:
 
     # --- the description ---------------------------------------------------------------
     def robot(self, raw: dict[str, Any], text: str) -> RobotSpec:
+        """Validate the tables ``raw`` of a whole description; ``text`` is kept verbatim."""
         self.check_unknown(
             raw,
             {"model", "base", "bodies", "point_masses", "joints", "points", "symmetry", "domains"},
@@ -376,7 +449,7 @@ class _Parser:
             sym = self.table(raw, "symmetry", "")
             symmetry = self.linear_map(sym, coordinates, "symmetry")
         domains = self.domains(raw, coordinates, {p.name for p in points})
-        return RobotSpec(
+        spec = RobotSpec(
             name=name,
             title=self.string(model, "title", "model.", ""),
             dimension=int(dimension),
@@ -396,8 +469,46 @@ class _Parser:
             conventions=self.string(model, "conventions", "model.", ""),
             source_text=text,
         )
+        self.mass_matrix(spec)
+        return spec
+
+    def mass_matrix(self, spec: RobotSpec) -> None:
+        """Refuse a mass distribution that makes a domain's mass matrix singular.
+
+        ``M(q)`` of each pinned domain is evaluated numerically at two generic
+        configurations; a joint that moves no mass or inertia (a massless leaf body, or
+        one whose only mass lies on the joint axis) makes it singular everywhere. The
+        error names the body turned by the coordinate of the null direction that is
+        nearest the base.
+        """
+        names = [b.name for b in spec.bodies]
+        probes = [
+            _Kinematics(spec, np.array([math.sin(c * (k + 1) + 0.4) for k in range(spec.n_q)]))
+            for c in _PROBES
+        ]
+        for d in spec.domains:
+            for kin in probes:
+                M = kin.pinned_mass_matrix(d.stance)
+                if not np.all(np.isfinite(M)):
+                    raise self.fail("bodies", "the mass matrix overflows (numbers too large)")
+                eig, vec = np.linalg.eigh(M)
+                if eig[0] > _SINGULAR_RTOL * eig[-1]:
+                    break  # regular at this configuration, hence almost everywhere
+            else:
+                null = np.abs(vec[:, 0])
+                moving = [k for k in range(spec.n_q) if null[k] > 0.1 * null.max()]
+                k = min(moving, key=lambda k: (len(kin.chain[kin.body_of[k]]), k))
+                body = kin.body_of[k]
+                raise self.fail(
+                    f"bodies[{names.index(body)}].mass",
+                    f"the mass matrix of domain {d.name!r} is singular: coordinate "
+                    f"{spec.coordinates[k]!r} turns body {body!r} and the bodies below it, "
+                    "which have no mass or inertia off its axis "
+                    "(add mass, inertia or a [[point_masses]] entry)",
+                )
 
     def unique(self, names: list[str], field: str) -> None:
+        """Refuse a name used twice among bodies, coordinates and points."""
         seen: set[str] = set()
         for n in names:
             if n in seen:
@@ -405,6 +516,7 @@ class _Parser:
             seen.add(n)
 
     def bodies(self, raw: dict[str, Any]) -> tuple[Body, ...]:
+        """The ``[[bodies]]`` with the ``[[point_masses]]`` merged into them."""
         parsed: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
         for i, b in enumerate(self.tables(raw, "bodies")):
             where = f"bodies[{i}]."
@@ -436,6 +548,7 @@ class _Parser:
         return tuple(Body(n, m, _vec(c), _mat(inertia)) for n, (m, c, inertia) in parsed.items())
 
     def inertia(self, b: dict[str, Any], where: str) -> np.ndarray:
+        """A body's inertia tensor about its COM, checked physically possible."""
         value = b.get("inertia", [0.0] * 6)
         if (
             not isinstance(value, list)
@@ -459,6 +572,7 @@ class _Parser:
         return tensor
 
     def base_rotations(self, base: dict[str, Any], dimension: int) -> tuple[BaseRotation, ...]:
+        """The base angles: one about x when planar, three Euler angles when spatial."""
         value = base.get("coordinates")
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.fail("base.coordinates", "must be a list of {name, axis} tables")
@@ -486,6 +600,7 @@ class _Parser:
     def joints(
         self, raw: dict[str, Any], body_names: list[str], base_body: str, dimension: int
     ) -> tuple[Joint, ...]:
+        """The ``[[joints]]``, checked to form one tree below the base body."""
         joints = []
         children: dict[str, int] = {}
         for i, j in enumerate(self.tables(raw, "joints")):
@@ -543,6 +658,7 @@ class _Parser:
         return tuple(joints)
 
     def points(self, raw: dict[str, Any], body_names: list[str]) -> tuple[Point, ...]:
+        """The named ``[[points]]``."""
         points = []
         for i, p in enumerate(self.tables(raw, "points")):
             where = f"points[{i}]."
@@ -590,6 +706,7 @@ class _Parser:
     def domains(
         self, raw: dict[str, Any], coordinates: tuple[str, ...], point_names: set[str]
     ) -> tuple[Domain, ...]:
+        """The ``[[domains]]``, checked to form one cycle through ``next``."""
         domains = []
         for i, d in enumerate(self.tables(raw, "domains")):
             where = f"domains[{i}]."
@@ -640,6 +757,78 @@ class _Parser:
         return tuple(domains)
 
 
+#: Probe configurations of the mass-matrix check: q_k = sin(probe (k + 1) + 0.4), rad.
+_PROBES = (0.7548776662, 1.3247179572)
+#: M counts as singular when its smallest eigenvalue is below this fraction of its largest
+#: (a joint that moves nothing gives an exact zero up to round-off, ~1e-16).
+_SINGULAR_RTOL = 1e-12
+
+
+class _Kinematics:
+    """Numeric forward kinematics of a spec at ``q``, world axes, base origin at 0."""
+
+    def __init__(self, spec: RobotSpec, q: np.ndarray) -> None:
+        self.spec = spec
+        n = spec.n_q
+        index = {c: i for i, c in enumerate(spec.coordinates)}
+        self.axes = np.zeros((n, 3))
+        self.origins = np.zeros((n, 3))
+        self.body_of: dict[int, str] = {}
+        R = np.eye(3)
+        base_chain = []
+        for r in spec.base_rotations:
+            k = index[r.name]
+            self.axes[k] = R @ np.array(_AXES[r.axis])
+            self.body_of[k] = spec.base_body
+            base_chain.append(k)
+            R = R @ _rotation(_AXES[r.axis], q[k])
+        self.frames: dict[str, tuple[np.ndarray, np.ndarray]] = {spec.base_body: (R, np.zeros(3))}
+        self.chain: dict[str, list[int]] = {spec.base_body: base_chain}
+        pending = list(spec.joints)
+        while pending:  # joints in an order where each parent is known (a validated tree)
+            j = next(j for j in pending if j.parent in self.frames)
+            pending.remove(j)
+            Rp, op = self.frames[j.parent]
+            Rj = Rp @ rpy_matrix(j.rpy)
+            k = index[j.name]
+            self.axes[k] = Rj @ np.array(j.axis)
+            self.origins[k] = op + Rp @ np.array(j.origin)
+            self.body_of[k] = j.child
+            self.frames[j.child] = (Rj @ _rotation(j.axis, q[k]), self.origins[k])
+            self.chain[j.child] = self.chain[j.parent] + [k]
+
+    def jacobian(self, body: str, local: Vec3) -> np.ndarray:
+        """Jacobian of the world position of a body point w.r.t. q, ``(3, n_q)``."""
+        R, o = self.frames[body]
+        p = o + R @ np.array(local)
+        J = np.zeros((3, self.spec.n_q))
+        for k in self.chain[body]:
+            J[:, k] = np.cross(self.axes[k], p - self.origins[k])
+        return J
+
+    def pinned_mass_matrix(self, stance: str) -> np.ndarray:
+        """``M = sum m Jv^T Jv + Jw^T I Jw`` with velocities relative to the stance point."""
+        point = self.spec.point(stance)
+        Js = self.jacobian(point.body, point.position)
+        M = np.zeros((self.spec.n_q, self.spec.n_q))
+        for b in self.spec.bodies:
+            R, _ = self.frames[b.name]
+            Jv = self.jacobian(b.name, b.com) - Js
+            Jw = np.zeros((3, self.spec.n_q))
+            for k in self.chain[b.name]:
+                Jw[:, k] = self.axes[k]
+            I_world = R @ np.array(b.inertia) @ R.T
+            M += b.mass * Jv.T @ Jv + Jw.T @ I_world @ Jw
+        return M
+
+
+def _rotation(axis: Vec3, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` (rad) about the unit vector ``axis`` (Rodrigues)."""
+    a = np.array(axis)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
 def _merge_point_mass(
     mass: float, com: np.ndarray, inertia: np.ndarray, m: float, r: np.ndarray
 ) -> tuple[float, np.ndarray, np.ndarray]:
@@ -665,3 +854,18 @@ def _mat(m: np.ndarray) -> Mat3:
 def axis_vector(axis: str) -> Vec3:
     """Unit vector of the world axis ``'x'``, ``'y'`` or ``'z'``."""
     return _AXES[axis]
+
+
+def rpy_matrix(rpy: tuple[float, ...]) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: ``Rz(yaw) Ry(pitch) Rx(roll)`` (rad)."""
+    r, p, y = rpy
+    cr, sr = math.cos(r), math.sin(r)
+    cp, sp = math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )

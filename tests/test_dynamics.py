@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 
 from modelgen.runtime import GeneratedModel
 from modelgen.spec import RobotSpec
-from modelgen.urdf import EXTENDED_BASE_JOINTS, export_urdf
+from modelgen.urdf_export import EXTENDED_BASE_JOINTS, export_urdf
 from tests.conftest import random_states
 from tests.tolerances import (
     ENERGY_DRIFT_REL,

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import textwrap
+from pathlib import Path
+
 import pytest
 
+import modelgen.spec
 from modelgen.build import builtin_models
 from modelgen.errors import SpecError
+from modelgen.loader import load_spec
 from modelgen.spec import parse_spec
 
 FIVELINK = builtin_models()["fivelink"].read_text()
@@ -65,3 +70,60 @@ def test_builtins_validate() -> None:
     for name, path in builtin_models().items():
         spec = parse_spec(path.read_text(), source=path.name)
         assert spec.name == name
+
+
+def docstring_example() -> str:
+    """The complete example of the modelgen.spec docstring, dedented."""
+    doc = modelgen.spec.__doc__ or ""
+    block = doc.split("::\n\n", 1)[1].split("\n\n", 1)[0]
+    return textwrap.dedent(block) + "\n"
+
+
+def test_docstring_example_validates() -> None:
+    spec = parse_spec(docstring_example(), source="example.toml")
+    assert spec.name == "walker" and spec.n_q == 3 and spec.n_u == 2
+    # The two point masses make the massless legs 5 kg bodies with their COM at mid-leg.
+    leg = spec.body("leg1")
+    assert leg.mass == 5.0 and leg.com == (0.0, 0.0, -0.5)
+
+
+def test_massless_leaf_body_is_named() -> None:
+    # fivelink's tibia2 carries no point; without mass or inertia its knee moves nothing.
+    old = (
+        'name = "tibia2"\nmass = 3.2                           # kg, identical to tibia1\n'
+        "com = [0.0, 0.0, -0.24]              # m\n"
+        "inertia = [0.20, 0.20, 0.0, 0.0, 0.0, 0.0]   # kg m^2\n"
+    )
+    assert old in FIVELINK
+    text = FIVELINK.replace(old, 'name = "tibia2"\nmass = 0.0\n')
+    message = _error(text)
+    assert "bodies[4].mass" in message and "'tibia2'" in message and "singular" in message
+
+
+def test_mass_only_on_the_joint_axis_is_singular() -> None:
+    # A leaf body whose only mass is a point mass at its joint: the joint still moves nothing.
+    text = BIPED3D + '\n[[bodies]]\nname = "bob"\nmass = 0.0\n'
+    text += '[[point_masses]]\nbody = "bob"\nmass = 1.0\nposition = [0.0, 0.0, 0.0]\n'
+    text += '[[joints]]\nname = "qbob"\nparent = "torso"\nchild = "bob"\naxis = [1.0, 0.0, 0.0]\n'
+    text = text.replace("coordinates = [", 'coordinates = ["qbob", ', 1)
+    message = _error(text)
+    assert "'bob'" in message and "'qbob'" in message and "singular" in message
+
+
+def test_massless_intermediate_links_are_regular() -> None:
+    # biped3d's hip links have no mass; the femurs below them keep M regular.
+    spec = parse_spec(BIPED3D, source="biped3d.toml")
+    assert any(b.mass == 0 for b in spec.bodies)
+
+
+def test_load_spec_names_the_full_path(tmp_path: Path) -> None:
+    path = tmp_path / "robots" / "bad.toml"
+    path.parent.mkdir()
+    path.write_text(FIVELINK.replace("mass = 12.0", "mass = -12.0", 1))
+    with pytest.raises(SpecError) as info:
+        load_spec(path)
+    assert str(info.value).startswith(f"{path}: bodies[0].mass: ")
+
+
+def test_parse_spec_refuses_a_sidecar() -> None:
+    assert "load it by path" in _error('urdf = "robot.urdf"\n')

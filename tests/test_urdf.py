@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from modelgen.errors import SpecError
-from modelgen.spec import RobotSpec, load_spec, parse_spec
-from modelgen.urdf import EXTENDED_BASE_JOINTS, export_urdf, spec_from_urdf_sidecar
+from modelgen.loader import load_spec
+from modelgen.spec import RobotSpec, parse_spec
+from modelgen.urdf_export import EXTENDED_BASE_JOINTS, export_urdf
+from modelgen.urdf_import import spec_from_urdf_sidecar
 
 pinocchio = pytest.importorskip("pinocchio")
 
@@ -594,18 +596,19 @@ def test_plain_urdf_agrees_with_pinocchio(tmp_path: Path) -> None:
 # --- errors ---------------------------------------------------------------------------------
 
 
-def assert_one_line(exc: SpecError, source: str, field: str) -> None:
+def assert_one_line(exc: SpecError, path: Path, field: str) -> None:
+    """One line that names the file at fault by its full path, then the field."""
     message = str(exc)
     assert "\n" not in message
-    assert exc.source == source and exc.field == field
-    assert message.startswith(f"{source}: {field}: ")
+    assert exc.source == str(path) and exc.field == field
+    assert message.startswith(f"{path}: {field}: ")
 
 
 def test_prismatic_joint_in_plain_tree(tmp_path: Path) -> None:
     urdf = PLAIN_URDF.replace('name="q1" type="continuous"', 'name="q1" type="prismatic"')
     with pytest.raises(SpecError) as info:
         load_spec(write_plain(tmp_path, urdf))
-    assert_one_line(info.value, "hopper.urdf", "urdf joint 'q1'.type")
+    assert_one_line(info.value, tmp_path / "hopper.urdf", "urdf joint 'q1'.type")
     assert "prismatic" in info.value.problem
 
 
@@ -614,14 +617,14 @@ def test_prismatic_joint_in_extended_tree(tmp_path: Path) -> None:
     text = text.replace('<joint name="kl" type="revolute">', '<joint name="kl" type="prismatic">')
     with pytest.raises(SpecError) as info:
         load_spec(write_sidecar(tmp_path, "spatial", text))
-    assert_one_line(info.value, "robot.urdf", "urdf joint 'kl'.type")
+    assert_one_line(info.value, tmp_path / "robot.urdf", "urdf joint 'kl'.type")
 
 
 def test_missing_urdf_file(tmp_path: Path) -> None:
     sidecar = write_plain(tmp_path, sidecar=PLAIN_SIDECAR.replace("hopper.urdf", "nowhere.urdf"))
     with pytest.raises(SpecError) as info:
         load_spec(sidecar)
-    assert_one_line(info.value, "hopper.toml", "urdf")
+    assert_one_line(info.value, tmp_path / "hopper.toml", "urdf")
     assert "nowhere.urdf" in info.value.problem
 
 
@@ -633,7 +636,7 @@ def test_bad_base_link(tmp_path: Path, body: str, problem: str) -> None:
     sidecar = PLAIN_SIDECAR.replace("[base]\n", f'[base]\nbody = "{body}"\n')
     with pytest.raises(SpecError) as info:
         load_spec(write_plain(tmp_path, sidecar=sidecar))
-    assert_one_line(info.value, "hopper.toml", "base.body")
+    assert_one_line(info.value, tmp_path / "hopper.toml", "base.body")
     assert problem in info.value.problem
 
 
@@ -642,7 +645,7 @@ def test_bad_base_link_extended(tmp_path: Path) -> None:
     sidecar.write_text(sidecar.read_text().replace('body = "torso"', 'body = "nosuch"'))
     with pytest.raises(SpecError) as info:
         load_spec(sidecar)
-    assert_one_line(info.value, "robot.toml", "base.body")
+    assert_one_line(info.value, tmp_path / "robot.toml", "base.body")
 
 
 @pytest.mark.parametrize(
@@ -664,7 +667,7 @@ def test_malformed_urdf(tmp_path: Path, old: str, new: str, field: str) -> None:
     urdf = PLAIN_URDF.replace(old, new)
     with pytest.raises(SpecError) as info:
         load_spec(write_plain(tmp_path, urdf))
-    assert_one_line(info.value, "hopper.urdf", field)
+    assert_one_line(info.value, tmp_path / "hopper.urdf", field)
 
 
 @pytest.mark.parametrize(
@@ -679,7 +682,7 @@ def test_malformed_sidecar(tmp_path: Path, old: str, new: str, field: str) -> No
     assert old in PLAIN_SIDECAR
     with pytest.raises(SpecError) as info:
         load_spec(write_plain(tmp_path, sidecar=PLAIN_SIDECAR.replace(old, new)))
-    assert_one_line(info.value, "hopper.toml", field)
+    assert_one_line(info.value, tmp_path / "hopper.toml", field)
 
 
 def test_extended_urdf_with_wrong_dimension(tmp_path: Path) -> None:
@@ -687,7 +690,7 @@ def test_extended_urdf_with_wrong_dimension(tmp_path: Path) -> None:
     sidecar.write_text(sidecar.read_text().replace("dimension = 2", "dimension = 3"))
     with pytest.raises(SpecError) as info:
         load_spec(sidecar)
-    assert_one_line(info.value, "robot.toml", "model.dimension")
+    assert_one_line(info.value, tmp_path / "robot.toml", "model.dimension")
 
 
 def test_export_rejects_name_clash() -> None:

@@ -11,7 +11,7 @@ from numpy.testing import assert_allclose
 from modelgen.build import build
 from modelgen.runtime import GeneratedModel
 from modelgen.spec import RobotSpec
-from modelgen.urdf import export_urdf
+from modelgen.urdf_export import export_urdf
 from tests.conftest import random_states
 from tests.tolerances import ROUNDTRIP_RTOL
 
