@@ -9,9 +9,7 @@ spec and generator give the same text, byte for byte.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
-import sys
 import types
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -232,14 +230,3 @@ def _load_casadi_module(text: str, name: str) -> dict[str, casadi.Function]:
     exec(compile(text, f"<generated {name}/_casadi.py>", "exec"), module.__dict__)  # noqa: S102
     result: dict[str, casadi.Function] = module.build()
     return result
-
-
-def load_module_from_path(path: Path, module_name: str) -> types.ModuleType:
-    """Import a Python file by explicit path (no ``sys.path`` changes)."""
-    spec = importlib.util.spec_from_file_location(module_name, path)
-    if spec is None or spec.loader is None:
-        raise ImportError(f"cannot load {path}")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[module_name] = module
-    spec.loader.exec_module(module)
-    return module

@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-__all__ = ["HzdsynthError", "ModelgenError", "SpecError", "BuildError"]
+__all__ = [
+    "HzdsynthError",
+    "ModelgenError",
+    "SpecError",
+    "BuildError",
+    "UnknownName",
+    "UnknownDomain",
+    "UnknownPoint",
+    "ShapeError",
+]
 
 
 class HzdsynthError(Exception):
@@ -20,8 +29,8 @@ class ModelgenError(HzdsynthError):
 class SpecError(ModelgenError):
     """A robot description is malformed or inconsistent.
 
-    The message always names the file, the field and the problem, e.g.
-    ``biped3d.toml: bodies[2].mass: must be >= 0, got -1.0``.
+    The message always names the file (its full path), the field and the problem, e.g.
+    ``/home/me/robots/biped3d.toml: bodies[2].mass: must be >= 0, got -1.0``.
     """
 
     def __init__(self, source: str, field: str, problem: str) -> None:
@@ -33,3 +42,42 @@ class SpecError(ModelgenError):
 
 class BuildError(ModelgenError):
     """Emission or compilation of a generated package failed."""
+
+
+class UnknownName(ModelgenError, KeyError):
+    """A generated model was asked for a name it does not have (domain, contact point).
+
+    Also a ``KeyError``, so code that caught the bare lookup error keeps working; the
+    message is one line naming the model, the name and the valid names.
+    """
+
+    kind = "name"
+
+    def __init__(self, model: str, name: str, valid: tuple[str, ...] | list[str]) -> None:
+        self.model = model
+        self.name = name
+        self.valid = tuple(valid)
+        super().__init__(f"{model}: unknown {self.kind} {name!r} (valid: {', '.join(valid)})")
+
+    def __str__(self) -> str:
+        return str(self.args[0])  # not KeyError's repr of the message
+
+
+class UnknownDomain(UnknownName):
+    """A per-domain runtime function was given a domain the model does not have."""
+
+    kind = "domain"
+
+
+class UnknownPoint(UnknownName):
+    """A contact-point function was given a point that is no stance or swing foot."""
+
+    kind = "contact point"
+
+
+class ShapeError(ModelgenError, ValueError):
+    """An argument of a generated function has the wrong number of elements.
+
+    Also a ``ValueError`` (what numpy raised before). The message names the function,
+    the argument and the expected shape.
+    """

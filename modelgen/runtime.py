@@ -7,13 +7,21 @@ functions for automatic differentiation.
 
 Shapes: ``q, dq`` are ``(n_q,)``; ``x = (q, dq)`` is ``(2 n_q,)``; ``u`` is ``(n_u,)``;
 ``qe = (base position, q)`` is ``(n_qe,)``; ``p = (slope,)`` in rad. Units: rad, m, s,
-kg, N, N m.
+kg, N, N m. An argument of the wrong size raises :class:`~modelgen.errors.ShapeError`,
+an unknown domain :class:`~modelgen.errors.UnknownDomain` (one line each, naming the
+model).
+
+A package built anywhere (``modelgen build robot.toml --out DIR``) is loaded by path,
+without touching ``sys.path``: ``GeneratedModel(Path("DIR/robot"))``. The runtime needs
+NumPy and CasADi only; it never imports the generator (SymPy, Jinja).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
+import types
 from collections.abc import Mapping
 from functools import cached_property
 from pathlib import Path
@@ -23,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from modelgen.compiler import compile_library, library_path
+from modelgen.errors import ModelgenError, ShapeError, UnknownDomain, UnknownPoint
 
 __all__ = ["FastCall", "GeneratedModel"]
 
@@ -38,10 +47,16 @@ class FastCall:
 
     Args:
         function: A CasADi function with dense inputs and outputs.
+        label: Prefix of error messages (e.g. the model's name).
+
+    Raises:
+        ShapeError: (from calls) an argument whose size is not the input's size; the
+            message names the function, the argument and the expected shape.
     """
 
-    def __init__(self, function: ca.Function) -> None:
+    def __init__(self, function: ca.Function, label: str | None = None) -> None:
         self.function = function
+        self._label = f"{label}: {function.name()}" if label else function.name()
         self._dense = all(
             function.sparsity_in(i).is_dense() for i in range(function.n_in())
         ) and all(function.sparsity_out(i).is_dense() for i in range(function.n_out()))
@@ -57,7 +72,15 @@ class FastCall:
 
     def __call__(self, *args: Any) -> list[Array]:
         """Evaluate; inputs are array-likes of the input sizes, outputs fresh arrays."""
+        if len(args) != len(self._in):
+            raise ShapeError(
+                f"{self._label}: takes {len(self._in)} arguments "
+                f"({', '.join(self.function.name_in())}), got {len(args)}"
+            )
         if not self._dense:
+            for i, value in enumerate(args):
+                if np.size(value) != self._in[i].size:
+                    raise self._shape_error(i, value)
             out = self.function.call([np.asarray(a, dtype=float) for a in args])
             return [np.asarray(o.full()) for o in out]
         for i, value in enumerate(args):
@@ -66,7 +89,19 @@ class FastCall:
 
     def set(self, i: int, value: Any) -> None:
         """Write input ``i``; it stays set for later ``run`` calls."""
-        self._in[i][:] = np.ravel(value, order="F")
+        flat = np.ravel(value, order="F")
+        target = self._in[i]
+        if flat.size != target.size:
+            raise self._shape_error(i, value)
+        target[:] = flat
+
+    def _shape_error(self, i: int, value: Any) -> ShapeError:
+        rows, cols = self.function.size_in(i)
+        shape = f"({rows},)" if cols == 1 else f"({rows}, {cols})"
+        return ShapeError(
+            f"{self._label}: argument {self.function.name_in(i)!r} must have shape {shape}, "
+            f"got shape {np.shape(value)}"
+        )
 
     def run(self, outputs: tuple[int, ...] | None = None) -> list[Array]:
         """Evaluate with the inputs as set; return copies of ``outputs`` (default all)."""
@@ -87,8 +122,15 @@ class GeneratedModel:
     """
 
     def __init__(self, package_dir: Path) -> None:
-        self.package_dir = Path(package_dir)
-        self.meta: dict[str, Any] = json.loads((self.package_dir / "model.json").read_text())
+        self.package_dir = Path(package_dir).absolute()
+        meta_path = self.package_dir / "model.json"
+        try:
+            self.meta: dict[str, Any] = json.loads(meta_path.read_text())
+        except OSError as exc:
+            raise ModelgenError(
+                f"{meta_path}: cannot read a generated model ({exc.strerror}; "
+                "build it with: modelgen build SPEC --out DIR)"
+            ) from None
         self.name: str = self.meta["name"]
         self.n_q: int = self.meta["n_q"]
         self.n_x: int = 2 * self.n_q
@@ -129,9 +171,7 @@ class GeneratedModel:
     @cached_property
     def casadi(self) -> Mapping[str, ca.Function]:
         """The symbolic CasADi SX functions, by name (for AD and further codegen)."""
-        from modelgen.emit import load_module_from_path
-
-        module = load_module_from_path(
+        module = _load_module(
             self.package_dir / "_casadi.py", f"_hzd_generated_{self.name}_casadi"
         )
         functions: dict[str, ca.Function] = module.build()
@@ -140,7 +180,7 @@ class GeneratedModel:
     def _call(self, fname: str, *args: Any) -> list[Array]:
         f = self._ext.get(fname)
         if f is None:
-            f = FastCall(self.external(fname))
+            f = FastCall(self.external(fname), self.name)
             self._ext[fname] = f
         return f(*args)
 
@@ -149,13 +189,23 @@ class GeneratedModel:
 
     def _check_domain(self, domain: str) -> None:
         if domain not in self._domain:
-            raise KeyError(f"{self.name}: unknown domain {domain!r} (have {list(self.domains)})")
+            raise UnknownDomain(self.name, domain, self.domains)
 
     def _split(self, x: Any) -> tuple[Array, Array]:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_x,):
-            raise ValueError(f"{self.name}: state must have shape ({self.n_x},), got {x.shape}")
+            raise ShapeError(
+                f"{self.name}: argument 'x' must have shape ({self.n_x},), got shape {x.shape}"
+            )
         return x[: self.n_q], x[self.n_q :]
+
+    def _vector(self, name: str, value: Any, n: int) -> Array:
+        v = np.asarray(value, dtype=float)
+        if v.shape != (n,):
+            raise ShapeError(
+                f"{self.name}: argument {name!r} must have shape ({n},), got shape {v.shape}"
+            )
+        return v
 
     # ------------------------------------------------------------------ pinned model
     def M(self, domain: str, q: Any) -> Array:
@@ -170,12 +220,13 @@ class GeneratedModel:
 
     def ddq(self, domain: str, q: Any, dq: Any, u: Any, p: Any = None) -> Array:
         """Joint accelerations solving ``M ddq + h = B u`` (a linear solve), ``(n_q,)``."""
-        u = np.zeros(self.n_u) if u is None else np.asarray(u, dtype=float)
+        u = np.zeros(self.n_u) if u is None else self._vector("u", u, self.n_u)
         rhs = self.B @ u - self.h(domain, q, dq, p)
         return np.linalg.solve(self.M(domain, q), rhs)
 
     def dynamics(self, domain: str, x: Any, u: Any = None, p: Any = None) -> Array:
         """State derivative ``f(x) + g(x) u``, ``(n_x,)``."""
+        self._check_domain(domain)
         q, dq = self._split(x)
         return np.concatenate([dq, self.ddq(domain, q, dq, u, p)])
 
@@ -185,6 +236,7 @@ class GeneratedModel:
 
     def g(self, domain: str, x: Any) -> Array:
         """Input matrix ``g(x) = (0, M^-1 B)``, ``(n_x, n_u)``."""
+        self._check_domain(domain)
         q, _ = self._split(x)
         lower = np.linalg.solve(self.M(domain, q), self.B) if self.n_u else self.B
         return np.vstack([np.zeros((self.n_q, self.n_u)), lower])
@@ -202,6 +254,7 @@ class GeneratedModel:
 
     def guard(self, domain: str, x: Any) -> tuple[float, float]:
         """``(s, sigma)``: swing-foot height (m) and its rate (m/s); impact at s = 0, sigma < 0."""
+        self._check_domain(domain)
         q, dq = self._split(x)
         s, sigma = self._call(f"guard_{domain}", q, dq)
         return float(s[0, 0]), float(sigma[0, 0])
@@ -213,18 +266,21 @@ class GeneratedModel:
 
     def com(self, domain: str, x: Any) -> tuple[Array, Array]:
         """Centre of mass position (m) and velocity (m/s) relative to the stance foot."""
+        self._check_domain(domain)
         q, dq = self._split(x)
         pc, vc = self._call(f"com_{domain}", q, dq)
         return pc.ravel(), vc.ravel()
 
     def energy(self, domain: str, x: Any, p: Any = None) -> tuple[float, float]:
         """Kinetic and potential energy (J); potential is zero at the stance-foot height."""
+        self._check_domain(domain)
         q, dq = self._split(x)
         T, V = self._call(f"energy_{domain}", q, dq, self._p(p))
         return float(T[0, 0]), float(V[0, 0])
 
     def grf(self, domain: str, x: Any, u: Any = None, p: Any = None) -> Array:
         """Ground reaction force on the stance foot (N, world axes), ``(3,)``."""
+        self._check_domain(domain)
         q, dq = self._split(x)
         acc = self.ddq(domain, q, dq, u, p)
         return self._call(f"grf_{domain}", q, dq, acc, self._p(p))[0].ravel()
@@ -236,6 +292,7 @@ class GeneratedModel:
 
     def phase_terms(self, domain: str, x: Any) -> tuple[float, Array, float]:
         """``(tau, dtau/dq (n_q,), d2tau/dt2 at ddq = 0)`` of the phasing variable (rad, s)."""
+        self._check_domain(domain)
         q, dq = self._split(x)
         tau, dtau, bias = self._call(f"phase_terms_{domain}", q, dq)
         return float(tau[0, 0]), dtau.ravel(), float(bias[0, 0])
@@ -252,9 +309,7 @@ class GeneratedModel:
     def J_e(self, point: str, q: Any) -> Array:
         """Jacobian of a contact point's position w.r.t. ``qe``, ``(n_t, n_qe)``."""
         if point not in self.meta["contacts"]:
-            raise KeyError(
-                f"{self.name}: {point!r} is not a contact (have {self.meta['contacts']})"
-            )
+            raise UnknownPoint(self.name, point, self.meta["contacts"])
         return self._call(f"J_{point}_e", q)[0]
 
     def points_e(self, qe: Any) -> dict[str, Array]:
@@ -274,9 +329,10 @@ class GeneratedModel:
 
     def base_velocity(self, domain: str, q: Any, dq: Any) -> Array:
         """Base velocity that keeps the stance foot of ``domain`` at rest, ``(n_t,)`` m/s."""
+        self._check_domain(domain)
         stance = self._domain[domain]["stance"]
         J = self.J_e(stance, q)
-        return -J[:, self.n_t :] @ np.asarray(dq, dtype=float)
+        return -J[:, self.n_t :] @ self._vector("dq", dq, self.n_q)
 
     # ------------------------------------------------------------------ impacts
     def impact(self, domain: str, x: Any) -> tuple[Array, Array]:
@@ -290,6 +346,7 @@ class GeneratedModel:
             ``(x_plus, impulse)``: the post-impact state ``(n_x,)`` and the impulse on the
             new stance foot (N s, world axes of the translation), ``(n_t,)``.
         """
+        self._check_domain(domain)
         q, dq = self._split(x)
         d = self._domain[domain]
         dqe = np.concatenate([self.base_velocity(domain, q, dq), dq])
@@ -306,11 +363,13 @@ class GeneratedModel:
 
     def next_domain(self, domain: str) -> str:
         """The domain that follows ``domain`` after its impact."""
+        self._check_domain(domain)
         return str(self._domain[domain]["next"])
 
     # ------------------------------------------------------------------ CasADi (AD)
     def dynamics_function(self, domain: str) -> ca.Function:
         """CasADi ``F(x, u, p) -> dx`` of the pinned dynamics (MX, linear solve, AD-ready)."""
+        self._check_domain(domain)
         F = self.casadi
         x = ca.MX.sym("x", self.n_x)
         u = ca.MX.sym("u", self.n_u)
@@ -324,6 +383,7 @@ class GeneratedModel:
 
     def impact_function(self, domain: str) -> ca.Function:
         """CasADi ``Delta(x) -> (x_plus, impulse)`` of the impact of ``domain`` (MX)."""
+        self._check_domain(domain)
         F = self.casadi
         d = self._domain[domain]
         x = ca.MX.sym("x", self.n_x)
@@ -340,3 +400,14 @@ class GeneratedModel:
         return ca.Function(
             f"impact_{domain}", [x], [x_plus, sol[ne:]], ["x"], ["x_plus", "impulse"]
         )
+
+
+def _load_module(path: Path, module_name: str) -> types.ModuleType:
+    """Import a Python file by explicit path (no ``sys.path`` changes)."""
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    if spec is None or spec.loader is None:
+        raise ModelgenError(f"{path}: cannot load as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[module_name] = module
+    spec.loader.exec_module(module)
+    return module

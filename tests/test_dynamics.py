@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pinocchio as pin
 import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
+from modelgen.errors import ModelgenError, ShapeError, UnknownDomain
 from modelgen.runtime import GeneratedModel
 from modelgen.spec import RobotSpec
 from modelgen.urdf_export import EXTENDED_BASE_JOINTS, export_urdf
@@ -282,3 +286,65 @@ def test_phase_terms_match_finite_differences(model: GeneratedModel) -> None:
                 + model.phase(domain, q - FD_STEP * dq)
             ) / FD_STEP**2
             assert_allclose(bias, second, rtol=FD2_TOL, atol=FD2_TOL)
+
+
+# --- misuse: one-line errors naming the model, the argument or the domain ---------------
+
+
+def _one_line(exc: BaseException, *needles: str) -> None:
+    message = str(exc)
+    assert "\n" not in message
+    for needle in needles:
+        assert needle in message, message
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda m, x: m.impact("flight", x),
+        lambda m, x: m.base_velocity("flight", x[: m.n_q], x[m.n_q :]),
+        lambda m, x: m.next_domain("flight"),
+        lambda m, x: m.guard("flight", x),
+        lambda m, x: m.dynamics("flight", x),
+        lambda m, x: m.energy("flight", x),
+        lambda m, x: m.impact_function("flight"),
+    ],
+)
+def test_unknown_domain(model: GeneratedModel, call) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(UnknownDomain) as info:
+        call(model, np.zeros(model.n_x))
+    _one_line(info.value, model.name, "'flight'", *model.domains)
+    assert isinstance(info.value, KeyError)  # what callers caught before
+
+
+def test_wrong_shapes_name_the_argument(model: GeneratedModel) -> None:
+    d, n = model.domains[0], model.n_q
+    q, x = np.zeros(n), np.zeros(model.n_x)
+    cases = [
+        (lambda: model.M(d, np.zeros(n + 1)), "'q'", f"({n},)"),
+        (lambda: model.M(d, 0.5), "'q'", f"({n},)"),  # a scalar must not broadcast
+        (lambda: model.h(d, q, np.zeros(n - 1)), "'dq'", f"({n},)"),
+        (lambda: model.dynamics(d, np.zeros(n)), "'x'", f"({2 * n},)"),
+        (lambda: model.dynamics(d, x, np.zeros(model.n_u + 1)), "'u'", f"({model.n_u},)"),
+        (lambda: model.h(d, q, q, [0.0, 0.1]), "'p'", "(1,)"),
+    ]
+    for call, arg, shape in cases:
+        with pytest.raises(ShapeError) as info:
+            call()
+        _one_line(info.value, model.name, arg, shape)
+
+
+def test_missing_package_names_its_path(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ModelgenError) as info:
+        GeneratedModel(tmp_path / "nothing")
+    _one_line(info.value, str(tmp_path / "nothing" / "model.json"))
+
+
+def test_runtime_does_not_import_the_generator() -> None:
+    code = (
+        "import sys, generated.compass\n"
+        "bad = [m for m in ('sympy', 'jinja2', 'modelgen.emit') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
