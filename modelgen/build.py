@@ -1,4 +1,9 @@
-"""Build a generated package: parse, derive, CSE, emit, compile; cached by content hash.
+"""Build a generated package: parse, derive, CSE, emit, compile; cached by build key.
+
+A package is derived again only when its build key (:func:`modelgen.hashing.build_key`:
+description, generator sources, templates, pinned versions) differs from the one stored
+in ``<package>/_build/build.json``. The content hash stamped into the files depends on
+the emitted text only (:func:`modelgen.hashing.content_hash`).
 
 A build renders into a temporary folder beside the target and moves it into place only
 when everything, compilation included, has succeeded, so a failed build leaves the
@@ -19,6 +24,7 @@ from pathlib import Path
 
 from modelgen.compiler import compile_library, library_path
 from modelgen.errors import SpecError
+from modelgen.hashing import build_key
 from modelgen.loader import load_spec
 from modelgen.spec import RobotSpec
 
@@ -43,7 +49,7 @@ DATA_FILES = ("gait.json", "orbit.json")
 
 @dataclass
 class BuildResult:
-    """What a build did: package folder, hash, whether it was cached, stage timings (s)."""
+    """What a build did: package folder, content hash, whether cached, stage timings (s)."""
 
     name: str
     package_dir: Path
@@ -94,7 +100,7 @@ def render_package(
         The content hash and the seconds of each stage.
     """
     from modelgen.derive import derive
-    from modelgen.emit import content_hash, render_sources
+    from modelgen.emit import render_sources
     from modelgen.program import finalize
 
     stages: dict[str, float] = {}
@@ -107,15 +113,14 @@ def render_package(
         progress(name, stages[name])
         clock = now
 
-    digest = content_hash(spec)
     derivation = derive(spec, stage)
     final = finalize(derivation.program, {k: v[1] for k, v in derivation.functions.items()})
     stage("cse")
-    sources = render_sources(spec, derivation, final, digest)
+    sources = render_sources(spec, derivation, final)
     for name, text in sources.files.items():
         (target / name).write_text(text)
     stage("emit")
-    return digest, stages
+    return sources.digest, stages
 
 
 def build(
@@ -129,24 +134,23 @@ def build(
     Args:
         name_or_path: Built-in model name or path to a description.
         out_dir: Folder that receives ``<name>/``; default the installed ``generated/``.
-        force: Rebuild even when the content hash is unchanged.
+        force: Rebuild even when the build key is unchanged.
         progress: Called as ``progress(stage, seconds)`` after each stage.
 
     Returns:
         The build result; ``cached`` is true when nothing had to be derived.
     """
-    from modelgen.emit import content_hash
-
     report: Progress = progress or (lambda _s, _t: None)
     start = time.perf_counter()
     spec = resolve_spec(name_or_path)
     report("parse", time.perf_counter() - start)
     out_dir = Path(out_dir) if out_dir is not None else default_output_dir()
     package = out_dir / spec.name
-    digest = content_hash(spec)
+    key = build_key(spec)
     stages = {"parse": time.perf_counter() - start}
 
-    if not force and _current_hash(package) == digest:
+    digest = _current_hash(package, key)
+    if not force and digest is not None:
         lib = library_path(package, spec.name, digest)
         if not lib.exists():
             stages["compile"] = compile_library(package / "model.c", lib)
@@ -161,7 +165,7 @@ def build(
         stages["compile"] = compile_library(tmp / "model.c", library_path(tmp, spec.name, digest))
         report("compile", stages["compile"])
         (tmp / "_build" / "build.json").write_text(
-            json.dumps({"hash": digest, "stages": stages}, indent=2) + "\n"
+            json.dumps({"build_key": key, "hash": digest, "stages": stages}, indent=2) + "\n"
         )
         _replace_dir(tmp, package)
     finally:
@@ -170,13 +174,17 @@ def build(
     return BuildResult(spec.name, package, digest, False, stages)
 
 
-def _current_hash(package: Path) -> str | None:
+def _current_hash(package: Path, key: str) -> str | None:
+    """The content hash of the package at ``package`` if it was built with ``key``."""
     try:
         meta = json.loads((package / "model.json").read_text())
+        info = json.loads((package / "_build" / "build.json").read_text())
     except (OSError, ValueError):
         return None
     value = meta.get("hash")
-    return value if isinstance(value, str) else None
+    if info.get("build_key") != key or info.get("hash") != value or not isinstance(value, str):
+        return None
+    return value
 
 
 def _replace_dir(new: Path, target: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import json
 from pathlib import Path
 
 import pytest
@@ -10,10 +11,13 @@ import pytest
 from modelgen.build import (
     DATA_FILES,
     GENERATED_FILES,
+    builtin_models,
     default_output_dir,
     render_package,
     resolve_spec,
 )
+from modelgen.hashing import build_key, content_hash
+from modelgen.loader import load_spec
 from tests.conftest import MODELS
 
 
@@ -62,3 +66,26 @@ def test_every_generated_file_is_stamped(name: str) -> None:
         found = head.split("sha256:")[1][:64]
         digest = digest or found
         assert found == digest, f"{fname} has another content hash"
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_stamped_hash_is_the_hash_of_the_text(name: str) -> None:
+    folder = default_output_dir() / name
+    files = {f: (folder / f).read_text() for f in GENERATED_FILES}
+    stamped = json.loads(files["model.json"])["hash"]
+    assert content_hash(files, stamped) == stamped
+
+
+def test_comment_edit_keeps_the_content_hash(tmp_path: Path) -> None:
+    """A comment changes the build key (rebuild) but not the hash that gaits refer to."""
+    path = tmp_path / "compass.toml"
+    path.write_text(
+        "# a comment that changes nothing emitted\n" + builtin_models()["compass"].read_text()
+    )
+    edited = load_spec(path)
+    original = resolve_spec("compass")
+    assert build_key(edited) != build_key(original)
+    digest, _ = render_package(edited, tmp_path, lambda _stage, _s: None)
+    assert (
+        digest == json.loads((default_output_dir() / "compass" / "model.json").read_text())["hash"]
+    )
