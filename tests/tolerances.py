@@ -38,3 +38,11 @@ FD2_TOL = 1e-4
 #: against the Goswami et al. reference): to the 5-6 digits quoted.
 COMPASS_EIGENVALUES = (-0.19973 + 0.54448j, -0.19973 - 0.54448j, 0.131573)
 COMPASS_ATOL = 2e-5
+
+#: BMI engine (tests/test_bmi.py). Delta = N theta with orthonormal N: components along
+#: gauge (null) directions are round-off of an (r x p) product, ~1e-15; 1e-10 is safe.
+BMI_GAUGE_ATOL = 1e-10
+#: Convex-hull LP (Clarabel, interior point, 1e-8 gap): weights and distances to 1e-6.
+BMI_HULL_ATOL = 1e-6
+#: Linear and trust-region constraints of a BMI step hold to the SOC/LP accuracy, ~1e-8.
+BMI_LINEAR_ATOL = 1e-6
