@@ -49,12 +49,23 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 
 def _package_dir(model: str, out: str | None) -> Path:
-    from modelgen.build import default_output_dir, resolve_spec
+    """The package folder of ``model``: a built package's name, a built-in, or a spec path."""
+    from modelgen.build import builtin_models, default_output_dir, resolve_spec
 
+    root = (Path(out) if out else default_output_dir()).absolute()
+    again = f"modelgen build {model}" + (f" --out {out}" if out else "")
+    if model.isidentifier():
+        if (root / model / "model.json").exists():
+            return root / model
+        if model not in builtin_models():
+            raise ModelgenError(
+                f"{root / model}: no built model {model!r} here "
+                f"(build it: modelgen build SPEC.toml --out {root})"
+            )
     spec = resolve_spec(model)
-    package = (Path(out) if out else default_output_dir()) / spec.name
+    package = root / spec.name
     if not (package / "model.json").exists():
-        raise ModelgenError(f"{spec.name}: not built yet (run: modelgen build {model})")
+        raise ModelgenError(f"{package}: {spec.name} not built yet (run: {again})")
     return package
 
 
@@ -135,7 +146,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--force", action="store_true", help="rebuild even if up to date")
     b.set_defaults(run=_cmd_build)
     s = sub.add_parser("show", help="summarize a built model")
-    s.add_argument("model")
+    s.add_argument("model", help="model name (built-in or built with --out), or a spec path")
     s.add_argument("--out", help="folder holding <name>/ (default: the generated package)")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.set_defaults(run=_cmd_show)

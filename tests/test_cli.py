@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from modelgen.build import builtin_models
+from modelgen.build import builtin_models, default_output_dir, resolve_spec
+from modelgen.urdf_export import EXTENDED_BASE_JOINTS, export_urdf
 
 EXIT_USAGE = 2
 
@@ -46,8 +47,9 @@ def test_unknown_model() -> None:
     assert_one_line_error(run("build", "no_such_robot"), "no_such_robot", "unknown model")
 
 
-def test_missing_file() -> None:
-    assert_one_line_error(run("build", "missing.toml"), "missing.toml", "does not exist")
+def test_missing_file(tmp_path: Path) -> None:
+    proc = run("build", "missing.toml", cwd=tmp_path)
+    assert_one_line_error(proc, str(tmp_path / "missing.toml"), "does not exist")
 
 
 def test_malformed_spec_leaves_nothing_behind(tmp_path: Path) -> None:
@@ -56,7 +58,7 @@ def test_malformed_spec_leaves_nothing_behind(tmp_path: Path) -> None:
     assert "mass = -12.0" in text
     bad.write_text(text)
     out = tmp_path / "out"
-    assert_one_line_error(run("build", str(bad), "--out", str(out)), "bad.toml", "mass", ">= 0")
+    assert_one_line_error(run("build", str(bad), "--out", str(out)), f"{bad}: ", "mass", ">= 0")
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -80,11 +82,37 @@ def test_show_json_and_cached_rebuild(tmp_path: Path) -> None:
     assert first.returncode == 0, first.stderr
     for stage in ("parse", "kinematics", "dynamics", "impact", "cse", "emit", "compile"):
         assert stage in first.stdout
+    package = out / "compass"
+    written = {p.name: p.stat().st_mtime_ns for p in package.iterdir() if p.is_file()}
     second = run("build", "compass", "--out", str(out))
     assert second.returncode == 0 and "cached" in second.stdout
+    assert "kinematics" not in second.stdout  # nothing derived again
+    assert {p.name: p.stat().st_mtime_ns for p in package.iterdir() if p.is_file()} == written
     shown = json.loads(run("show", "compass", "--out", str(out), "--json").stdout)
-    assert shown["n_q"] == 2 and shown["n_u"] == 0
-    assert shown["ops_after_cse"]["M_stance"] > 0
+    meta = json.loads((package / "model.json").read_text())
+    # The content hash depends on the emitted text only: a build elsewhere has the hash of
+    # the committed package, and `show` reports what model.json holds.
+    committed = json.loads((default_output_dir() / "compass" / "model.json").read_text())
+    assert shown["hash"] == meta["hash"] == committed["hash"]
+    assert (shown["n_q"], shown["n_x"], shown["n_u"], shown["n_qe"]) == (2, 4, 0, 4)
+    assert shown["domains"] == ["stance -> stance"]
+    for fname, count in shown["ops_after_cse"].items():
+        assert count == meta["functions"][fname]["ops_after_cse"] > 0, fname
+
+
+def test_show_custom_model_built_with_out(tmp_path: Path) -> None:
+    spec = tmp_path / "robots" / "mine.toml"
+    spec.parent.mkdir()
+    text = builtin_models()["compass"].read_text().replace('name = "compass"', 'name = "mine"', 1)
+    spec.write_text(text)
+    out = tmp_path / "out"
+    assert run("build", str(spec), "--out", str(out)).returncode == 0
+    by_name = run("show", "mine", "--out", str(out), "--json")
+    by_path = run("show", str(spec), "--out", str(out), "--json")
+    assert by_name.returncode == 0 and by_path.returncode == 0, by_name.stderr + by_path.stderr
+    assert json.loads(by_name.stdout)["name"] == json.loads(by_path.stdout)["name"] == "mine"
+    missing = run("show", "yours", "--out", str(out))
+    assert_one_line_error(missing, str(out / "yours"), "no built model")
 
 
 def test_show_unbuilt_model(tmp_path: Path) -> None:
@@ -92,13 +120,23 @@ def test_show_unbuilt_model(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(builtin_models()))
-def test_urdf_export_is_valid_xml(name: str, tmp_path: Path) -> None:
+def test_urdf_export_writes_the_extended_model(name: str, tmp_path: Path) -> None:
     import xml.etree.ElementTree as ET
 
     target = tmp_path / f"{name}.urdf"
     assert run("urdf", name, "-o", str(target)).returncode == 0
+    spec = resolve_spec(name)
+    assert target.read_text() == export_urdf(spec)  # the file is the export, byte for byte
     root = ET.parse(target).getroot()
-    assert root.tag == "robot"
+    assert root.tag == "robot" and root.get("name") == name
+    moving = [j.get("name") for j in root.iter("joint") if j.get("type") != "fixed"]
+    assert moving == [
+        *EXTENDED_BASE_JOINTS[spec.dimension],
+        *(r.name for r in spec.base_rotations),
+        *(j.name for j in spec.joints),
+    ]
+    fixed = [j.get("name") for j in root.iter("joint") if j.get("type") == "fixed"]
+    assert fixed == [p.name for p in spec.points]
 
 
 def test_forced_rebuild_keeps_data_files(tmp_path: Path) -> None:
