@@ -17,6 +17,7 @@ from synth.synthesis import (
     bmi_step,
     certify,
     check_step,
+    fit_lyapunov_W,
     hull_distance,
     iterate,
     lyapunov_rate,
@@ -238,3 +239,13 @@ def test_check_step_refuses_tampered_results(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(bmi_module, "_solve_round", lying_solver)
     with pytest.raises(SynthesisError, match="LMI minimum eigenvalue"):
         bmi_step(A0, dA, trust_radius=1.0, mode="beta")
+
+
+def test_fit_lyapunov_W_bounds_the_rate() -> None:
+    A0, _, _ = planted(5, 1, SEED + 7, rho_S=0.5, scale=2.0)
+    r = rho(A0)
+    W = fit_lyapunov_W(A0, 1.05 * r)
+    assert np.linalg.eigvalsh(W)[0] == pytest.approx(1.0)
+    assert r <= lyapunov_rate(A0, W) < 1.05 * r
+    with pytest.raises(SynthesisError, match="bound"):
+        fit_lyapunov_W(A0, r)

@@ -136,9 +136,16 @@ SCHUR_MARGIN = 1e-3
 GAMMA_MIN = 1e-6
 #: Alternation stops when a round improves the objective by less than this fraction.
 INNER_RTOL = 1e-3
-#: Clarabel options: one thread, which measured faster on the shared 2-core machine
-#: (n = 18, p = 271: 1.06 s vs 1.2-2.6 s with 2 threads).
-DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {"max_threads": 1}
+#: Clarabel options. One thread measured faster on the shared 2-core machine (n = 18,
+#: p = 271: 1.06 s vs 1.2-2.6 s with 2 threads). Gap and feasibility tolerances of 1e-7
+#: (default 1e-8) save one of ~11 interior-point iterations; they stay far below
+#: LMI_MARGIN, and the numpy recheck decides anyway.
+DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {
+    "max_threads": 1,
+    "tol_gap_abs": 1e-7,
+    "tol_gap_rel": 1e-7,
+    "tol_feas": 1e-7,
+}
 
 _ACCEPTED_STATUS = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
@@ -217,19 +224,22 @@ def fit_lyapunov_W(A: ArrayLike, bound: float) -> FloatArray:
         ``W`` ``(n, n)``, symmetric positive definite.
     """
     A = np.asarray(A, dtype=float)
+    rho = spectral_radius(A)
+    if not bound > rho:
+        raise SynthesisError(f"fit_lyapunov_W: bound {bound:.6g} <= rho(A) = {rho:.6g}")
     W = scipy.linalg.solve_discrete_lyapunov(A / bound, np.eye(A.shape[0]))
     W = 0.5 * (W + W.T)
     return W / float(np.linalg.eigvalsh(W)[0])
 
 
 def _fit_W(A: FloatArray, *, below_one: bool) -> FloatArray:
-    # Smallest slack above rho that keeps W usable; below_one: the bound must stay < 1
-    # so that the gamma LMI is feasible at the current Delta.
+    # Smallest slack above rho that keeps W usable; below_one (for a Schur A): keep the
+    # bound < 1, so that the gamma LMI is feasible at the current Delta.
     rho = spectral_radius(A)
     W = np.eye(A.shape[0])
     for slack in W_SLACKS:
         bound = rho * (1.0 + slack) + slack
-        if below_one:
+        if below_one and rho < 1.0:
             bound = min(bound, rho + slack * (1.0 - rho))
         W = fit_lyapunov_W(A, bound)
         if np.linalg.cond(W) <= W_FIT_CONDITION:
