@@ -581,7 +581,7 @@ def bmi_step(
     m = 0 if lin is None else lin[1].shape[0]
     options = DEFAULT_SOLVER_OPTIONS if solver_options is None else solver_options
 
-    W = _fit_W(A0, below_one=False) if W0 is None else np.asarray(W0, dtype=float)
+    W = _fit_W(A0, below_one=mode == "gamma") if W0 is None else np.asarray(W0, dtype=float)
     solves = 0
     slowest = 0.0
 
