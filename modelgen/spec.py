@@ -336,9 +336,10 @@ class SpecParser:
             raise self.fail(where + key, "missing")
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(where + key, f"must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise self.fail(where + key, f"must be finite, got {value!r}")
-        return float(value)
+        number = _finite(value)
+        if number is None:
+            raise self.fail(where + key, f"must be finite, got {_short(value)}")
+        return number
 
     def vector(
         self, raw: dict[str, Any], key: str, where: str, default: Vec3 | None = None
@@ -353,7 +354,8 @@ class SpecParser:
             or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
         ):
             raise self.fail(where + key, f"must be a list of 3 numbers, got {value!r}")
-        if not all(math.isfinite(v) for v in value):
+        numbers = [_finite(v) for v in value]
+        if None in numbers:
             raise self.fail(where + key, "must be finite")
         return (float(value[0]), float(value[1]), float(value[2]))
 
@@ -488,7 +490,8 @@ class SpecParser:
         ]
         for d in spec.domains:
             for kin in probes:
-                M = kin.pinned_mass_matrix(d.stance)
+                with np.errstate(over="ignore", invalid="ignore"):  # huge numbers: see below
+                    M = kin.pinned_mass_matrix(d.stance)
                 if not np.all(np.isfinite(M)):
                     raise self.fail("bodies", "the mass matrix overflows (numbers too large)")
                 eig, vec = np.linalg.eigh(M)
@@ -542,7 +545,11 @@ class SpecParser:
             if m <= 0:
                 raise self.fail(where + "mass", f"must be > 0, got {m}")
             r = np.array(self.vector(pm, "position", where))
-            parsed[body] = _merge_point_mass(*parsed[body], m, r)
+            with np.errstate(over="ignore", invalid="ignore"):
+                merged = _merge_point_mass(*parsed[body], m, r)
+            if not all(np.all(np.isfinite(v)) for v in merged):
+                raise self.fail(where + "mass", "merging it into its body overflows")
+            parsed[body] = merged
         if sum(v[0] for v in parsed.values()) <= 0:
             raise self.fail("bodies", "total mass must be > 0")
         return tuple(Body(n, m, _vec(c), _mat(inertia)) for n, (m, c, inertia) in parsed.items())
@@ -558,6 +565,9 @@ class SpecParser:
             raise self.fail(
                 where + "inertia", "must be [Ixx, Iyy, Izz, Ixy, Ixz, Iyz] (6 numbers, kg m^2)"
             )
+        numbers = [_finite(v) for v in value]
+        if None in numbers:
+            raise self.fail(where + "inertia", "must be finite")
         ixx, iyy, izz, ixy, ixz, iyz = (float(v) for v in value)
         tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
         eig = np.linalg.eigvalsh(tensor)
@@ -736,6 +746,8 @@ class SpecParser:
                 )
             )
         names = [d.name for d in domains]
+        if not names:
+            raise self.fail("domains", "needs at least one [[domains]] entry")
         if len(set(names)) != len(names):
             raise self.fail("domains", "two domains share a name")
         for i, d in enumerate(domains):
@@ -841,6 +853,21 @@ def _merge_point_mass(
 
     new_inertia = inertia + shift(mass, com - new_com) + shift(m, r - new_com)
     return total, new_com, new_inertia
+
+
+def _finite(value: int | float) -> float | None:
+    """``float(value)`` if it is finite (an int too large for a float is not)."""
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _short(value: Any) -> str:
+    """``repr`` of a value, cut to 40 characters (a 400-digit integer stays readable)."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _vec(v: Any) -> Vec3:
