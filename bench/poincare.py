@@ -54,9 +54,15 @@ from synth.analysis.sensitivity import (
     observer_parameter_maps,
     observer_sensitivity,
 )
-from synth.control.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
+from synth.control.observer import (
+    IMU_BODIES,
+    MeasurementModel,
+    Observer,
+    ObserverGains,
+    high_gain_observer,
+)
 from synth.gaits.orbit import load_orbit
-from synth.sim.poincare_map import closed_loop_fd_jacobian, fd_jacobian, poincare_map
+from synth.sim.poincare_map import fd_jacobian, poincare_map
 
 MODEL = "biped3d"
 #: Central step of the FD Jacobians (rad, rad/s): the best one of tests/test_linearization.
@@ -96,10 +102,6 @@ def _timed(fn: Callable[[], Any], repeat: int = 1) -> tuple[Any, float]:
     return out, statistics.median(times)
 
 
-def _by_modulus(values: np.ndarray) -> np.ndarray:
-    return values[np.argsort(-np.abs(values), kind="stable")]
-
-
 class Setting:
     """The orbit, controller, measurement, symmetric observer and parameter maps."""
 
@@ -113,27 +115,22 @@ class Setting:
         self.ctl_maps = controller_parameter_maps(self.model, self.orbit.domain)
         self.obs_maps = observer_parameter_maps(self.model, self.measurement, self.orbit.domain)
         self.eta = np.linalg.lstsq(
-            self.obs_maps[self.orbit.domain], seed.eta(self.orbit.domain), rcond=None
+            self.obs_maps[self.orbit.domain], seed.gains.eta(self.orbit.domain), rcond=None
         )[0]
-        self.L0, self.eps = self.gains(self.eta)
+        self.reference_gains = self.gains(self.eta)
 
-    def gains(self, eta: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    def gains(self, eta: np.ndarray) -> ObserverGains:
         return observer_gains(eta, self.obs_maps, self.model.n_x, self.measurement.size)
-
-    def L(self) -> dict[str, np.ndarray]:
-        return {d: self.L0[d] / self.eps[d] for d in self.L0}
 
     def step_times(self) -> tuple[float, ...]:
         return (self.orbit.step_time,) * 2
 
     def controller(self, theta: np.ndarray) -> Any:
-        ctl = self.orbit.controller
         xi = {d: Pi @ theta for d, Pi in self.ctl_maps.items()}
-        return ctl.__class__(self.model, ctl.curves, xi, ctl.gains)
+        return self.orbit.controller.with_parameters(xi=xi)
 
     def observer(self, eta: np.ndarray) -> Observer:
-        L0, eps = self.gains(eta)
-        return Observer(self.orbit.controller, self.measurement, L0, eps)
+        return Observer(self.orbit.controller, self.measurement, self.gains(eta))
 
 
 # ---------------------------------------------------------------- ours
@@ -143,21 +140,21 @@ def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
         lambda: OrbitLinearization.prepare(
             s.model,
             s.orbit.controller,
+            s.orbit.domain,
             s.orbit.x0,
             s.step_times(),
-            s.orbit.domain,
             measurement=s.measurement,
-            gain=s.L(),
+            gains=s.reference_gains,
             tol=tol,
         )
     )
-    L = s.L()
+    gains = s.reference_gains
     a11, t11 = _timed(lambda: lin.state_jacobian(), repeat)
-    (a22, _), t22 = _timed(lambda: lin.error_jacobian(L), repeat)
-    aug, ta = _timed(lambda: lin.augmented_jacobian(L), repeat)
+    err, t22 = _timed(lambda: lin.error_jacobian(gains), repeat)
+    a22, eig22 = err.A22, err.eigenvalues
+    aug, ta = _timed(lambda: lin.augmented_jacobian(gains), repeat)
     d11, td11 = _timed(lambda: controller_sensitivity(lin, maps=s.ctl_maps), repeat)
-    d22, td22 = _timed(lambda: observer_sensitivity(lin, s.L0, s.eps, s.obs_maps), repeat)
-    eig22 = _by_modulus(np.linalg.eigvals(a22))
+    d22, td22 = _timed(lambda: observer_sensitivity(lin, gains, s.obs_maps), repeat)
     row = {
         "tol": tol,
         "steps_per_domain": [t.steps for t in lin.tables],
@@ -174,7 +171,7 @@ def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
         "relative_error_A_vs_cvodes": _rel(aug.A, ref.A),
         "spectral_radius_A11": a11.spectral_radius,
         "eigenvalues_A11": _complex(a11.eigenvalues[:6]),
-        "spectral_radius_A22": float(np.abs(eig22[0])),
+        "spectral_radius_A22": err.spectral_radius,
         "eigenvalues_A22": _complex(eig22[:6]),
     }
     return row, {"lin": lin, "A11": a11.A11, "A": aug.A, "d11": d11, "d22": d22}
@@ -182,36 +179,30 @@ def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
 
 # ---------------------------------------------------------------- finite differences
 def fd_A11(s: Setting, theta: np.ndarray, lin: OrbitLinearization) -> np.ndarray:
-    P = closed_loop_fd_jacobian(
-        s.controller(theta), s.orbit.x0, FD_EPS, domain=s.orbit.domain, rtol=SIM_TOL, atol=SIM_TOL
-    )
+    ctl = s.controller(theta)
+    P = fd_jacobian(s.model, ctl, s.orbit.domain, s.orbit.x0, FD_EPS, rtol=SIM_TOL, atol=SIM_TOL)
     return lin.reduce(P)
-
-
-def _augmented_sim(observer: Observer) -> dict[str, Any]:
-    """``synth.sim.hybrid.simulate`` options of plant + observer in ``(x, x_hat)``."""
-    return {**observer.simulation_options(), "rtol": SIM_TOL, "atol": SIM_TOL}
 
 
 def fd_A(s: Setting, eta: np.ndarray) -> np.ndarray:
     """A in (x, e) from 72 strides of (x, x_hat)."""
     n = s.model.n_x
     x_aug = np.concatenate([s.orbit.x0, s.orbit.x0])
-    J = fd_jacobian(
-        s.model, x_aug, FD_EPS, domain=s.orbit.domain, **_augmented_sim(s.observer(eta))
-    )
+    obs = s.observer(eta)
+    J = fd_jacobian(s.model, obs, s.orbit.domain, x_aug, FD_EPS, rtol=SIM_TOL, atol=SIM_TOL)
     T = np.block([[np.eye(n), np.zeros((n, n))], [np.eye(n), -np.eye(n)]])
     return T @ J @ np.linalg.inv(T)
 
 
 def fd_A22(s: Setting, eta: np.ndarray) -> np.ndarray:
     """A22 from 36 strides: e = x - x_hat perturbed at x = x*."""
-    sim = _augmented_sim(s.observer(eta))
+    obs = s.observer(eta)
     n = s.model.n_x
     x = s.orbit.x0
 
     def stride(x_hat: np.ndarray) -> np.ndarray:
-        return poincare_map(s.model, np.concatenate([x, x_hat]), domain=s.orbit.domain, **sim)
+        xa = np.concatenate([x, x_hat])
+        return poincare_map(s.model, obs, s.orbit.domain, xa, rtol=SIM_TOL, atol=SIM_TOL)
 
     A22 = np.empty((n, n))
     for j in range(n):
@@ -309,7 +300,12 @@ def main(argv: list[str] | None = None) -> int:
     _log("CVODES reference A (interpreted field, first call builds the integrators) ...")
     ref, t_ref = _timed(
         lambda: output_feedback_jacobian(
-            s.observer(s.eta), s.orbit.x0, s.orbit.domain, REFERENCE_TOL, step_times=s.step_times()
+            s.model,
+            s.observer(s.eta),
+            s.orbit.domain,
+            s.orbit.x0,
+            REFERENCE_TOL,
+            step_times=s.step_times(),
         )
     )
     out["cvodes_reference"] = {"tol": REFERENCE_TOL, "seconds_A": t_ref}

@@ -23,10 +23,10 @@ from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
     high_gain_observer,
-    simulate_output_feedback,
 )
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit, measure_exactness
+from synth.sim.hybrid import simulate
 
 MODEL = "biped3d"
 REPEATS = 5
@@ -56,21 +56,22 @@ def main() -> int:
     x_hat0 = x0.copy()
     x_hat0[model.n_q :] *= 1.1  # 10 % velocity-estimate error
     # Warm up: compile (cached) and load every function once.
-    ctl.simulate(orbit.domain, x0, steps=2, rtol=1e-8, atol=1e-8)
-    simulate_output_feedback(observer, orbit.domain, x0, x_hat0, steps=2, rtol=1e-8, atol=1e-8)
+    xa0 = np.concatenate([x0, x_hat0])
+    simulate(model, ctl, orbit.domain, x0, steps=2, rtol=1e-8, atol=1e-8)
+    simulate(model, observer, orbit.domain, xa0, steps=2, rtol=1e-8, atol=1e-8)
     plant, augmented, accuracy = {}, {}, {}
     for tol in TOLERANCES:
         print(f"timing strides at rtol = atol = {tol:g}", file=sys.stderr, flush=True)
         plant[f"{tol:g}"] = _best(
-            lambda tol=tol: ctl.simulate(orbit.domain, x0, steps=2, rtol=tol, atol=tol)
+            lambda tol=tol: simulate(model, ctl, orbit.domain, x0, steps=2, rtol=tol, atol=tol)
         )
         augmented[f"{tol:g}"] = _best(
-            lambda tol=tol: simulate_output_feedback(
-                observer, orbit.domain, x0, x_hat0, steps=2, rtol=tol, atol=tol
+            lambda tol=tol: simulate(
+                model, observer, orbit.domain, xa0, steps=2, rtol=tol, atol=tol
             )
         )
         # What the tolerance costs in accuracy: one stride from x* should return to x*.
-        stride = ctl.simulate(orbit.domain, x0, steps=2, rtol=tol, atol=tol)
+        stride = simulate(model, ctl, orbit.domain, x0, steps=2, rtol=tol, atol=tol)
         accuracy[f"{tol:g}"] = float(np.max(np.abs(stride.x - x0)))
     t, x, u = orbit.samples(200)
     periodicity, invariance = measure_exactness(
@@ -89,7 +90,7 @@ def main() -> int:
         "stride_target_s": 0.2,
         "observer": {
             "measurements": observer.measurement.size,
-            "eta_per_domain": int(observer.eta(orbit.domain).size),
+            "eta_per_domain": int(observer.gains.eta(orbit.domain).size),
             "bandwidth_rad_s": BANDWIDTH,
         },
         "gait_optimization": {

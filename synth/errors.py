@@ -17,6 +17,7 @@ from modelgen.errors import HzdsynthError
 
 __all__ = [
     "SynthError",
+    "InvalidInput",
     "SynthesisError",
     "BMIInfeasible",
     "HybridSimulationError",
@@ -30,6 +31,10 @@ __all__ = [
 
 class SynthError(HzdsynthError):
     """Base class of synth's user-facing errors: one line naming model, domain or file."""
+
+
+class InvalidInput(SynthError, ValueError):
+    """An argument of a synth function is malformed (names the model, domain or field)."""
 
 
 class HybridSimulationError(SynthError, RuntimeError):

@@ -212,7 +212,9 @@ GAITS = {
 @pytest.fixture(scope="module", params=list(GAITS))
 def gait(request: pytest.FixtureRequest) -> tuple[str, FixedPoint, np.ndarray, float, float]:
     ours_guess, ref_guess = GAITS[request.param]
-    ours = fixed_point(model, np.array(ours_guess), eps=FD_EPS, rtol=RTOL, atol=ATOL)
+    ours = fixed_point(
+        model, None, model.domains[0], np.array(ours_guess), eps=FD_EPS, rtol=RTOL, atol=ATOL
+    )
     y_ref, ref_residual = ref_fixed_point(ref_guess)
     return request.param, ours, y_ref, ref_residual, ref_step(y_ref)[1]
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson, solve_ivp
 
+from synth.errors import InvalidInput
 from synth.sim.disturbance import Disturbance, disturbed_field, point_jacobian
 
 #: Work-energy balance over the push window, relative to the work done; the
@@ -46,15 +47,23 @@ def test_no_push_outside_window() -> None:
     field = disturbed_field(model, lambda d, _t, x: model.dynamics(d, x), [push])
     x = np.array([0.27, -0.54, -1.09, 0.72])
     assert np.array_equal(field("stance", 0.5, x), model.dynamics("stance", x))
-    assert not np.array_equal(field("stance", 1.5, x), model.dynamics("stance", x))
-
-
-def test_unknown_point() -> None:
-    model = importlib.import_module("generated.compass").model
-    field = disturbed_field(
-        model,
-        lambda d, _t, x: model.dynamics(d, x),
-        [Disturbance((1.0, 0.0, 0.0), 0.0, 1.0, point="toe")],
+    # inside the window the push adds exactly (0, M^-1 J^T F), computed independently
+    J = np.asarray(point_jacobian(model, "stance", "com")(x[:2]))
+    extra = np.concatenate(
+        [np.zeros(2), np.linalg.solve(model.M("stance", x[:2]), J.T @ push.force)]
     )
-    with pytest.raises(KeyError, match="unknown point 'toe'"):
-        field("stance", 0.5, np.array([0.27, -0.54, -1.09, 0.72]))
+    assert np.linalg.norm(extra) > 1.0  # a 50 N push is felt (rad/s^2)
+    np.testing.assert_allclose(
+        field("stance", 1.5, x), model.dynamics("stance", x) + extra, rtol=1e-14, atol=1e-12
+    )
+
+
+def test_unknown_point_is_reported_when_the_field_is_built() -> None:
+    model = importlib.import_module("generated.compass").model
+    with pytest.raises(InvalidInput, match="unknown disturbance point 'toe'") as err:
+        disturbed_field(
+            model,
+            lambda d, _t, x: model.dynamics(d, x),
+            [Disturbance((1.0, 0.0, 0.0), 0.0, 1.0, point="toe")],
+        )
+    assert "\n" not in str(err.value)

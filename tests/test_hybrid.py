@@ -44,7 +44,7 @@ GAIT_SIGMA_MINUS = -0.88345
 
 @pytest.fixture(scope="module")
 def gait() -> Simulation:
-    return simulate(model, "stance", X_GAIT, steps=3)
+    return simulate(model, None, "stance", X_GAIT, steps=3)
 
 
 def _one_line(err: HybridSimulationError) -> str:
@@ -58,7 +58,7 @@ def _one_line(err: HybridSimulationError) -> str:
 def test_event_location_independent_of_integrator_grid() -> None:
     times = []
     for t_max_step, sample_dt in ((0.01, 2e-3), (0.002, None), (np.inf, 1e-3)):
-        sim = simulate(model, "stance", X_GAIT, t_max_step=t_max_step, sample_dt=sample_dt)
+        sim = simulate(model, None, "stance", X_GAIT, t_max_step=t_max_step, sample_dt=sample_dt)
         rec = sim.steps[0]
         s, sigma = model.guard("stance", rec.x_minus)
         assert abs(s) <= GUARD_ATOL
@@ -69,8 +69,8 @@ def test_event_location_independent_of_integrator_grid() -> None:
 
 
 def test_impact_time_independent_of_start_time() -> None:
-    a = simulate(model, "stance", X_GAIT).steps[0]
-    b = simulate(model, "stance", X_GAIT, t0=10.0).steps[0]
+    a = simulate(model, None, "stance", X_GAIT).steps[0]
+    b = simulate(model, None, "stance", X_GAIT, t0=10.0).steps[0]
     assert b.t_start == 10.0
     assert abs((b.t_impact - 10.0) - a.t_impact) <= EVENT_TIME_ATOL
 
@@ -118,8 +118,8 @@ def test_closed_loop_control_is_called_with_absolute_time() -> None:
         calls.append((domain, t))
         return np.zeros(model.n_u)
 
-    open_loop = simulate(model, "stance", X_GAIT, t0=5.0).steps[0]
-    closed = simulate(model, "stance", X_GAIT, t0=5.0, control=zero_torque).steps[0]
+    open_loop = simulate(model, None, "stance", X_GAIT, t0=5.0).steps[0]
+    closed = simulate(model, None, "stance", X_GAIT, t0=5.0, control=zero_torque).steps[0]
     assert closed.t_impact == open_loop.t_impact
     assert {d for d, _ in calls} == {"stance"}
     assert 5.0 <= min(t for _, t in calls) and max(t for _, t in calls) <= closed.t_impact + 0.01
@@ -132,7 +132,7 @@ def test_guard_not_reached_standing() -> None:
     x_stand = np.array([SLOPE, 0.0, 0.0, 0.0])
     assert np.max(np.abs(model.dynamics("stance", x_stand))) <= EQUILIBRIUM_ATOL
     with pytest.raises(GuardNotReached) as info:
-        simulate(model, "stance", x_stand, max_step_time=0.3)
+        simulate(model, None, "stance", x_stand, max_step_time=0.3)
     text = _one_line(info.value)
     assert info.value.t == pytest.approx(0.3) and "max_step_time = 0.3 s" in text
 
@@ -140,7 +140,7 @@ def test_guard_not_reached_standing() -> None:
 def test_guard_not_reached_short_limit() -> None:
     # The gait's step takes 0.73 s; with a 0.2 s limit the foot is still in the air.
     with pytest.raises(GuardNotReached) as info:
-        simulate(model, "stance", X_GAIT, max_step_time=0.2)
+        simulate(model, None, "stance", X_GAIT, max_step_time=0.2)
     _one_line(info.value)
 
 
@@ -164,7 +164,7 @@ def test_foot_scuff_tangential_touch() -> None:
     x0 = back.y[:, -1]
     assert model.guard("stance", x0)[0] > 0 and swing_foot_ahead(model, "stance", x0) > 0.3
     with pytest.raises(FootScuff) as info:
-        simulate(model, "stance", x0, p=p)
+        simulate(model, None, "stance", x0, p=p)
     assert info.value.t == pytest.approx(0.05, abs=1e-6)
     assert "tangentially" in _one_line(info.value)
 
@@ -172,7 +172,7 @@ def test_foot_scuff_tangential_touch() -> None:
 def test_foot_scuff_slow_touchdown() -> None:
     # The gait lands at sigma = -0.88 m/s; demanding a faster touchdown makes it a graze.
     with pytest.raises(FootScuff) as info:
-        simulate(model, "stance", X_GAIT, min_impact_speed=1.0)
+        simulate(model, None, "stance", X_GAIT, min_impact_speed=1.0)
     assert info.value.t == pytest.approx(GAIT_PERIOD, abs=1e-9)
     assert "sigma" in _one_line(info.value)
 
@@ -182,7 +182,7 @@ def test_contact_infeasible_at_start() -> None:
     # Legs upright and rotating at 6 rad/s: the centripetal pull on 15 kg at ~1 m
     # (~540 N) exceeds the weight (196 N), so the foot would have to be held down.
     with pytest.raises(ContactInfeasible) as info:
-        simulate(model, "stance", np.array([SLOPE, 0.0, -6.0, 0.0]))
+        simulate(model, None, "stance", np.array([SLOPE, 0.0, -6.0, 0.0]))
     assert info.value.t == 0.0
     assert "normal force" in _one_line(info.value)
 
@@ -193,7 +193,7 @@ def test_contact_infeasible_located_in_time() -> None:
     x0 = np.array([0.15, -0.3, -2.5, 1.0])
     assert model.grf("stance", x0)[2] > 0
     with pytest.raises(ContactInfeasible) as info:
-        simulate(model, "stance", x0)
+        simulate(model, None, "stance", x0)
     err = info.value
     assert 0.1 < err.t < 0.5
     assert abs(model.grf("stance", err.x)[2]) <= FORCE_ZERO_ATOL
@@ -202,9 +202,9 @@ def test_contact_infeasible_located_in_time() -> None:
 
 def test_contact_infeasible_friction() -> None:
     with pytest.raises(ContactInfeasible) as info:
-        simulate(model, "stance", X_GAIT, mu=0.1)
+        simulate(model, None, "stance", X_GAIT, mu=0.1)
     assert "friction" in _one_line(info.value)
-    rec = simulate(model, "stance", X_GAIT, mu=0.3).steps[0]  # max |F_t|/F_n is 0.27
+    rec = simulate(model, None, "stance", X_GAIT, mu=0.3).steps[0]  # max |F_t|/F_n is 0.27
     assert rec.max_friction_ratio < 0.3
 
 
@@ -213,6 +213,6 @@ def test_impact_region_excludes_mid_stance_scuff() -> None:
     # the ground is taken for an impact -- with the feet nearly together, the ground
     # would have to pull: the rule is what makes the passive gait simulable.
     with pytest.raises(ContactInfeasible) as info:
-        simulate(model, "stance", X_GAIT, min_step_length=None)
+        simulate(model, None, "stance", X_GAIT, min_step_length=None)
     assert info.value.t < 0.5 * GAIT_PERIOD
     assert "impulse" in _one_line(info.value)

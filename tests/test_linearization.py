@@ -34,8 +34,14 @@ from synth.analysis.structure import (
     yaw_column_error,
     yaw_dependence,
 )
-from synth.control.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
-from synth.sim.poincare_map import closed_loop_fd_jacobian, fixed_point
+from synth.control.observer import (
+    IMU_BODIES,
+    MeasurementModel,
+    Observer,
+    ObserverGains,
+    high_gain_observer,
+)
+from synth.sim.poincare_map import fd_jacobian, fixed_point
 from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
 
 #: Collocation tolerance of the tabulations here (bound on the estimated error, relative).
@@ -67,17 +73,18 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _closed_loop_fd(orbit, step: float) -> np.ndarray:
-    return closed_loop_fd_jacobian(
-        orbit.controller, orbit.x0, step, domain=orbit.domain, rtol=SIM_TOL, atol=SIM_TOL
-    )
+    ctl = orbit.controller
+    return fd_jacobian(ctl.model, ctl, orbit.domain, orbit.x0, step, rtol=SIM_TOL, atol=SIM_TOL)
 
 
 # ---------------------------------------------------------------- compass
 def test_compass_passive_jacobian() -> None:
     from generated.compass import model
 
-    fp = fixed_point(model, np.array([0.27, -0.54, -1.1, 0.7]), rtol=SIM_TOL, atol=SIM_TOL)
-    lin = OrbitLinearization.prepare(model, None, fp.x, (fp.period,), tol=COLLOCATION_TOL)
+    domain = model.domains[0]
+    guess = np.array([0.27, -0.54, -1.1, 0.7])
+    fp = fixed_point(model, None, domain, guess, rtol=SIM_TOL, atol=SIM_TOL)
+    lin = OrbitLinearization.prepare(model, None, domain, fp.x, (fp.period,), tol=COLLOCATION_TOL)
     result = lin.state_jacobian()
     assert _rel(result.P, fp.jacobian) <= MAP_RTOL
     assert spectrum_distance(result.eigenvalues, np.array(COMPASS_EIGENVALUES)) <= COMPASS_ATOL
@@ -89,21 +96,22 @@ def test_misuse_is_named_in_one_line() -> None:
     from generated.compass import model
 
     x = np.array([0.271, -0.542, -1.092, 0.715])
+    domain = model.domains[0]
     with pytest.raises(ValueError, match=r"^compass: need 1 step times for \('\w+',\)$"):
-        OrbitLinearization.prepare(model, None, x, (0.73, 0.73))
-    lin = OrbitLinearization.prepare(model, None, x, (0.73,), steps=16)
+        OrbitLinearization.prepare(model, None, domain, x, (0.73, 0.73))
+    lin = OrbitLinearization.prepare(model, None, domain, x, (0.73,), steps=16)
     with pytest.raises(ValueError, match="^compass: a passive model has no controller"):
         controller_sensitivity(lin)
     with pytest.raises(ValueError, match="^compass: the orbit was tabulated without a measurement"):
-        observer_sensitivity(lin, {}, {})
+        observer_sensitivity(lin, ObserverGains({}, {}))
     with pytest.raises(ValueError, match="^compass: prepared without a measurement model"):
-        lin.error_jacobian({d: np.zeros((4, 1)) for d in model.domains})
+        lin.error_jacobian(ObserverGains.uniform(np.zeros((4, 1)), 1.0, model.domains))
 
 
 def _linearize(model, orbit, strides: int, **options) -> OrbitLinearization:
     """The orbit's linearization over `strides` steps of its stored step time."""
     return OrbitLinearization.prepare(
-        model, orbit.controller, orbit.x0, (orbit.step_time,) * strides, orbit.domain, **options
+        model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,) * strides, **options
     )
 
 
@@ -118,9 +126,9 @@ def fivelink() -> tuple:
     # observer: with an unstable one the map's curvature swamps central differences)
     measurement = MeasurementModel(model.bodies, ("pitch",))
     observer = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
-    gain = {d: observer.L0[d] / observer.eps[d] for d in model.domains}
-    lin = _linearize(model, orbit, 1, measurement=measurement, gain=gain, tol=COLLOCATION_TOL)
-    return model, orbit, observer, gain, lin
+    gains = observer.gains
+    lin = _linearize(model, orbit, 1, measurement=measurement, gains=gains, tol=COLLOCATION_TOL)
+    return model, orbit, observer, gains, lin
 
 
 def test_fivelink_state_jacobian_matches_fd(fivelink: tuple) -> None:
@@ -135,21 +143,13 @@ def test_fivelink_augmented_jacobian_matches_fd(fivelink: tuple) -> None:
     """A in (x, e) vs central differences of the map of (x, x_hat), transformed."""
     from synth.sim.poincare_map import fd_jacobian as fd
 
-    model, orbit, observer, gain, lin = fivelink
+    model, orbit, observer, gains, lin = fivelink
     n = model.n_x
     x_aug = np.concatenate([orbit.x0, orbit.x0])
-    fd_aug = fd(
-        model,
-        x_aug,
-        FD_STEP,
-        domain=orbit.domain,
-        rtol=SIM_TOL,
-        atol=SIM_TOL,
-        **observer.simulation_options(),
-    )
+    fd_aug = fd(model, observer, orbit.domain, x_aug, FD_STEP, rtol=SIM_TOL, atol=SIM_TOL)
     T = np.block([[np.eye(n), np.zeros((n, n))], [np.eye(n), -np.eye(n)]])  # (x, e) = T (x, x^)
     fd_xe = T @ fd_aug @ np.linalg.inv(T)
-    result = lin.augmented_jacobian(gain)
+    result = lin.augmented_jacobian(gains)
     assert _rel(result.A, fd_xe) <= MAP_RTOL
     assert lower_left_block(result.A, n) == 0.0  # by construction here; tested below
     assert eigenvalue_union_error(result.A_reduced, result.A11, result.A22) <= 1e-8
@@ -167,30 +167,29 @@ def test_theorem1_structure_on_the_cvodes_route(fivelink: tuple) -> None:
     """The whole augmented system integrated by CVODES keeps Theorem 1's structure."""
     from synth.analysis.reference import output_feedback_jacobian
 
-    model, orbit, observer, gain, lin = fivelink
+    model, orbit, observer, gains, lin = fivelink
     n = model.n_x
     rng = np.random.default_rng(7)
 
-    def compute(xi, L):
-        ctl = orbit.controller.__class__(model, orbit.controller.curves, xi, orbit.controller.gains)
-        obs = Observer(ctl, observer.measurement, {d: L[d] for d in L}, {d: 1.0 for d in L})
+    def compute(xi, g):
+        obs = observer.with_controller(orbit.controller.with_parameters(xi=xi)).with_gains(g)
         return output_feedback_jacobian(
-            obs, orbit.x0, orbit.domain, step_times=(orbit.step_time,)
+            model, obs, orbit.domain, orbit.x0, step_times=(orbit.step_time,)
         ).A
 
     xi = orbit.controller.xi
     xi_other = {d: xi[d] + 0.05 * rng.normal(size=xi[d].shape) for d in xi}
-    L_other = {d: gain[d] * 1.3 for d in gain}
-    report = block_independence(compute, n, xi, gain, xi_other, L_other)
+    gains_other = ObserverGains(gains.L0, {d: e / 1.3 for d, e in gains.eps.items()})
+    report = block_independence(compute, n, xi, gains, xi_other, gains_other)
     # CVODES picks its steps from the whole augmented state, so a change in L moves the
     # A11 block by its integration error (~1e-10 at 1e-12), not more
     assert report.A11_vs_eta <= CVODES_REPEAT_RTOL
     assert report.A22_vs_xi <= CVODES_REPEAT_RTOL
     assert report.A22_vs_eta >= 1e-3  # the changes were real
-    A = compute(xi, gain)
+    A = compute(xi, gains)
     assert lower_left_block(A, n) <= 1e-12
     # and the collocation route agrees with it
-    assert _rel(lin.augmented_jacobian(gain).A, A) <= 1e-7
+    assert _rel(lin.augmented_jacobian(gains).A, A) <= 1e-7
 
 
 # ---------------------------------------------------------------- biped3d
@@ -203,10 +202,9 @@ def biped3d() -> tuple:
     measurement = MeasurementModel(IMU_BODIES)
     seed = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
     maps = observer_parameter_maps(model, measurement)
-    L0, eps = observer_gains(seed.eta(orbit.domain), maps, model.n_x, measurement.size)
-    gain = {d: L0[d] / eps[d] for d in model.domains}
-    lin = _linearize(model, orbit, 2, measurement=measurement, gain=gain, tol=COLLOCATION_TOL)
-    return model, orbit, lin, L0, eps, maps
+    gains = observer_gains(seed.gains.eta(orbit.domain), maps, model.n_x, measurement.size)
+    lin = _linearize(model, orbit, 2, measurement=measurement, gains=gains, tol=COLLOCATION_TOL)
+    return model, orbit, lin, gains, maps
 
 
 def test_biped3d_state_jacobian_matches_fd(biped3d: tuple) -> None:
@@ -222,12 +220,12 @@ def test_biped3d_augmented_matches_cvodes(biped3d: tuple) -> None:
     """Both diagonal blocks and the coupling vs the CVODES route (interpreted field)."""
     from synth.analysis.reference import output_feedback_jacobian
 
-    model, orbit, lin, L0, eps, _ = biped3d
-    observer = Observer(orbit.controller, lin.measurement, L0, eps)
+    model, orbit, lin, gains, _ = biped3d
+    observer = Observer(orbit.controller, lin.measurement, gains)
     ref = output_feedback_jacobian(
-        observer, orbit.x0, orbit.domain, step_times=(orbit.step_time,) * 2
+        model, observer, orbit.domain, orbit.x0, step_times=(orbit.step_time,) * 2
     )
-    ours = lin.augmented_jacobian({d: L0[d] / eps[d] for d in model.domains})
+    ours = lin.augmented_jacobian(gains)
     assert _rel(ours.A11, ref.A11) <= 1e-8
     assert _rel(ours.A22, ref.A22) <= 1e-8
     assert _rel(ours.A, ref.A) <= 1e-6
@@ -265,21 +263,20 @@ def test_biped3d_controller_sensitivity(biped3d: tuple) -> None:
 
 
 def test_biped3d_observer_sensitivity(biped3d: tuple) -> None:
-    model, _, lin, L0, eps, maps = biped3d
-    sens = observer_sensitivity(lin, L0, eps, maps)
+    model, _, lin, gains, maps = biped3d
+    sens = observer_sensitivity(lin, gains, maps)
     assert sens.derivatives.shape == (271, 18, 18)
     n, zeta = model.n_x, lin.measurement.size
 
     def A22(eta: np.ndarray) -> np.ndarray:
-        L0_, eps_ = observer_gains(eta, maps, n, zeta)
-        return lin.error_jacobian({d: L0_[d] / eps_[d] for d in L0_})[0]
+        return lin.error_jacobian(observer_gains(eta, maps, n, zeta)).A22
 
     eta = sens.parameters
     assert _rel(A22(eta), sens.value) <= 1e-13
     # the same L0 in both domains is not a mirrored pair: refused, not misdifferentiated
     same = high_gain_observer(lin.controller, lin.measurement, lin.x0[: model.n_q], 40.0)
     with pytest.raises(ValueError, match="^biped3d: the observer gains .* not one parameter"):
-        observer_sensitivity(lin, same.L0, same.eps, maps)
+        observer_sensitivity(lin, same.gains, maps)
     rng = np.random.default_rng(13)
     for k in (*rng.choice(270, 5, replace=False), 270):
         step = PARAMETER_STEP * max(1.0, abs(eta[k]))
@@ -299,8 +296,8 @@ def test_proposition1_yaw_column(biped3d: tuple) -> None:
     yaw_free = _linearize(model, orbit, 2, measurement=measurement, steps=lin.steps)
     C = measurement.jacobian(model, orbit.x0[: model.n_q])
     Cp = np.linalg.pinv(C)  # yaw is unobservable: observe the rest at 40 rad/s
-    L = {d: np.vstack([80.0 * Cp, 1600.0 * Cp]) for d in model.domains}
-    A22, _ = yaw_free.error_jacobian(L)
+    gains = ObserverGains.uniform(np.vstack([80.0 * Cp, 1600.0 * Cp]), 1.0, model.domains)
+    A22 = yaw_free.error_jacobian(gains).A22
     assert yaw_column_error(A22) <= YAW_COLUMN_TOL
     dependence = yaw_dependence(yaw_free)
     assert dependence["F_x"] <= 1e-14 and dependence["D"] <= 1e-14 and dependence["C"] == 0.0

@@ -10,9 +10,9 @@ from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
     high_gain_observer,
-    simulate_output_feedback,
 )
 from synth.gaits.orbit import load_orbit
+from synth.sim.hybrid import simulate
 
 #: Bandwidth of the high-gain observer (rad/s): the error dynamics linearize to
 #: e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e) with a double pole at -w, far
@@ -32,11 +32,11 @@ def test_high_gain_observer_error_converges() -> None:
     measurement = MeasurementModel(model.bodies, ("pitch",))
     # Absolute link angles are linear in q for a planar chain: C is square, invertible.
     observer = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], BANDWIDTH)
-    assert observer.eta("stance").size == model.n_x * measurement.size + 1
+    assert observer.gains.eta("stance").size == model.n_x * measurement.size + 1
     x0 = orbit.x0
     x_hat0 = x0.copy()
     x_hat0[model.n_q :] *= 1 + VELOCITY_ERROR
-    sim = simulate_output_feedback(observer, "stance", x0, x_hat0, steps=2)
+    sim = simulate(model, observer, "stance", np.concatenate([x0, x_hat0]), steps=2)
     errors = []
     for rec in sim.steps:
         for t in np.linspace(rec.t_start, rec.t_impact, 8):
@@ -57,7 +57,11 @@ def test_biped3d_imu_measurements() -> None:
     full = MeasurementModel(IMU_BODIES)
     no_yaw = MeasurementModel(IMU_BODIES, ("roll", "pitch"))
     assert full.size == 15 and no_yaw.size == 10
-    assert model.n_x * full.size + 1 == 271  # eta = (vec L0, eps), paper sec. 6.4
+    # eta = (vec L0, eps) of the observer built on these measurements: 271 (paper sec. 6.4)
+    orbit = load_orbit(model)
+    seed = high_gain_observer(orbit.controller, full, orbit.x0[: model.n_q], BANDWIDTH)
+    assert seed.gains.eta(orbit.domain).shape == (271,)
+    assert seed.gains.L0[orbit.domain].shape == (model.n_x, 15)
     rng = np.random.default_rng(4)
     for meas, yaw_free in ((full, False), (no_yaw, True)):
         J = meas.jacobian(model, rng.uniform(-0.3, 0.3, model.n_q))

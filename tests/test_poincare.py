@@ -15,7 +15,7 @@ import pytest
 
 from synth.analysis.reference import output_feedback_jacobian, state_feedback_jacobian
 from synth.analysis.structure import spectrum_distance
-from synth.sim.poincare_map import closed_loop_fd_jacobian, fixed_point
+from synth.sim.poincare_map import fd_jacobian, fixed_point
 from tests.tolerances import COMPASS_ATOL, COMPASS_EIGENVALUES
 
 #: Central-difference step (rad, rad/s). With DOP853 at 1e-12 the map's integration
@@ -46,10 +46,8 @@ def fivelink() -> tuple:
 
     orbit = load_orbit(model)
     ctl = orbit.controller
-    analytic = state_feedback_jacobian(model, ctl, orbit.x0, orbit.domain)
-    fd = closed_loop_fd_jacobian(
-        ctl, orbit.x0, FD_EPS, domain=orbit.domain, rtol=SIM_TOL, atol=SIM_TOL
-    )
+    analytic = state_feedback_jacobian(model, ctl, orbit.domain, orbit.x0)
+    fd = fd_jacobian(model, ctl, orbit.domain, orbit.x0, FD_EPS, rtol=SIM_TOL, atol=SIM_TOL)
     return model, orbit, analytic, fd
 
 
@@ -80,8 +78,10 @@ def test_fivelink_eigenvalues_match_fd(fivelink: tuple) -> None:
 def test_compass_passive_jacobian() -> None:
     from generated.compass import model
 
-    fp = fixed_point(model, np.array([0.27, -0.54, -1.1, 0.7]), rtol=SIM_TOL, atol=SIM_TOL)
-    analytic = state_feedback_jacobian(model, None, fp.x)
+    domain = model.domains[0]
+    guess = np.array([0.27, -0.54, -1.1, 0.7])
+    fp = fixed_point(model, None, domain, guess, rtol=SIM_TOL, atol=SIM_TOL)
+    analytic = state_feedback_jacobian(model, None, domain, fp.x)
     scale = np.max(np.abs(analytic.P))
     assert np.max(np.abs(fp.jacobian - analytic.P)) <= JACOBIAN_RTOL * scale
     assert spectrum_distance(analytic.eigenvalues, fp.reduced_eigenvalues) <= EIGENVALUE_ATOL
@@ -91,24 +91,25 @@ def test_compass_passive_jacobian() -> None:
 
 def test_output_feedback_block_structure(fivelink: tuple) -> None:
     """Theorem 1: A = [[A11, A12], [0, A22]]; the A11 block equals the state feedback's."""
-    from synth.control.observer import MeasurementModel, Observer
+    from synth.control.observer import MeasurementModel, Observer, ObserverGains
 
     model, orbit, analytic, _ = fivelink
     measurement = MeasurementModel(model.bodies[:2], ("pitch",))
     rng = np.random.default_rng(20261212)
     L0 = {d: rng.normal(size=(model.n_x, measurement.size)) for d in model.domains}
-    observer = Observer(orbit.controller, measurement, L0, {d: 0.5 for d in model.domains})
-    result = output_feedback_jacobian(observer, orbit.x0, orbit.domain)
+    gains = ObserverGains(L0, {d: 0.5 for d in model.domains})
+    observer = Observer(orbit.controller, measurement, gains)
+    result = output_feedback_jacobian(model, observer, orbit.domain, orbit.x0)
     n = model.n_x
     scale = np.max(np.abs(result.A))
     assert np.max(np.abs(result.A[n:, :n])) <= 1e-12 * scale
     np.testing.assert_allclose(result.A[:n, :n], analytic.P, rtol=0, atol=1e-8 * scale)
     eig = np.linalg.eigvals(result.A_reduced)
-    both = np.concatenate([result.eigenvalues_A11, result.eigenvalues_A22])
+    both = np.concatenate([result.state.eigenvalues, result.error.eigenvalues])
     assert spectrum_distance(eig, both) <= 1e-6 * max(1.0, float(np.max(np.abs(both))))
     # the compiled route with the stored step time gives the same A (~1e-11 measured)
     fast = output_feedback_jacobian(
-        observer, orbit.x0, orbit.domain, compiled=True, step_times=(orbit.step_time,)
+        model, observer, orbit.domain, orbit.x0, compiled=True, step_times=(orbit.step_time,)
     )
     assert np.max(np.abs(fast.A - result.A)) <= 1e-8 * scale
 
@@ -119,8 +120,8 @@ def test_fivelink_compiled_with_stored_step_time(fivelink: tuple) -> None:
     fast = state_feedback_jacobian(
         model,
         orbit.controller,
-        orbit.x0,
         orbit.domain,
+        orbit.x0,
         compiled=True,
         step_times=(orbit.step_time,) * len(analytic.domains),
     )

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 from modelgen.runtime import GeneratedModel
-from synth.control.observer import MeasurementModel, Observer
+from synth.control.observer import MeasurementModel, Observer, ObserverGains
 from synth.control.virtual_constraints import (
     DecouplingSingular,
     PhaseCurve,
@@ -109,8 +109,8 @@ def test_observer_with_exact_estimate_reproduces_state_feedback() -> None:
     ctl, x = _controller(model)
     measurement = MeasurementModel(model.bodies, ("pitch",))
     L0 = {"stance": np.random.default_rng(2).standard_normal((model.n_x, measurement.size))}
-    obs = Observer(ctl, measurement, L0, {"stance": 0.05})
-    assert obs.eta("stance").shape == (model.n_x * measurement.size + 1,)
+    obs = Observer(ctl, measurement, ObserverGains(L0, {"stance": 0.05}))
+    assert obs.gains.eta("stance").shape == (model.n_x * measurement.size + 1,)
     r = obs.evaluate("stance", x, x)
     state_feedback = ctl.evaluate("stance", x)
     assert_allclose(r["dx"], state_feedback["dx"], rtol=1e-12, atol=1e-9)

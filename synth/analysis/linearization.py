@@ -69,40 +69,37 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from synth.analysis import collocation
-from synth.analysis.reference import impact_jacobian, saltation_matrix
-from synth.control.virtual_constraints import (
-    chebyshev_series_function,
-    compiled_closed_loop,
+from synth.analysis.jacobians import AugmentedJacobian, ErrorJacobian, StateJacobian
+from synth.analysis.orbit_terms import closed_loop_field
+from synth.analysis.output_coordinates import fast_exponentials, fast_response, slow_rows
+from synth.analysis.tables import (
+    NOMINAL_TOL,
+    DomainTable,
+    domain_common,
+    domain_table,
+    nominal_solution,
 )
+from synth.control.observer import ObserverGains
 from synth.errors import IntegrationFailed
 from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
-    "NOMINAL_TOL",
     "COLLOCATION_TOL",
     "INITIAL_STEPS",
     "GRADING_RATIO",
     "MAX_STEPS",
     "CHART_MAX_COND",
-    "DomainTable",
     "DomainState",
     "DomainError",
     "OrbitLinearization",
-    "StateJacobian",
-    "AugmentedJacobian",
-    "orbit_terms_function",
     "domain_product",
-    "node_terms",
 ]
 
 Array = np.ndarray
 
-#: ``reltol = abstol`` of CVODES (Adams) on the nominal orbit at the stage times.
-NOMINAL_TOL = 1e-12
 #: Default bound on the Richardson estimate of the collocation error (relative, max norm).
 COLLOCATION_TOL = 1e-10
 #: Gauss steps per domain of the first mesh of ``prepare`` (then refined where needed).
@@ -114,176 +111,6 @@ MAX_STEPS = 1024
 #: Output coordinates ``T = [O; Q]`` worse conditioned than this are refused (the chosen
 #: H makes the outputs nearly dependent on the unactuated coordinates).
 CHART_MAX_COND = 1e10
-
-
-# ---------------------------------------------------------------- symbolic tables
-def orbit_terms_function(model: Any, domain: str, K: int, measurement: Any = None) -> ca.Function:
-    """SX ``(x, v, u, C, range, gains, p) -> (M, R_x, N, B_x, Y, Yd, r[, C_h])``.
-
-    At a state ``x`` with acceleration ``v = ddq`` ``(n_q,)`` and torques ``u``: ``M``
-    ``(n_q, n_q)``; ``R_x = d(B u - h - M v)/dx`` at fixed ``(v, u)`` ``(n_q, n_x)`` (so
-    ``d ddq/dx = M^-1 R_x``: the derivative of the dynamics without a symbolic solve);
-    ``N = I - q*' dtau/dq``; ``B_x = d(N v + b)/dx`` at fixed ``v``, ``b = -(q*'' tau'^2 +
-    q*' bias)`` (so ``d y''/dx = B_x + N d ddq/dx``); ``Y = dy/dx``, ``Yd = dy'/dx``
-    ``(n_q, n_x)``; ``r = y'' + k1 y' + k0 y`` ``(n_q,)`` (zero on an exact orbit) and,
-    with a ``measurement`` model, ``C_h = dh/dx`` ``(zeta, n_x)``. Everything is a plain
-    SX graph (derivatives of M and h in one direction each, no elimination), cheap to
-    evaluate in CasADi's virtual machine: no compilation is needed.
-    """
-    n, m = model.n_q, model.n_u
-    Fm = model.casadi
-    x, v, u = ca.SX.sym("x", 2 * n), ca.SX.sym("v", n), ca.SX.sym("u", m)
-    C, rng = ca.SX.sym("C", n * K), ca.SX.sym("range", 2)
-    gains, p = ca.SX.sym("gains", 2), ca.SX.sym("p", 1)
-    q, dq = x[:n], x[n:]
-    M = Fm[f"M_{domain}"](q)
-    residual = ca.mtimes(ca.DM(model.B), u) - Fm[f"h_{domain}"](q, dq, p) - ca.mtimes(M, v)
-    tau, dtau, bias = Fm[f"phase_terms_{domain}"](q, dq)
-    qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
-    tau_rate = ca.mtimes(dtau, dq)
-    y = q - qs
-    dy = dq - dqs * tau_rate
-    N = ca.SX.eye(n) - ca.mtimes(dqs, dtau)
-    ddy = ca.mtimes(N, v) - (ddqs * tau_rate**2 + dqs * bias)
-    outs = [
-        M,
-        ca.jacobian(residual, x),
-        N,
-        ca.jacobian(ddy, x),
-        ca.jacobian(y, x),
-        ca.jacobian(dy, x),
-        ddy + gains[1] * dy + gains[0] * y,
-    ]
-    if measurement is not None:
-        outs.append(ca.jacobian(measurement.expression(model, q), x))
-    return ca.Function(f"orbit_terms_{domain}", [x, v, u, C, rng, gains, p], outs)
-
-
-def _passive_terms_function(model: Any, domain: str, measurement: Any = None) -> ca.Function:
-    """SX ``(x) -> (f, F_x[, C_h])`` of the unactuated model."""
-    n = model.n_q
-    x = ca.SX.sym("x", 2 * n)
-    q, dq = x[:n], x[n:]
-    Fm = model.casadi
-    f = ca.vertcat(dq, ca.solve(Fm[f"M_{domain}"](q), -Fm[f"h_{domain}"](q, dq, model.default_p)))
-    outs = [f, ca.jacobian(f, x)]
-    if measurement is not None:
-        outs.append(ca.jacobian(measurement.expression(model, q), x))
-    return ca.Function(f"passive_terms_{domain}", [x], outs)
-
-
-def node_terms(
-    model: Any, controller: Any, domain: str, xs: Array, measurement: Any = None
-) -> dict[str, Array]:
-    """The (H, L)-independent terms at orbit states ``xs`` ``(count, n_x)``.
-
-    Returns arrays with a leading ``count``: ``f`` ``(n_x,)`` (closed-loop field, u = u*),
-    ``F_x`` ``(n_x, n_x)``, ``F_u`` ``(n_x, n_u)``, ``G``, ``W``, ``Y``, ``Yd`` (module
-    docstring), ``r`` ``(n_q,)`` and, with ``measurement``, ``C`` ``(zeta, n_x)``. ``u*``
-    and ``ddq`` come from the controller's compiled closed loop (its reference xi; on
-    the orbit they are the same for every xi).
-    """
-    count, nq, n = xs.shape[0], model.n_q, model.n_x
-    if controller is None:
-        outs = _mapped(_passive_terms_function(model, domain, measurement), [xs.T])
-        terms = {"f": outs[0][..., 0], "F_x": outs[1]}
-        if measurement is not None:
-            terms["C"] = outs[2]
-        return terms
-    K = controller.curves[domain].coefficients.shape[1]
-    loop = compiled_closed_loop(model, domain, K)
-    args = controller._args(domain, xs[0], None)[1:]
-    dx, u = _mapped(loop, [xs.T, *args])[:2]
-    dx, u = dx[..., 0], u[..., 0]
-    curve_args = args[1:]  # C, range, gains, p
-    outs = _mapped(
-        orbit_terms_function(model, domain, K, measurement), [xs.T, dx[:, nq:].T, u.T, *curve_args]
-    )
-    M, R_x, N, B_x, Y, Yd, r = outs[:7]
-    Minv = np.linalg.solve(
-        M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2)
-    )
-    Minv_B, ddq_x = Minv[..., : model.n_u], Minv[..., model.n_u :]
-    F_x = np.zeros((count, n, n))
-    F_x[:, :nq, nq:] = np.eye(nq)
-    F_x[:, nq:, :] = ddq_x
-    F_u = np.zeros((count, n, model.n_u))
-    F_u[:, nq:, :] = Minv_B
-    k0, k1 = (float(g) for g in controller.gains)
-    terms = {
-        "f": dx,
-        "F_x": F_x,
-        "F_u": F_u,
-        "G": N @ Minv_B,
-        "W": B_x + N @ ddq_x + k1 * Yd + k0 * Y,
-        "Y": Y,
-        "Yd": Yd,
-        "r": r[..., 0],
-    }
-    if measurement is not None:
-        terms["C"] = outs[7]
-    return terms
-
-
-def _mapped(fn: ca.Function, args: list[Any]) -> list[Array]:
-    """All outputs of ``fn`` at the columns of ``args[0]``, by one mapped call.
-
-    Each output comes back as ``(count, rows, cols)``; the other arguments are shared.
-    """
-    count = np.asarray(args[0]).shape[1]
-    outs = fn.map(count)(*args)
-    outs = outs if isinstance(outs, (list, tuple)) else [outs]
-    result = []
-    for o in outs:
-        a = np.asarray(o)
-        result.append(a.reshape(a.shape[0], count, -1).transpose(1, 0, 2))
-    return result
-
-
-# ---------------------------------------------------------------- tables
-@dataclass(frozen=True, eq=False)
-class DomainTable:
-    """The (H, L)-independent terms of one domain at the stage times of its steps.
-
-    Stage arrays have the leading shape ``(N, s)`` (steps, Gauss stages).
-
-    Attributes:
-        domain: The domain. T: Its duration on the orbit, s.
-        edges: Step edges ``(N + 1,)``, s.
-        x: Nominal state ``(N, s, n_x)``.
-        F_x: ``(N, s, n_x, n_x)``. F_u: ``(N, s, n_x, n_u)``. G: ``(N, s, n_q, n_u)``.
-        W, Y, Yd: ``(N, s, n_q, n_x)``; Y_edges, Yd_edges: at the edges ``(N + 1, n_q, n_x)``.
-        C: Measurement Jacobian ``(N, s, zeta, n_x)`` or ``None``.
-        residual: ``max |r|`` over the stage times (rad/s^2; zero on an exact orbit).
-        x_start, x_minus: Post- and pre-impact states ``(n_x,)``.
-        guard_end: ``|s(x(T))|``, m: how well ``T`` lands on the guard.
-        Pi: Saltation matrix ``(n_x, n_x)``. D: Impact Jacobian ``(n_x, n_x)``.
-    """
-
-    domain: str
-    T: float
-    edges: Array
-    x: Array
-    F_x: Array
-    F_u: Array
-    G: Array
-    W: Array
-    Y: Array
-    Yd: Array
-    Y_edges: Array
-    Yd_edges: Array
-    C: Array | None
-    residual: float
-    x_start: Array
-    x_minus: Array
-    guard_end: float
-    Pi: Array
-    D: Array
-
-    @property
-    def steps(self) -> int:
-        """Gauss steps N."""
-        return self.edges.size - 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,66 +142,6 @@ class DomainError:
     J: Array
 
 
-def _nominal(field_fn: ca.Function, x0: Array, times: Array, tol: float) -> Array:
-    """CVODES (Adams) solution of ``x' = field(x)`` at ``times`` ``(len, n_x)``."""
-    xs = ca.MX.sym("x", x0.size)
-    integ = ca.integrator(
-        "nominal",
-        "cvodes",
-        {"x": xs, "ode": field_fn(xs)},
-        0.0,
-        [float(t) for t in times],
-        {
-            "abstol": tol,
-            "reltol": tol,
-            "linear_multistep_method": "adams",
-            "nonlinear_solver_iteration": "functional",
-            "max_num_steps": 1000000,
-        },
-    )
-    return np.asarray(integ(x0=x0)["xf"]).T
-
-
-@dataclass(frozen=True, eq=False)
-class StateJacobian:
-    """``A11`` of the state-feedback loop at one xi.
-
-    Attributes:
-        P: Full-state Jacobian ``(n_x, n_x)``. A11: Section chart ``(n_x - 1, n_x - 1)``.
-        eigenvalues: Of A11 by decreasing modulus. spectral_radius: ``max |eig|``.
-        factors: ``M_v = D_v Pi_v Phi_v`` of each domain ``(n_x, n_x)``.
-        error_estimate: Richardson estimate of the collocation error of P (relative),
-            or NaN when not asked for.
-    """
-
-    P: Array
-    A11: Array
-    eigenvalues: Array
-    spectral_radius: float
-    factors: tuple[Array, ...]
-    error_estimate: float = float("nan")
-
-
-@dataclass(frozen=True, eq=False)
-class AugmentedJacobian:
-    """Theorem 1's ``A`` of the observer-based loop at one (xi, L).
-
-    Attributes:
-        A: ``(2 n_x, 2 n_x)`` in ``(x, e)``. A_reduced: ``(2 n_x - 1, 2 n_x - 1)`` in
-            ``(z, e)``. A11 (section chart), A12 (full-state rows ``(n_x, n_x)``), A22.
-    """
-
-    A: Array
-    A_reduced: Array
-    A11: Array
-    A12: Array
-    A22: Array
-
-
-def _by_modulus(values: Array) -> Array:
-    return values[np.argsort(-np.abs(values), kind="stable")]
-
-
 def _augmented_outer(tab: DomainTable) -> Array:
     """``diag(D, D) diag(Pi, I)`` ``(2 n_x, 2 n_x)`` of a domain (eq. 30)."""
     n = tab.D.shape[0]
@@ -400,14 +167,15 @@ class OrbitLinearization:
     """Tabulated orbit of a (controller, fixed point): ``A11(xi)``, ``A22(L)``, ``A``.
 
     Build with :meth:`prepare`. ``xi`` arguments map each domain to ``vec(H_v)`` ``(n_u
-    n_q,)`` (column-major, as ``controller.xi``; default the controller's); ``L``
-    arguments map each domain to ``L_v = L0_v / eps_v`` ``(n_x, zeta)``.
+    n_q,)`` (column-major, as ``controller.xi``; default the controller's); ``gains``
+    arguments are :class:`synth.control.observer.ObserverGains` (``L_v = L0_v / eps_v``).
 
     Attributes:
         model: The ``GeneratedModel``. controller: The reference controller (or None).
         domains: The cycle. tables: One :class:`DomainTable` per domain.
         coarse: The same on half the steps (Richardson estimates).
         section: Chart of the post-impact surface at ``x0``. x0: The fixed point.
+        step_times: ``T_v`` of each domain, s.
         measurement: Measurement model of the C tables (or None).
         collocation_error: Richardson estimates at the reference parameters.
     """
@@ -419,6 +187,7 @@ class OrbitLinearization:
     coarse: tuple[DomainTable, ...]
     section: Section
     x0: Array
+    step_times: tuple[float, ...]
     measurement: Any = None
     collocation_error: dict[str, float] = field(default_factory=dict)
     _fast: dict[int, tuple[Array, Array, Array]] = field(default_factory=dict, repr=False)
@@ -429,11 +198,11 @@ class OrbitLinearization:
         cls,
         model: Any,
         controller: Any,
+        domain: str,
         x0: Array,
         step_times: Any,
-        domain: str | None = None,
         measurement: Any = None,
-        gain: Mapping[str, Array] | None = None,
+        gains: ObserverGains | None = None,
         steps: int | None = None,
         grading: float = GRADING_RATIO,
         tol: float = COLLOCATION_TOL,
@@ -445,12 +214,12 @@ class OrbitLinearization:
             model: A ``GeneratedModel``.
             controller: Its ``VirtualConstraintController`` (reference xi for the nominal
                 orbit and u*), or ``None`` for a passive model.
+            domain: First domain of the cycle.
             x0: Post-impact fixed point of ``domain`` ``(n_x,)``.
             step_times: ``T_v`` of each domain of the cycle, s (e.g. ``(orbit.step_time,)
                 * 2``); each domain starts at ``Delta`` of the previous end state.
-            domain: First domain; default ``model.domains[0]``.
             measurement: Measurement model for the observer tables (``C``), or ``None``.
-            gain: Reference observer gain ``L_v`` for the step selection.
+            gains: Reference observer gains for the step selection.
             steps: Gauss steps per domain on the graded mesh, no refinement; default:
                 from ``INITIAL_STEPS``, pairs refined until the error shares sum to ``tol``.
             grading: First step this many times shorter than the last ones
@@ -463,13 +232,13 @@ class OrbitLinearization:
             IntegrationFailed: The nominal integration failed, or ``MAX_STEPS`` steps do
                 not reach ``tol``.
         """
-        domain = model.domains[0] if domain is None else domain
         cycle = tuple(domain_cycle(model, domain))
         if len(step_times) != len(cycle):
             raise ValueError(f"{model.name}: need {len(cycle)} step times for {cycle}")
         x0 = np.asarray(x0, dtype=float)
         section = Section.at(model, domain, x0)
-        fields = {d: _field_function(model, controller, d) for d in cycle}
+        fields = {d: closed_loop_field(model, controller, d) for d in cycle}
+        times = tuple(float(T) for T in step_times)
         # the drive of the slow block decays like exp(-k1 t / 2) from each domain start
         rate = 0.0 if controller is None else controller.gains[1] / 2 / (collocation.ORDER + 1)
 
@@ -483,15 +252,17 @@ class OrbitLinearization:
                 order = np.argsort(grid, kind="stable")
                 try:
                     xs = np.empty((grid.size, model.n_x))
-                    xs[order] = _nominal(fields[d], x_start, grid[order], nominal_tol)
+                    xs[order] = nominal_solution(fields[d], x_start, grid[order], nominal_tol)
                 except RuntimeError as exc:
                     raise IntegrationFailed(model.name, d, T, f"nominal orbit: {exc}") from None
                 nf, nc = tf.size, tc.size
                 x_edges = np.vstack([x_start, xs[nf + nc :]])
-                common = _domain_common(model, controller, measurement, d, float(T), x_edges)
-                fine.append(_table(model, controller, measurement, d, edges, xs[:nf], common, 1))
+                common = domain_common(model, controller, measurement, d, float(T), x_edges)
+                fine.append(
+                    domain_table(model, controller, measurement, d, edges, xs[:nf], common, 1)
+                )
                 coarse.append(
-                    _table(
+                    domain_table(
                         model, controller, measurement, d, edges[::2], xs[nf : nf + nc], common, 2
                     )
                 )
@@ -505,11 +276,11 @@ class OrbitLinearization:
         }
         while True:
             fine, coarse = build(meshes)
-            lin = cls(model, controller, cycle, fine, coarse, section, x0, measurement)
-            lin.collocation_error = lin.estimate_errors(None, gain)
+            lin = cls(model, controller, cycle, fine, coarse, section, x0, times, measurement)
+            lin.collocation_error = lin.estimate_errors(None, gains)
             if steps is not None:
                 return lin
-            local = lin.local_errors(None, gain)
+            local = lin.local_errors(None, gains)
             if sum(float(np.sum(e)) for e in local.values()) <= tol:
                 return lin
             for d in cycle:
@@ -562,7 +333,7 @@ class OrbitLinearization:
         f2, N, s = 2 * m, table.steps, collocation.GAUSS_STAGES
         Oy = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
         O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
-        Q, cond = _slow_rows(Oy[:, s // 2], charts)  # one chart per step: (N, n - 2m, n)
+        Q, cond = slow_rows(Oy[:, s // 2], charts)  # one chart per step: (N, n - 2m, n)
         T_st = np.concatenate([Oy, np.broadcast_to(Q[:, None], (N, s, *Q.shape[1:]))], axis=-2)
         T_left = np.concatenate([O_edges[:-1], Q], axis=-2)
         T_right = np.concatenate([O_edges[1:], Q], axis=-2)
@@ -671,16 +442,16 @@ class OrbitLinearization:
         """H-independent fast-block terms of a table, cached.
 
         ``exp(A_out h)``, ``exp(A_out c_i h)`` and the forced-response weights of
-        :func:`_fast_response`.
+        :func:`fast_response`.
         """
         key = id(table)
         if key not in self._fast:
             h = np.diff(table.edges)
-            step, stage = _fast_exponentials(self.controller.gains, self.model.n_u, h)
+            step, stage = fast_exponentials(self.controller.gains, self.model.n_u, h)
             self._fast[key] = (
                 step,
                 stage,
-                _fast_response(self.controller.gains, h),
+                fast_response(self.controller.gains, h),
             )
         return self._fast[key]
 
@@ -700,7 +471,7 @@ class OrbitLinearization:
         """``A11(xi)``; no observer table is used. Optionally with a Richardson estimate.
 
         ``charts`` (:meth:`charts`) holds the slow charts fixed, which makes the computed
-        A11 a smooth function of xi (the chart of :func:`_slow_rows` is a kernel basis
+        A11 a smooth function of xi (the chart of :func:`slow_rows` is a kernel basis
         and may jump; A11 changes then by its ~1e-9 discretization error).
         """
         factors = [
@@ -719,9 +490,14 @@ class OrbitLinearization:
                 for tab in self.coarse
             ]
             err = collocation.richardson_error(P, domain_product(coarse))
-        A11 = self.reduce(P)
-        eig = _by_modulus(np.linalg.eigvals(A11))
-        return StateJacobian(P, A11, eig, float(np.max(np.abs(eig))), tuple(factors), err)
+        return self._state_result(P, tuple(factors), err)
+
+    def _state_result(
+        self, P: Array, factors: tuple[Array, ...], err: float = float("nan")
+    ) -> StateJacobian:
+        return StateJacobian(
+            P, self.reduce(P), self.section, self.x0, self.domains, self.step_times, factors, err
+        )
 
     def reduce(self, P: Array) -> Array:
         """Full-state ``(n_x, n_x)`` Jacobian to the section chart ``(n_x - 1, n_x - 1)``."""
@@ -737,29 +513,28 @@ class OrbitLinearization:
         Phi, _ = collocation.transition(prop.R)
         return DomainError(Phi, prop, J)
 
-    def error_jacobian(
-        self, L: Mapping[str, Array], estimate_error: bool = False
-    ) -> tuple[Array, float]:
-        """``(A22(L), estimate)`` with ``A22 = prod D_v Phi22_v`` ``(n_x, n_x)``.
+    def error_jacobian(self, gains: ObserverGains, estimate_error: bool = False) -> ErrorJacobian:
+        """``A22(gains) = prod D_v Phi22_v`` ``(n_x, n_x)``; no controller table is used.
 
-        No controller table is used. The estimate is NaN unless asked for.
+        The Richardson estimate of its error is NaN unless asked for.
         """
-        A22 = domain_product(
-            [tab.D @ self.error_factors(tab, L[tab.domain]).Phi for tab in self.tables]
+        factors = tuple(
+            tab.D @ self.error_factors(tab, gains.L(tab.domain)).Phi for tab in self.tables
         )
+        A22 = domain_product(list(factors))
         err = float("nan")
         if estimate_error:
             coarse = domain_product(
-                [t.D @ self.error_factors(t, L[t.domain]).Phi for t in self.coarse]
+                [t.D @ self.error_factors(t, gains.L(t.domain)).Phi for t in self.coarse]
             )
             err = collocation.richardson_error(A22, coarse)
-        return A22, err
+        return ErrorJacobian(A22, factors, err)
 
     # ------------------------------------------------------------ full A
     def augmented_jacobian(
-        self, L: Mapping[str, Array], xi: Mapping[str, Array] | None = None
+        self, gains: ObserverGains, xi: Mapping[str, Array] | None = None
     ) -> AugmentedJacobian:
-        """Theorem 1's ``A(xi, L)`` ``(2 n_x, 2 n_x)``.
+        """Theorem 1's ``A(xi, gains)`` ``(2 n_x, 2 n_x)``.
 
         ``Phi12`` solves ``Phi12' = J11 Phi12 + J12 Phi22``; in ``w`` coordinates its fast
         rows are driven by ``O J12 Phi22`` and its slow rows by ``C21 w1 + Q J12 Phi22``;
@@ -771,15 +546,18 @@ class OrbitLinearization:
         factors = []
         for tab in self.tables:
             st = self.state_factors(tab, self.H(xi, tab.domain))
-            er = self.error_factors(tab, L[tab.domain])
+            er = self.error_factors(tab, gains.L(tab.domain))
             Phi_a, _ = collocation.transition(self._augmented_steps(tab, st, er))
             factors.append(_augmented_outer(tab) @ Phi_a)
         A = domain_product(factors)
-        A11 = self.reduce(A[:n, :n])
-        A12, A22 = A[:n, n:], A[n:, n:]
+        state = self._state_result(A[:n, :n], tuple(f[:n, :n] for f in factors))
+        error = ErrorJacobian(A[n:, n:], tuple(f[n:, n:] for f in factors))
+        A12 = A[:n, n:]
         j = self.section.dependent
-        A_red = np.block([[A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), A22]])
-        return AugmentedJacobian(A, A_red, A11, A12, A22)
+        A_red = np.block(
+            [[state.A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), error.A22]]
+        )
+        return AugmentedJacobian(A, A_red, A12, state, error)
 
     def _augmented_steps(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
         """Step propagators ``[[R11, R12], [0, R22]]`` of ``(x, e)`` ``(N, 2 n_x, 2 n_x)``."""
@@ -793,7 +571,7 @@ class OrbitLinearization:
 
         Per step, in that step's ``w`` chart with ``e(t_k) = I``, ``w(t_k) = 0``: the fast
         rows ``w1' = A_out w1 + O J12 e`` are integrated exactly against the quadratic
-        through the stage values of the drive (:func:`_fast_response`); the slow rows
+        through the stage values of the drive (:func:`fast_response`); the slow rows
         ``w2' = C21 w1 + C22 w2 + Q J12 e`` by collocation with that ``w1``; then ``x =
         T(t_k+1)^-1 w``. ``J12 = -F_u K``.
         """
@@ -816,7 +594,7 @@ class OrbitLinearization:
 
     # ------------------------------------------------------------ accuracy
     def local_errors(
-        self, xi: Mapping[str, Array] | None, L: Mapping[str, Array] | None
+        self, xi: Mapping[str, Array] | None, gains: ObserverGains | None
     ) -> dict[str, Array]:
         """Per pair of steps of each domain, its estimated share of the error of ``Phi(T)``.
 
@@ -836,9 +614,9 @@ class OrbitLinearization:
                 [t.D @ t.Pi for t in self.tables],
             )
         ]
-        if L is not None and self.measurement is not None:
-            fine_e = [self.error_factors(t, L[t.domain]) for t in self.tables]
-            coarse_e = [self.error_factors(t, L[t.domain]) for t in self.coarse]
+        if gains is not None and self.measurement is not None:
+            fine_e = [self.error_factors(t, gains.L(t.domain)) for t in self.tables]
+            coarse_e = [self.error_factors(t, gains.L(t.domain)) for t in self.coarse]
             blocks.append(
                 (
                     [er.prop.R for er in fine_e],
@@ -868,181 +646,10 @@ class OrbitLinearization:
         return out
 
     def estimate_errors(
-        self, xi: Mapping[str, Array] | None, L: Mapping[str, Array] | None
+        self, xi: Mapping[str, Array] | None, gains: ObserverGains | None
     ) -> dict[str, float]:
-        """Richardson estimates of the collocation error of P(xi) (and of A22(L))."""
+        """Richardson estimates of the collocation error of P(xi) (and of A22(gains))."""
         errors = {"A11": self.state_jacobian(xi, estimate_error=True).error_estimate}
-        if L is not None and self.measurement is not None:
-            errors["A22"] = self.error_jacobian(L, estimate_error=True)[1]
+        if gains is not None and self.measurement is not None:
+            errors["A22"] = self.error_jacobian(gains, estimate_error=True).error_estimate
         return errors
-
-
-def _slow_rows(Oy: Array, charts: Array | None = None) -> tuple[Array, Array]:
-    """``(Q_k, cond)``: the slow chart of each step and its conditioning.
-
-    ``Q_k`` ``(N, n_x - 2 n_u, n_x)``: orthonormal rows spanning ``ker O`` of the step;
-    ``cond [O; Q_k]`` ``(N,)`` at the step's middle stage.
-
-    ``ker O(t)`` (the zero-dynamics tangent, where ``w2`` lives) turns along the step, so
-    no fixed chart serves a whole domain (the unactuated coordinates become singular where
-    they stop moving along the gait; one averaged chart still met cond ~1e5 on fivelink).
-    Within a step it barely turns, so the kernel at the step's middle stage (``Oy``
-    ``(N, 2 n_u, n_x)``) keeps ``[O; Q_k]`` near orthogonal: there its singular values are
-    those of ``O`` and 1. The charts are held fixed in the derivatives (the exact
-    ``Phi11`` does not depend on them).
-    """
-    f2 = Oy.shape[-2]
-    if charts is not None:
-        T = np.concatenate([np.real(Oy), charts], axis=-2)
-        return charts, np.linalg.cond(T)
-    _, sv, Vt = np.linalg.svd(np.real(Oy))
-    big = np.maximum(sv[:, 0], 1.0)
-    small = np.minimum(sv[:, -1], 1.0)
-    return np.ascontiguousarray(Vt[:, f2:, :]), big / small
-
-
-def _expm2(A2: Array, times: Array) -> Array:
-    """``exp(A2 t)`` ``(..., 2, 2)`` for a real 2 x 2 ``A2`` at ``times`` ``(...)``.
-
-    ``exp(A t) = exp(mu t) (c(t) I + s(t) (A - mu I))`` with ``mu = tr A / 2``, ``d2 = mu^2 -
-    det A``: ``c = cosh, s = sinh(w t) / w`` for ``d2 = w^2 > 0``, ``cos`` and ``sin(w t) /
-    w`` for ``d2 = -w^2 < 0``; ``s -> t`` as ``w -> 0`` (the critically damped gains sit
-    at ``w ~ 0.6 rad/s``, far from both cases' round-off).
-    """
-    mu = 0.5 * np.trace(A2)
-    d2 = mu * mu - np.linalg.det(A2)
-    w = np.sqrt(abs(d2))
-    t = np.asarray(times, dtype=float)
-    if w * float(np.max(t, initial=0.0)) < 1e-8:
-        c, sn = np.ones_like(t), t
-    elif d2 > 0:
-        c, sn = np.cosh(w * t), np.sinh(w * t) / w
-    else:
-        c, sn = np.cos(w * t), np.sin(w * t) / w
-    B = A2 - mu * np.eye(2)
-    return np.exp(mu * t)[..., None, None] * (
-        c[..., None, None] * np.eye(2) + sn[..., None, None] * B
-    )
-
-
-def _fast_exponentials(gains: Any, m: int, h: Array) -> tuple[Array, Array]:
-    """``exp(A_out h_k)`` ``(N, 2m, 2m)`` and ``exp(A_out c_i h_k)`` ``(N, s, 2m, 2m)``.
-
-    ``A_out = A2 (x) I_m``, ``A2 = [[0, 1], [-k0, -k1]]`` (:func:`_expm2`).
-    """
-    k0, k1 = (float(g) for g in gains)
-    A2 = np.array([[0.0, 1.0], [-k0, -k1]])
-    times = np.concatenate([h[:, None], h[:, None] * collocation.GAUSS_C[None, :]], axis=1)
-    e2 = _expm2(A2, times)  # (N, 1 + s, 2, 2)
-    full = np.einsum("kcij,ab->kciajb", e2, np.eye(m)).reshape(*times.shape, 2 * m, 2 * m)
-    return full[:, 0], full[:, 1:]
-
-
-#: Gauss-Legendre points of the quadrature in :func:`_fast_response` (exact to round-off
-#: for the exponential-times-quadratic integrands at ``|A_out| h`` of a few units).
-FAST_QUADRATURE = 16
-
-
-def _fast_response(gains: Any, h: Array) -> Array:
-    """Weights ``Psi`` of the forced fast response, ``(N, (1 + s) 2, s 2)``.
-
-    For ``w1' = A_out w1 + g(t)`` on step ``k`` from ``w1 = 0``, with ``g`` the quadratic
-    through its stage values ``g_j``: ``w1(t_k + c h) = sum_j (Psi2[k, c, j] (x) I_m) g_j``
-    at ``c = 1`` (index 0) and the stage abscissae (indices 1..s); ``Psi2 = int_0^{c h}
-    exp(A2 (c h - tau)) l_j(tau / h) dtau`` ``(2, 2)`` with ``l_j`` the Lagrange basis on
-    the abscissae. Returned with rows ``(c, a)`` and columns ``(j, b)`` of ``Psi2[k, c, j,
-    a, b]``, so that one matrix product with the drive stacked as ``(j, b)`` rows and
-    ``(m, columns)`` columns applies every stage's 2 x 2 block (the ``I_m`` factor).
-    """
-    k0, k1 = (float(g) for g in gains)
-    A2 = np.array([[0.0, 1.0], [-k0, -k1]])
-    sig, wq = np.polynomial.legendre.leggauss(FAST_QUADRATURE)
-    sig, wq = 0.5 * (sig + 1.0), 0.5 * wq
-    ends = np.concatenate([[1.0], collocation.GAUSS_C])  # (1 + s,)
-    c = collocation.GAUSS_C
-    # Lagrange basis l_j at c_end * sigma_q: (1 + s, Q, s)
-    pts = ends[:, None] * sig[None, :]
-    basis = np.ones((*pts.shape, c.size))
-    for j in range(c.size):
-        for i in range(c.size):
-            if i != j:
-                basis[..., j] *= (pts - c[i]) / (c[j] - c[i])
-    times = h[:, None, None] * ends[None, :, None] * (1.0 - sig)[None, None, :]  # (N, 1+s, Q)
-    e2 = _expm2(A2, times)  # (N, 1 + s, Q, 2, 2)
-    scale = h[:, None, None] * ends[None, :, None] * wq[None, None, :]  # (N, 1+s, Q)
-    psi2 = np.einsum("kcq,cqj,kcqab->kcjab", scale, basis, e2)
-    N, ends_, s = psi2.shape[:3]
-    return np.ascontiguousarray(psi2.transpose(0, 1, 3, 2, 4)).reshape(N, ends_ * 2, s * 2)
-
-
-def _field_function(model: Any, controller: Any, domain: str) -> ca.Function:
-    """MX ``x -> x'`` of the closed loop (compiled) or of the passive model."""
-    x = ca.MX.sym("x", model.n_x)
-    if controller is None:
-        f = _passive_terms_function(model, domain)(x)[0]
-    else:
-        K = controller.curves[domain].coefficients.shape[1]
-        fn = compiled_closed_loop(model, domain, K, {"enable_fd": True})
-        args = controller._args(domain, np.zeros(model.n_x), None)[1:]
-        f = fn(x, *[ca.DM(a) for a in args])[0]
-    return ca.Function(f"field_{domain}", [x], [f])
-
-
-def _domain_common(
-    model: Any, controller: Any, measurement: Any, d: str, T: float, x_edges: Array
-) -> dict[str, Any]:
-    """Terms at the step edges ``x_edges`` ``(N + 1, n_x)`` of the fine grid."""
-    ends = node_terms(model, controller, d, x_edges)
-    x_start, x_minus = x_edges[0], x_edges[-1]
-    common: dict[str, Any] = {
-        "T": T,
-        "x_start": x_start,
-        "x_minus": x_minus,
-        "guard_end": abs(float(model.guard(d, x_minus)[0])),
-        "Pi": saltation_matrix(ends["f"][-1], model.guard_gradient(d, x_minus)),
-        "D": impact_jacobian(model, d, x_minus),
-    }
-    z = np.zeros((x_edges.shape[0], model.n_q, model.n_x))
-    common["Y_edges"] = ends.get("Y", z)
-    common["Yd_edges"] = ends.get("Yd", z)
-    return common
-
-
-def _table(
-    model: Any,
-    controller: Any,
-    measurement: Any,
-    d: str,
-    edges: Array,
-    xs: Array,
-    common: dict[str, Any],
-    stride: int,
-) -> DomainTable:
-    """Table on ``edges`` (every ``stride``-th fine edge) from the states at its stages."""
-    steps = edges.size - 1
-    terms = node_terms(model, controller, d, xs, measurement)
-
-    def grid(a: Array) -> Array:
-        return a.reshape(steps, collocation.GAUSS_STAGES, *a.shape[1:])
-
-    n, nq, m = model.n_x, model.n_q, model.n_u
-    F_x = grid(terms["F_x"])
-    shape = F_x.shape[:2]
-    zero = np.zeros((*shape, nq, n))
-    fields = dict(common)
-    fields["Y_edges"] = common["Y_edges"][::stride]
-    fields["Yd_edges"] = common["Yd_edges"][::stride]
-    return DomainTable(
-        domain=d,
-        edges=edges,
-        x=grid(xs),
-        F_x=F_x,
-        F_u=grid(terms["F_u"]) if "F_u" in terms else np.zeros((*shape, n, m)),
-        G=grid(terms["G"]) if "G" in terms else np.zeros((*shape, nq, m)),
-        W=grid(terms["W"]) if "W" in terms else zero,
-        Y=grid(terms["Y"]) if "Y" in terms else zero,
-        Yd=grid(terms["Yd"]) if "Yd" in terms else zero,
-        C=grid(terms["C"]) if "C" in terms else None,
-        residual=float(np.max(np.abs(terms["r"]))) if "r" in terms else 0.0,
-        **fields,
-    )

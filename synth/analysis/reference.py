@@ -80,7 +80,6 @@ Units: rad, rad/s, s. The Jacobians are dimensionless mixtures of these.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +87,7 @@ import casadi as ca
 import numpy as np
 
 from modelgen.compiler import LARGE_FUNCTION_FLAGS
+from synth.analysis.jacobians import AugmentedJacobian, ErrorJacobian, StateJacobian
 from synth.control import virtual_constraints
 from synth.control.compiled import compiled_function
 from synth.control.virtual_constraints import control_expressions
@@ -98,8 +98,6 @@ from synth.sim.poincare_map import Section, domain_cycle
 __all__ = [
     "VARIATIONAL_TOL",
     "NOMINAL_TOL",
-    "PoincareJacobian",
-    "OutputFeedbackJacobian",
     "field_function",
     "variational_integrator",
     "compiled_field",
@@ -108,7 +106,6 @@ __all__ = [
     "impact_jacobian",
     "state_feedback_jacobian",
     "output_feedback_jacobian",
-    "spectral_radius",
 ]
 
 Array = np.ndarray
@@ -338,112 +335,38 @@ def impact_jacobian(model: Any, domain: str, x_minus: Array) -> Array:
 
 
 def nominal_cycle(
-    model: Any, controller: Any, x0: Array, domain: str | None = None, tol: float = NOMINAL_TOL
+    model: Any, controller: Any, domain: str, x0: Array, tol: float = NOMINAL_TOL
 ) -> tuple[StepRecord, ...]:
     """Step records of one cycle from the post-impact state ``x0`` (event-located).
 
     Args:
         model: A ``GeneratedModel``.
         controller: The controller, or ``None`` (passive).
+        domain: First domain of the cycle.
         x0: Post-impact state of ``domain`` ``(n_x,)``.
-        domain: First domain; default ``model.domains[0]``.
         tol: ``rtol = atol`` of DOP853.
     """
-    domain = model.domains[0] if domain is None else domain
     steps = len(domain_cycle(model, domain))
-    sim: dict[str, Any] = {"rtol": tol, "atol": tol}
-    if controller is not None:
-        sim["control"] = lambda d, _t, xx: controller.control(d, xx)
-        sim["vector_field"] = lambda d, _t, xx: controller.rhs(d, xx)
-    return simulate(model, domain, np.asarray(x0, dtype=float), steps=steps, **sim).steps
-
-
-# ---------------------------------------------------------------------- results
-@dataclass(frozen=True, eq=False)
-class PoincareJacobian:
-    """Analytic Jacobian of the Poincare map of the state-feedback (or passive) loop.
-
-    Attributes:
-        P: Full-state Jacobian ``dP/dx`` at ``x0`` ``(n_x, n_x)``.
-        A11: Section-map Jacobian ``(n_x - 1, n_x - 1)`` in the basis of ``section``
-            (``z = x`` without ``q[section.dependent]``, see the module docstring).
-        eigenvalues: Eigenvalues of ``A11``, by decreasing modulus.
-        spectral_radius: ``max |eigenvalues|``.
-        section: The chart of the post-impact surface.
-        x0: The fixed point (post-impact state of the first domain) ``(n_x,)``.
-        domains: The cycle, in order.
-        step_times: ``T_v`` of each domain, s.
-        factors: ``(D_v, Pi_v, Phi_v(T_v))`` of each domain, each ``(n_x, n_x)``.
-        end_error: ``max |x(T_v) - x-_v|`` between the variational integration and the
-            event-located nominal step (rad, rad/s); with given ``step_times``, the
-            largest guard value ``|s(x(T_v))|`` instead (m).
-    """
-
-    P: Array
-    A11: Array
-    eigenvalues: Array
-    spectral_radius: float
-    section: Section
-    x0: Array
-    domains: tuple[str, ...]
-    step_times: tuple[float, ...]
-    factors: tuple[tuple[Array, Array, Array], ...]
-    end_error: float
-
-
-@dataclass(frozen=True, eq=False)
-class OutputFeedbackJacobian:
-    """Theorem 1's block-triangular Jacobian of the augmented Poincare map.
-
-    Attributes:
-        A: Full ``(2 n_x, 2 n_x)`` Jacobian in ``(x, e)``: ``[[P, A12], [0, A22]]``.
-        A_reduced: ``(2 n_x - 1, 2 n_x - 1)`` in ``(z, e)``: ``[[A11, A12_z], [0, A22]]``.
-        A11: Section-map Jacobian of the state feedback ``(n_x - 1, n_x - 1)``.
-        A12: Full-state coupling block ``(n_x, n_x)``.
-        A22: Error-dynamics block ``(n_x, n_x)`` (independent of xi).
-        eigenvalues_A11: Eigenvalues of ``A11``, by decreasing modulus.
-        eigenvalues_A22: Eigenvalues of ``A22``, by decreasing modulus.
-        spectral_radius: Of ``A_reduced`` (= max of the two blocks').
-        state: The :class:`PoincareJacobian` of the state-feedback part.
-    """
-
-    A: Array
-    A_reduced: Array
-    A11: Array
-    A12: Array
-    A22: Array
-    eigenvalues_A11: Array
-    eigenvalues_A22: Array
-    spectral_radius: float
-    state: PoincareJacobian
-
-
-def _by_modulus(values: Array) -> Array:
-    return values[np.argsort(-np.abs(values), kind="stable")]
-
-
-def spectral_radius(A: Array) -> float:
-    """``max |eig(A)|``."""
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
+    x0 = np.asarray(x0, dtype=float)
+    return simulate(model, controller, domain, x0, steps=steps, rtol=tol, atol=tol).steps
 
 
 # ---------------------------------------------------------------------- API
 def _jacobians(
     model: Any,
     controller: Any,
+    domain: str,
     x0: Array,
-    domain: str | None,
     tol: float,
     observer: Any = None,
     compiled: bool = False,
     step_times: Any = None,
-) -> tuple[PoincareJacobian, Array | None]:
-    domain = model.domains[0] if domain is None else domain
+) -> tuple[StateJacobian, Array | None]:
     x0 = np.asarray(x0, dtype=float)
     n = model.n_x
     cycle = domain_cycle(model, domain)
     if step_times is None:
-        records: list[Any] = list(nominal_cycle(model, controller, x0, domain))
+        records: list[Any] = list(nominal_cycle(model, controller, domain, x0))
     else:
         if len(step_times) != len(cycle):
             raise ValueError(f"{model.name}: need {len(cycle)} step times for {cycle}")
@@ -458,7 +381,7 @@ def _jacobians(
             x_start = rec.x_start
         else:
             T = float(step_times[k_step])
-        L = observer.L0[d] / observer.eps[d] if observer is not None else None
+        L = observer.gains.L(d) if observer is not None else None
         meas = observer.measurement if observer is not None else None
         field = (
             compiled_field(model, controller, d, meas)
@@ -492,16 +415,13 @@ def _jacobians(
             Pia = np.eye(2 * n)
             Pia[:n, :n] = Pi
             Aa = Da @ Pia @ Phi @ Aa
-        factors.append((D, Pi, Phi11))
+        factors.append(D @ Pi @ Phi11)
         times.append(T)
     sec = Section.at(model, domain, x0)
     A11 = np.delete(P, sec.dependent, axis=0) @ sec.tangent(x0)
-    eig = _by_modulus(np.linalg.eigvals(A11))
-    result = PoincareJacobian(
+    result = StateJacobian(
         P=P,
         A11=A11,
-        eigenvalues=eig,
-        spectral_radius=float(np.max(np.abs(eig))),
         section=sec,
         x0=x0,
         domains=tuple(cycle),
@@ -515,20 +435,20 @@ def _jacobians(
 def state_feedback_jacobian(
     model: Any,
     controller: Any,
+    domain: str,
     x0: Array,
-    domain: str | None = None,
     tol: float = VARIATIONAL_TOL,
     compiled: bool = False,
     step_times: Any = None,
-) -> PoincareJacobian:
+) -> StateJacobian:
     """Jacobian of the closed-loop Poincare map at its fixed point ``x0`` (eqs. 18-21, 32).
 
     Args:
         model: A ``GeneratedModel``.
         controller: ``VirtualConstraintController`` (e.g. ``load_orbit(model).controller``)
             or ``None`` for the passive model (``f = model.dynamics``, no input).
+        domain: First domain of the cycle.
         x0: Post-impact fixed point of ``domain`` ``(n_x,)`` (rad, rad/s).
-        domain: First domain of the cycle; default ``model.domains[0]``.
         tol: ``reltol = abstol`` of the variational integration (CVODES Adams).
         compiled: Evaluate the field and its Jacobian as compiled C
             (:func:`compiled_field`; compiles on first use, cached).
@@ -537,39 +457,40 @@ def state_feedback_jacobian(
             at ``Delta`` of the previous integrated end state. Default: simulate.
 
     Returns:
-        The :class:`PoincareJacobian`: full ``P`` ``(n_x, n_x)``, ``A11`` in the section
-        basis ``(n_x - 1, n_x - 1)``, eigenvalues and spectral radius.
+        The :class:`~synth.analysis.jacobians.StateJacobian` (its ``end_error`` set).
     """
-    return _jacobians(model, controller, x0, domain, tol, compiled=compiled, step_times=step_times)[
+    return _jacobians(model, controller, domain, x0, tol, compiled=compiled, step_times=step_times)[
         0
     ]
 
 
 def output_feedback_jacobian(
+    model: Any,
     observer: Any,
+    domain: str,
     x0: Array,
-    domain: str | None = None,
     tol: float = VARIATIONAL_TOL,
     compiled: bool = False,
     step_times: Any = None,
-) -> OutputFeedbackJacobian:
+) -> AugmentedJacobian:
     """Theorem 1's ``A = [[A11, A12], [0, A22]]`` of the observer-based output feedback.
 
     Args:
-        observer: A ``synth.control.observer.Observer`` (its controller, measurement, L0, eps).
+        model: A ``GeneratedModel``.
+        observer: A ``synth.control.observer.Observer`` (its controller, measurement and
+            gains).
+        domain: First domain of the cycle.
         x0: Post-impact fixed point of ``domain`` ``(n_x,)``; the error is zero on it.
-        domain: First domain of the cycle; default ``model.domains[0]``.
         tol: ``reltol = abstol`` of the variational integration (CVODES Adams).
         compiled: As in :func:`state_feedback_jacobian` (a separate library with the
             measurement Jacobian).
         step_times: As in :func:`state_feedback_jacobian`.
 
     Returns:
-        The :class:`OutputFeedbackJacobian` (full ``(2 n_x, 2 n_x)`` and reduced).
+        The :class:`~synth.analysis.jacobians.AugmentedJacobian` (full and reduced).
     """
-    model = observer.model
     state, Aa = _jacobians(
-        model, observer.controller, x0, domain, tol, observer, compiled, step_times
+        model, observer.controller, domain, x0, tol, observer, compiled, step_times
     )
     assert Aa is not None
     n = model.n_x
@@ -577,15 +498,6 @@ def output_feedback_jacobian(
     A22 = Aa[n:, n:]
     j = state.section.dependent
     A_red = np.block([[state.A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), A22]])
-    eig22 = _by_modulus(np.linalg.eigvals(A22))
-    return OutputFeedbackJacobian(
-        A=Aa,
-        A_reduced=A_red,
-        A11=state.A11,
-        A12=A12,
-        A22=A22,
-        eigenvalues_A11=state.eigenvalues,
-        eigenvalues_A22=eig22,
-        spectral_radius=max(state.spectral_radius, float(np.max(np.abs(eig22)))),
-        state=state,
+    return AugmentedJacobian(
+        A=Aa, A_reduced=A_red, A12=A12, state=state, error=ErrorJacobian(A22, ())
     )

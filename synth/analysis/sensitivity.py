@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from synth.analysis.linearization import OrbitLinearization, domain_product
+from synth.control.observer import ObserverGains
 from synth.control.virtual_constraints import mirror_output_matrix
 from synth.sim.poincare_map import domain_cycle
 
@@ -171,16 +172,17 @@ def observer_parameter_maps(
     return _stacked(cycle, size)
 
 
-def observer_gains(
-    eta: Array, maps: Mapping[str, Array], n_x: int, zeta: int
-) -> tuple[dict[str, Array], dict[str, float]]:
-    """``(L0, eps)`` per domain from the parameters ``eta`` through ``maps``."""
+def observer_gains(eta: Array, maps: Mapping[str, Array], n_x: int, zeta: int) -> ObserverGains:
+    """The observer gains ``(L0, eps)`` of every domain from the parameters ``eta``.
+
+    ``(vec L0_v, eps_v) = Pi_v eta`` with ``Pi_v = maps[v]``; ``L0_v`` is ``(n_x, zeta)``.
+    """
     L0, eps = {}, {}
     for d, Pi in maps.items():
         p = Pi @ np.asarray(eta, dtype=float)
         L0[d] = p[:-1].reshape(n_x, zeta, order="F")
         eps[d] = float(p[-1])
-    return L0, eps
+    return ObserverGains(L0, eps)
 
 
 def _stacked(cycle: list[str], size: int) -> dict[str, Array]:
@@ -234,16 +236,14 @@ def controller_sensitivity(
 
 def observer_sensitivity(
     lin: OrbitLinearization,
-    L0: Mapping[str, Array],
-    eps: Mapping[str, float],
+    gains: ObserverGains,
     maps: Mapping[str, Array] | None = None,
 ) -> Sensitivity:
     """``A22(eta)`` and ``dA22/deta`` ``(n_eta, n_x, n_x)`` (eq. 36), L = L0 / eps.
 
     Args:
         lin: The tabulated orbit, prepared with the measurement model.
-        L0: Per domain ``(n_x, zeta)``.
-        eps: Per domain, > 0.
+        gains: The observer gains ``(L0_v, eps_v)`` at which the derivatives are taken.
         maps: :func:`observer_parameter_maps` (default: symmetric where possible).
 
     Raises:
@@ -254,9 +254,9 @@ def observer_sensitivity(
     if maps is None:
         maps = observer_parameter_maps(lin.model, lin.measurement, lin.domains[0])
     maps = dict(maps)
-    eta = {d: np.concatenate([np.ravel(L0[d], order="F"), [float(eps[d])]]) for d in lin.domains}
+    eta = {d: gains.eta(d) for d in lin.domains}
     theta = _least_squares_parameters(eta, maps, lin.model.name, "observer gains (L0, eps)")
-    L = {d: np.asarray(L0[d], dtype=float) / float(eps[d]) for d in lin.domains}
+    L = {d: gains.L(d) for d in lin.domains}
     errors = [lin.error_factors(tab, L[tab.domain]) for tab in lin.tables]
     factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
     A22 = domain_product(factors)
@@ -268,7 +268,7 @@ def observer_sensitivity(
         right = domain_product(factors[:v], n)
         alpha, beta = lin.error_derivative(tab, er)
         per_L = _contract(left @ alpha, beta @ right)  # d/d vec(L), column-major
-        e = float(eps[tab.domain])
+        e = gains.eps[tab.domain]
         per_eta = np.concatenate(
             [per_L / e, -np.tensordot(L[tab.domain].ravel(order="F"), per_L, 1)[None] / e]
         )

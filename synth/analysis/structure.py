@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from synth.control.observer import ObserverGains
+
 __all__ = [
     "lower_left_block",
     "eigenvalue_union_error",
@@ -91,23 +93,23 @@ def block_independence(
     compute: Callable[[Any, Any], Array],
     n_x: int,
     xi: Mapping[str, Array],
-    L: Mapping[str, Array],
+    gains: ObserverGains,
     xi_other: Mapping[str, Array],
-    L_other: Mapping[str, Array],
+    gains_other: ObserverGains,
 ) -> BlockIndependence:
     """Theorem 1's independence of the diagonal blocks, from three evaluations of A.
 
     Args:
-        compute: ``(xi, L) -> A`` ``(2 n_x, 2 n_x)``.
+        compute: ``(xi, gains) -> A`` ``(2 n_x, 2 n_x)``.
         n_x: State dimension.
         xi: Reference controller parameters (per domain vec H).
-        L: Reference observer gains (per domain).
+        gains: Reference observer gains.
         xi_other: Changed controller parameters.
-        L_other: Changed observer gains.
+        gains_other: Changed observer gains.
     """
-    A = compute(xi, L)
-    A_eta = compute(xi, L_other)
-    A_xi = compute(xi_other, L)
+    A = compute(xi, gains)
+    A_eta = compute(xi, gains_other)
+    A_xi = compute(xi_other, gains)
 
     def rel(a: Array, b: Array) -> float:
         return float(np.max(np.abs(a - b))) / _scale(b)

@@ -13,8 +13,10 @@ biped3d with 15 IMU angles. The augmented state is x_a = (x, e) with e = x - x_h
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -35,7 +37,7 @@ __all__ = [
     "MeasurementModel",
     "Observer",
     "augmented_function",
-    "simulate_output_feedback",
+    "ObserverGains",
 ]
 
 #: Bodies carrying the paper's five IMUs on biped3d (sec. 6.4).
@@ -125,41 +127,90 @@ def augmented_function(
     )
 
 
+@dataclass(frozen=True, eq=False)
+class ObserverGains:
+    """Observer gains of every domain: ``L_v = L0_v / eps_v`` (paper eq. 50).
+
+    Attributes:
+        L0: ``(n_x, zeta)`` gain matrix of each domain (read-only).
+        eps: High-gain parameter of each domain, > 0.
+    """
+
+    L0: Mapping[str, np.ndarray]
+    eps: Mapping[str, float]
+
+    def __post_init__(self) -> None:
+        L0 = {}
+        for d, v in self.L0.items():
+            a = np.array(v, dtype=float)
+            if a.ndim != 2:
+                raise ValueError(f"observer gain L0[{d!r}] must be a matrix, got {a.shape}")
+            a.flags.writeable = False
+            L0[d] = a
+        eps = {d: float(v) for d, v in self.eps.items()}
+        if set(L0) != set(eps):
+            raise ValueError(f"observer gains: L0 domains {sorted(L0)} != eps {sorted(eps)}")
+        for d, e in eps.items():
+            if not e > 0:
+                raise ValueError(f"observer gains: eps[{d!r}] must be > 0, got {e}")
+        object.__setattr__(self, "L0", MappingProxyType(L0))
+        object.__setattr__(self, "eps", MappingProxyType(eps))
+
+    @classmethod
+    def uniform(cls, L0: np.ndarray, eps: float, domains: Any) -> ObserverGains:
+        """The same ``(L0, eps)`` in every domain of ``domains``."""
+        return cls({d: L0 for d in domains}, {d: eps for d in domains})
+
+    def L(self, domain: str) -> np.ndarray:
+        """``L_v = L0_v / eps_v`` ``(n_x, zeta)``."""
+        return self.L0[domain] / self.eps[domain]
+
+    def eta(self, domain: str) -> np.ndarray:
+        """Observer parameters eta = (vec L0, eps) of ``domain`` (column-major vec)."""
+        return np.concatenate([self.L0[domain].ravel(order="F"), [self.eps[domain]]])
+
+
 class Observer:
-    """Observer-based output feedback: controller + measurement model + gains eta.
+    """Observer-based output feedback: controller + measurement model + gains.
+
+    A value like the controller: :meth:`with_gains` returns a new observer.
 
     Args:
         controller: The virtual-constraint controller (its xi, curves, gains, p).
         measurement: What is measured.
-        L0: ``(n_x, zeta)`` gain matrix of each domain.
-        eps: High-gain parameter of each domain (L = L0 / eps).
+        gains: The observer gains of every domain.
     """
 
     def __init__(
         self,
         controller: VirtualConstraintController,
         measurement: MeasurementModel,
-        L0: dict[str, np.ndarray],
-        eps: dict[str, float],
+        gains: ObserverGains,
     ) -> None:
         self.controller = controller
         self.model = controller.model
         self.measurement = measurement
+        self.gains = gains
         n_x, zeta = self.model.n_x, measurement.size
-        self.L0 = {d: np.asarray(v, dtype=float).reshape(n_x, zeta) for d, v in L0.items()}
-        self.eps = {d: float(v) for d, v in eps.items()}
         for d in self.model.domains:
-            if d not in self.L0 or d not in self.eps:
-                raise KeyError(f"{self.model.name}: no observer gain for domain {d!r}")
-            if not self.eps[d] > 0:
-                raise ValueError(f"{self.model.name}: eps[{d!r}] must be > 0")
+            if d not in gains.L0:
+                raise ValueError(f"{self.model.name}: no observer gain for domain {d!r}")
+            if gains.L0[d].shape != (n_x, zeta):
+                raise ValueError(
+                    f"{self.model.name}: observer gain L0[{d!r}] must be ({n_x}, {zeta}), "
+                    f"got {gains.L0[d].shape}"
+                )
         self._functions: dict[str, ca.Function] = {}
         self._fast: dict[str, FastCall] = {}
         self._rhs_calls: dict[str, FastCall] = {}
 
-    def eta(self, domain: str) -> np.ndarray:
-        """Observer parameters eta = (vec L0, eps) of ``domain`` (column-major vec)."""
-        return np.concatenate([self.L0[domain].ravel(order="F"), [self.eps[domain]]])
+    def with_gains(self, gains: ObserverGains) -> Observer:
+        """A new observer with ``gains`` (same controller and measurements)."""
+        return Observer(self.controller, self.measurement, gains)
+
+    def with_controller(self, controller: VirtualConstraintController) -> Observer:
+        """A new observer feeding ``controller`` (same measurements and gains)."""
+        return Observer(controller, self.measurement, self.gains)
 
     def function(self, domain: str) -> ca.Function:
         """The compiled augmented closed loop of ``domain``."""
@@ -180,8 +231,9 @@ class Observer:
         if fast is None:
             fast = FastCall(self.function(domain))
             self._fast[domain] = fast
-        controller_args = self.controller._args(domain, x, None)[1:]
-        out = fast(x, x_hat, *controller_args, self.L0[domain].ravel(order="F"), self.eps[domain])
+        controller_args = self.controller.parameter_arguments(domain)
+        L0, eps = self.gains.L0[domain].ravel(order="F"), self.gains.eps[domain]
+        out = fast(x, x_hat, *controller_args, L0, eps)
         names = ("dx", "dx_hat", "u", "y_error")
         return {k: o.ravel() for k, o in zip(names, out, strict=True)}
 
@@ -202,8 +254,8 @@ class Observer:
         fast = self._rhs_calls.get(domain)
         if fast is None:  # its own instance: the fixed inputs are written once
             fast = FastCall(self.function(domain))
-            fixed = self.controller._args(domain, x_aug[:n_x], None)[1:]
-            fixed += [self.L0[domain].ravel(order="F"), np.array([self.eps[domain]])]
+            fixed = list(self.controller.parameter_arguments(domain))
+            fixed += [self.gains.L0[domain].ravel(order="F"), np.array([self.gains.eps[domain]])]
             for i, value in enumerate(fixed, start=2):
                 fast.set(i, value)
             self._rhs_calls[domain] = fast
@@ -211,39 +263,6 @@ class Observer:
         fast.set(1, x_aug[n_x:])
         dx, dx_hat = fast.run((0, 1))
         return np.concatenate([dx.ravel(), dx_hat.ravel()])
-
-
-def simulate_output_feedback(
-    observer: Observer,
-    domain: str,
-    x0: np.ndarray,
-    x_hat0: np.ndarray,
-    steps: int = 1,
-    **options: Any,
-) -> Any:
-    """Simulate the augmented closed loop (plant driven by Gamma(x_hat), observer).
-
-    Args:
-        observer: The observer (with its controller).
-        domain: Domain of the first step.
-        x0: Plant state ``(n_x,)``.
-        x_hat0: Initial estimate ``(n_x,)``.
-        steps: Number of impacts.
-        **options: Further options of :func:`synth.sim.hybrid.simulate`.
-
-    Returns:
-        The ``synth.sim.hybrid.Simulation``; states are ``(x, x_hat)`` ``(2 n_x,)``.
-    """
-    from synth.sim.hybrid import simulate
-
-    return simulate(
-        observer.model,
-        domain,
-        np.concatenate([x0, x_hat0]),
-        steps=steps,
-        **observer.simulation_options(),
-        **options,
-    )
 
 
 def high_gain_observer(
@@ -273,6 +292,4 @@ def high_gain_observer(
         )
     Cp = np.linalg.pinv(C)
     L0 = np.vstack([2 * bandwidth * Cp, bandwidth**2 * Cp])
-    return Observer(
-        controller, measurement, {d: L0 for d in model.domains}, {d: 1.0 for d in model.domains}
-    )
+    return Observer(controller, measurement, ObserverGains.uniform(L0, 1.0, model.domains))

@@ -27,8 +27,10 @@ the chosen output family, not on the robot.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -62,6 +64,13 @@ DECOUPLING_RCOND = 1e-10
 
 class DecouplingSingular(ValueError):
     """The decoupling matrix L_g L_f z is singular (or nearly) at a state."""
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of ``a`` (controller parameters are values)."""
+    out = np.array(a, dtype=float)
+    out.flags.writeable = False
+    return out
 
 
 def _rcond(A: np.ndarray) -> float:
@@ -272,6 +281,10 @@ def compiled_closed_loop(
 class VirtualConstraintController:
     """I-O linearizing virtual-constraint feedback Gamma_v(x, xi_v) for every domain.
 
+    A value: its parameters cannot be changed in place (the arrays are read-only and the
+    mappings immutable); :meth:`with_parameters` returns a new controller. Compiled
+    functions and their fixed inputs are cached beside the parameters, never stale.
+
     Args:
         model: The generated model.
         curves: q*(tau) of each domain.
@@ -283,29 +296,48 @@ class VirtualConstraintController:
     def __init__(
         self,
         model: GeneratedModel,
-        curves: dict[str, PhaseCurve],
-        xi: dict[str, np.ndarray],
-        gains: tuple[float, float] | None = None,
+        curves: Mapping[str, PhaseCurve],
+        xi: Mapping[str, np.ndarray],
+        gains: tuple[float, float] | np.ndarray | None = None,
         p: np.ndarray | None = None,
     ) -> None:
         if model.n_u == 0:
             raise ValueError(f"{model.name}: has no actuators; no virtual constraints")
         self.model = model
-        self.curves = dict(curves)
-        self.xi = {d: np.asarray(v, dtype=float).ravel() for d, v in xi.items()}
+        self.curves: Mapping[str, PhaseCurve] = MappingProxyType(dict(curves))
+        xi_arrays = {d: _frozen(np.asarray(v, dtype=float).ravel()) for d, v in xi.items()}
         for d in model.domains:
-            if d not in self.curves or d not in self.xi:
-                raise KeyError(f"{model.name}: no phase curve or xi for domain {d!r}")
-            if self.xi[d].shape != (model.n_u * model.n_q,):
+            if d not in self.curves or d not in xi_arrays:
+                raise ValueError(f"{model.name}: no phase curve or xi for domain {d!r}")
+            if xi_arrays[d].shape != (model.n_u * model.n_q,):
                 raise ValueError(
-                    f"{model.name}: xi[{d!r}] must have {model.n_u * model.n_q} entries"
+                    f"{model.name}: xi[{d!r}] must have {model.n_u * model.n_q} entries, "
+                    f"got {xi_arrays[d].size}"
                 )
-        self.gains = np.array(gains if gains is not None else output_gains(), dtype=float)
-        self.p = model.default_p if p is None else np.atleast_1d(np.asarray(p, dtype=float))
+        self.xi: Mapping[str, np.ndarray] = MappingProxyType(xi_arrays)
+        self.gains = _frozen(np.array(gains if gains is not None else output_gains(), dtype=float))
+        self.p = _frozen(
+            model.default_p if p is None else np.atleast_1d(np.asarray(p, dtype=float))
+        )
         self._functions: dict[tuple[str, int], ca.Function] = {}
         self._fast_calls: dict[str, FastCall] = {}
         self._rhs_calls: dict[str, FastCall] = {}
         self._static: dict[str, list[np.ndarray]] = {}
+
+    def with_parameters(
+        self,
+        xi: Mapping[str, np.ndarray] | None = None,
+        gains: tuple[float, float] | np.ndarray | None = None,
+        curves: Mapping[str, PhaseCurve] | None = None,
+    ) -> VirtualConstraintController:
+        """A new controller with the given parameters replaced (the others kept)."""
+        return VirtualConstraintController(
+            self.model,
+            self.curves if curves is None else curves,
+            self.xi if xi is None else xi,
+            self.gains if gains is None else gains,
+            self.p,
+        )
 
     @staticmethod
     def actuated_selection(model: GeneratedModel) -> np.ndarray:
@@ -320,8 +352,8 @@ class VirtualConstraintController:
             self._functions[key] = compiled_closed_loop(self.model, domain, K)
         return self._functions[key]
 
-    def _args(self, domain: str, x: np.ndarray, xi: np.ndarray | None) -> list[np.ndarray]:
-        """Inputs of the compiled function: x, then xi, C, range, gains, p."""
+    def parameter_arguments(self, domain: str) -> list[np.ndarray]:
+        """The fixed inputs of the compiled function after ``x``: xi, C, range, gains, p."""
         static = self._static.get(domain)
         if static is None:  # flattened once: they do not change between calls
             curve = self.curves[domain]
@@ -333,6 +365,11 @@ class VirtualConstraintController:
                 self.p,
             ]
             self._static[domain] = static
+        return static
+
+    def _args(self, domain: str, x: np.ndarray, xi: np.ndarray | None) -> list[np.ndarray]:
+        """Inputs of the compiled function: x, then xi, C, range, gains, p."""
+        static = self.parameter_arguments(domain)
         if xi is not None:
             return [x, np.asarray(xi, dtype=float).ravel(), *static[1:]]
         return [x, *static]
@@ -372,29 +409,15 @@ class VirtualConstraintController:
         fast.set(0, x)
         return fast.run((0,))[0].ravel()
 
-    def simulate(self, domain: str, x0: np.ndarray, steps: int = 1, **options: Any) -> Any:
-        """Simulate the closed loop from ``x0`` with the compiled vector field.
+    def simulation_options(self) -> dict[str, Any]:
+        """``control`` and ``vector_field`` of :func:`synth.sim.hybrid.simulate`.
 
-        Args:
-            domain: Domain of the first step.
-            x0: Initial state ``(n_x,)``.
-            steps: Number of impacts.
-            **options: Further options of :func:`synth.sim.hybrid.simulate`.
-
-        Returns:
-            The ``synth.sim.hybrid.Simulation``.
+        The vector field is the compiled closed loop; states are ``(n_x,)``.
         """
-        from synth.sim.hybrid import simulate
-
-        return simulate(
-            self.model,
-            domain,
-            x0,
-            control=lambda d, _t, x: self.control(d, x),
-            vector_field=lambda d, _t, x: self.rhs(d, x),
-            steps=steps,
-            **options,
-        )
+        return {
+            "control": lambda d, _t, x: self.control(d, x),
+            "vector_field": lambda d, _t, x: self.rhs(d, x),
+        }
 
     def _check(self, domain: str, x: np.ndarray, decoupling: np.ndarray) -> None:
         rcond = _rcond(decoupling)

@@ -16,8 +16,9 @@ import casadi as ca
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.errors import InvalidInput
 
-__all__ = ["Disturbance", "disturbed_field", "point_jacobian"]
+__all__ = ["Disturbance", "check_point", "disturbed_field", "point_jacobian"]
 
 
 @dataclass(frozen=True)
@@ -41,21 +42,29 @@ class Disturbance:
         return self.t_start <= t < self.t_end
 
 
-_JACOBIANS: dict[tuple[int, str, str], ca.Function] = {}
+#: Point Jacobians by (model content hash, domain, point): the hash names the model's
+#: equations, so two loaded copies of one model share them and no stale entry survives.
+_JACOBIANS: dict[tuple[str, str, str], ca.Function] = {}
+
+
+def check_point(model: GeneratedModel, point: str) -> None:
+    """Raise :class:`~synth.errors.InvalidInput` unless ``point`` is ``"com"`` or a point."""
+    if point != "com" and point not in model.points_names:
+        raise InvalidInput(
+            f"{model.name}: unknown disturbance point {point!r} "
+            f"(have com, {', '.join(model.points_names)})"
+        )
 
 
 def point_jacobian(model: GeneratedModel, domain: str, point: str) -> ca.Function:
     """CasADi ``q -> J (3, n_q)`` of a point (or ``"com"``) relative to the stance foot."""
-    key = (id(model), domain, point)
+    key = (model.meta["hash"], domain, point)
     if key not in _JACOBIANS:
+        check_point(model, point)
         q = ca.SX.sym("q", model.n_q)
         if point == "com":
             p = model.casadi[f"com_{domain}"](q, ca.SX.zeros(model.n_q))[0]
         else:
-            if point not in model.points_names:
-                raise KeyError(
-                    f"{model.name}: unknown point {point!r} (have com, {model.points_names})"
-                )
             p = model.casadi[f"points_{domain}"](q)[model.points_names.index(point)]
         _JACOBIANS[key] = ca.Function(f"J_{point}_{domain}", [q], [ca.jacobian(p, q)])
     return _JACOBIANS[key]
@@ -72,6 +81,8 @@ def disturbed_field(
     does not feel the push; it sees it only through the measurements).
     """
     n, n_x = model.n_q, model.n_x
+    for d in disturbances:  # bad input is reported here, not at the first push
+        check_point(model, d.point)
 
     def disturbed(domain: str, t: float, x: np.ndarray) -> np.ndarray:
         dx = np.array(field(domain, t, x), dtype=float)

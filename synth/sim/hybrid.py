@@ -587,6 +587,7 @@ class _StepSimulator:
 # ---------------------------------------------------------------------- public API
 def simulate(
     model: Any,
+    controller: Any,
     domain: str,
     x0: Any,
     *,
@@ -610,6 +611,11 @@ def simulate(
 
     Args:
         model: A ``modelgen.runtime.GeneratedModel``.
+        controller: The feedback: anything with ``simulation_options()`` giving
+            ``control`` and ``vector_field`` (a ``VirtualConstraintController``, an
+            ``Observer`` for ``(x, x_hat)`` states), or ``None`` (unforced model, or the
+            explicit ``control`` / ``vector_field`` below, which override the
+            controller's).
         domain: Domain of the first step.
         x0: Initial state ``(n_x,)`` in ``domain``'s coordinates (rad, rad/s).
         control: Closed-loop input ``control(domain, t, x) -> u`` ``(n_u,)`` N m, or
@@ -651,6 +657,10 @@ def simulate(
     """
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
+    if controller is not None:  # explicit callables override the controller's own
+        feedback = controller.simulation_options()
+        control = feedback["control"] if control is None else control
+        vector_field = feedback["vector_field"] if vector_field is None else vector_field
     x = np.asarray(x0, dtype=float)
     sizes = (model.n_x, 2 * model.n_x) if vector_field is not None else (model.n_x,)
     if x.shape not in [(k,) for k in sizes]:

@@ -42,6 +42,7 @@ import numpy as np
 
 from synth.errors import FixedPointNotConverged
 from synth.sim.hybrid import Simulation, StepRecord, simulate
+from synth.spectra import eigenvalues
 
 __all__ = [
     "FD_EPS",
@@ -51,7 +52,6 @@ __all__ = [
     "poincare_simulation",
     "poincare_map",
     "fd_jacobian",
-    "closed_loop_fd_jacobian",
     "fixed_point",
 ]
 
@@ -75,60 +75,57 @@ def domain_cycle(model: Any, domain: str) -> list[str]:
 
 
 def poincare_simulation(
-    model: Any, x: Any, p: Any = None, *, domain: str | None = None, **sim: Any
+    model: Any, controller: Any, domain: str, x: Any, p: Any = None, **sim: Any
 ) -> Simulation:
     """Simulate one full domain cycle from the post-impact state ``x``.
 
     Args:
         model: A ``GeneratedModel``.
-        x: Post-impact state ``(n_x,)`` of ``domain``.
+        controller: The feedback (see :func:`synth.sim.hybrid.simulate`), or ``None``.
+        domain: First domain of the cycle.
+        x: Post-impact state ``(n_x,)`` of ``domain`` (or ``(2 n_x,)`` with an observer).
         p: Parameters ``(slope,)`` rad, ``None`` = model default.
-        domain: First domain of the cycle; default ``model.domains[0]``.
         **sim: Further options of :func:`synth.sim.hybrid.simulate`.
 
     Returns:
         The :class:`~synth.sim.hybrid.Simulation`; its ``x`` is ``P(x)``.
     """
-    domain = model.domains[0] if domain is None else domain
     n = len(domain_cycle(model, domain))
-    return simulate(model, domain, x, p=p, steps=n, **sim)
+    return simulate(model, controller, domain, x, p=p, steps=n, **sim)
 
 
 def poincare_map(
-    model: Any, x: Any, p: Any = None, *, domain: str | None = None, **sim: Any
+    model: Any, controller: Any, domain: str, x: Any, p: Any = None, **sim: Any
 ) -> Array:
-    """``P(x)``: post-impact state ``(n_x,)`` after one domain cycle from post-impact ``x``.
+    """``P(x)``: post-impact state after one domain cycle from post-impact ``x``.
 
-    Args:
-        model: A ``GeneratedModel``.
-        x: Post-impact state ``(n_x,)`` of ``domain`` (rad, rad/s).
-        p: Parameters ``(slope,)`` rad, ``None`` = model default.
-        domain: First domain of the cycle; default ``model.domains[0]``.
-        **sim: Further options of :func:`synth.sim.hybrid.simulate`.
+    Arguments as :func:`poincare_simulation`.
     """
-    return poincare_simulation(model, x, p, domain=domain, **sim).x
+    return poincare_simulation(model, controller, domain, x, p, **sim).x
 
 
 def fd_jacobian(
     model: Any,
+    controller: Any,
+    domain: str,
     x: Any,
     eps: float = FD_EPS,
     p: Any = None,
-    *,
-    domain: str | None = None,
     **sim: Any,
 ) -> Array:
-    """Central-difference Jacobian ``dP/dx`` at ``x`` in the full state, ``(n_x, n_x)``.
+    """Central-difference Jacobian ``dP/dx`` at ``x`` in the full state, ``(n, n)``.
 
     Column ``j`` is ``(P(x + eps e_j) - P(x - eps e_j)) / (2 eps)``; perturbations of
-    positions leave the section slightly (``P`` is smooth there). ``2 n_x`` cycles.
+    positions leave the section slightly (``P`` is smooth there). ``2 n`` cycles, with
+    ``n = x.size`` (``n_x``, or ``2 n_x`` for a plant with an observer).
 
     Args:
         model: A ``GeneratedModel``.
-        x: Post-impact state ``(n_x,)``.
+        controller: The feedback, or ``None`` (passive, or ``sim``'s own callables).
+        domain: First domain of the cycle.
+        x: Post-impact state ``(n,)``.
         eps: Difference step (rad, rad/s).
         p: Parameters ``(slope,)`` rad, ``None`` = model default.
-        domain: First domain of the cycle; default ``model.domains[0]``.
         **sim: Further options of :func:`synth.sim.hybrid.simulate`.
     """
     x = np.asarray(x, dtype=float)
@@ -136,25 +133,10 @@ def fd_jacobian(
     for j in range(x.size):
         e = np.zeros(x.size)
         e[j] = eps
-        plus = poincare_map(model, x + e, p, domain=domain, **sim)
-        minus = poincare_map(model, x - e, p, domain=domain, **sim)
+        plus = poincare_map(model, controller, domain, x + e, p, **sim)
+        minus = poincare_map(model, controller, domain, x - e, p, **sim)
         J[:, j] = (plus - minus) / (2.0 * eps)
     return J
-
-
-def closed_loop_fd_jacobian(
-    controller: Any, x: Any, eps: float = FD_EPS, *, domain: str | None = None, **sim: Any
-) -> Array:
-    """:func:`fd_jacobian` of the closed loop of ``controller`` (its control and field)."""
-    return fd_jacobian(
-        controller.model,
-        x,
-        eps,
-        domain=domain,
-        control=lambda d, _t, xx: controller.control(d, xx),
-        vector_field=lambda d, _t, xx: controller.rhs(d, xx),
-        **sim,
-    )
 
 
 @dataclass(frozen=True)
@@ -252,16 +234,13 @@ class FixedPoint:
         return bool(np.max(np.abs(self.reduced_eigenvalues)) < 1.0)
 
 
-def _by_modulus(values: Array) -> Array:
-    return values[np.argsort(-np.abs(values), kind="stable")]
-
-
 def fixed_point(
     model: Any,
+    controller: Any,
+    domain: str,
     x_guess: Any,
     p: Any = None,
     *,
-    domain: str | None = None,
     dependent: int | None = None,
     tol: float = 1e-10,
     max_iter: int = 20,
@@ -272,9 +251,10 @@ def fixed_point(
 
     Args:
         model: A ``GeneratedModel``.
+        controller: The feedback, or ``None`` for the passive model.
+        domain: First domain of the cycle.
         x_guess: Approximate post-impact state ``(n_x,)``; projected onto the section.
         p: Parameters ``(slope,)`` rad, ``None`` = model default.
-        domain: First domain of the cycle; default ``model.domains[0]``.
         dependent: Position coordinate eliminated by the section (default: largest
             ``|ds/dq_j|`` at the guess; ``th1`` for the compass).
         tol: Required ``||P(x) - x||_inf`` (rad, rad/s).
@@ -289,13 +269,12 @@ def fixed_point(
         FixedPointNotConverged: ``tol`` not reached within ``max_iter`` iterations.
         HybridSimulationError: A simulation failed (e.g. the guess falls).
     """
-    domain = model.domains[0] if domain is None else domain
     sec = Section.at(model, domain, x_guess, dependent)
     z = sec.coords(x_guess)
     x = sec.state(z)
     residuals: list[float] = []
     for it in range(max_iter + 1):
-        run = poincare_simulation(model, x, p, domain=domain, **sim)
+        run = poincare_simulation(model, controller, domain, x, p, **sim)
         res = float(np.max(np.abs(run.x - x)))
         residuals.append(res)
         if res <= tol:
@@ -309,12 +288,12 @@ def fixed_point(
         for i in range(z.size):
             e = np.zeros(z.size)
             e[i] = eps
-            gp = sec.coords(poincare_map(model, sec.state(z + e), p, domain=domain, **sim))
-            gm = sec.coords(poincare_map(model, sec.state(z - e), p, domain=domain, **sim))
+            gp = sec.coords(poincare_map(model, controller, domain, sec.state(z + e), p, **sim))
+            gm = sec.coords(poincare_map(model, controller, domain, sec.state(z - e), p, **sim))
             G[:, i] = (gp - gm) / (2.0 * eps)
         z = z - np.linalg.solve(G - np.eye(z.size), sec.coords(run.x) - z)
         x = sec.state(z)
-    J = fd_jacobian(model, x, eps, p, domain=domain, **sim)
+    J = fd_jacobian(model, controller, domain, x, eps, p, **sim)
     R = np.delete(J, sec.dependent, axis=0) @ sec.tangent(x)
     return FixedPoint(
         x=x,
@@ -324,8 +303,8 @@ def fixed_point(
         period=run.t - run.steps[0].t_start,
         section=sec,
         jacobian=J,
-        eigenvalues=_by_modulus(np.linalg.eigvals(J)),
+        eigenvalues=eigenvalues(J),
         reduced_jacobian=R,
-        reduced_eigenvalues=_by_modulus(np.linalg.eigvals(R)),
+        reduced_eigenvalues=eigenvalues(R),
         steps=run.steps,
     )

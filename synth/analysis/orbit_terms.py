@@ -1,0 +1,163 @@
+"""The (H, L)-independent terms of the linearized closed loop along an orbit, from SX.
+
+Per state of the orbit: the closed-loop field, ``F_x``, ``F_u``, ``G = N M^-1 B``, ``W``,
+``Y``, ``Yd`` and the measurement Jacobian ``C`` (notation of
+:mod:`synth.analysis.linearization`), evaluated by mapped calls of plain SX graphs in
+CasADi's virtual machine (nothing is compiled), plus the closed-loop field for the
+nominal integration.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from synth.control.virtual_constraints import chebyshev_series_function, compiled_closed_loop
+
+__all__ = [
+    "orbit_terms_function",
+    "passive_terms_function",
+    "node_terms",
+    "mapped_outputs",
+    "closed_loop_field",
+]
+
+Array = np.ndarray
+
+
+def orbit_terms_function(model: Any, domain: str, K: int, measurement: Any = None) -> ca.Function:
+    """SX ``(x, v, u, C, range, gains, p) -> (M, R_x, N, B_x, Y, Yd, r[, C_h])``.
+
+    At a state ``x`` with acceleration ``v = ddq`` ``(n_q,)`` and torques ``u``: ``M``
+    ``(n_q, n_q)``; ``R_x = d(B u - h - M v)/dx`` at fixed ``(v, u)`` ``(n_q, n_x)`` (so
+    ``d ddq/dx = M^-1 R_x``: the derivative of the dynamics without a symbolic solve);
+    ``N = I - q*' dtau/dq``; ``B_x = d(N v + b)/dx`` at fixed ``v``, ``b = -(q*'' tau'^2 +
+    q*' bias)`` (so ``d y''/dx = B_x + N d ddq/dx``); ``Y = dy/dx``, ``Yd = dy'/dx``
+    ``(n_q, n_x)``; ``r = y'' + k1 y' + k0 y`` ``(n_q,)`` (zero on an exact orbit) and,
+    with a ``measurement`` model, ``C_h = dh/dx`` ``(zeta, n_x)``. Everything is a plain
+    SX graph (derivatives of M and h in one direction each, no elimination), cheap to
+    evaluate in CasADi's virtual machine: no compilation is needed.
+    """
+    n, m = model.n_q, model.n_u
+    Fm = model.casadi
+    x, v, u = ca.SX.sym("x", 2 * n), ca.SX.sym("v", n), ca.SX.sym("u", m)
+    C, rng = ca.SX.sym("C", n * K), ca.SX.sym("range", 2)
+    gains, p = ca.SX.sym("gains", 2), ca.SX.sym("p", 1)
+    q, dq = x[:n], x[n:]
+    M = Fm[f"M_{domain}"](q)
+    residual = ca.mtimes(ca.DM(model.B), u) - Fm[f"h_{domain}"](q, dq, p) - ca.mtimes(M, v)
+    tau, dtau, bias = Fm[f"phase_terms_{domain}"](q, dq)
+    qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
+    tau_rate = ca.mtimes(dtau, dq)
+    y = q - qs
+    dy = dq - dqs * tau_rate
+    N = ca.SX.eye(n) - ca.mtimes(dqs, dtau)
+    ddy = ca.mtimes(N, v) - (ddqs * tau_rate**2 + dqs * bias)
+    outs = [
+        M,
+        ca.jacobian(residual, x),
+        N,
+        ca.jacobian(ddy, x),
+        ca.jacobian(y, x),
+        ca.jacobian(dy, x),
+        ddy + gains[1] * dy + gains[0] * y,
+    ]
+    if measurement is not None:
+        outs.append(ca.jacobian(measurement.expression(model, q), x))
+    return ca.Function(f"orbit_terms_{domain}", [x, v, u, C, rng, gains, p], outs)
+
+
+def passive_terms_function(model: Any, domain: str, measurement: Any = None) -> ca.Function:
+    """SX ``(x) -> (f, F_x[, C_h])`` of the unactuated model."""
+    n = model.n_q
+    x = ca.SX.sym("x", 2 * n)
+    q, dq = x[:n], x[n:]
+    Fm = model.casadi
+    f = ca.vertcat(dq, ca.solve(Fm[f"M_{domain}"](q), -Fm[f"h_{domain}"](q, dq, model.default_p)))
+    outs = [f, ca.jacobian(f, x)]
+    if measurement is not None:
+        outs.append(ca.jacobian(measurement.expression(model, q), x))
+    return ca.Function(f"passive_terms_{domain}", [x], outs)
+
+
+def node_terms(
+    model: Any, controller: Any, domain: str, xs: Array, measurement: Any = None
+) -> dict[str, Array]:
+    """The (H, L)-independent terms at orbit states ``xs`` ``(count, n_x)``.
+
+    Returns arrays with a leading ``count``: ``f`` ``(n_x,)`` (closed-loop field, u = u*),
+    ``F_x`` ``(n_x, n_x)``, ``F_u`` ``(n_x, n_u)``, ``G``, ``W``, ``Y``, ``Yd`` (module
+    docstring), ``r`` ``(n_q,)`` and, with ``measurement``, ``C`` ``(zeta, n_x)``. ``u*``
+    and ``ddq`` come from the controller's compiled closed loop (its reference xi; on
+    the orbit they are the same for every xi).
+    """
+    count, nq, n = xs.shape[0], model.n_q, model.n_x
+    if controller is None:
+        outs = mapped_outputs(passive_terms_function(model, domain, measurement), [xs.T])
+        terms = {"f": outs[0][..., 0], "F_x": outs[1]}
+        if measurement is not None:
+            terms["C"] = outs[2]
+        return terms
+    K = controller.curves[domain].coefficients.shape[1]
+    loop = compiled_closed_loop(model, domain, K)
+    args = controller.parameter_arguments(domain)
+    dx, u = mapped_outputs(loop, [xs.T, *args])[:2]
+    dx, u = dx[..., 0], u[..., 0]
+    curve_args = args[1:]  # C, range, gains, p
+    outs = mapped_outputs(
+        orbit_terms_function(model, domain, K, measurement), [xs.T, dx[:, nq:].T, u.T, *curve_args]
+    )
+    M, R_x, N, B_x, Y, Yd, r = outs[:7]
+    Minv = np.linalg.solve(
+        M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2)
+    )
+    Minv_B, ddq_x = Minv[..., : model.n_u], Minv[..., model.n_u :]
+    F_x = np.zeros((count, n, n))
+    F_x[:, :nq, nq:] = np.eye(nq)
+    F_x[:, nq:, :] = ddq_x
+    F_u = np.zeros((count, n, model.n_u))
+    F_u[:, nq:, :] = Minv_B
+    k0, k1 = (float(g) for g in controller.gains)
+    terms = {
+        "f": dx,
+        "F_x": F_x,
+        "F_u": F_u,
+        "G": N @ Minv_B,
+        "W": B_x + N @ ddq_x + k1 * Yd + k0 * Y,
+        "Y": Y,
+        "Yd": Yd,
+        "r": r[..., 0],
+    }
+    if measurement is not None:
+        terms["C"] = outs[7]
+    return terms
+
+
+def mapped_outputs(fn: ca.Function, args: list[Any]) -> list[Array]:
+    """All outputs of ``fn`` at the columns of ``args[0]``, by one mapped call.
+
+    Each output comes back as ``(count, rows, cols)``; the other arguments are shared.
+    """
+    count = np.asarray(args[0]).shape[1]
+    outs = fn.map(count)(*args)
+    outs = outs if isinstance(outs, (list, tuple)) else [outs]
+    result = []
+    for o in outs:
+        a = np.asarray(o)
+        result.append(a.reshape(a.shape[0], count, -1).transpose(1, 0, 2))
+    return result
+
+
+def closed_loop_field(model: Any, controller: Any, domain: str) -> ca.Function:
+    """MX ``x -> x'`` of the closed loop (compiled) or of the passive model."""
+    x = ca.MX.sym("x", model.n_x)
+    if controller is None:
+        f = passive_terms_function(model, domain)(x)[0]
+    else:
+        K = controller.curves[domain].coefficients.shape[1]
+        fn = compiled_closed_loop(model, domain, K, {"enable_fd": True})
+        args = controller.parameter_arguments(domain)
+        f = fn(x, *[ca.DM(a) for a in args])[0]
+    return ca.Function(f"field_{domain}", [x], [f])
