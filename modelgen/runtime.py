@@ -171,9 +171,7 @@ class GeneratedModel:
     @cached_property
     def casadi(self) -> Mapping[str, ca.Function]:
         """The symbolic CasADi SX functions, by name (for AD and further codegen)."""
-        module = _load_module(
-            self.package_dir / "_casadi.py", f"_hzd_generated_{self.name}_casadi"
-        )
+        module = _load_module(self.package_dir / "_casadi.py", f"_hzd_generated_{self.name}_casadi")
         functions: dict[str, ca.Function] = module.build()
         return functions
 
