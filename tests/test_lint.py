@@ -28,5 +28,5 @@ def test_ruff_format() -> None:
 
 
 def test_mypy() -> None:
-    proc = _run("mypy", "modelgen")
+    proc = _run("mypy", "modelgen", "synth")
     assert proc.returncode == 0, proc.stdout + proc.stderr

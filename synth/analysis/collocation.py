@@ -152,9 +152,11 @@ def _identity_minus(h: Array, blocks: Array) -> Array:
     """
     N, n = h.size, blocks.shape[-1]
     s = GAUSS_STAGES
-    out = np.empty((N, s, n, s, n))
-    np.multiply(-(h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None]), blocks, out=out)
-    out = out.reshape(N, s * n, s * n)
+    stages = np.empty((N, s, n, s, n))
+    np.multiply(
+        -(h[:, None, None, None, None] * GAUSS_A[None, :, None, :, None]), blocks, out=stages
+    )
+    out = stages.reshape(N, s * n, s * n)
     diagonal = np.arange(s * n)
     out[:, diagonal, diagonal] += 1.0
     return out

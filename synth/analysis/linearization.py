@@ -401,6 +401,7 @@ class OrbitLinearization:
             left_R @ T_l_inv[..., m:f2],
         ]
         betas = [Y_r @ Phi_next, Yd_r @ Phi_next, Y_l @ prefix, Yd_l @ prefix]
+        assert st.slow is not None  # controlled loops always have a slow block
         Lam = st.slow.adjoint_weights(x["C"][..., f2:])  # (N, s, ns, ns)
         Lj = (after @ T_r_inv[:, None, :, f2:]) @ Lam  # (N, s, n, ns)
         Zw = np.zeros_like(st.J)
@@ -589,6 +590,7 @@ class OrbitLinearization:
         F = C[..., :f2] @ w1[:, 1:] + drive[:, :, f2:]
         R12_w = np.empty((tab.steps, n, n))
         R12_w[:, :f2] = w1[:, 0]
+        assert st.slow is not None  # controlled loops always have a slow block
         R12_w[:, f2:] = collocation.driven_propagators(st.slow, C[..., f2:], F)[0]
         return x["T_right_inv"] @ R12_w
 

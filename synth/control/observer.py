@@ -63,12 +63,12 @@ class MeasurementModel:
         """Number of measured angles, zeta."""
         return len(self.bodies) * len(self.components)
 
-    def expression(self, model: GeneratedModel, q: ca.MX) -> ca.MX:
+    def expression(self, model: GeneratedModel, q: Any) -> Any:
         """Symbolic ``h(q)`` as an MX column ``(zeta,)``."""
         euler = model.casadi["body_euler"](q)
         names = list(model.bodies)
         rows = [EULER_COMPONENTS.index(c) for c in self.components]
-        parts = []
+        parts: list[Any] = []
         for body in self.bodies:
             if body not in names:
                 raise KeyError(f"{model.name}: unknown body {body!r} (have {names})")

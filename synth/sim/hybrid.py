@@ -339,7 +339,8 @@ class _StepSimulator:
         return float(F[2]), float(np.hypot(F[0], F[1]))
 
     def fail(self, cls: type, t: float, problem: str, x: Any = None) -> Exception:
-        return cls(self.model.name, self.domain, t, problem, x)  # type: ignore[no-any-return]
+        error: Exception = cls(self.model.name, self.domain, t, problem, x)
+        return error
 
     # -- contact check on one segment
     def check_contact(self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any]) -> None:
@@ -349,10 +350,10 @@ class _StepSimulator:
             k0 = int(np.ceil((a - t0) / o.sample_dt))
             k1 = int(np.floor((b - t0) / o.sample_dt))
             ts.extend(t0 + k * o.sample_dt for k in range(max(k0, 0), k1 + 1))
-        ts = np.unique(np.clip(np.asarray(ts + [a, b], dtype=float), a, b))
-        X = sol(ts)
+        times = np.unique(np.clip(np.asarray(ts + [a, b], dtype=float), a, b))
+        X = sol(times)
         prev: float | None = None
-        for t, x in zip(ts, X.T, strict=True):
+        for t, x in zip(times, X.T, strict=True):
             fn, ft = self.contact(t, x)
             s = self.guard(x)[0]
             stats["s"].append((t, s))
