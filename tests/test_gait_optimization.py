@@ -1,7 +1,7 @@
-"""Saved periodic gaits re-verified; a small optimization; the gait file format.
+"""Saved periodic gaits re-verified; a small optimization; options files; the gait file format.
 
 The full biped3d optimization is NOT run here (about a minute or more): it runs from the
-command line, ``python -m synth.gaits.optimization biped3d``.
+command line, ``synth gait biped3d``; its timing is in ``bench/gait.py``.
 """
 
 from __future__ import annotations
@@ -17,8 +17,20 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from synth.errors import SynthError
 from synth.gaits.gait import Gait, GaitFileError, gait_path, load_gait
-from synth.gaits.optimization import MU, SETUPS, optimize_gait
+from synth.gaits.optimization import guess_start_pose, optimize_gait
+from synth.gaits.options import (
+    GaitOptions,
+    GaitOptionsError,
+    builtin_options_path,
+    default_options,
+    leg_length,
+    load_options,
+    options_for,
+)
+from synth.gaits.orbit import FRICTION
+from tests.tolerances import CMT_QUADRATURE_RTOL, COARSE_CMT_RTOL, GUESS_POSE_ATOL
 
 GAIT_MODELS = ("fivelink", "biped3d")
 
@@ -110,8 +122,9 @@ def check_gait(model: Any, gait: Gait, node_defect_atol: float) -> None:
     assert guards[-1, 1] <= opts["touchdown_rate"] + CONSTRAINT_ATOL
     s = gait.t[1:-1] / gait.step_time
     assert np.all(guards[1:-1, 0] >= opts["clearance"] * (4 * s * (1 - s)) ** 2 - 1e-9)
-    # ground reaction: unilateral, inside the friction cone (mu of the options)
-    assert opts["mu"] == MU
+    # ground reaction: unilateral, inside the friction cone (mu of the options); the
+    # design mu stays below the ground's, which the exact orbit is checked against
+    assert opts["mu"] < FRICTION
     grf = np.array([model.grf(domain, x, u) for x, u in zip(gait.x, gait.u, strict=True)])
     assert np.all(grf[:, 2] >= opts["grf_margin"] * mg - CONSTRAINT_ATOL * mg)
     tangential = np.hypot(grf[:, 0], grf[:, 1])
@@ -151,8 +164,17 @@ def test_saved_gait_satisfies_constraints(saved: tuple[Any, Gait]) -> None:
     model, gait = saved
     check_gait(model, gait, NODE_DEFECT_ATOL)
     assert gait.domains == (["R", "L"] if model.name == "biped3d" else ["stance"])
-    assert gait.speed == pytest.approx(SETUPS[model.name].speed, rel=SPEED_RTOL)
-    assert gait.solver["iterations"] > 0 and gait.solver["seconds"] > 0
+    # the stored gait was optimized with the settings of the model's options file
+    options = options_for(model)
+    assert gait.speed == pytest.approx(options.speed, rel=SPEED_RTOL)
+    assert gait.options["torque_limit"] == options.torque_limit
+    assert gait.options["q_bounds"] == {n: [lo, hi] for n, lo, hi in options.q_bounds}
+    assert gait.n_intervals == options.n_intervals
+    # the solver record is consistent: both phases converged, iterations add up
+    phases = gait.solver["phases"]
+    assert [p["name"] for p in phases] == ["effort", "cmt"]
+    assert all(p["status"] == "Solve_Succeeded" for p in phases)
+    assert gait.solver["iterations"] == sum(p["iterations"] for p in phases)
     assert gait.solver["constraint_violation"] < 1e-8
 
 
@@ -172,7 +194,7 @@ def test_saved_gait_reintegration_is_reproducible(saved: tuple[Any, Gait]) -> No
         assert v[key] == pytest.approx(stored[key], rel=VERIFY_RTOL, abs=1e-9), key
     assert v["periodicity_error"] < OPEN_LOOP_PERIODICITY_MAX
     # the CMT along the re-integration is close to the collocation's quadrature
-    assert v["cmt_integrated"] == pytest.approx(gait.cmt, rel=0.2)
+    assert v["cmt_integrated"] == pytest.approx(gait.cmt, rel=CMT_QUADRATURE_RTOL)
 
 
 def test_saved_gait_file_is_deterministic(saved: tuple[Any, Gait], tmp_path: Path) -> None:
@@ -191,9 +213,10 @@ def test_small_fivelink_optimization_converges() -> None:
     gait = optimize_gait(model, n_intervals=SMALL_INTERVALS, print_every=1000)
     assert gait.solver["status"] == "Solve_Succeeded"
     assert gait.solver["constraint_violation"] < 1e-8
-    assert gait.solver["seconds"] < 60.0
     check_gait(model, gait, COARSE_NODE_DEFECT_ATOL)
-    assert 0.0 < gait.cmt < 1.0
+    # the coarse optimum is near the stored 60-interval one (an independent solve)
+    assert gait.cmt == pytest.approx(load_gait(model).cmt, rel=COARSE_CMT_RTOL)
+    assert gait.options["source"] == str(builtin_options_path("fivelink"))
 
 
 # ---------------------------------------------------------------------- file format
@@ -263,6 +286,90 @@ def test_hash_mismatch(tmp_path: Path, good_file: dict[str, Any]) -> None:
     with pytest.raises(GaitFileError) as exc:
         Gait.load(path, model_hash="0" * 64)
     _assert_one_line(exc, path, "model_hash")
+
+
+# ---------------------------------------------------------------------- options
+def _options_file(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "robot.gait.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[gait]\nspeed = -1.0\n", "gait.speed"),
+        ("[gait]\nspeed = 'fast'\n", "gait.speed"),
+        ("[gait]\nstep_time_bounds = [1.0, 0.5]\n", "gait.step_time_bounds"),
+        ("[gait]\nn_intervals = 1.5\n", "gait.n_intervals"),
+        ("[gait]\nsped = 0.5\n", "gait.sped"),
+        ("[gait.q_bounds]\nqX = [-1.0, 1.0]\n", "gait.q_bounds.qX"),
+        ("[gait.q_bounds]\nqT = [1.0, -1.0]\n", "gait.q_bounds.qT"),
+        ("[gait.guess]\nbump_joint = 'knee'\n", "gait.guess.bump_joint"),
+        ("[gait]\nscuff_window = [0.7, 0.2]\n", "gait.scuff_window"),
+        ("[gait]\nhessian = 'bfgs'\n", "gait.hessian"),
+        ("[gait\n", "<toml>"),
+        ("[other]\nspeed = 1.0\n", "other"),
+    ],
+)
+def test_malformed_options_file(tmp_path: Path, text: str, field: str) -> None:
+    model = _model("fivelink")
+    path = _options_file(tmp_path, text)
+    with pytest.raises(GaitOptionsError) as exc:
+        load_options(path, model)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{path.absolute()}: {field}: "), msg
+    assert isinstance(exc.value, SynthError)
+
+
+def test_options_file_overrides_defaults(tmp_path: Path) -> None:
+    model = _model("fivelink")
+    path = _options_file(tmp_path, "[gait]\nspeed = 0.65\n[gait.q_bounds]\nqT = [-0.3, 0.2]\n")
+    options = load_options(path, model)
+    defaults = default_options(model)
+    assert options.speed == 0.65
+    lo, hi = options.bounds(model.coordinates)
+    assert (lo[0], hi[0]) == (-0.3, 0.2)
+    np.testing.assert_array_equal(lo[1:], defaults.bounds(model.coordinates)[0][1:])
+    assert options.replace(speed=0.7).speed == 0.7
+    with pytest.raises(GaitOptionsError, match=r"gait\.n_intervals: must be >= 2"):
+        options.replace(n_intervals=1)
+    with pytest.raises(GaitOptionsError, match=r"gait\.color: unknown option"):
+        options.replace(color="red")
+
+
+def test_default_options_from_the_model() -> None:
+    """Defaults follow from the leg geometry and mass (fivelink: legs 0.8 m, 32 kg)."""
+    model = _model("fivelink")
+    length = leg_length(model)
+    assert length == pytest.approx(0.8, abs=1e-12)  # femur 0.4 m + tibia 0.4 m
+    options = default_options(model)
+    g = float(model.meta["gravity"])
+    assert options.speed == pytest.approx(np.sqrt(0.05 * g * length), abs=1e-3)
+    assert options.torque_limit == pytest.approx(0.5 * model.total_mass * g * length, abs=0.05)
+    assert isinstance(options, GaitOptions)
+
+
+def test_guess_pose_from_leg_geometry(tmp_path: Path) -> None:
+    """The swing foot lands L behind (checked with the model's kinematics), and the pose
+    is no farther from q = 0 than the closed-form straight-kneed one (legs at
+    +-asin(L / 2 l), torso upright), which also satisfies the conditions."""
+    model = _model("fivelink")
+    step = 0.3
+    q = guess_start_pose(model, step)
+    pts = model.points(model.domains[0], q)
+    assert pts["foot2"][2] == pytest.approx(0.0, abs=GUESS_POSE_ATOL)
+    assert pts["foot2"][1] == pytest.approx(-step, abs=GUESS_POSE_ATOL)
+    # the minimum-norm pose bends the knees too; its cost is at most the straight pose's
+    alpha = np.arcsin(step / 2 / leg_length(model))
+    straight = np.array([0.0, alpha, 0.0, -alpha, 0.0])
+    assert float(q @ q) <= float(straight @ straight) + GUESS_POSE_ATOL
+
+
+def test_passive_model_has_no_gait() -> None:
+    with pytest.raises(GaitOptionsError, match=r"compass has no actuators"):
+        optimize_gait(_model("compass"))
 
 
 def test_cli_unknown_model() -> None:

@@ -10,8 +10,18 @@ import numpy as np
 import pytest
 
 from modelgen.runtime import GeneratedModel
-from synth.gaits.orbit import ORBIT_FILE, load_orbit, measure_exactness
+from synth.errors import SynthError
+from synth.gaits.orbit import (
+    FRICTION,
+    ORBIT_FILE,
+    ClosedLoopOrbit,
+    OrbitFileError,
+    load_orbit,
+    measure_exactness,
+    save_orbit,
+)
 from synth.gaits.phase import check_phase_monotone
+from synth.sim.hybrid import simulate
 
 #: Exactness targets of the gait issue, relative to the state and torque scales: the
 #: orbit is a solution of the closed loop for every xi to integration accuracy.
@@ -52,21 +62,46 @@ def test_phase_strictly_monotone_on_orbit(name: str) -> None:
 
 def test_orbit_file_errors(tmp_path: Path) -> None:
     model = _model("fivelink")
-    with pytest.raises(ValueError, match=r"cannot read"):
+    with pytest.raises(OrbitFileError, match=r"missing.json: <file>: cannot read"):
         load_orbit(model, tmp_path / "missing.json")
     good = json.loads((model.package_dir / ORBIT_FILE).read_text())
     bad = dict(good, model_hash="0" * 64)
     (tmp_path / "o.json").write_text(json.dumps(bad))
-    with pytest.raises(ValueError, match=r"model_hash: made for another build"):
+    with pytest.raises(OrbitFileError, match=r"o.json: model_hash: made for another build"):
         load_orbit(model, tmp_path / "o.json")
+    for field, value in (("coefficients", [[1.0]]), ("gains", [1.0]), ("domain", "flight")):
+        (tmp_path / "o.json").write_text(json.dumps(dict(good, **{field: value})))
+        with pytest.raises(OrbitFileError, match=rf"o.json: {field}: ") as exc:
+            load_orbit(model, tmp_path / "o.json")
+        assert isinstance(exc.value, SynthError) and "\n" not in str(exc.value)
     del good["x0"]
     (tmp_path / "o.json").write_text(json.dumps(good))
-    with pytest.raises(ValueError, match=r"x0: missing"):
+    with pytest.raises(OrbitFileError, match=r"x0: missing"):
         load_orbit(model, tmp_path / "o.json")
 
 
-#: Friction coefficient of the gait design (synth.gaits.orbit.FRICTION, gait optimization).
-MU = 0.6
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_save_load_round_trip(name: str, tmp_path: Path) -> None:
+    """load_orbit and save_orbit are inverse: one type, the same file, the same loop."""
+    model = _model(name)
+    orbit = load_orbit(model)
+    assert isinstance(orbit, ClosedLoopOrbit)
+    path = save_orbit(orbit, tmp_path / ORBIT_FILE)
+    assert json.loads(path.read_text()) == json.loads((model.package_dir / ORBIT_FILE).read_text())
+    again = load_orbit(model, path)
+    assert save_orbit(again, tmp_path / "again.json").read_text() == path.read_text()
+    np.testing.assert_array_equal(again.x0, orbit.x0)
+    np.testing.assert_array_equal(again.controller.gains, orbit.controller.gains)
+    x = orbit.x0 + 1e-3  # any state: the rebuilt controllers give the same torques
+    np.testing.assert_array_equal(
+        again.controller.control(orbit.domain, x), orbit.controller.control(orbit.domain, x)
+    )
+    # written atomically: no temporary files left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([ORBIT_FILE, "again.json"])
+
+
+#: Friction coefficient of the ground the orbit must respect: the orbit module's own.
+MU = FRICTION
 
 
 @pytest.mark.parametrize("name", ["fivelink", "biped3d"])
@@ -76,7 +111,7 @@ def test_orbit_keeps_contact_feasible(name: str) -> None:
     orbit = load_orbit(model)
     ctl = orbit.controller
     cycle = 2 if model.next_domain(orbit.domain) != orbit.domain else 1
-    run = ctl.simulate(orbit.domain, orbit.x0, steps=cycle, mu=MU)
+    run = simulate(model, ctl, orbit.domain, orbit.x0, steps=cycle, mu=MU)
     for step in run.steps:
         assert step.min_normal_force > 0
         assert step.max_friction_ratio <= MU

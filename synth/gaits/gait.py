@@ -24,22 +24,34 @@ Units and shapes: ``t`` (K,) s; ``x`` (K, n_x) with ``x = (q, dq)``, rad and rad
 ``symmetry`` (n_x, n_x).
 
 Files are deterministic JSON text: fixed key order, floats written with ``repr`` (so they
-round-trip exactly), one matrix row per line. :meth:`Gait.load` raises a one-line
-:class:`GaitFileError` (a ``ValueError``) naming the file and the field on malformed files
-and, if asked, on a model-hash mismatch.
+round-trip exactly), one matrix row per line, written atomically. :meth:`Gait.load`
+raises a one-line :class:`GaitFileError` (a ``SynthError`` and ``ValueError``) naming
+the file and the field on malformed files and, if asked, on a model-hash mismatch.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT_VERSION", "Gait", "GaitFileError", "gait_path", "load_gait"]
+from synth.errors import SynthError
+
+__all__ = [
+    "DataFileError",
+    "FORMAT_VERSION",
+    "Gait",
+    "GaitFileError",
+    "gait_path",
+    "load_gait",
+    "write_atomic",
+]
 
 #: Version of the JSON layout written by :meth:`Gait.save`.
 FORMAT_VERSION = 1
@@ -67,10 +79,10 @@ _KEYS = (
 )
 
 
-class GaitFileError(ValueError):
-    """A gait file is malformed or does not belong to the expected model (one line).
+class DataFileError(SynthError, ValueError):
+    """A synth data file (gait, orbit, options) is at fault: ``<file>: <field>: <problem>``.
 
-    The message is ``<file>: <field>: <problem>``.
+    One line; ``source``, ``field`` and ``problem`` are kept for callers.
     """
 
     def __init__(self, source: str, field: str, problem: str) -> None:
@@ -78,6 +90,10 @@ class GaitFileError(ValueError):
         self.field = field
         self.problem = problem
         super().__init__(f"{source}: {field}: {problem}")
+
+
+class GaitFileError(DataFileError):
+    """A gait file is malformed or does not belong to the expected model (one line)."""
 
 
 @dataclass
@@ -204,7 +220,7 @@ class Gait:
     def save(self, path: str | Path) -> Path:
         """Write the gait as deterministic JSON text; returns the path."""
         path = Path(path)
-        path.write_text(_dumps(self.to_dict()) + "\n")
+        write_atomic(path, _dumps(self.to_dict()) + "\n")
         return path
 
     @classmethod
@@ -314,6 +330,22 @@ class Gait:
                 f"the model has {model_hash[:12]}... (re-run the gait optimization)",
             )
         return gait
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it and ``os.replace``.
+
+    A reader never sees a half-written file, and a failure leaves the old file intact.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def gait_path(model: Any) -> Path:

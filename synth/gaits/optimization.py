@@ -47,32 +47,37 @@ After IPOPT the gait is verified by re-integrating the open-loop dynamics (scipy
 ``solve_ivp``, DOP853, rtol 1e-10) under the collocation's own piecewise-quadratic torque
 interpolant, and the periodicity error of the re-integrated step is reported.
 
-Command line: ``python -m synth.gaits.optimization {fivelink,biped3d} [--intervals N]
-[--hessian exact|limited-memory] [--out FILE]`` writes ``generated/<model>/gait.json``
-and prints a summary; an unknown model gives one line on stderr and exit code 2.
+Settings: one :class:`synth.gaits.options.GaitOptions` (read from the model's options
+file, see :mod:`synth.gaits.options`). Command line: ``synth gait MODEL|SPEC`` (also
+``python -m synth.gaits.optimization``, see :mod:`synth.cli`) writes ``gait.json`` into
+the model's package folder.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from synth.gaits.gait import Gait, gait_path
+from synth.errors import SynthError
+from synth.gaits.gait import Gait
+from synth.gaits.options import (
+    GUESS_STEP_LENGTH,
+    GaitOptions,
+    GaitOptionsError,
+    leg_length,
+    options_for,
+)
 
 __all__ = [
-    "GaitSetup",
-    "SETUPS",
+    "GaitNotConverged",
     "initial_guess",
+    "guess_start_pose",
     "main",
     "optimize_gait",
     "verify_gait",
@@ -80,102 +85,9 @@ __all__ = [
 
 Array = np.ndarray
 
-#: Friction coefficient of the friction-cone constraints: a design value below the
-#: ground's 0.6 (``synth.gaits.orbit.FRICTION``), so that the exact closed-loop orbit, which
-#: differs slightly from the optimized gait, stays inside the physical cone (the impulse
-#: cone is active at the optimum).
-MU = 0.5
 
-
-@dataclass(frozen=True)
-class GaitSetup:
-    """Model-specific defaults of the gait optimization.
-
-    Attributes:
-        speed: Target average speed, m/s.
-        step_time_bounds: Bounds on the step time ``T``, s.
-        n_intervals: Number of collocation intervals.
-        torque_limit: Bound on every joint torque, N m.
-        q_bounds: Per coordinate name, ``(lower, upper)`` in rad.
-        guess: Builds the hand-made initial guess ``(q0, qT, swing_knee, knee_bump,
-            step_time)``: see :func:`initial_guess`.
-        lateral_gap: 3D only: the swing foot stays at least this far on its own side
-            of the stance foot (m, along x); ``None`` in the plane.
-    """
-
-    speed: float
-    step_time_bounds: tuple[float, float]
-    n_intervals: int
-    torque_limit: float
-    q_bounds: dict[str, tuple[float, float]]
-    guess: Callable[[Any], tuple[Array, Array, int, float, float]]
-    lateral_gap: float | None = None
-
-
-def _guess_fivelink(model: Any) -> tuple[Array, Array, int, float, float]:
-    """Legs symmetric about the vertical, torso leaning forward, knees flexed."""
-    lean = -0.1  # torso pitch, rad (forward lean)
-    half = 0.26  # half inter-leg angle, rad
-    knee = -0.15
-    # absolute femur angle = qT + qH
-    q0 = np.array([lean, half - lean, knee, -half - lean, knee])
-    qT = model.relabel["stance"] @ q0
-    return q0, qT, model.coordinates.index("qK2"), -0.6, 0.55
-
-
-def _guess_biped3d(model: Any) -> tuple[Array, Array, int, float, float]:
-    """Right stance: right leg ahead at the start, mirror configuration at the end."""
-    names = model.coordinates
-    half = 0.22
-    knee = -0.1
-    q0 = np.zeros(model.n_q)
-    q0[names.index("qRHS")] = half
-    q0[names.index("qLHS")] = -half
-    q0[names.index("qRK")] = knee
-    q0[names.index("qLK")] = knee
-    S = model.symmetry
-    qT = S @ q0
-    return q0, qT, names.index("qLK"), -0.6, 0.65
-
-
-_KNEE = (-2.0, 0.0)
-
-#: The built-in problems (models with a hand-made initial guess).
-SETUPS: dict[str, GaitSetup] = {
-    "fivelink": GaitSetup(
-        speed=0.8,
-        step_time_bounds=(0.25, 1.0),
-        n_intervals=60,
-        torque_limit=150.0,
-        q_bounds={
-            "qT": (-0.6, 0.4),
-            "qH1": (-1.2, 1.2),
-            "qH2": (-1.2, 1.2),
-            "qK1": _KNEE,
-            "qK2": _KNEE,
-        },
-        guess=_guess_fivelink,
-    ),
-    "biped3d": GaitSetup(
-        speed=0.6,
-        step_time_bounds=(0.3, 1.2),
-        n_intervals=60,
-        torque_limit=150.0,
-        q_bounds={
-            "qz": (-0.5, 0.5),
-            "qy": (-0.5, 0.5),
-            "qx": (-0.6, 0.4),
-            "qRK": _KNEE,
-            "qLK": _KNEE,
-            "qRHS": (-1.2, 1.2),
-            "qLHS": (-1.2, 1.2),
-            "qRHF": (-0.5, 0.5),
-            "qLHF": (-0.5, 0.5),
-        },
-        guess=_guess_biped3d,
-        lateral_gap=0.05,
-    ),
-}
+class GaitNotConverged(SynthError, ValueError):
+    """IPOPT did not converge to a gait (one line naming the model and the status)."""
 
 
 def _log(msg: str) -> None:
@@ -247,36 +159,87 @@ class _Pieces:
 
 
 # ---------------------------------------------------------------------- initial guess
-def initial_guess(model: Any, n_intervals: int, setup: GaitSetup) -> dict[str, Array]:
-    """The built-in deterministic guess: joints moving linearly between mirror poses.
+def _end_pose_map(model: Any, domain: str) -> Array:
+    """``E`` with ``q(T) = E q(0)`` on a periodic gait: ``R^-1 S`` (``S = I``, one domain)."""
+    one_domain = model.next_domain(domain) == domain
+    S = np.eye(model.n_q) if one_domain else np.asarray(model.symmetry)
+    return np.asarray(np.linalg.solve(model.relabel[domain], S))
 
-    The coordinates go linearly from the start pose ``q0`` to the touchdown pose
-    ``qT`` (with ``Delta``'s position part and ``S`` mapping one to the other), the swing
-    knee flexes by a ``sin(pi t/T)`` bump for clearance; rates and accelerations are the
-    exact derivatives of this path; torques are a least-squares fit of the dynamics.
+
+def guess_start_pose(model: Any, step_length: float) -> Array:
+    """Post-impact pose from the leg geometry, nearest ``q = 0`` (least squares).
+
+    The swing foot is on the ground ``step_length`` (m) behind the stance foot.
+    Gauss-Newton on the two conditions (swing height 0, swing ``y = -step_length``) with
+    minimum-norm steps from ``q = 0``; the Jacobian by central differences.
+    """
+    domain = model.domains[0]
+    swing = {d["name"]: d for d in model.meta["domains"]}[domain]["swing"]
+
+    def residual(q: Array) -> Array:
+        p = model.points(domain, q)[swing]
+        return np.array([p[2], p[1] + step_length])
+
+    q = np.zeros(model.n_q)
+    for _ in range(50):
+        r = residual(q)
+        if np.max(np.abs(r)) < 1e-12:
+            break
+        J = np.empty((2, model.n_q))
+        for j in range(model.n_q):
+            e = np.zeros(model.n_q)
+            e[j] = 1e-7
+            J[:, j] = (residual(q + e) - residual(q - e)) / 2e-7
+        # minimum-norm solution of the linearized conditions: q_new = J^+ (J q - r)
+        q = np.linalg.lstsq(J, J @ q - r, rcond=None)[0]
+    return q
+
+
+def initial_guess(model: Any, options: GaitOptions) -> dict[str, Array]:
+    """The deterministic guess: joints moving linearly between the start and end poses.
+
+    The coordinates go linearly from the start pose ``q0`` (``options.guess.start``, or
+    :func:`guess_start_pose`) to the touchdown pose ``qT = R^-1 S q0`` (so that the
+    impact's position part closes the step), the ``bump_joint`` moves by a
+    ``bump * sin(pi t/T)`` excursion; rates and accelerations are the exact derivatives
+    of this path; torques are a least-squares fit of the dynamics.
 
     Returns:
         ``T`` (s), ``x`` ``(K, n_x)``, ``a`` ``(K, n_q)``, ``u`` ``(K, n_u)``.
     """
-    q0, qT, knee, bump, T = setup.guess(model)
-    K = 2 * n_intervals + 1
+    g = options.guess
+    domain = model.domains[0]
+    lo, hi = options.step_time_bounds
+    if g.step_time is not None:
+        T = g.step_time
+    else:
+        T = float(np.clip(GUESS_STEP_LENGTH * leg_length(model) / options.speed, lo, hi))
+    if g.start is not None:
+        q0 = np.zeros(model.n_q)
+        for name, value in g.start:
+            q0[model.coordinates.index(name)] = value
+    else:
+        q0 = guess_start_pose(model, options.speed * T)
+    qT = _end_pose_map(model, domain) @ q0
+    K = 2 * options.n_intervals + 1
     t = np.linspace(0.0, T, K)
     s = t / T
     q = q0[None, :] + s[:, None] * (qT - q0)[None, :]
     dq = np.tile((qT - q0) / T, (K, 1))
     a = np.zeros((K, model.n_q))
-    w = np.pi / T
-    q[:, knee] += bump * np.sin(w * t)
-    dq[:, knee] += bump * w * np.cos(w * t)
-    a[:, knee] += -bump * w**2 * np.sin(w * t)
+    if g.bump_joint is not None:
+        knee = model.coordinates.index(g.bump_joint)
+        w = np.pi / T
+        q[:, knee] += g.bump * np.sin(w * t)
+        dq[:, knee] += g.bump * w * np.cos(w * t)
+        a[:, knee] += -g.bump * w**2 * np.sin(w * t)
     x = np.hstack([q, dq])
     B = model.B
-    domain = model.domains[0]
     u = np.zeros((K, model.n_u))
     for k in range(K):
         rhs = model.M(domain, q[k]) @ a[k] + model.h(domain, q[k], dq[k])
         u[k] = np.linalg.lstsq(B, rhs, rcond=None)[0]
-    u = np.clip(u, -setup.torque_limit, setup.torque_limit)
+    u = np.clip(u, -options.torque_limit, options.torque_limit)
     return {"T": np.array(T), "x": x, "a": a, "u": u}
 
 
@@ -352,26 +315,13 @@ class _IterationPrinter(ca.Callback):
 class _Transcription:
     """The Hermite-Simpson NLP of one step (built once, solved in phases)."""
 
-    def __init__(
-        self,
-        model: Any,
-        *,
-        speed: float,
-        step_time_bounds: tuple[float, float],
-        n_intervals: int,
-        setup: GaitSetup,
-        mu: float,
-        torque_limit: float,
-        grf_margin: float,
-        touchdown_rate: float,
-        liftoff_rate: float,
-        impulse_min: float,
-        clearance: float,
-        tau_rate: float,
-        rate_limit: float,
-        regularization: float,
-        smoothing: float,
-    ) -> None:
+    def __init__(self, model: Any, options: GaitOptions) -> None:
+        o = options
+        speed, n_intervals, mu, torque_limit = o.speed, o.n_intervals, o.mu, o.torque_limit
+        step_time_bounds, rate_limit = o.step_time_bounds, o.rate_limit
+        grf_margin, tau_rate, clearance = o.grf_margin, o.tau_rate, o.clearance
+        touchdown_rate, liftoff_rate, impulse_min = o.touchdown_rate, o.liftoff_rate, o.impulse_min
+        regularization, smoothing = o.regularization, o.smoothing
         self.model = model
         domain = model.domains[0]
         pc = _Pieces(model, domain)
@@ -423,8 +373,7 @@ class _Transcription:
         lb: dict[str, Array] = {}
         ub: dict[str, Array] = {}
         lb["T"], ub["T"] = np.array([[step_time_bounds[0]]]), np.array([[step_time_bounds[1]]])
-        qlo = np.array([setup.q_bounds[c][0] for c in model.coordinates])
-        qhi = np.array([setup.q_bounds[c][1] for c in model.coordinates])
+        qlo, qhi = o.bounds(model.coordinates)
         xlo = np.concatenate([qlo, -rate_limit * np.ones(n_q)])
         xhi = np.concatenate([qhi, rate_limit * np.ones(n_q)])
         lb["x"], ub["x"] = np.tile(xlo[:, None], (1, K)), np.tile(xhi[:, None], (1, K))
@@ -476,16 +425,21 @@ class _Transcription:
         # phasing variable strictly decreasing
         add("phase_rate", dtau, -np.inf, -tau_rate)
         # swing-foot clearance at interior points, guard at touchdown
-        tk = np.linspace(0.0, 1.0, K)[1:-1]
-        add("clearance", s[0, 1:-1], clearance * (4 * tk * (1 - tk)) ** 2, np.inf)
+        tk = np.linspace(0.0, 1.0, K)
+        inside = np.arange(1, K - 1)
+        if o.scuff_window is not None:  # kneeless: the foot may pass the ground there
+            s0, s1 = o.scuff_window
+            inside = inside[(tk[inside] <= s0) | (tk[inside] >= s1)]
+        tc = tk[inside]
+        add("clearance", s[0, inside.tolist()], clearance * (4 * tc * (1 - tc)) ** 2, np.inf)
         add("touchdown_height", s[0, K - 1], 0.0, 0.0)
         add("touchdown_rate", sigma[0, K - 1], -np.inf, touchdown_rate)
-        if setup.lateral_gap is not None and not pc.planar:
+        if o.lateral_gap is not None and not pc.planar:
             # swing foot on its own side: the sign of x at the start (hip offset)
             side = np.sign(
                 float(model.points(domain, np.zeros(n_q))[model.points_names[pc.swing_index]][0])
             )
-            add("lateral_gap", side * pos[0, :], setup.lateral_gap, np.inf)
+            add("lateral_gap", side * pos[0, :], o.lateral_gap, np.inf)
         # speed: step length / T
         length = pos[1, K - 1]
         add("speed", length - speed * T, 0.0, 0.0)
@@ -648,116 +602,45 @@ class _Transcription:
 
 def optimize_gait(
     model: Any,
+    options: GaitOptions | None = None,
     *,
-    speed: float | None = None,
-    step_time_bounds: tuple[float, float] | None = None,
-    n_intervals: int | None = None,
-    mu: float = MU,
-    torque_limit: float | None = None,
-    grf_margin: float = 0.05,
-    touchdown_rate: float = -0.05,
-    liftoff_rate: float = 0.01,
-    impulse_min: float = 0.1,
-    clearance: float = 0.02,
-    tau_rate: float = 0.1,
-    rate_limit: float = 15.0,
-    regularization: float = 1e-2,
-    smoothing: float = 1e-3,
-    hessian: str = "exact",
-    max_iter: int = 3000,
-    tol: float = 1e-8,
     print_every: int = 10,
     verify: bool = True,
+    **changes: Any,
 ) -> Gait:
     """Optimize a period-one symmetric gait of ``model`` minimizing the CMT.
 
     Args:
-        model: A generated model with a built-in setup (``fivelink`` or ``biped3d``).
-        speed: Average speed ``L / T``, m/s (default: the model's setup).
-        step_time_bounds: ``(T_min, T_max)``, s.
-        n_intervals: Number ``N`` of Hermite-Simpson intervals.
-        mu: Friction coefficient of the ground-reaction and impulse cones.
-        torque_limit: ``|u_j| <=`` this, N m.
-        grf_margin: Normal force ``F_z >= grf_margin * m g`` at every point.
-        touchdown_rate: Swing-foot vertical velocity at touchdown ``sigma <=`` this, m/s.
-        liftoff_rate: Vertical velocity of the old stance foot just after the impact
-            ``>=`` this, m/s.
-        impulse_min: Normal component of the impact impulse ``>=`` this, N s.
-        clearance: Swing-foot height at mid-step ``>=`` this, m (profile
-            ``clearance (4 s (1 - s))^2``, ``s = t / T``).
-        tau_rate: ``dtau/dt <= -tau_rate``, rad/s (phasing variable decreasing).
-        rate_limit: ``|dq_i| <=`` this, rad/s (sanity bound).
-        regularization: Weight of the mean squared normalized torque ``mean((u /
-            torque_limit)^2)`` added to the CMT (keeps the torques bounded away from
-            bang-bang spikes that collocation can exploit).
-        smoothing: Weight of ``sum_k |u_(k+1) - u_k|^2 / torque_limit^2 (K - 1) / n_u``,
-            a mesh-independent approximation of ``T / torque_limit^2 int |du/dt|^2 dt /
-            n_u``, added to the CMT (keeps the torque interpolant smooth, so that the
-            re-integration matches the collocation).
-        hessian: IPOPT ``hessian_approximation``: ``"exact"`` or ``"limited-memory"``.
-        max_iter: IPOPT iteration limit per phase.
-        tol: IPOPT tolerance.
+        model: A generated model with actuators (``modelgen.runtime.GeneratedModel``).
+        options: The settings (:class:`~synth.gaits.options.GaitOptions`); default
+            :func:`~synth.gaits.options.options_for` the model (its built-in file, else
+            defaults derived from the model).
         print_every: Print a progress line every this many iterations (stderr).
         verify: Re-integrate the optimized step (see :func:`verify_gait`).
+        **changes: Fields of ``options`` to replace, e.g. ``speed=0.7`` or
+            ``n_intervals=20`` (``None`` values are ignored).
 
     Returns:
         The gait; ``solver`` holds the seconds and iterations of both phases.
 
     Raises:
-        ValueError: No built-in setup for the model, or IPOPT failed.
+        GaitOptionsError: An option does not fit the model (one line).
+        GaitNotConverged: IPOPT did not converge (one line naming the model).
     """
-    if model.name not in SETUPS:
-        raise ValueError(
-            f"no built-in gait setup for model {model.name!r} (have {', '.join(SETUPS)})"
+    if model.n_u == 0:
+        raise GaitOptionsError(
+            str(model.package_dir), "model", f"{model.name} has no actuators: no gait to optimize"
         )
-    setup = SETUPS[model.name]
-    speed = setup.speed if speed is None else float(speed)
-    step_time_bounds = setup.step_time_bounds if step_time_bounds is None else step_time_bounds
-    n_intervals = setup.n_intervals if n_intervals is None else int(n_intervals)
-    torque_limit = setup.torque_limit if torque_limit is None else float(torque_limit)
-    options = {
-        "speed": speed,
-        "step_time_bounds": list(step_time_bounds),
-        "n_intervals": n_intervals,
-        "mu": mu,
-        "torque_limit": torque_limit,
-        "grf_margin": grf_margin,
-        "touchdown_rate": touchdown_rate,
-        "liftoff_rate": liftoff_rate,
-        "impulse_min": impulse_min,
-        "clearance": clearance,
-        "tau_rate": tau_rate,
-        "rate_limit": rate_limit,
-        "regularization": regularization,
-        "smoothing": smoothing,
-        "lateral_gap": setup.lateral_gap,
-        "q_bounds": {k: list(v) for k, v in setup.q_bounds.items()},
-        "hessian": hessian,
-    }
+    options = (options if options is not None else options_for(model)).replace(**changes)
+    options.check_model(model)
+    n_intervals, speed = options.n_intervals, options.speed
     t_total = time.perf_counter()
     _log(
         f"gait optimization of {model.name}: {n_intervals} Hermite-Simpson intervals, "
         f"speed {speed} m/s"
     )
-    tr = _Transcription(
-        model,
-        speed=speed,
-        step_time_bounds=step_time_bounds,
-        n_intervals=n_intervals,
-        setup=setup,
-        mu=mu,
-        torque_limit=torque_limit,
-        grf_margin=grf_margin,
-        touchdown_rate=touchdown_rate,
-        liftoff_rate=liftoff_rate,
-        impulse_min=impulse_min,
-        clearance=clearance,
-        tau_rate=tau_rate,
-        rate_limit=rate_limit,
-        regularization=regularization,
-        smoothing=smoothing,
-    )
-    guess = initial_guess(model, n_intervals, setup)
+    tr = _Transcription(model, options)
+    guess = initial_guess(model, options)
     guess["pp"] = guess["pm"] = np.zeros_like(guess["u"])
     guess["dqe_plus"], guess["impulse"] = _impact_velocity(model, model.domains[0], guess["x"][-1])
     z0 = tr.reset_power_split(tr.pack(guess))
@@ -766,14 +649,23 @@ def optimize_gait(
         f"(built in {time.perf_counter() - t_total:.1f} s)"
     )
     t_build = time.perf_counter()
-    tr.build_solver(hessian=hessian, max_iter=max_iter, tol=tol, print_every=print_every)
+    tr.build_solver(
+        hessian=options.hessian,
+        max_iter=options.max_iter,
+        tol=options.tol,
+        print_every=print_every,
+    )
     build_seconds = time.perf_counter() - t_build
     _log(f"  IPOPT solver (expanded to SX, exact derivatives) built in {build_seconds:.1f} s")
     z1, info1 = tr.solve(z0, (1.0, 0.0), label="effort")
     z1 = tr.reset_power_split(z1)
     z2, info2 = tr.solve(z1, (0.0, 1.0), label="cmt")
     if not info2["success"]:
-        raise ValueError(f"{model.name}: IPOPT did not converge ({info2['status']})")
+        raise GaitNotConverged(
+            f"{model.name}: IPOPT did not converge ({info2['status']}, "
+            f"{info2['iterations']} iterations, constraint violation "
+            f"{info2['constraint_violation']:.1e}; options {options.source})"
+        )
     sol = tr.unpack(z2)
     T = float(sol["T"])
     K = tr.K
@@ -810,7 +702,7 @@ def optimize_gait(
         speed=length / T,
         cmt=cmt,
         symmetry=tr.S_x,
-        options=options,
+        options=options.to_dict(),
         solver=solver_info,
     )
     if verify:
@@ -879,45 +771,10 @@ def verify_gait(
 
 # ---------------------------------------------------------------------- CLI
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m synth.gaits.optimization MODEL``: optimize, save, print a summary."""
-    parser = argparse.ArgumentParser(
-        prog="python -m synth.gaits.optimization", description="Optimize a periodic gait."
-    )
-    parser.add_argument("model", help=f"model name ({', '.join(SETUPS)})")
-    parser.add_argument("--intervals", type=int, default=None, help="collocation intervals")
-    parser.add_argument("--hessian", default="exact", choices=["exact", "limited-memory"])
-    parser.add_argument("--out", type=Path, default=None, help="gait file (default: the package)")
-    args = parser.parse_args(argv)
-    if args.model not in SETUPS:
-        print(
-            f"synth.gaits.optimization: unknown model {args.model!r} (have {', '.join(SETUPS)})",
-            file=sys.stderr,
-        )
-        return 2
-    model = importlib.import_module(f"generated.{args.model}").model
-    try:
-        gait = optimize_gait(model, n_intervals=args.intervals, hessian=args.hessian)
-    except ValueError as exc:
-        print(f"synth.gaits.optimization: {exc}", file=sys.stderr)
-        return 1
-    out = args.out if args.out is not None else gait_path(model)
-    gait.save(out)
-    v = gait.verification
-    print(f"{model.name}: wrote {out}")
-    print(
-        f"  step time {gait.step_time:.4f} s, step length {gait.step_length:.4f} m, "
-        f"speed {gait.speed:.4f} m/s, CMT {gait.cmt:.4f}"
-    )
-    print(
-        f"  IPOPT: {gait.solver['iterations']} iterations, {gait.solver['seconds']:.1f} s, "
-        f"constraint violation {gait.solver['constraint_violation']:.1e}"
-    )
-    print(
-        f"  re-integration (DOP853, rtol {v['rtol']:g}): periodicity error "
-        f"{v['periodicity_error']:.2e}, node defect {v['node_defect_max']:.2e}, "
-        f"CMT {v['cmt_integrated']:.4f}"
-    )
-    return 0
+    """``python -m synth.gaits.optimization ...``: the same as ``synth gait ...``."""
+    from synth.cli import main as synth_main
+
+    return synth_main(["gait", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

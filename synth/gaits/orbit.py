@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,9 @@ from scipy.interpolate import CubicHermiteSpline
 from modelgen.runtime import GeneratedModel
 from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintController
 from synth.errors import FixedPointNotConverged, HybridSimulationError
+from synth.gaits.gait import DataFileError, write_atomic
 from synth.gaits.phase import PhaseFit, phase_curve_from_trajectory
+from synth.sim.hybrid import simulate
 from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
@@ -42,8 +45,9 @@ __all__ = [
     "closed_loop_orbit",
     "curves_for_cycle",
     "ORBIT_FILE",
-    "StoredOrbit",
+    "OrbitFileError",
     "load_orbit",
+    "orbit_path",
     "measure_exactness",
     "save_orbit",
     "stride_mirror",
@@ -109,9 +113,17 @@ def _xi_for_cycle(model: GeneratedModel, domain: str, H: np.ndarray) -> dict[str
     return xi
 
 
-@dataclass
+class OrbitFileError(DataFileError):
+    """An orbit file is unreadable, malformed or made for another build (one line)."""
+
+
+@dataclass(frozen=True, eq=False)
 class ClosedLoopOrbit:
     """An exact period-one orbit of the closed loop and the controller that holds it.
+
+    The one orbit type: :func:`closed_loop_orbit` computes it, :func:`save_orbit` writes
+    it and :func:`load_orbit` reads it back (the file holds every field; the controller
+    is rebuilt from the stored q*(tau) and gains).
 
     Attributes:
         controller: Virtual-constraint controller with q*(tau) taken from the orbit.
@@ -123,7 +135,6 @@ class ClosedLoopOrbit:
         periodicity_error: (a) ||P_stride(x0) - x0||_inf / ||x||_inf over the orbit.
         invariance_error: (b) max |Gamma(x*(t), xi) - u*(t)| / max |u*| over seeded xi.
         decoupling_rcond: Smallest reciprocal condition number of L_g L_f z on the orbit.
-        samples: Orbit samples of the first domain: ``t`` (s), ``x`` ``(N, n_x)``, ``u``.
     """
 
     controller: VirtualConstraintController
@@ -131,11 +142,57 @@ class ClosedLoopOrbit:
     x0: np.ndarray
     step_time: float
     fit: PhaseFit
-    newton_residuals: list[float]
+    newton_residuals: tuple[float, ...]
     periodicity_error: float = float("nan")
     invariance_error: float = float("nan")
     decoupling_rcond: float = float("nan")
-    samples: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def model(self) -> GeneratedModel:
+        """The model of the controller."""
+        return self.controller.model
+
+    def samples(self, count: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(t, x, u)`` on the first step by re-simulating from ``x0`` (s, state, N m)."""
+        run = simulate(
+            model=self.controller.model,
+            controller=self.controller,
+            domain=self.domain,
+            x0=self.x0,
+            rtol=ORBIT_RTOL,
+            atol=ORBIT_ATOL,
+        )
+        step = run.steps[0]
+        t = np.linspace(step.t_start, step.t_impact, count)
+        x = np.array([step.trajectory(tk) for tk in t])
+        u = np.array([self.controller.control(self.domain, xk) for xk in x])
+        return t - step.t_start, x, u
+
+    @property
+    def record(self) -> dict[str, Any]:
+        """The JSON object of the orbit file (plain lists and floats)."""
+        model = self.controller.model
+        curve = self.fit.curve
+        return {
+            "format": 1,
+            "model": model.name,
+            "model_hash": model.meta["hash"],
+            "domain": self.domain,
+            "x0": [float(v) for v in self.x0],
+            "step_time": float(self.step_time),
+            "tau_start": float(curve.tau_start),
+            "tau_end": float(curve.tau_end),
+            "degree": curve.degree,
+            "coefficients": [[float(c) for c in row] for row in curve.coefficients],
+            "gains": [float(g) for g in self.controller.gains],
+            "fit_max_error": float(self.fit.max_error),
+            "fit_max_velocity_error": float(self.fit.max_velocity_error),
+            "min_phase_rate": float(self.fit.min_phase_rate),
+            "newton_residuals": [float(r) for r in self.newton_residuals],
+            "periodicity_error": float(self.periodicity_error),
+            "invariance_error": float(self.invariance_error),
+            "decoupling_rcond": float(self.decoupling_rcond),
+        }
 
 
 def _log(message: str) -> None:
@@ -362,15 +419,25 @@ def closed_loop_orbit(
     S_x = stride_mirror(model, domain)
     H0 = model.B.T
     xi0 = _xi_for_cycle(model, domain, H0)
+
     # Newton's iterates may leave the friction cone on their way: friction (mu) is
     # checked on the converged orbit only; unilateral contact is checked throughout.
-    sim = {"rtol": ORBIT_RTOL, "atol": ORBIT_ATOL, "mu": None}
-
     def controller_for(curve: PhaseCurve) -> VirtualConstraintController:
-        return VirtualConstraintController(model, curves_for_cycle(model, domain, curve), xi0)
+        return VirtualConstraintController(
+            model=model, curves=curves_for_cycle(model, domain, curve), xi=xi0
+        )
 
     def half_map(x: np.ndarray, controller: VirtualConstraintController) -> Any:
-        return controller.simulate(domain, x, steps=1, **sim)
+        return simulate(
+            model=model,
+            controller=controller,
+            domain=domain,
+            x0=x,
+            steps=1,
+            rtol=ORBIT_RTOL,
+            atol=ORBIT_ATOL,
+            mu=None,
+        )
 
     section = Section.at(model, domain, np.asarray(gait.x[0]))
     # Multiple shooting: the zero dynamics of a 3D walker amplify errors ~1e4 over a
@@ -399,7 +466,7 @@ def closed_loop_orbit(
                 model, domain, ctl, S_x, section, guesses0, h, half_map, 0
             )
             # The whole step must keep contact (and friction, when mu is given).
-            ctl.simulate(domain, guesses[0], rtol=ORBIT_RTOL, atol=ORBIT_ATOL, mu=mu)
+            simulate(model, ctl, domain, guesses[0], rtol=ORBIT_RTOL, atol=ORBIT_ATOL, mu=mu)
             break
         except (FixedPointNotConverged, HybridSimulationError) as exc:
             if attempt == len(initial_degrees) - 1:
@@ -420,7 +487,7 @@ def closed_loop_orbit(
             0.0,
             shot.duration,
             degree,
-            acceleration=lambda xx, c=ctl: c.rhs(domain, xx),
+            acceleration=partial(ctl.rhs, domain),
         )
         _log(
             f"refit {outer}: q*(tau) error {fit.max_error:.2e} rad, "
@@ -439,23 +506,22 @@ def closed_loop_orbit(
     # The orbit's own torques: those of the controller that generated it.
     u_samples = np.array([ctl_used.control(domain, xs) for xs in x_samples])
     final = ctl
+    # L_g L_f z must be invertible along the whole orbit (raises naming the phase if not).
+    rcond = final.check_decoupling(domain, x_samples)
+    periodicity, invariance = measure_exactness(
+        model, final, domain, x, x_samples, u_samples, trials=invariance_trials, seed=seed, mu=mu
+    )
+    _log(f"periodicity error {periodicity:.2e}, invariance error {invariance:.2e} (relative)")
     orbit = ClosedLoopOrbit(
         controller=final,
         domain=domain,
         x0=x,
         step_time=shot.duration,
         fit=fit,
-        newton_residuals=residuals,
-        samples={"t": times, "x": x_samples, "u": u_samples},
-    )
-    # L_g L_f z must be invertible along the whole orbit (raises naming the phase if not).
-    orbit.decoupling_rcond = final.check_decoupling(domain, x_samples)
-    orbit.periodicity_error, orbit.invariance_error = measure_exactness(
-        model, final, domain, x, x_samples, u_samples, trials=invariance_trials, seed=seed, mu=mu
-    )
-    _log(
-        f"periodicity error {orbit.periodicity_error:.2e}, invariance error "
-        f"{orbit.invariance_error:.2e} (relative)"
+        newton_residuals=tuple(residuals),
+        periodicity_error=periodicity,
+        invariance_error=invariance,
+        decoupling_rcond=rcond,
     )
     return orbit
 
@@ -492,7 +558,9 @@ def measure_exactness(
         closed loop; (b) max over the samples and xi of |Gamma(x, xi) - u| / max|u|.
     """
     cycle = len(domain_cycle(model, domain))
-    stride = controller.simulate(domain, x0, steps=cycle, rtol=ORBIT_RTOL, atol=ORBIT_ATOL, mu=mu)
+    stride = simulate(
+        model, controller, domain, x0, steps=cycle, rtol=ORBIT_RTOL, atol=ORBIT_ATOL, mu=mu
+    )
     periodicity = float(np.max(np.abs(stride.x - x0))) / float(np.max(np.abs(x_samples)))
     rng = np.random.default_rng(seed)
     H0 = model.B.T
@@ -514,132 +582,119 @@ def measure_exactness(
 ORBIT_FILE = "orbit.json"
 
 
-@dataclass(frozen=True)
-class StoredOrbit:
-    """A closed-loop orbit read back from ``orbit.json``.
-
-    Attributes:
-        controller: Controller with the stored q*(tau) and xi_0 (actuated selection).
-        domain: First domain of the cycle.
-        x0: Post-impact state on the orbit ``(n_x,)``.
-        step_time: One step, s.
-        record: Everything else the file holds (errors measured when it was made).
-    """
-
-    controller: VirtualConstraintController
-    domain: str
-    x0: np.ndarray
-    step_time: float
-    record: dict[str, Any]
-
-    def samples(self, count: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(t, x, u)`` on the first step by re-simulating from ``x0`` (s, state, N m)."""
-        run = self.controller.simulate(self.domain, self.x0, rtol=ORBIT_RTOL, atol=ORBIT_ATOL)
-        step = run.steps[0]
-        t = np.linspace(step.t_start, step.t_impact, count)
-        x = np.array([step.trajectory(tk) for tk in t])
-        u = np.array([self.controller.control(self.domain, xk) for xk in x])
-        return t - step.t_start, x, u
+def orbit_path(model: GeneratedModel) -> Path:
+    """Where the orbit of a generated model lives: ``<package_dir>/orbit.json``."""
+    return Path(model.package_dir) / ORBIT_FILE
 
 
 def save_orbit(orbit: ClosedLoopOrbit, path: Path | None = None) -> Path:
-    """Write ``orbit`` as JSON (default ``<package>/orbit.json``); returns the path."""
-    model = orbit.controller.model
-    curve = orbit.fit.curve
-    record = {
-        "format": 1,
-        "model": model.name,
-        "model_hash": model.meta["hash"],
-        "domain": orbit.domain,
-        "x0": [float(v) for v in orbit.x0],
-        "step_time": float(orbit.step_time),
-        "tau_start": curve.tau_start,
-        "tau_end": curve.tau_end,
-        "degree": curve.degree,
-        "coefficients": [[float(c) for c in row] for row in curve.coefficients],
-        "gains": [float(g) for g in orbit.controller.gains],
-        "fit_max_error": orbit.fit.max_error,
-        "fit_max_velocity_error": orbit.fit.max_velocity_error,
-        "min_phase_rate": orbit.fit.min_phase_rate,
-        "newton_residuals": [float(r) for r in orbit.newton_residuals],
-        "periodicity_error": orbit.periodicity_error,
-        "invariance_error": orbit.invariance_error,
-        "decoupling_rcond": orbit.decoupling_rcond,
-    }
-    target = Path(path) if path is not None else model.package_dir / ORBIT_FILE
-    target.write_text(json.dumps(record, indent=1) + "\n")
+    """Write ``orbit`` as JSON (default :func:`orbit_path`); returns the path.
+
+    The file is written atomically (a temporary file beside it, then ``os.replace``).
+    """
+    target = Path(path) if path is not None else orbit_path(orbit.controller.model)
+    write_atomic(target, json.dumps(orbit.record, indent=1) + "\n")
     return target
 
 
-def load_orbit(model: GeneratedModel, path: Path | None = None) -> StoredOrbit:
-    """Read a stored orbit and rebuild its controller.
+def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrbit:
+    """Read an orbit written by :func:`save_orbit` and rebuild its controller.
+
+    ``save_orbit(load_orbit(model, p), q)`` writes the same file as ``p``.
 
     Raises:
-        ValueError: One line naming the file and the field at fault (missing file,
+        OrbitFileError: One line naming the file and the field at fault (missing file,
             malformed field, or an orbit made for another build of the model).
     """
-    source = Path(path) if path is not None else model.package_dir / ORBIT_FILE
+    source = Path(path) if path is not None else orbit_path(model)
+    where = str(source)
     try:
         record = json.loads(source.read_text())
     except OSError as exc:
-        raise ValueError(f"{source}: cannot read: {exc.strerror}") from None
+        raise OrbitFileError(where, "<file>", f"cannot read: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: not JSON: {exc.msg} (line {exc.lineno})") from None
+        raise OrbitFileError(where, "<json>", f"not JSON: {exc.msg} (line {exc.lineno})") from None
+    if not isinstance(record, dict):
+        raise OrbitFileError(where, "<top>", "must be a JSON object")
+    key = "<top>"
     try:
-        if record["model_hash"] != model.meta["hash"]:
-            raise ValueError(
-                f"{source}: model_hash: made for another build of {model.name} "
-                "(recompute with python -m synth.gaits.orbit " + model.name + ")"
+        key = "model_hash"
+        if record[key] != model.meta["hash"]:
+            raise OrbitFileError(
+                where,
+                key,
+                f"made for another build of {model.name} (recompute with: synth orbit "
+                f"{model.name})",
             )
-        coefficients = np.array(record["coefficients"], dtype=float)
-        if coefficients.shape[0] != model.n_q:
-            raise ValueError(f"{source}: coefficients: need {model.n_q} rows")
-        curve = PhaseCurve(float(record["tau_start"]), float(record["tau_end"]), coefficients)
-        domain = str(record["domain"])
-        x0 = np.array(record["x0"], dtype=float)
+        key = "coefficients"
+        coefficients = np.array(record[key], dtype=float)
+        if coefficients.ndim != 2 or coefficients.shape[0] != model.n_q:
+            raise OrbitFileError(where, key, f"need {model.n_q} rows of equal length")
+        key = "tau_start"
+        tau_start = float(record[key])
+        key = "tau_end"
+        curve = PhaseCurve(tau_start, float(record[key]), coefficients)
+        key = "domain"
+        domain = str(record[key])
+        if domain not in model.domains:
+            raise OrbitFileError(where, key, f"{domain!r} is not a domain of {model.name}")
+        key = "x0"
+        x0 = np.array(record[key], dtype=float)
         if x0.shape != (model.n_x,):
-            raise ValueError(f"{source}: x0: need {model.n_x} entries")
-        gains = tuple(float(g) for g in record["gains"])
-        step_time = float(record["step_time"])
-    except KeyError as exc:
-        raise ValueError(f"{source}: {exc.args[0]}: missing") from None
+            raise OrbitFileError(where, key, f"need {model.n_x} entries")
+        key = "gains"
+        gains = tuple(float(g) for g in record[key])
+        if len(gains) != 2:
+            raise OrbitFileError(where, key, "need two gains (k0, k1)")
+        values = {}
+        for key in (
+            "step_time",
+            "fit_max_error",
+            "fit_max_velocity_error",
+            "min_phase_rate",
+            "periodicity_error",
+            "invariance_error",
+            "decoupling_rcond",
+        ):
+            values[key] = float(record[key])
+        key = "newton_residuals"
+        residuals = tuple(float(r) for r in record[key])
+    except KeyError:
+        raise OrbitFileError(where, key, "missing") from None
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, OrbitFileError):
+            raise
+        raise OrbitFileError(where, key, f"malformed ({exc})") from None
     controller = VirtualConstraintController(
-        model,
-        curves_for_cycle(model, domain, curve),
-        _xi_for_cycle(model, domain, model.B.T),
+        model=model,
+        curves=curves_for_cycle(model, domain, curve),
+        xi=_xi_for_cycle(model, domain, model.B.T),
         gains=(gains[0], gains[1]),
     )
-    return StoredOrbit(controller, domain, x0, step_time, record)
+    fit = PhaseFit(
+        curve=curve,
+        max_error=values["fit_max_error"],
+        max_velocity_error=values["fit_max_velocity_error"],
+        min_phase_rate=values["min_phase_rate"],
+    )
+    return ClosedLoopOrbit(
+        controller=controller,
+        domain=domain,
+        x0=x0,
+        step_time=values["step_time"],
+        fit=fit,
+        newton_residuals=residuals,
+        periodicity_error=values["periodicity_error"],
+        invariance_error=values["invariance_error"],
+        decoupling_rcond=values["decoupling_rcond"],
+    )
 
 
 def _main(argv: list[str] | None = None) -> int:
-    """``python -m synth.gaits.orbit MODEL``: compute and store the closed-loop orbit."""
-    import argparse
-    import importlib
+    """``python -m synth.gaits.orbit ...``: the same as ``synth orbit ...``."""
+    from synth.cli import main as synth_main
 
-    from synth.gaits.gait import load_gait
-
-    parser = argparse.ArgumentParser(prog="python -m synth.gaits.orbit", description=__doc__)
-    parser.add_argument("model", help="generated model with a stored gait (gait.json)")
-    parser.add_argument("--degree", type=int, default=60, help="degree of q*(tau)")
-    parser.add_argument(
-        "--mu", type=float, default=FRICTION, help="friction coefficient checked on the orbit"
-    )
-    args = parser.parse_args(argv)
-    try:
-        model = importlib.import_module(f"generated.{args.model}").model
-        gait = load_gait(model)
-    except (ImportError, ValueError, OSError) as exc:
-        print(f"synth.gaits.orbit: error: {args.model}: {exc}", file=sys.stderr)
-        return 2
-    orbit = closed_loop_orbit(model, gait, degree=args.degree, mu=args.mu)
-    path = save_orbit(orbit)
-    print(
-        f"{model.name}: orbit stored in {path}; step {orbit.step_time:.6f} s, "
-        f"periodicity error {orbit.periodicity_error:.2e}, invariance error "
-        f"{orbit.invariance_error:.2e}"
-    )
-    return 0
+    return synth_main(["orbit", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

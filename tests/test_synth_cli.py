@@ -1,0 +1,191 @@
+"""The ``synth`` command end to end on a robot that is not built in (the three-link walker).
+
+``examples/threelink.toml`` is built into a temporary folder, then ``synth gait`` and
+``synth orbit`` run on it as a user would (in-process ``main``, same code path as the
+console script). The orbit's exactness is re-measured from the written file with other
+random xi, and A11 is checked against central differences of the event-located
+Poincare map; bad inputs give exit code 2, one stderr line, and no output file.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from modelgen.runtime import GeneratedModel
+from synth.cli import EXIT_USAGE, main
+from synth.gaits.gait import load_gait
+from synth.gaits.orbit import load_orbit, measure_exactness
+from synth.sim.poincare_map import Section, fd_jacobian
+from synth.spectra import eigenvalues
+from tests.tolerances import WALKER_A11_FD_ATOL
+
+SPEC = Path(__file__).resolve().parents[1] / "examples" / "threelink.toml"
+#: Exactness targets of the issue, relative (as tests/test_orbit.py).
+PERIODICITY_REL = 1e-7
+INVARIANCE_REL = 1e-7
+#: Seed of the re-measured invariance (the CLI uses seed 0).
+SEED = 7
+#: Central-difference step of the A11 check (rad, rad/s), as tests/test_linearization.py.
+FD_STEP = 1e-5
+#: DOP853 tolerances of those map evaluations.
+SIM_TOL = 1e-12
+
+
+def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def walker(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """Gait and orbit of the walker from the CLI (JSON summaries, package folder)."""
+    import contextlib
+    import io
+
+    root = tmp_path_factory.mktemp("walker")
+    spec = root / "threelink.toml"
+    shutil.copy(SPEC, spec)
+    shutil.copy(SPEC.with_name("threelink.gait.toml"), root / "threelink.gait.toml")
+    results = {}
+    for command in ("gait", "orbit"):
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main([command, str(spec), "--out", str(root / "build"), "--json"])
+        assert code == 0, err.getvalue()
+        results[command] = json.loads(out.getvalue())
+        results[f"{command}_stderr"] = err.getvalue()
+    results["package"] = root / "build" / "threelink"
+    return results
+
+
+def test_walker_gait_from_cli(walker: dict[str, Any]) -> None:
+    g = walker["gait"]
+    model = GeneratedModel(walker["package"])
+    gait = load_gait(model)  # the file the CLI wrote, for this build's hash
+    assert g["ipopt_status"] == "Solve_Succeeded"
+    assert g["file"] == str(walker["package"] / "gait.json")
+    assert g["speed"] == pytest.approx(0.7, rel=1e-7)  # threelink.gait.toml
+    assert g["step_time"] == gait.step_time and g["cmt"] == gait.cmt
+    assert gait.options["scuff_window"] == [0.25, 0.75]
+    # the impact closes the step: Delta(x(T)) = x(0) (one domain, legs swap)
+    x_plus, _ = model.impact(gait.domains[0], gait.xT)
+    np.testing.assert_allclose(x_plus, gait.x0, rtol=0, atol=1e-6)
+    # one progress line per stage, with seconds
+    stages = [ln.split()[0] for ln in walker["gait_stderr"].splitlines() if ln.endswith(" s")]
+    for stage in ("model", "options", "optimize", "write"):
+        assert stage in stages
+
+
+def test_walker_orbit_is_exact(walker: dict[str, Any]) -> None:
+    o = walker["orbit"]
+    assert o["periodicity_error"] <= PERIODICITY_REL
+    assert o["invariance_error"] <= INVARIANCE_REL
+    model = GeneratedModel(walker["package"])
+    orbit = load_orbit(model)  # what `synth orbit` wrote
+    t, x, u = orbit.samples(120)
+    periodicity, invariance = measure_exactness(
+        model, orbit.controller, orbit.domain, orbit.x0, x, u, trials=10, seed=SEED
+    )
+    assert periodicity <= PERIODICITY_REL, periodicity
+    assert invariance <= INVARIANCE_REL, invariance
+
+
+def test_walker_a11_spectrum_matches_fd(walker: dict[str, Any]) -> None:
+    """The CLI's A11 eigenvalues vs those of central differences of the map (reduced)."""
+    model = GeneratedModel(walker["package"])
+    orbit = load_orbit(model)
+    P = fd_jacobian(
+        model=model,
+        controller=orbit.controller,
+        domain=orbit.domain,
+        x=orbit.x0,
+        eps=FD_STEP,
+        rtol=SIM_TOL,
+        atol=SIM_TOL,
+    )
+    section = Section.at(model, orbit.domain, orbit.x0)
+    A11 = np.delete(P, section.dependent, axis=0) @ section.tangent(orbit.x0)
+    fd = eigenvalues(A11)
+    cli = np.array([complex(re, im) for re, im in walker["orbit"]["A11_eigenvalues"]])
+    np.testing.assert_allclose(cli, fd, rtol=0, atol=WALKER_A11_FD_ATOL)
+    assert walker["orbit"]["A11_spectral_radius"] == pytest.approx(abs(fd[0]), abs=1e-6)
+    assert walker["orbit"]["A11_spectral_radius"] < 1.0  # the walker's orbit is stable
+
+
+def test_rerun_reuses_the_build(walker: dict[str, Any]) -> None:
+    """The same spec again: the content hash matches, nothing is rebuilt."""
+    from synth.cli import resolve_target
+
+    spec = walker["package"].parents[1] / "threelink.toml"
+    target = resolve_target(str(spec), walker["package"].parent)
+    assert target.cached and target.model.package_dir == walker["package"]
+
+
+def test_bad_degree(walker: dict[str, Any], capsys: pytest.CaptureFixture[str]) -> None:
+    spec = walker["package"].parents[1] / "threelink.toml"
+    argv = ["orbit", str(spec), "--out", str(walker["package"].parent), "--degree", "3"]
+    _one_line_error(*_run(argv, capsys), "--degree")
+
+
+# ---------------------------------------------------------------------- bad input
+def _one_line_error(code: int, out: str, err: str, *needles: str) -> None:
+    assert code == EXIT_USAGE
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("synth: error: ")
+    assert sum(ln.startswith("synth: error:") for ln in lines) == 1
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[-1], lines[-1]
+
+
+def test_unknown_model(capsys: pytest.CaptureFixture[str]) -> None:
+    _one_line_error(*_run(["gait", "no_such_robot"], capsys), "no_such_robot", "unknown model")
+
+
+def test_missing_spec(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "ghost.toml"
+    _one_line_error(*_run(["orbit", str(path)], capsys), str(path))
+
+
+def test_malformed_spec(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = tmp_path / "bad.toml"
+    spec.write_text(SPEC.read_text().replace("mass = 15.0", 'mass = "heavy"'))
+    _one_line_error(*_run(["gait", str(spec), "--out", str(tmp_path)], capsys), str(spec))
+    assert not (tmp_path / "threelink").exists()
+
+
+def _copy_walker(tmp_path: Path, options: str) -> Path:
+    spec = tmp_path / "threelink.toml"
+    shutil.copy(SPEC, spec)
+    (tmp_path / "threelink.gait.toml").write_text(options)
+    return spec
+
+
+def test_malformed_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = _copy_walker(tmp_path, "[gait]\nspeed = -0.7\n")
+    result = _run(["gait", str(spec)], capsys)
+    _one_line_error(*result, str(tmp_path / "threelink.gait.toml"), "gait.speed")
+    assert not (tmp_path / "threelink" / "gait.json").exists()
+
+
+def test_gait_not_converged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = SPEC.with_name("threelink.gait.toml").read_text() + "max_iter = 3\n"
+    spec = _copy_walker(tmp_path, text)
+    result = _run(["gait", str(spec)], capsys)
+    _one_line_error(*result, "threelink", "IPOPT did not converge")
+    assert not (tmp_path / "threelink" / "gait.json").exists()
+
+
+def test_orbit_without_gait(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    spec = _copy_walker(tmp_path, "[gait]\n")
+    result = _run(["orbit", str(spec)], capsys)
+    _one_line_error(*result, str(tmp_path / "threelink" / "gait.json"))
+    assert not (tmp_path / "threelink" / "orbit.json").exists()
