@@ -80,6 +80,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from synth.errors import BMIInfeasible, SynthesisError
+from synth.spectra import spectral_radius  # the project's one definition, re-exported
 
 __all__ = [
     "Mode",
@@ -203,11 +204,6 @@ class BMIStep:
         value = self.gamma if self.mode == "gamma" else self.beta
         assert value is not None
         return value
-
-
-def spectral_radius(A: ArrayLike) -> float:
-    """Spectral radius of a square matrix (numpy eigenvalues)."""
-    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(A, dtype=float)))))
 
 
 def fit_lyapunov_W(A: ArrayLike, bound: float) -> FloatArray:
