@@ -46,3 +46,21 @@ BMI_GAUGE_ATOL = 1e-10
 BMI_HULL_ATOL = 1e-6
 #: Linear and trust-region constraints of a BMI step hold to the SOC/LP accuracy, ~1e-8.
 BMI_LINEAR_ATOL = 1e-6
+
+#: Gait optimization (tests/test_gait_optimization.py). The CMT re-integrated along the
+#: DOP853 solution vs the collocation's Simpson quadrature of |u dq| on the stored
+#: 60-interval gaits: measured 0.6 % (fivelink) and 1.4 % (biped3d); the integrand has
+#: kinks where a joint's power changes sign, which Simpson's rule resolves to O(h). 5 %.
+CMT_QUADRATURE_RTOL = 0.05
+#: CMT of the 20-interval fivelink optimum vs the stored 60-interval one: measured
+#: 16.5 % (the coarse quadrature under-counts the work at those kinks); a wrong objective
+#: or a phase that did not run changes it by factors. 25 %.
+COARSE_CMT_RTOL = 0.25
+#: The guess pose solves two position conditions by Gauss-Newton to 1e-12 m; 1e-9 m.
+GUESS_POSE_ATOL = 1e-9
+#: Three-link walker (tests/test_synth_cli.py): A11 eigenvalues of the collocation route
+#: (the CLI) vs central differences (step 1e-5) of the event-located map at DOP853
+#: 1e-12: the difference quotient carries ~1e-12 / 1e-5 = 1e-7 of integration error
+#: per entry; measured: eigenvalues to 3.3e-9, matrix entries to 1.1e-8; 1e-6 leaves
+#: margin for other machines and is far below the dominant eigenvalue (~0.89).
+WALKER_A11_FD_ATOL = 1e-6
