@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import sympy
 from sympy import Matrix
@@ -408,12 +409,14 @@ def derive(spec: RobotSpec, stage: Callable[[str], None] | None = None) -> Deriv
         grf = P.vec(m_tot * (Jc * Matrix(ddq)) + P.vec(acom - m_tot * g_vec))
         functions[f"grf_{d}"] = ("grf", [("F", grf)])
         hip = rel[dom.hip]
+        J_hip = P.vec(point_jac(dom.hip) - J_st)
+        a_hip = P.vec(points[dom.hip][1] - points[dom.stance][1])
+        if dom.phase_frame == "heading":
+            hip, J_hip, a_hip = _heading_frame(P, spec, q, dq_vec, hip, J_hip, a_hip)
         tau = sympy.atan2(hip[2], hip[1])
         functions[f"phase_{d}"] = ("phase", [("tau", Matrix([tau]))])
         # Phasing variable terms for virtual constraints: tau, dtau/dq and the part of
         # d2tau/dt2 that does not depend on ddq (from the hip's bias acceleration).
-        J_hip = P.vec(point_jac(dom.hip) - J_st)
-        a_hip = P.vec(points[dom.hip][1] - points[dom.stance][1])
         y, z = hip[1], hip[2]
         inv_r2 = P.let(1 / (y**2 + z**2))
         dtau = P.vec((y * J_hip[2, :] - z * J_hip[1, :]) * inv_r2)
@@ -428,6 +431,38 @@ def derive(spec: RobotSpec, stage: Callable[[str], None] | None = None) -> Deriv
         )
     report("impact")
     return Derivation(P, functions, q, dq, ddq, qb, dqb, slope)
+
+
+def _heading_frame(
+    P: Program,
+    spec: RobotSpec,
+    q: Any,
+    dq: Matrix,
+    h: Matrix,
+    J: Matrix,
+    a: Matrix,
+) -> tuple[Matrix, Matrix, Matrix]:
+    """The virtual leg ``h`` (3,), its Jacobian ``J`` (3, n) and bias ``a`` in the heading frame.
+
+    With ``psi`` the base yaw and ``R = Rz(-psi)``: ``h' = R h``, ``J' = R J + R' h e_psi^T``
+    and ``a' = R a + 2 R' (J dq) psi' + R'' h psi'^2`` (``R' = dR/dpsi``, ``R'' = -R`` on
+    the x-y block), so that ``d2h'/dt2 = J' ddq + a'``. A rotation of the whole robot
+    about the vertical through the stance foot changes ``psi`` and rotates ``h`` alike:
+    ``h'`` and the phasing variable built from it do not depend on the yaw.
+    """
+    yaw = next(r.name for r in spec.base_rotations if r.axis == "z")
+    k = spec.coordinates.index(yaw)
+    c, s = P.let(sympy.cos(q[k])), P.let(sympy.sin(q[k]))
+    R = Matrix([[c, s, 0], [-s, c, 0], [0, 0, 1]])
+    dR = Matrix([[-s, c, 0], [-c, -s, 0], [0, 0, 0]])
+    v = P.vec(J * dq)
+    rate = dq[k]
+    e_k = Matrix([[1 if j == k else 0 for j in range(J.cols)]])
+    h_new = P.vec(R * h)
+    J_new = P.vec(R * J + (dR * h) * e_k)
+    d2R_h = Matrix([-(R * h)[0], -(R * h)[1], 0])
+    a_new = P.vec(R * a + 2 * rate * (dR * v) + rate**2 * d2R_h)
+    return h_new, J_new, a_new
 
 
 def _dot_row(J: Matrix, row: int, v: Matrix) -> sympy.Expr:

@@ -80,8 +80,12 @@ A complete example (a planar walker: torso, two massless legs with point masses)
     q2 = "q1"
 
 Optional: ``model.title``, ``model.sources`` (list of strings), ``model.sketch`` and
-``model.conventions`` (text copied into the generated package's docstring), and a
-``[symmetry]`` table (a linear coordinate map like ``relabel``: the left/right mirror).
+``model.conventions`` (text copied into the generated package's docstring), a
+``[symmetry]`` table (a linear coordinate map like ``relabel``: the left/right mirror),
+and per domain ``phase_frame = "world" | "heading"`` (default ``"world"``): the frame in
+which the virtual leg of the phasing variable is measured. ``"heading"`` (3D models with a
+base yaw, axis ``z``) rotates it by ``Rz(-yaw)`` first, so tau does not depend on the
+heading (the precondition of the paper's Proposition 1, stability modulo yaw).
 
 Validation rejects, with one :class:`~modelgen.errors.SpecError` line naming the file and
 the field, anything malformed, and also a mass distribution whose mass matrix is
@@ -124,6 +128,8 @@ Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+#: Frames of the phasing variable's virtual leg (see :class:`Domain`).
+PHASE_FRAMES = ("world", "heading")
 
 
 @dataclass(frozen=True)
@@ -176,6 +182,10 @@ class Domain:
 
     ``relabel`` is the n x n matrix ``R`` with ``q+ = R q-`` (and ``dq+ = R dq-``) applied
     after the impact into ``next``; the identity when the coordinates keep their meaning.
+    ``phase_frame`` is the frame in which the virtual leg (stance foot -> ``hip``) of the
+    phasing variable is measured: ``"world"`` (its angle in the world y-z plane) or
+    ``"heading"`` (3D only: the leg rotated by ``Rz(-yaw)`` first, so that tau does not
+    depend on the base yaw, as Proposition 1 of the paper needs).
     """
 
     name: str
@@ -184,6 +194,7 @@ class Domain:
     hip: str
     next: str
     relabel: tuple[tuple[float, ...], ...]
+    phase_frame: str = "world"
 
 
 @dataclass(frozen=True)
@@ -450,7 +461,7 @@ class SpecParser:
         if "symmetry" in raw:
             sym = self.table(raw, "symmetry", "")
             symmetry = self.linear_map(sym, coordinates, "symmetry")
-        domains = self.domains(raw, coordinates, {p.name for p in points})
+        domains = self.domains(raw, coordinates, {p.name for p in points}, rotations)
         spec = RobotSpec(
             name=name,
             title=self.string(model, "title", "model.", ""),
@@ -714,13 +725,19 @@ class SpecParser:
         return tuple(rows)
 
     def domains(
-        self, raw: dict[str, Any], coordinates: tuple[str, ...], point_names: set[str]
+        self,
+        raw: dict[str, Any],
+        coordinates: tuple[str, ...],
+        point_names: set[str],
+        base_rotations: tuple[BaseRotation, ...],
     ) -> tuple[Domain, ...]:
         """The ``[[domains]]``, checked to form one cycle through ``next``."""
         domains = []
         for i, d in enumerate(self.tables(raw, "domains")):
             where = f"domains[{i}]."
-            self.check_unknown(d, {"name", "stance", "swing", "hip", "next", "relabel"}, where)
+            self.check_unknown(
+                d, {"name", "stance", "swing", "hip", "next", "relabel", "phase_frame"}, where
+            )
             name = self.string(d, "name", where)
             if not name.isidentifier():
                 raise self.fail(where + "name", f"must be an identifier, got {name!r}")
@@ -735,6 +752,14 @@ class SpecParser:
             if not isinstance(relabel_raw, dict):
                 raise self.fail(where + "relabel", "must be a table {coordinate = expression}")
             relabel = self.linear_map(relabel_raw, coordinates, where + "relabel")
+            frame = self.string(d, "phase_frame", where) if "phase_frame" in d else "world"
+            if frame not in PHASE_FRAMES:
+                allowed = ", ".join(PHASE_FRAMES)
+                raise self.fail(where + "phase_frame", f"must be one of {allowed}, got {frame!r}")
+            if frame == "heading" and not any(r.axis == "z" for r in base_rotations):
+                raise self.fail(
+                    where + "phase_frame", '"heading" needs a base yaw angle (axis "z")'
+                )
             domains.append(
                 Domain(
                     name,
@@ -743,6 +768,7 @@ class SpecParser:
                     fields["hip"],
                     self.string(d, "next", where),
                     relabel,
+                    frame,
                 )
             )
         names = [d.name for d in domains]

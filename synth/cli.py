@@ -303,15 +303,13 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``synth`` console script; returns the exit code."""
-    from synth.control.virtual_constraints import DecouplingSingular
-
     try:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse printed its one-line usage error
         return int(exc.code or 0)
     try:
         return int(args.run(args))
-    except (HzdsynthError, DecouplingSingular) as exc:
+    except HzdsynthError as exc:
         message = " ".join(str(exc).split())  # one line, whatever the source
         print(f"synth: error: {message}", file=sys.stderr)
         return EXIT_USAGE

@@ -212,8 +212,9 @@ def test_biped3d_state_jacobian_matches_fd(biped3d: tuple) -> None:
     result = lin.state_jacobian()
     assert result.A11.shape == (17, 17)
     assert _rel(result.P, _closed_loop_fd(orbit, FD_STEP_BIPED)) <= MAP_RTOL
-    # the unstable orbit of the initial controller (H = B^T): rho = 18.504
-    assert result.spectral_radius == pytest.approx(18.504, abs=1e-3)
+    # the unstable orbit of the initial controller (H = B^T), with the yaw-free phasing
+    # variable: rho = 15.580 (this value is also printed by `synth orbit biped3d`)
+    assert result.spectral_radius == pytest.approx(15.580, abs=1e-3)
 
 
 def test_biped3d_augmented_matches_cvodes(biped3d: tuple) -> None:
@@ -288,17 +289,27 @@ def test_biped3d_observer_sensitivity(biped3d: tuple) -> None:
         )
 
 
-def test_proposition1_yaw_column(biped3d: tuple) -> None:
-    """Roll and pitch only: A22's yaw column is e_yaw. The model's F_x and D do not depend
-    on yaw; our controller does, through the world-frame phase variable tau."""
+def test_proposition1_yaw_columns(biped3d: tuple) -> None:
+    """Proposition 1 on biped3d: the phasing variable is measured in the heading frame, so
+    with H's yaw column zero (xi0 = actuated joints) Gamma does not depend on the yaw and
+    A11's yaw column is e_yaw; with roll and pitch only (10 outputs) so is A22's."""
     model, orbit, lin, *_ = biped3d
+    yaw = model.coordinates.index("qz")
+    assert lin.section.dependent != yaw  # the yaw keeps its index in the section chart
+    H0 = model.B.T
+    assert all(np.all(lin.H(None, d)[:, yaw] == 0.0) for d in model.domains)
+    for tab in lin.tables:  # dtau/dq_yaw along the orbit, at every stage state
+        dtau = np.array([model.phase_terms(tab.domain, x)[1].ravel() for x in tab.x[:, 0]])
+        assert np.max(np.abs(dtau[:, yaw])) <= 1e-12 * np.max(np.abs(dtau))
+    assert np.array_equal(lin.H(None, model.domains[0]), H0)
+    assert yaw_column_error(lin.state_jacobian().A11, yaw) <= YAW_COLUMN_TOL
     measurement = MeasurementModel(IMU_BODIES, ("roll", "pitch"))
     yaw_free = _linearize(model, orbit, 2, measurement=measurement, steps=lin.steps)
     C = measurement.jacobian(model, orbit.x0[: model.n_q])
     Cp = np.linalg.pinv(C)  # yaw is unobservable: observe the rest at 40 rad/s
     gains = ObserverGains.uniform(np.vstack([80.0 * Cp, 1600.0 * Cp]), 1.0, model.domains)
     A22 = yaw_free.error_jacobian(gains).A22
-    assert yaw_column_error(A22) <= YAW_COLUMN_TOL
-    dependence = yaw_dependence(yaw_free)
+    assert yaw_column_error(A22, yaw) <= YAW_COLUMN_TOL
+    dependence = yaw_dependence(yaw_free, yaw=yaw)
     assert dependence["F_x"] <= 1e-14 and dependence["D"] <= 1e-14 and dependence["C"] == 0.0
-    assert dependence["K"] > 1e-3  # so Proposition 1 does not apply to A11 here
+    assert dependence["K"] <= YAW_COLUMN_TOL  # the feedback du/dx has no yaw column either

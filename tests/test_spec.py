@@ -127,3 +127,14 @@ def test_load_spec_names_the_full_path(tmp_path: Path) -> None:
 
 def test_parse_spec_refuses_a_sidecar() -> None:
     assert "load it by path" in _error('urdf = "robot.urdf"\n')
+
+
+def test_phase_frame_is_validated() -> None:
+    """The phasing variable's frame: "world" or "heading", the latter only with a yaw."""
+    heading = parse_spec(BIPED3D, source="robot.toml")
+    assert {d.phase_frame for d in heading.domains} == {"heading"}
+    assert {d.phase_frame for d in parse_spec(FIVELINK, "robot.toml").domains} == {"world"}
+    message = _error(BIPED3D.replace('phase_frame = "heading"', 'phase_frame = "body"', 1))
+    assert "domains[0].phase_frame" in message and "world, heading" in message
+    planar = FIVELINK.replace('next = "stance"', 'next = "stance"\nphase_frame = "heading"', 1)
+    assert "base yaw angle" in _error(planar)

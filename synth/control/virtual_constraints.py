@@ -41,6 +41,7 @@ from scipy.optimize import brentq
 
 from modelgen.runtime import FastCall, GeneratedModel
 from synth.control.compiled import compiled_function
+from synth.errors import SynthError
 
 __all__ = [
     "DecouplingSingular",
@@ -62,7 +63,7 @@ SETTLING_TIME = 0.02
 DECOUPLING_RCOND = 1e-10
 
 
-class DecouplingSingular(ValueError):
+class DecouplingSingular(SynthError, ValueError):
     """The decoupling matrix L_g L_f z is singular (or nearly) at a state."""
 
 
