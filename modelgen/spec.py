@@ -581,7 +581,10 @@ class SpecParser:
             raise self.fail(where + "inertia", "must be finite")
         ixx, iyy, izz, ixy, ixz, iyz = (float(v) for v in value)
         tensor = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        eig = np.linalg.eigvalsh(tensor)
+        with np.errstate(over="ignore", invalid="ignore"):
+            eig = np.linalg.eigvalsh(tensor)
+        if not np.all(np.isfinite(eig)):
+            raise self.fail(where + "inertia", "is too large (its principal moments overflow)")
         scale = max(1.0, float(np.max(np.abs(eig))))
         if eig[0] < -1e-12 * scale:
             raise self.fail(where + "inertia", f"is not positive semidefinite (eigenvalues {eig})")

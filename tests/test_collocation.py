@@ -67,6 +67,11 @@ def test_order_six_convergence() -> None:
     assert np.all(ratios >= MIN_HALVING_RATIO)
 
 
+#: Richardson's estimate of the order-6 scheme overestimates the true error of smooth
+#: problems by a bounded factor (measured 1.1 here); 2 leaves room, as for the pair sums.
+RICHARDSON_FACTOR = 2.0
+
+
 def test_richardson_estimate_tracks_the_error() -> None:
     """The pair estimates sum to the true error within a factor of 2 on graded steps."""
     J, _ = _system()
@@ -78,9 +83,10 @@ def test_richardson_estimate_tracks_the_error() -> None:
     true = np.max(np.abs(Phi - ref)) / np.max(np.abs(Phi))
     estimate = float(np.sum(collocation.pair_errors(fine, coarse)))
     assert 0.5 * true <= estimate <= 2.0 * true
-    assert collocation.richardson_error(Phi, collocation.transition(coarse)[0]) == pytest.approx(
-        true, rel=1.0
-    )
+    # the whole-product Richardson estimate is an upper bound of the same order: it
+    # carries the coarse error (2^6 = 64 times the fine one) divided by 2^6 - 1
+    richardson = collocation.richardson_error(Phi, collocation.transition(coarse)[0])
+    assert true <= richardson <= RICHARDSON_FACTOR * true
 
 
 def test_graded_edges_nest_and_refine() -> None:

@@ -151,7 +151,9 @@ def test_fivelink_augmented_jacobian_matches_fd(fivelink: tuple) -> None:
     fd_xe = T @ fd_aug @ np.linalg.inv(T)
     result = lin.augmented_jacobian(gains)
     assert _rel(result.A, fd_xe) <= MAP_RTOL
-    assert lower_left_block(result.A, n) == 0.0  # by construction here; tested below
+    # the augmented scheme's diagonal blocks are those of the separate schemes
+    assert _rel(result.A[:n, :n], lin.state_jacobian().P) <= 1e-12
+    assert _rel(result.A22, lin.error_jacobian(gains).A22) <= 1e-12
     assert eigenvalue_union_error(result.A_reduced, result.A11, result.A22) <= 1e-8
 
 
@@ -161,6 +163,13 @@ def test_fivelink_controller_sensitivity_vanishes(fivelink: tuple) -> None:
     sens = controller_sensitivity(lin)
     assert sens.derivatives.shape == (20, 9, 9)
     assert np.max(np.abs(sens.derivatives)) <= 1e-8 * np.max(np.abs(sens.value))
+    # independently: a finite, random change of every entry of H leaves A11 unchanged (the
+    # same loop), while the tables' own computation of A11 is far from zero
+    rng = np.random.default_rng(5)
+    xi = {d: v + 0.2 * rng.normal(size=v.shape) for d, v in lin.controller.xi.items()}
+    charts = lin.charts()
+    assert _rel(lin.state_jacobian(xi, charts=charts).A11, sens.value) <= 1e-9
+    assert np.max(np.abs(sens.value)) > 0.1
 
 
 def test_theorem1_structure_on_the_cvodes_route(fivelink: tuple) -> None:
@@ -273,7 +282,10 @@ def test_biped3d_observer_sensitivity(biped3d: tuple) -> None:
         return lin.error_jacobian(observer_gains(eta, maps, n, zeta)).A22
 
     eta = sens.parameters
-    assert _rel(A22(eta), sens.value) <= 1e-13
+    # eta maps back to the gains it was fitted to (the parameterization round trip)
+    back = observer_gains(eta, maps, n, zeta)
+    for d in model.domains:
+        np.testing.assert_allclose(back.L(d), gains.L(d), rtol=1e-12, atol=0)
     # the same L0 in both domains is not a mirrored pair: refused, not misdifferentiated
     same = high_gain_observer(lin.controller, lin.measurement, lin.x0[: model.n_q], 40.0)
     with pytest.raises(ValueError, match="^biped3d: the observer gains .* not one parameter"):

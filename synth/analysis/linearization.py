@@ -83,7 +83,7 @@ from synth.analysis.tables import (
     nominal_solution,
 )
 from synth.control.observer import ObserverGains
-from synth.errors import IntegrationFailed
+from synth.errors import IntegrationFailed, InvalidInput
 from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
@@ -234,7 +234,7 @@ class OrbitLinearization:
         """
         cycle = tuple(domain_cycle(model, domain))
         if len(step_times) != len(cycle):
-            raise ValueError(f"{model.name}: need {len(cycle)} step times for {cycle}")
+            raise InvalidInput(f"{model.name}: need {len(cycle)} step times for {cycle}")
         x0 = np.asarray(x0, dtype=float)
         section = Section.at(model, domain, x0)
         fields = {d: closed_loop_field(model, controller, d) for d in cycle}
@@ -338,7 +338,7 @@ class OrbitLinearization:
         T_left = np.concatenate([O_edges[:-1], Q], axis=-2)
         T_right = np.concatenate([O_edges[1:], Q], axis=-2)
         if not np.all(cond < CHART_MAX_COND):
-            raise ValueError(
+            raise InvalidInput(
                 f"{model.name}: domain {table.domain}: outputs H (q - q*) nearly singular "
                 f"on the orbit (cond [O; Q] = {np.max(cond):.1e})"
             )
@@ -508,7 +508,7 @@ class OrbitLinearization:
     def error_factors(self, table: DomainTable, L: Array) -> DomainError:
         """``Phi22(T)`` of one domain, ``J22 = F_x - L C``, by plain collocation."""
         if table.C is None:
-            raise ValueError(f"{self.model.name}: prepared without a measurement model")
+            raise InvalidInput(f"{self.model.name}: prepared without a measurement model")
         J = table.F_x - np.asarray(L, dtype=float) @ table.C
         prop = collocation.propagators(J, table.edges)
         Phi, _ = collocation.transition(prop.R)

@@ -91,7 +91,7 @@ from synth.analysis.jacobians import AugmentedJacobian, ErrorJacobian, StateJaco
 from synth.control import virtual_constraints
 from synth.control.compiled import compiled_function
 from synth.control.virtual_constraints import control_expressions
-from synth.errors import IntegrationFailed
+from synth.errors import IntegrationFailed, InvalidInput
 from synth.sim.hybrid import StepRecord, simulate
 from synth.sim.poincare_map import Section, domain_cycle
 
@@ -369,7 +369,7 @@ def _jacobians(
         records: list[Any] = list(nominal_cycle(model, controller, domain, x0))
     else:
         if len(step_times) != len(cycle):
-            raise ValueError(f"{model.name}: need {len(cycle)} step times for {cycle}")
+            raise InvalidInput(f"{model.name}: need {len(cycle)} step times for {cycle}")
         records = [None] * len(cycle)
     P = np.eye(n)
     Aa = np.eye(2 * n) if observer is not None else None

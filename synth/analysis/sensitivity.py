@@ -39,6 +39,7 @@ import numpy as np
 from synth.analysis.linearization import OrbitLinearization, domain_product
 from synth.control.observer import ObserverGains
 from synth.control.virtual_constraints import mirror_output_matrix
+from synth.errors import InvalidInput
 from synth.sim.poincare_map import domain_cycle
 
 __all__ = [
@@ -215,7 +216,7 @@ def controller_sensitivity(
         ValueError: A passive model, or output matrices that ``maps`` cannot represent.
     """
     if lin.controller is None:
-        raise ValueError(f"{lin.model.name}: a passive model has no controller parameters")
+        raise InvalidInput(f"{lin.model.name}: a passive model has no controller parameters")
     maps = dict(maps) if maps is not None else controller_parameter_maps(lin.model, lin.domains[0])
     theta = _parameters(lin, xi, maps)
     states = [lin.state_factors(tab, lin.H(xi, tab.domain)) for tab in lin.tables]
@@ -250,7 +251,7 @@ def observer_sensitivity(
         ValueError: No measurement model, or gains that ``maps`` cannot represent.
     """
     if lin.measurement is None:
-        raise ValueError(f"{lin.model.name}: the orbit was tabulated without a measurement model")
+        raise InvalidInput(f"{lin.model.name}: the orbit was tabulated without a measurement model")
     if maps is None:
         maps = observer_parameter_maps(lin.model, lin.measurement, lin.domains[0])
     maps = dict(maps)
@@ -299,7 +300,7 @@ def _least_squares_parameters(
     theta = np.linalg.lstsq(Pi, p, rcond=None)[0]
     residual = float(np.max(np.abs(Pi @ theta - p)))
     if residual > PARAMETER_FIT_TOL * max(1.0, float(np.max(np.abs(p)))):
-        raise ValueError(
+        raise InvalidInput(
             f"{model}: the {kind} of the domains are not one parameter vector under these "
             f"maps (residual {residual:.1e}); mirror them or pass maps with symmetric=False"
         )

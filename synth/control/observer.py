@@ -29,6 +29,7 @@ from synth.control.virtual_constraints import (
     control_expressions,
     controller_symbols,
 )
+from synth.errors import InvalidInput
 
 __all__ = [
     "EULER_COMPONENTS",
@@ -71,7 +72,7 @@ class MeasurementModel:
         parts: list[Any] = []
         for body in self.bodies:
             if body not in names:
-                raise KeyError(f"{model.name}: unknown body {body!r} (have {names})")
+                raise InvalidInput(f"{model.name}: unknown body {body!r} (have {names})")
             angles = euler[names.index(body)]
             parts.extend(angles[r] for r in rows)
         return ca.vertcat(*parts)
@@ -144,15 +145,15 @@ class ObserverGains:
         for d, v in self.L0.items():
             a = np.array(v, dtype=float)
             if a.ndim != 2:
-                raise ValueError(f"observer gain L0[{d!r}] must be a matrix, got {a.shape}")
+                raise InvalidInput(f"observer gain L0[{d!r}] must be a matrix, got {a.shape}")
             a.flags.writeable = False
             L0[d] = a
         eps = {d: float(v) for d, v in self.eps.items()}
         if set(L0) != set(eps):
-            raise ValueError(f"observer gains: L0 domains {sorted(L0)} != eps {sorted(eps)}")
+            raise InvalidInput(f"observer gains: L0 domains {sorted(L0)} != eps {sorted(eps)}")
         for d, e in eps.items():
             if not e > 0:
-                raise ValueError(f"observer gains: eps[{d!r}] must be > 0, got {e}")
+                raise InvalidInput(f"observer gains: eps[{d!r}] must be > 0, got {e}")
         object.__setattr__(self, "L0", MappingProxyType(L0))
         object.__setattr__(self, "eps", MappingProxyType(eps))
 
@@ -194,9 +195,9 @@ class Observer:
         n_x, zeta = self.model.n_x, measurement.size
         for d in self.model.domains:
             if d not in gains.L0:
-                raise ValueError(f"{self.model.name}: no observer gain for domain {d!r}")
+                raise InvalidInput(f"{self.model.name}: no observer gain for domain {d!r}")
             if gains.L0[d].shape != (n_x, zeta):
-                raise ValueError(
+                raise InvalidInput(
                     f"{self.model.name}: observer gain L0[{d!r}] must be ({n_x}, {zeta}), "
                     f"got {gains.L0[d].shape}"
                 )
@@ -286,7 +287,7 @@ def high_gain_observer(
     model = controller.model
     C = measurement.jacobian(model, q)
     if np.linalg.matrix_rank(C) < model.n_q:
-        raise ValueError(
+        raise InvalidInput(
             f"{model.name}: measurements {measurement.key()} do not determine q "
             f"(rank {np.linalg.matrix_rank(C)} < {model.n_q}); no high-gain observer"
         )

@@ -41,7 +41,7 @@ from scipy.optimize import brentq
 
 from modelgen.runtime import FastCall, GeneratedModel
 from synth.control.compiled import compiled_function
-from synth.errors import SynthError
+from synth.errors import InvalidInput, SynthError
 
 __all__ = [
     "DecouplingSingular",
@@ -303,15 +303,15 @@ class VirtualConstraintController:
         p: np.ndarray | None = None,
     ) -> None:
         if model.n_u == 0:
-            raise ValueError(f"{model.name}: has no actuators; no virtual constraints")
+            raise InvalidInput(f"{model.name}: has no actuators; no virtual constraints")
         self.model = model
         self.curves: Mapping[str, PhaseCurve] = MappingProxyType(dict(curves))
         xi_arrays = {d: _frozen(np.asarray(v, dtype=float).ravel()) for d, v in xi.items()}
         for d in model.domains:
             if d not in self.curves or d not in xi_arrays:
-                raise ValueError(f"{model.name}: no phase curve or xi for domain {d!r}")
+                raise InvalidInput(f"{model.name}: no phase curve or xi for domain {d!r}")
             if xi_arrays[d].shape != (model.n_u * model.n_q,):
-                raise ValueError(
+                raise InvalidInput(
                     f"{model.name}: xi[{d!r}] must have {model.n_u * model.n_q} entries, "
                     f"got {xi_arrays[d].size}"
                 )

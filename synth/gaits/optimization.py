@@ -64,7 +64,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from synth.errors import SynthError
+from synth.errors import InvalidInput, SynthError
 from synth.gaits.gait import Gait
 from synth.gaits.options import (
     GUESS_STEP_LENGTH,
@@ -337,7 +337,7 @@ class _Transcription:
         # (R -> L -> R): the next step is the mirror image, x+ = S_x x0
         one_domain = pc.next == domain
         if not one_domain and model.symmetry is None:
-            raise ValueError(f"{model.name}: a two-domain gait needs the model's symmetry")
+            raise InvalidInput(f"{model.name}: a two-domain gait needs the model's symmetry")
         S = np.eye(n_q) if one_domain else np.asarray(model.symmetry)
         self.S_x = np.kron(np.eye(2), S)
         p = ca.DM(model.default_p)

@@ -34,7 +34,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from modelgen.runtime import GeneratedModel
 from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintController
-from synth.errors import FixedPointNotConverged, HybridSimulationError
+from synth.errors import FixedPointNotConverged, HybridSimulationError, InvalidInput
 from synth.gaits.gait import DataFileError, write_atomic
 from synth.gaits.phase import PhaseFit, phase_curve_from_trajectory
 from synth.sim.hybrid import simulate
@@ -82,7 +82,7 @@ def stride_mirror(model: GeneratedModel, domain: str) -> np.ndarray:
     if model.next_domain(domain) == domain:
         return np.eye(model.n_x)
     if model.symmetry is None:
-        raise ValueError(f"{model.name}: two domains but no symmetry map for a half stride")
+        raise InvalidInput(f"{model.name}: two domains but no symmetry map for a half stride")
     S = model.symmetry
     return np.block([[S, np.zeros_like(S)], [np.zeros_like(S), S]])
 

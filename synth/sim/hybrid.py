@@ -80,6 +80,7 @@ from synth.errors import (
     FootScuff,
     GuardNotReached,
     IntegrationFailed,
+    InvalidInput,
 )
 
 __all__ = [
@@ -246,7 +247,7 @@ def _domain_meta(model: Any, domain: str) -> dict[str, Any]:
     for d in model.meta["domains"]:
         if d["name"] == domain:
             return dict(d)
-    raise KeyError(f"{model.name}: unknown domain {domain!r} (have {list(model.domains)})")
+    raise InvalidInput(f"{model.name}: unknown domain {domain!r} (have {list(model.domains)})")
 
 
 def swing_foot_ahead(model: Any, domain: str, x: Any) -> float:
@@ -657,7 +658,7 @@ def simulate(
         IntegrationFailed: The integrator failed.
     """
     if steps < 1:
-        raise ValueError(f"steps must be >= 1, got {steps}")
+        raise InvalidInput(f"steps must be >= 1, got {steps}")
     if controller is not None:  # explicit callables override the controller's own
         feedback = controller.simulation_options()
         control = feedback["control"] if control is None else control
@@ -665,7 +666,7 @@ def simulate(
     x = np.asarray(x0, dtype=float)
     sizes = (model.n_x, 2 * model.n_x) if vector_field is not None else (model.n_x,)
     if x.shape not in [(k,) for k in sizes]:
-        raise ValueError(f"{model.name}: x0 must have shape ({model.n_x},), got {x.shape}")
+        raise InvalidInput(f"{model.name}: x0 must have shape ({model.n_x},), got {x.shape}")
     _domain_meta(model, domain)
     opts = _Options(
         control=control,

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from synth.errors import FixedPointNotConverged
+from synth.errors import FixedPointNotConverged, InvalidInput
 from synth.sim.hybrid import Simulation, StepRecord, simulate
 from synth.spectra import eigenvalues
 
@@ -68,7 +68,7 @@ def domain_cycle(model: Any, domain: str) -> list[str]:
     nxt = model.next_domain(domain)
     while nxt != domain:
         if nxt in cycle or len(cycle) > len(model.domains):
-            raise ValueError(f"{model.name}: domain {domain!r} is not on a cycle ({cycle})")
+            raise InvalidInput(f"{model.name}: domain {domain!r} is not on a cycle ({cycle})")
         cycle.append(nxt)
         nxt = model.next_domain(nxt)
     return cycle
