@@ -349,7 +349,7 @@ class Bench:
 
     def model(self, name: str) -> dict[str, Any]:
         from modelgen.build import resolve_spec
-        from modelgen.urdf import EXTENDED_BASE_JOINTS
+        from modelgen.urdf_export import EXTENDED_BASE_JOINTS
 
         args = self.args
         result: dict[str, Any] = {}
