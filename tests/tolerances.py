@@ -64,3 +64,12 @@ GUESS_POSE_ATOL = 1e-9
 #: per entry; measured: eigenvalues to 3.3e-9, matrix entries to 1.1e-8; 1e-6 leaves
 #: margin for other machines and is far below the dominant eigenvalue (~0.89).
 WALKER_A11_FD_ATOL = 1e-6
+
+#: Design (tests/test_design.py). A spectral radius recomputed from a saved and loaded
+#: design repeats the same arithmetic on the same numbers (JSON keeps every float
+#: digit): only eigenvalue round-off differs, ~1e-15 relative; 1e-12.
+DESIGN_RECOMPUTE_RTOL = 1e-12
+#: d sigma_max(du/dx)/d xi vs central differences at step 1e-6: truncation ~1e-12
+#: relative, round-off ~ eps / 1e-6 ~ 2e-10 relative; 1e-5 leaves margin for a nearly
+#: repeated top singular value (then sigma_max is only one-sidedly smooth).
+DESIGN_FEEDBACK_FD_RTOL = 1e-5

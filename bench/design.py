@@ -1,0 +1,122 @@
+"""Benchmark: controller and observer synthesis on biped3d's stored orbit, JSON on stdout.
+
+Runs :func:`synth.synthesis.design.design` (full-state and, with ``--modulo-yaw``, modulo
+yaw), then issue 9's nonlinear checks: the state feedback with the final xi from 1e-3
+off the orbit over 30 strides (per-stride contraction ratio vs the computed rho) and
+the synthesized observer's 90 % velocity-error test. Progress lines go to stderr.
+
+Usage: ``python -m bench.design [MODEL] [--modulo-yaw] [--no-yaw-measurements]
+[--strides N] [--out FILE]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from typing import Any
+
+from synth.gaits.orbit import load_orbit
+from synth.synthesis.design import (
+    ControllerOptions,
+    ObserverOptions,
+    design,
+    estimation_error_test,
+    stride_contraction,
+)
+from synth.synthesis.results import (
+    SynthesisResult,
+    controller_from_result,
+    observer_from_result,
+    save_result,
+)
+
+
+def _evidence(res: SynthesisResult) -> dict[str, Any]:
+    return {
+        **res.summary(),
+        "per_iteration": [
+            {
+                "iteration": it.iteration,
+                "accepted": it.accepted,
+                "rho": it.radius,
+                "rho_before": it.radius_before,
+                "predicted": it.predicted_radius,
+                "mode": it.mode,
+                "level": it.level,
+                "delta_norm": it.delta_norm,
+                "trust_radius": it.trust_radius,
+                "feedback_ratio": it.feedback,
+                "error_estimate": it.error_estimate,
+                "eigenvalues": it.eigenvalues,
+                "why": it.why,
+                "seconds": it.seconds,
+            }
+            for it in res.iterations
+        ],
+        "eigenvalues_final": res.eigenvalues_final,
+        "feedback_initial": res.feedback_initial,
+        "feedback_final": res.feedback_final,
+        "effective_parameters": res.effective_parameters,
+        "sensitivity_rank": res.sensitivity_rank,
+        "reprepares": res.reprepares,
+        "seconds_all": res.seconds,
+        "notes": {k: v for k, v in res.notes.items() if k != "nonlinear_attempts"},
+        "nonlinear_attempts": res.notes.get("nonlinear_attempts"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; print one JSON object."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("model", nargs="?", default="biped3d")
+    parser.add_argument("--modulo-yaw", action="store_true")
+    parser.add_argument("--no-yaw-measurements", action="store_true")
+    parser.add_argument("--strides", type=int, default=30)
+    parser.add_argument("--out", help="also write the design result file here")
+    args = parser.parse_args(argv)
+    model = importlib.import_module(f"generated.{args.model}").model
+    orbit = load_orbit(model)
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    start = time.perf_counter()
+    result, seconds = design(
+        model,
+        orbit,
+        ControllerOptions(modulo_yaw=args.modulo_yaw),
+        ObserverOptions(yaw_measurements=not args.no_yaw_measurements),
+        progress=log,
+    )
+    if args.out:
+        save_result(result, args.out)
+    out: dict[str, Any] = {"model": model.name, "prepare_seconds": seconds["prepare"]}
+    ctl = result.controller
+    obs = result.observer
+    assert ctl is not None and obs is not None
+    out["controller"] = _evidence(ctl)
+    out["observer"] = _evidence(obs)
+    out["synthesis_seconds_after_prepare"] = ctl.seconds["synthesis"] + obs.seconds["synthesis"]
+    t0 = time.perf_counter()
+    controller = controller_from_result(ctl, orbit)
+    contraction = stride_contraction(
+        model, controller, orbit.domain, orbit.x0, strides=args.strides
+    )
+    contraction["computed_rho"] = ctl.spectral_radius_final
+    contraction["seconds"] = time.perf_counter() - t0
+    out["state_feedback_strides"] = contraction
+    t0 = time.perf_counter()
+    observer = observer_from_result(obs, orbit, controller)
+    check = estimation_error_test(model, observer, orbit.domain, orbit.x0)
+    check["seconds"] = time.perf_counter() - t0
+    out["observer_velocity_error_test"] = check
+    out["total_seconds"] = time.perf_counter() - start
+    print(json.dumps(out, indent=1, allow_nan=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

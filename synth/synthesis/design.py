@@ -1,0 +1,1147 @@
+r"""Controller and observer synthesis on a generated model (paper sections 5, 6.3-6.5).
+
+This module connects the generic BMI engine (:func:`synth.synthesis.iteration.iterate`)
+to a real orbit: the true Jacobians and sensitivities come from one
+:class:`~synth.analysis.linearization.OrbitLinearization` (``A11(xi)``, ``A22(eta)``,
+:mod:`synth.analysis.sensitivity`), and every iteration recomputes the true Jacobian at
+the new parameters together with its collocation error estimate; when that estimate
+exceeds the tolerance the mesh is prepared again at the new parameters.
+
+**Controller** (:func:`synthesize_controller`). Parameters ``xi = vec H`` of the first
+domain (the other domain follows by the left/right maps). *Gauge*: ``H -> T H`` leaves
+the closed loop unchanged, so the actuated block ``H B`` is held fixed. The BMI moves
+only ``Delta H`` with ``Delta H B = 0`` (a basis of that subspace, intersected with the
+maps; 18 of biped3d's 54 directions), and ``effective_parameters`` reports its size.
+*Modulo yaw* (Remark 9): H's yaw column is also held at zero (12 directions), and the
+BMI runs on ``A11`` without its yaw row and column; *full-state* lets the yaw column vary
+and stabilises all of ``A11``. *Feedback sanity*: the gauge-invariant measure is the
+largest ``||du/dx||_2`` over the stage times of the orbit (``K = -(H G)^-1 H W`` of the
+linearization, :func:`feedback_gains`). Every step must keep it within
+``feedback_factor`` times its initial value. This holds in two ways: as a linearized
+constraint of the step on the ``FEEDBACK_ROWS`` largest stage gains
+(:func:`feedback_constraint`, with ``d sigma = u1^T dK v1`` and
+``dK = -(H G)^-1 dH (W + G K)``), and as a rejection of any trial whose true measure
+exceeds the cap (the ``accept`` callback).
+
+**Observer** (:func:`synthesize_observer`). Parameters ``eta = (vec L0, eps)``.
+*Gauge*: ``L = L0 / eps``, so eps and the scale of L0 are one direction; eps is held
+fixed (the basis leaves out its coordinate). The seed is a low-bandwidth high-gain
+observer (``SEED_BANDWIDTH``). Its gains span two orders of magnitude (``2 w C+`` on the
+position rows, ``w^2 C+`` on the velocity rows), so the BMI works in scaled coordinates
+``eta = eta_0 + S phi``, with ``S`` each row's largest seed gain. A trust region in
+``phi`` is then a relative change of the gains. The steps run in the beta mode
+(minimising a bound on the spectral radius). From a seed with rho in the hundreds this
+reaches 1e-3 in about a dozen steps. The gamma mode saturates at ``gamma -> 1`` long
+before. A linear target alone does not make a good observer. After the target is
+reached, :func:`estimation_error_test` starts the observer with a 90 % error in every
+velocity estimate. If the estimation error does not fall by ``OBSERVER_REDUCTION``
+within the first step, the iteration continues towards a target
+``CONTINUATION_FACTOR`` times lower, within the iteration budget.
+
+**Certificates** (:func:`synth.synthesis.certificates.certify`): Theorem 2's hull LP over
+the linear models of the accepted steps, and the direct Lyapunov rate of the final true
+Jacobian with the last ``W``. The final spectral radius is re-verified by the CVODES
+reference route (:mod:`synth.analysis.reference`).
+
+An infeasible BMI step stops the synthesis with one line
+(:class:`~synth.errors.BMIInfeasible`) naming the model, the synthesis, the iteration
+and why; so does a controller synthesis whose sensitivities vanish (one degree of
+underactuation: ``H`` cannot change ``A11``).
+
+``synth design MODEL`` (:func:`design_main`, :func:`add_design_arguments`) runs both
+syntheses on the stored orbit and writes a :mod:`synth.synthesis.results` file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from threadpoolctl import threadpool_limits
+
+from synth.analysis.linearization import OrbitLinearization
+from synth.analysis.sensitivity import (
+    controller_parameter_maps,
+    controller_sensitivity,
+    observer_gains,
+    observer_parameter_maps,
+    observer_sensitivity,
+)
+from synth.control.observer import (
+    EULER_COMPONENTS,
+    IMU_BODIES,
+    MeasurementModel,
+    Observer,
+    ObserverGains,
+)
+from synth.errors import BMIInfeasible, HybridSimulationError, SynthesisError
+from synth.spectra import eigenvalues, spectral_radius
+from synth.synthesis.bmi import SENSITIVITY_RTOL, Mode, sensitivity_basis
+from synth.synthesis.certificates import certify
+from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
+from synth.synthesis.results import (
+    CertificateRecord,
+    DesignIteration,
+    DesignResult,
+    SynthesisResult,
+    eigenvalue_pairs,
+    orbit_hash,
+    save_result,
+)
+
+__all__ = [
+    "CONTROLLER_TARGET",
+    "OBSERVER_TARGET",
+    "OBSERVER_TARGET_NO_YAW",
+    "FEEDBACK_GAIN_FACTOR",
+    "FEEDBACK_ROWS",
+    "FEEDBACK_LINEAR_MARGIN",
+    "SEED_BANDWIDTH",
+    "VELOCITY_ERROR",
+    "OBSERVER_REDUCTION",
+    "CONTINUATION_FACTOR",
+    "DESIGN_COLLOCATION_TOL",
+    "DESIGN_SOLVER_OPTIONS",
+    "REFERENCE_RTOL",
+    "ControllerOptions",
+    "ObserverOptions",
+    "feedback_gains",
+    "feedback_measure",
+    "feedback_constraint",
+    "gauge_fixed_basis",
+    "seed_observer_gains",
+    "prepare_design",
+    "synthesize_controller",
+    "synthesize_observer",
+    "estimation_error_test",
+    "stride_contraction",
+    "reference_radius",
+    "design",
+    "add_design_arguments",
+    "design_main",
+    "design_command",
+]
+
+FloatArray = np.ndarray
+Progress = Callable[[str], None]
+
+#: Issue 9's controller target for biped3d, full-state and modulo yaw.
+CONTROLLER_TARGET = 0.6
+#: Observer targets (issue 9): 15 IMU angles; without the yaw angles (reduced A22).
+OBSERVER_TARGET = 1e-3
+OBSERVER_TARGET_NO_YAW = 1e-2
+#: The largest ``||du/dx||_2`` over the orbit may grow to this multiple of its initial
+#: value. A descent on rho alone makes the decoupling matrix nearly singular: the gain
+#: grew 47x on biped3d, and the first-order model was then off by 1e-2 at
+#: ``||Delta|| = 1e-4``. Three times the 20 ms-settling feedback of xi_0 stays physical.
+FEEDBACK_GAIN_FACTOR = 3.0
+#: Stage gains entering the linearized feedback constraint (the largest ones). A fixed
+#: count keeps one cached DPP problem; the accept check guards all the other stages.
+FEEDBACK_ROWS = 16
+#: The linearized constraint aims this fraction below the cap, so that the linearization
+#: error of ``sigma_max`` seldom pushes a trial over it.
+FEEDBACK_LINEAR_MARGIN = 0.02
+#: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) = 394 on
+#: biped3d's orbit before the yaw-free phase; 2.29 at 15 rad/s).
+SEED_BANDWIDTH = 10.0
+#: Initial velocity-estimate error of the nonlinear observer test (fraction), paper 6.4.
+VELOCITY_ERROR = 0.9
+#: The estimation error must fall by this factor within the first step (issue 9).
+OBSERVER_REDUCTION = 1e-6
+#: A failed nonlinear test continues the synthesis towards a target this much lower.
+CONTINUATION_FACTOR = 0.1
+#: Collocation tolerance of the design's linearization. At 1e-8 biped3d's A is within
+#: 1.4e-9 of CVODES at 1e-12 (bench/poincare.py), far below the 1e-6 agreement the
+#: reference check asks of the final spectral radius, at a third of the steps of 1e-10.
+DESIGN_COLLOCATION_TOL = 1e-8
+#: Clarabel options of the design's BMI steps. The engine rechecks the trust region
+#: ``||Delta||^2 <= r^2`` to 1e-6 relative, and Clarabel's default-tightened 1e-7 gaps
+#: missed that by up to 4e-6 on biped3d when the trust region was active. 1e-9 meets it,
+#: at about one interior-point iteration more.
+DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
+    "max_threads": 1,
+    "tol_gap_abs": 1e-9,
+    "tol_gap_rel": 1e-9,
+    "tol_feas": 1e-9,
+}
+#: The final spectral radius must agree with the CVODES reference route to this
+#: (relative): the collocation error bound (DESIGN_COLLOCATION_TOL) times the
+#: eigenvalue condition of well-separated eigenvalues, with margin.
+REFERENCE_RTOL = 1e-6
+#: Eigenvalues stored per iteration (largest moduli).
+STORED_EIGENVALUES = 6
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """Options of :func:`synthesize_controller`.
+
+    Attributes:
+        target_radius: Stop when the true rho(A11) (reduced modulo yaw) is below this.
+        max_iterations: BMI steps, accepted or rejected.
+        trust_radius: Initial trust radius in xi (dimensionless entries of H).
+        min_trust_radius: Stop when the trust radius falls below this.
+        feedback_factor: Cap on the feedback measure relative to its initial value.
+        modulo_yaw: Remark 9: H's yaw column held at zero, BMI on A11 without yaw.
+        yaw_coordinate: Name of the yaw coordinate of the model.
+        weight: ``w`` of the BMI cost.
+        mode: BMI mode (``None``: beta until Schur, then gamma).
+        rounds: Alternation rounds per BMI step.
+        tol: Collocation tolerance the true Jacobian must keep.
+    """
+
+    target_radius: float = CONTROLLER_TARGET
+    max_iterations: int = 80
+    trust_radius: float = 0.5
+    min_trust_radius: float = 1e-6
+    feedback_factor: float = FEEDBACK_GAIN_FACTOR
+    modulo_yaw: bool = False
+    yaw_coordinate: str = "qz"
+    weight: float = 10.0
+    mode: Mode | None = None
+    rounds: int = 4
+    tol: float = DESIGN_COLLOCATION_TOL
+
+
+@dataclass(frozen=True)
+class ObserverOptions:
+    """Options of :func:`synthesize_observer`.
+
+    Attributes:
+        target_radius: Linear target; default ``OBSERVER_TARGET`` with yaw measurements,
+            ``OBSERVER_TARGET_NO_YAW`` without (then on A22 without yaw).
+        yaw_measurements: Measure the yaw of every IMU body.
+        bodies: The IMU bodies (default ``IMU_BODIES``, else every body of the model).
+        components: The angles each body reports (default yaw, roll and pitch, or roll
+            and pitch without yaw measurements; e.g. ``("pitch",)`` for a planar model).
+        bandwidth: Bandwidth of the seed, rad/s.
+        max_iterations: BMI steps in all (continuations included).
+        trust_radius: Initial trust radius in the scaled coordinates ``phi``.
+        min_trust_radius: Stop when the trust radius falls below this.
+        weight: ``w`` of the BMI cost.
+        mode: BMI mode (default beta: see the module docstring).
+        rounds: Alternation rounds per BMI step.
+        nonlinear_check: Run :func:`estimation_error_test` and continue until it passes.
+        continuation_factor: Target reduction per continuation.
+        yaw_coordinate: Name of the yaw coordinate.
+        tol: Collocation tolerance the true Jacobian must keep.
+    """
+
+    target_radius: float | None = None
+    yaw_measurements: bool = True
+    bodies: tuple[str, ...] | None = None
+    components: tuple[str, ...] | None = None
+    bandwidth: float = SEED_BANDWIDTH
+    max_iterations: int = 19
+    trust_radius: float = 1.0
+    min_trust_radius: float = 1e-6
+    weight: float = 10.0
+    mode: Mode | None = "beta"
+    rounds: int = 2
+    nonlinear_check: bool = True
+    continuation_factor: float = CONTINUATION_FACTOR
+    yaw_coordinate: str = "qz"
+    tol: float = DESIGN_COLLOCATION_TOL
+
+    def target(self) -> float:
+        """The linear target in effect."""
+        if self.target_radius is not None:
+            return self.target_radius
+        return OBSERVER_TARGET if self.yaw_measurements else OBSERVER_TARGET_NO_YAW
+
+    def measurement(self, model: Any) -> MeasurementModel:
+        """The measurement model: yaw (optionally), roll and pitch of the IMU bodies."""
+        bodies = self.bodies
+        if bodies is None:
+            bodies = IMU_BODIES if set(IMU_BODIES) <= set(model.bodies) else tuple(model.bodies)
+        components = self.components
+        if components is None:
+            components = EULER_COMPONENTS if self.yaw_measurements else ("roll", "pitch")
+        return MeasurementModel(tuple(bodies), tuple(components))
+
+
+# ---------------------------------------------------------------- feedback measure
+def _stage_gains(lin: OrbitLinearization, xi: Mapping[str, FloatArray] | None) -> list[dict]:
+    """Per domain: ``K``, ``E = (H G)^-1``, ``V = W + G K`` and the SVD of K per stage."""
+    out = []
+    for tab in lin.tables:
+        H = lin.H(xi, tab.domain)
+        assert H is not None
+        E = np.linalg.inv(H @ tab.G)
+        K = -E @ (H @ tab.W)
+        U, s, Vt = np.linalg.svd(K, full_matrices=False)
+        out.append({"domain": tab.domain, "table": tab, "E": E, "K": K, "U": U, "s": s, "Vt": Vt})
+    return out
+
+
+def feedback_gains(
+    lin: OrbitLinearization, xi: Mapping[str, FloatArray] | None = None
+) -> dict[str, FloatArray]:
+    """``||du/dx||_2`` at every stage time of every domain, ``(N, s)`` per domain.
+
+    ``du/dx = K = -(H G)^-1 H W`` of the virtual-constraint feedback on the orbit
+    (:mod:`synth.analysis.linearization`). Gauge invariant: ``H -> T H`` leaves ``K``
+    unchanged. Units: N m/rad and N m s/rad mixed.
+    """
+    return {g["domain"]: g["s"][..., 0] for g in _stage_gains(lin, xi)}
+
+
+def feedback_measure(lin: OrbitLinearization, xi: Mapping[str, FloatArray] | None = None) -> float:
+    """The largest ``||du/dx||_2`` over the orbit (:func:`feedback_gains`)."""
+    return max(float(np.max(v)) for v in feedback_gains(lin, xi).values())
+
+
+def feedback_constraint(
+    lin: OrbitLinearization,
+    xi: Mapping[str, FloatArray],
+    maps: Mapping[str, FloatArray],
+    limit: float,
+    rows: int = FEEDBACK_ROWS,
+    margin: float = FEEDBACK_LINEAR_MARGIN,
+) -> tuple[FloatArray, FloatArray]:
+    """Linearized ``sigma_max(K_k) <= (1 - margin) limit`` on the ``rows`` largest stages.
+
+    Returns ``(G, h)`` with ``G @ Delta <= h`` over the parameters ``theta`` of ``maps``.
+    ``G[k] = d sigma_max(K_k)/d theta`` (``u1^T dK v1``), and
+    ``h[k] = max((1 - margin) limit - sigma_k, 0)``, so ``Delta = 0`` stays feasible.
+    """
+    stages = _stage_gains(lin, xi)
+    m, n_q = lin.model.n_u, lin.model.n_q
+    flat = [
+        (float(s), v, idx)
+        for v, g in enumerate(stages)
+        for idx, s in np.ndenumerate(g["s"][..., 0])
+    ]
+    flat.sort(key=lambda item: -item[0])
+    n_theta = next(iter(maps.values())).shape[1]
+    G = np.zeros((rows, n_theta))
+    h = np.zeros(rows)
+    for k, (sigma, v, idx) in enumerate(flat[:rows]):
+        g = stages[v]
+        tab = g["table"]
+        u1 = g["U"][idx][:, 0]
+        v1 = g["Vt"][idx][0]
+        a = g["E"][idx].T @ u1  # (m,)
+        b = (tab.W[idx] + tab.G[idx] @ g["K"][idx]) @ v1  # (n_q,)
+        grad_H = -np.outer(a, b)  # d sigma / d H  (m, n_q)
+        G[k] = maps[g["domain"]].T @ grad_H.ravel(order="F")
+        h[k] = max((1.0 - margin) * limit - sigma, 0.0)
+    assert m * n_q == maps[stages[0]["domain"]].shape[0]
+    return G, h
+
+
+def gauge_fixed_basis(
+    model: Any, maps: Mapping[str, FloatArray], zero_columns: tuple[int, ...] = ()
+) -> FloatArray:
+    """Orthonormal basis of the ``theta`` directions with ``Delta H_v B = 0`` for all v.
+
+    ``H -> T H`` changes nothing, and every ``H`` with an invertible actuated block ``H B``
+    is equivalent to exactly one with ``H B`` fixed, so this subspace fixes the gauge.
+    ``zero_columns``: coordinates whose column of ``Delta H_v`` is also held at zero
+    (the yaw, modulo yaw).
+    """
+    m, n_q = model.n_u, model.n_q
+    rows = []
+    select = np.asarray(model.B, dtype=float)
+    if zero_columns:
+        select = np.hstack([select, np.eye(n_q)[:, list(zero_columns)]])
+    # vec(dH S) = (S^T (x) I_m) vec(dH) for column-major vec
+    block = np.kron(select.T, np.eye(m))
+    for Pi in maps.values():
+        rows.append(block @ Pi)
+    return np.asarray(scipy.linalg.null_space(np.vstack(rows)))
+
+
+# ---------------------------------------------------------------- workspace
+@dataclass
+class _Point:
+    A: FloatArray
+    radius: float
+    eigenvalues: FloatArray
+    error: float
+    feedback: float | None
+
+
+class _Tracker:
+    """The linearization in use, the true Jacobians computed so far and the records."""
+
+    def __init__(self, lin: OrbitLinearization, kind: str, progress: Progress | None) -> None:
+        self.lin = lin
+        self.kind = kind
+        self.progress = progress
+        self.points: dict[bytes, _Point] = {}
+        self.records: list[DesignIteration] = []
+        self.reprepares = 0
+        self.offset = 0  # iterations of earlier iterate() calls (observer continuations)
+
+    def record(self, rec: IterationRecord, theta: FloatArray, feedback_scale: float | None) -> None:
+        point = None if math.isnan(rec.radius) else self.points.get(theta.tobytes())
+        feedback = None
+        if point is not None and point.feedback is not None and feedback_scale:
+            feedback = point.feedback / feedback_scale
+        level = rec.gamma if rec.gamma is not None else rec.beta
+        item = DesignIteration(
+            iteration=self.offset + rec.iteration,
+            accepted=rec.accepted,
+            radius_before=rec.radius_before,
+            radius=rec.radius,
+            predicted_radius=rec.predicted_radius,
+            mode=rec.mode,
+            level=float("nan") if level is None else float(level),
+            delta_bound=rec.delta_bound,
+            delta_norm=rec.delta_norm,
+            trust_radius=rec.trust_radius,
+            feedback=feedback,
+            error_estimate=float("nan") if point is None else point.error,
+            eigenvalues=[]
+            if point is None
+            else eigenvalue_pairs(point.eigenvalues[:STORED_EIGENVALUES]),
+            why=rec.why,
+            seconds=rec.seconds,
+        )
+        self.records.append(item)
+        if self.progress is not None:
+            self.progress(item.line(self.kind))
+
+    @property
+    def iteration(self) -> int:
+        return len(self.records)
+
+
+def _reduce(A: FloatArray, index: int | None) -> FloatArray:
+    if index is None:
+        return A
+    return np.delete(np.delete(A, index, axis=-2), index, axis=-1)
+
+
+def _yaw_index(model: Any, name: str) -> int:
+    if name not in model.coordinates:
+        raise SynthesisError(
+            f"{model.name}: no yaw coordinate {name!r} (coordinates {', '.join(model.coordinates)})"
+        )
+    return int(model.coordinates.index(name))
+
+
+def _certificate(result_A: FloatArray, approximations: list, W: FloatArray | None) -> Any:
+    if W is None or not approximations:
+        return None
+    cert = certify(result_A, approximations, W)
+    return CertificateRecord(
+        hull_feasible=cert.in_hull,
+        hull_distance=cert.hull_distance,
+        lyapunov_rate=cert.lyapunov_rate,
+        common_certificate=cert.common_certificate,
+        stable=cert.stable,
+        W_condition=cert.W_condition,
+        vertices=len(approximations),
+    )
+
+
+def _infeasible(model: Any, kind: str, tracker: _Tracker, exc: Exception) -> BMIInfeasible:
+    return BMIInfeasible(
+        f"{model.name}: {kind} synthesis stopped at iteration {tracker.iteration}: "
+        + " ".join(str(exc).split())
+    )
+
+
+def prepare_design(
+    model: Any,
+    controller: Any,
+    domain: str,
+    x0: FloatArray,
+    step_times: Any,
+    measurement: MeasurementModel | None = None,
+    gains: ObserverGains | None = None,
+    tol: float = DESIGN_COLLOCATION_TOL,
+) -> OrbitLinearization:
+    """The orbit's linearization for a design (:meth:`OrbitLinearization.prepare` at ``tol``)."""
+    return OrbitLinearization.prepare(
+        model, controller, domain, x0, step_times, measurement=measurement, gains=gains, tol=tol
+    )
+
+
+# ---------------------------------------------------------------- controller
+def synthesize_controller(
+    lin: OrbitLinearization,
+    orbit: Any,
+    options: ControllerOptions = ControllerOptions(),
+    progress: Progress | None = None,
+) -> SynthesisResult:
+    """Iterative BMI synthesis of ``xi`` for ``rho(A11) <= target`` (module docstring).
+
+    Args:
+        lin: The orbit's linearization (its controller is the starting xi).
+        orbit: The ``ClosedLoopOrbit`` (for the result's hashes).
+        options: :class:`ControllerOptions`.
+        progress: Called with one line per iteration.
+
+    Raises:
+        BMIInfeasible: The sensitivities vanish, or a BMI step is infeasible (one line
+            naming the iteration and why).
+        SynthesisError: The modulo-yaw start has a nonzero yaw column, or a step failed
+            its numpy checks.
+    """
+    start = time.perf_counter()
+    model = lin.model
+    kind = "controller"
+    maps = controller_parameter_maps(model, lin.domains[0])
+    yaw = _yaw_index(model, options.yaw_coordinate) if options.modulo_yaw else None
+    dependent = lin.section.dependent
+    if yaw is not None and yaw == dependent:
+        raise SynthesisError(f"{model.name}: the yaw is the section's dependent coordinate")
+    chart_yaw = None if yaw is None else (yaw if yaw < dependent else yaw - 1)
+    basis = gauge_fixed_basis(model, maps, () if yaw is None else (yaw,))
+    sens0 = controller_sensitivity(lin, None, maps)
+    theta0 = sens0.parameters
+    if yaw is not None:
+        H0 = {d: lin.H(None, d) for d in lin.domains}
+        worst = max(float(np.max(np.abs(H[:, yaw]))) for H in H0.values() if H is not None)
+        if worst > 0.0:
+            raise SynthesisError(
+                f"{model.name}: modulo yaw needs H's yaw column zero at the start (max {worst:.3g})"
+            )
+    tracker = _Tracker(lin, kind, progress)
+
+    def xi_of(theta: FloatArray) -> dict[str, FloatArray]:
+        return {d: maps[d] @ theta for d in maps}
+
+    def evaluate(theta: FloatArray) -> _Point:
+        key = theta.tobytes()
+        if key not in tracker.points:
+            xi = xi_of(theta)
+            jac = tracker.lin.state_jacobian(xi, estimate_error=True)
+            if not jac.error_estimate <= options.tol:
+                tracker.lin = prepare_design(
+                    model,
+                    tracker.lin.controller.with_parameters(xi=xi),
+                    lin.domains[0],
+                    lin.x0,
+                    lin.step_times,
+                    tol=options.tol,
+                )
+                tracker.reprepares += 1
+                jac = tracker.lin.state_jacobian(xi, estimate_error=True)
+            A = _reduce(jac.A11, chart_yaw)
+            tracker.points[key] = _Point(
+                A, spectral_radius(A), eigenvalues(A), jac.error_estimate,
+                feedback_measure(tracker.lin, xi),
+            )  # fmt: skip
+        return tracker.points[key]
+
+    sens_cache = {theta0.tobytes(): sens0.derivatives}
+
+    def sensitivities(theta: FloatArray) -> FloatArray:
+        d = sens_cache.pop(theta.tobytes(), None)
+        if d is None:
+            d = controller_sensitivity(tracker.lin, xi_of(theta), maps).derivatives
+        return _reduce(d, chart_yaw)
+
+    p0 = evaluate(theta0)
+    fb0 = p0.feedback
+    assert fb0 is not None
+    limit = options.feedback_factor * fb0
+    dA0 = np.tensordot(basis.T, _reduce(sens0.derivatives, chart_yaw), axes=1)
+    rank = sensitivity_basis(dA0).shape[1] if basis.shape[1] else 0
+    scale = max(1.0, float(np.linalg.norm(p0.A, 2)))
+    size = float(np.max(np.abs(dA0))) if dA0.size else 0.0
+    if p0.radius > options.target_radius and size <= SENSITIVITY_RTOL * scale:
+        raise BMIInfeasible(
+            f"{model.name}: controller synthesis stopped at iteration 0: dA11/dxi vanishes "
+            f"along all {basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}): H "
+            f"cannot change A11 (rho = {p0.radius:.6g}; with {model.n_q - model.n_u} "
+            "unactuated coordinate(s) every change of H recombines the same outputs)"
+        )
+
+    def jacobian(theta: FloatArray) -> FloatArray:
+        return evaluate(theta).A
+
+    def accept(theta: FloatArray, _A: FloatArray) -> tuple[bool, str]:
+        fb = evaluate(theta).feedback
+        assert fb is not None
+        if fb > limit:
+            return False, f"feedback {fb / fb0:.3g}x > {options.feedback_factor:g}x"
+        return True, ""
+
+    def constraint(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return feedback_constraint(tracker.lin, xi_of(theta), maps, limit)
+
+    trials: list[FloatArray] = []
+
+    def on_step(rec: IterationRecord) -> None:
+        tracker.record(rec, trials[-1] if trials else theta0, p0.feedback)
+
+    def jacobian_logged(theta: FloatArray) -> FloatArray:
+        trials.append(theta.copy())
+        return jacobian(theta)
+
+    try:
+        with threadpool_limits(1):
+            result = iterate(
+                theta0, jacobian_logged, sensitivities, options.target_radius,
+                options.max_iterations, trust_radius=options.trust_radius,
+                min_trust_radius=options.min_trust_radius, weight=options.weight,
+                mode=options.mode, basis=basis, linear_constraint=constraint, accept=accept,
+                progress=on_step, rounds=options.rounds, solver_options=DESIGN_SOLVER_OPTIONS,
+            )  # fmt: skip
+    except BMIInfeasible as exc:
+        raise _infeasible(model, kind, tracker, exc) from None
+    seconds = {"synthesis": time.perf_counter() - start}
+    final = evaluate(result.theta)
+    t0 = time.perf_counter()
+    certificate = _certificate(final.A, list(result.approximations), result.W)
+    seconds["certificate"] = time.perf_counter() - t0
+    xi_final = xi_of(result.theta)
+    notes: dict[str, Any] = {
+        "gauge_rank_all_directions": int(
+            sensitivity_basis(_reduce(sens0.derivatives, chart_yaw)).shape[1]
+        ),
+        "feedback_cap_factor": options.feedback_factor,
+    }
+    if chart_yaw is not None:
+        from synth.analysis.structure import yaw_column_error
+
+        A11 = tracker.lin.state_jacobian(xi_final).A11
+        notes["yaw_coordinate"] = options.yaw_coordinate
+        notes["yaw_column_error"] = yaw_column_error(A11, chart_yaw)
+        notes["spectral_radius_full_state"] = spectral_radius(A11)
+    return SynthesisResult(
+        kind="controller",
+        model=model.name,
+        model_hash=model.meta["hash"],
+        orbit_hash=orbit_hash(orbit),
+        modulo_yaw=options.modulo_yaw,
+        measurement=None,
+        parameters={"xi": {d: v.tolist() for d, v in xi_final.items()}},
+        initial_parameters={"xi": {d: v.tolist() for d, v in xi_of(theta0).items()}},
+        parameter_count=int(theta0.size),
+        effective_parameters=int(basis.shape[1]),
+        sensitivity_rank=int(rank),
+        gauge="actuated block H B held fixed"
+        + (", yaw column of H held at zero" if yaw is not None else ""),
+        target_radius=options.target_radius,
+        spectral_radius_initial=p0.radius,
+        spectral_radius_final=final.radius,
+        spectral_radius_reference=float("nan"),
+        eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
+        eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
+        converged=result.converged,
+        reason=result.reason,
+        iterations=tuple(tracker.records),
+        feedback_initial=p0.feedback,
+        feedback_final=final.feedback,
+        feedback_limit=limit,
+        certificate=certificate,
+        reprepares=tracker.reprepares,
+        seconds=seconds,
+        notes=notes,
+    )
+
+
+# ---------------------------------------------------------------- observer
+def seed_observer_gains(
+    model: Any,
+    measurement: MeasurementModel,
+    q: FloatArray,
+    bandwidth: float,
+    maps: Mapping[str, FloatArray],
+) -> ObserverGains:
+    """High-gain seed ``L0 = [2 w C+; w^2 C+]``, ``eps = 1``, mirrored by ``maps``.
+
+    As :func:`synth.control.observer.high_gain_observer`, with the pseudo-inverse also
+    when the measurements leave the yaw unobservable (no yaw angles): the yaw error is
+    then not corrected, and its eigenvalue 1 is what "modulo yaw" removes.
+    """
+    C = measurement.jacobian(model, q)
+    Cp = np.linalg.pinv(C)
+    L0 = np.vstack([2.0 * bandwidth * Cp, bandwidth**2 * Cp])
+    eta = np.concatenate([L0.ravel(order="F"), [1.0]])
+    return observer_gains(eta, maps, model.n_x, measurement.size)
+
+
+def estimation_error_test(
+    model: Any,
+    observer: Observer,
+    domain: str,
+    x0: FloatArray,
+    velocity_error: float = VELOCITY_ERROR,
+    reduction: float = OBSERVER_REDUCTION,
+    samples: int = 200,
+) -> dict[str, Any]:
+    """Start the observer with ``velocity_error`` in every velocity estimate; one step.
+
+    ``x_hat(0) = (q0, (1 - velocity_error) dq0)``. The estimation error
+    ``max |x - x_hat|`` is sampled over the first step. The test passes when the error
+    just before the impact is below ``reduction`` times its initial value.
+
+    Returns:
+        ``{"passed", "initial_error", "final_error", "reduction", "peak_ratio",
+        "failure"}`` (plain values; ``failure`` names a simulation error, else ``""``).
+    """
+    from synth.sim.hybrid import simulate
+
+    n, n_q = model.n_x, model.n_q
+    x0 = np.asarray(x0, dtype=float)
+    x_hat0 = x0.copy()
+    x_hat0[n_q:] *= 1.0 - velocity_error
+    e0 = float(np.max(np.abs(x0 - x_hat0)))
+    out: dict[str, Any] = {
+        "velocity_error": velocity_error,
+        "required_reduction": reduction,
+        "initial_error": e0,
+        "failure": "",
+    }
+    try:
+        sim = simulate(model, observer, domain, np.concatenate([x0, x_hat0]), steps=1)
+    except HybridSimulationError as exc:
+        out.update(passed=False, final_error=float("nan"), reduction=float("nan"))
+        out.update(peak_ratio=float("nan"), failure=" ".join(str(exc).split()))
+        return out
+    rec = sim.steps[0]
+    ts = np.linspace(rec.t_start, rec.t_impact, samples)
+    errors = np.array([float(np.max(np.abs(xa[:n] - xa[n:]))) for xa in rec.trajectory(ts).T])
+    final = errors[-1]
+    out.update(
+        passed=bool(final <= reduction * e0),
+        final_error=float(final),
+        reduction=float(final / e0),
+        peak_ratio=float(np.max(errors) / e0),
+        step_time=float(rec.duration),
+    )
+    return out
+
+
+def synthesize_observer(
+    lin: OrbitLinearization,
+    orbit: Any,
+    options: ObserverOptions = ObserverOptions(),
+    progress: Progress | None = None,
+    gains0: ObserverGains | None = None,
+) -> SynthesisResult:
+    """Iterative BMI synthesis of ``eta`` for ``rho(A22) <= target`` (module docstring).
+
+    Args:
+        lin: The orbit's linearization, prepared with ``options.measurement(model)``.
+        orbit: The ``ClosedLoopOrbit`` (nonlinear test, hashes).
+        options: :class:`ObserverOptions`.
+        progress: Called with one line per iteration.
+        gains0: Seed gains (default :func:`seed_observer_gains` at ``options.bandwidth``).
+
+    Raises:
+        BMIInfeasible: A BMI step is infeasible (one line naming the iteration and why).
+        SynthesisError: No measurement model in ``lin``, or a failed numpy check.
+    """
+    start = time.perf_counter()
+    model = lin.model
+    kind = "observer"
+    measurement = lin.measurement
+    if measurement is None:
+        raise SynthesisError(f"{model.name}: the linearization has no measurement model")
+    n, zeta = model.n_x, measurement.size
+    maps = observer_parameter_maps(model, measurement, lin.domains[0])
+    if gains0 is None:
+        gains0 = seed_observer_gains(
+            model, measurement, lin.x0[: model.n_q], options.bandwidth, maps
+        )
+    yaw = None if options.yaw_measurements else _yaw_index(model, options.yaw_coordinate)
+    eta0 = observer_sensitivity(lin, gains0, maps).parameters
+    L0 = gains0.L0[lin.domains[0]]
+    rows = np.max(np.abs(L0), axis=1)
+    rows = np.where(rows > 0.0, rows, 1.0)
+    S = np.concatenate([np.tile(rows, zeta), [1.0]])  # vec L0 is column-major: row = k % n
+    p = eta0.size
+    basis = np.eye(p)[:, :-1]  # eps fixed: the gauge of L = L0 / eps
+    tracker = _Tracker(lin, kind, progress)
+
+    def gains_of(phi: FloatArray) -> ObserverGains:
+        return observer_gains(eta0 + S * phi, maps, n, zeta)
+
+    def evaluate(phi: FloatArray) -> _Point:
+        key = phi.tobytes()
+        if key not in tracker.points:
+            gains = gains_of(phi)
+            jac = tracker.lin.error_jacobian(gains, estimate_error=True)
+            if not jac.error_estimate <= options.tol:
+                tracker.lin = prepare_design(
+                    model, tracker.lin.controller, lin.domains[0], lin.x0, lin.step_times,
+                    measurement=measurement, gains=gains, tol=options.tol,
+                )  # fmt: skip
+                tracker.reprepares += 1
+                jac = tracker.lin.error_jacobian(gains, estimate_error=True)
+            A = _reduce(jac.A22, yaw)
+            tracker.points[key] = _Point(
+                A, spectral_radius(A), eigenvalues(A), jac.error_estimate, None
+            )
+        return tracker.points[key]
+
+    def sensitivities(phi: FloatArray) -> FloatArray:
+        d = observer_sensitivity(tracker.lin, gains_of(phi), maps).derivatives
+        return _reduce(S[:, None, None] * d, yaw)
+
+    trials: list[FloatArray] = []
+
+    def jacobian(phi: FloatArray) -> FloatArray:
+        trials.append(phi.copy())
+        return evaluate(phi).A
+
+    def on_step(rec: IterationRecord) -> None:
+        tracker.record(rec, trials[-1], None)
+
+    phi = np.zeros(p)
+    p0 = evaluate(phi)
+    dA0 = sensitivities(phi)
+    rank = sensitivity_basis(np.tensordot(basis.T, dA0, axes=1)).shape[1]
+    target = options.target()
+    r = options.trust_radius
+    approximations: list[FloatArray] = []
+    W = None
+    checks: list[dict[str, Any]] = []
+    reason = ""
+    converged = False
+    nonlinear_seconds = 0.0
+    while True:
+        budget = options.max_iterations - tracker.iteration
+        if budget <= 0:
+            reason = reason or f"iteration budget {options.max_iterations} spent"
+            break
+        tracker.offset = tracker.iteration
+        try:
+            with threadpool_limits(1):
+                result: IterationResult = iterate(
+                    phi, jacobian, sensitivities, target, budget, trust_radius=r,
+                    min_trust_radius=options.min_trust_radius, weight=options.weight,
+                    mode=options.mode, basis=basis, progress=on_step, rounds=options.rounds,
+                    solver_options=DESIGN_SOLVER_OPTIONS,
+                )  # fmt: skip
+        except BMIInfeasible as exc:
+            raise _infeasible(model, kind, tracker, exc) from None
+        phi = result.theta
+        approximations += list(result.approximations)
+        W = result.W if result.W is not None else W
+        if result.history:
+            r = result.history[-1].trust_radius
+        reason = result.reason
+        converged = result.converged
+        if not result.converged or not options.nonlinear_check:
+            break
+        t0 = time.perf_counter()
+        observer = Observer(orbit.controller, measurement, gains_of(phi))
+        check = estimation_error_test(model, observer, lin.domains[0], lin.x0)
+        nonlinear_seconds += time.perf_counter() - t0
+        check["linear_target"] = target
+        check["spectral_radius"] = evaluate(phi).radius
+        check["iteration"] = tracker.iteration
+        checks.append(check)
+        if progress is not None:
+            verdict = "passed" if check["passed"] else "failed"
+            progress(
+                f"observer nonlinear test at rho {check['spectral_radius']:.3g}: error "
+                f"{check['initial_error']:.3g} -> {check['final_error']:.3g} in the first "
+                f"step (peak {check['peak_ratio']:.3g}x) {verdict}"
+                + (f" ({check['failure']})" if check["failure"] else "")
+            )
+        if check["passed"]:
+            break
+        target *= options.continuation_factor
+        reason = f"nonlinear test failed at rho {check['spectral_radius']:.3g}; continuing"
+    seconds = {"synthesis": time.perf_counter() - start - nonlinear_seconds}
+    seconds["nonlinear"] = nonlinear_seconds
+    final = evaluate(phi)
+    t0 = time.perf_counter()
+    certificate = _certificate(final.A, approximations, W)
+    seconds["certificate"] = time.perf_counter() - t0
+    gains_final = gains_of(phi)
+    nonlinear = checks[-1] if checks else None
+    if nonlinear is not None:
+        nonlinear = {**nonlinear, "attempts": len(checks)}
+    return SynthesisResult(
+        kind="observer",
+        model=model.name,
+        model_hash=model.meta["hash"],
+        orbit_hash=orbit_hash(orbit),
+        modulo_yaw=yaw is not None,
+        measurement={
+            "bodies": list(measurement.bodies),
+            "components": list(measurement.components),
+        },
+        parameters=_gains_record(gains_final),
+        initial_parameters=_gains_record(gains0),
+        parameter_count=int(p),
+        effective_parameters=int(basis.shape[1]),
+        sensitivity_rank=int(rank),
+        gauge="eps held fixed (L = L0 / eps); BMI in eta = eta_0 + S phi, S the seed's row scales",
+        target_radius=options.target(),
+        spectral_radius_initial=p0.radius,
+        spectral_radius_final=final.radius,
+        spectral_radius_reference=float("nan"),
+        eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
+        eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
+        converged=converged and final.radius <= options.target(),
+        reason=reason,
+        iterations=tuple(tracker.records),
+        certificate=certificate,
+        nonlinear=nonlinear,
+        reprepares=tracker.reprepares,
+        seconds=seconds,
+        notes={
+            "nonlinear_attempts": checks,
+            "final_linear_target": target,
+            "yaw_coordinate": options.yaw_coordinate,
+        },
+    )
+
+
+def _gains_record(gains: ObserverGains) -> dict[str, Any]:
+    return {
+        "L0": {d: np.asarray(v).tolist() for d, v in gains.L0.items()},
+        "eps": {d: float(v) for d, v in gains.eps.items()},
+    }
+
+
+# ---------------------------------------------------------------- checks
+def reference_radius(
+    result: SynthesisResult, orbit: Any, lin: OrbitLinearization, controller: Any = None
+) -> float:
+    """The final spectral radius of ``result`` by the CVODES reference route.
+
+    Controller: :func:`synth.analysis.reference.state_feedback_jacobian` with the designed
+    xi; observer: :func:`~synth.analysis.reference.output_feedback_jacobian`'s A22 with the
+    designed gains. Reduced modulo yaw as the synthesis was.
+    """
+    from synth.analysis.reference import output_feedback_jacobian, state_feedback_jacobian
+    from synth.synthesis.results import controller_from_result, observer_from_result
+
+    model = lin.model
+    if result.kind == "controller":
+        ctl = controller_from_result(result, orbit)
+        jac = state_feedback_jacobian(model, ctl, orbit.domain, orbit.x0, step_times=lin.step_times)
+        A = jac.A11
+        if result.modulo_yaw:
+            yaw = _yaw_index(model, result.notes["yaw_coordinate"])
+            dep = jac.section.dependent
+            A = _reduce(A, yaw if yaw < dep else yaw - 1)
+    else:
+        obs = observer_from_result(result, orbit, controller)
+        A = output_feedback_jacobian(
+            model, obs, orbit.domain, orbit.x0, step_times=lin.step_times
+        ).A22
+        if result.modulo_yaw:
+            A = _reduce(A, _yaw_index(model, result.notes["yaw_coordinate"]))
+    return spectral_radius(A)
+
+
+def stride_contraction(
+    model: Any,
+    controller: Any,
+    domain: str,
+    x0: FloatArray,
+    strides: int = 30,
+    offset: float = 1e-3,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """State feedback from ``offset`` off the orbit: per-stride contraction ratios.
+
+    The start is ``x0`` moved by ``offset`` (max norm) along a seeded random direction of
+    the post-impact section (:class:`synth.sim.poincare_map.Section`). Each stride
+    (one step per domain of the cycle) the deviation from ``x0`` in section coordinates
+    is measured; the ratio of consecutive deviations tends to the spectral radius of
+    A11 when the dominant eigenvalue is real and simple.
+
+    Returns:
+        ``{"deviations", "ratios", "strides_completed", "failure"}``.
+    """
+    from synth.sim.hybrid import simulate
+    from synth.sim.poincare_map import Section, domain_cycle
+
+    section = Section.at(model, domain, x0)
+    z0 = section.coords(x0)
+    rng = np.random.default_rng(seed)
+    direction = rng.normal(size=z0.shape)
+    z = z0 + offset * direction / np.max(np.abs(direction))
+    x = section.state(z)
+    steps = len(domain_cycle(model, domain))
+    deviations = [float(np.max(np.abs(section.coords(x) - z0)))]
+    failure = ""
+    d = domain
+    for _ in range(strides):
+        try:
+            sim = simulate(model, controller, d, x, steps=steps)
+        except HybridSimulationError as exc:
+            failure = " ".join(str(exc).split())
+            break
+        x, d = sim.x, sim.domain
+        deviations.append(float(np.max(np.abs(section.coords(x) - z0))))
+    ratios = [b / a for a, b in zip(deviations[:-1], deviations[1:], strict=True) if a > 0]
+    return {
+        "offset": offset,
+        "deviations": deviations,
+        "ratios": ratios,
+        "strides_completed": len(deviations) - 1,
+        "failure": failure,
+    }
+
+
+# ---------------------------------------------------------------- both
+def _relative(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-300)
+
+
+def design(
+    model: Any,
+    orbit: Any,
+    controller_options: ControllerOptions | None = ControllerOptions(),
+    observer_options: ObserverOptions | None = ObserverOptions(),
+    progress: Progress | None = None,
+    reference: bool = True,
+) -> tuple[DesignResult, dict[str, float]]:
+    """Both syntheses on ``orbit`` (either may be skipped with ``None``).
+
+    One linearization is prepared (with the observer's measurements and seed), shared by
+    both syntheses. The final spectral radii are re-verified by the CVODES route when
+    ``reference`` (a mismatch beyond ``REFERENCE_RTOL`` is recorded in the result's
+    notes as ``reference_agrees = False``).
+
+    Returns:
+        ``(result, seconds)`` with ``seconds["prepare"]`` the preparation time.
+    """
+    from synth.sim.poincare_map import domain_cycle
+
+    domain = orbit.domain
+    step_times = (orbit.step_time,) * len(domain_cycle(model, domain))
+    measurement = gains0 = None
+    if observer_options is not None:
+        measurement = observer_options.measurement(model)
+        maps = observer_parameter_maps(model, measurement, domain)
+        gains0 = seed_observer_gains(
+            model, measurement, orbit.x0[: model.n_q], observer_options.bandwidth, maps
+        )
+    tols = [o.tol for o in (controller_options, observer_options) if o is not None]
+    tol = min(tols, default=DESIGN_COLLOCATION_TOL)
+    t0 = time.perf_counter()
+    lin = prepare_design(
+        model, orbit.controller, domain, orbit.x0, step_times, measurement, gains0, tol
+    )
+    seconds = {"prepare": time.perf_counter() - t0}
+    ctl = obs = None
+    if controller_options is not None:
+        ctl = synthesize_controller(lin, orbit, controller_options, progress)
+    if observer_options is not None:
+        obs = synthesize_observer(lin, orbit, observer_options, progress, gains0)
+    if reference:
+        checked: list[SynthesisResult | None] = []
+        for res in (ctl, obs):
+            if res is None:
+                checked.append(None)
+                continue
+            t1 = time.perf_counter()
+            ref = reference_radius(res, orbit, lin)
+            res.seconds["reference"] = time.perf_counter() - t1
+            rel = _relative(res.spectral_radius_final, ref)
+            notes = {**res.notes, "reference_relative_difference": rel}
+            notes["reference_agrees"] = rel <= REFERENCE_RTOL
+            checked.append(replace(res, spectral_radius_reference=ref, notes=notes))
+        ctl, obs = checked
+    opts = {
+        "controller": None if controller_options is None else asdict(controller_options),
+        "observer": None if observer_options is None else asdict(observer_options),
+    }
+    return DesignResult(ctl, obs, opts), seconds
+
+
+# ---------------------------------------------------------------- command line
+def add_design_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``synth design``: MODEL, --json, --modulo-yaw, --no-yaw-measurements, --out."""
+    parser.add_argument("model", help="built-in model name or a generated package folder")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.add_argument(
+        "--modulo-yaw",
+        action="store_true",
+        help="controller: H's yaw column held at zero, BMI on A11 without yaw (Remark 9)",
+    )
+    parser.add_argument(
+        "--no-yaw-measurements",
+        action="store_true",
+        help="observer: roll and pitch only; BMI on A22 without yaw",
+    )
+    parser.add_argument("--out", help="result file (default <package>/design.json)")
+
+
+def _load_model(name: str) -> Any:
+    path = Path(name)
+    if path.is_dir():
+        from modelgen.runtime import GeneratedModel
+
+        return GeneratedModel(path)
+    try:
+        return importlib.import_module(f"generated.{name}").model
+    except ModuleNotFoundError:
+        raise SynthesisError(
+            f"{name}: unknown model (a built-in name or a package folder)"
+        ) from None
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def design_main(args: argparse.Namespace) -> dict[str, Any]:
+    """Run ``synth design``: both syntheses, progress on stderr, the result file written.
+
+    Returns:
+        The JSON summary: ``controller`` and ``observer`` objects (spectral radii
+        initial, final and reference, iterations, seconds, certificate), ``file`` and
+        ``seconds``.
+    """
+    from synth.gaits.orbit import load_orbit
+
+    model = _load_model(args.model)
+    if model.n_u == 0:
+        raise SynthesisError(f"{model.name}: has no actuators: nothing to design")
+    orbit = load_orbit(model)
+    start = time.perf_counter()
+    result, seconds = design(
+        model,
+        orbit,
+        ControllerOptions(modulo_yaw=bool(args.modulo_yaw)),
+        ObserverOptions(yaw_measurements=not args.no_yaw_measurements),
+        progress=_stderr,
+    )
+    out = Path(args.out) if args.out else Path(model.package_dir) / "design.json"
+    save_result(result, out)
+    summary = {
+        "command": "design",
+        "model": model.name,
+        **result.summary(),
+        "file": str(out.absolute()),
+        "seconds": {**seconds, "total": time.perf_counter() - start},
+    }
+    return summary
+
+
+def design_command(args: argparse.Namespace) -> int:
+    """``synth design`` for a subcommand table: :func:`design_main`, printed; exit 0."""
+    summary = design_main(args)
+    if args.json:
+        print(json.dumps(summary, indent=2, allow_nan=True))
+    else:
+        for kind in ("controller", "observer"):
+            part = summary[kind]
+            if part is None:
+                continue
+            print(
+                f"{summary['model']} {kind}: rho {part['spectral_radius_initial']:.6g} -> "
+                f"{part['spectral_radius_final']:.6g} (reference "
+                f"{part['spectral_radius_reference']}) in {part['iterations']} iterations, "
+                f"{part['seconds']:.1f} s; {part['reason']}"
+            )
+        print(f"  written to {summary['file']}")
+    return 0

@@ -1,0 +1,370 @@
+"""Design results: what a synthesis found, saved as JSON and loaded back into objects.
+
+A :class:`SynthesisResult` holds one synthesis (the controller's ``xi`` or the
+observer's ``(L0, eps)``): its parameters per domain, the spectra and modes of every
+BMI iteration (:class:`DesignIteration`), the certificate of the final true Jacobian
+(:class:`CertificateRecord`), the nonlinear check, the timings, and the model and orbit
+hashes it was computed for. A :class:`DesignResult` pairs the two.
+:func:`save_result` writes one JSON file and :func:`load_result` reads it back;
+:func:`controller_from_result` and :func:`observer_from_result` rebuild the
+:class:`~synth.control.virtual_constraints.VirtualConstraintController` and
+:class:`~synth.control.observer.Observer` on the stored orbit, refusing (one line) a
+file made for another build of the model or another orbit.
+
+Complex eigenvalues are stored as ``[re, im]`` pairs; arrays as nested lists. Units:
+spectral radii are dimensionless, feedback gains ``||du/dx||_2`` mix N m/rad and
+N m s/rad, times are s.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from synth.errors import InvalidInput
+
+__all__ = [
+    "RESULT_FORMAT",
+    "CertificateRecord",
+    "DesignIteration",
+    "SynthesisResult",
+    "DesignResult",
+    "orbit_hash",
+    "eigenvalue_pairs",
+    "save_result",
+    "load_result",
+    "controller_from_result",
+    "observer_from_result",
+]
+
+#: Version of the JSON layout written by :func:`save_result`.
+RESULT_FORMAT = 1
+
+Kind = Literal["controller", "observer"]
+
+
+def orbit_hash(orbit: Any) -> str:
+    """SHA-256 of the orbit's JSON record (``ClosedLoopOrbit.record``): what a design used."""
+    text = json.dumps(orbit.record, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def eigenvalue_pairs(values: Sequence[complex] | np.ndarray) -> list[list[float]]:
+    """Eigenvalues as ``[re, im]`` pairs (the stored form)."""
+    return [[float(np.real(z)), float(np.imag(z))] for z in values]
+
+
+def _finite_or_none(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+@dataclass(frozen=True)
+class DesignIteration:
+    """One BMI iteration of a synthesis, accepted or rejected.
+
+    Attributes:
+        iteration: Index (rejected steps count too).
+        accepted: Whether the parameters moved.
+        radius_before: True spectral radius at the current parameters.
+        radius: True spectral radius at the trial parameters (recomputed, never the
+            linear model's); NaN when no step was tried.
+        predicted_radius: Spectral radius of the linear model at the trial.
+        mode: ``"gamma"`` or ``"beta"`` (:func:`synth.synthesis.bmi.bmi_step`).
+        level: ``gamma`` (mode gamma) or ``beta`` (mode beta).
+        delta_bound: ``delta`` of LMI (43), a bound on ``||Delta||^2``.
+        delta_norm: ``||Delta||`` in the synthesis coordinates.
+        trust_radius: Trust radius of the step.
+        feedback: Controller: largest ``||du/dx||_2`` over the orbit at the trial,
+            relative to its initial value; observer: ``None``.
+        error_estimate: Collocation error estimate of the true Jacobian at the trial.
+        eigenvalues: The largest-modulus eigenvalues at the trial, ``[re, im]`` pairs.
+        why: Reason for a rejection (empty if accepted).
+        seconds: Wall time of the iteration, s.
+    """
+
+    iteration: int
+    accepted: bool
+    radius_before: float
+    radius: float
+    predicted_radius: float
+    mode: str
+    level: float
+    delta_bound: float
+    delta_norm: float
+    trust_radius: float
+    feedback: float | None
+    error_estimate: float
+    eigenvalues: list[list[float]]
+    why: str
+    seconds: float
+
+    def line(self, kind: str) -> str:
+        """The progress line: rho, gamma/beta, delta, mode, feedback measure, seconds."""
+        name = "gamma" if self.mode == "gamma" else "beta"
+        fb = "" if self.feedback is None else f", feedback {self.feedback:.3g}x"
+        verdict = "accepted" if self.accepted else f"rejected ({self.why})"
+        return (
+            f"{kind} iter {self.iteration}: rho {self.radius_before:.6g} -> {self.radius:.6g} "
+            f"(predicted {self.predicted_radius:.4g}), {name} {self.level:.4g}, "
+            f"delta {self.delta_bound:.3g} (|Delta| {self.delta_norm:.3g}, "
+            f"r {self.trust_radius:.3g}), mode {self.mode}{fb}, {verdict}, {self.seconds:.2f} s"
+        )
+
+
+@dataclass(frozen=True)
+class CertificateRecord:
+    """The stored part of :class:`synth.synthesis.certificates.Certificate`.
+
+    Attributes:
+        hull_feasible: Theorem 2's condition, ``A`` in the hull of the linear models.
+        hull_distance: Entrywise distance of ``A`` to that hull (0 inside).
+        lyapunov_rate: ``||L^-1 A L||_2`` with the last step's ``W = L L^T``.
+        common_certificate: Hull membership with every active vertex at rate < 1.
+        stable: ``lyapunov_rate < 1``: a proof that the true ``A`` is Schur.
+        W_condition: ``cond(W)``.
+        vertices: Number of linear models in the hull.
+    """
+
+    hull_feasible: bool
+    hull_distance: float
+    lyapunov_rate: float
+    common_certificate: bool
+    stable: bool
+    W_condition: float
+    vertices: int
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """One synthesis (controller or observer) and everything needed to check it.
+
+    Attributes:
+        kind: ``"controller"`` (``xi``) or ``"observer"`` (``eta = (vec L0, eps)``).
+        model: Model name. model_hash: ``model.meta["hash"]``.
+        orbit_hash: :func:`orbit_hash` of the orbit the design was made on.
+        modulo_yaw: Whether the BMI ran on the Jacobian without its yaw row and column
+            (Remark 9).
+        measurement: Observer: ``{"bodies": [...], "components": [...]}``; else ``None``.
+        parameters: Final parameters per domain: controller ``{"xi": {d: vec H_d}}``,
+            observer ``{"L0": {d: (n_x, zeta)}, "eps": {d: eps_d}}`` (plain lists).
+        initial_parameters: The same at the start.
+        parameter_count: Size of the parameter vector (symmetric maps).
+        effective_parameters: Gauge-fixed directions the BMI used.
+        sensitivity_rank: Numerical rank of the sensitivities at the start
+            (:func:`synth.synthesis.bmi.sensitivity_basis`).
+        gauge: How the gauge was fixed (one line).
+        target_radius: The requested spectral radius.
+        spectral_radius_initial: True spectral radius at the start.
+        spectral_radius_final: True spectral radius at the end (recomputed).
+        spectral_radius_reference: The final one by the CVODES reference route (NaN if
+            not computed).
+        eigenvalues_initial, eigenvalues_final: Spectra, ``[re, im]`` pairs by modulus.
+        converged: ``spectral_radius_final <= target_radius``.
+        reason: Why the iteration stopped (one line).
+        iterations: One :class:`DesignIteration` per BMI step.
+        feedback_initial: Controller: largest ``||du/dx||_2`` over the orbit at the start.
+        feedback_final: ... at the end. feedback_limit: The cap ``factor * initial``.
+        certificate: The final certificate, or ``None`` if no step was accepted.
+        nonlinear: The nonlinear check (observer: :func:`estimation_error_test` fields),
+            or ``None``.
+        reprepares: How often the collocation mesh was re-prepared.
+        seconds: Wall times, s: ``synthesis`` (after prepare), ``certificate``,
+            ``reference``, ``nonlinear``.
+        notes: Diagnostics worth reading (e.g. the yaw column error in modulo-yaw mode).
+    """
+
+    kind: Kind
+    model: str
+    model_hash: str
+    orbit_hash: str
+    modulo_yaw: bool
+    measurement: dict[str, list[str]] | None
+    parameters: dict[str, Any]
+    initial_parameters: dict[str, Any]
+    parameter_count: int
+    effective_parameters: int
+    sensitivity_rank: int
+    gauge: str
+    target_radius: float
+    spectral_radius_initial: float
+    spectral_radius_final: float
+    spectral_radius_reference: float
+    eigenvalues_initial: list[list[float]]
+    eigenvalues_final: list[list[float]]
+    converged: bool
+    reason: str
+    iterations: tuple[DesignIteration, ...]
+    feedback_initial: float | None = None
+    feedback_final: float | None = None
+    feedback_limit: float | None = None
+    certificate: CertificateRecord | None = None
+    nonlinear: dict[str, Any] | None = None
+    reprepares: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)
+    notes: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def accepted_iterations(self) -> int:
+        """Number of accepted BMI steps."""
+        return sum(1 for it in self.iterations if it.accepted)
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--json`` object of ``synth design`` for this synthesis."""
+        cert = self.certificate
+        return {
+            "spectral_radius_initial": self.spectral_radius_initial,
+            "spectral_radius_final": self.spectral_radius_final,
+            "spectral_radius_reference": _finite_or_none(self.spectral_radius_reference),
+            "target_radius": self.target_radius,
+            "converged": self.converged,
+            "reason": self.reason,
+            "iterations": len(self.iterations),
+            "accepted_iterations": self.accepted_iterations,
+            "effective_parameters": self.effective_parameters,
+            "seconds": self.seconds.get("synthesis", float("nan")),
+            "certificate": {
+                "hull_feasible": None if cert is None else cert.hull_feasible,
+                "hull_distance": None if cert is None else cert.hull_distance,
+                "lyapunov_rate": None if cert is None else cert.lyapunov_rate,
+                "stable": None if cert is None else cert.stable,
+            },
+            "feedback_ratio": (
+                None
+                if self.feedback_final is None or self.feedback_initial is None
+                else self.feedback_final / self.feedback_initial
+            ),
+            "nonlinear": self.nonlinear,
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
+        out = asdict(self)
+        out["iterations"] = [asdict(it) for it in self.iterations]
+        return out
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> SynthesisResult:
+        """Rebuild from :meth:`to_json`'s dictionary."""
+        values = dict(record)
+        values["iterations"] = tuple(DesignIteration(**it) for it in values["iterations"])
+        cert = values.get("certificate")
+        values["certificate"] = None if cert is None else CertificateRecord(**cert)
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """A controller synthesis and an observer synthesis of one model and orbit.
+
+    Attributes:
+        controller: The controller's :class:`SynthesisResult` (``None`` if not run).
+        observer: The observer's (``None`` if not run).
+        options: The options used (plain values).
+    """
+
+    controller: SynthesisResult | None
+    observer: SynthesisResult | None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        """``{"controller": ..., "observer": ...}`` of the ``--json`` output."""
+        return {
+            "controller": None if self.controller is None else self.controller.summary(),
+            "observer": None if self.observer is None else self.observer.summary(),
+        }
+
+
+def save_result(result: DesignResult, path: str | Path) -> Path:
+    """Write ``result`` as one JSON file (atomically: a temporary file, then a rename)."""
+    target = Path(path)
+    record = {
+        "format": RESULT_FORMAT,
+        "options": result.options,
+        "controller": None if result.controller is None else result.controller.to_json(),
+        "observer": None if result.observer is None else result.observer.to_json(),
+    }
+    text = json.dumps(record, indent=1, allow_nan=True) + "\n"
+    tmp = target.with_name(target.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(target)
+    return target
+
+
+def load_result(path: str | Path) -> DesignResult:
+    """Read a file written by :func:`save_result`.
+
+    Raises:
+        InvalidInput: One line naming the file and what is wrong with it.
+    """
+    source = Path(path)
+    try:
+        record = json.loads(source.read_text())
+    except OSError as exc:
+        raise InvalidInput(f"{source}: cannot read: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise InvalidInput(f"{source}: not JSON: {exc.msg} (line {exc.lineno})") from None
+    if not isinstance(record, dict) or record.get("format") != RESULT_FORMAT:
+        raise InvalidInput(f"{source}: format: not a design result of format {RESULT_FORMAT}")
+    try:
+        parts = {
+            k: None if record[k] is None else SynthesisResult.from_json(record[k])
+            for k in ("controller", "observer")
+        }
+    except (KeyError, TypeError) as exc:
+        raise InvalidInput(f"{source}: malformed design result ({exc})") from None
+    return DesignResult(parts["controller"], parts["observer"], dict(record.get("options", {})))
+
+
+def _check_build(result: SynthesisResult, orbit: Any) -> None:
+    model = orbit.controller.model
+    if result.model_hash != model.meta["hash"]:
+        raise InvalidInput(
+            f"{result.model}: {result.kind} design made for another build of the model "
+            f"(hash {result.model_hash[:12]} != {model.meta['hash'][:12]})"
+        )
+    if result.orbit_hash != orbit_hash(orbit):
+        raise InvalidInput(
+            f"{result.model}: {result.kind} design made for another orbit "
+            f"(hash {result.orbit_hash[:12]} != {orbit_hash(orbit)[:12]})"
+        )
+
+
+def controller_from_result(result: SynthesisResult, orbit: Any) -> Any:
+    """The designed controller: ``orbit.controller`` with the stored ``xi`` per domain.
+
+    Raises:
+        InvalidInput: ``result`` is not a controller design of this model and orbit.
+    """
+    if result.kind != "controller":
+        raise InvalidInput(f"{result.model}: a {result.kind} design holds no controller")
+    _check_build(result, orbit)
+    xi = {d: np.asarray(v, dtype=float) for d, v in result.parameters["xi"].items()}
+    return orbit.controller.with_parameters(xi=xi)
+
+
+def observer_from_result(result: SynthesisResult, orbit: Any, controller: Any = None) -> Any:
+    """The designed observer, feeding ``controller`` (default the orbit's).
+
+    Raises:
+        InvalidInput: ``result`` is not an observer design of this model and orbit.
+    """
+    from synth.control.observer import MeasurementModel, Observer, ObserverGains
+
+    if result.kind != "observer" or result.measurement is None:
+        raise InvalidInput(f"{result.model}: a {result.kind} design holds no observer")
+    _check_build(result, orbit)
+    measurement = MeasurementModel(
+        tuple(result.measurement["bodies"]), tuple(result.measurement["components"])
+    )
+    gains = ObserverGains(
+        {d: np.asarray(v, dtype=float) for d, v in result.parameters["L0"].items()},
+        {d: float(v) for d, v in result.parameters["eps"].items()},
+    )
+    return Observer(orbit.controller if controller is None else controller, measurement, gains)

@@ -1,0 +1,202 @@
+"""Synthesis on real models (synth.synthesis.design): fivelink's observer from an unstable
+seed, fivelink's controller refusal, one real BMI step on biped3d, the feedback measure's
+derivative against central differences, the gauge-fixed basis, and result files.
+
+Certificates are rechecked here from the returned parameters: the true Jacobian is
+recomputed from the saved-and-loaded controller or observer, not read off the result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from synth.analysis.sensitivity import controller_parameter_maps, observer_parameter_maps
+from synth.errors import BMIInfeasible, InvalidInput
+from synth.gaits.orbit import load_orbit
+from synth.synthesis.certificates import lyapunov_rate
+from synth.synthesis.design import (
+    ControllerOptions,
+    ObserverOptions,
+    add_design_arguments,
+    feedback_constraint,
+    feedback_gains,
+    gauge_fixed_basis,
+    prepare_design,
+    seed_observer_gains,
+    synthesize_controller,
+    synthesize_observer,
+)
+from synth.synthesis.results import (
+    DesignResult,
+    controller_from_result,
+    load_result,
+    observer_from_result,
+    save_result,
+)
+from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
+
+#: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
+FIVELINK_SEED_BANDWIDTH = 6.0
+#: fivelink's linear observer target (every link's pitch measured).
+FIVELINK_OBSERVER_TARGET = 0.1
+
+
+@pytest.fixture(scope="module")
+def fivelink() -> tuple:
+    from generated.fivelink import model
+
+    orbit = load_orbit(model)
+    options = ObserverOptions(
+        components=("pitch",),
+        bandwidth=FIVELINK_SEED_BANDWIDTH,
+        target_radius=FIVELINK_OBSERVER_TARGET,
+        nonlinear_check=False,
+    )
+    measurement = options.measurement(model)
+    maps = observer_parameter_maps(model, measurement)
+    seed = seed_observer_gains(model, measurement, orbit.x0[: model.n_q], options.bandwidth, maps)
+    lin = prepare_design(
+        model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,), measurement, seed
+    )
+    return model, orbit, lin, options, seed
+
+
+def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None:
+    model, orbit, lin, options, seed = fivelink
+    assert lin.error_jacobian(seed).spectral_radius > 1.0
+    lines: list[str] = []
+    result = synthesize_observer(lin, orbit, options, lines.append, seed)
+    assert result.converged, result.reason
+    assert result.spectral_radius_initial > 1.0
+    assert result.effective_parameters == model.n_x * 5  # eps fixed
+    assert len(lines) == len(result.iterations) and all("\n" not in s for s in lines)
+    # the saved, loaded observer has the claimed spectrum (recomputed here)
+    path = save_result(DesignResult(None, result), tmp_path / "design.json")
+    loaded = load_result(path).observer
+    assert loaded is not None
+    assert json.dumps(loaded.to_json()) == json.dumps(result.to_json())  # NaN-safe
+    observer = observer_from_result(loaded, orbit)
+    A22 = lin.error_jacobian(observer.gains).A22
+    rho = float(np.max(np.abs(np.linalg.eigvals(A22))))
+    assert rho <= FIVELINK_OBSERVER_TARGET
+    assert rho == pytest.approx(result.spectral_radius_final, rel=DESIGN_RECOMPUTE_RTOL)
+    # the direct Lyapunov certificate, recomputed: W from the last step proves rho < 1
+    cert = result.certificate
+    assert cert is not None and cert.stable
+    assert cert.lyapunov_rate >= rho  # a bound on rho
+    assert cert.W_condition < 1e10
+    # accepted steps decrease the true radius; rejected ones name why
+    for it in result.iterations:
+        if it.accepted:
+            assert it.radius < it.radius_before
+        else:
+            assert it.why
+
+
+def test_fivelink_controller_refuses_in_one_line(fivelink: tuple) -> None:
+    _, orbit, lin, _, _ = fivelink
+    with pytest.raises(BMIInfeasible) as info:
+        synthesize_controller(lin, orbit, ControllerOptions())
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(
+        "fivelink: controller synthesis stopped at iteration 0: dA11/dxi vanishes"
+    )
+
+
+# ---------------------------------------------------------------- biped3d
+@pytest.fixture(scope="module")
+def biped3d() -> tuple:
+    from generated.biped3d import model
+
+    orbit = load_orbit(model)
+    lin = prepare_design(model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,) * 2)
+    return model, orbit, lin
+
+
+def test_gauge_fixed_basis(biped3d: tuple) -> None:
+    model, _, _ = biped3d
+    maps = controller_parameter_maps(model)
+    m, n_q = model.n_u, model.n_q
+    unactuated = n_q - m
+    for zero, size in (((), m * unactuated), ((0,), m * (unactuated - 1))):
+        N = gauge_fixed_basis(model, maps, zero)
+        assert N.shape == (m * n_q, size)
+        for k in range(N.shape[1]):
+            for Pi in maps.values():
+                dH = (Pi @ N[:, k]).reshape(m, n_q, order="F")
+                assert np.max(np.abs(dH @ model.B)) <= 1e-12
+                if zero:
+                    assert np.max(np.abs(dH[:, 0])) <= 1e-12
+
+
+def test_feedback_constraint_gradient_matches_fd(biped3d: tuple) -> None:
+    """d sigma_max(K_k)/d theta of the top stage vs central differences."""
+    model, orbit, lin = biped3d
+    maps = controller_parameter_maps(model)
+    theta = np.asarray(orbit.controller.xi[orbit.domain], dtype=float)
+
+    def xi(t: np.ndarray) -> dict:
+        return {d: maps[d] @ t for d in maps}
+
+    gains = feedback_gains(lin, xi(theta))
+    d0, idx = max(
+        ((d, np.unravel_index(np.argmax(g), g.shape)) for d, g in gains.items()),
+        key=lambda item: gains[item[0]][item[1]],
+    )
+    G, h = feedback_constraint(lin, xi(theta), maps, limit=2.0 * gains[d0][idx], rows=1)
+    rng = np.random.default_rng(3)
+    direction = rng.normal(size=theta.shape)
+    step = 1e-6
+    plus = feedback_gains(lin, xi(theta + step * direction))[d0][idx]
+    minus = feedback_gains(lin, xi(theta - step * direction))[d0][idx]
+    fd = (plus - minus) / (2 * step)
+    assert G[0] @ direction == pytest.approx(fd, rel=DESIGN_FEEDBACK_FD_RTOL)
+    assert h[0] > 0.0
+
+
+def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -> None:
+    model, orbit, lin = biped3d
+    result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=1))
+    step = result.iterations[0]
+    assert step.accepted, step.why
+    assert step.radius < step.radius_before
+    assert result.effective_parameters == 18  # the 36 gauge directions are fixed
+    assert result.feedback_final is not None and result.feedback_limit is not None
+    assert result.feedback_final <= result.feedback_limit
+    # recompute the true A11 from the saved, loaded controller
+    path = save_result(DesignResult(result, None), tmp_path / "design.json")
+    controller = controller_from_result(load_result(path).controller, orbit)
+    A11 = lin.state_jacobian(controller.xi).A11
+    rho = float(np.max(np.abs(np.linalg.eigvals(A11))))
+    assert rho == pytest.approx(result.spectral_radius_final, rel=DESIGN_RECOMPUTE_RTOL)
+    assert rho < result.spectral_radius_initial
+    # the last step's W bounds the true A11 (direct certificate; rho > 1 here, so no proof)
+    assert result.certificate is not None
+    assert result.certificate.lyapunov_rate >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
+    assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
+
+
+def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
+    from dataclasses import replace
+
+    _, orbit, lin = biped3d
+    result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
+    assert result.iterations == () and not result.converged
+    other = replace(result, orbit_hash="0" * 64)
+    with pytest.raises(InvalidInput, match="^biped3d: controller design made for another orbit"):
+        controller_from_result(other, orbit)
+    with pytest.raises(InvalidInput, match="holds no observer"):
+        observer_from_result(result, orbit)
+
+
+def test_design_arguments() -> None:
+    parser = argparse.ArgumentParser()
+    add_design_arguments(parser)
+    args = parser.parse_args(["biped3d", "--json", "--modulo-yaw", "--out", "x.json"])
+    assert args.model == "biped3d" and args.json and args.modulo_yaw
+    assert not args.no_yaw_measurements and args.out == "x.json"
