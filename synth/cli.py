@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from modelgen.errors import HzdsynthError
+from synth.synthesis.design import add_design_arguments, design_command
 
 __all__ = ["COMMANDS", "EXIT_USAGE", "Command", "CliError", "Target", "main", "resolve_target"]
 
@@ -286,6 +287,7 @@ COMMANDS: tuple[Command, ...] = (
         _configure_orbit,
         _cmd_orbit,
     ),
+    Command("design", "BMI synthesis: controller, observer", add_design_arguments, design_command),
 )
 
 
