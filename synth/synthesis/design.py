@@ -84,7 +84,7 @@ from synth.control.observer import (
     Observer,
     ObserverGains,
 )
-from synth.errors import BMIInfeasible, HybridSimulationError, SynthesisError
+from synth.errors import BMIInfeasible, HybridSimulationError, IntegrationFailed, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, Mode, sensitivity_basis
 from synth.synthesis.certificates import certify
@@ -417,6 +417,36 @@ class _Tracker:
     def iteration(self) -> int:
         return len(self.records)
 
+    def refine(
+        self,
+        theta: FloatArray,
+        tol: float,
+        evaluate: Callable[[FloatArray], _Point],
+        controller: Any,
+        gains: ObserverGains | None,
+    ) -> str:
+        """Re-prepare the mesh at ``theta`` if its error estimate exceeds ``tol``.
+
+        Called only for trial steps that passed the radius tests (a rejected trial may
+        be far off, where the nominal integration itself can fail). Returns ``""`` or
+        why the step must be rejected.
+        """
+        key = theta.tobytes()
+        if evaluate(theta).error <= tol:
+            return ""
+        lin = self.lin
+        try:
+            self.lin = prepare_design(
+                lin.model, controller, lin.domains[0], lin.x0, lin.step_times,
+                measurement=lin.measurement, gains=gains, tol=tol,
+            )  # fmt: skip
+        except IntegrationFailed as exc:
+            return f"re-prepare failed ({' '.join(str(exc).split())[:120]})"
+        self.reprepares += 1
+        del self.points[key]
+        error = evaluate(theta).error
+        return "" if error <= tol else f"collocation error {error:.2g} > {tol:.0e} after re-prepare"
+
 
 def _reduce(A: FloatArray, index: int | None) -> FloatArray:
     if index is None:
@@ -520,23 +550,17 @@ def synthesize_controller(
         if key not in tracker.points:
             xi = xi_of(theta)
             jac = tracker.lin.state_jacobian(xi, estimate_error=True)
-            if not jac.error_estimate <= options.tol:
-                tracker.lin = prepare_design(
-                    model,
-                    tracker.lin.controller.with_parameters(xi=xi),
-                    lin.domains[0],
-                    lin.x0,
-                    lin.step_times,
-                    tol=options.tol,
-                )
-                tracker.reprepares += 1
-                jac = tracker.lin.state_jacobian(xi, estimate_error=True)
             A = _reduce(jac.A11, chart_yaw)
             tracker.points[key] = _Point(
                 A, spectral_radius(A), eigenvalues(A), jac.error_estimate,
                 feedback_measure(tracker.lin, xi),
             )  # fmt: skip
         return tracker.points[key]
+
+    def refine(theta: FloatArray) -> str:
+        # the step passed the radius tests: keep its true Jacobian within tol
+        controller = tracker.lin.controller.with_parameters(xi=xi_of(theta))
+        return tracker.refine(theta, options.tol, evaluate, controller, None)
 
     sens_cache = {theta0.tobytes(): sens0.derivatives}
 
@@ -570,7 +594,8 @@ def synthesize_controller(
         assert fb is not None
         if fb > limit:
             return False, f"feedback {fb / fb0:.3g}x > {options.feedback_factor:g}x"
-        return True, ""
+        why = refine(theta)
+        return not why, why
 
     def constraint(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         return feedback_constraint(tracker.lin, xi_of(theta), maps, limit)
@@ -768,20 +793,16 @@ def synthesize_observer(
     def evaluate(phi: FloatArray) -> _Point:
         key = phi.tobytes()
         if key not in tracker.points:
-            gains = gains_of(phi)
-            jac = tracker.lin.error_jacobian(gains, estimate_error=True)
-            if not jac.error_estimate <= options.tol:
-                tracker.lin = prepare_design(
-                    model, tracker.lin.controller, lin.domains[0], lin.x0, lin.step_times,
-                    measurement=measurement, gains=gains, tol=options.tol,
-                )  # fmt: skip
-                tracker.reprepares += 1
-                jac = tracker.lin.error_jacobian(gains, estimate_error=True)
+            jac = tracker.lin.error_jacobian(gains_of(phi), estimate_error=True)
             A = _reduce(jac.A22, yaw)
             tracker.points[key] = _Point(
                 A, spectral_radius(A), eigenvalues(A), jac.error_estimate, None
             )
         return tracker.points[key]
+
+    def accept(phi: FloatArray, _A: FloatArray) -> tuple[bool, str]:
+        why = tracker.refine(phi, options.tol, evaluate, tracker.lin.controller, gains_of(phi))
+        return not why, why
 
     def sensitivities(phi: FloatArray) -> FloatArray:
         d = observer_sensitivity(tracker.lin, gains_of(phi), maps).derivatives
@@ -819,7 +840,8 @@ def synthesize_observer(
                 result: IterationResult = iterate(
                     phi, jacobian, sensitivities, target, budget, trust_radius=r,
                     min_trust_radius=options.min_trust_radius, weight=options.weight,
-                    mode=options.mode, basis=basis, progress=on_step, rounds=options.rounds,
+                    mode=options.mode, basis=basis, accept=accept, progress=on_step,
+                    rounds=options.rounds,
                     solver_options=DESIGN_SOLVER_OPTIONS,
                 )  # fmt: skip
         except BMIInfeasible as exc:
