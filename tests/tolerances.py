@@ -73,3 +73,21 @@ DESIGN_RECOMPUTE_RTOL = 1e-12
 #: relative, round-off ~ eps / 1e-6 ~ 2e-10 relative; 1e-5 leaves margin for a nearly
 #: repeated top singular value (then sigma_max is only one-sidedly smooth).
 DESIGN_FEEDBACK_FD_RTOL = 1e-5
+
+#: Sec. 6 experiments on fivelink (tests/test_experiments.py), stable stored orbit with a
+#: 40 rad/s high-gain observer and the paper's 90 % velocity-estimate error. Estimation
+#: error after two steps relative to the initial one: the double pole at -40 1/s alone
+#: gives ~exp(-40 * 1.1) ~ 1e-19; measured 1e-13 (round-off floor); 1e-8 leaves margin.
+EXPERIMENT_ESTIMATION_REDUCTION = 1e-8
+#: Distance to the orbit after six steps relative to after the first: the orbit's
+#: dominant Poincare eigenvalue (~0.75) over five steps gives ~0.24 (measured 0.236);
+#: 0.5 fails for a walk that does not converge at that rate's order.
+EXPERIMENT_DISTANCE_REDUCTION = 0.5
+#: Push check: m (v_com pushed - v_com unpushed) along the force at the end of the window
+#: vs the impulse F dt: the stance foot's reaction differs between the runs by little over
+#: 0.11 s (measured 2 %); 10 % still rejects a force applied twice, in the wrong axis or
+#: over the wrong window.
+PUSH_IMPULSE_RTOL = 0.1
+#: Stick figures: points recomputed along the kinematic chain from body rotations and the
+#: spec's offsets vs the model's compiled point functions: round-off of a few products.
+SKELETON_ATOL = 1e-12

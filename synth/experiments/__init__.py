@@ -1,0 +1,48 @@
+"""The paper's sec. 6 experiments (figs. 2-6) as a library: walks, metrics, figures.
+
+:mod:`synth.experiments.walks` runs the observer-in-the-loop walks and computes their
+metrics (frozen results with ``to_json()``); :mod:`synth.experiments.figures` draws them
+with matplotlib's Agg backend. Any controller and observer can be passed in.
+"""
+
+from synth.experiments.walks import (
+    PAPER_FORCE,
+    PAPER_PUSH_STEP,
+    PAPER_STEPS,
+    PAPER_VELOCITY_ERROR,
+    RECOVERY_DISTANCE,
+    SETTLE_STEPS,
+    Failure,
+    Push,
+    WalkResult,
+    WalkSettings,
+    WalkTrace,
+    YawComparison,
+    compare_yaw_measurements,
+    orbit_start_states,
+    push_walk,
+    velocity_error_walk,
+    walk,
+    yaw_coordinate,
+)
+
+__all__ = [
+    "PAPER_FORCE",
+    "PAPER_PUSH_STEP",
+    "PAPER_STEPS",
+    "PAPER_VELOCITY_ERROR",
+    "RECOVERY_DISTANCE",
+    "SETTLE_STEPS",
+    "Failure",
+    "Push",
+    "WalkResult",
+    "WalkSettings",
+    "WalkTrace",
+    "YawComparison",
+    "compare_yaw_measurements",
+    "orbit_start_states",
+    "push_walk",
+    "velocity_error_walk",
+    "walk",
+    "yaw_coordinate",
+]

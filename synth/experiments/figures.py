@@ -1,0 +1,407 @@
+"""Figures of the sec. 6 experiments (paper figs. 2-6), matplotlib with the Agg backend.
+
+Every function draws from :class:`~synth.experiments.walks.WalkResult` objects, writes
+one PNG (``DPI`` dots per inch, sizes in inches below) and returns its path. Angles are
+shown in degrees, rates in deg/s, positions in m, times in s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless; before pyplot is imported
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from synth.errors import InvalidInput  # noqa: E402
+from synth.experiments.walks import WalkResult, YawComparison  # noqa: E402
+
+__all__ = [
+    "DPI",
+    "com_top_view",
+    "convergence",
+    "phase_portraits",
+    "skeleton",
+    "stick_strip",
+    "velocity_estimation_errors",
+    "yaw_comparison",
+]
+
+#: Resolution of the PNGs (dots per inch); with the sizes below, text of 10 pt is about
+#: 14 px high: readable at 100 % zoom.
+DPI = 100
+_WIDE = (13.0, 4.6)
+_TALL = (13.0, 8.0)
+_RAD2DEG = 180.0 / np.pi
+
+
+def _save(fig: Figure, path: str | Path) -> Path:
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=DPI)
+    plt.close(fig)
+    return out
+
+
+def _trace(result: WalkResult) -> Any:
+    if result.trace is None or result.trace.t.size == 0:
+        raise InvalidInput(f"{result.model}: walk {result.name!r} has no recorded trace to plot")
+    return result.trace
+
+
+def _impacts(ax: Any, result: WalkResult, t_max: float | None = None) -> None:
+    for t in result.t_starts[1:]:
+        if t_max is None or t <= t_max:
+            ax.axvline(t, color="0.75", lw=0.6, ls=":", zorder=0)
+
+
+def phase_portraits(result: WalkResult, path: str | Path, *, early_steps: int = 5) -> Path:
+    """Torso yaw, roll and pitch against their rates (figs. 2-3).
+
+    The first ``early_steps`` steps and the rest are drawn in two colours, so that the
+    convergence onto the limit cycle shows; the start is marked.
+    """
+    tr = _trace(result)
+    planar = bool(np.ptp(tr.torso_euler[:, :2]) == 0.0)  # a planar model: pitch only
+    components = ((2, "pitch"),) if planar else ((0, "yaw"), (1, "roll"), (2, "pitch"))
+    size = (6.0, 4.6) if planar else _WIDE
+    fig, axes = plt.subplots(1, len(components), figsize=size, layout="constrained", squeeze=False)
+    early = tr.step < early_steps
+    for ax, (i, label) in zip(axes[0], components, strict=True):
+        a, da = tr.torso_euler[:, i] * _RAD2DEG, tr.torso_euler_rate[:, i] * _RAD2DEG
+        ax.plot(a[early], da[early], lw=0.8, color="tab:orange", label=f"steps 1-{early_steps}")
+        if (~early).any():
+            ax.plot(
+                a[~early],
+                da[~early],
+                lw=0.8,
+                color="tab:blue",
+                label=f"steps {early_steps + 1}-{result.steps}",
+            )
+        ax.plot(a[0], da[0], "o", color="k", ms=5, label="start")
+        ax.set_xlabel(f"torso {label} (deg)")
+        ax.set_ylabel(f"torso {label} rate (deg/s)")
+        ax.set_title(f"torso {label}")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(loc="best", fontsize=9)
+    fig.suptitle(_title(result, "phase portraits"))
+    return _save(fig, path)
+
+
+def _title(result: WalkResult, what: str) -> str:
+    status = (
+        f"{result.steps} steps, survived"
+        if result.survived
+        else f"fell in step {result.failure.step if result.failure else '?'}"
+    )
+    return f"{result.model}, {result.name}: {what} ({status})"
+
+
+def velocity_estimation_errors(
+    result: WalkResult, path: str | Path, *, steps: int = 5, model: Any = None
+) -> Path:
+    """Velocity-estimate errors ``dq - dq_hat`` over the first ``steps`` steps (fig. 2).
+
+    Left: each coordinate's error (rad/s); right: their Euclidean norm on a log scale.
+    ``model`` (optional) names the coordinates in the legend.
+    """
+    tr = _trace(result)
+    sel = tr.step < steps
+    n_q = tr.x.shape[1] // 2
+    names = list(model.coordinates) if model is not None else [f"q{i}" for i in range(n_q)]
+    err = tr.x[sel, n_q:] - tr.x_hat[sel, n_q:]
+    t = tr.t[sel]
+    fig, (ax, ax_log) = plt.subplots(1, 2, figsize=_WIDE, layout="constrained")
+    for i in range(n_q):
+        ax.plot(t, err[:, i], lw=1.0, label=f"d{names[i]}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("velocity estimation error (rad/s)")
+    ax.set_title(f"each velocity, first {steps} steps")
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    ax.grid(alpha=0.3)
+    norm = np.linalg.norm(err, axis=1)
+    ax_log.semilogy(t, np.maximum(norm, 1e-16), color="k", lw=1.0, label="|dq - dq_hat|")
+    ax_log.set_xlabel("time (s)")
+    ax_log.set_ylabel("norm of velocity estimation error (rad/s)")
+    ax_log.set_title("norm (log scale; impacts dotted)")
+    ax_log.legend(loc="upper right", fontsize=9)
+    ax_log.grid(alpha=0.3, which="both")
+    for a in (ax, ax_log):
+        _impacts(a, result, float(t[-1]))
+    fig.suptitle(_title(result, "velocity estimation errors"))
+    return _save(fig, path)
+
+
+def convergence(
+    results: Mapping[str, WalkResult] | Sequence[WalkResult],
+    path: str | Path,
+    *,
+    threshold: float | None = None,
+) -> Path:
+    """Distance to the orbit and estimation error per step start, several walks (log).
+
+    A walk that fell ends with an ``x`` at its failing step; a push is shaded;
+    ``threshold`` (e.g. the recovery distance) is drawn as a dashed line.
+    """
+    items = (
+        list(results.items()) if isinstance(results, Mapping) else [(r.name, r) for r in results]
+    )
+    fig, (ax_d, ax_e) = plt.subplots(1, 2, figsize=_WIDE, layout="constrained")
+    for label, res in items:
+        k = np.arange(res.steps + 1)
+        d, e = res.distances(), res.estimation_errors()
+        (line,) = ax_d.semilogy(k, np.maximum(d, 1e-16), ".-", lw=1.0, ms=3, label=label)
+        ax_e.semilogy(
+            k, np.maximum(e, 1e-16), ".-", lw=1.0, ms=3, color=line.get_color(), label=label
+        )
+        if res.failure is not None:
+            for ax, v in ((ax_d, d[-1]), (ax_e, e[-1])):
+                ax.plot(
+                    res.failure.step,
+                    max(v, 1e-16),
+                    "x",
+                    color=line.get_color(),
+                    ms=10,
+                    mew=2,
+                    label=f"{label}: fell ({res.failure.error})",
+                )
+        if res.push is not None:
+            for ax in (ax_d, ax_e):
+                ax.axvspan(
+                    res.push.step - 1,
+                    res.push.step,
+                    color="tab:red",
+                    alpha=0.12,
+                    label=f"{label}: pushed step {res.push.step}",
+                )
+    yaw = any(r.modulo_yaw and r.distance_modulo_yaw is not None for _, r in items)
+    suffix = " (modulo yaw)" if yaw else ""
+    ax_d.set_ylabel(f"distance to the orbit{suffix} (rad, rad/s)")
+    ax_e.set_ylabel(f"estimation error |x - x_hat|{suffix} (rad, rad/s)")
+    if threshold is not None:
+        ax_d.axhline(threshold, color="k", ls="--", lw=0.8, label=f"recovery {threshold:g}")
+    for ax, title in ((ax_d, "distance at each step start"), (ax_e, "estimation error")):
+        ax.set_xlabel("step (impacts so far)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle(f"{items[0][1].model}: convergence per step")
+    return _save(fig, path)
+
+
+def yaw_comparison(comparison: YawComparison, path: str | Path) -> Path:
+    """Figs. 4-5: yaw estimation error, heading and estimation error modulo yaw per step."""
+    runs = (("with IMU yaw", comparison.with_yaw), ("without IMU yaw", comparison.without_yaw))
+    if any(r.yaw_estimation_error is None for _, r in runs):
+        raise InvalidInput(f"{comparison.with_yaw.model}: the model has no yaw coordinate")
+    fig, axes = plt.subplots(1, 3, figsize=_WIDE, layout="constrained")
+    for label, res in runs:
+        k = np.arange(res.steps + 1)
+        assert res.yaw_estimation_error is not None
+        axes[0].plot(k, res.yaw_estimation_error * _RAD2DEG, ".-", ms=3, lw=1.0, label=label)
+        axes[1].plot(k, res.heading * _RAD2DEG, ".-", ms=3, lw=1.0, label=label)
+        e = res.estimation_error_modulo_yaw
+        assert e is not None
+        axes[2].semilogy(k, np.maximum(e, 1e-16), ".-", ms=3, lw=1.0, label=label)
+    labels = (
+        ("yaw estimation error qz - qz_hat (deg)", "yaw estimation error"),
+        ("heading: stride-mean torso yaw (deg)", "heading"),
+        ("estimation error without yaw (rad, rad/s)", "estimation error, yaw excluded"),
+    )
+    last = comparison.last
+    n = comparison.without_yaw.steps
+    for ax, (ylabel, title) in zip(axes, labels, strict=True):
+        ax.set_xlabel("step (impacts so far)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3, which="both")
+        if n > last:
+            ax.axvspan(n - last, n, color="0.85", alpha=0.5, label=f"last {last} steps")
+        ax.legend(loc="best", fontsize=9)
+    fig.suptitle(f"{comparison.with_yaw.model}: measurements with and without the IMU yaw")
+    return _save(fig, path)
+
+
+def com_top_view(results: Mapping[str, WalkResult], path: str | Path) -> Path:
+    """Fig. 6: top view of the centre-of-mass path (world y forward, x to the right).
+
+    The axes are not to scale (the sway is centimetres over metres of walking); footholds
+    are marked.
+    """
+    fig, ax = plt.subplots(figsize=(13.0, 5.0), layout="constrained")
+    for label, res in results.items():
+        tr = _trace(res)
+        (line,) = ax.plot(tr.com[:, 1], tr.com[:, 0], lw=1.2, label=f"{label}: COM")
+        ax.plot(
+            tr.feet[:, 1],
+            tr.feet[:, 0],
+            "s",
+            ms=3,
+            color=line.get_color(),
+            alpha=0.5,
+            label=f"{label}: footholds",
+        )
+    ax.plot(0.0, 0.0, "ko", ms=5, label="start (first stance foot)")
+    ax.set_xlabel("world y, walking direction (m)")
+    ax.set_ylabel("world x, lateral (m)")
+    ax.set_title(
+        f"{next(iter(results.values())).model}: centre-of-mass path, top view (axes not to scale)"
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------- stick figures
+def skeleton(
+    model: Any, spec: Any, domain: str, q: Any, stance_foot: Any = (0.0, 0.0, 0.0)
+) -> tuple[dict[str, np.ndarray], list[tuple[np.ndarray, np.ndarray, int]]]:
+    """Body-frame origins and the segments of a stick figure at ``q`` (world, m).
+
+    From the model's body rotations and the spec's joint offsets: the stance foot fixes
+    its body's origin, origins follow up and down the kinematic tree
+    (``o_child = o_parent + R_parent origin_joint``); segments join each joint to its
+    parent's origin and each named point to its body's origin, plus the base body from
+    its origin to twice its centre of mass (the top of a torso).
+
+    Returns:
+        ``(points, segments)``: world positions of the named points recomputed from the
+        chain, and ``(a, b, chain)`` segments with ``chain`` the index of the contact
+        whose leg the segment belongs to (``-1`` for the base body).
+    """
+    q = np.asarray(q, dtype=float)
+    R = model.body_rotations(q)
+    meta = next(d for d in model.meta["domains"] if d["name"] == domain)
+    pts_by_name = {p.name: p for p in spec.points}
+    joint_of = {j.child: j for j in spec.joints}
+    stance = pts_by_name[meta["stance"]]
+    origin: dict[str, np.ndarray] = {
+        stance.body: np.asarray(stance_foot, float) - R[stance.body] @ np.asarray(stance.position)
+    }
+    body = stance.body
+    while body in joint_of:  # up to the base
+        j = joint_of[body]
+        origin[j.parent] = origin[body] - R[j.parent] @ np.asarray(j.origin)
+        body = j.parent
+    pending = [spec.base_body]
+    while pending:  # down the whole tree
+        parent = pending.pop()
+        for j in spec.joints:
+            if j.parent == parent:
+                origin[j.child] = origin[parent] + R[parent] @ np.asarray(j.origin)
+                pending.append(j.child)
+
+    def chain(b: str) -> set[str]:
+        out = {b}
+        while b in joint_of:
+            b = joint_of[b].parent
+            out.add(b)
+        return out
+
+    legs = [chain(pts_by_name[c].body) - {spec.base_body} for c in model.meta["contacts"]]
+
+    def leg(b: str) -> int:
+        return next((i for i, s in enumerate(legs) if b in s), -1)
+
+    segments: list[tuple[np.ndarray, np.ndarray, int]] = []
+    for j in spec.joints:
+        a, b = origin[j.parent], origin[j.child]
+        if np.linalg.norm(b - a) > 1e-9:
+            segments.append((a, b, leg(j.child)))
+    points: dict[str, np.ndarray] = {}
+    for p in spec.points:
+        points[p.name] = origin[p.body] + R[p.body] @ np.asarray(p.position)
+        segments.append((origin[p.body], points[p.name], leg(p.body)))
+    base = next(b for b in spec.bodies if b.name == spec.base_body)
+    top = origin[base.name] + R[base.name] @ (2.0 * np.asarray(base.com))
+    if np.linalg.norm(top - origin[base.name]) > 1e-9:
+        segments.append((origin[base.name], top, -1))
+    return points, segments
+
+
+def stick_strip(
+    model: Any,
+    spec: Any,
+    result: WalkResult,
+    path: str | Path,
+    *,
+    count: int = 10,
+    steps: int = 4,
+) -> Path:
+    """Fig. 6: snapshots of the walk over its first ``steps`` steps, side and front views.
+
+    Side view (world y-z) and front view (world x-z, 3D models only); snapshot ``n`` is
+    shifted by ``n`` times a fixed offset along the horizontal axis so that the figures
+    do not overlap (the offsets are stated on the axis labels).
+    """
+    tr = _trace(result)
+    last = min(steps, result.steps) - 1
+    t_end = result.t_starts[last + 1]
+    times = np.linspace(0.0, t_end, count)
+    idx = [int(np.argmin(np.abs(tr.t - t))) for t in times]
+    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple")
+    planar = int(model.meta.get("dimension", 3)) == 2  # no front view
+    fig, axes = plt.subplots(
+        1 if planar else 2,
+        1,
+        figsize=(13.0, 4.6) if planar else _TALL,
+        layout="constrained",
+        squeeze=False,
+    )
+    ax_s, ax_f = axes[0][0], (None if planar else axes[1][0])
+    spread, side_spread = 0.6, 0.4
+    z_top = 0.0
+    for n, i in enumerate(idx):
+        k = int(tr.step[i])
+        domain = tr.domain[k]
+        q = tr.x[i, : model.n_q]
+        _, segs = skeleton(model, spec, domain, q, tr.feet[k])
+        shade = 0.35 + 0.65 * n / max(count - 1, 1)
+        top = max(max(a[2], b[2]) for a, b, _ in segs)
+        z_top = max(z_top, top)
+        views = [(ax_s, 1, n * side_spread)] + ([] if ax_f is None else [(ax_f, 0, n * spread)])
+        for a, b, c in segs:
+            colour = "0.25" if c < 0 else colours[c % len(colours)]
+            for ax, axis, shift in views:
+                ax.plot(
+                    [a[axis] + shift, b[axis] + shift],
+                    [a[2], b[2]],
+                    color=colour,
+                    lw=2.0,
+                    alpha=shade,
+                )
+        ax_s.text(
+            tr.com[i, 1] + n * side_spread, top + 0.04, f"{tr.t[i]:.2f} s", ha="center", fontsize=8
+        )
+        if ax_f is not None:
+            ax_f.text(
+                tr.com[i, 0] + n * spread, top + 0.04, f"{tr.t[i]:.2f} s", ha="center", fontsize=8
+            )
+    names = [c.replace("_", " ") for c in model.meta["contacts"]]
+    handles = [
+        plt.Line2D([], [], color=colours[i % len(colours)], lw=2, label=f"{nm} leg")
+        for i, nm in enumerate(names)
+    ]
+    handles.append(plt.Line2D([], [], color="0.25", lw=2, label="torso"))
+    for ax in (ax_s, ax_f):
+        if ax is None:
+            continue
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_aspect("equal")
+        ax.set_ylim(-0.05, z_top + 0.15)
+        ax.set_ylabel("world z (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(handles=handles, loc="upper left", fontsize=9, bbox_to_anchor=(1.01, 1.0))
+    ax_s.set_xlabel(f"world y, walking direction (m; snapshot n shifted by n x {side_spread} m)")
+    ax_s.set_title("side view (later snapshots darker)")
+    if ax_f is not None:
+        ax_f.set_xlabel(f"world x, lateral (m; snapshot n shifted by n x {spread} m)")
+        ax_f.set_title("front view, seen from behind (x to the right)")
+    fig.suptitle(_title(result, f"{count} snapshots over the first {last + 1} steps"))
+    return _save(fig, path)

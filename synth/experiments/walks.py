@@ -1,0 +1,685 @@
+r"""The paper's sec. 6 experiments: long observer-in-the-loop walks and their metrics.
+
+Every experiment walks the augmented closed loop (plant ``x`` driven by Gamma(x_hat),
+estimate ``x_hat`` reset at impacts; :class:`~synth.control.observer.Observer`) from the
+start of the orbit's first domain, one :func:`~synth.sim.hybrid.simulate` call per step,
+so that a walk that falls stops at the failing step and reports it (:class:`Failure`:
+the step, the error class and its one-line message) instead of raising.
+
+Metrics, per step start ``k = 0..n`` (``k`` = impacts so far; ``k = 0`` the initial state):
+
+* ``distance``: ``|x_k - x*_v|_2`` of the plant's post-impact state to the orbit's start
+  state of that step's domain ``v`` (``x*`` of the first domain is ``orbit.x0``, the
+  others follow from the stride mirror, ``x*_next = S^-1 x*``), over all of
+  ``(q, dq)`` in rad and rad/s. *Modulo yaw*: without the yaw coordinate and its rate
+  (the yaw-free phasing variable makes the heading a neutral direction: a perturbed walk
+  settles on a new heading, not on the orbit's).
+* ``estimation_error``: ``|x_k - x_hat_k|_2`` (rad, rad/s), full or modulo yaw likewise.
+* ``yaw_estimation_error``: ``qz - qz_hat`` (rad) of the yaw coordinate (3D models).
+* ``heading``: the torso yaw (rad) averaged over time over the last stride (one step of
+  each domain of the cycle) ending at impact ``k``; ``nan`` before the first full stride.
+
+The yaw coordinate is found numerically (:func:`yaw_coordinate`): the base coordinate
+that turns every body about the world vertical. Units: s, m, rad, rad/s, N.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from synth.control.observer import Observer
+from synth.errors import HybridSimulationError, InvalidInput
+from synth.gaits.orbit import ClosedLoopOrbit, stride_mirror
+from synth.sim.disturbance import Disturbance, check_point, disturbed_field
+from synth.sim.hybrid import simulate
+from synth.sim.poincare_map import domain_cycle
+
+__all__ = [
+    "PAPER_FORCE",
+    "PAPER_PUSH_STEP",
+    "PAPER_STEPS",
+    "PAPER_VELOCITY_ERROR",
+    "RECOVERY_DISTANCE",
+    "SETTLE_STEPS",
+    "Failure",
+    "Push",
+    "WalkSettings",
+    "WalkTrace",
+    "WalkResult",
+    "YawComparison",
+    "compare_yaw_measurements",
+    "orbit_start_states",
+    "push_walk",
+    "velocity_error_walk",
+    "walk",
+    "yaw_coordinate",
+]
+
+Array = np.ndarray
+
+#: Steps of the paper's walks (sec. 6.4, figs. 2-5).
+PAPER_STEPS = 100
+#: Initial relative error of every velocity estimate: dq_hat = (1 + 0.9) dq (fig. 2).
+PAPER_VELOCITY_ERROR = 0.9
+#: The paper's push: 70 N on the centre of mass, world x (frontal plane), fig. 3.
+PAPER_FORCE = (70.0, 0.0, 0.0)
+#: The pushed step (1-based), fig. 3.
+PAPER_PUSH_STEP = 5
+#: A walk has recovered from a push once the distance to the orbit at every later step
+#: start stays below this (rad, rad/s, Euclidean over the state; modulo yaw when the walk
+#: measures modulo yaw): about 1 deg and 1 deg/s per coordinate, far below the push's
+#: deviation and far above the integration error (~1e-6 at WalkSettings' tolerances).
+RECOVERY_DISTANCE = 0.02
+#: Values "settled" are summarized over this many last steps (fig. 4-5: value, spread).
+SETTLE_STEPS = 10
+
+
+@dataclass(frozen=True)
+class WalkSettings:
+    """Integration and recording settings of a walk.
+
+    Attributes:
+        rtol: DOP853 relative tolerance (walks of 100 steps; 1e-8 keeps a stride near
+            0.3 s on biped3d with an observer).
+        atol: DOP853 absolute tolerance (rad, rad/s).
+        mu: Stance-foot friction coefficient checked by the simulator; ``None``: only
+            the unilateral contact (normal force and impulse) is checked.
+        sample_dt: Spacing (s) of the recorded trace (figures, heading, COM path).
+        modulo_yaw: Report ``final_distance`` and ``final_estimation_error`` without the
+            yaw coordinate and its rate (no effect on models without yaw).
+        max_step_time: Longest allowed step (s) before ``GuardNotReached``.
+    """
+
+    rtol: float = 1e-8
+    atol: float = 1e-8
+    mu: float | None = None
+    sample_dt: float = 0.004
+    modulo_yaw: bool = True
+    max_step_time: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("rtol", "atol", "sample_dt", "max_step_time"):
+            if not getattr(self, name) > 0:
+                raise InvalidInput(f"WalkSettings.{name} must be > 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Push:
+    """A constant force during part of one step (fig. 3).
+
+    The window is ``[t_k + onset T, t_k + (onset + duration) T)`` with ``t_k`` the actual
+    start of step ``step`` and ``T`` the orbit's step time; it ends early if the step does.
+
+    Attributes:
+        force: ``(3,)`` world force, N.
+        step: The pushed step, 1-based.
+        onset: Start of the window after the step's start, fraction of ``T``.
+        duration: Length of the window, fraction of ``T``.
+        point: ``"com"`` or a point name of the model.
+    """
+
+    force: tuple[float, float, float] = PAPER_FORCE
+    step: int = PAPER_PUSH_STEP
+    onset: float = 0.4
+    duration: float = 0.2
+    point: str = "com"
+
+    def __post_init__(self) -> None:
+        if self.step < 1:
+            raise InvalidInput(f"Push.step is 1-based, got {self.step}")
+        if not (self.onset >= 0 and self.duration > 0):
+            raise InvalidInput(f"Push window needs onset >= 0, duration > 0: {self}")
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain-JSON description."""
+        return {
+            "force": [float(f) for f in self.force],
+            "step": self.step,
+            "onset": self.onset,
+            "duration": self.duration,
+            "point": self.point,
+        }
+
+
+@dataclass(frozen=True)
+class Failure:
+    """How and where a walk fell.
+
+    Attributes:
+        step: The step (1-based) during which the simulator stopped.
+        error: The error class, e.g. ``"ContactInfeasible"``.
+        message: Its one-line message.
+        t: Time of the failure, s.
+        domain: Domain of the failing step.
+    """
+
+    step: int
+    error: str
+    message: str
+    t: float
+    domain: str
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain-JSON description."""
+        return {
+            "step": self.step,
+            "error": self.error,
+            "message": self.message,
+            "t": self.t,
+            "domain": self.domain,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class WalkTrace:
+    """The walk sampled every ``sample_dt`` (plus each impact), for figures.
+
+    Attributes:
+        t: Times, s ``(K,)``.
+        step: Index (0-based) of the step of each sample ``(K,)``.
+        domain: Domain of each step ``(n,)``.
+        x: Plant states ``(K, n_x)``.
+        x_hat: Estimates ``(K, n_x)``.
+        torso_euler: (yaw, roll, pitch) of the base body, rad ``(K, 3)``.
+        torso_euler_rate: Their rates, rad/s ``(K, 3)``.
+        com: Centre of mass in the world (the first stance foot at the origin), m ``(K, 3)``.
+        feet: World position of each step's stance foot, m ``(n + 1, 3)`` (the last: the
+            stance foot after the last impact).
+    """
+
+    t: Array
+    step: Array
+    domain: tuple[str, ...]
+    x: Array
+    x_hat: Array
+    torso_euler: Array
+    torso_euler_rate: Array
+    com: Array
+    feet: Array
+
+
+@dataclass(frozen=True, eq=False)
+class WalkResult:
+    """One walk and its metrics (see the module docstring for the definitions).
+
+    Attributes:
+        name: Experiment name.
+        model: Model name.
+        steps_requested: Steps asked for.
+        failure: ``None`` if every step completed.
+        domains: Domain at each step start ``(n + 1,)``.
+        t_starts: Time of each step start, s ``(n + 1,)``.
+        x_starts: Plant state at each step start ``(n + 1, n_x)``.
+        x_hat_starts: Estimate at each step start ``(n + 1, n_x)``.
+        distance: Distance to the orbit at each step start ``(n + 1,)``.
+        distance_modulo_yaw: The same without yaw and its rate (``None``: no yaw).
+        estimation_error: ``|x - x_hat|_2`` at each step start ``(n + 1,)``.
+        estimation_error_modulo_yaw: The same without yaw and its rate (``None``: no yaw).
+        yaw_estimation_error: ``qz - qz_hat`` at each step start, rad (``None``: no yaw).
+        heading: Stride-averaged torso yaw at each step start, rad ``(n + 1,)``.
+        modulo_yaw: Whether the ``final_*`` metrics are modulo yaw.
+        push: The push, if any; ``push_window`` its actual ``(t_on, t_off)``, s.
+        metrics: The experiment's own metrics (plain JSON values).
+        trace: The sampled walk.
+    """
+
+    name: str
+    model: str
+    steps_requested: int
+    failure: Failure | None
+    domains: tuple[str, ...]
+    t_starts: Array
+    x_starts: Array
+    x_hat_starts: Array
+    distance: Array
+    distance_modulo_yaw: Array | None
+    estimation_error: Array
+    estimation_error_modulo_yaw: Array | None
+    yaw_estimation_error: Array | None
+    heading: Array
+    modulo_yaw: bool
+    push: Push | None = None
+    push_window: tuple[float, float] | None = None
+    metrics: Mapping[str, Any] = field(default_factory=dict)
+    trace: WalkTrace | None = field(default=None, repr=False)
+
+    @property
+    def survived(self) -> bool:
+        """Every requested step completed."""
+        return self.failure is None
+
+    @property
+    def steps(self) -> int:
+        """Completed steps (impacts)."""
+        return len(self.t_starts) - 1
+
+    def distances(self) -> Array:
+        """Distance to the orbit per step start as the ``final_*`` metrics measure it."""
+        if self.modulo_yaw and self.distance_modulo_yaw is not None:
+            return self.distance_modulo_yaw
+        return self.distance
+
+    def estimation_errors(self) -> Array:
+        """Estimation error per step start as the ``final_*`` metrics measure it."""
+        if self.modulo_yaw and self.estimation_error_modulo_yaw is not None:
+            return self.estimation_error_modulo_yaw
+        return self.estimation_error
+
+    @property
+    def final_distance(self) -> float:
+        """Distance to the orbit after the last completed impact."""
+        return float(self.distances()[-1])
+
+    @property
+    def final_estimation_error(self) -> float:
+        """Estimation error after the last completed impact."""
+        return float(self.estimation_errors()[-1])
+
+    def to_json(self) -> dict[str, Any]:
+        """The metrics as plain JSON (``nan`` as ``null``)."""
+        out: dict[str, Any] = {
+            "survived": self.survived,
+            "steps": self.steps,
+            "steps_requested": self.steps_requested,
+            "final_distance": _num(self.final_distance),
+            "final_estimation_error": _num(self.final_estimation_error),
+            "modulo_yaw": bool(self.modulo_yaw and self.distance_modulo_yaw is not None),
+            "failure": None if self.failure is None else self.failure.to_json(),
+            "distance_per_step": _nums(self.distances()),
+            "estimation_error_per_step": _nums(self.estimation_errors()),
+        }
+        if self.yaw_estimation_error is not None:
+            out["yaw_estimation_error_per_step"] = _nums(self.yaw_estimation_error)
+            out["heading_per_step"] = _nums(self.heading)
+        if self.push is not None:
+            out["push"] = self.push.to_json()
+            out["push_window"] = None if self.push_window is None else list(self.push_window)
+        out.update(self.metrics)
+        return out
+
+
+def _num(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _nums(a: Array) -> list[float | None]:
+    return [_num(float(v)) for v in a]
+
+
+# ---------------------------------------------------------------------- model helpers
+def yaw_coordinate(model: Any, q: Any | None = None) -> int | None:
+    """Index of the coordinate that turns every body about the world vertical, or ``None``.
+
+    Tested numerically at ``q`` (default: zeros): a small change of the coordinate must
+    change every body's yaw by the same amount and no roll or pitch (planar models have
+    no such coordinate).
+    """
+    if int(model.meta.get("dimension", 3)) != 3:
+        return None
+    q0 = np.zeros(model.n_q) if q is None else np.asarray(q, dtype=float)
+    base = model.body_euler(q0)
+    delta = 1e-4
+    for name in model.meta.get("base_coordinates", []):
+        i = model.coordinates.index(name)
+        q1 = q0.copy()
+        q1[i] += delta
+        moved = model.body_euler(q1)
+        change = np.array([moved[b] - base[b] for b in model.bodies])
+        if np.allclose(change[:, 0], delta, atol=1e-9) and np.allclose(
+            change[:, 1:], 0.0, atol=1e-9
+        ):
+            return i
+    return None
+
+
+def orbit_start_states(model: Any, orbit: ClosedLoopOrbit) -> dict[str, Array]:
+    """Post-impact orbit state at the start of every domain of the cycle.
+
+    ``orbit.x0`` for the first domain; for a two-domain cycle the other follows from the
+    stride mirror (``P(x) = S Delta(phi(x))`` on the orbit gives ``x*_next = S^-1 x0``).
+    """
+    cycle = domain_cycle(model, orbit.domain)
+    states = {orbit.domain: np.array(orbit.x0, dtype=float)}
+    if len(cycle) == 2:
+        S = stride_mirror(model, orbit.domain)
+        states[cycle[1]] = np.linalg.solve(S, orbit.x0)
+    elif len(cycle) > 2:
+        raise InvalidInput(
+            f"{model.name}: orbit start states of a {len(cycle)}-domain cycle are not "
+            "implemented (one or two domains)"
+        )
+    return states
+
+
+def _euler_function(model: Any) -> ca.Function:
+    """``(q, dq) -> (euler (3,), rate (3,))`` of the base body."""
+    q = ca.SX.sym("q", model.n_q)
+    dq = ca.SX.sym("dq", model.n_q)
+    base = model.bodies.index(model.meta.get("base_body", model.bodies[0]))
+    e = model.casadi["body_euler"](q)[base]
+    return ca.Function("base_euler", [q, dq], [e, ca.mtimes(ca.jacobian(e, q), dq)])
+
+
+# ---------------------------------------------------------------------- the walk
+def walk(
+    model: Any,
+    observer: Observer,
+    orbit: ClosedLoopOrbit,
+    x0: Any,
+    x_hat0: Any,
+    *,
+    steps: int,
+    name: str = "walk",
+    push: Push | None = None,
+    settings: WalkSettings | None = None,
+) -> WalkResult:
+    """Walk ``steps`` steps from ``(x0, x_hat0)`` at the start of ``orbit.domain``.
+
+    Args:
+        model: The generated model.
+        observer: Any observer (its controller drives the plant from the estimate).
+        orbit: The orbit the distances refer to (its domain is the first step's).
+        x0: Initial plant state ``(n_x,)``.
+        x_hat0: Initial estimate ``(n_x,)``.
+        steps: Steps to walk (>= 1).
+        name: Experiment name recorded in the result.
+        push: An optional push during one step.
+        settings: Integration and recording settings.
+
+    Returns:
+        The :class:`WalkResult`; a fall ends the walk with ``failure`` set.
+    """
+    cfg = settings or WalkSettings()
+    if steps < 1:
+        raise InvalidInput(f"{model.name}: steps must be >= 1, got {steps}")
+    if observer.model is not model and observer.model.meta["hash"] != model.meta["hash"]:
+        raise InvalidInput(f"{model.name}: the observer is for model {observer.model.name}")
+    if push is not None:
+        check_point(model, push.point)
+    n_x = model.n_x
+    x = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
+    if x.shape != (2 * n_x,):
+        raise InvalidInput(f"{model.name}: x0 and x_hat0 must have shape ({n_x},)")
+    field_plain = observer.simulation_options()["vector_field"]
+    domain, t = orbit.domain, 0.0
+    records = []
+    failure: Failure | None = None
+    window: tuple[float, float] | None = None
+    for k in range(1, steps + 1):
+        vf = field_plain
+        if push is not None and k == push.step:
+            T = orbit.step_time
+            window = (t + push.onset * T, t + (push.onset + push.duration) * T)
+            vf = disturbed_field(model, field_plain, [Disturbance(push.force, *window, push.point)])
+        try:
+            sim = simulate(
+                model,
+                observer,
+                domain,
+                x,
+                vector_field=vf,
+                steps=1,
+                t0=t,
+                rtol=cfg.rtol,
+                atol=cfg.atol,
+                mu=cfg.mu,
+                max_step_time=cfg.max_step_time,
+            )
+        except HybridSimulationError as exc:
+            failure = Failure(k, type(exc).__name__, str(exc), exc.t, domain)
+            break
+        records.append(sim.steps[0])
+        domain, x, t = sim.domain, sim.x, sim.t
+    if window is not None and push is not None and len(records) >= push.step:
+        window = (window[0], min(window[1], records[push.step - 1].t_impact))
+    x_init = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
+    return _result(model, orbit, x_init, records, steps, failure, name, push, window, cfg)
+
+
+def _result(
+    model: Any,
+    orbit: ClosedLoopOrbit,
+    x_init: Array,
+    records: Sequence[Any],
+    steps: int,
+    failure: Failure | None,
+    name: str,
+    push: Push | None,
+    window: tuple[float, float] | None,
+    cfg: WalkSettings,
+    metrics: Mapping[str, Any] | None = None,
+) -> WalkResult:
+    n_q, n_x = model.n_q, model.n_x
+    refs = orbit_start_states(model, orbit)
+    domains = [orbit.domain] + [r.next_domain for r in records]
+    t_starts = [0.0] + [r.t_impact for r in records]
+    xa = np.array([x_init] + [r.x_plus for r in records])
+    xs, xh = xa[:, :n_x], xa[:, n_x:]
+    ref = np.array([refs[d] for d in domains])
+    yaw = yaw_coordinate(model, orbit.x0[:n_q])
+    keep = np.ones(n_x, dtype=bool)
+    if yaw is not None:
+        keep[[yaw, n_q + yaw]] = False
+    dist = np.linalg.norm(xs - ref, axis=1)
+    err = np.linalg.norm(xs - xh, axis=1)
+    trace = _trace(model, records, cfg.sample_dt)
+    heading = _heading(model, orbit, records, trace)
+    return WalkResult(
+        name=name,
+        model=model.name,
+        steps_requested=steps,
+        failure=failure,
+        domains=tuple(domains),
+        t_starts=np.array(t_starts),
+        x_starts=xs,
+        x_hat_starts=xh,
+        distance=dist,
+        distance_modulo_yaw=None if yaw is None else np.linalg.norm((xs - ref)[:, keep], axis=1),
+        estimation_error=err,
+        estimation_error_modulo_yaw=(
+            None if yaw is None else np.linalg.norm((xs - xh)[:, keep], axis=1)
+        ),
+        yaw_estimation_error=None if yaw is None else xs[:, yaw] - xh[:, yaw],
+        heading=heading,
+        modulo_yaw=cfg.modulo_yaw,
+        push=push,
+        push_window=window,
+        metrics=dict(metrics or {}),
+        trace=trace,
+    )
+
+
+def _trace(model: Any, records: Sequence[Any], dt: float) -> WalkTrace:
+    n_q, n_x = model.n_q, model.n_x
+    ts, xs, idx = [np.empty(0)], [np.empty((0, 2 * n_x))], [np.empty(0, dtype=int)]
+    for i, rec in enumerate(records):
+        t = np.append(np.arange(rec.t_start, rec.t_impact, dt), rec.t_impact)
+        ts.append(t)
+        xs.append(rec.trajectory(t).T)
+        idx.append(np.full(t.size, i))
+    t_all, x_all, step = np.concatenate(ts), np.concatenate(xs), np.concatenate(idx)
+    e, de = np.empty((3, 0)), np.empty((3, 0))
+    if t_all.size:
+        euler = _euler_function(model).map(t_all.size)
+        e, de = euler(x_all[:, :n_q].T, x_all[:, n_q:n_x].T)
+    # World positions: each impact moves the stance foot to where the swing foot landed.
+    feet = [np.zeros(3)]
+    for rec in records:
+        meta = next(d for d in model.meta["domains"] if d["name"] == rec.domain)
+        pts = model.points(rec.domain, rec.x_minus[:n_q])
+        feet.append(feet[-1] + pts[meta["swing"]] - pts[meta["stance"]])
+    com = np.empty((t_all.size, 3))
+    for j in range(t_all.size):
+        rec = records[step[j]]
+        com[j] = feet[step[j]] + model.com(rec.domain, x_all[j, :n_x])[0]
+    return WalkTrace(
+        t=t_all,
+        step=step,
+        domain=tuple(r.domain for r in records),
+        x=x_all[:, :n_x],
+        x_hat=x_all[:, n_x:],
+        torso_euler=np.array(e).T,
+        torso_euler_rate=np.array(de).T,
+        com=com,
+        feet=np.array(feet),
+    )
+
+
+def _heading(model: Any, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: WalkTrace) -> Array:
+    """Stride-averaged torso yaw (rad) at each step start; nan before a full stride."""
+    cycle = len(domain_cycle(model, orbit.domain))
+    yaw = np.unwrap(trace.torso_euler[:, 0])
+    integral, duration = [], []
+    for i in range(len(records)):
+        sel = trace.step == i
+        integral.append(float(np.trapezoid(yaw[sel], trace.t[sel])))
+        duration.append(records[i].duration)
+    heading = np.full(len(records) + 1, np.nan)
+    for k in range(cycle, len(records) + 1):
+        heading[k] = sum(integral[k - cycle : k]) / sum(duration[k - cycle : k])
+    return heading
+
+
+# ---------------------------------------------------------------------- experiments
+def _velocity_error_start(
+    model: Any, orbit: ClosedLoopOrbit, velocity_error: float
+) -> tuple[Array, Array]:
+    x0 = np.array(orbit.x0, dtype=float)
+    x_hat0 = x0.copy()
+    x_hat0[model.n_q :] *= 1.0 + velocity_error
+    return x0, x_hat0
+
+
+def velocity_error_walk(
+    model: Any,
+    observer: Observer,
+    orbit: ClosedLoopOrbit,
+    *,
+    steps: int = PAPER_STEPS,
+    velocity_error: float = PAPER_VELOCITY_ERROR,
+    name: str = "velocity_error",
+    settings: WalkSettings | None = None,
+) -> WalkResult:
+    """Fig. 2 (and 4-5 with other measurements): velocity estimates off, plant on the orbit.
+
+    Every velocity estimate is off by ``velocity_error``: ``dq_hat = (1 + velocity_error)
+    dq`` (the paper: 0.9).
+
+    Own metrics: ``initial_estimation_error``, ``distance_reduction`` and
+    ``estimation_error_reduction`` (final / largest value over the walk).
+    """
+    x0, x_hat0 = _velocity_error_start(model, orbit, velocity_error)
+    res = walk(model, observer, orbit, x0, x_hat0, steps=steps, name=name, settings=settings)
+    d, e = res.distances(), res.estimation_errors()
+    metrics = {
+        "velocity_error": velocity_error,
+        "initial_estimation_error": _num(float(e[0])),
+        "peak_distance": _num(float(np.max(d))),
+        "distance_reduction": _num(float(d[-1] / np.max(d))) if np.max(d) > 0 else None,
+        "estimation_error_reduction": _num(float(e[-1] / e[0])) if e[0] > 0 else None,
+    }
+    return _with_metrics(res, metrics)
+
+
+def _with_metrics(res: WalkResult, metrics: Mapping[str, Any]) -> WalkResult:
+    return replace(res, metrics={**res.metrics, **metrics})
+
+
+def push_walk(
+    model: Any,
+    observer: Observer,
+    orbit: ClosedLoopOrbit,
+    *,
+    steps: int = PAPER_STEPS,
+    velocity_error: float = PAPER_VELOCITY_ERROR,
+    push: Push | None = None,
+    recovery_distance: float = RECOVERY_DISTANCE,
+    name: str = "push",
+    settings: WalkSettings | None = None,
+) -> WalkResult:
+    """Fig. 3: the velocity-error walk plus a push during one step (default the paper's).
+
+    Own metrics: ``peak_deviation`` (largest distance to the orbit at the step starts
+    after the push), ``steps_to_recover`` (counting the pushed step, the steps after
+    whose impact the distance stays below ``recovery_distance`` to the end of the walk;
+    ``None`` if it never does or the walk fell), ``recovery_distance``.
+    """
+    push = push or Push()
+    x0, x_hat0 = _velocity_error_start(model, orbit, velocity_error)
+    res = walk(
+        model, observer, orbit, x0, x_hat0, steps=steps, name=name, push=push, settings=settings
+    )
+    d = res.distances()
+    after = d[push.step :]  # step starts after the pushed step's impact
+    steps_to_recover: int | None = None
+    if after.size and res.survived:
+        above = np.flatnonzero(after > recovery_distance)
+        first_ok = 0 if above.size == 0 else int(above[-1]) + 1
+        if first_ok < after.size:
+            steps_to_recover = first_ok + 1
+    metrics = {
+        "velocity_error": velocity_error,
+        "recovery_distance": recovery_distance,
+        "pushed": bool(after.size),
+        "distance_before_push": _num(float(d[push.step - 1])) if d.size >= push.step else None,
+        "peak_deviation": _num(float(np.max(after))) if after.size else None,
+        "peak_deviation_step": (int(np.argmax(after)) + push.step) if after.size else None,
+        "steps_to_recover": steps_to_recover,
+    }
+    return _with_metrics(res, metrics)
+
+
+@dataclass(frozen=True, eq=False)
+class YawComparison:
+    """Figs. 4-5: the same walk with and without the IMU yaw angles.
+
+    Attributes:
+        with_yaw: Walk with every IMU angle measured.
+        without_yaw: Walk with roll and pitch only.
+        last: Steps the settled values are summarized over.
+    """
+
+    with_yaw: WalkResult
+    without_yaw: WalkResult
+    last: int = SETTLE_STEPS
+
+    @staticmethod
+    def _settled(values: Array | None, last: int) -> dict[str, float | None]:
+        if values is None:
+            return {"value": None, "spread": None}
+        tail = values[-last:]
+        tail = tail[np.isfinite(tail)]
+        if tail.size == 0:
+            return {"value": None, "spread": None}
+        return {"value": float(np.mean(tail)), "spread": float(np.ptp(tail))}
+
+    def to_json(self) -> dict[str, Any]:
+        """Both walks' metrics and the settled yaw error and heading of each."""
+        out: dict[str, Any] = {}
+        for key, res in (("with_yaw", self.with_yaw), ("without_yaw", self.without_yaw)):
+            rec = res.to_json()
+            rec["full_state_final_estimation_error"] = _num(float(res.estimation_error[-1]))
+            rec["settled_yaw_estimation_error"] = self._settled(res.yaw_estimation_error, self.last)
+            rec["settled_heading"] = self._settled(res.heading, self.last)
+            out[key] = rec
+        out["settle_steps"] = self.last
+        return out
+
+
+def compare_yaw_measurements(
+    with_yaw: WalkResult, without_yaw: WalkResult, last: int = SETTLE_STEPS
+) -> YawComparison:
+    """Pair two walks (e.g. two :func:`velocity_error_walk` runs with different observers)."""
+    if with_yaw.model != without_yaw.model:
+        raise InvalidInput(f"yaw comparison of two models: {with_yaw.model}, {without_yaw.model}")
+    return YawComparison(with_yaw, without_yaw, last)
+
+
+#: A function building a walk from (model, observer, orbit); used by the bench.
+Experiment = Callable[[Any, Observer, ClosedLoopOrbit], WalkResult]

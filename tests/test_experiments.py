@@ -1,0 +1,223 @@
+"""Sec. 6 experiments (synth.experiments): walks, metrics, falls, pushes and figures.
+
+On fivelink (stable stored orbit, 40 rad/s high-gain observer, few steps); the orbit's
+start states of a two-domain cycle and the yaw coordinate on biped3d.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from modelgen.build import resolve_spec
+from synth import errors
+from synth.control.observer import MeasurementModel, high_gain_observer
+from synth.experiments import (
+    Push,
+    WalkSettings,
+    figures,
+    orbit_start_states,
+    push_walk,
+    velocity_error_walk,
+    yaw_coordinate,
+)
+from synth.gaits.orbit import ORBIT_ATOL, ORBIT_RTOL, load_orbit
+from synth.sim.hybrid import simulate
+from tests.tolerances import (
+    EXPERIMENT_DISTANCE_REDUCTION,
+    EXPERIMENT_ESTIMATION_REDUCTION,
+    PUSH_IMPULSE_RTOL,
+    SKELETON_ATOL,
+)
+
+#: Bandwidth of the stable observer (rad/s), as in tests/test_observer.py.
+BANDWIDTH = 40.0
+#: A bandwidth too slow for the 90 % velocity-estimate error: the walk falls.
+SLOW_BANDWIDTH = 8.0
+#: Steps of the fast walks.
+STEPS = 6
+#: A sagittal push (fivelink is planar: world y is its walking direction), N.
+PUSH = Push(force=(0.0, 10.0, 0.0), step=2)
+JSON_KEYS = {"survived", "steps", "final_distance", "final_estimation_error", "failure"}
+
+
+@pytest.fixture(scope="module")
+def fivelink() -> dict[str, Any]:
+    model = importlib.import_module("generated.fivelink").model
+    orbit = load_orbit(model)
+    measurement = MeasurementModel(model.bodies, ("pitch",))
+    q0 = orbit.x0[: model.n_q]
+    return {
+        "model": model,
+        "orbit": orbit,
+        "observer": high_gain_observer(orbit.controller, measurement, q0, BANDWIDTH),
+        "slow": high_gain_observer(orbit.controller, measurement, q0, SLOW_BANDWIDTH),
+    }
+
+
+@pytest.fixture(scope="module")
+def walked(fivelink: dict[str, Any]) -> Any:
+    f = fivelink
+    return velocity_error_walk(f["model"], f["observer"], f["orbit"], steps=STEPS)
+
+
+def test_velocity_error_walk_converges(fivelink: dict[str, Any], walked: Any) -> None:
+    res = walked
+    assert res.survived and res.steps == STEPS and res.failure is None
+    e, d = res.estimation_errors(), res.distances()
+    # The initial error is the 90 % velocity error itself: |0.9 dq*|.
+    n_q = fivelink["model"].n_q
+    assert_allclose(e[0], 0.9 * np.linalg.norm(fivelink["orbit"].x0[n_q:]), rtol=1e-12)
+    assert d[0] == 0.0  # the plant starts on the orbit
+    assert e[2] < EXPERIMENT_ESTIMATION_REDUCTION * e[0]
+    assert d[-1] < EXPERIMENT_DISTANCE_REDUCTION * d[1]
+    assert np.all(np.diff(d[1:]) < 0)  # back towards the orbit at every step
+    record = json.loads(json.dumps(res.to_json()))  # plain JSON
+    assert JSON_KEYS <= set(record)
+    assert record["final_distance"] == pytest.approx(d[-1])
+    assert len(record["distance_per_step"]) == STEPS + 1
+    assert record["estimation_error_reduction"] == pytest.approx(e[-1] / e[0])
+
+
+def test_on_orbit_walk_stays_on_orbit(fivelink: dict[str, Any]) -> None:
+    """Independent check of the distance: no estimate error, the orbit's own tolerances."""
+    f = fivelink
+    fine = WalkSettings(rtol=ORBIT_RTOL, atol=ORBIT_ATOL)
+    res = velocity_error_walk(
+        f["model"], f["observer"], f["orbit"], steps=2, velocity_error=0.0, settings=fine
+    )
+    assert res.survived and np.max(res.distances()) < 1e-8  # periodicity error ~1e-12
+
+
+def test_fall_is_reported_not_raised(fivelink: dict[str, Any]) -> None:
+    f = fivelink
+    res = velocity_error_walk(f["model"], f["slow"], f["orbit"], steps=STEPS)
+    assert not res.survived and res.failure is not None
+    fail = res.failure
+    assert fail.step == res.steps + 1 and fail.step <= STEPS
+    assert issubclass(getattr(errors, fail.error), errors.HybridSimulationError)
+    assert fail.message.startswith("fivelink: domain")
+    record = res.to_json()
+    assert record["survived"] is False and record["failure"]["error"] == fail.error
+    assert record["steps"] == res.steps
+    # Independently: one simulate call over the same steps raises that error there.
+    n_q = f["model"].n_q
+    x0 = f["orbit"].x0
+    x_hat0 = x0.copy()
+    x_hat0[n_q:] *= 1.9
+    cfg = WalkSettings()
+    with pytest.raises(getattr(errors, fail.error)) as info:
+        simulate(
+            f["model"],
+            f["slow"],
+            f["orbit"].domain,
+            np.concatenate([x0, x_hat0]),
+            steps=fail.step,
+            rtol=cfg.rtol,
+            atol=cfg.atol,
+            max_step_time=cfg.max_step_time,
+        )
+    assert info.value.t == pytest.approx(fail.t, abs=1e-9)
+
+
+def test_push_acts(fivelink: dict[str, Any], walked: Any) -> None:
+    f = fivelink
+    model = f["model"]
+    pushed = push_walk(model, f["observer"], f["orbit"], steps=STEPS, push=PUSH)
+    base = walked
+    assert pushed.survived and pushed.push_window is not None
+    t_on, t_off = pushed.push_window
+    T = f["orbit"].step_time
+    assert pushed.t_starts[1] < t_on < t_off <= pushed.t_starts[2]
+    assert_allclose(t_off - t_on, PUSH.duration * T, rtol=1e-12)
+    tp, tb = pushed.trace, base.trace
+    # Identical before the window (the same field), different after it.
+    before = tp.t < t_on - 0.02
+    assert_allclose(tp.x[before], tb.x[: before.sum()], rtol=0, atol=1e-12)
+    # Momentum: the extra COM velocity along the force at the window's end ~ F dt / m.
+    i, j = int(np.argmin(abs(tp.t - t_off))), int(np.argmin(abs(tb.t - t_off)))
+    assert tp.t[i] == pytest.approx(tb.t[j])
+    dv = model.com("stance", tp.x[i])[1] - model.com("stance", tb.x[j])[1]
+    force = np.asarray(PUSH.force)
+    impulse = np.linalg.norm(force) * (t_off - t_on) / model.total_mass
+    assert_allclose(dv @ force / np.linalg.norm(force), impulse, rtol=PUSH_IMPULSE_RTOL)
+    # Metrics: the deviation after the push exceeds the unpushed walk's, and the steps
+    # to recover follow their definition.
+    d, d0 = pushed.distances(), base.distances()
+    m = pushed.to_json()
+    assert m["peak_deviation"] == pytest.approx(np.max(d[PUSH.step :]))
+    assert m["peak_deviation"] > 5 * np.max(d0[PUSH.step :])
+    s = m["steps_to_recover"]
+    thr = m["recovery_distance"]
+    assert s is not None
+    assert np.all(d[PUSH.step - 1 + s :] <= thr) and d[PUSH.step - 2 + s] > thr
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    w, h = struct.unpack(">II", head[16:24])
+    return int(w), int(h)
+
+
+def test_figures_written(fivelink: dict[str, Any], walked: Any, tmp_path: Path) -> None:
+    import matplotlib
+
+    assert matplotlib.get_backend().lower() == "agg"
+    model = fivelink["model"]
+    spec = resolve_spec("fivelink")
+    out = [
+        figures.phase_portraits(walked, tmp_path / "phase.png"),
+        figures.velocity_estimation_errors(walked, tmp_path / "vel.png", model=model),
+        figures.convergence({"walk": walked}, tmp_path / "conv.png", threshold=0.02),
+        figures.com_top_view({"walk": walked}, tmp_path / "com.png"),
+        figures.stick_strip(model, spec, walked, tmp_path / "stick.png", count=4, steps=2),
+    ]
+    sizes = {
+        "vel.png": (13.0, 4.6),
+        "conv.png": (13.0, 4.6),
+        "com.png": (13.0, 5.0),
+        "phase.png": (6.0, 4.6),
+        "stick.png": (13.0, 4.6),
+    }
+    for path in out:
+        assert path.stat().st_size > 10_000
+        w, h = sizes[path.name]
+        assert _png_size(path) == (round(w * figures.DPI), round(h * figures.DPI))
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_skeleton_reproduces_model_points(name: str) -> None:
+    model = importlib.import_module(f"generated.{name}").model
+    spec = resolve_spec(name)
+    rng = np.random.default_rng(7)
+    for domain in model.domains:
+        for _ in range(3):
+            q = rng.uniform(-0.5, 0.5, model.n_q)
+            foot = rng.uniform(-1, 1, 3)
+            points, segments = figures.skeleton(model, spec, domain, q, foot)
+            ref = model.points(domain, q)
+            for p in model.points_names:
+                assert_allclose(points[p], ref[p] + foot, rtol=0, atol=SKELETON_ATOL)
+            assert segments
+
+
+def test_biped3d_orbit_starts_and_yaw() -> None:
+    """The mirrored domain's start state is where the orbit's own first step lands."""
+    model = importlib.import_module("generated.biped3d").model
+    orbit = load_orbit(model)
+    states = orbit_start_states(model, orbit)
+    step = simulate(
+        model, orbit.controller, orbit.domain, orbit.x0, rtol=ORBIT_RTOL, atol=ORBIT_ATOL
+    )
+    assert step.domain != orbit.domain
+    assert_allclose(states[step.domain], step.x, rtol=0, atol=1e-9)
+    assert yaw_coordinate(model) == model.coordinates.index("qz")
+    assert yaw_coordinate(importlib.import_module("generated.fivelink").model) is None
