@@ -157,6 +157,10 @@ class Failure:
         message: Its one-line message.
         t: Time of the failure, s.
         domain: Domain of the failing step.
+        max_torque: Largest ``|u|`` (N m) of the feedback at the last state the simulator
+            reached (``None`` if unknown): a finite escape of the feedback, e.g. a
+            singular decoupling matrix, shows as an enormous torque with
+            ``IntegrationFailed``.
     """
 
     step: int
@@ -164,6 +168,7 @@ class Failure:
     message: str
     t: float
     domain: str
+    max_torque: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON description."""
@@ -173,6 +178,7 @@ class Failure:
             "message": self.message,
             "t": self.t,
             "domain": self.domain,
+            "max_torque": _num(self.max_torque),
         }
 
 
@@ -432,14 +438,31 @@ def walk(
                 max_step_time=cfg.max_step_time,
             )
         except HybridSimulationError as exc:
-            failure = Failure(k, type(exc).__name__, str(exc), exc.t, domain)
+            failure = Failure(
+                k, type(exc).__name__, str(exc), exc.t, domain, _torque(observer, domain, exc.x)
+            )
             break
         records.append(sim.steps[0])
         domain, x, t = sim.domain, sim.x, sim.t
-    if window is not None and push is not None and len(records) >= push.step:
-        window = (window[0], min(window[1], records[push.step - 1].t_impact))
+    if window is not None and push is not None:  # the push stops at the impact or a fall
+        end = records[push.step - 1].t_impact if len(records) >= push.step else np.inf
+        if failure is not None and failure.step == push.step:
+            end = failure.t
+        window = (window[0], float(min(window[1], end)))
     x_init = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
     return _result(model, orbit, x_init, records, steps, failure, name, push, window, cfg)
+
+
+def _torque(observer: Observer, domain: str, x: Array | None) -> float | None:
+    """Largest feedback torque (N m) at an augmented state ``(x, x_hat)``; ``None`` if unknown."""
+    n_x = observer.model.n_x
+    if x is None or x.shape != (2 * n_x,) or not np.all(np.isfinite(x)):
+        return None
+    try:
+        u = np.asarray(observer.controller.control(domain, x[n_x:]), dtype=float)
+    except (ArithmeticError, ValueError, RuntimeError):  # singular at that state
+        return float("inf")
+    return float(np.max(np.abs(u))) if u.size else 0.0
 
 
 def _result(
@@ -608,7 +631,8 @@ def push_walk(
     Own metrics: ``peak_deviation`` (largest distance to the orbit at the step starts
     after the push), ``steps_to_recover`` (counting the pushed step, the steps after
     whose impact the distance stays below ``recovery_distance`` to the end of the walk;
-    ``None`` if it never does or the walk fell), ``recovery_distance``.
+    ``None`` if it never does or the walk fell), ``recovery_distance``, ``pushed`` (the
+    window opened before the walk ended).
     """
     push = push or Push()
     x0, x_hat0 = _velocity_error_start(model, orbit, velocity_error)
@@ -617,6 +641,8 @@ def push_walk(
     )
     d = res.distances()
     after = d[push.step :]  # step starts after the pushed step's impact
+    end = res.failure.t if res.failure is not None else float(res.t_starts[-1])
+    pushed = res.push_window is not None and res.push_window[0] < end
     steps_to_recover: int | None = None
     if after.size and res.survived:
         above = np.flatnonzero(after > recovery_distance)
@@ -626,7 +652,7 @@ def push_walk(
     metrics = {
         "velocity_error": velocity_error,
         "recovery_distance": recovery_distance,
-        "pushed": bool(after.size),
+        "pushed": bool(pushed),
         "distance_before_push": _num(float(d[push.step - 1])) if d.size >= push.step else None,
         "peak_deviation": _num(float(np.max(after))) if after.size else None,
         "peak_deviation_step": (int(np.argmax(after)) + push.step) if after.size else None,
