@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 from modelgen.errors import HzdsynthError
-from synth.synthesis.design import add_design_arguments, design_command
 
 __all__ = ["COMMANDS", "EXIT_USAGE", "Command", "CliError", "Target", "main", "resolve_target"]
 
@@ -267,6 +266,78 @@ def _cmd_orbit(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- design
+def _configure_design(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", help="built-in model name or path to a robot .toml")
+    p.add_argument("--options", help="design settings TOML (default: built-in / defaults)")
+    p.add_argument(
+        "--modulo-yaw",
+        action="store_true",
+        help="controller: H's yaw column held at zero, BMI on A11 without yaw (Remark 9)",
+    )
+    p.add_argument(
+        "--no-yaw-measurements",
+        action="store_true",
+        help="observer: roll and pitch only; BMI on A22 without yaw",
+    )
+    p.add_argument("--no-controller", action="store_true", help="skip the controller BMI")
+    p.add_argument("--no-observer", action="store_true", help="skip the observer BMI")
+    p.add_argument("--out", help="folder receiving <name>/ (default: beside the spec)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    # cvxpy and the BMI engine load only for this command
+    from dataclasses import replace
+
+    from synth.gaits.orbit import load_orbit
+    from synth.synthesis.design import design
+    from synth.synthesis.results import save_result
+    from synth.synthesis.settings import settings_for
+
+    stages = _Stages()
+    target = stages.run("model", lambda: resolve_target(args.model, _out(args)))
+    model = target.model
+    if model.n_u == 0:
+        raise CliError(f"{model.name}: has no actuators: nothing to design")
+    orbit = stages.run("orbit", lambda: load_orbit(model))
+    ctl_options, obs_options = settings_for(model, args.options)
+    controller = None if args.no_controller else replace(ctl_options, modulo_yaw=args.modulo_yaw)
+    observer = (
+        None
+        if args.no_observer
+        else replace(obs_options, yaw_measurements=not args.no_yaw_measurements)
+    )
+    result, seconds = stages.run(
+        "design",
+        lambda: design(
+            model, orbit, controller, observer, progress=lambda line: print(line, file=sys.stderr)
+        ),
+    )
+    path = Path(model.package_dir) / "design.json"
+    stages.run("write", lambda: save_result(result, path))
+    summary = {
+        "command": "design",
+        "model": model.name,
+        **result.summary(),
+        "file": str(path.absolute()),
+        "seconds": {**seconds, **stages.seconds, "total": stages.total},
+    }
+    lines = []
+    for kind in ("controller", "observer"):
+        part = summary.get(kind)
+        if part:
+            lines.append(
+                f"{model.name} {kind}: rho {part['spectral_radius_initial']:.6g} -> "
+                f"{part['spectral_radius_final']:.6g} (reference "
+                f"{part['spectral_radius_reference']}) in {part['iterations']} "
+                f"iterations, {part['seconds']:.1f} s; {part['reason']}"
+            )
+    lines.append(f"  written to {path}")
+    _emit(args, summary, lines)
+    return 0
+
+
 # ---------------------------------------------------------------------- table
 @dataclass(frozen=True)
 class Command:
@@ -287,7 +358,7 @@ COMMANDS: tuple[Command, ...] = (
         _configure_orbit,
         _cmd_orbit,
     ),
-    Command("design", "BMI synthesis: controller, observer", add_design_arguments, design_command),
+    Command("design", "BMI synthesis: controller, observer", _configure_design, _cmd_design),
 )
 
 

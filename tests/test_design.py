@@ -8,25 +8,26 @@ recomputed from the saved-and-loaded controller or observer, not read off the re
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
 import pytest
 
 from synth.analysis.sensitivity import controller_parameter_maps, observer_parameter_maps
-from synth.errors import BMIInfeasible, InvalidInput
+from synth.control.virtual_constraints import mirror_output_matrix
+from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
 from synth.gaits.orbit import load_orbit
 from synth.synthesis.certificates import lyapunov_rate
 from synth.synthesis.design import (
     ControllerOptions,
     ObserverOptions,
-    add_design_arguments,
     feedback_constraint,
     feedback_gains,
     gauge_fixed_basis,
     prepare_design,
+    screen_outputs,
     seed_observer_gains,
+    structured_outputs,
     synthesize_controller,
     synthesize_observer,
 )
@@ -37,6 +38,7 @@ from synth.synthesis.results import (
     observer_from_result,
     save_result,
 )
+from synth.synthesis.settings import DesignSettingsError, load_settings, settings_for
 from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
 
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
@@ -123,15 +125,25 @@ def test_gauge_fixed_basis(biped3d: tuple) -> None:
     maps = controller_parameter_maps(model)
     m, n_q = model.n_u, model.n_q
     unactuated = n_q - m
-    for zero, size in (((), m * unactuated), ((0,), m * (unactuated - 1))):
-        N = gauge_fixed_basis(model, maps, zero)
-        assert N.shape == (m * n_q, size)
-        for k in range(N.shape[1]):
-            for Pi in maps.values():
-                dH = (Pi @ N[:, k]).reshape(m, n_q, order="F")
-                assert np.max(np.abs(dH @ model.B)) <= 1e-12
-                if zero:
-                    assert np.max(np.abs(dH[:, 0])) <= 1e-12
+    # xi0 (H = B^T) and torso-angle outputs (stance hip rows -> torso pitch and roll,
+    # an actuated block H B of rank 4): the slice works for both
+    H0 = {d: model.B.T.copy() for d in model.domains}
+    torso = model.B.T.copy()
+    for joint, angle in (("qRHS", "qx"), ("qRHF", "qy")):
+        row = list(model.actuated).index(joint)
+        torso[row] = 0.0
+        torso[row, model.coordinates.index(angle)] = 1.0
+    H_torso = {"R": torso, "L": mirror_output_matrix(torso, model.symmetry, model.B)}
+    for H in (H0, H_torso):
+        for zero, size in (((), m * unactuated), ((0,), m * (unactuated - 1))):
+            N = gauge_fixed_basis(model, maps, H, zero)
+            assert N.shape == (m * n_q, size)
+            for k in range(N.shape[1]):
+                for d, Pi in maps.items():
+                    dH = (Pi @ N[:, k]).reshape(m, n_q, order="F")
+                    assert np.max(np.abs(dH @ H[d].T)) <= 1e-12  # no gauge component
+                    if zero:
+                        assert np.max(np.abs(dH[:, 0])) <= 1e-12
 
 
 def test_feedback_constraint_gradient_matches_fd(biped3d: tuple) -> None:
@@ -194,9 +206,45 @@ def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
         observer_from_result(result, orbit)
 
 
-def test_design_arguments() -> None:
-    parser = argparse.ArgumentParser()
-    add_design_arguments(parser)
-    args = parser.parse_args(["biped3d", "--json", "--modulo-yaw", "--out", "x.json"])
-    assert args.model == "biped3d" and args.json and args.modulo_yaw
-    assert not args.no_yaw_measurements and args.out == "x.json"
+def test_structured_outputs_and_settings(tmp_path) -> None:
+    """Torso-angle rows of H, mirrored; design settings files with one-line errors."""
+    from generated.biped3d import model
+
+    xi = structured_outputs(model, (("qRHS", "qx"), ("qRHF", "qy")), "R")
+    H_R = xi["R"].reshape(model.n_u, model.n_q, order="F")
+    H_L = xi["L"].reshape(model.n_u, model.n_q, order="F")
+    row = list(model.actuated).index("qRHS")
+    assert H_R[row].tolist() == np.eye(model.n_q)[model.coordinates.index("qx")].tolist()
+    np.testing.assert_array_equal(H_L, mirror_output_matrix(H_R, model.symmetry, model.B))
+    with pytest.raises(SynthesisError, match="'qX' is not an actuated joint"):
+        structured_outputs(model, (("qX", "qx"),), "R")
+    ctl, obs = settings_for(model)  # the built-in file
+    assert dict(ctl.outputs) == {"qRHS": "qx", "qRHF": "qy"} and ctl.screen_starts > 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controller]\nweight = -1.0\n")
+    with pytest.raises(DesignSettingsError, match=r"bad.toml: controller.weight: must be > 0"):
+        load_settings(bad)
+    bad.write_text("[controller]\nspeed = 1.0\n")
+    with pytest.raises(DesignSettingsError, match="controller.speed: unknown field"):
+        load_settings(bad)
+
+
+def test_screening_finds_the_planted_minimum() -> None:
+    """Nelder-Mead on a nonsmooth planted radius with a feedback cap: the capped optimum."""
+    basis = np.eye(3)[:, :2]
+    target = np.array([0.5, -0.3, 0.0])
+
+    def radius(theta: np.ndarray) -> float:  # max of two cones: not differentiable at 0
+        d = theta - target
+        return 0.2 + max(abs(d[0] + d[1]), abs(d[0] - d[1]))
+
+    def feedback(theta: np.ndarray) -> float:  # the cap excludes theta[0] > 0.4
+        return 1.0 + max(0.0, theta[0] - 0.4) * 10.0
+
+    found = screen_outputs(radius, feedback, np.zeros(3), basis, 1.0, 3, 400, 1.0, 0)
+    assert found.radius_start == pytest.approx(1.0)
+    assert found.feedback <= 1.0 + 1e-9
+    # the capped minimum: theta0 = 0.4, theta1 = -0.3, rho = 0.2 + 0.1
+    assert found.radius == pytest.approx(0.3, abs=1e-3)
+    assert found.theta[2] == 0.0  # only the basis directions move
+    assert len(found.runs) == 3

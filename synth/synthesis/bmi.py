@@ -66,6 +66,7 @@ The solver status is never trusted: every SDP solution is rechecked in numpy
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -448,6 +449,22 @@ class _Round:
     status: str
 
 
+def _inside_bounds(rnd: _Round, r: float) -> _Round:
+    """The round's step scaled into ``||theta||^2 <= min(delta, r^2)`` when it is outside.
+
+    An interior-point solution meets LMI (43) and the trust region only to the solver's
+    tolerance (``||theta||^2`` may exceed ``delta`` by ~1e-6). The step actually taken is
+    scaled onto the bound instead, a point that meets both exactly; :func:`check_step`
+    then verifies the Lyapunov LMI at that point, so no tolerance is loosened. Scaling
+    towards ``theta = 0`` keeps ``G theta <= h`` whenever ``theta = 0`` satisfies it.
+    """
+    norm2 = float(rnd.theta @ rnd.theta)
+    bound = min(rnd.delta_bound, r * r)
+    if norm2 <= bound or norm2 == 0.0:
+        return rnd
+    return dataclasses.replace(rnd, theta=rnd.theta * math.sqrt(max(bound, 0.0) / norm2))
+
+
 def _solve_round(
     sp: _StepProblem,
     A0: FloatArray,
@@ -588,8 +605,9 @@ def bmi_step(
         W_round = W_start
         for _ in range(rounds):
             t0 = time.perf_counter()
-            rnd = _solve_round(
-                sp, A0, dA_eff, W_round, trust_radius, weight, lin, run_mode, options
+            rnd = _inside_bounds(
+                _solve_round(sp, A0, dA_eff, W_round, trust_radius, weight, lin, run_mode, options),
+                trust_radius,
             )
             slowest = max(slowest, time.perf_counter() - t0)
             solves += 1

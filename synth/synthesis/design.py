@@ -9,9 +9,13 @@ exceeds the tolerance the mesh is prepared again at the new parameters.
 
 **Controller** (:func:`synthesize_controller`). Parameters ``xi = vec H`` of the first
 domain (the other domain follows by the left/right maps). *Gauge*: ``H -> T H`` leaves
-the closed loop unchanged, so the actuated block ``H B`` is held fixed. The BMI moves
-only ``Delta H`` with ``Delta H B = 0`` (a basis of that subspace, intersected with the
-maps; 18 of biped3d's 54 directions), and ``effective_parameters`` reports its size.
+the closed loop unchanged, so the BMI moves only ``Delta H`` orthogonal to the gauge
+orbit at the start, ``Delta H H^T = 0`` (:func:`gauge_fixed_basis`; 18 of biped3d's 54
+directions), and ``effective_parameters`` reports its size. *Start*: ``H = B^T`` (xi0)
+or, with ``outputs``, xi0 with some rows measuring other coordinates
+(:func:`structured_outputs`, e.g. torso pitch and roll held by the stance hip), then
+optionally a screening by derivative-free searches on the true rho
+(:func:`screen_outputs`).
 *Modulo yaw* (Remark 9): H's yaw column is also held at zero (12 directions), and the
 BMI runs on ``A11`` without its yaw row and column; *full-state* lets the yaw column vary
 and stabilises all of ``A11``. *Feedback sanity*: the gauge-invariant measure is the
@@ -48,21 +52,17 @@ An infeasible BMI step stops the synthesis with one line
 and why; so does a controller synthesis whose sensitivities vanish (one degree of
 underactuation: ``H`` cannot change ``A11``).
 
-``synth design MODEL`` (:func:`design_main`, :func:`add_design_arguments`) runs both
-syntheses on the stored orbit and writes a :mod:`synth.synthesis.results` file.
+``synth design MODEL`` (:mod:`synth.cli`) runs both syntheses on the stored orbit with
+the model's design settings (:mod:`synth.synthesis.settings`) and writes a
+:mod:`synth.synthesis.results` file.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import json
 import math
-import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -96,7 +96,6 @@ from synth.synthesis.results import (
     SynthesisResult,
     eigenvalue_pairs,
     orbit_hash,
-    save_result,
 )
 
 __all__ = [
@@ -121,15 +120,15 @@ __all__ = [
     "gauge_fixed_basis",
     "seed_observer_gains",
     "prepare_design",
+    "structured_outputs",
+    "screen_outputs",
+    "Screening",
     "synthesize_controller",
     "synthesize_observer",
     "estimation_error_test",
     "stride_contraction",
     "reference_radius",
     "design",
-    "add_design_arguments",
-    "design_main",
-    "design_command",
 ]
 
 FloatArray = np.ndarray
@@ -180,6 +179,13 @@ DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
 REFERENCE_RTOL = 1e-6
 #: Eigenvalues stored per iteration (largest moduli).
 STORED_EIGENVALUES = 6
+#: Screening (:func:`screen_outputs`): simplex steps stop below these changes of the
+#: gauge-fixed parameters and of rho (a start is polished, not solved to round-off).
+SCREEN_XATOL = 1e-4
+SCREEN_FATOL = 1e-6
+#: Penalty per unit of feedback ratio above the cap (rho units): any excess costs more
+#: than the whole rho range the screening works in.
+SCREEN_FEEDBACK_PENALTY = 10.0
 
 
 @dataclass(frozen=True)
@@ -198,6 +204,16 @@ class ControllerOptions:
         mode: BMI mode (``None``: beta until Schur, then gamma).
         rounds: Alternation rounds per BMI step.
         tol: Collocation tolerance the true Jacobian must keep.
+        outputs: The starting output matrix: ``H = B^T`` (xi0, the actuated joints)
+            with the rows of these joints of the first domain replaced by these
+            coordinates, e.g. ``(("qRHS", "qx"), ("qRHF", "qy"))`` (the stance hip holds
+            torso pitch and roll); mirrored into the other domain. Empty: the
+            linearization's controller.
+        screen_starts: Derivative-free local searches (:func:`screen_outputs`) before the
+            BMI, from the start and from seeded perturbations of it; 0: none.
+        screen_evaluations: True-Jacobian evaluations per screening search.
+        screen_scale: Standard deviation of the perturbations (entries of H).
+        seed: Seed of the perturbations.
     """
 
     target_radius: float = CONTROLLER_TARGET
@@ -211,6 +227,11 @@ class ControllerOptions:
     mode: Mode | None = None
     rounds: int = 4
     tol: float = DESIGN_COLLOCATION_TOL
+    outputs: tuple[tuple[str, str], ...] = ()
+    screen_starts: int = 0
+    screen_evaluations: int = 1000
+    screen_scale: float = 1.0
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -340,25 +361,170 @@ def feedback_constraint(
     return G, h
 
 
-def gauge_fixed_basis(
-    model: Any, maps: Mapping[str, FloatArray], zero_columns: tuple[int, ...] = ()
-) -> FloatArray:
-    """Orthonormal basis of the ``theta`` directions with ``Delta H_v B = 0`` for all v.
+def structured_outputs(
+    model: Any, outputs: tuple[tuple[str, str], ...], domain: str
+) -> dict[str, FloatArray]:
+    """``xi`` of every domain: ``H = B^T`` with some rows replaced by coordinates.
 
-    ``H -> T H`` changes nothing, and every ``H`` with an invertible actuated block ``H B``
-    is equivalent to exactly one with ``H B`` fixed, so this subspace fixes the gauge.
-    ``zero_columns``: coordinates whose column of ``Delta H_v`` is also held at zero
-    (the yaw, modulo yaw).
+    Row ``joint`` of the first domain's ``H`` measures ``coordinate`` instead (e.g. the
+    stance hip holds the torso pitch); the other domains follow by the left/right mirror
+    (:func:`synth.control.virtual_constraints.mirror_output_matrix`).
+
+    Raises:
+        SynthesisError: An unknown actuated joint or coordinate (one line).
+    """
+    from synth.control.virtual_constraints import mirror_output_matrix
+    from synth.sim.poincare_map import domain_cycle
+
+    H = np.asarray(model.B, dtype=float).T.copy()
+    for joint, coordinate in outputs:
+        if joint not in model.actuated:
+            raise SynthesisError(f"{model.name}: outputs: {joint!r} is not an actuated joint")
+        if coordinate not in model.coordinates:
+            raise SynthesisError(f"{model.name}: outputs: unknown coordinate {coordinate!r}")
+        row = list(model.actuated).index(joint)
+        H[row] = 0.0
+        H[row, list(model.coordinates).index(coordinate)] = 1.0
+    xi = {}
+    for k, d in enumerate(domain_cycle(model, domain)):
+        Hd = (
+            H
+            if k % 2 == 0 or model.symmetry is None
+            else mirror_output_matrix(H, model.symmetry, model.B)
+        )
+        xi[d] = np.asarray(Hd).ravel(order="F")
+    return xi
+
+
+@dataclass(frozen=True)
+class Screening:
+    """What :func:`screen_outputs` did: its starts' end points and the best one.
+
+    Attributes:
+        radius_start: True rho at the unperturbed start.
+        radius: True rho at the best end point. feedback: Its feedback ratio.
+        theta: The best parameters ``(p,)``.
+        runs: Per search ``(rho, feedback ratio, evaluations)`` at its end point.
+        seconds: Wall time.
+    """
+
+    radius_start: float
+    radius: float
+    feedback: float
+    theta: FloatArray
+    runs: tuple[tuple[float, float, int], ...]
+    seconds: float
+
+
+def screen_outputs(
+    radius: Callable[[FloatArray], float],
+    feedback_ratio: Callable[[FloatArray], float],
+    theta0: FloatArray,
+    basis: FloatArray,
+    cap: float,
+    starts: int,
+    evaluations: int,
+    scale: float,
+    seed: int,
+    progress: Progress | None = None,
+) -> Screening:
+    """Derivative-free local searches (Nelder-Mead) of the true rho over ``theta0 + N phi``.
+
+    The BMI iteration is local and its steps minimise a Lyapunov bound of the linear
+    model, which moves slowly where several eigenvalues share the spectral radius (rho is
+    not Lipschitz there). Nelder-Mead needs no derivatives and walks through those
+    points, so a few seeded searches on the TRUE rho (each evaluation one
+    :meth:`~synth.analysis.linearization.OrbitLinearization.state_jacobian`) choose the
+    starting xi of the BMI: issue 9's "initial xi" lever. The feedback cap is a penalty
+    (``SCREEN_FEEDBACK_PENALTY`` per unit of ratio above ``cap``), evaluated only where
+    rho is below the search's start, and only end points within the cap are kept.
+
+    Args:
+        radius: ``theta -> rho`` (inf where the loop is undefined, e.g. singular outputs).
+        feedback_ratio: ``theta ->`` feedback measure over its reference.
+        theta0: The start ``(p,)``.
+        basis: Gauge-fixed directions ``N`` ``(p, r)``.
+        cap: Largest feedback ratio allowed.
+        starts: Searches (the first from ``theta0``, the others from perturbations).
+        evaluations: Evaluations per search.
+        scale: Standard deviation of the perturbations of ``phi``.
+        seed: Seed of the perturbations.
+        progress: Called with one line per search.
+    """
+    from scipy.optimize import minimize
+
+    start = time.perf_counter()
+    r = basis.shape[1]
+    rng = np.random.default_rng(seed)
+    best = (math.inf, math.inf, theta0)
+    reference = {"radius": math.inf}  # rho at the current search's start
+
+    def cost(phi: FloatArray) -> float:
+        # deterministic (Nelder-Mead compares values): points no better than the search's
+        # start cannot win, so only the others pay for the feedback measure
+        theta = theta0 + basis @ phi
+        value = radius(theta)
+        if not math.isfinite(value):
+            return 1e6
+        if value < reference["radius"]:
+            value += SCREEN_FEEDBACK_PENALTY * max(0.0, feedback_ratio(theta) - cap)
+        return value
+
+    runs = []
+    rho_start = radius(theta0)
+    for k in range(starts):
+        phi0 = np.zeros(r) if k == 0 else rng.normal(scale=scale, size=r)
+        reference["radius"] = radius(theta0 + basis @ phi0)
+        res = minimize(
+            cost, phi0, method="Nelder-Mead",
+            options={"maxfev": evaluations, "xatol": SCREEN_XATOL, "fatol": SCREEN_FATOL,
+                     "adaptive": True},
+        )  # fmt: skip
+        theta = theta0 + basis @ res.x
+        rho, ratio = radius(theta), feedback_ratio(theta)
+        runs.append((rho, ratio, int(res.nfev)))
+        if progress is not None:
+            progress(
+                f"controller screening {k}: rho {rho:.6g}, feedback {ratio:.3g}x, "
+                f"{res.nfev} evaluations, {time.perf_counter() - start:.0f} s"
+            )
+        if ratio <= cap and rho < best[0]:
+            best = (rho, ratio, theta)
+    if not math.isfinite(best[0]):
+        best = (rho_start, feedback_ratio(theta0), theta0)
+    return Screening(rho_start, best[0], best[1], best[2], tuple(runs), time.perf_counter() - start)
+
+
+def gauge_fixed_basis(
+    model: Any,
+    maps: Mapping[str, FloatArray],
+    H: Mapping[str, FloatArray],
+    zero_columns: tuple[int, ...] = (),
+) -> FloatArray:
+    """Orthonormal basis of the ``theta`` directions with ``Delta H_v H_v^T = 0`` for all v.
+
+    ``H -> T H`` changes nothing: the gauge orbit through ``H`` has the tangent
+    ``{X H}``, whose orthogonal complement (Frobenius) is ``{Delta H : Delta H H^T = 0}``:
+    the rows of ``Delta H`` orthogonal to the row space of ``H``. This slice is transversal
+    to the orbit for every ``H`` of full row rank, also when the actuated block ``H B``
+    is singular (outputs such as torso angles, which ``Delta H B = 0`` cannot describe),
+    and leaves ``m (n_q - m)`` directions. ``zero_columns``: coordinates whose column of
+    ``Delta H_v`` is also held at zero (the yaw, modulo yaw).
+
+    Args:
+        model: The generated model.
+        maps: The controller parameter maps ``vec H_v = Pi_v theta``.
+        H: The current output matrix of each domain ``(n_u, n_q)``.
+        zero_columns: Coordinates held fixed.
     """
     m, n_q = model.n_u, model.n_q
     rows = []
-    select = np.asarray(model.B, dtype=float)
-    if zero_columns:
-        select = np.hstack([select, np.eye(n_q)[:, list(zero_columns)]])
-    # vec(dH S) = (S^T (x) I_m) vec(dH) for column-major vec
-    block = np.kron(select.T, np.eye(m))
-    for Pi in maps.values():
-        rows.append(block @ Pi)
+    for d, Pi in maps.items():
+        # vec(dH A) = (A^T (x) I_m) vec(dH) for column-major vec
+        A = np.asarray(H[d], dtype=float).T
+        if zero_columns:
+            A = np.hstack([A, np.eye(n_q)[:, list(zero_columns)]])
+        rows.append(np.kron(A.T, np.eye(m)) @ Pi)
     return np.asarray(scipy.linalg.null_space(np.vstack(rows)))
 
 
@@ -530,20 +696,29 @@ def synthesize_controller(
     if yaw is not None and yaw == dependent:
         raise SynthesisError(f"{model.name}: the yaw is the section's dependent coordinate")
     chart_yaw = None if yaw is None else (yaw if yaw < dependent else yaw - 1)
-    basis = gauge_fixed_basis(model, maps, () if yaw is None else (yaw,))
-    sens0 = controller_sensitivity(lin, None, maps)
-    theta0 = sens0.parameters
+    xi_start = (
+        structured_outputs(model, options.outputs, lin.domains[0])
+        if options.outputs
+        else {d: np.asarray(lin.controller.xi[d]) for d in lin.domains}
+    )
+    m, n_q = model.n_u, model.n_q
+    H_start = {d: v.reshape(m, n_q, order="F") for d, v in xi_start.items()}
     if yaw is not None:
-        H0 = {d: lin.H(None, d) for d in lin.domains}
-        worst = max(float(np.max(np.abs(H[:, yaw]))) for H in H0.values() if H is not None)
+        worst = max(float(np.max(np.abs(H[:, yaw]))) for H in H_start.values())
         if worst > 0.0:
             raise SynthesisError(
                 f"{model.name}: modulo yaw needs H's yaw column zero at the start (max {worst:.3g})"
             )
+    basis = gauge_fixed_basis(model, maps, H_start, () if yaw is None else (yaw,))
     tracker = _Tracker(lin, kind, progress)
 
     def xi_of(theta: FloatArray) -> dict[str, FloatArray]:
         return {d: maps[d] @ theta for d in maps}
+
+    # the feedback cap is relative to xi0 (H = B^T, the actuated joints), whatever the start
+    xi0 = structured_outputs(model, (), lin.domains[0])
+    fb_xi0 = feedback_measure(lin, xi0)
+    xi0_radius = spectral_radius(_reduce(lin.state_jacobian(xi0).A11, chart_yaw))
 
     def evaluate(theta: FloatArray) -> _Point:
         key = theta.tobytes()
@@ -562,6 +737,32 @@ def synthesize_controller(
         controller = tracker.lin.controller.with_parameters(xi=xi_of(theta))
         return tracker.refine(theta, options.tol, evaluate, controller, None)
 
+    theta_start = np.linalg.lstsq(
+        np.vstack([maps[d] for d in lin.domains]),
+        np.concatenate([xi_start[d] for d in lin.domains]),
+        rcond=None,
+    )[0]
+    screening = None
+    theta0 = theta_start
+    if options.screen_starts > 0:
+
+        def radius_of(theta: FloatArray) -> float:
+            try:
+                return spectral_radius(
+                    _reduce(tracker.lin.state_jacobian(xi_of(theta)).A11, chart_yaw)
+                )
+            except (ValueError, np.linalg.LinAlgError):  # singular outputs on the orbit
+                return math.inf
+
+        with threadpool_limits(1):
+            screening = screen_outputs(
+                radius_of,
+                lambda theta: feedback_measure(tracker.lin, xi_of(theta)) / fb_xi0,
+                theta_start, basis, options.feedback_factor, options.screen_starts,
+                options.screen_evaluations, options.screen_scale, options.seed, progress,
+            )  # fmt: skip
+        theta0 = screening.theta
+    sens0 = controller_sensitivity(tracker.lin, xi_of(theta0), maps)
     sens_cache = {theta0.tobytes(): sens0.derivatives}
 
     def sensitivities(theta: FloatArray) -> FloatArray:
@@ -571,8 +772,7 @@ def synthesize_controller(
         return _reduce(d, chart_yaw)
 
     p0 = evaluate(theta0)
-    fb0 = p0.feedback
-    assert fb0 is not None
+    fb0 = fb_xi0
     limit = options.feedback_factor * fb0
     dA0 = np.tensordot(basis.T, _reduce(sens0.derivatives, chart_yaw), axes=1)
     rank = sensitivity_basis(dA0).shape[1] if basis.shape[1] else 0
@@ -603,7 +803,7 @@ def synthesize_controller(
     trials: list[FloatArray] = []
 
     def on_step(rec: IterationRecord) -> None:
-        tracker.record(rec, trials[-1] if trials else theta0, p0.feedback)
+        tracker.record(rec, trials[-1] if trials else theta0, fb0)
 
     def jacobian_logged(theta: FloatArray) -> FloatArray:
         trials.append(theta.copy())
@@ -631,7 +831,26 @@ def synthesize_controller(
             sensitivity_basis(_reduce(sens0.derivatives, chart_yaw)).shape[1]
         ),
         "feedback_cap_factor": options.feedback_factor,
+        "feedback_reference": "xi0 (H = B^T)",
+        "spectral_radius_xi0": xi0_radius,
+        "spectral_radius_bmi_start": p0.radius,
+        "outputs": [list(pair) for pair in options.outputs],
+        "spectral_radius_start": spectral_radius(
+            _reduce(tracker.lin.state_jacobian(xi_start).A11, chart_yaw)
+        ),
     }
+    if screening is not None:
+        notes["screening"] = {
+            "starts": options.screen_starts,
+            "evaluations_per_start": options.screen_evaluations,
+            "scale": options.screen_scale,
+            "seed": options.seed,
+            "radius_start": screening.radius_start,
+            "radius": screening.radius,
+            "feedback": screening.feedback,
+            "runs": [list(run) for run in screening.runs],
+            "seconds": screening.seconds,
+        }
     if chart_yaw is not None:
         from synth.analysis.structure import yaw_column_error
 
@@ -651,10 +870,10 @@ def synthesize_controller(
         parameter_count=int(theta0.size),
         effective_parameters=int(basis.shape[1]),
         sensitivity_rank=int(rank),
-        gauge="actuated block H B held fixed"
+        gauge="Delta H H^T = 0 (orthogonal to the gauge orbit H -> T H at the start)"
         + (", yaw column of H held at zero" if yaw is not None else ""),
         target_radius=options.target_radius,
-        spectral_radius_initial=p0.radius,
+        spectral_radius_initial=xi0_radius,
         spectral_radius_final=final.radius,
         spectral_radius_reference=float("nan"),
         eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
@@ -662,7 +881,7 @@ def synthesize_controller(
         converged=result.converged,
         reason=result.reason,
         iterations=tuple(tracker.records),
-        feedback_initial=p0.feedback,
+        feedback_initial=fb0,
         feedback_final=final.feedback,
         feedback_limit=limit,
         certificate=certificate,
@@ -1077,93 +1296,3 @@ def design(
         "observer": None if observer_options is None else asdict(observer_options),
     }
     return DesignResult(ctl, obs, opts), seconds
-
-
-# ---------------------------------------------------------------- command line
-def add_design_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``synth design``: MODEL, --json, --modulo-yaw, --no-yaw-measurements, --out."""
-    parser.add_argument("model", help="built-in model name or a generated package folder")
-    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    parser.add_argument(
-        "--modulo-yaw",
-        action="store_true",
-        help="controller: H's yaw column held at zero, BMI on A11 without yaw (Remark 9)",
-    )
-    parser.add_argument(
-        "--no-yaw-measurements",
-        action="store_true",
-        help="observer: roll and pitch only; BMI on A22 without yaw",
-    )
-    parser.add_argument("--out", help="result file (default <package>/design.json)")
-
-
-def _load_model(name: str) -> Any:
-    path = Path(name)
-    if path.is_dir():
-        from modelgen.runtime import GeneratedModel
-
-        return GeneratedModel(path)
-    try:
-        return importlib.import_module(f"generated.{name}").model
-    except ModuleNotFoundError:
-        raise SynthesisError(
-            f"{name}: unknown model (a built-in name or a package folder)"
-        ) from None
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
-def design_main(args: argparse.Namespace) -> dict[str, Any]:
-    """Run ``synth design``: both syntheses, progress on stderr, the result file written.
-
-    Returns:
-        The JSON summary: ``controller`` and ``observer`` objects (spectral radii
-        initial, final and reference, iterations, seconds, certificate), ``file`` and
-        ``seconds``.
-    """
-    from synth.gaits.orbit import load_orbit
-
-    model = _load_model(args.model)
-    if model.n_u == 0:
-        raise SynthesisError(f"{model.name}: has no actuators: nothing to design")
-    orbit = load_orbit(model)
-    start = time.perf_counter()
-    result, seconds = design(
-        model,
-        orbit,
-        ControllerOptions(modulo_yaw=bool(args.modulo_yaw)),
-        ObserverOptions(yaw_measurements=not args.no_yaw_measurements),
-        progress=_stderr,
-    )
-    out = Path(args.out) if args.out else Path(model.package_dir) / "design.json"
-    save_result(result, out)
-    summary = {
-        "command": "design",
-        "model": model.name,
-        **result.summary(),
-        "file": str(out.absolute()),
-        "seconds": {**seconds, "total": time.perf_counter() - start},
-    }
-    return summary
-
-
-def design_command(args: argparse.Namespace) -> int:
-    """``synth design`` for a subcommand table: :func:`design_main`, printed; exit 0."""
-    summary = design_main(args)
-    if args.json:
-        print(json.dumps(summary, indent=2, allow_nan=True))
-    else:
-        for kind in ("controller", "observer"):
-            part = summary[kind]
-            if part is None:
-                continue
-            print(
-                f"{summary['model']} {kind}: rho {part['spectral_radius_initial']:.6g} -> "
-                f"{part['spectral_radius_final']:.6g} (reference "
-                f"{part['spectral_radius_reference']}) in {part['iterations']} iterations, "
-                f"{part['seconds']:.1f} s; {part['reason']}"
-            )
-        print(f"  written to {summary['file']}")
-    return 0

@@ -1,0 +1,118 @@
+"""Design settings files: the options of ``synth design`` as data, validated.
+
+A file holds a ``[controller]`` and an ``[observer]`` table whose keys are fields of
+:class:`~synth.synthesis.design.ControllerOptions` and
+:class:`~synth.synthesis.design.ObserverOptions`; missing keys keep their defaults::
+
+    [controller]
+    outputs = { qRHS = "qx", qRHF = "qy" }   # start: these rows of H = B^T measure torso angles
+    screen_starts = 6                        # derivative-free searches before the BMI
+    weight = 1e5                             # w of the BMI cost
+
+    [observer]
+    weight = 1e3
+
+Built-in models read ``synth/synthesis/builtin/<model>.toml`` when it exists; any file
+can be given with ``synth design --options FILE``. Errors are one
+:class:`DesignSettingsError` line ``<file>: <table>.<field>: <problem>``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from synth.gaits.gait import DataFileError
+from synth.synthesis.design import ControllerOptions, ObserverOptions
+
+__all__ = ["DesignSettingsError", "builtin_settings_path", "load_settings", "settings_for"]
+
+
+class DesignSettingsError(DataFileError):
+    """A design settings file is unreadable or has an invalid field (one line)."""
+
+
+def builtin_settings_path(model_name: str) -> Path:
+    """Where the built-in design settings of ``model_name`` would be."""
+    return Path(str(resources.files("synth.synthesis"))) / "builtin" / f"{model_name}.toml"
+
+
+def _options(source: str, table: str, raw: Any, cls: type) -> Any:
+    if not isinstance(raw, dict):
+        raise DesignSettingsError(source, table, "must be a table")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in fields:
+            raise DesignSettingsError(
+                source, f"{table}.{key}", f"unknown field (have {', '.join(sorted(fields))})"
+            )
+        default = getattr(cls(), key)
+        if key == "outputs":
+            if not isinstance(value, dict) or not all(
+                isinstance(k, str) and isinstance(v, str) for k, v in value.items()
+            ):
+                raise DesignSettingsError(
+                    source, f"{table}.{key}", "must be a table {joint = coordinate}"
+                )
+            value = tuple(value.items())
+        elif key in ("bodies", "components"):
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise DesignSettingsError(source, f"{table}.{key}", "must be a list of names")
+            value = tuple(value)
+        elif isinstance(default, bool) or isinstance(value, bool):
+            if not isinstance(value, bool) or not isinstance(default, bool):
+                raise DesignSettingsError(source, f"{table}.{key}", f"must be {type(default)}")
+        elif isinstance(default, int) and not isinstance(default, bool):
+            if not isinstance(value, int):
+                raise DesignSettingsError(source, f"{table}.{key}", "must be an integer")
+            if value < 0:
+                raise DesignSettingsError(source, f"{table}.{key}", f"must be >= 0, got {value}")
+        elif isinstance(default, float) or default is None:
+            if not isinstance(value, int | float):
+                raise DesignSettingsError(source, f"{table}.{key}", "must be a number")
+            value = float(value)
+            if not value > 0:
+                raise DesignSettingsError(source, f"{table}.{key}", f"must be > 0, got {value}")
+        elif isinstance(default, str) and not isinstance(value, str):
+            raise DesignSettingsError(source, f"{table}.{key}", "must be a string")
+        values[key] = value
+    return cls(**values)
+
+
+def load_settings(path: str | Path) -> tuple[ControllerOptions, ObserverOptions]:
+    """Read a design settings file.
+
+    Raises:
+        DesignSettingsError: Unreadable file, invalid TOML, or an invalid field.
+    """
+    path = Path(path)
+    source = str(path.absolute())
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise DesignSettingsError(source, "<file>", f"cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignSettingsError(source, "<file>", f"invalid TOML ({exc})") from None
+    unknown = set(data) - {"controller", "observer"}
+    if unknown:
+        raise DesignSettingsError(source, sorted(unknown)[0], "unknown table")
+    return (
+        _options(source, "controller", data.get("controller", {}), ControllerOptions),
+        _options(source, "observer", data.get("observer", {}), ObserverOptions),
+    )
+
+
+def settings_for(
+    model: Any, path: str | Path | None = None
+) -> tuple[ControllerOptions, ObserverOptions]:
+    """The design options of ``model``: from ``path``, else its built-in file, else defaults."""
+    if path is not None:
+        return load_settings(path)
+    builtin = builtin_settings_path(model.name)
+    if builtin.is_file():
+        return load_settings(builtin)
+    return ControllerOptions(), ObserverOptions()
