@@ -86,8 +86,8 @@ from synth.control.observer import (
 )
 from synth.errors import BMIInfeasible, HybridSimulationError, IntegrationFailed, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
-from synth.synthesis.bmi import SENSITIVITY_RTOL, Mode, sensitivity_basis
-from synth.synthesis.certificates import certify
+from synth.synthesis.bmi import SENSITIVITY_RTOL, Mode, fit_lyapunov_W, sensitivity_basis
+from synth.synthesis.certificates import certify, lyapunov_rate
 from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
 from synth.synthesis.results import (
     CertificateRecord,
@@ -630,7 +630,24 @@ def _yaw_index(model: Any, name: str) -> int:
 
 def _certificate(result_A: FloatArray, approximations: list, W: FloatArray | None) -> Any:
     if W is None or not approximations:
-        return None
+        # no BMI step was taken (the start met the target): no hull, but the direct
+        # Lyapunov certificate still holds with a W fitted to the true A (Stein equation
+        # at a bound halfway between rho and 1), checked in numpy
+        rho = spectral_radius(result_A)
+        if not rho < 1.0:
+            return None
+        W = fit_lyapunov_W(result_A, 0.5 * (rho + 1.0))
+        rate = lyapunov_rate(result_A, W)
+        eig_W = np.linalg.eigvalsh(W)
+        return CertificateRecord(
+            hull_feasible=False,
+            hull_distance=float("nan"),
+            lyapunov_rate=rate,
+            common_certificate=False,
+            stable=bool(rate < 1.0),
+            W_condition=float(eig_W[-1] / eig_W[0]),
+            vertices=0,
+        )
     cert = certify(result_A, approximations, W)
     return CertificateRecord(
         hull_feasible=cert.in_hull,
@@ -1188,8 +1205,12 @@ def stride_contraction(
     strides: int = 30,
     offset: float = 1e-3,
     seed: int = 0,
+    exclude: tuple[int, ...] = (),
 ) -> dict[str, Any]:
     """State feedback from ``offset`` off the orbit: per-stride contraction ratios.
+
+    ``exclude``: section coordinates left out of the deviation (the yaw, for stability
+    modulo yaw: the heading settles to a new constant and is not a deviation).
 
     The start is ``x0`` moved by ``offset`` (max norm) along a seeded random direction of
     the post-impact section (:class:`synth.sim.poincare_map.Section`). Each stride
@@ -1210,7 +1231,12 @@ def stride_contraction(
     z = z0 + offset * direction / np.max(np.abs(direction))
     x = section.state(z)
     steps = len(domain_cycle(model, domain))
-    deviations = [float(np.max(np.abs(section.coords(x) - z0)))]
+    keep = np.array([i for i in range(z0.size) if i not in exclude], dtype=int)
+
+    def deviation(state: FloatArray) -> float:
+        return float(np.max(np.abs((section.coords(state) - z0)[keep])))
+
+    deviations = [deviation(x)]
     failure = ""
     d = domain
     for _ in range(strides):
@@ -1220,12 +1246,17 @@ def stride_contraction(
             failure = " ".join(str(exc).split())
             break
         x, d = sim.x, sim.domain
-        deviations.append(float(np.max(np.abs(section.coords(x) - z0))))
+        deviations.append(deviation(x))
     ratios = [b / a for a, b in zip(deviations[:-1], deviations[1:], strict=True) if a > 0]
+    late = [r for r in ratios[len(ratios) // 2 :] if r > 0]
     return {
         "offset": offset,
+        "excluded": list(exclude),
         "deviations": deviations,
         "ratios": ratios,
+        # the dominant pair may be complex: the geometric mean of the later ratios is
+        # what tends to rho
+        "mean_late_ratio": float(np.exp(np.mean(np.log(late)))) if late else float("nan"),
         "strides_completed": len(deviations) - 1,
         "failure": failure,
     }
