@@ -16,12 +16,11 @@ import importlib
 import json
 import sys
 import time
+from dataclasses import replace
 from typing import Any
 
 from synth.gaits.orbit import load_orbit
 from synth.synthesis.design import (
-    ControllerOptions,
-    ObserverOptions,
     design,
     estimation_error_test,
     stride_contraction,
@@ -32,6 +31,7 @@ from synth.synthesis.results import (
     observer_from_result,
     save_result,
 )
+from synth.synthesis.settings import settings_for
 
 
 def _evidence(res: SynthesisResult) -> dict[str, Any]:
@@ -84,11 +84,12 @@ def main(argv: list[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     start = time.perf_counter()
+    ctl_options, obs_options = settings_for(model)  # the model's design settings file
     result, seconds = design(
         model,
         orbit,
-        ControllerOptions(modulo_yaw=args.modulo_yaw),
-        ObserverOptions(yaw_measurements=not args.no_yaw_measurements),
+        replace(ctl_options, modulo_yaw=args.modulo_yaw),
+        replace(obs_options, yaw_measurements=not args.no_yaw_measurements),
         progress=log,
     )
     if args.out:
@@ -102,8 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     out["synthesis_seconds_after_prepare"] = ctl.seconds["synthesis"] + obs.seconds["synthesis"]
     t0 = time.perf_counter()
     controller = controller_from_result(ctl, orbit)
+    # modulo yaw the heading settles to a new constant: leave the yaw out of the deviation
+    yaw = (model.coordinates.index("qz"),) if args.modulo_yaw else ()
     contraction = stride_contraction(
-        model, controller, orbit.domain, orbit.x0, strides=args.strides
+        model, controller, orbit.domain, orbit.x0, strides=args.strides, exclude=yaw
     )
     contraction["computed_rho"] = ctl.spectral_radius_final
     contraction["seconds"] = time.perf_counter() - t0
