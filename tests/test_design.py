@@ -248,3 +248,13 @@ def test_screening_finds_the_planted_minimum() -> None:
     assert found.radius == pytest.approx(0.3, abs=1e-3)
     assert found.theta[2] == 0.0  # only the basis directions move
     assert len(found.runs) == 3
+    # a transient cap |theta1| <= 0.1 as well: the optimum moves to rho = 0.2 + 0.1 + 0.2
+    capped = screen_outputs(
+        radius, feedback, np.zeros(3), basis, 1.0, 3, 600, 1.0, 0,
+        amplification=lambda theta: abs(theta[1]), amplification_cap=0.1,
+    )  # fmt: skip
+    # Nelder-Mead stalls near this nonsmooth corner (measured 0.526): the cap must bind
+    # (nothing below the capped optimum 0.5, the uncapped one being 0.3) and the search
+    # must get within 10 % of it
+    assert 0.5 - 1e-9 <= capped.radius <= 0.55
+    assert abs(capped.theta[1]) <= 0.1 * 1.01 and capped.theta[0] <= 0.4 * 1.01

@@ -186,6 +186,9 @@ SCREEN_FATOL = 1e-6
 #: Penalty per unit of feedback ratio above the cap (rho units): any excess costs more
 #: than the whole rho range the screening works in.
 SCREEN_FEEDBACK_PENALTY = 10.0
+#: End points of the screening may exceed a cap by this fraction (the penalties are zero
+#: up to the cap, so the searches end on it or just past it).
+SCREEN_CAP_SLACK = 0.01
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,11 @@ class ControllerOptions:
         screen_evaluations: True-Jacobian evaluations per screening search.
         screen_scale: Standard deviation of the perturbations (entries of H).
         seed: Seed of the perturbations.
+        amplification_cap: Largest entry of ``A11`` allowed (``None``: no cap): the
+            largest one-stride response of a section coordinate to a unit post-impact
+            perturbation of another. rho bounds the decay, not this transient; on
+            biped3d a screened xi with rho 0.207 had entries of 2254 (a roll perturbation
+            into the swing-knee rate) and lost contact from 1e-3 off the orbit.
     """
 
     target_radius: float = CONTROLLER_TARGET
@@ -232,6 +240,7 @@ class ControllerOptions:
     screen_evaluations: int = 1000
     screen_scale: float = 1.0
     seed: int = 0
+    amplification_cap: float | None = None
 
 
 @dataclass(frozen=True)
@@ -427,6 +436,8 @@ def screen_outputs(
     scale: float,
     seed: int,
     progress: Progress | None = None,
+    amplification: Callable[[FloatArray], float] | None = None,
+    amplification_cap: float = math.inf,
 ) -> Screening:
     """Derivative-free local searches (Nelder-Mead) of the true rho over ``theta0 + N phi``.
 
@@ -450,6 +461,9 @@ def screen_outputs(
         scale: Standard deviation of the perturbations of ``phi``.
         seed: Seed of the perturbations.
         progress: Called with one line per search.
+        amplification: ``theta ->`` a transient measure (e.g. ``max |A11|``), penalised
+            by its relative excess over ``amplification_cap`` like the feedback.
+        amplification_cap: Largest value of ``amplification`` kept.
     """
     from scipy.optimize import minimize
 
@@ -468,7 +482,16 @@ def screen_outputs(
             return 1e6
         if value < reference["radius"]:
             value += SCREEN_FEEDBACK_PENALTY * max(0.0, feedback_ratio(theta) - cap)
+            if amplification is not None:
+                value += max(0.0, amplification(theta) / amplification_cap - 1.0)
         return value
+
+    def within_caps(theta: FloatArray, ratio: float) -> bool:
+        if ratio > cap * (1.0 + SCREEN_CAP_SLACK):
+            return False
+        if amplification is None:
+            return True
+        return amplification(theta) <= amplification_cap * (1.0 + SCREEN_CAP_SLACK)
 
     runs = []
     rho_start = radius(theta0)
@@ -488,7 +511,7 @@ def screen_outputs(
                 f"controller screening {k}: rho {rho:.6g}, feedback {ratio:.3g}x, "
                 f"{res.nfev} evaluations, {time.perf_counter() - start:.0f} s"
             )
-        if ratio <= cap and rho < best[0]:
+        if within_caps(theta, ratio) and rho < best[0]:
             best = (rho, ratio, theta)
     if not math.isfinite(best[0]):
         best = (rho_start, feedback_ratio(theta0), theta0)
@@ -762,21 +785,34 @@ def synthesize_controller(
     screening = None
     theta0 = theta_start
     if options.screen_starts > 0:
+        last: dict[bytes, FloatArray | None] = {}  # the latest A11: radius, then amplification
+
+        def screened_A(theta: FloatArray) -> FloatArray | None:
+            key = theta.tobytes()
+            if key not in last:
+                last.clear()
+                try:
+                    last[key] = _reduce(tracker.lin.state_jacobian(xi_of(theta)).A11, chart_yaw)
+                except (ValueError, np.linalg.LinAlgError):  # singular outputs on the orbit
+                    last[key] = None
+            return last[key]
+
+        def amplification_of(theta: FloatArray) -> float:
+            A = screened_A(theta)
+            return math.inf if A is None else float(np.max(np.abs(A)))
 
         def radius_of(theta: FloatArray) -> float:
-            try:
-                return spectral_radius(
-                    _reduce(tracker.lin.state_jacobian(xi_of(theta)).A11, chart_yaw)
-                )
-            except (ValueError, np.linalg.LinAlgError):  # singular outputs on the orbit
-                return math.inf
+            A = screened_A(theta)
+            return math.inf if A is None else spectral_radius(A)
 
+        amp_cap = options.amplification_cap
         with threadpool_limits(1):
             screening = screen_outputs(
                 radius_of,
                 lambda theta: feedback_measure(tracker.lin, xi_of(theta)) / fb_xi0,
                 theta_start, basis, options.feedback_factor, options.screen_starts,
                 options.screen_evaluations, options.screen_scale, options.seed, progress,
+                None if amp_cap is None else amplification_of, amp_cap or math.inf,
             )  # fmt: skip
         theta0 = screening.theta
     sens0 = controller_sensitivity(tracker.lin, xi_of(theta0), maps)
@@ -806,11 +842,14 @@ def synthesize_controller(
     def jacobian(theta: FloatArray) -> FloatArray:
         return evaluate(theta).A
 
-    def accept(theta: FloatArray, _A: FloatArray) -> tuple[bool, str]:
+    def accept(theta: FloatArray, A_true: FloatArray) -> tuple[bool, str]:
         fb = evaluate(theta).feedback
         assert fb is not None
         if fb > limit:
             return False, f"feedback {fb / fb0:.3g}x > {options.feedback_factor:g}x"
+        cap_A = options.amplification_cap
+        if cap_A is not None and float(np.max(np.abs(A_true))) > cap_A:
+            return False, f"max |A11| {float(np.max(np.abs(A_true))):.4g} > {cap_A:g}"
         why = refine(theta)
         return not why, why
 
@@ -851,6 +890,9 @@ def synthesize_controller(
         "feedback_reference": "xi0 (H = B^T)",
         "spectral_radius_xi0": xi0_radius,
         "spectral_radius_bmi_start": p0.radius,
+        "amplification_cap": options.amplification_cap,
+        "amplification_xi0": float(np.max(np.abs(_reduce(lin.state_jacobian(xi0).A11, chart_yaw)))),
+        "amplification_final": float(np.max(np.abs(final.A))),
         "outputs": [list(pair) for pair in options.outputs],
         "spectral_radius_start": spectral_radius(
             _reduce(tracker.lin.state_jacobian(xi_start).A11, chart_yaw)
