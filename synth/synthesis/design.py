@@ -447,8 +447,8 @@ def screen_outputs(
     points, so a few seeded searches on the TRUE rho (each evaluation one
     :meth:`~synth.analysis.linearization.OrbitLinearization.state_jacobian`) choose the
     starting xi of the BMI: issue 9's "initial xi" lever. The feedback cap is a penalty
-    (``SCREEN_FEEDBACK_PENALTY`` per unit of ratio above ``cap``), evaluated only where
-    rho is below the search's start, and only end points within the cap are kept.
+    (``SCREEN_FEEDBACK_PENALTY`` per unit of ratio above ``cap``), and only end points
+    within the caps are kept.
 
     Args:
         radius: ``theta -> rho`` (inf where the loop is undefined, e.g. singular outputs).
@@ -471,19 +471,17 @@ def screen_outputs(
     r = basis.shape[1]
     rng = np.random.default_rng(seed)
     best = (math.inf, math.inf, theta0)
-    reference = {"radius": math.inf}  # rho at the current search's start
 
     def cost(phi: FloatArray) -> float:
-        # deterministic (Nelder-Mead compares values): points no better than the search's
-        # start cannot win, so only the others pay for the feedback measure
+        # the same penalties everywhere (Nelder-Mead compares values, and a start outside
+        # a cap must see the way back inside as progress)
         theta = theta0 + basis @ phi
         value = radius(theta)
         if not math.isfinite(value):
             return 1e6
-        if value < reference["radius"]:
-            value += SCREEN_FEEDBACK_PENALTY * max(0.0, feedback_ratio(theta) - cap)
-            if amplification is not None:
-                value += max(0.0, amplification(theta) / amplification_cap - 1.0)
+        value += SCREEN_FEEDBACK_PENALTY * max(0.0, feedback_ratio(theta) - cap)
+        if amplification is not None:
+            value += max(0.0, amplification(theta) / amplification_cap - 1.0)
         return value
 
     def within_caps(theta: FloatArray, ratio: float) -> bool:
@@ -497,7 +495,6 @@ def screen_outputs(
     rho_start = radius(theta0)
     for k in range(starts):
         phi0 = np.zeros(r) if k == 0 else rng.normal(scale=scale, size=r)
-        reference["radius"] = radius(theta0 + basis @ phi0)
         res = minimize(
             cost, phi0, method="Nelder-Mead",
             options={"maxfev": evaluations, "xatol": SCREEN_XATOL, "fatol": SCREEN_FATOL,
