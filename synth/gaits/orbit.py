@@ -44,6 +44,7 @@ __all__ = [
     "ClosedLoopOrbit",
     "closed_loop_orbit",
     "curves_for_cycle",
+    "xi_for_cycle",
     "ORBIT_FILE",
     "OrbitFileError",
     "load_orbit",
@@ -99,7 +100,11 @@ def curves_for_cycle(
     return curves
 
 
-def _xi_for_cycle(model: GeneratedModel, domain: str, H: np.ndarray) -> dict[str, np.ndarray]:
+def xi_for_cycle(model: GeneratedModel, domain: str, H: np.ndarray) -> dict[str, np.ndarray]:
+    """``xi = vec H`` of each domain of the cycle from ``domain``, ``H`` ``(n_u, n_q)``.
+
+    Alternate domains get the left/right mirror of ``H`` (as :func:`curves_for_cycle`).
+    """
     from synth.control.virtual_constraints import mirror_output_matrix
 
     xi = {}
@@ -418,7 +423,7 @@ def closed_loop_orbit(
     domain = gait.domains[0]
     S_x = stride_mirror(model, domain)
     H0 = model.B.T
-    xi0 = _xi_for_cycle(model, domain, H0)
+    xi0 = xi_for_cycle(model, domain, H0)
 
     # Newton's iterates may leave the friction cone on their way: friction (mu) is
     # checked on the converged orbit only; unilateral contact is checked throughout.
@@ -668,7 +673,7 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
     controller = VirtualConstraintController(
         model=model,
         curves=curves_for_cycle(model, domain, curve),
-        xi=_xi_for_cycle(model, domain, model.B.T),
+        xi=xi_for_cycle(model, domain, model.B.T),
         gains=(gains[0], gains[1]),
     )
     fit = PhaseFit(

@@ -377,13 +377,12 @@ def structured_outputs(
 
     Row ``joint`` of the first domain's ``H`` measures ``coordinate`` instead (e.g. the
     stance hip holds the torso pitch); the other domains follow by the left/right mirror
-    (:func:`synth.control.virtual_constraints.mirror_output_matrix`).
+    (:func:`synth.gaits.orbit.xi_for_cycle`).
 
     Raises:
         SynthesisError: An unknown actuated joint or coordinate (one line).
     """
-    from synth.control.virtual_constraints import mirror_output_matrix
-    from synth.sim.poincare_map import domain_cycle
+    from synth.gaits.orbit import xi_for_cycle
 
     H = np.asarray(model.B, dtype=float).T.copy()
     for joint, coordinate in outputs:
@@ -394,15 +393,7 @@ def structured_outputs(
         row = list(model.actuated).index(joint)
         H[row] = 0.0
         H[row, list(model.coordinates).index(coordinate)] = 1.0
-    xi = {}
-    for k, d in enumerate(domain_cycle(model, domain)):
-        Hd = (
-            H
-            if k % 2 == 0 or model.symmetry is None
-            else mirror_output_matrix(H, model.symmetry, model.B)
-        )
-        xi[d] = np.asarray(Hd).ravel(order="F")
-    return xi
+    return xi_for_cycle(model, domain, H)
 
 
 @dataclass(frozen=True)
@@ -755,7 +746,8 @@ def synthesize_controller(
     # the feedback cap is relative to xi0 (H = B^T, the actuated joints), whatever the start
     xi0 = structured_outputs(model, (), lin.domains[0])
     fb_xi0 = feedback_measure(lin, xi0)
-    xi0_radius = spectral_radius(_reduce(lin.state_jacobian(xi0).A11, chart_yaw))
+    A_xi0 = _reduce(lin.state_jacobian(xi0).A11, chart_yaw)
+    xi0_radius = spectral_radius(A_xi0)
 
     def evaluate(theta: FloatArray) -> _Point:
         key = theta.tobytes()
@@ -888,7 +880,7 @@ def synthesize_controller(
         "spectral_radius_xi0": xi0_radius,
         "spectral_radius_bmi_start": p0.radius,
         "amplification_cap": options.amplification_cap,
-        "amplification_xi0": float(np.max(np.abs(_reduce(lin.state_jacobian(xi0).A11, chart_yaw)))),
+        "amplification_xi0": float(np.max(np.abs(A_xi0))),
         "amplification_final": float(np.max(np.abs(final.A))),
         "outputs": [list(pair) for pair in options.outputs],
         "spectral_radius_start": spectral_radius(
