@@ -25,6 +25,13 @@ without this library: ``synth.sim.hybrid.simulate``, scipy ``solve_ivp`` DOP853 
   all 54 and 271 are that per-parameter time times the count (labelled
   ``extrapolated``: the full run would take hours).
 
+Kernels (keys ``"A"`` and ``"sensitivities"``, at ``KERNEL_TOL``): the batched kernels
+against the previous ones (``reference=True`` of ``augmented_jacobian``,
+``controller_sensitivity`` and ``observer_sensitivity``) on the same tables, timed side
+by side (the two interleaved in each of ``--kernel-repeat`` rounds, medians); the
+accuracy of each: A against the CVODES route at 1e-12, all dA11/dxi and dA22/deta
+against ours at the tightest of ``--tols`` and against each other.
+
 Ratios are FD seconds over ours at each tolerance, timed in the same run. The machine is
 shared: rerun for spread. Run as a module (bench/modelgen.py would shadow the package):
 python -m bench.poincare [--tols 1e-6 1e-8] [--skip-fd] > poincare.json
@@ -78,6 +85,8 @@ BANDWIDTH = 20.0
 #: CVODES tolerance of the reference A.
 REFERENCE_TOL = 1e-12
 SEED = 5
+#: Collocation tolerance of the kernel comparison (keys "A" and "sensitivities").
+KERNEL_TOL = 1e-6
 
 
 def _complex(values: np.ndarray) -> list[list[float]]:
@@ -132,22 +141,23 @@ class Setting:
     def observer(self, eta: np.ndarray) -> Observer:
         return Observer(self.orbit.controller, self.measurement, self.gains(eta))
 
+    def prepare(self, tol: float) -> OrbitLinearization:
+        return OrbitLinearization.prepare(
+            self.model,
+            self.orbit.controller,
+            self.orbit.domain,
+            self.orbit.x0,
+            self.step_times(),
+            measurement=self.measurement,
+            gains=self.reference_gains,
+            tol=tol,
+        )
+
 
 # ---------------------------------------------------------------- ours
 def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
     """Timings and errors of the collocation route at ``tol``; also the sensitivities."""
-    lin, t_prep = _timed(
-        lambda: OrbitLinearization.prepare(
-            s.model,
-            s.orbit.controller,
-            s.orbit.domain,
-            s.orbit.x0,
-            s.step_times(),
-            measurement=s.measurement,
-            gains=s.reference_gains,
-            tol=tol,
-        )
-    )
+    lin, t_prep = _timed(lambda: s.prepare(tol))
     gains = s.reference_gains
     a11, t11 = _timed(lambda: lin.state_jacobian(), repeat)
     err, t22 = _timed(lambda: lin.error_jacobian(gains), repeat)
@@ -174,7 +184,61 @@ def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
         "spectral_radius_A22": err.spectral_radius,
         "eigenvalues_A22": _complex(eig22[:6]),
     }
-    return row, {"lin": lin, "A11": a11.A11, "A": aug.A, "d11": d11, "d22": d22}
+    return row, {"lin": lin, "A11": a11.A11, "A": aug.A, "d11": d11, "d22": d22, "tol": tol}
+
+
+# ---------------------------------------------------------------- kernels
+def kernels(s: Setting, repeat: int, ref: Any, tightest: dict) -> tuple[dict, dict]:
+    """Old vs new kernels at ``KERNEL_TOL``, interleaved; ``("A", "sensitivities")``."""
+    lin = s.prepare(KERNEL_TOL)
+    gains = s.reference_gains
+
+    def A(reference: bool) -> np.ndarray:
+        return lin.augmented_jacobian(gains, reference=reference).A
+
+    def sensitivities(reference: bool) -> tuple[np.ndarray, np.ndarray]:
+        d11 = controller_sensitivity(lin, maps=s.ctl_maps, reference=reference)
+        d22 = observer_sensitivity(lin, gains, s.obs_maps, reference=reference)
+        return d11.derivatives, d22.derivatives
+
+    times: dict[str, dict[bool, list[float]]] = {"A": {}, "sensitivities": {}}
+    values: dict[str, dict[bool, Any]] = {"A": {}, "sensitivities": {}}
+    for _ in range(repeat):
+        for key, fn in (("A", A), ("sensitivities", sensitivities)):
+            for reference in (True, False):
+                t0 = time.perf_counter()
+                values[key][reference] = fn(reference)
+                times[key].setdefault(reference, []).append(time.perf_counter() - t0)
+    med = {k: {r: statistics.median(v) for r, v in t.items()} for k, t in times.items()}
+    steps = [t.steps for t in lin.tables]
+
+    def timing(key: str) -> dict:
+        return {
+            "tol": KERNEL_TOL,
+            "steps_per_domain": steps,
+            "repeat": repeat,
+            "reference_s": med[key][True],
+            "new_s": med[key][False],
+            "speedup": med[key][True] / med[key][False],
+            "reference_all_s": times[key][True],
+            "new_all_s": times[key][False],
+        }
+
+    a = timing("A")
+    a["reference_error"] = _rel(values["A"][True], ref.A)
+    a["new_error"] = _rel(values["A"][False], ref.A)
+    a["new_vs_reference"] = _rel(values["A"][False], values["A"][True])
+    sens = timing("sensitivities")
+    t11, t22 = tightest["d11"].derivatives, tightest["d22"].derivatives
+    for label, r in (("reference", True), ("new", False)):
+        d11, d22 = values["sensitivities"][r]
+        sens[f"{label}_error_dA11_vs_tightest"] = _rel(d11, t11)
+        sens[f"{label}_error_dA22_vs_tightest"] = _rel(d22, t22)
+    (n11, n22), (o11, o22) = values["sensitivities"][False], values["sensitivities"][True]
+    sens["new_vs_reference_dA11"] = _rel(n11, o11)
+    sens["new_vs_reference_dA22"] = _rel(n22, o22)
+    sens["tightest_tol"] = tightest["tol"]
+    return a, sens
 
 
 # ---------------------------------------------------------------- finite differences
@@ -286,6 +350,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=5, help="calls per timing (median)")
     parser.add_argument("--fd-parameters", type=int, default=1, help="FD sensitivities timed")
     parser.add_argument("--skip-fd", action="store_true", help="skip the FD route")
+    parser.add_argument(
+        "--kernel-repeat", type=int, default=15, help="interleaved rounds, old vs new kernel"
+    )
     args = parser.parse_args(argv)
     s = Setting()
     out: dict = {
@@ -329,6 +396,14 @@ def main(argv: list[str] | None = None) -> int:
             prev["d22"].derivatives, last["d22"].derivatives
         )
     out["ours"] = rows
+    _log(f"old vs new kernels at tol {KERNEL_TOL:g} ({args.kernel_repeat} rounds) ...")
+    out["A"], out["sensitivities"] = kernels(s, args.kernel_repeat, ref, last)
+    _log(
+        f"  A {1e3 * out['A']['reference_s']:.1f} -> {1e3 * out['A']['new_s']:.1f} ms "
+        f"({out['A']['speedup']:.2f}x); sensitivities "
+        f"{1e3 * out['sensitivities']['reference_s']:.1f} -> "
+        f"{1e3 * out['sensitivities']['new_s']:.1f} ms ({out['sensitivities']['speedup']:.2f}x)"
+    )
     tight = rows[-1]
     out["rho_A11"] = tight["spectral_radius_A11"]
     out["rho_A22"] = tight["spectral_radius_A22"]

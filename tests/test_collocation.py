@@ -136,3 +136,42 @@ def test_coupling_block_equals_the_full_system() -> None:
     assert np.max(np.abs(R[:, :n, n:] - R12)) <= 1e-13 * np.max(np.abs(R12))
     assert np.max(np.abs(R[:, :n, :n] - p11.R)) <= 1e-13
     assert np.max(np.abs(R[:, n:, :n])) == 0.0
+
+
+#: Two solutions of the same stage equations (or two associations of one product) on
+#: this O(1) system: round-off, measured ~1e-15 relative.
+SAME_SCHEME_RTOL = 1e-12
+
+
+def test_second_order_stage_solve_equals_the_full_one() -> None:
+    """``[J_qq, I]`` rows: the reduced stage solve gives the full solve's Z and R."""
+    rng = np.random.default_rng(3)
+    p, steps = 4, 24
+    J = 3.0 * rng.normal(size=(steps, collocation.GAUSS_STAGES, 2 * p, 2 * p))
+    J[..., :p, p:] = np.eye(p)
+    edges = collocation.graded_edges(T_END, steps, rate=3.0, ratio=4.0)
+    assert collocation.second_order(J, p) and not collocation.second_order(J + 1e-3, p)
+    full, reduced = (
+        collocation.propagators(J, edges),
+        collocation.second_order_propagators(J, edges, p),
+    )
+    np.testing.assert_allclose(reduced.Z, full.Z, rtol=0, atol=SAME_SCHEME_RTOL)
+    np.testing.assert_allclose(reduced.R, full.R, rtol=0, atol=SAME_SCHEME_RTOL)
+    with pytest.raises(ValueError, match="not of second-order form"):
+        collocation.second_order_propagators(J + 1e-3, edges, p)
+
+
+@pytest.mark.parametrize("steps", [1, 2, 7, 16])
+def test_pairwise_products_equal_the_sequential_one(steps: int) -> None:
+    rng = np.random.default_rng(steps)
+    R = np.eye(5) + 0.3 * rng.normal(size=(steps, 5, 5))
+    Phi, _ = collocation.transition(R)
+    np.testing.assert_allclose(collocation.product(R), Phi, rtol=0, atol=SAME_SCHEME_RTOL)
+    R12 = rng.normal(size=(steps, 5, 3))
+    R22 = np.eye(3) + 0.3 * rng.normal(size=(steps, 3, 3))
+    full = np.zeros((steps, 8, 8))
+    full[:, :5, :5], full[:, :5, 5:], full[:, 5:, 5:] = R, R12, R22
+    Phi_a, _ = collocation.transition(full)
+    np.testing.assert_allclose(
+        collocation.block_triangular_product(R, R12, R22), Phi_a, rtol=0, atol=SAME_SCHEME_RTOL
+    )

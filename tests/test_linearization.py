@@ -63,6 +63,14 @@ SENSITIVITY_RTOL = 1e-5
 PARAMETER_STEP = 1e-4
 #: Proposition 1's yaw columns (issue target), relative to the block's size.
 YAW_COLUMN_TOL = 1e-10
+#: The batched kernels against the reference kernel (``reference=True``) on the same
+#: tables: the same discrete scheme solved by other factorizations, associations and an
+#: other basis of each slow chart, so they agree to round-off relative to the largest
+#: entry (measured 1e-13 to 4e-13 for A and its blocks).
+KERNEL_RTOL = 1e-12
+#: The same for dA11/dxi: a difference of products with |A11| ~ 1e3 (rho 15.6) in
+#: which the charts are held, relative to max |dA11/dxi| (measured 3.4e-12 on biped3d).
+KERNEL_SENSITIVITY_RTOL = 1e-11
 #: Repeatability of the CVODES route (reltol = abstol = 1e-12, accuracy ~4e-10 on Phi)
 #: between runs whose other blocks differ.
 CVODES_REPEAT_RTOL = 1e-8
@@ -325,3 +333,32 @@ def test_proposition1_yaw_columns(biped3d: tuple) -> None:
     dependence = yaw_dependence(yaw_free, yaw=yaw)
     assert dependence["F_x"] <= 1e-14 and dependence["D"] <= 1e-14 and dependence["C"] == 0.0
     assert dependence["K"] <= YAW_COLUMN_TOL  # the feedback du/dx has no yaw column either
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_batched_kernels_equal_the_reference(name: str, request: pytest.FixtureRequest) -> None:
+    """A, A11, A22 and the sensitivities of the batched kernels equal the reference's."""
+    fixture = request.getfixturevalue(name)
+    lin = fixture[-1] if name == "fivelink" else fixture[2]
+    gains = fixture[3]
+    new, old = lin.augmented_jacobian(gains), lin.augmented_jacobian(gains, reference=True)
+    scale = np.max(np.abs(old.A))
+    assert np.max(np.abs(new.A - old.A)) <= KERNEL_RTOL * scale
+    assert _rel(new.A11, old.A11) <= KERNEL_RTOL
+    assert _rel(new.A22, old.A22) <= KERNEL_RTOL
+    assert _rel(lin.state_jacobian().P, lin.state_jacobian(reference=True).P) <= KERNEL_RTOL
+    a22 = lin.error_jacobian(gains)
+    assert _rel(a22.A22, lin.error_jacobian(gains, reference=True).A22) <= KERNEL_RTOL
+    d_new, d_old = controller_sensitivity(lin), controller_sensitivity(lin, reference=True)
+    assert _rel(d_new.value, d_old.value) <= KERNEL_RTOL
+    if name == "biped3d":  # fivelink's dA11/dxi vanishes (a gauge): nothing to compare
+        assert _rel(d_new.derivatives, d_old.derivatives) <= KERNEL_SENSITIVITY_RTOL
+        maps = fixture[4]
+        e_new = observer_sensitivity(lin, gains, maps)
+        e_old = observer_sensitivity(lin, gains, maps, reference=True)
+        assert _rel(e_new.derivatives, e_old.derivatives) <= KERNEL_RTOL
+    # the local error shares that choose the mesh agree as well (they are already relative
+    # to max |X|; each is a difference of one pair and its coarse step, ~1e-11 here)
+    local_new, local_old = lin.local_errors(None, gains), lin.local_errors(None, gains, True)
+    for d in lin.domains:
+        assert np.max(np.abs(local_new[d] - local_old[d])) <= KERNEL_RTOL

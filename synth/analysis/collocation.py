@@ -51,7 +51,11 @@ __all__ = [
     "propagators",
     "coupling_propagators",
     "driven_propagators",
+    "second_order",
+    "second_order_propagators",
     "transition",
+    "product",
+    "block_triangular_product",
     "suffix_products",
     "richardson_error",
     "pair_errors",
@@ -77,6 +81,9 @@ GAUSS_A = np.array(
 )
 #: Order of the method at the step ends.
 ORDER = 2 * GAUSS_STAGES
+#: ``alpha = A^-1``, ``alpha 1`` and ``alpha^T b`` (the stage equations divided by ``A``).
+_ALPHA = np.linalg.inv(GAUSS_A)
+_ALPHA2 = _ALPHA @ _ALPHA
 
 
 def stage_times(edges: Array) -> Array:
@@ -119,13 +126,14 @@ class Propagators:
         h: Step lengths ``(N,)``, s.
         R: Step propagators ``(N, n, n)``.
         Z: Stage values ``(N, s, n, n)`` (for ``Phi_k = I``).
-        stage_matrix: ``S_k`` ``(N, s n, s n)`` (kept for the coupling block).
+        stage_matrix: ``S_k`` ``(N, s n, s n)`` (kept for the coupling block); None from
+            :func:`second_order_propagators`.
     """
 
     h: Array
     R: Array
     Z: Array
-    stage_matrix: Array
+    stage_matrix: Array | None
 
     def adjoint_weights(self, J: Array) -> Array:
         """``Lam_ki`` ``(N, s, n, n)`` of the exact derivative (module docstring)."""
@@ -203,6 +211,8 @@ def driven_propagators(first: Propagators, J11: Array, F: Array) -> tuple[Array,
     ``X`` at the step ends, ``Z12`` ``(N, s, n1, n2)`` the stage values.
     """
     N, s, n1, n2 = F.shape
+    if first.stage_matrix is None:
+        raise ValueError("driven blocks need the full stage matrix (propagators, not second_order)")
     Z12 = np.linalg.solve(first.stage_matrix, _stage_rhs(first.h, F)).reshape(N, s, n1, n2)
     return _weighted_sum(first.h, J11 @ Z12 + F), Z12
 
@@ -219,6 +229,72 @@ def _stage_rhs(h: Array, F: Array) -> Array:
     return (np.moveaxis(out, 0, 1) * h[:, None, None, None]).reshape(N, s * a, b)
 
 
+def second_order(J: Array, n_q: int) -> bool:
+    """Whether ``J`` ``(N, s, n, n)`` has the rows ``[J_qq, I]`` of a second-order system.
+
+    ``x = (q, v)`` with ``q' = v + J_qq q`` to first order (``J_qv = I`` exactly, e.g. a
+    mechanical ``F_x`` minus an observer gain times a configuration measurement ``C =
+    [C_q, 0]``): the case :func:`second_order_propagators` reduces.
+    """
+    n = J.shape[-1]
+    return 0 < n_q < n and 2 * n_q == n and np.array_equal(J[..., :n_q, n_q:], _eye_like(J, n_q))
+
+
+def _eye_like(J: Array, n_q: int) -> Array:
+    return np.broadcast_to(np.eye(n_q), (*J.shape[:-2], n_q, n_q))
+
+
+def second_order_propagators(J: Array, edges: Array, n_q: int) -> Propagators:
+    r""":func:`propagators` of a :func:`second_order` ``J``, from ``s n_q`` stage unknowns.
+
+    The same discrete scheme (equal to :func:`propagators` to round-off), solved
+    differently: with ``alpha = A^-1`` the stage equations read ``(alpha (x) I) Delta =
+    h blockdiag(J) (1 (x) I + Delta)``, ``Delta_i = Z_i - I``; their ``q`` rows give the
+    ``v`` rows explicitly, ``Z^v_i = (alpha Delta^q)_i / h - J_qq,i Z^q_i`` (``J_qv = I``),
+    which leaves ``M Delta^q = r`` ``(s n_q x s n_q)``,
+
+        M_ij = (alpha^2)_ij I - h alpha_ij (J_qq,j + J_vv,i) - delta_ij h^2 K_i,
+        r_i = [h sum_j alpha_ij J_qq,j + h^2 K_i,  h (alpha 1)_i I],
+        K_i = J_vq,i - J_vv,i J_qq,i.
+
+    Eliminating ``Z^v`` needs no pivot (``J_qv = I``), so ``M`` is invertible exactly when
+    the full stage matrix is; an LU of ``s n_q`` unknowns costs an eighth of ``s n``'s.
+    ``stage_matrix`` is None (the coupling blocks need a full stage matrix).
+    """
+    N, s, n, _ = J.shape
+    if not second_order(J, n_q):
+        raise ValueError("J is not of second-order form [J_qq, I] in its first n_q rows")
+    h = np.diff(np.asarray(edges, dtype=float))
+    if h.size != N:
+        raise ValueError(f"{N} steps of J but {h.size} between the edges")
+    p = n_q
+    Jqq, Jvq, Jvv = J[..., :p, :p], J[..., p:, :p], J[..., p:, p:]
+    Kq = Jvq - Jvv @ Jqq  # (N, s, p, p)
+    ha = h[:, None, None] * _ALPHA[None]  # (N, s, s): h alpha_ij
+    M = np.empty((N, s, p, s, p))
+    np.add(Jqq.transpose(0, 2, 1, 3)[:, None], Jvv[:, :, :, None, :], out=M)
+    M *= -ha[:, :, None, :, None]
+    out = M.reshape(N, s * p, s * p)
+    out += np.kron(_ALPHA2, np.eye(p))
+    hh = (h * h)[:, None, None]
+    for i in range(s):
+        M[:, i, :, i, :] -= hh * Kq[:, i]
+    rhs = np.empty((N, s, p, n))
+    rhs[..., :p] = np.einsum("kij,kjab->kiab", ha, Jqq) + hh[:, None] * Kq
+    rhs[..., p:] = 0.0
+    rho = _ALPHA @ np.ones(s)
+    for i in range(s):
+        rhs[:, i, :, p:] += (h[:, None, None] * rho[i]) * np.eye(p)
+    Dq = np.linalg.solve(out, rhs.reshape(N, s * p, n)).reshape(N, s, p, n)
+    Z = np.empty((N, s, n, n))
+    Zq = Z[:, :, :p]
+    np.copyto(Zq, Dq)
+    Zq[..., :p] += np.eye(p)
+    Z[:, :, p:] = np.einsum("ij,kjab->kiab", _ALPHA, Dq) / h[:, None, None, None] - Jqq @ Zq
+    R = np.eye(n) + _weighted_sum(h, J @ Z)
+    return Propagators(h=h, R=R, Z=Z, stage_matrix=None)
+
+
 def transition(R: Array) -> tuple[Array, Array]:
     """``(Phi(T), Phi_k)``: the product ``R_{N-1} ... R_0`` and the prefix products.
 
@@ -232,6 +308,45 @@ def transition(R: Array) -> tuple[Array, Array]:
         prefix[k] = Phi
         Phi = R[k] @ Phi
     return Phi, prefix
+
+
+def product(R: Array) -> Array:
+    """``R_{N-1} ... R_0`` of ``R`` ``(N, n, n)`` by pairwise products on stacks.
+
+    The value of :func:`transition` (to round-off: another association) in ``log2 N``
+    stacked matrix products instead of ``N`` single ones.
+    """
+    X = np.asarray(R)
+    if X.shape[0] == 0:
+        return np.eye(X.shape[-1])
+    while X.shape[0] > 1:
+        k = X.shape[0] - X.shape[0] % 2
+        P = X[1:k:2] @ X[0:k:2]
+        X = np.concatenate([P, X[k:]]) if k < X.shape[0] else P
+    return X[0]
+
+
+def block_triangular_product(R11: Array, R12: Array, R22: Array) -> Array:
+    """:func:`product` of the steps ``[[R11, R12], [0, R22]]`` ``(N, a + b, a + b)``.
+
+    Pairs combine as ``[[B11 A11, B11 A12 + B12 A22], [0, B22 A22]]``: the zero block is
+    never multiplied.
+    """
+    X11, X12, X22 = R11, R12, R22
+    while X11.shape[0] > 1:
+        k = X11.shape[0] - X11.shape[0] % 2
+        a11, a12, a22 = X11[0:k:2], X12[0:k:2], X22[0:k:2]
+        b11, b12, b22 = X11[1:k:2], X12[1:k:2], X22[1:k:2]
+        P11, P12, P22 = b11 @ a11, b11 @ a12 + b12 @ a22, b22 @ a22
+        if k < X11.shape[0]:
+            P11 = np.concatenate([P11, X11[k:]])
+            P12 = np.concatenate([P12, X12[k:]])
+            P22 = np.concatenate([P22, X22[k:]])
+        X11, X12, X22 = P11, P12, P22
+    a, b = R11.shape[-1], R22.shape[-1]
+    out = np.zeros((a + b, a + b))
+    out[:a, :a], out[:a, a:], out[a:, a:] = X11[0], X12[0], X22[0]
+    return out
 
 
 def suffix_products(R: Array, left: Array | None = None) -> Array:

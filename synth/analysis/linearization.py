@@ -60,16 +60,30 @@ observer bandwidth 20 rad/s) ``tol`` 1e-6 gives 226 + 128 steps and ``A`` to 2.4
 and 2.2e-7, 342 + 202 and 3.3e-9). The nominal orbit enters through ``NOMINAL_TOL``
 and its invariance error (~1e-9 relative for biped3d).
 
+**Kernels.** The methods default to batched kernels: the charts ``Q_k`` from QR factors
+(another basis of the same kernels) so that ``T^-1`` needs only ``2 n_u`` inverses, one
+LU of the slow stage matrix for all its right-hand sides (coupling included), the
+observer's stage equations on ``s n_q`` unknowns
+(:func:`synth.analysis.collocation.second_order_propagators`), pairwise products, and BLAS
+pinned to one thread (:func:`one_blas_thread`). ``reference=True`` (on
+:meth:`OrbitLinearization.augmented_jacobian`, ``state_jacobian``, ``error_jacobian``,
+``state_factors``, ``error_factors``, ``local_errors`` and the two sensitivities of
+:mod:`synth.analysis.sensitivity`) runs the previous kernel (SVD charts, full ``n_x``
+inverses and stage matrices, sequential products): the same discrete scheme, equal to
+round-off (tests/test_linearization.py), kept as bench/poincare.py's reference.
+
 Units: rad, rad/s, s, N m.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import functools
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from synth.analysis import collocation
 from synth.analysis.jacobians import AugmentedJacobian, ErrorJacobian, StateJacobian
@@ -96,9 +110,32 @@ __all__ = [
     "DomainError",
     "OrbitLinearization",
     "domain_product",
+    "one_blas_thread",
 ]
 
 Array = np.ndarray
+_F = TypeVar("_F", bound=Callable[..., Any])
+_blas: list[ThreadpoolController] = []
+
+
+def one_blas_thread(fn: _F) -> _F:
+    """Run ``fn`` with BLAS limited to one thread (scoped: restored on return).
+
+    The kernels here multiply and factor stacks of matrices of order 6 to 54, where
+    BLAS threads cost more than they give (on 2 cores the full A took 1.7x longer).
+    The controller is built once (``threadpool_limits`` would rescan the libraries on
+    every call).
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if not _blas:
+            _blas.append(ThreadpoolController())
+        with _blas[0].limit(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
 
 #: Default bound on the Richardson estimate of the collocation error (relative, max norm).
 COLLOCATION_TOL = 1e-10
@@ -148,6 +185,14 @@ def _augmented_outer(tab: DomainTable) -> Array:
     out = np.zeros((2 * n, 2 * n))
     out[:n, :n] = tab.D @ tab.Pi
     out[n:, n:] = tab.D
+    return out
+
+
+def _block_steps(R11: Array, R12: Array, R22: Array) -> Array:
+    """Steps ``[[R11, R12], [0, R22]]`` ``(N, a + b, a + b)``."""
+    N, a, b = R12.shape
+    out = np.zeros((N, a + b, a + b))
+    out[:, :a, :a], out[:, :a, a:], out[:, a:, a:] = R11, R12, R22
     return out
 
 
@@ -311,9 +356,25 @@ class OrbitLinearization:
 
     # ------------------------------------------------------------ Phi11
     def state_factors(
-        self, table: DomainTable, H: Array | None, charts: Array | None = None
+        self,
+        table: DomainTable,
+        H: Array | None,
+        charts: Array | None = None,
+        reference: bool = False,
     ) -> DomainState:
         """``Phi11(T)`` of one domain by the output-coordinate scheme (module docstring).
+
+        ``reference``: the previous kernel (module docstring, *Kernels*); both give the
+        same ``Phi`` to round-off, with their own intermediate arrays in ``extra``.
+        """
+        if reference:
+            return self._state_factors_reference(table, H, charts)
+        return self._state_kernel(table, H, charts)
+
+    def _state_factors_reference(
+        self, table: DomainTable, H: Array | None, charts: Array | None = None
+    ) -> DomainState:
+        """Reference kernel of :meth:`state_factors`: SVD charts, 18 x 18 inverses.
 
         ``charts``: the slow rows ``Q_k`` ``(N, n_x - 2 n_u, n_x)`` to use instead of those
         of ``H`` (``DomainState.extra["Q"]`` of another call): the computed ``Phi11`` is
@@ -371,8 +432,176 @@ class OrbitLinearization:
         }
         return DomainState(Phi, J, K, R, slow, extra)
 
+    def _chart_basis(self, table: DomainTable, O_mid: Array, charts: Array | None) -> Array:
+        """Orthonormal ``V_k = [V1, Q_k^T]`` ``(N, n_x, n_x)`` of each step's chart.
+
+        Without ``charts``: from the QR factors of ``O^T`` at the step's middle stage, so
+        ``Q_k`` spans ``ker O`` as :func:`slow_rows`' (another basis of the same kernel:
+        ``Phi11`` does not depend on it, up to round-off) and ``V1`` spans ``O^T``. With
+        ``charts``: ``V1`` completes the given rows. Then ``T V = [[O V1, O Q^T], [0, I]]``
+        for every ``O`` of the step, so ``T^-1`` needs only the ``2 n_u`` inverse of ``O V1``.
+        """
+        if charts is None:
+            V, _ = np.linalg.qr(np.swapaxes(O_mid, -1, -2), mode="complete")
+            return V
+        Q = np.asarray(charts, dtype=float)
+        W, _ = np.linalg.qr(np.swapaxes(Q, -1, -2), mode="complete")
+        ns = Q.shape[-2]
+        cond = np.linalg.cond(np.concatenate([O_mid, Q], axis=-2))
+        self._check_chart(table, cond)
+        return np.concatenate([W[..., ns:], np.swapaxes(Q, -1, -2)], axis=-1)
+
+    def _check_chart(self, table: DomainTable, cond: Array) -> None:
+        if not np.all(cond < CHART_MAX_COND):
+            raise InvalidInput(
+                f"{self.model.name}: domain {table.domain}: outputs H (q - q*) nearly singular "
+                f"on the orbit (cond [O; Q] = {np.max(cond):.1e})"
+            )
+
+    def _state_kernel(
+        self,
+        table: DomainTable,
+        H: Array | None,
+        charts: Array | None = None,
+        Z22: Array | None = None,
+    ) -> DomainState:
+        """:meth:`state_factors`, batched: the same scheme with fewer and cheaper solves.
+
+        ``T^-1`` from the ``2 n_u`` blocks ``X = O V1`` (:meth:`_chart_basis`), one LU of
+        the slow stage matrix for all right-hand sides (its own, the fast drive ``C21 w1``
+        and, given the observer's stage values ``Z22`` ``(N, s, n_x, n_x)``, the drive
+        ``J12 Z22`` of the coupling), ``R = T_r^-1 R_w T_l`` from the block rows of
+        ``R_w``, a pairwise product for ``Phi``. With ``Z22``, ``extra["R12"]`` ``(N, n_x,
+        n_x)`` are the coupling steps of :meth:`_coupling`.
+        """
+        model = self.model
+        n, m = model.n_x, model.n_u
+        if H is None:  # passive: no outputs, plain collocation of F_x
+            prop = collocation.propagators(table.F_x, table.edges)
+            K = np.zeros((*table.F_x.shape[:2], 0, n))
+            return DomainState(collocation.product(prop.R), table.F_x, K, prop.R, prop, {})
+        HG = H @ table.G
+        E = np.linalg.inv(HG)  # (H G)^-1
+        K = -E @ (H @ table.W)
+        J = table.F_x + table.F_u @ K
+        f2, N, s = 2 * m, table.steps, collocation.GAUSS_STAGES
+        ns = n - f2
+        Oy = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)  # (N, s, 2m, n)
+        O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
+        V = self._chart_basis(table, Oy[:, s // 2], charts)
+        V1, V2 = V[..., :f2], V[..., f2:]
+        Q = np.ascontiguousarray(np.swapaxes(V2, -1, -2))
+        X = Oy @ V1[:, None]  # (N, s, 2m, 2m)
+        Oq = Oy @ V2[:, None]  # (N, s, 2m, ns)
+        O_l, O_r = O_edges[:-1], O_edges[1:]
+        # one batch of 2m x 2m inverses: the stages' and the right edges' X = O V1
+        inverses = np.linalg.inv(np.concatenate([X, (O_r @ V1)[:, None]], axis=1))
+        X_inv, Xr_inv = inverses[:, :s], inverses[:, s]
+        if charts is None:  # cond [O; Q] = cond O <= max(|X|_F, 1) max(|X^-1|_F, 1)
+            bound = np.maximum(np.linalg.norm(X[:, s // 2], axis=(-2, -1)), 1.0) * np.maximum(
+                np.linalg.norm(X_inv[:, s // 2], axis=(-2, -1)), 1.0
+            )
+            if not np.all(bound < CHART_MAX_COND):
+                sv = np.linalg.svd(X[:, s // 2], compute_uv=False)
+                self._check_chart(table, np.maximum(sv[:, 0], 1.0) / np.minimum(sv[:, -1], 1.0))
+        P = (Q[:, None] @ J) @ V[:, None]  # Q J V (N, s, ns, n)
+        C21 = P[..., :f2] @ X_inv
+        C22 = P[..., f2:] - C21 @ Oq
+        fast_step, fast_stage, weights = self._fast_terms(table)
+        h = np.diff(table.edges)
+        S = collocation._stage_matrix(C22, h)
+        F21 = C21 @ fast_stage  # (N, s, ns, 2m)
+        parts = [np.broadcast_to(np.tile(np.eye(ns), (s, 1)), (N, s * ns, ns))]
+        parts.append(collocation._stage_rhs(h, F21))
+        drive = None if Z22 is None else -(table.F_u @ (K @ Z22))  # J12 Z22 = -F_u K Z22
+        if drive is not None:
+            c = drive.shape[-1]
+            fast_drive = Oy @ drive  # O J12 Z22 (N, s, 2m, c)
+            w1 = weights @ fast_drive.reshape(N, s * 2, m * c)  # rows (pos, vel) x m
+            w1 = w1.reshape(N, 1 + s, f2, c)
+            F12 = C21 @ w1[:, 1:] + Q[:, None] @ drive
+            parts.append(collocation._stage_rhs(h, F12))
+        sol = np.linalg.solve(S, np.concatenate(parts, axis=-1)).reshape(N, s, ns, -1)
+        Z_slow = sol[..., :ns]
+        Z21 = sol[..., ns : ns + f2]
+        R_slow = np.eye(ns) + collocation._weighted_sum(h, C22 @ Z_slow)
+        R21 = collocation._weighted_sum(h, C22 @ Z21 + F21)
+        slow = collocation.Propagators(h=h, R=R_slow, Z=Z_slow, stage_matrix=S)
+        # R_w T_l, T_l = [O_l; Q]: rows [fast_step O_l; R21 O_l + R_slow Q]
+        top = [fast_step @ O_l]
+        bottom = [R21 @ O_l + R_slow @ Q]
+        if drive is not None:
+            R12_slow = collocation._weighted_sum(h, C22 @ sol[..., ns + f2 :] + F12)
+            top.append(w1[:, 0])
+            bottom.append(R12_slow)
+        Y1 = np.concatenate(top, axis=-1)
+        Y2 = np.concatenate(bottom, axis=-1)
+        # T_r^-1 Y = V [X_r^-1 (Y1 - O_r V2 Y2); Y2]
+        top_x = Xr_inv @ (Y1 - (O_r @ V2) @ Y2)
+        RX = V1 @ top_x + V2 @ Y2
+        R = np.ascontiguousarray(RX[..., :n])
+        extra = {
+            "basis": V,
+            "E": E,
+            "Q": Q,
+            "O_edges": O_edges,
+            "X_inv": X_inv,
+            "Xr_inv": Xr_inv,
+            "Oq": Oq,
+            "C": np.concatenate([C21, C22], axis=-1),
+            "fast_stage": fast_stage,
+            "Z21": Z21,
+        }
+        if drive is not None:
+            extra["R12"] = RX[..., n:]
+        Phi = collocation.product(R)
+        return DomainState(Phi, J, K, R, slow, extra)
+
     def state_derivative(self, table: DomainTable, st: DomainState) -> tuple[Array, Array]:
         """``dPhi11(T)/dH`` of :meth:`state_factors` (charts held) in rank-structured form.
+
+        Of either kernel (it reads which one from ``st``); see
+        :meth:`_state_derivative_reference` for the formulas.
+        """
+        if "basis" in st.extra:
+            return self._state_derivative_reference(table, self._reference_extras(table, st))
+        return self._state_derivative_reference(table, st)
+
+    def _reference_extras(self, table: DomainTable, st: DomainState) -> DomainState:
+        """``st`` of :meth:`_state_kernel` with the arrays the reference derivative reads.
+
+        ``T^-1 = [V1 X^-1, V2 - V1 X^-1 O V2]`` at the stages and edges (:meth:`_chart_basis`).
+        """
+        x = st.extra
+        f2 = 2 * self.model.n_u
+        V = x["basis"]
+        V1, V2 = V[..., :f2], V[..., f2:]
+        O_l, O_r = x["O_edges"][:-1], x["O_edges"][1:]
+
+        def t_inv(O_edge: Array, X_inv: Array, V1: Array, V2: Array) -> Array:
+            A = V1 @ X_inv
+            return np.concatenate([A, V2 - A @ (O_edge @ V2)], axis=-1)
+
+        A_st = V1[:, None] @ x["X_inv"]
+        T_inv = np.concatenate([A_st, V2[:, None] - A_st @ x["Oq"]], axis=-1)
+        extra = {
+            "E": x["E"],
+            "V": table.W + table.G @ st.K,
+            "Q": x["Q"],
+            "T_inv": T_inv,
+            "T_left": np.concatenate([O_l, x["Q"]], axis=-2),
+            "T_right_inv": t_inv(O_r, x["Xr_inv"], V1, V2),
+            "C": x["C"],
+            "fast_stage": x["fast_stage"],
+            "Z21": x["Z21"],
+            "prefix": collocation.transition(st.R)[1],
+        }
+        return DomainState(st.Phi, st.J, st.K, st.R, st.slow, extra)
+
+    def _state_derivative_reference(
+        self, table: DomainTable, st: DomainState
+    ) -> tuple[Array, Array]:
+        """``dPhi11(T)/dH`` of the reference :meth:`state_factors`.
 
         Returns ``(alpha, beta)``, ``(c, n_x, n_u)`` and ``(c, n_q, n_x)``, with
         ``dPhi11/dH[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``: per step ``k``, with
@@ -456,18 +685,22 @@ class OrbitLinearization:
             )
         return self._fast[key]
 
-    def charts(self, xi: Mapping[str, Array] | None = None) -> dict[str, Array]:
+    def charts(
+        self, xi: Mapping[str, Array] | None = None, reference: bool = False
+    ) -> dict[str, Array]:
         """The slow charts ``Q_k`` of each domain at ``xi`` (to hold them fixed)."""
         return {
-            tab.domain: self.state_factors(tab, self.H(xi, tab.domain)).extra["Q"]
+            tab.domain: self.state_factors(tab, self.H(xi, tab.domain), None, reference).extra["Q"]
             for tab in self.tables
         }
 
+    @one_blas_thread
     def state_jacobian(
         self,
         xi: Mapping[str, Array] | None = None,
         estimate_error: bool = False,
         charts: Mapping[str, Array] | None = None,
+        reference: bool = False,
     ) -> StateJacobian:
         """``A11(xi)``; no observer table is used. Optionally with a Richardson estimate.
 
@@ -479,7 +712,10 @@ class OrbitLinearization:
             tab.D
             @ tab.Pi
             @ self.state_factors(
-                tab, self.H(xi, tab.domain), None if charts is None else charts[tab.domain]
+                tab,
+                self.H(xi, tab.domain),
+                None if charts is None else charts[tab.domain],
+                reference,
             ).Phi
             for tab in self.tables
         ]
@@ -487,7 +723,9 @@ class OrbitLinearization:
         err = float("nan")
         if estimate_error:
             coarse = [
-                tab.D @ tab.Pi @ self.state_factors(tab, self.H(xi, tab.domain)).Phi
+                tab.D
+                @ tab.Pi
+                @ self.state_factors(tab, self.H(xi, tab.domain), None, reference).Phi
                 for tab in self.coarse
             ]
             err = collocation.richardson_error(P, domain_product(coarse))
@@ -505,35 +743,53 @@ class OrbitLinearization:
         return np.delete(P, self.section.dependent, axis=0) @ self.section.tangent(self.x0)
 
     # ------------------------------------------------------------ Phi22
-    def error_factors(self, table: DomainTable, L: Array) -> DomainError:
-        """``Phi22(T)`` of one domain, ``J22 = F_x - L C``, by plain collocation."""
+    def error_factors(self, table: DomainTable, L: Array, reference: bool = False) -> DomainError:
+        """``Phi22(T)`` of one domain, ``J22 = F_x - L C``, by plain collocation.
+
+        The stage equations are solved on ``s n_q`` unknowns when ``J22`` has the
+        second-order rows ``[J_qq, I]`` (a configuration measurement,
+        :func:`synth.analysis.collocation.second_order_propagators`), and ``Phi`` is a
+        pairwise product; ``reference``: full stage matrices and a sequential product.
+        """
         if table.C is None:
             raise InvalidInput(f"{self.model.name}: prepared without a measurement model")
         J = table.F_x - np.asarray(L, dtype=float) @ table.C
-        prop = collocation.propagators(J, table.edges)
-        Phi, _ = collocation.transition(prop.R)
+        n_q = self.model.n_q
+        if reference or not collocation.second_order(J, n_q):
+            prop = collocation.propagators(J, table.edges)
+        else:
+            prop = collocation.second_order_propagators(J, table.edges, n_q)
+        Phi = collocation.transition(prop.R)[0] if reference else collocation.product(prop.R)
         return DomainError(Phi, prop, J)
 
-    def error_jacobian(self, gains: ObserverGains, estimate_error: bool = False) -> ErrorJacobian:
+    @one_blas_thread
+    def error_jacobian(
+        self, gains: ObserverGains, estimate_error: bool = False, reference: bool = False
+    ) -> ErrorJacobian:
         """``A22(gains) = prod D_v Phi22_v`` ``(n_x, n_x)``; no controller table is used.
 
         The Richardson estimate of its error is NaN unless asked for.
         """
         factors = tuple(
-            tab.D @ self.error_factors(tab, gains.L(tab.domain)).Phi for tab in self.tables
+            tab.D @ self.error_factors(tab, gains.L(tab.domain), reference).Phi
+            for tab in self.tables
         )
         A22 = domain_product(list(factors))
         err = float("nan")
         if estimate_error:
             coarse = domain_product(
-                [t.D @ self.error_factors(t, gains.L(t.domain)).Phi for t in self.coarse]
+                [t.D @ self.error_factors(t, gains.L(t.domain), reference).Phi for t in self.coarse]
             )
             err = collocation.richardson_error(A22, coarse)
         return ErrorJacobian(A22, factors, err)
 
     # ------------------------------------------------------------ full A
+    @one_blas_thread
     def augmented_jacobian(
-        self, gains: ObserverGains, xi: Mapping[str, Array] | None = None
+        self,
+        gains: ObserverGains,
+        xi: Mapping[str, Array] | None = None,
+        reference: bool = False,
     ) -> AugmentedJacobian:
         """Theorem 1's ``A(xi, gains)`` ``(2 n_x, 2 n_x)``.
 
@@ -542,13 +798,19 @@ class OrbitLinearization:
         it is collocated with the block-triangular stage equations of ``[[J_w, T J12],
         [0, J22]]`` (``J_w = [[A_out, 0], [C21, C22]]``), while the diagonal blocks keep
         their own schemes.
+
+        ``reference``: the previous kernel (module docstring, *Kernels*).
         """
         n = self.model.n_x
         factors = []
         for tab in self.tables:
-            st = self.state_factors(tab, self.H(xi, tab.domain))
-            er = self.error_factors(tab, gains.L(tab.domain))
-            Phi_a, _ = collocation.transition(self._augmented_steps(tab, st, er))
+            if reference:
+                st = self._state_factors_reference(tab, self.H(xi, tab.domain))
+                er = self.error_factors(tab, gains.L(tab.domain), reference=True)
+                Phi_a, _ = collocation.transition(self._augmented_steps(tab, st, er))
+            else:
+                st, er, R12 = self._augmented_kernel(tab, xi, gains)
+                Phi_a = collocation.block_triangular_product(st.R, R12, er.prop.R)
             factors.append(_augmented_outer(tab) @ Phi_a)
         A = domain_product(factors)
         state = self._state_result(A[:n, :n], tuple(f[:n, :n] for f in factors))
@@ -560,12 +822,21 @@ class OrbitLinearization:
         )
         return AugmentedJacobian(A, A_red, A12, state, error)
 
+    def _augmented_kernel(
+        self, tab: DomainTable, xi: Mapping[str, Array] | None, gains: ObserverGains
+    ) -> tuple[DomainState, DomainError, Array]:
+        """``(state, error, R12)`` of one domain by the batched kernels (coupling included)."""
+        er = self.error_factors(tab, gains.L(tab.domain))
+        H = self.H(xi, tab.domain)
+        if H is None:
+            n = self.model.n_x
+            return self._state_kernel(tab, None), er, np.zeros((tab.steps, n, n))
+        st = self._state_kernel(tab, H, Z22=er.prop.Z)
+        return st, er, st.extra["R12"]
+
     def _augmented_steps(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
         """Step propagators ``[[R11, R12], [0, R22]]`` of ``(x, e)`` ``(N, 2 n_x, 2 n_x)``."""
-        n = self.model.n_x
-        Ra = np.zeros((tab.steps, 2 * n, 2 * n))
-        Ra[:, :n, :n], Ra[:, :n, n:], Ra[:, n:, n:] = st.R, self._coupling(tab, st, er), er.prop.R
-        return Ra
+        return _block_steps(st.R, self._coupling(tab, st, er), er.prop.R)
 
     def _coupling(self, tab: DomainTable, st: DomainState, er: DomainError) -> Array:
         """Upper-right step propagators ``R12`` in ``(x, e)`` ``(N, n_x, n_x)``.
@@ -595,8 +866,12 @@ class OrbitLinearization:
         return x["T_right_inv"] @ R12_w
 
     # ------------------------------------------------------------ accuracy
+    @one_blas_thread
     def local_errors(
-        self, xi: Mapping[str, Array] | None, gains: ObserverGains | None
+        self,
+        xi: Mapping[str, Array] | None,
+        gains: ObserverGains | None,
+        reference: bool = False,
     ) -> dict[str, Array]:
         """Per pair of steps of each domain, its estimated share of the error of ``Phi(T)``.
 
@@ -607,8 +882,29 @@ class OrbitLinearization:
         last for the coupling ``A12``). The sum over the pairs of all domains estimates the
         relative error of each.
         """
-        fine_s = [self.state_factors(t, self.H(xi, t.domain)) for t in self.tables]
-        coarse_s = [self.state_factors(t, self.H(xi, t.domain)) for t in self.coarse]
+        observed = gains is not None and self.measurement is not None
+        coupled = observed and self.controller is not None and not reference
+
+        def step_factors(tables: tuple[DomainTable, ...]) -> tuple[list, list, list]:
+            states: list[DomainState] = []
+            errors: list[DomainError | None] = []
+            R12: list[Array] = []
+            for t in tables:
+                er: DomainError | None = None
+                if coupled:
+                    assert gains is not None
+                    st, er, r12 = self._augmented_kernel(t, xi, gains)
+                    R12.append(r12)
+                else:
+                    st = self.state_factors(t, self.H(xi, t.domain), None, reference)
+                    if gains is not None and observed:
+                        er = self.error_factors(t, gains.L(t.domain), reference)
+                states.append(st)
+                errors.append(er)
+            return states, errors, R12
+
+        fine_s, fine_e, fine_12 = step_factors(self.tables)
+        coarse_s, coarse_e, coarse_12 = step_factors(self.coarse)
         blocks = [
             (
                 [st.R for st in fine_s],
@@ -616,9 +912,7 @@ class OrbitLinearization:
                 [t.D @ t.Pi for t in self.tables],
             )
         ]
-        if gains is not None and self.measurement is not None:
-            fine_e = [self.error_factors(t, gains.L(t.domain)) for t in self.tables]
-            coarse_e = [self.error_factors(t, gains.L(t.domain)) for t in self.coarse]
+        if observed:
             blocks.append(
                 (
                     [er.prop.R for er in fine_e],
@@ -627,14 +921,24 @@ class OrbitLinearization:
                 )
             )
             if self.controller is not None:  # the coupling A12, relative to all of A
-                fine_a = [
-                    self._augmented_steps(*args)
-                    for args in zip(self.tables, fine_s, fine_e, strict=True)
-                ]
-                coarse_a = [
-                    self._augmented_steps(*args)
-                    for args in zip(self.coarse, coarse_s, coarse_e, strict=True)
-                ]
+                if reference:
+                    fine_a = [
+                        self._augmented_steps(*args)
+                        for args in zip(self.tables, fine_s, fine_e, strict=True)
+                    ]
+                    coarse_a = [
+                        self._augmented_steps(*args)
+                        for args in zip(self.coarse, coarse_s, coarse_e, strict=True)
+                    ]
+                else:
+                    fine_a = [
+                        _block_steps(st.R, r12, er.prop.R)
+                        for st, er, r12 in zip(fine_s, fine_e, fine_12, strict=True)
+                    ]
+                    coarse_a = [
+                        _block_steps(st.R, r12, er.prop.R)
+                        for st, er, r12 in zip(coarse_s, coarse_e, coarse_12, strict=True)
+                    ]
                 blocks.append((fine_a, coarse_a, [_augmented_outer(t) for t in self.tables]))
         out = {t.domain: np.zeros(c.steps) for t, c in zip(self.tables, self.coarse, strict=True)}
         for fine_R, coarse_R, outer in blocks:

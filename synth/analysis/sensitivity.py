@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from synth.analysis.linearization import OrbitLinearization, domain_product
+from synth.analysis.linearization import OrbitLinearization, domain_product, one_blas_thread
 from synth.control.observer import ObserverGains
 from synth.control.virtual_constraints import mirror_output_matrix
 from synth.errors import InvalidInput
@@ -200,10 +200,12 @@ def _contract(alpha: Array, beta: Array) -> Array:
     return X.reshape(r, a_dim, b_dim, s).transpose(2, 1, 0, 3).reshape(b_dim * a_dim, r, s)
 
 
+@one_blas_thread
 def controller_sensitivity(
     lin: OrbitLinearization,
     xi: Mapping[str, Array] | None = None,
     maps: Mapping[str, Array] | None = None,
+    reference: bool = False,
 ) -> Sensitivity:
     """``A11(xi)`` and ``dA11/dtheta`` ``(n_theta, n_x - 1, n_x - 1)`` (eq. 35).
 
@@ -211,6 +213,9 @@ def controller_sensitivity(
         lin: The tabulated orbit (with a controller).
         xi: Per domain ``vec H_v``; default the controller's.
         maps: :func:`controller_parameter_maps` (default: symmetric where possible).
+        reference: Use the previous kernel of
+            :meth:`~synth.analysis.linearization.OrbitLinearization.state_factors` (the
+            benchmark's reference; equal to round-off).
 
     Raises:
         ValueError: A passive model, or output matrices that ``maps`` cannot represent.
@@ -219,7 +224,7 @@ def controller_sensitivity(
         raise InvalidInput(f"{lin.model.name}: a passive model has no controller parameters")
     maps = dict(maps) if maps is not None else controller_parameter_maps(lin.model, lin.domains[0])
     theta = _parameters(lin, xi, maps)
-    states = [lin.state_factors(tab, lin.H(xi, tab.domain)) for tab in lin.tables]
+    states = [lin.state_factors(tab, lin.H(xi, tab.domain), None, reference) for tab in lin.tables]
     factors = [tab.D @ tab.Pi @ st.Phi for tab, st in zip(lin.tables, states, strict=True)]
     P = domain_product(factors)
     j = lin.section.dependent
@@ -235,10 +240,12 @@ def controller_sensitivity(
     return Sensitivity(lin.reduce(P), total, theta, maps)
 
 
+@one_blas_thread
 def observer_sensitivity(
     lin: OrbitLinearization,
     gains: ObserverGains,
     maps: Mapping[str, Array] | None = None,
+    reference: bool = False,
 ) -> Sensitivity:
     """``A22(eta)`` and ``dA22/deta`` ``(n_eta, n_x, n_x)`` (eq. 36), L = L0 / eps.
 
@@ -246,6 +253,8 @@ def observer_sensitivity(
         lin: The tabulated orbit, prepared with the measurement model.
         gains: The observer gains ``(L0_v, eps_v)`` at which the derivatives are taken.
         maps: :func:`observer_parameter_maps` (default: symmetric where possible).
+        reference: Use the previous kernel of
+            :meth:`~synth.analysis.linearization.OrbitLinearization.error_factors`.
 
     Raises:
         ValueError: No measurement model, or gains that ``maps`` cannot represent.
@@ -258,7 +267,7 @@ def observer_sensitivity(
     eta = {d: gains.eta(d) for d in lin.domains}
     theta = _least_squares_parameters(eta, maps, lin.model.name, "observer gains (L0, eps)")
     L = {d: gains.L(d) for d in lin.domains}
-    errors = [lin.error_factors(tab, L[tab.domain]) for tab in lin.tables]
+    errors = [lin.error_factors(tab, L[tab.domain], reference) for tab in lin.tables]
     factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
     A22 = domain_product(factors)
     n = A22.shape[0]
