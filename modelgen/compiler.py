@@ -28,7 +28,9 @@ __all__ = [
     "compiler",
     "library_path",
     "compile_library",
+    "cached_library",
     "casadi_library",
+    "casadi_source",
 ]
 
 #: Flags for the model library. No -ffast-math: results must match IEEE evaluation order.
@@ -89,6 +91,46 @@ def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS
     return time.perf_counter() - start
 
 
+def cached_library(
+    directory: Path,
+    name: str,
+    generate: Callable[[], str],
+    key: str | None = None,
+    flags: tuple[str, ...] = C_FLAGS,
+) -> Path:
+    """Path of the compiled library ``name``, generating and compiling its C text if needed.
+
+    Args:
+        directory: Package folder; the library goes to ``directory/_build``.
+        name: Library name (a C identifier).
+        generate: Returns the complete C text.
+        key: Everything the C text depends on (model hash, source text, parameters).
+            ``None``: the text itself is hashed, which needs ``generate`` on every first
+            load in a process but can never be stale.
+        flags: Compiler flags (``C_FLAGS`` or ``LARGE_FUNCTION_FLAGS``); part of the key.
+
+    Returns:
+        ``directory/_build/<name>-<hash>.so``, compiled (atomically) if it was missing.
+    """
+    text = None
+    if key is None:
+        text = generate()
+        key = text
+    digest = hashlib.sha256((key + " ".join(flags)).encode()).hexdigest()[:16]
+    lib = Path(directory) / "_build" / f"{name}-{digest}.so"
+    if not lib.exists():
+        text = generate() if text is None else text
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        c_file = lib.with_suffix(".c")
+        c_file.write_text(text)
+        try:
+            compile_library(c_file, lib, flags)
+        except BuildError:
+            c_file.unlink()  # nothing half-built stays behind
+            raise
+    return lib
+
+
 def casadi_library(
     directory: Path,
     name: str,
@@ -103,9 +145,7 @@ def casadi_library(
         directory: Package folder; the library goes to ``directory/_build``.
         name: Function name, a C identifier.
         build: Returns the ``casadi.Function`` to generate.
-        key: Everything the generated text depends on (model hash, source text,
-            parameters). ``None``: the generated C text itself is hashed, which needs
-            ``build`` on every first load in a process but can never be stale.
+        key: As in :func:`cached_library`.
         flags: Compiler flags (``C_FLAGS`` or ``LARGE_FUNCTION_FLAGS``); part of the key.
         options: Options of ``casadi.external`` (e.g. ``{"enable_fd": True}``).
 
@@ -114,31 +154,21 @@ def casadi_library(
     """
     import casadi as ca
 
-    text = None
-    if key is None:
-        text = _generate(name, build())
-        key = text
-    digest = hashlib.sha256((key + " ".join(flags)).encode()).hexdigest()[:16]
-    lib = Path(directory) / "_build" / f"{name}-{digest}.so"
+    lib = cached_library(directory, name, lambda: casadi_source([build()]), key, flags)
     memo = (lib, tuple(sorted((options or {}).items())))
     cached = _LOADED.get(memo)
     if cached is not None:
         return cached
-    if not lib.exists():
-        text = _generate(name, build()) if text is None else text
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        c_file = lib.with_suffix(".c")
-        c_file.write_text(text)
-        compile_library(c_file, lib, flags)
     function = ca.external(name, str(lib), options or {})
     _LOADED[memo] = function
     return function
 
 
-def _generate(name: str, function: Any) -> str:
-    """C text of ``function`` (CasADi code generation, no header)."""
+def casadi_source(functions: list[Any]) -> str:
+    """C text of CasADi ``functions`` (CasADi code generation, no header)."""
     import casadi as ca
 
-    generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    generator.add(function)
+    generator = ca.CodeGenerator("functions.c", {"with_header": False})
+    for function in functions:
+        generator.add(function)
     return str(generator.dump())

@@ -15,6 +15,7 @@ import types
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
+from typing import Any
 
 import casadi
 import jinja2
@@ -27,7 +28,7 @@ from modelgen.hashing import HASH_PLACEHOLDER, content_hash
 from modelgen.program import FinalProgram
 from modelgen.spec import RobotSpec
 
-__all__ = ["EmittedSources", "render_sources"]
+__all__ = ["EmittedSources", "render_sources", "render_template"]
 
 
 class _CasadiPrinter(StrPrinter):
@@ -63,6 +64,11 @@ def _environment() -> jinja2.Environment:
         keep_trailing_newline=True,
         autoescape=False,
     )
+
+
+def render_template(template: str, **context: Any) -> str:
+    """Render ``templates/<template>`` (strict: an unknown name in it is an error)."""
+    return _environment().get_template(template).render(**context)
 
 
 def _stamp(template: str, name: str, digest: str) -> str:

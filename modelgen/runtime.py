@@ -21,6 +21,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import sys
+import threading
 import types
 from collections.abc import Mapping
 from functools import cached_property
@@ -43,7 +44,9 @@ class FastCall:
 
     Converting numpy arrays to and from ``casadi.DM`` costs ~20-40 us a call, far more
     than evaluating a compiled model (~1 us). The buffer API lets the function read and
-    write preallocated numpy arrays instead. Not thread-safe: one instance per thread.
+    write preallocated numpy arrays instead. A call (``__call__``) is atomic: threads may
+    share an instance (the model's own functions are shared); ``set`` + ``run`` sequences
+    are not, so an instance used that way belongs to one thread.
 
     Args:
         function: A CasADi function with dense inputs and outputs.
@@ -56,6 +59,7 @@ class FastCall:
 
     def __init__(self, function: ca.Function, label: str | None = None) -> None:
         self.function = function
+        self._lock = threading.Lock()
         self._label = f"{label}: {function.name()}" if label else function.name()
         self._dense = all(
             function.sparsity_in(i).is_dense() for i in range(function.n_in())
@@ -83,9 +87,10 @@ class FastCall:
                     raise self._shape_error(i, value)
             out = self.function.call([np.asarray(a, dtype=float) for a in args])
             return [np.asarray(o.full()) for o in out]
-        for i, value in enumerate(args):
-            self.set(i, value)
-        return self.run()
+        with self._lock:
+            for i, value in enumerate(args):
+                self.set(i, value)
+            return self.run()
 
     def set(self, i: int, value: Any) -> None:
         """Write input ``i``; it stays set for later ``run`` calls."""

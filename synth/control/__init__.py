@@ -4,5 +4,6 @@
   linearizing controller with its settling gains, compiled closed loops.
 - :mod:`synth.control.observer`: IMU measurement models, the high-gain observer and the
   augmented plant + observer loop with estimate resets at impacts.
+- :mod:`synth.control.loops`: the loops packed for the compiled stepper (field, guard, probe).
 - :mod:`synth.control.compiled`: CasADi functions compiled and cached beside the model.
 """

@@ -85,6 +85,31 @@ def _rcond(A: np.ndarray) -> float:
     return float(rcond)
 
 
+def decoupling_rcond(matrices: np.ndarray) -> np.ndarray:
+    """Exact 1-norm reciprocal condition numbers of a stack of matrices ``(N, m, m)`` -> ``(N,)``.
+
+    0 where a matrix is singular or not finite. Exact (from the inverse), where
+    :func:`_rcond` is LAPACK's estimate of the same number (never below it); the batch
+    is for the compiled simulation's many samples.
+    """
+    A = np.asarray(matrices, dtype=float)
+    out = np.zeros(A.shape[0])
+    finite = np.all(np.isfinite(A), axis=(1, 2))
+    if not finite.any():
+        return out
+    try:
+        inverse = np.linalg.inv(A[finite])
+    except np.linalg.LinAlgError:  # an exactly singular one: one at a time
+        out[finite] = [_rcond(a) for a in A[finite]]
+        return out
+    norm = np.abs(A[finite]).sum(axis=1).max(axis=1)
+    norm_inv = np.abs(inverse).sum(axis=1).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = 1.0 / (norm * norm_inv)
+    out[finite] = np.where(np.isfinite(r), r, 0.0)
+    return out
+
+
 def output_gains(settling_time: float = SETTLING_TIME) -> tuple[float, float]:
     """Gains ``(k0, k1)`` of critically damped output dynamics with a 2 % settling time.
 
@@ -423,11 +448,15 @@ class VirtualConstraintController:
     def _check(self, domain: str, x: np.ndarray, decoupling: np.ndarray) -> None:
         rcond = _rcond(decoupling)
         if not rcond > DECOUPLING_RCOND:
-            tau = self.model.phase(domain, x[: self.model.n_q])
-            raise DecouplingSingular(
-                f"{self.model.name}: decoupling matrix L_g L_f z of domain {domain!r} is "
-                f"singular at phase tau = {tau:.6f} rad (reciprocal condition {rcond:.1e})"
-            )
+            raise self.singular_decoupling(domain, x, rcond)
+
+    def singular_decoupling(self, domain: str, x: np.ndarray, rcond: float) -> DecouplingSingular:
+        """The error for a decoupling matrix with reciprocal condition ``rcond`` at ``x``."""
+        tau = self.model.phase(domain, x[: self.model.n_q])
+        return DecouplingSingular(
+            f"{self.model.name}: decoupling matrix L_g L_f z of domain {domain!r} is "
+            f"singular at phase tau = {tau:.6f} rad (reciprocal condition {rcond:.1e})"
+        )
 
     def check_decoupling(self, domain: str, states: np.ndarray) -> float:
         """Smallest reciprocal condition number of L_g L_f z over ``states`` ``(N, n_x)``.

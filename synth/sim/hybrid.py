@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,9 +80,12 @@ from synth.errors import (
     ContactInfeasible,
     FootScuff,
     GuardNotReached,
+    HybridSimulationError,
     IntegrationFailed,
     InvalidInput,
+    SynthError,
 )
+from synth.sim.stepper import EVENT, STEP_TOO_SMALL, compiled_loop
 
 __all__ = [
     "EVENT_XTOL",
@@ -92,6 +96,7 @@ __all__ = [
     "StepRecord",
     "Simulation",
     "simulate",
+    "simulate_batch",
     "swing_foot_ahead",
 ]
 
@@ -104,6 +109,9 @@ VectorField = Callable[[str, float, Array], Array]
 
 #: Absolute tolerance (s) of ``brentq`` on event times along the dense interpolant.
 EVENT_XTOL = 1e-13
+#: solve_ivp's own event tolerance (xtol = rtol = 4 EPS), used the same way on the
+#: compiled route before the refinement to ``EVENT_XTOL``.
+SCIPY_EVENT_TOL = 4 * float(np.finfo(float).eps)
 #: Hysteresis of the ground events (m): after a crossing of s = 0 that is not an impact,
 #: the foot counts as above the ground again only once s > LIFT_OFF_HEIGHT; far above
 #: the round-off of s (~1e-16 m), far below any physical clearance.
@@ -309,6 +317,25 @@ class _Options:
     min_impact_speed: float
     graze_tol: float
     sample_dt: float | None
+    #: Compiled stepper of a domain (``None``: the scipy route).
+    loop: Callable[[str], Any] | None
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """One integration segment, from either route: what :meth:`_StepSimulator.run` reads.
+
+    ``t``: mesh (step starts, then the time reached); ``sol``: callable dense output
+    with ``ts``; ``last``: the dense output of the last step (``t_min``, ``t_max``).
+    """
+
+    status: int  # 0 end reached, 1 terminal event, < 0 failure
+    message: str
+    t: Array
+    y_last: Array
+    t_events: list[Array]
+    sol: Any
+    last: Any
 
 
 class _StepSimulator:
@@ -317,6 +344,7 @@ class _StepSimulator:
     def __init__(self, model: Any, domain: str, opts: _Options) -> None:
         self.model, self.domain, self.o = model, domain, opts
         self.guard = _Guard(model, domain)
+        self.loop = None if opts.loop is None else opts.loop(domain)
         axes = list(model.meta.get("translation_axes", []))
         self.normal_axis = axes.index("z") if "z" in axes else len(axes) - 1
 
@@ -343,6 +371,83 @@ class _StepSimulator:
         error: Exception = cls(self.model.name, self.domain, t, problem, x)
         return error
 
+    # -- one integration segment, by either route
+    def segment(
+        self, t_seg: float, t_end: float, x_seg: Array, events: tuple[Any, ...], above: bool
+    ) -> _Segment:
+        o = self.o
+        if self.loop is None:
+            sol = solve_ivp(
+                self.rhs,
+                (t_seg, t_end),
+                x_seg,
+                method="DOP853",
+                dense_output=True,
+                events=events,
+                rtol=o.rtol,
+                atol=o.atol,
+                max_step=o.t_max_step,
+            )
+            last = sol.sol.interpolants[-1] if sol.sol is not None else None
+            return _Segment(
+                sol.status, str(sol.message), sol.t, sol.y[:, -1], sol.t_events, sol.sol, last
+            )
+        seg = self.loop.integrate(
+            t_seg, x_seg, t_end, rtol=o.rtol, atol=o.atol, max_step=o.t_max_step,
+            mode=0 if above else 1, lift=LIFT_OFF_HEIGHT,
+        )  # fmt: skip
+        if seg.status < 0 or seg.steps is None:
+            message = (
+                "Required step size is less than spacing between numbers."
+                if seg.status == STEP_TOO_SMALL
+                else "closed-loop field evaluation failed (non-finite value)"
+            )
+            return _Segment(-1, message, np.array([seg.t]), seg.y, [], None, None)
+        steps = seg.steps
+        t_events = [np.empty(0) for _ in events]
+        y_last = seg.y
+        if seg.status == EVENT:
+            # as solve_ivp: each active event's root on the last step's interpolant
+            # (brentq, xtol = rtol = 4 EPS); the earliest ends the segment there.
+            last = steps.last_step()
+            roots = []
+            for k in seg.active:
+
+                def g(t: float, k: int = k) -> float:
+                    return float(events[k](t, last(t)))
+
+                root = brentq(g, last.t_min, last.t_max, xtol=SCIPY_EVENT_TOL, rtol=SCIPY_EVENT_TOL)
+                roots.append((float(root), k))
+            t_hit, k_hit = min(roots)
+            t_events[k_hit] = np.array([t_hit])
+            steps.ts[-1] = t_hit
+            y_last = last(t_hit)
+        status = 1 if seg.status == EVENT else 0
+        return _Segment(status, "", steps.ts, y_last, t_events, steps, steps.last_step())
+
+    def contact_samples(
+        self, times: Array, X: Array
+    ) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
+        """``(s, F_n, |F_t|, singular)`` at ``times`` (states ``X`` ``(n, N)``).
+
+        ``singular`` is ``(index, error)`` of the first sample where the feedback fails
+        (singular decoupling matrix); the scipy route evaluates no sample after it.
+        """
+        if self.loop is not None:
+            return self.loop.contact_samples(X.T)
+        s: list[float] = []
+        fn: list[float] = []
+        ft: list[float] = []
+        for t, x in zip(times, X.T, strict=True):
+            try:
+                n_, t_ = self.contact(t, x)
+            except SynthError as error:  # the feedback's own failure at this sample
+                return np.array(s), np.array(fn), np.array(ft), (len(s), error)
+            s.append(self.guard(x)[0])
+            fn.append(n_)
+            ft.append(t_)
+        return np.array(s), np.array(fn), np.array(ft), None
+
     # -- contact check on one segment
     def check_contact(self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any]) -> None:
         o = self.o
@@ -353,38 +458,45 @@ class _StepSimulator:
             ts.extend(t0 + k * o.sample_dt for k in range(max(k0, 0), k1 + 1))
         times = np.unique(np.clip(np.asarray(ts + [a, b], dtype=float), a, b))
         X = sol(times)
-        prev: float | None = None
-        for t, x in zip(times, X.T, strict=True):
-            fn, ft = self.contact(t, x)
-            s = self.guard(x)[0]
-            stats["s"].append((t, s))
-            ratio = ft / fn if fn > 0 else np.inf
-            stats["min_fn"] = min(stats["min_fn"], fn)
-            stats["max_ratio"] = max(stats["max_ratio"], ratio)
-            bad_n = fn < 0.0
-            bad_f = o.mu is not None and ft > o.mu * fn
-            if bad_n or bad_f:
-                mu = o.mu if o.mu is not None else 0.0
+        s, fn, ft, singular = self.contact_samples(times, X)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(fn > 0, ft / fn, np.inf)
+        bad = fn < 0.0
+        if o.mu is not None:
+            bad |= ft > o.mu * fn
+        first_bad = int(np.argmax(bad)) if bad.any() else None
+        if singular is not None and (first_bad is None or singular[0] <= first_bad):
+            raise singular[1]
+        stats["s"].extend(zip(times.tolist(), s.tolist(), strict=False))
+        if first_bad is None:
+            if fn.size:
+                stats["min_fn"] = min(stats["min_fn"], float(fn.min()))
+                stats["max_ratio"] = max(stats["max_ratio"], float(ratio.max()))
+            return
+        i = first_bad
+        t = float(times[i])
+        prev = float(times[i - 1]) if i > 0 else None
+        bad_n = bool(fn[i] < 0.0)
+        mu = o.mu if o.mu is not None else 0.0
 
-                def margin(tt: float, normal: bool = bad_n, mu_: float = mu) -> float:
-                    n_, t_ = self.contact(tt, sol(tt))
-                    return n_ if normal else mu_ * n_ - t_
+        def margin(tt: float, normal: bool = bad_n, mu_: float = mu) -> float:
+            n_, t_ = self.contact(tt, sol(tt))
+            return n_ if normal else mu_ * n_ - t_
 
-                te = t
-                if prev is not None and margin(prev) > 0.0 > margin(t):
-                    te = float(brentq(margin, prev, t, xtol=EVENT_XTOL))
-                if bad_n:
-                    msg = (
-                        f"stance-foot normal force becomes negative (unilateral contact lost; "
-                        f"F_n = {fn:.6g} N at t = {t:.9g} s)"
-                    )
-                else:
-                    msg = (
-                        f"stance-foot friction exceeded: |F_t| > mu F_n with mu = {mu:g} "
-                        f"(|F_t| = {ft:.6g} N, F_n = {fn:.6g} N at t = {t:.9g} s)"
-                    )
-                raise self.fail(ContactInfeasible, te, msg, sol(te))
-            prev = t
+        te = t
+        if prev is not None and margin(prev) > 0.0 > margin(t):
+            te = float(brentq(margin, prev, t, xtol=EVENT_XTOL))
+        if bad_n:
+            msg = (
+                f"stance-foot normal force becomes negative (unilateral contact lost; "
+                f"F_n = {fn[i]:.6g} N at t = {t:.9g} s)"
+            )
+        else:
+            msg = (
+                f"stance-foot friction exceeded: |F_t| > mu F_n with mu = {mu:g} "
+                f"(|F_t| = {ft[i]:.6g} N, F_n = {fn[i]:.6g} N at t = {t:.9g} s)"
+            )
+        raise self.fail(ContactInfeasible, te, msg, sol(te))
 
     # -- one step
     def run(self, t_start: float, x_start: Array) -> StepRecord:
@@ -419,22 +531,10 @@ class _StepSimulator:
 
         for _ in range(_MAX_SEGMENTS):
             events = (ev_down, ev_min) if above else (ev_up,)
-            sol = solve_ivp(
-                self.rhs,
-                (t_seg, t_end),
-                x_seg,
-                method="DOP853",
-                dense_output=True,
-                events=events,
-                rtol=o.rtol,
-                atol=o.atol,
-                max_step=o.t_max_step,
-            )
+            sol = self.segment(t_seg, t_end, x_seg, events, above)
             t_last = float(sol.t[-1])
             if sol.status < 0:
-                raise self.fail(
-                    IntegrationFailed, t_last, f"solve_ivp: {sol.message}", sol.y[:, -1]
-                )
+                raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
             mesh.extend(sol.t)
             if sol.status == 0:
                 self.check_contact(sol.sol, t_seg, t_last, t_start, stats)
@@ -443,10 +543,10 @@ class _StepSimulator:
                     t_last,
                     f"no impact within max_step_time = {o.max_step_time:g} s of the step "
                     f"start at t = {t_start:.9g} s (swing-foot height "
-                    f"{guard(sol.y[:, -1])[0]:.4g} m)",
-                    sol.y[:, -1],
+                    f"{guard(sol.y_last)[0]:.4g} m)",
+                    sol.y_last,
                 )
-            interp = sol.sol.interpolants[-1]
+            interp = sol.last
             lo_step, hi_step = float(interp.t_min), float(interp.t_max)
             hits = [(float(te[0]), k) for k, te in enumerate(sol.t_events) if te.size]
             t_hit, k = min(hits)
@@ -608,6 +708,7 @@ def simulate(
     min_impact_speed: float = 1e-4,
     graze_tol: float = 1e-9,
     sample_dt: float | None = 2e-3,
+    integrator: str = "auto",
 ) -> Simulation:
     """Simulate ``steps`` impacts of the hybrid model from ``x0`` in ``domain``.
 
@@ -647,6 +748,12 @@ def simulate(
             the ground, in the impact region, is a tangential touch (``FootScuff``).
         sample_dt: Spacing (s) of the uniform dense-output samples for the contact checks
             and statistics, in addition to the integrator's mesh; ``None`` = mesh only.
+        integrator: ``"compiled"``: each continuous phase in one C call
+            (:mod:`synth.sim.stepper`: the same DOP853 with the loop's field compiled in;
+            needs a ``VirtualConstraintController``, an ``Observer`` or no feedback, and no
+            explicit ``control`` / ``vector_field``); ``"scipy"``: ``solve_ivp`` calling
+            the field from Python (the reference route); ``"auto"``: compiled where
+            possible.
 
     Returns:
         A :class:`Simulation` with one :class:`StepRecord` per impact.
@@ -659,6 +766,26 @@ def simulate(
     """
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
+    if integrator not in ("auto", "compiled", "scipy"):
+        raise InvalidInput(f"integrator must be 'auto', 'compiled' or 'scipy', got {integrator!r}")
+    explicit = control is not None or vector_field is not None
+    loop = None
+    if integrator != "scipy" and not explicit:
+        if compiled_loop(model, controller, domain, p) is not None:
+
+            def loop(d: str) -> Any:
+                return compiled_loop(model, controller, d, p)
+
+        elif integrator == "compiled":
+            raise InvalidInput(
+                f"{model.name}: the compiled integrator runs a VirtualConstraintController, "
+                f"an Observer or the unforced model, not {type(controller).__name__}"
+            )
+    elif integrator == "compiled":
+        raise InvalidInput(
+            f"{model.name}: the compiled integrator cannot run an explicit control or "
+            f"vector_field (use integrator='scipy')"
+        )
     if controller is not None:  # explicit callables override the controller's own
         feedback = controller.simulation_options()
         control = feedback["control"] if control is None else control
@@ -682,6 +809,7 @@ def simulate(
         min_impact_speed=min_impact_speed,
         graze_tol=graze_tol,
         sample_dt=sample_dt,
+        loop=loop,
     )
     records: list[StepRecord] = []
     t = float(t0)
@@ -690,3 +818,62 @@ def simulate(
         records.append(rec)
         domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
     return Simulation(steps=tuple(records), domain=domain, x=x, t=t)
+
+
+def simulate_batch(
+    model: Any,
+    controller: Any,
+    domain: str,
+    x0s: Any,
+    *,
+    workers: int = 2,
+    errors: str = "raise",
+    **options: Any,
+) -> list[Simulation | HybridSimulationError]:
+    """:func:`simulate` from each of ``N`` initial states, on ``workers`` threads.
+
+    Each simulation is exactly the single call ``simulate(model, controller, domain, x0,
+    **options)``. On the compiled route the C integration releases the GIL, so the
+    threads run the continuous phases in parallel (the event and contact bookkeeping
+    between them is Python and takes turns); the scipy route runs in this thread alone.
+
+    Args:
+        model: As in :func:`simulate`.
+        controller: As in :func:`simulate`.
+        domain: Domain of every first step.
+        x0s: Initial states ``(N, n)``.
+        workers: Threads (1: one after the other, in this thread).
+        errors: ``"raise"``: the first failed simulation's error (in input order) is
+            raised; ``"return"``: it takes that simulation's place in the list (push
+            maps count falls, they do not stop on them).
+        **options: Keyword arguments of :func:`simulate`.
+
+    Returns:
+        One :class:`Simulation` (or, with ``errors="return"``, the
+        ``HybridSimulationError``) per initial state, in input order.
+    """
+    if errors not in ("raise", "return"):
+        raise InvalidInput(f"errors must be 'raise' or 'return', got {errors!r}")
+    if workers < 1:
+        raise InvalidInput(f"workers must be >= 1, got {workers}")
+    states = np.atleast_2d(np.asarray(x0s, dtype=float))
+
+    def one(x0: Array) -> Simulation | HybridSimulationError:
+        try:
+            return simulate(model, controller, domain, x0, **options)
+        except HybridSimulationError as error:
+            if errors == "raise":
+                raise
+            return error
+
+    explicit = options.get("control") is not None or options.get("vector_field") is not None
+    compiled = (
+        options.get("integrator", "auto") != "scipy"
+        and not explicit
+        and compiled_loop(model, controller, domain, options.get("p")) is not None
+    )
+    if workers == 1 or len(states) <= 1 or not compiled:
+        # the scipy route's Python fields keep per-instance buffers: one thread
+        return [one(x) for x in states]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(one, states))

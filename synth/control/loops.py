@@ -1,0 +1,246 @@
+"""The closed loops as the compiled hybrid stepper sees them: field, guard, probe of ``(z, P)``.
+
+:mod:`synth.sim.stepper` integrates a continuous phase in C. It needs, per domain, three
+CasADi functions of the state ``z`` and one packed parameter vector ``P`` (so one C
+pointer carries every controller and observer parameter):
+
+- ``field(z, P) -> dz``: the closed loop (:func:`closed_loop_function`, ``z = x``) or the
+  observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the same expressions
+  as the compiled functions the scipy route integrates;
+- ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
+- ``probe(z, P) -> (s, sigma, F_n, |F_t|, vec D)``: guard, stance-foot normal and
+  tangential force (N, from the plant's closed-loop accelerations) and the decoupling
+  matrix ``D = L_g L_f z`` (``(n_u, n_u)`` column-major) at the state the feedback is
+  evaluated at (``x``, or ``x_hat`` for the observer).
+
+:class:`LoopDefinition` carries them with ``P`` and a cache key.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from modelgen.runtime import GeneratedModel
+from synth.control.observer import MeasurementModel, Observer, augmented_function
+from synth.control.virtual_constraints import VirtualConstraintController, closed_loop_function
+
+__all__ = [
+    "PROBE_FIELDS",
+    "LoopDefinition",
+    "passive_loop",
+    "plant_loop",
+    "observer_loop",
+    "loop_definition",
+]
+
+#: The scalar outputs of ``probe`` before the decoupling matrix.
+PROBE_FIELDS = ("s", "sigma", "normal_force", "tangential_force")
+
+
+@dataclass(frozen=True, eq=False)
+class LoopDefinition:
+    """A closed loop of one domain, packed for the compiled stepper.
+
+    Attributes:
+        name: C identifier of the loop's library (``plant_loop_R``, ``observer_loop_R``).
+        key: Everything the generated functions depend on besides the model (domain,
+            series length, measurements); the cache key of the library.
+        n_state: Size of ``z``: ``n_x`` (plant) or ``2 n_x`` (plant + estimate).
+        parameters: The packed ``P`` ``(n_P,)`` of this controller (and observer).
+        build: Returns ``(field, guard, probe)`` as CasADi functions (see the module).
+        singular_error: ``(z, rcond) -> DecouplingSingular``: the feedback's own error
+            for a singular decoupling matrix found by the probe at ``z``.
+    """
+
+    name: str
+    key: str
+    n_state: int
+    parameters: np.ndarray
+    build: Callable[[], tuple[ca.Function, ca.Function, ca.Function]]
+    singular_error: Callable[[np.ndarray, float], Exception]
+
+
+def _split(P: ca.MX, sizes: list[int]) -> list[ca.MX]:
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
+    return list(ca.vertsplit(P, offsets))
+
+
+def _probe_outputs(
+    model: GeneratedModel, domain: str, x: ca.MX, ddq: ca.MX, decoupling: ca.MX, p: ca.MX
+) -> ca.MX:
+    n = model.n_q
+    F = model.casadi
+    s, sigma = F[f"guard_{domain}"](x[:n], x[n:])
+    grf = F[f"grf_{domain}"](x[:n], x[n:], ddq, p)
+    tangential = ca.sqrt(grf[0] ** 2 + grf[1] ** 2)
+    return ca.vertcat(s, sigma, grf[2], tangential, ca.vec(decoupling))  # vec: column-major
+
+
+def _functions(
+    model: GeneratedModel, domain: str, z: ca.MX, P: ca.MX, dz: ca.MX, probe: ca.MX
+) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``."""
+    n = model.n_q
+    s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
+    return (
+        ca.Function("hz_loop_field", [z, P], [dz], ["z", "P"], ["dz"]),
+        ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"]),
+        ca.Function("hz_loop_probe", [z, P], [probe], ["z", "P"], ["probe"]),
+    )
+
+
+def passive_loop(model: GeneratedModel, domain: str, p: np.ndarray) -> LoopDefinition:
+    """The unforced model ``x' = f(x)`` of ``domain`` (``P = p``, the model parameters).
+
+    Its probe has no decoupling matrix (``n_probe = 4``).
+    """
+
+    def build() -> tuple[ca.Function, ca.Function, ca.Function]:
+        n = model.n_q
+        z = ca.MX.sym("z", model.n_x)
+        P = ca.MX.sym("P", np.size(p))
+        F = model.casadi
+        ddq = ca.solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P), "qr")
+        probe = _probe_outputs(model, domain, z, ddq, ca.MX(0, 1), P)
+        return _functions(model, domain, z, P, ca.vertcat(z[n:], ddq), probe)
+
+    def never(z: np.ndarray, rcond: float) -> Exception:
+        raise AssertionError("the unforced model has no decoupling matrix")
+
+    return LoopDefinition(
+        name=f"passive_loop_{domain}",
+        key=f"{domain}:{np.size(p)}",
+        n_state=model.n_x,
+        parameters=np.atleast_1d(np.asarray(p, dtype=float)),
+        build=build,
+        singular_error=never,
+    )
+
+
+def plant_loop(
+    model: GeneratedModel,
+    domain: str,
+    K: int,
+    parameters: list[np.ndarray],
+    singular_error: Callable[[np.ndarray, float], Exception],
+) -> LoopDefinition:
+    """The closed loop ``x' = f(x) + g(x) Gamma(x)`` of ``domain`` for the stepper.
+
+    Args:
+        model: The generated model.
+        domain: The domain.
+        K: Series length of the phase curve.
+        parameters: ``controller.parameter_arguments(domain)``: xi, C, range, gains, p.
+        singular_error: See :class:`LoopDefinition`.
+    """
+    sizes = [int(np.size(a)) for a in parameters]
+
+    def build() -> tuple[ca.Function, ca.Function, ca.Function]:
+        loop = closed_loop_function(model, domain, K)
+        z = ca.MX.sym("z", model.n_x)
+        P = ca.MX.sym("P", sum(sizes))
+        pieces = _split(P, sizes)
+        dx, _u, _z, _dz, decoupling = loop(z, *pieces)
+        probe = _probe_outputs(model, domain, z, dx[model.n_q :], decoupling, pieces[-1])
+        return _functions(model, domain, z, P, dx, probe)
+
+    return LoopDefinition(
+        name=f"plant_loop_{domain}",
+        key=f"{domain}:{K}:{sizes}",
+        n_state=model.n_x,
+        parameters=np.concatenate([np.ravel(a) for a in parameters]),
+        build=build,
+        singular_error=singular_error,
+    )
+
+
+def observer_loop(
+    model: GeneratedModel,
+    domain: str,
+    K: int,
+    measurement: MeasurementModel,
+    parameters: list[np.ndarray],
+    singular_error: Callable[[np.ndarray, float], Exception],
+) -> LoopDefinition:
+    """The plant driven by ``Gamma(x_hat)`` plus the observer of eq. (5), ``z = (x, x_hat)``.
+
+    Args:
+        model: The generated model.
+        domain: The domain.
+        K: Series length of the phase curve.
+        measurement: What the observer measures.
+        parameters: xi, C, range, gains, p (as ``controller.parameter_arguments``), then
+            vec L0 (column-major) and ``(eps,)``.
+        singular_error: See :class:`LoopDefinition`.
+    """
+    sizes = [int(np.size(a)) for a in parameters]
+    n_x = model.n_x
+
+    def build() -> tuple[ca.Function, ca.Function, ca.Function]:
+        augmented = augmented_function(model, domain, K, measurement)
+        loop = closed_loop_function(model, domain, K)
+        z = ca.MX.sym("z", 2 * n_x)
+        P = ca.MX.sym("P", sum(sizes))
+        pieces = _split(P, sizes)
+        dx, dx_hat, _u, _y = augmented(z[:n_x], z[n_x:], *pieces)
+        # The probe needs only the plant's acceleration under Gamma(x_hat), not the
+        # estimate's dynamics: the feedback at the estimate, then one plant solve.
+        _dx, u, _z, _dz, decoupling = loop(z[n_x:], *pieces[:5])
+        n, p = model.n_q, pieces[4]
+        F = model.casadi
+        rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
+        ddq = ca.solve(F[f"M_{domain}"](z[:n]), rhs, "qr")
+        probe = _probe_outputs(model, domain, z[:n_x], ddq, decoupling, p)
+        return _functions(model, domain, z, P, ca.vertcat(dx, dx_hat), probe)
+
+    return LoopDefinition(
+        name=f"observer_loop_{domain}",
+        key=f"{domain}:{K}:{measurement.key()}:{sizes}",
+        n_state=2 * n_x,
+        parameters=np.concatenate([np.ravel(a) for a in parameters]),
+        build=build,
+        singular_error=singular_error,
+    )
+
+
+def loop_definition(
+    model: GeneratedModel, feedback: object, domain: str, p: np.ndarray | None = None
+) -> LoopDefinition | None:
+    """The loop of ``feedback`` in ``domain`` for the compiled stepper.
+
+    ``feedback`` is a ``VirtualConstraintController``, an ``Observer``, or ``None`` for
+    the unforced model with parameters ``p`` (default the model's). Returns ``None``
+    for any other feedback (the stepper then cannot run it; the scipy route can).
+    """
+    if feedback is None:
+        return passive_loop(model, domain, model.default_p if p is None else np.atleast_1d(p))
+    if isinstance(feedback, Observer):
+        ctl = feedback.controller
+        gains = feedback.gains
+        parameters = [
+            *ctl.parameter_arguments(domain),
+            gains.L0[domain].ravel(order="F"),
+            np.array([gains.eps[domain]]),
+        ]
+        K = ctl.curves[domain].coefficients.shape[1]
+        n_x = feedback.model.n_x
+
+        def at_estimate(z: np.ndarray, rcond: float) -> Exception:
+            return ctl.singular_decoupling(domain, z[n_x:], rcond)
+
+        return observer_loop(
+            feedback.model, domain, K, feedback.measurement, parameters, at_estimate
+        )
+    if isinstance(feedback, VirtualConstraintController):
+        K = feedback.curves[domain].coefficients.shape[1]
+        controller = feedback
+
+        def at_state(z: np.ndarray, rcond: float) -> Exception:
+            return controller.singular_decoupling(domain, z, rcond)
+
+        return plant_loop(feedback.model, domain, K, feedback.parameter_arguments(domain), at_state)
+    return None

@@ -1,0 +1,325 @@
+"""The compiled continuous phase: scipy's DOP853 and the closed-loop field in one C library.
+
+``solve_ivp`` calls the compiled field from Python at every stage (~30 us a call with its
+own overhead). Here one C call integrates a whole segment: the loop of
+:mod:`synth.control.loops` (field, guard, probe) and ``templates/c/hybrid_stepper.c.jinja``
+(a port of scipy's DOP853: tableau, error norm, step-size control, initial step and
+dense output, with the ground events of :mod:`synth.sim.hybrid` tested at every accepted
+step) are generated into one C file and compiled through
+:func:`modelgen.compiler.cached_library` (content-hashed, beside the model). The C code
+holds no global state and ctypes releases the GIL during a call, so threads can run
+segments in parallel (:func:`synth.sim.hybrid.simulate_batch`).
+
+:meth:`CompiledLoop.integrate` returns the accepted steps as a :class:`DenseSteps`,
+scipy's ``Dop853DenseOutput`` evaluated over many steps at once; event roots are then
+located by :mod:`synth.sim.hybrid` exactly as on the scipy route. The scipy route stays
+the reference: ``tests/test_stepper.py`` compares the two.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy
+from scipy.integrate._ivp import dop853_coefficients as dop853
+
+from modelgen.compiler import cached_library, casadi_source
+from modelgen.emit import render_template
+from modelgen.runtime import GeneratedModel
+from synth.control import loops
+from synth.control.loops import LoopDefinition
+from synth.control.virtual_constraints import DECOUPLING_RCOND, decoupling_rcond
+
+__all__ = [
+    "FINISHED",
+    "EVENT",
+    "STEP_TOO_SMALL",
+    "EVAL_FAILED",
+    "DenseSteps",
+    "Segment",
+    "CompiledLoop",
+    "compiled_loop",
+]
+
+TEMPLATE = "c/hybrid_stepper.c.jinja"
+#: Status codes of ``hz_integrate`` (see the template).
+FINISHED, EVENT, BUFFER_FULL, STEP_TOO_SMALL, EVAL_FAILED = 0, 1, 2, -1, -2
+#: Steps stored per C call; a longer segment continues in further calls.
+CAPACITY = 512
+_POWER = dop853.INTERPOLATOR_POWER
+
+Array = np.ndarray
+_DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+_LIBRARIES: dict[Path, ctypes.CDLL] = {}
+_LOCK = threading.Lock()
+_COMPILE_LOCK = threading.Lock()
+
+
+class DenseSteps:
+    """Dense output of consecutive DOP853 steps (scipy's ``Dop853DenseOutput``, batched).
+
+    Args:
+        starts: Step start times ``(k,)``, s; ``ends`` ``(k,)`` their ends.
+        y_old: States at the step starts ``(k, n)``.
+        F: Dense-output coefficients ``(k, 7, n)`` (scipy's ``F``).
+        ts: The solution's mesh as ``solve_ivp`` reports it: step starts, then the last
+            time reached (an event root or the segment's end); an evaluation at a mesh
+            time uses the step to its left, as ``OdeSolution`` does.
+    """
+
+    def __init__(self, starts: Array, ends: Array, y_old: Array, F: Array, ts: Array) -> None:
+        self.starts, self.ends, self.y_old, self.F = starts, ends, y_old, F
+        self.ts = ts
+        self.t_min = float(starts[0])
+        self.t_max = float(ends[-1])
+
+    def last_step(self) -> DenseSteps:
+        """The last step alone (its full span ``[t_min, t_max]``)."""
+        k = len(self.starts) - 1
+        return DenseSteps(self.starts[k:], self.ends[k:], self.y_old[k:], self.F[k:], self.ts[-2:])
+
+    def __call__(self, t: Any) -> Array:
+        """State at ``t`` (s): ``(n,)`` for a scalar, ``(n, len(t))`` for an array."""
+        ts = np.asarray(t, dtype=float)
+        tt = np.atleast_1d(ts)
+        i = np.searchsorted(self.ts, tt, side="left") - 1
+        i = np.clip(i, 0, len(self.starts) - 1)
+        t_old = self.starts[i]
+        x = ((tt - t_old) / (self.ends[i] - t_old))[:, None]
+        F = self.F[i]
+        y = np.zeros((tt.size, self.y_old.shape[1]))
+        for j in range(_POWER):  # Horner in x and 1 - x, highest term first
+            y += F[:, _POWER - 1 - j]
+            y *= x if j % 2 == 0 else 1.0 - x
+        y += self.y_old[i]
+        return y[0] if ts.ndim == 0 else y.T
+
+
+@dataclass(frozen=True)
+class Segment:
+    """What one :meth:`CompiledLoop.integrate` call produced.
+
+    Attributes:
+        status: ``FINISHED``, ``EVENT``, ``STEP_TOO_SMALL`` or ``EVAL_FAILED``.
+        active: Indices of the events that changed sign in the last step (``EVENT``).
+        steps: The accepted steps (``None`` if none was taken).
+        t: Time reached (end of the last step), s.
+        y: State there ``(n,)``.
+        evaluations: Field evaluations in this call.
+    """
+
+    status: int
+    active: tuple[int, ...]
+    steps: DenseSteps | None
+    t: float
+    y: Array
+    evaluations: int
+
+
+class CompiledLoop:
+    """The compiled stepper of one loop (domain, controller structure) and its parameters.
+
+    Args:
+        library: The compiled library.
+        definition: The loop it was generated from.
+    """
+
+    def __init__(self, library: Path, definition: LoopDefinition) -> None:
+        lib = _load(library)
+        self._lib = lib
+        self.n = int(lib.hz_state_size())
+        self.n_probe = int(lib.hz_probe_size())
+        self.P = np.ascontiguousarray(definition.parameters, dtype=float)
+        self.definition = definition
+
+    def integrate(
+        self,
+        t0: float,
+        y0: Array,
+        t_end: float,
+        *,
+        rtol: float,
+        atol: float,
+        max_step: float,
+        mode: int,
+        lift: float,
+    ) -> Segment:
+        """Integrate from ``(t0, y0)`` to ``t_end`` or the first ground event.
+
+        Args:
+            t0: Start time, s.
+            y0: Start state ``(n,)``.
+            t_end: End of the span, s.
+            rtol: Relative tolerance of DOP853.
+            atol: Absolute tolerance of DOP853.
+            max_step: Largest step, s.
+            mode: 0: events ``s`` (downward) and ``sigma`` (upward); 1: ``s - lift``
+                (upward), as the "above" and "below" modes of :mod:`synth.sim.hybrid`.
+            lift: ``LIFT_OFF_HEIGHT``, m.
+        """
+        t = ctypes.c_double(t0)
+        h_abs = ctypes.c_double(0.0)  # <= 0: scipy's initial step selection
+        y = np.array(y0, dtype=float)
+        n_steps, active, nfev = ctypes.c_int(0), ctypes.c_int(0), ctypes.c_long(0)
+        bounds, starts, coefficients = [], [], []
+        evaluations = 0
+        while True:
+            ts = np.empty(CAPACITY + 1)
+            Y0 = np.empty((CAPACITY, self.n))
+            F = np.empty((CAPACITY, _POWER, self.n))
+            status = self._lib.hz_integrate(
+                ctypes.byref(t), y, ctypes.byref(h_abs), t_end, self.P,
+                rtol, atol, max_step, mode, lift,
+                CAPACITY, ts, Y0, F, ctypes.byref(n_steps), ctypes.byref(active),
+                ctypes.byref(nfev),
+            )  # fmt: skip
+            k = n_steps.value
+            evaluations += nfev.value
+            if k:
+                bounds.append(ts[: k + 1])
+                starts.append(Y0[:k])
+                coefficients.append(F[:k])
+            if status != BUFFER_FULL:
+                break
+        steps = None
+        if bounds:
+            edges = np.concatenate([b[:-1] for b in bounds] + [bounds[-1][-1:]])
+            steps = DenseSteps(
+                edges[:-1],
+                edges[1:],
+                np.concatenate(starts),
+                np.concatenate(coefficients),
+                edges.copy(),
+            )
+        hit = tuple(i for i in range(2) if active.value >> i & 1)
+        return Segment(status, hit, steps, float(t.value), y, evaluations)
+
+    def contact_samples(self, Z: Array) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
+        """Swing-foot height (m), stance-foot normal and tangential force (N) at ``Z`` ``(N, n)``.
+
+        Returns:
+            ``(s, F_n, |F_t|, singular)``, each ``(N,)``; ``singular`` is ``(index,
+            error)`` of the first state with a singular decoupling matrix, else ``None``.
+        """
+        out = self.probe(Z)
+        singular = None
+        m2 = self.n_probe - len(loops.PROBE_FIELDS)
+        if m2:
+            m = int(round(m2**0.5))
+            D = out[:, len(loops.PROBE_FIELDS) :].reshape(-1, m, m).transpose(0, 2, 1)
+            rcond = decoupling_rcond(D)
+            bad = np.flatnonzero(~(rcond > DECOUPLING_RCOND))
+            if bad.size:
+                i = int(bad[0])
+                singular = (i, self.definition.singular_error(Z[i], float(rcond[i])))
+        return out[:, 0], out[:, 2], out[:, 3], singular
+
+    def probe(self, Z: Array) -> Array:
+        """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.control.loops)."""
+        Z = np.ascontiguousarray(Z, dtype=float)
+        out = np.empty((Z.shape[0], self.n_probe))
+        if Z.shape[0] and self._lib.hz_probe(Z.shape[0], Z, self.P, out) != 0:
+            raise FloatingPointError("probe evaluation failed")
+        return out
+
+
+def _load(library: Path) -> ctypes.CDLL:
+    """The library at ``library`` with the stepper's signatures (loaded once per process)."""
+    with _LOCK:
+        lib = _LIBRARIES.get(library)
+        if lib is None:
+            lib = ctypes.CDLL(str(library))  # CDLL: the GIL is released during calls
+            dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+            lp = ctypes.POINTER(ctypes.c_long)
+            lib.hz_integrate.restype = ctypes.c_int
+            lib.hz_integrate.argtypes = [
+                dp, _DOUBLES, dp, ctypes.c_double, _DOUBLES,
+                ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_int,
+                ctypes.c_double, ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ip, ip, lp,
+            ]  # fmt: skip
+            lib.hz_probe.restype = ctypes.c_int
+            lib.hz_probe.argtypes = [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES]
+            _LIBRARIES[library] = lib
+        return lib
+
+
+@functools.lru_cache(maxsize=1)
+def _source_key() -> str:
+    """Text of everything the generated C depends on besides the model and the loop key."""
+    from importlib import resources
+
+    import synth.control.observer as observer
+    import synth.control.virtual_constraints as virtual_constraints
+
+    parts = [
+        resources.files("templates").joinpath(TEMPLATE).read_text(),
+        Path(__file__).read_text(),
+        Path(loops.__file__).read_text(),
+        Path(observer.__file__).read_text(),
+        Path(virtual_constraints.__file__).read_text(),
+        scipy.__version__,
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _c_text(model: GeneratedModel, definition: LoopDefinition) -> str:
+    field, guard, probe = definition.build()
+    functions = (field, guard, probe)
+    sizes = {
+        k: max(1, *(int(getattr(f, k)()) for f in functions))
+        for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")
+    }
+
+    def numbers(a: Any) -> list[str]:
+        return [repr(float(v)) for v in np.ravel(a)]
+
+    return render_template(
+        TEMPLATE,
+        stamp=(
+            f"Generated by synth.sim.stepper from templates/{TEMPLATE} for model "
+            f"{model.name} (sha256:{model.meta['hash']}), loop {definition.name}; do not edit"
+        ),
+        scipy_version=scipy.__version__,
+        casadi_code=casadi_source(list(functions)),
+        n=definition.n_state,
+        n_probe=int(probe.size1_out(0)),
+        A=[numbers(row) for row in dop853.A],
+        B=numbers(dop853.B),
+        C=numbers(dop853.C),
+        E3=numbers(dop853.E3),
+        E5=numbers(dop853.E5),
+        D=[numbers(row) for row in dop853.D],
+        field=field.name(),
+        guard=guard.name(),
+        probe=probe.name(),
+        **sizes,
+    )
+
+
+def compiled_loop(
+    model: GeneratedModel, feedback: Any, domain: str, p: Any = None
+) -> CompiledLoop | None:
+    """The compiled stepper of ``feedback`` in ``domain``.
+
+    ``feedback``: a controller, an observer, or ``None`` for the unforced model with
+    parameters ``p``. ``None`` if the feedback has no loop definition
+    (:func:`synth.control.loops.loop_definition`).
+    The library is compiled on first use (a few seconds) and cached by content hash under
+    ``<package>/_build``; loaded libraries are shared by the threads of a process.
+    """
+    definition = loops.loop_definition(model, feedback, domain, p)
+    if definition is None:
+        return None
+    key = model.meta["hash"] + _source_key() + definition.name + definition.key
+    with _COMPILE_LOCK:  # threads asking for the same library wait for one compile
+        library = cached_library(
+            model.package_dir, definition.name, lambda: _c_text(model, definition), key
+        )
+    return CompiledLoop(library, definition)

@@ -1,0 +1,191 @@
+"""The compiled route of the hybrid simulator (synth.sim.stepper) against the scipy route.
+
+Both routes run the same DOP853 with the same step-size control, so with the same
+tolerances they take the same steps up to round-off (the initial step's difference
+quotient and the step-size factors amplify round-off to ~1e-8 relative in the mesh).
+Impacts, domain switching and the physical checks are the same code. Compared on the
+passive compass, fivelink and biped3d (controller, and controller + observer).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from modelgen.compiler import cached_library
+from modelgen.errors import BuildError
+from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_observer
+from synth.control.virtual_constraints import DecouplingSingular
+from synth.errors import ContactInfeasible, GuardNotReached
+from synth.gaits.orbit import load_orbit
+from synth.sim.hybrid import Simulation, simulate, simulate_batch
+from synth.sim.stepper import compiled_loop
+
+# ---------------------------------------------------------------- tolerances (why)
+#: Integrator tolerance of the comparisons (rtol = atol).
+TOL = 1e-12
+#: Impact times of the two routes (issue target): each is located to 1e-13 s on its own
+#: dense output; the outputs differ by the integration error, ~1e-12 at TOL.
+IMPACT_TIME_ATOL = 1e-10
+#: States at the impacts, relative to max(1, |x|): a few steps of integration error at
+#: TOL, amplified by the closed loop's growth over a step (measured <= 2e-12).
+STATE_RTOL = 1e-9
+#: Stance-foot force statistics (N) are minima over *sampled* times, which include each
+#: route's own mesh: they differ by the force's variation between nearby samples
+#: (measured up to 6e-4 N on biped3d, whose normal force is ~300 N): 1e-5 relative.
+FORCE_RTOL = 1e-5
+#: Friction ratio over the same samples.
+RATIO_ATOL = 1e-6
+#: Mid-step clearance (m): the exact local minima where the swing foot has one inside
+#: the window (compass), else the sampled minimum near the window's edge, where the
+#: foot moves at ~0.5 m/s and the routes' samples differ by their meshes (measured
+#: 8.5e-7 m on fivelink).
+CLEARANCE_ATOL = 1e-5
+
+SLOPE = math.radians(3.0)
+COMPASS_GAIT = np.array([0.271028680499, -0.542057360998, -1.092383589884, 0.715009640976])
+
+
+def _model(name: str) -> Any:
+    return importlib.import_module(f"generated.{name}").model
+
+
+def _compare(a: Simulation, b: Simulation) -> None:
+    assert len(a.steps) == len(b.steps)
+    for ra, rb in zip(a.steps, b.steps, strict=True):
+        assert ra.domain == rb.domain and ra.next_domain == rb.next_domain
+        assert abs(ra.t_impact - rb.t_impact) < IMPACT_TIME_ATOL
+        scale = max(1.0, float(np.abs(ra.x_minus).max()))
+        assert_allclose(rb.x_minus, ra.x_minus, rtol=0, atol=STATE_RTOL * scale)
+        assert_allclose(rb.x_plus, ra.x_plus, rtol=0, atol=STATE_RTOL * scale)
+        assert_allclose(rb.min_normal_force, ra.min_normal_force, rtol=FORCE_RTOL)
+        assert abs(rb.max_friction_ratio - ra.max_friction_ratio) < RATIO_ATOL
+        assert abs(rb.min_clearance - ra.min_clearance) < CLEARANCE_ATOL
+        assert len(ra.ground_crossings) == len(rb.ground_crossings)
+        assert_allclose(rb.ground_crossings, ra.ground_crossings, rtol=0, atol=IMPACT_TIME_ATOL)
+        t = np.linspace(ra.t_start, ra.t_impact, 23)
+        assert_allclose(rb.trajectory(t), ra.trajectory(t), rtol=0, atol=STATE_RTOL * scale)
+
+
+def _both(model: Any, feedback: Any, domain: str, x0: np.ndarray, **kw: Any) -> None:
+    a = simulate(model, feedback, domain, x0, integrator="scipy", rtol=TOL, atol=TOL, **kw)
+    b = simulate(model, feedback, domain, x0, integrator="compiled", rtol=TOL, atol=TOL, **kw)
+    _compare(a, b)
+
+
+def test_compass_passive_gait_routes_agree() -> None:
+    """Three passive steps: includes the mid-stance scuff crossings and the lift-offs."""
+    _both(_model("compass"), None, "stance", COMPASS_GAIT, steps=3)
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_closed_loop_routes_agree(name: str) -> None:
+    model = _model(name)
+    orbit = load_orbit(model)
+    x0 = orbit.x0.copy()
+    x0[model.n_q :] *= 1.02  # off the orbit: the outputs are not zero
+    _both(model, orbit.controller, orbit.domain, x0, steps=2)
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_observer_routes_agree(name: str) -> None:
+    model = _model(name)
+    orbit = load_orbit(model)
+    measurement = MeasurementModel(IMU_BODIES if name == "biped3d" else model.bodies)
+    observer = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
+    x_hat = orbit.x0.copy()
+    x_hat[model.n_q :] *= 1.1
+    _both(model, observer, orbit.domain, np.concatenate([orbit.x0, x_hat]), steps=2)
+
+
+@pytest.mark.parametrize(
+    ("x0", "options", "error"),
+    [
+        # the normal force becomes negative during the step (test_hybrid's case)
+        (np.array([0.15, -0.3, -2.5, 1.0]), {}, ContactInfeasible),
+        (COMPASS_GAIT, {"mu": 0.1}, ContactInfeasible),
+        (COMPASS_GAIT, {"max_step_time": 0.2}, GuardNotReached),
+    ],
+)
+def test_compass_failures_agree(x0: np.ndarray, options: dict[str, Any], error: type) -> None:
+    model = _model("compass")
+    caught = []
+    for integrator in ("scipy", "compiled"):
+        with pytest.raises(error) as info:
+            simulate(model, None, "stance", x0, integrator=integrator, **options)
+        caught.append(info.value)
+    assert abs(caught[0].t - caught[1].t) < IMPACT_TIME_ATOL
+
+
+def test_probe_reports_a_singular_decoupling_matrix_as_the_controller_does() -> None:
+    model = _model("fivelink")
+    orbit = load_orbit(model)
+    H = model.B.T.copy()
+    H[1] = H[0]  # two identical outputs: L_g L_f z has rank n_u - 1
+    ctl = orbit.controller.with_parameters(xi={d: H.ravel(order="F") for d in model.domains})
+    loop = compiled_loop(model, ctl, orbit.domain)
+    assert loop is not None
+    states = np.array([orbit.x0, orbit.x0])
+    _s, _fn, _ft, singular = loop.contact_samples(states)
+    assert singular is not None and singular[0] == 0
+    with pytest.raises(DecouplingSingular) as expected:
+        ctl.control(orbit.domain, orbit.x0)
+    assert str(singular[1]).split(" (reciprocal")[0] == str(expected.value).split(" (recip")[0]
+    # the regular controller: no singular sample, forces as the numpy model computes them
+    loop = compiled_loop(model, orbit.controller, orbit.domain)
+    assert loop is not None
+    s, fn, ft, singular = loop.contact_samples(states)
+    assert singular is None
+    F = model.grf(orbit.domain, orbit.x0, orbit.controller.control(orbit.domain, orbit.x0))
+    assert_allclose(fn, F[2], rtol=1e-12)
+    assert_allclose(ft, np.hypot(F[0], F[1]), rtol=1e-12, atol=1e-12)
+    assert_allclose(s, model.guard(orbit.domain, orbit.x0)[0], rtol=0, atol=1e-15)
+
+
+def test_batch_equals_single_calls() -> None:
+    """Threads give exactly the single calls' results (the C code has no shared state)."""
+    model = _model("biped3d")
+    orbit = load_orbit(model)
+    rng = np.random.default_rng(3)
+    x0s = orbit.x0 + 1e-4 * rng.standard_normal((6, model.n_x)) * np.r_[np.zeros(9), np.ones(9)]
+    batch = simulate_batch(model, orbit.controller, orbit.domain, x0s, workers=2, steps=2)
+    for x0, sim in zip(x0s, batch, strict=True):
+        single = simulate(model, orbit.controller, orbit.domain, x0, steps=2)
+        assert isinstance(sim, Simulation)
+        assert sim.t == single.t
+        assert np.array_equal(sim.x, single.x)
+
+
+def test_batch_returns_failures_in_place() -> None:
+    model = _model("compass")
+    x0s = np.array([COMPASS_GAIT, [0.15, -0.3, -2.5, 1.0]])
+    out = simulate_batch(model, None, "stance", x0s, errors="return")
+    assert isinstance(out[0], Simulation)
+    assert isinstance(out[1], ContactInfeasible)
+    with pytest.raises(ContactInfeasible):
+        simulate_batch(model, None, "stance", x0s)
+
+
+def test_compiled_route_needs_a_known_feedback() -> None:
+    from synth.errors import InvalidInput
+
+    model = _model("compass")
+    with pytest.raises(InvalidInput, match="explicit control"):
+        simulate(
+            model, None, "stance", COMPASS_GAIT, integrator="compiled", control=lambda *a: None
+        )
+    assert compiled_loop(model, object(), "stance") is None
+
+
+def test_compile_failure_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
+    with pytest.raises(BuildError) as info:
+        cached_library(tmp_path, "broken", lambda: "int f(void) { return }\n", key="x")
+    message = str(info.value)
+    assert "\n" not in message and "broken" in message
+    assert not list((tmp_path / "_build").iterdir())
