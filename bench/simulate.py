@@ -1,9 +1,17 @@
 """Benchmark of the closed-loop simulation of biped3d; prints JSON to stdout.
 
-Measures seconds per stride (R step + L step, with event location) of the compiled
-closed loop, plant only (18 states) and plant + observer (36 states), at several
-integrator tolerances, each best of REPEATS; reads the gait-optimization statistics
-from gait.json and the orbit's exactness from orbit.json, and re-measures the latter.
+``stride_with_observer`` (issue 11): one stride (R step + L step, event location and
+contact checks) of plant + observer (36 states) at rtol = atol = 1e-8, the scipy route
+(``solve_ivp`` calling the compiled field from Python: the reference) against the
+compiled route (:mod:`synth.sim.stepper`), timed alternately in one run (median of
+ROUNDS); accuracy of each: the periodicity error ``max |P(z*) - z*|`` of one stride from
+the orbit with an exact estimate, and the field evaluations per stride. The same for the
+plant alone (``stride_plant``), ``walk_100_strides`` (100 strides of the observer loop,
+compiled route, one simulate call per step as in synth.experiments) and ``batch``: 100
+independent strides from perturbed states by ``simulate_batch`` on 1 and on 2 threads.
+
+Also: seconds per stride of both loops at several tolerances on the compiled route,
+the gait-optimization statistics from gait.json and the orbit's exactness.
 Run: python -m bench.simulate > simulate.json
 """
 
@@ -13,6 +21,7 @@ import importlib
 import json
 import os
 import platform
+import statistics
 import sys
 import time
 
@@ -24,12 +33,21 @@ from synth.control.observer import (
     MeasurementModel,
     high_gain_observer,
 )
+from synth.errors import HybridSimulationError
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit, measure_exactness
-from synth.sim.hybrid import simulate
+from synth.sim.hybrid import simulate, simulate_batch
+from synth.sim.stepper import compiled_loop
 
 MODEL = "biped3d"
 REPEATS = 5
+#: Alternating rounds of the side-by-side comparisons (median reported).
+ROUNDS = 7
+#: Tolerance of the side-by-side comparisons (issue target: rtol = atol = 1e-8).
+COMPARISON_TOL = 1e-8
+#: Independent strides of the batch comparison and their velocity perturbation (rad/s).
+BATCH = 100
+BATCH_PERTURBATION = 1e-4
 TOLERANCES = (1e-6, 1e-7, 1e-8, 1e-10, 1e-12)
 #: Observer bandwidth for the benchmark's gains (rad/s), as in the fivelink test.
 BANDWIDTH = 40.0
@@ -42,6 +60,115 @@ def _best(fn, repeats: int = REPEATS) -> float:  # type: ignore[no-untyped-def]
         fn()
         times.append(time.perf_counter() - start)
     return min(times)
+
+
+def _side_by_side(run_reference, run_new, accuracy, rounds=ROUNDS):  # type: ignore[no-untyped-def]
+    """Alternate the two routes ``rounds`` times; medians, ratio and each route's accuracy."""
+    reference, new = [], []
+    for _ in range(rounds):
+        for fn, out in ((run_reference, reference), (run_new, new)):
+            start = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - start)
+    ref_s, new_s = statistics.median(reference), statistics.median(new)
+    return {
+        "reference_s": ref_s,
+        "new_s": new_s,
+        "speedup": ref_s / new_s,
+        "reference_rounds_s": reference,
+        "new_rounds_s": new,
+        **accuracy,
+    }
+
+
+def _stride_comparison(model, feedback, domain, z_start, z_star, step_time):  # type: ignore[no-untyped-def]
+    tol = COMPARISON_TOL
+
+    def stride(z, integrator):  # type: ignore[no-untyped-def]
+        return simulate(
+            model, feedback, domain, z, steps=2, rtol=tol, atol=tol, integrator=integrator
+        )
+
+    accuracy = {}
+    for route, integrator in (("reference", "scipy"), ("new", "compiled")):
+        sim = stride(z_star, integrator)
+        accuracy[f"{route}_periodicity_error_abs"] = float(np.max(np.abs(sim.x - z_star)))
+    loop = compiled_loop(model, feedback, domain)
+    # evaluations over one stride's duration, without impacts (lift = inf: no event)
+    segment = loop.integrate(
+        0.0, z_start, 2 * step_time, rtol=tol, atol=tol, max_step=0.01, mode=1, lift=np.inf
+    )
+    accuracy["field_evaluations_per_stride_time"] = segment.evaluations
+    accuracy["rtol"] = accuracy["atol"] = tol
+    return _side_by_side(
+        lambda: stride(z_start, "scipy"), lambda: stride(z_start, "compiled"), accuracy
+    )
+
+
+def _batch_comparison(model, ctl, domain, x0):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(0)
+    starts = np.tile(x0, (BATCH, 1))
+    starts[:, model.n_q :] += BATCH_PERTURBATION * rng.standard_normal((BATCH, model.n_q))
+    kw = {"steps": 2, "rtol": COMPARISON_TOL, "atol": COMPARISON_TOL, "errors": "return"}
+    one = simulate_batch(model, ctl, domain, starts, workers=1, **kw)
+    two = simulate_batch(model, ctl, domain, starts, workers=2, **kw)
+    same = all(
+        type(a) is type(b) and (not hasattr(a, "x") or np.array_equal(a.x, b.x))
+        for a, b in zip(one, two, strict=True)
+    )
+    out = _side_by_side(
+        lambda: simulate_batch(model, ctl, domain, starts, workers=1, **kw),
+        lambda: simulate_batch(model, ctl, domain, starts, workers=2, **kw),
+        {"strides": BATCH, "two_threads_equal_one_thread_bitwise": same},
+        rounds=3,
+    )
+    out["reference"] = "1 thread"
+    out["new"] = "2 threads"
+    return out
+
+
+def _walk_100(model, observer, domain, z0):  # type: ignore[no-untyped-def]
+    """100 strides, one simulate call per step (as synth.experiments.walks), both routes."""
+
+    def walk(integrator):  # type: ignore[no-untyped-def]
+        start = time.perf_counter()
+        z, d, t, steps, error = z0, domain, 0.0, 0, None
+        try:
+            for _ in range(200):
+                sim = simulate(
+                    model, observer, d, z, steps=1, t0=t, rtol=1e-8, atol=1e-8,
+                    integrator=integrator,
+                )  # fmt: skip
+                z, d, t, steps = sim.x, sim.domain, sim.t, steps + 1
+        except HybridSimulationError as exc:
+            error = type(exc).__name__
+        return {"seconds": time.perf_counter() - start, "steps": steps, "fell": error, "x": z}
+
+    reference, new = walk("scipy"), walk("compiled")
+    return {
+        "strides": 100,
+        "rtol": 1e-8,
+        "reference_s": reference["seconds"],
+        "new_s": new["seconds"],
+        "speedup": reference["seconds"] / new["seconds"],
+        "reference_steps_walked": reference["steps"],
+        "new_steps_walked": new["steps"],
+        "fell": [reference["fell"], new["fell"]],
+        "final_state_difference_abs": float(np.max(np.abs(reference["x"] - new["x"]))),
+    }
+
+
+def _designed(model, orbit):  # type: ignore[no-untyped-def]
+    """The stored design's controller (generated/<model>/design.json), else xi0."""
+    path = model.package_dir / "design.json"
+    if not path.exists():
+        return orbit.controller, "xi0"
+    from synth.synthesis.results import controller_from_result, load_result
+
+    result = load_result(str(path))
+    if result.controller is None:
+        return orbit.controller, "xi0"
+    return controller_from_result(result.controller, orbit), str(path.name)
 
 
 def main() -> int:
@@ -59,6 +186,19 @@ def main() -> int:
     xa0 = np.concatenate([x0, x_hat0])
     simulate(model, ctl, orbit.domain, x0, steps=2, rtol=1e-8, atol=1e-8)
     simulate(model, observer, orbit.domain, xa0, steps=2, rtol=1e-8, atol=1e-8)
+    z_star = np.concatenate([x0, x0])
+    print("side by side: stride with observer", file=sys.stderr, flush=True)
+    T = orbit.step_time
+    with_observer = _stride_comparison(model, observer, orbit.domain, xa0, z_star, T)
+    print("side by side: plant stride", file=sys.stderr, flush=True)
+    plant_only = _stride_comparison(model, ctl, orbit.domain, x0, x0, T)
+    print("batch of 100 strides, 1 vs 2 threads", file=sys.stderr, flush=True)
+    batch = _batch_comparison(model, ctl, orbit.domain, x0)
+    print("100 strides with observer, both routes", file=sys.stderr, flush=True)
+    designed, source = _designed(model, orbit)
+    walk_observer = observer.with_controller(designed)
+    walk = _walk_100(model, walk_observer, orbit.domain, xa0)
+    walk["controller"] = source
     plant, augmented, accuracy = {}, {}, {}
     for tol in TOLERANCES:
         print(f"timing strides at rtol = atol = {tol:g}", file=sys.stderr, flush=True)
@@ -84,6 +224,10 @@ def main() -> int:
             "casadi": ca.__version__,
         },
         "model": MODEL,
+        "stride_with_observer": with_observer,
+        "stride_plant": plant_only,
+        "batch": batch,
+        "walk_100_strides": walk,
         "stride_seconds_plant": plant,
         "stride_seconds_plant_observer": augmented,
         "stride_periodicity_error_abs": accuracy,

@@ -5,8 +5,10 @@ CasADi functions of the state ``z`` and one packed parameter vector ``P`` (so on
 pointer carries every controller and observer parameter):
 
 - ``field(z, P) -> dz``: the closed loop (:func:`closed_loop_function`, ``z = x``) or the
-  observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the same expressions
-  as the compiled functions the scipy route integrates;
+  observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the same formulas as
+  the compiled functions the scipy route integrates, generated as SX with CasADi's
+  symbolic solves instead of MX with run-time QR (one flat C function, measured 1.5x
+  faster on biped3d; the two agree to round-off);
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
 - ``probe(z, P) -> (s, sigma, F_n, |F_t|, vec D)``: guard, stance-foot normal and
   tangential force (N, from the plant's closed-loop accelerations) and the decoupling
@@ -64,14 +66,14 @@ class LoopDefinition:
     singular_error: Callable[[np.ndarray, float], Exception]
 
 
-def _split(P: ca.MX, sizes: list[int]) -> list[ca.MX]:
+def _split(P: ca.SX, sizes: list[int]) -> list[ca.SX]:
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist()
     return list(ca.vertsplit(P, offsets))
 
 
 def _probe_outputs(
-    model: GeneratedModel, domain: str, x: ca.MX, ddq: ca.MX, decoupling: ca.MX, p: ca.MX
-) -> ca.MX:
+    model: GeneratedModel, domain: str, x: ca.SX, ddq: ca.SX, decoupling: ca.SX, p: ca.SX
+) -> ca.SX:
     n = model.n_q
     F = model.casadi
     s, sigma = F[f"guard_{domain}"](x[:n], x[n:])
@@ -81,7 +83,7 @@ def _probe_outputs(
 
 
 def _functions(
-    model: GeneratedModel, domain: str, z: ca.MX, P: ca.MX, dz: ca.MX, probe: ca.MX
+    model: GeneratedModel, domain: str, z: ca.SX, P: ca.SX, dz: ca.SX, probe: ca.SX
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
     """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``."""
     n = model.n_q
@@ -101,11 +103,11 @@ def passive_loop(model: GeneratedModel, domain: str, p: np.ndarray) -> LoopDefin
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function]:
         n = model.n_q
-        z = ca.MX.sym("z", model.n_x)
-        P = ca.MX.sym("P", np.size(p))
+        z = ca.SX.sym("z", model.n_x)
+        P = ca.SX.sym("P", np.size(p))
         F = model.casadi
-        ddq = ca.solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P), "qr")
-        probe = _probe_outputs(model, domain, z, ddq, ca.MX(0, 1), P)
+        ddq = ca.solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P))
+        probe = _probe_outputs(model, domain, z, ddq, ca.SX(0, 1), P)
         return _functions(model, domain, z, P, ca.vertcat(z[n:], ddq), probe)
 
     def never(z: np.ndarray, rcond: float) -> Exception:
@@ -140,9 +142,9 @@ def plant_loop(
     sizes = [int(np.size(a)) for a in parameters]
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function]:
-        loop = closed_loop_function(model, domain, K)
-        z = ca.MX.sym("z", model.n_x)
-        P = ca.MX.sym("P", sum(sizes))
+        loop = closed_loop_function(model, domain, K, symbolic_solve=True)
+        z = ca.SX.sym("z", model.n_x)
+        P = ca.SX.sym("P", sum(sizes))
         pieces = _split(P, sizes)
         dx, _u, _z, _dz, decoupling = loop(z, *pieces)
         probe = _probe_outputs(model, domain, z, dx[model.n_q :], decoupling, pieces[-1])
@@ -181,10 +183,10 @@ def observer_loop(
     n_x = model.n_x
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function]:
-        augmented = augmented_function(model, domain, K, measurement)
-        loop = closed_loop_function(model, domain, K)
-        z = ca.MX.sym("z", 2 * n_x)
-        P = ca.MX.sym("P", sum(sizes))
+        augmented = augmented_function(model, domain, K, measurement, symbolic_solve=True)
+        loop = closed_loop_function(model, domain, K, symbolic_solve=True)
+        z = ca.SX.sym("z", 2 * n_x)
+        P = ca.SX.sym("P", sum(sizes))
         pieces = _split(P, sizes)
         dx, dx_hat, _u, _y = augmented(z[:n_x], z[n_x:], *pieces)
         # The probe needs only the plant's acceleration under Gamma(x_hat), not the
@@ -193,7 +195,7 @@ def observer_loop(
         n, p = model.n_q, pieces[4]
         F = model.casadi
         rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
-        ddq = ca.solve(F[f"M_{domain}"](z[:n]), rhs, "qr")
+        ddq = ca.solve(F[f"M_{domain}"](z[:n]), rhs)
         probe = _probe_outputs(model, domain, z[:n_x], ddq, decoupling, p)
         return _functions(model, domain, z, P, ca.vertcat(dx, dx_hat), probe)
 

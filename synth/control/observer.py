@@ -94,28 +94,36 @@ class MeasurementModel:
 
 
 def augmented_function(
-    model: GeneratedModel, domain: str, K: int, measurement: MeasurementModel
+    model: GeneratedModel,
+    domain: str,
+    K: int,
+    measurement: MeasurementModel,
+    *,
+    symbolic_solve: bool = False,
 ) -> ca.Function:
     """MX ``F(x, x_hat, xi, C, range, gains, p, L0, eps) -> (dx, dx_hat, u, y_error)``.
 
     Shapes: x, x_hat (n_x); L0 (n_x * zeta, column-major vec); eps (1); others as in
-    ``closed_loop_function``. ``u`` is Gamma(x_hat, xi).
+    ``closed_loop_function``. ``u`` is Gamma(x_hat, xi). With ``symbolic_solve`` an SX
+    function with symbolic solves (the compiled stepper's form).
     """
     n = model.n_q
-    x = ca.MX.sym("x", 2 * n)
-    x_hat = ca.MX.sym("x_hat", 2 * n)
-    s = controller_symbols(model, K)
-    L0 = ca.MX.sym("L0", 2 * n * measurement.size)
-    eps = ca.MX.sym("eps", 1)
+    symbol: Any = ca.SX if symbolic_solve else ca.MX
+    x = symbol.sym("x", 2 * n)
+    x_hat = symbol.sym("x_hat", 2 * n)
+    s = controller_symbols(model, K, symbol)
+    L0 = symbol.sym("L0", 2 * n * measurement.size)
+    eps = symbol.sym("eps", 1)
     est = control_expressions(
-        model, domain, K, x_hat, s["xi"], s["C"], s["range"], s["gains"], s["p"]
-    )
+        model, domain, K, x_hat, s["xi"], s["C"], s["range"], s["gains"], s["p"],
+        symbolic_solve=symbolic_solve,
+    )  # fmt: skip
     u = est["u"]
     F = model.casadi
     q, dq = x[:n], x[n:]
-    ddq = ca.solve(
-        F[f"M_{domain}"](q), ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](q, dq, s["p"]), "qr"
-    )
+    rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](q, dq, s["p"])
+    M = F[f"M_{domain}"](q)
+    ddq = ca.solve(M, rhs) if symbolic_solve else ca.solve(M, rhs, "qr")
     y_error = measurement.expression(model, q) - measurement.expression(model, x_hat[:n])
     L = ca.reshape(L0, 2 * n, measurement.size) / eps
     dx_hat = est["dx"] + ca.mtimes(L, y_error)

@@ -260,26 +260,36 @@ def control_expressions(
     return {"dx": ca.vertcat(dq, ddq), "u": u, "z": z, "dz": dz, "decoupling": decoupling}
 
 
-def controller_symbols(model: GeneratedModel, K: int) -> dict[str, ca.MX]:
-    """Symbolic inputs of the controller: xi, C, range, gains, p (see closed_loop_function)."""
+def controller_symbols(model: GeneratedModel, K: int, symbol: Any = ca.MX) -> dict[str, Any]:
+    """Symbolic inputs of the controller: xi, C, range, gains, p (see closed_loop_function).
+
+    ``symbol``: ``casadi.MX`` (default) or ``casadi.SX``.
+    """
     return {
-        "xi": ca.MX.sym("xi", model.n_u * model.n_q),
-        "C": ca.MX.sym("C", model.n_q * K),
-        "range": ca.MX.sym("range", 2),
-        "gains": ca.MX.sym("gains", 2),
-        "p": ca.MX.sym("p", 1),
+        "xi": symbol.sym("xi", model.n_u * model.n_q),
+        "C": symbol.sym("C", model.n_q * K),
+        "range": symbol.sym("range", 2),
+        "gains": symbol.sym("gains", 2),
+        "p": symbol.sym("p", 1),
     }
 
 
-def closed_loop_function(model: GeneratedModel, domain: str, K: int) -> ca.Function:
+def closed_loop_function(
+    model: GeneratedModel, domain: str, K: int, *, symbolic_solve: bool = False
+) -> ca.Function:
     """MX ``F(x, xi, C, range, gains, p) -> (dx, u, z, dz, decoupling)`` of ``domain``.
 
     Shapes: x (n_x), xi (n_u * n_q), C (n_q K: ``PhaseCurve.flat``), range (2),
-    gains (k0, k1), p (1).
+    gains (k0, k1), p (1). With ``symbolic_solve`` an SX function with symbolic solves
+    (see :func:`control_expressions`; the compiled stepper's form).
     """
-    x = ca.MX.sym("x", 2 * model.n_q)
-    s = controller_symbols(model, K)
-    e = control_expressions(model, domain, K, x, s["xi"], s["C"], s["range"], s["gains"], s["p"])
+    symbol: Any = ca.SX if symbolic_solve else ca.MX
+    x = symbol.sym("x", 2 * model.n_q)
+    s = controller_symbols(model, K, symbol)
+    e = control_expressions(
+        model, domain, K, x, s["xi"], s["C"], s["range"], s["gains"], s["p"],
+        symbolic_solve=symbolic_solve,
+    )  # fmt: skip
     names = ["dx", "u", "z", "dz", "decoupling"]
     return ca.Function(
         f"closed_loop_{domain}", [x, *s.values()], [e[k] for k in names], ["x", *s], names

@@ -418,8 +418,8 @@ def walk(
     failure: Failure | None = None
     window: tuple[float, float] | None = None
     for k in range(1, steps + 1):
-        vf = field_plain
-        if push is not None and k == push.step:
+        vf = None  # the observer's own loop: the compiled route (synth.sim.stepper)
+        if push is not None and k == push.step:  # a time-dependent field: the scipy route
             T = orbit.step_time
             window = (t + push.onset * T, t + (push.onset + push.duration) * T)
             vf = disturbed_field(model, field_plain, [Disturbance(push.force, *window, push.point)])
