@@ -144,7 +144,7 @@ SAME_SCHEME_RTOL = 1e-12
 
 
 def test_second_order_stage_solve_equals_the_full_one() -> None:
-    """``[J_qq, I]`` rows: the reduced stage solve gives the full solve's Z and R."""
+    """``[J_qq, I]`` rows: the reduced stage solve gives the full solve's Z, R and Lam."""
     rng = np.random.default_rng(3)
     p, steps = 4, 24
     J = 3.0 * rng.normal(size=(steps, collocation.GAUSS_STAGES, 2 * p, 2 * p))
@@ -159,6 +159,18 @@ def test_second_order_stage_solve_equals_the_full_one() -> None:
     np.testing.assert_allclose(reduced.R, full.R, rtol=0, atol=SAME_SCHEME_RTOL)
     with pytest.raises(ValueError, match="not of second-order form"):
         collocation.second_order_propagators(J + 1e-3, edges, p)
+    # the adjoint weights of the exact derivative, from the same reduced matrix
+    Lam = full.adjoint_weights(J)
+    scale = np.max(np.abs(Lam))
+    for prop in (reduced, full):  # kept M, and M rebuilt (no reduced_matrix)
+        np.testing.assert_allclose(
+            collocation.second_order_adjoint_weights(prop, J, p) / scale,
+            Lam / scale,
+            rtol=0,
+            atol=SAME_SCHEME_RTOL,
+        )
+    with pytest.raises(ValueError, match="not of second-order form"):
+        collocation.second_order_adjoint_weights(reduced, J + 1e-3, p)
 
 
 @pytest.mark.parametrize("steps", [1, 2, 7, 16])

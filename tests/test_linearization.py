@@ -74,6 +74,9 @@ KERNEL_SENSITIVITY_RTOL = 1e-11
 #: Repeatability of the CVODES route (reltol = abstol = 1e-12, accuracy ~4e-10 on Phi)
 #: between runs whose other blocks differ.
 CVODES_REPEAT_RTOL = 1e-8
+#: theta of the normal equations vs the SVD least squares for O(1) parameters under
+#: signed-permutation maps (Gram matrix 2 I): round-off.
+PARAMETER_FIT_ATOL = 1e-14
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -114,6 +117,25 @@ def test_misuse_is_named_in_one_line() -> None:
         observer_sensitivity(lin, ObserverGains({}, {}))
     with pytest.raises(ValueError, match="^compass: prepared without a measurement model"):
         lin.error_jacobian(ObserverGains.uniform(np.zeros((4, 1)), 1.0, model.domains))
+
+
+def test_parameter_fit_normal_equations_and_fallback() -> None:
+    """theta from the normal equations (well-conditioned maps) equals the SVD least squares;
+    a singular Gram matrix (a parameter no map reads) falls back to the SVD."""
+    from synth.analysis.sensitivity import _least_squares_parameters, _normal_equations
+
+    rng = np.random.default_rng(11)
+    maps = {"a": np.eye(6), "b": rng.permutation(np.eye(6)) * rng.choice([-1.0, 1.0], 6)}
+    theta = rng.normal(size=6)
+    values = {d: Pi @ theta for d, Pi in maps.items()}
+    assert _normal_equations(np.vstack(list(maps.values())), np.zeros(12)) is not None
+    np.testing.assert_allclose(
+        _least_squares_parameters(values, maps, "m", "x"), theta, atol=PARAMETER_FIT_ATOL
+    )
+    deficient = {d: np.hstack([Pi, np.zeros((6, 1))]) for d, Pi in maps.items()}
+    assert _normal_equations(np.vstack(list(deficient.values())), np.zeros(12)) is None
+    fit = _least_squares_parameters(values, deficient, "m", "x")
+    np.testing.assert_allclose(fit, np.append(theta, 0.0), atol=PARAMETER_FIT_ATOL)
 
 
 def _linearize(model, orbit, strides: int, **options) -> OrbitLinearization:

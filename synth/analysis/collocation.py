@@ -53,6 +53,7 @@ __all__ = [
     "driven_propagators",
     "second_order",
     "second_order_propagators",
+    "second_order_adjoint_weights",
     "transition",
     "product",
     "block_triangular_product",
@@ -128,12 +129,16 @@ class Propagators:
         Z: Stage values ``(N, s, n, n)`` (for ``Phi_k = I``).
         stage_matrix: ``S_k`` ``(N, s n, s n)`` (kept for the coupling block); None from
             :func:`second_order_propagators`.
+        reduced_matrix: The ``M`` ``(N, s n_q, s n_q)`` of
+            :func:`second_order_propagators` (for :func:`second_order_adjoint_weights`),
+            else None.
     """
 
     h: Array
     R: Array
     Z: Array
     stage_matrix: Array | None
+    reduced_matrix: Array | None = None
 
     def adjoint_weights(self, J: Array) -> Array:
         """``Lam_ki`` ``(N, s, n, n)`` of the exact derivative (module docstring)."""
@@ -268,17 +273,10 @@ def second_order_propagators(J: Array, edges: Array, n_q: int) -> Propagators:
     if h.size != N:
         raise ValueError(f"{N} steps of J but {h.size} between the edges")
     p = n_q
-    Jqq, Jvq, Jvv = J[..., :p, :p], J[..., p:, :p], J[..., p:, p:]
-    Kq = Jvq - Jvv @ Jqq  # (N, s, p, p)
+    Jqq = J[..., :p, :p]
+    out, Kq = _second_order_matrix(J, h, p)
     ha = h[:, None, None] * _ALPHA[None]  # (N, s, s): h alpha_ij
-    M = np.empty((N, s, p, s, p))
-    np.add(Jqq.transpose(0, 2, 1, 3)[:, None], Jvv[:, :, :, None, :], out=M)
-    M *= -ha[:, :, None, :, None]
-    out = M.reshape(N, s * p, s * p)
-    out += np.kron(_ALPHA2, np.eye(p))
     hh = (h * h)[:, None, None]
-    for i in range(s):
-        M[:, i, :, i, :] -= hh * Kq[:, i]
     rhs = np.empty((N, s, p, n))
     rhs[..., :p] = np.einsum("kij,kjab->kiab", ha, Jqq) + hh[:, None] * Kq
     rhs[..., p:] = 0.0
@@ -292,7 +290,63 @@ def second_order_propagators(J: Array, edges: Array, n_q: int) -> Propagators:
     Zq[..., :p] += np.eye(p)
     Z[:, :, p:] = np.einsum("ij,kjab->kiab", _ALPHA, Dq) / h[:, None, None, None] - Jqq @ Zq
     R = np.eye(n) + _weighted_sum(h, J @ Z)
-    return Propagators(h=h, R=R, Z=Z, stage_matrix=None)
+    return Propagators(h=h, R=R, Z=Z, stage_matrix=None, reduced_matrix=out)
+
+
+def _second_order_matrix(J: Array, h: Array, p: int) -> tuple[Array, Array]:
+    """``M`` ``(N, s p, s p)`` of :func:`second_order_propagators` and ``K_i`` ``(N, s, p, p)``."""
+    N, s = J.shape[:2]
+    Jqq, Jvq, Jvv = J[..., :p, :p], J[..., p:, :p], J[..., p:, p:]
+    Kq = Jvq - Jvv @ Jqq  # (N, s, p, p)
+    ha = h[:, None, None] * _ALPHA[None]  # (N, s, s): h alpha_ij
+    M = np.empty((N, s, p, s, p))
+    np.add(Jqq.transpose(0, 2, 1, 3)[:, None], Jvv[:, :, :, None, :], out=M)
+    M *= -ha[:, :, None, :, None]
+    out = M.reshape(N, s * p, s * p)
+    out += np.kron(_ALPHA2, np.eye(p))
+    hh = (h * h)[:, None, None]
+    for i in range(s):
+        M[:, i, :, i, :] -= hh * Kq[:, i]
+    return out, Kq
+
+
+def second_order_adjoint_weights(prop: Propagators, J: Array, n_q: int) -> Array:
+    r""":meth:`Propagators.adjoint_weights` of a :func:`second_order` ``J``, on ``s n_q`` unknowns.
+
+    ``Lam = h (b^T (x) I) S~^-1`` solves ``Lam_i = h b_i I + h sum_j a_ji Lam_j J_j``;
+    with columns ``Lam_i = [Lq_i, Lv_i]`` (``q`` and ``v`` parts) its ``v`` columns give
+    the ``q`` columns explicitly (``J_qv = I``), ``Lq_i = (Lv alpha)_i / h - beta_i E_v -
+    Lv_i J_vv,i`` with ``beta = alpha^T b``, ``E_v = [0; I]``, and ``Lv`` solves ``Lv M =
+    r`` with the same ``M`` as :func:`second_order_propagators`' stage equations and
+
+        r_i = h^2 beta_i (E_q - E_v J_qq,i) + h (alpha^T beta)_i E_v.
+
+    Equal to :meth:`Propagators.adjoint_weights` to round-off, from ``M^T`` ``(s n_q x
+    s n_q)`` instead of the full ``s n`` stage matrix (``prop.reduced_matrix`` if kept).
+    """
+    N, s, n, _ = J.shape
+    if not second_order(J, n_q):
+        raise ValueError("J is not of second-order form [J_qq, I] in its first n_q rows")
+    p, h = n_q, prop.h
+    M = prop.reduced_matrix if prop.reduced_matrix is not None else _second_order_matrix(J, h, p)[0]
+    beta = _ALPHA.T @ GAUSS_B
+    gamma = _ALPHA.T @ beta
+    hh = (h * h)[:, None, None]
+    # r^T_i (p, n): [h^2 beta_i I, h gamma_i I - h^2 beta_i J_qq,i^T]
+    rhs = np.zeros((N, s, p, n))
+    rhs[..., p:] = -(hh[:, None] * beta[None, :, None, None]) * np.swapaxes(J[..., :p, :p], -1, -2)
+    for i in range(s):
+        rhs[:, i, :, :p] += (hh * beta[i]) * np.eye(p)
+        rhs[:, i, :, p:] += (h[:, None, None] * gamma[i]) * np.eye(p)
+    LvT = np.linalg.solve(np.swapaxes(M, -1, -2), rhs.reshape(N, s * p, n)).reshape(N, s, p, n)
+    Lam = np.empty((N, s, n, n))
+    Lam[..., p:] = np.swapaxes(LvT, -1, -2)
+    # Lq_i^T = sum_j alpha_ji Lv_j^T / h - beta_i E_v^T - J_vv,i^T Lv_i^T
+    LqT = np.einsum("ji,kjab->kiab", _ALPHA, LvT) / h[:, None, None, None]
+    LqT -= np.swapaxes(J[..., p:, p:], -1, -2) @ LvT
+    LqT[..., p:] -= beta[None, :, None, None] * np.eye(p)
+    Lam[..., :p] = np.swapaxes(LqT, -1, -2)
+    return Lam
 
 
 def transition(R: Array) -> tuple[Array, Array]:

@@ -658,11 +658,16 @@ class OrbitLinearization:
 
         Returns ``(alpha, beta)``, ``(c, n_x, n_x)`` and ``(c, zeta, n_x)``, with
         ``dPhi22/dL[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``, from ``dJ22 = -dL C`` and
-        ``dPhi = sum_kj P_k Lam_kj dJ_kj Z_kj Phi_k``.
+        ``dPhi = sum_kj P_k Lam_kj dJ_kj Z_kj Phi_k``; ``Lam`` on ``s n_q`` unknowns when
+        :meth:`error_factors` solved the stages so
+        (:func:`synth.analysis.collocation.second_order_adjoint_weights`).
         """
         _, prefix = collocation.transition(er.prop.R)
         suffix = collocation.suffix_products(er.prop.R)
-        Lam = er.prop.adjoint_weights(er.J)
+        if er.prop.stage_matrix is None:  # second_order_propagators
+            Lam = collocation.second_order_adjoint_weights(er.prop, er.J, self.model.n_q)
+        else:
+            Lam = er.prop.adjoint_weights(er.J)
         alpha = -(suffix[:, None] @ Lam)
         beta = table.C @ er.prop.Z @ prefix[:, None]
         n = self.model.n_x

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 
 from synth.analysis.linearization import OrbitLinearization, domain_product, one_blas_thread
 from synth.control.observer import ObserverGains
@@ -45,6 +46,7 @@ from synth.sim.poincare_map import domain_cycle
 __all__ = [
     "MIRROR_TOL",
     "PARAMETER_FIT_TOL",
+    "GRAM_MAX_COND",
     "Sensitivity",
     "measurement_mirror",
     "controller_parameter_maps",
@@ -62,6 +64,11 @@ MIRROR_TOL = 1e-9
 #: Largest misfit ``max |Pi theta - p|`` (relative to ``max(1, |p|)``) of the given
 #: per-domain parameters by one parameter vector (round-off when they are consistent).
 PARAMETER_FIT_TOL = 1e-9
+#: Largest condition number (1-norm estimate) of the Gram matrix ``Pi^T Pi`` of the
+#: stacked parameter maps for which ``theta`` comes from the normal equations by Cholesky
+#: (``cond(Pi)^2``: theta to ~1e4 eps relative, below the fit check); past it, and for a
+#: singular Gram matrix, the SVD least squares. The symmetric maps have ``Pi^T Pi = 2 I``.
+GRAM_MAX_COND = 1e4
 
 
 @dataclass(frozen=True, eq=False)
@@ -306,7 +313,9 @@ def _least_squares_parameters(
     """
     Pi = np.vstack([maps[d] for d in values])
     p = np.concatenate([values[d] for d in values])
-    theta = np.linalg.lstsq(Pi, p, rcond=None)[0]
+    theta = _normal_equations(Pi, p)
+    if theta is None:
+        theta = np.linalg.lstsq(Pi, p, rcond=None)[0]
     residual = float(np.max(np.abs(Pi @ theta - p)))
     if residual > PARAMETER_FIT_TOL * max(1.0, float(np.max(np.abs(p)))):
         raise InvalidInput(
@@ -314,3 +323,16 @@ def _least_squares_parameters(
             f"maps (residual {residual:.1e}); mirror them or pass maps with symmetric=False"
         )
     return theta
+
+
+def _normal_equations(Pi: Array, p: Array) -> Array | None:
+    """``(Pi^T Pi)^-1 Pi^T p`` by Cholesky, or None if ``cond(Pi^T Pi) > GRAM_MAX_COND``."""
+    G = Pi.T @ Pi
+    factor, info = lapack.dpotrf(G)
+    if info != 0:
+        return None
+    rcond, info = lapack.dpocon(factor, float(np.max(np.sum(np.abs(G), axis=0))))
+    if info != 0 or not rcond * GRAM_MAX_COND >= 1.0:
+        return None
+    theta, info = lapack.dpotrs(factor, (Pi.T @ p)[:, None])
+    return theta[:, 0] if info == 0 else None
