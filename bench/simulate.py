@@ -7,8 +7,10 @@ compiled route (:mod:`synth.sim.stepper`), timed alternately in one run (median 
 ROUNDS); accuracy of each: the periodicity error ``max |P(z*) - z*|`` of one stride from
 the orbit with an exact estimate, and the field evaluations per stride. The same for the
 plant alone (``stride_plant``), ``walk_100_strides`` (100 strides of the observer loop,
-compiled route, one simulate call per step as in synth.experiments) and ``batch``: 100
-independent strides from perturbed states by ``simulate_batch`` on 1 and on 2 threads.
+compiled route, one simulate call per step as in synth.experiments), ``batch``: 100
+independent strides from perturbed states by ``simulate_batch`` on 1 and on 2 threads,
+and ``first_compile``: generating and compiling the four loop libraries (plant and
+observer, both domains) into an empty folder.
 
 Also: seconds per stride of both loops at several tolerances on the compiled route,
 the gait-optimization statistics from gait.json and the orbit's exactness.
@@ -23,11 +25,14 @@ import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from synth.control.loops import loop_definition
 from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
@@ -37,7 +42,7 @@ from synth.errors import HybridSimulationError
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit, measure_exactness
 from synth.sim.hybrid import simulate, simulate_batch
-from synth.sim.stepper import compiled_loop
+from synth.sim.stepper import compiled_loop, loop_library
 
 MODEL = "biped3d"
 REPEATS = 5
@@ -158,6 +163,19 @@ def _walk_100(model, observer, domain, z0):  # type: ignore[no-untyped-def]
     }
 
 
+def _first_compile(model, controller, observer):  # type: ignore[no-untyped-def]
+    """Seconds to generate and compile every loop library of the model into an empty folder."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for feedback in (controller, observer):
+            for domain in model.domains:
+                definition = loop_definition(model, feedback, domain)
+                start = time.perf_counter()
+                loop_library(model, definition, Path(tmp))
+                out[definition.name] = time.perf_counter() - start
+    return {"seconds": sum(out.values()), "libraries_s": out, "target_s": 60.0}
+
+
 def _designed(model, orbit):  # type: ignore[no-untyped-def]
     """The stored design's controller (generated/<model>/design.json), else xi0."""
     path = model.package_dir / "design.json"
@@ -187,6 +205,8 @@ def main() -> int:
     simulate(model, ctl, orbit.domain, x0, steps=2, rtol=1e-8, atol=1e-8)
     simulate(model, observer, orbit.domain, xa0, steps=2, rtol=1e-8, atol=1e-8)
     z_star = np.concatenate([x0, x0])
+    print("first compile of the loop libraries", file=sys.stderr, flush=True)
+    first_compile = _first_compile(model, ctl, observer)
     print("side by side: stride with observer", file=sys.stderr, flush=True)
     T = orbit.step_time
     with_observer = _stride_comparison(model, observer, orbit.domain, xa0, z_star, T)
@@ -228,6 +248,7 @@ def main() -> int:
         "stride_plant": plant_only,
         "batch": batch,
         "walk_100_strides": walk,
+        "first_compile": first_compile,
         "stride_seconds_plant": plant,
         "stride_seconds_plant_observer": augmented,
         "stride_periodicity_error_abs": accuracy,

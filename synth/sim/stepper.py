@@ -46,6 +46,7 @@ __all__ = [
     "Segment",
     "CompiledLoop",
     "compiled_loop",
+    "loop_library",
 ]
 
 TEMPLATE = "c/hybrid_stepper.c.jinja"
@@ -317,9 +318,21 @@ def compiled_loop(
     definition = loops.loop_definition(model, feedback, domain, p)
     if definition is None:
         return None
+    return CompiledLoop(loop_library(model, definition), definition)
+
+
+def loop_library(
+    model: GeneratedModel, definition: LoopDefinition, directory: Path | None = None
+) -> Path:
+    """The compiled library of ``definition``, generated and compiled if not cached yet.
+
+    It lives under ``directory/_build`` (default: the model's package) by content hash.
+    """
     key = model.meta["hash"] + _source_key() + definition.name + definition.key
     with _COMPILE_LOCK:  # threads asking for the same library wait for one compile
-        library = cached_library(
-            model.package_dir, definition.name, lambda: _c_text(model, definition), key
+        return cached_library(
+            directory or model.package_dir,
+            definition.name,
+            lambda: _c_text(model, definition),
+            key,
         )
-    return CompiledLoop(library, definition)
