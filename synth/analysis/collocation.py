@@ -288,8 +288,15 @@ def second_order_propagators(J: Array, edges: Array, n_q: int) -> Propagators:
     Zq = Z[:, :, :p]
     np.copyto(Zq, Dq)
     Zq[..., :p] += np.eye(p)
-    Z[:, :, p:] = np.einsum("ij,kjab->kiab", _ALPHA, Dq) / h[:, None, None, None] - Jqq @ Zq
-    R = np.eye(n) + _weighted_sum(h, J @ Z)
+    aDq = np.einsum("ij,kjab->kiab", _ALPHA, Dq) / h[:, None, None, None]
+    Z[:, :, p:] = aDq - Jqq @ Zq
+    # R - I = h sum_i b_i J_i Z_i; its q rows are h sum_i b_i (J_qq Z^q + Z^v)_i =
+    # sum_j (alpha^T b)_j Delta^q_j, its v rows one product [h b_i J_v,i]_i [Z_i]_i
+    R = np.empty((N, n, n))
+    R[:, :p] = np.tensordot(_ALPHA.T @ GAUSS_B, Dq, axes=(0, 1))
+    Jv = (h[:, None, None, None] * GAUSS_B[None, :, None, None]) * J[:, :, p:]
+    R[:, p:] = np.swapaxes(Jv, 1, 2).reshape(N, p, s * n) @ Z.reshape(N, s * n, n)
+    R += np.eye(n)
     return Propagators(h=h, R=R, Z=Z, stage_matrix=None, reduced_matrix=out)
 
 

@@ -55,22 +55,25 @@ by the factors before and after it, estimates that pair's share of the error
 (:func:`synth.analysis.collocation.refine_pairs`) until the shares sum to ``tol``; the mesh ends
 up dense near each domain start (the decaying fast drive) and before the impacts.
 The estimate is conservative: on biped3d against CVODES at 1e-12 (bench/poincare.py,
-observer bandwidth 20 rad/s) ``tol`` 1e-6 gives 226 + 128 steps and ``A`` to 2.4e-8,
-1e-8 506 + 266 steps and 1.4e-9 (with the tests' 40 rad/s observer: 160 + 104 steps
-and 2.2e-7, 342 + 202 and 3.3e-9). The nominal orbit enters through ``NOMINAL_TOL``
+observer bandwidth 20 rad/s) ``tol`` 1e-6 gives 156 + 110 steps and ``A`` to 2.6e-7,
+1e-10 920 + 540 steps and 1.3e-10. The nominal orbit enters through ``NOMINAL_TOL``
 and its invariance error (~1e-9 relative for biped3d).
 
 **Kernels.** The methods default to batched kernels: the charts ``Q_k`` from QR factors
 (another basis of the same kernels) so that ``T^-1`` needs only ``2 n_u`` inverses, one
 LU of the slow stage matrix for all its right-hand sides (coupling included), the
-observer's stage equations on ``s n_q`` unknowns
-(:func:`synth.analysis.collocation.second_order_propagators`), pairwise products, and BLAS
-pinned to one thread (:func:`one_blas_thread`). ``reference=True`` (on
-:meth:`OrbitLinearization.augmented_jacobian`, ``state_jacobian``, ``error_jacobian``,
-``state_factors``, ``error_factors``, ``local_errors`` and the two sensitivities of
-:mod:`synth.analysis.sensitivity`) runs the previous kernel (SVD charts, full ``n_x``
-inverses and stage matrices, sequential products): the same discrete scheme, equal to
-round-off (tests/test_linearization.py), kept as bench/poincare.py's reference.
+observer's stage equations and the adjoint weights of its derivative on ``s n_q``
+unknowns (:func:`synth.analysis.collocation.second_order_propagators`,
+:func:`~synth.analysis.collocation.second_order_adjoint_weights`, one reduced matrix),
+pairwise products, and BLAS pinned to one thread (:func:`one_blas_thread`); the
+sensitivities fold the outer factors into all pieces with one product each and fit
+the parameters by Cholesky normal equations where well conditioned. ``reference=True``
+(on :meth:`OrbitLinearization.augmented_jacobian`, ``state_jacobian``,
+``error_jacobian``, ``state_factors``, ``error_factors``, ``local_errors`` and the two
+sensitivities of :mod:`synth.analysis.sensitivity`) runs the previous kernel (SVD charts,
+full ``n_x`` inverses and stage matrices, sequential products, per-piece folding, SVD
+least squares): the same discrete scheme, equal to round-off
+(tests/test_linearization.py), kept as bench/poincare.py's reference.
 
 Units: rad, rad/s, s, N m.
 """
@@ -564,39 +567,37 @@ class OrbitLinearization:
         :meth:`_state_derivative_reference` for the formulas.
         """
         if "basis" in st.extra:
-            return self._state_derivative_reference(table, self._reference_extras(table, st))
+            return self._state_derivative_kernel(table, st)
         return self._state_derivative_reference(table, st)
 
-    def _reference_extras(self, table: DomainTable, st: DomainState) -> DomainState:
-        """``st`` of :meth:`_state_kernel` with the arrays the reference derivative reads.
+    def _state_derivative_kernel(self, table: DomainTable, st: DomainState) -> tuple[Array, Array]:
+        """:meth:`_state_derivative_reference` from the arrays of :meth:`_state_kernel`.
 
-        ``T^-1 = [V1 X^-1, V2 - V1 X^-1 O V2]`` at the stages and edges (:meth:`_chart_basis`).
+        With the chart basis ``V = [V1, V2]`` (:meth:`_chart_basis`): ``T^-1 = [V1 X^-1,
+        V2 - V1 X^-1 O V2]`` at the stages and the right edges, the output columns of
+        ``T_l^-1`` are ``V1 (O_l V1)^-1`` (``2 n_u`` inverses), the rows ``(W + G K, Y,
+        Yd) T^-1`` come from one stacked product, and ``Zw T_l Phi_k`` from the blocks of
+        ``Zw = [[exp(A_out c h), 0], [Z21, Z_slow]]``.
         """
         x = st.extra
-        f2 = 2 * self.model.n_u
+        f2, nq = 2 * self.model.n_u, self.model.n_q
         V = x["basis"]
         V1, V2 = V[..., :f2], V[..., f2:]
         O_l, O_r = x["O_edges"][:-1], x["O_edges"][1:]
-
-        def t_inv(O_edge: Array, X_inv: Array, V1: Array, V2: Array) -> Array:
-            A = V1 @ X_inv
-            return np.concatenate([A, V2 - A @ (O_edge @ V2)], axis=-1)
-
-        A_st = V1[:, None] @ x["X_inv"]
-        T_inv = np.concatenate([A_st, V2[:, None] - A_st @ x["Oq"]], axis=-1)
-        extra = {
-            "E": x["E"],
-            "V": table.W + table.G @ st.K,
-            "Q": x["Q"],
-            "T_inv": T_inv,
-            "T_left": np.concatenate([O_l, x["Q"]], axis=-2),
-            "T_right_inv": t_inv(O_r, x["Xr_inv"], V1, V2),
-            "C": x["C"],
-            "fast_stage": x["fast_stage"],
-            "Z21": x["Z21"],
-            "prefix": collocation.transition(st.R)[1],
-        }
-        return DomainState(st.Phi, st.J, st.K, st.R, st.slow, extra)
+        A_r = V1 @ x["Xr_inv"]
+        T_r_slow = V2 - A_r @ (O_r @ V2)
+        T_l_fast = V1 @ np.linalg.inv(O_l @ V1)
+        B = np.concatenate([table.W + table.G @ st.K, table.Y, table.Yd], axis=-2)
+        B1 = (B @ V1[:, None]) @ x["X_inv"]
+        BT = np.concatenate([B1, B @ V2[:, None] - B1 @ x["Oq"]], axis=-1)
+        prefix = collocation.transition(st.R)[1]
+        TP = np.concatenate([O_l, x["Q"]], axis=-2) @ prefix
+        assert st.slow is not None  # controlled loops always have a slow block
+        Rt = np.empty_like(st.J)
+        Rt[..., :f2, :] = x["fast_stage"] @ TP[:, None, :f2]
+        Rt[..., f2:, :] = x["Z21"] @ TP[:, None, :f2] + st.slow.Z @ TP[:, None, f2:]
+        b_parts = (BT[..., :nq, :], BT[..., nq : 2 * nq, :], BT[..., 2 * nq :, :])
+        return self._derivative_pieces(table, st, prefix, A_r, T_r_slow, T_l_fast, b_parts, Rt)
 
     def _state_derivative_reference(
         self, table: DomainTable, st: DomainState
@@ -612,40 +613,62 @@ class OrbitLinearization:
         = -F_u (H G)^-1 dH (W + G K)``; and ``dPhi = sum_k P_k dR_k Phi_k``.
         """
         x = st.extra
-        m = self.model.n_u
-        f2 = 2 * m
-        R, prefix = st.R, x["prefix"]
-        suffix = collocation.suffix_products(R)
+        f2 = 2 * self.model.n_u
+        prefix = x["prefix"]
         T_r_inv = x["T_right_inv"]
         T_l_inv = np.linalg.inv(x["T_left"])
+        assert st.slow is not None  # controlled loops always have a slow block
+        Zw = np.zeros_like(st.J)
+        Zw[..., :f2, :f2] = x["fast_stage"]
+        Zw[..., f2:, :f2] = x["Z21"]
+        Zw[..., f2:, f2:] = st.slow.Z
+        Rt = Zw @ (x["T_left"] @ prefix)[:, None]  # (N, s, n, n)
+        T_inv = x["T_inv"]
+        b_parts = (x["V"] @ T_inv, table.Y @ T_inv, table.Yd @ T_inv)
+        return self._derivative_pieces(
+            table, st, prefix, T_r_inv[..., :f2], T_r_inv[..., f2:], T_l_inv[..., :f2], b_parts, Rt
+        )
+
+    def _derivative_pieces(
+        self,
+        table: DomainTable,
+        st: DomainState,
+        prefix: Array,
+        T_r_fast: Array,
+        T_r_slow: Array,
+        T_l_fast: Array,
+        b_parts: tuple[Array, Array, Array],
+        Rt: Array,
+    ) -> tuple[Array, Array]:
+        """The pieces ``(alpha, beta)`` of :meth:`_state_derivative_reference`.
+
+        ``T_r_fast``, ``T_r_slow`` ``(N, n_x, 2 n_u | n_x - 2 n_u)``: the columns of
+        ``T_r^-1``; ``T_l_fast`` the output columns of ``T_l^-1``; ``b_parts`` ``(W + G K,
+        Y, Yd) T^-1`` at the stages; ``Rt`` ``Zw T_l Phi_k`` ``(N, s, n_x, n_x)``.
+        """
+        x = st.extra
+        m = self.model.n_u
+        R = st.R
+        suffix = collocation.suffix_products(R)
         after = suffix[:, None]  # (N, 1, n, n)
         Y_l, Yd_l = table.Y_edges[:-1], table.Yd_edges[:-1]
         Y_r, Yd_r = table.Y_edges[1:], table.Yd_edges[1:]
         Phi_next = R @ prefix
         left_R = suffix @ R  # P_k R_k
         alphas = [
-            -suffix @ T_r_inv[..., :m],
-            -suffix @ T_r_inv[..., m:f2],
-            left_R @ T_l_inv[..., :m],
-            left_R @ T_l_inv[..., m:f2],
+            -suffix @ T_r_fast[..., :m],
+            -suffix @ T_r_fast[..., m:],
+            left_R @ T_l_fast[..., :m],
+            left_R @ T_l_fast[..., m:],
         ]
         betas = [Y_r @ Phi_next, Yd_r @ Phi_next, Y_l @ prefix, Yd_l @ prefix]
         assert st.slow is not None  # controlled loops always have a slow block
+        f2 = 2 * m
         Lam = st.slow.adjoint_weights(x["C"][..., f2:])  # (N, s, ns, ns)
-        Lj = (after @ T_r_inv[:, None, :, f2:]) @ Lam  # (N, s, n, ns)
-        Zw = np.zeros_like(st.J)
-        Zw[..., :f2, :f2] = x["fast_stage"]
-        Zw[..., f2:, :f2] = x["Z21"]
-        Zw[..., f2:, f2:] = st.slow.Z
-        Rt = Zw @ (x["T_left"] @ prefix)[:, None]  # (N, s, n, n)
+        Lj = (after @ T_r_slow[:, None]) @ Lam  # (N, s, n, ns)
         C21 = x["C"][..., :f2]
         QFuE = x["Q"][:, None] @ table.F_u @ x["E"]
-        T_inv = x["T_inv"]
-        for a_part, b_part in (
-            (QFuE, x["V"] @ T_inv),
-            (C21[..., :m], table.Y @ T_inv),
-            (C21[..., m:], table.Yd @ T_inv),
-        ):
+        for a_part, b_part in zip((QFuE, C21[..., :m], C21[..., m:]), b_parts, strict=True):
             alphas.append(-(Lj @ a_part))
             betas.append(b_part @ Rt)
         n, nq = self.model.n_x, self.model.n_q

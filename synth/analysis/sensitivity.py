@@ -207,6 +207,21 @@ def _contract(alpha: Array, beta: Array) -> Array:
     return X.reshape(r, a_dim, b_dim, s).transpose(2, 1, 0, 3).reshape(b_dim * a_dim, r, s)
 
 
+def _contract_folded(alpha: Array, beta: Array, left: Array, right: Array) -> Array:
+    """:func:`_contract` of ``left @ alpha_c`` and ``beta_c @ right``.
+
+    ``left`` ``(r, n)`` and ``right`` ``(n, s)`` multiply all pieces at once (one matrix
+    product each instead of one per piece); equal to folding each piece to round-off.
+    """
+    c, _, a_dim = alpha.shape
+    _, b_dim, n = beta.shape
+    r, s = left.shape[0], right.shape[1]
+    La = np.tensordot(alpha, left, axes=(1, 1))  # (c, a, r)
+    Br = beta.reshape(c * b_dim, n) @ right  # (c b, s)
+    X = La.reshape(c, a_dim * r).T @ Br.reshape(c, b_dim * s)
+    return X.reshape(a_dim, r, b_dim, s).transpose(2, 0, 1, 3).reshape(b_dim * a_dim, r, s)
+
+
 @one_blas_thread
 def controller_sensitivity(
     lin: OrbitLinearization,
@@ -230,7 +245,7 @@ def controller_sensitivity(
     if lin.controller is None:
         raise InvalidInput(f"{lin.model.name}: a passive model has no controller parameters")
     maps = dict(maps) if maps is not None else controller_parameter_maps(lin.model, lin.domains[0])
-    theta = _parameters(lin, xi, maps)
+    theta = _parameters(lin, xi, maps, reference)
     states = [lin.state_factors(tab, lin.H(xi, tab.domain), None, reference) for tab in lin.tables]
     factors = [tab.D @ tab.Pi @ st.Phi for tab, st in zip(lin.tables, states, strict=True)]
     P = domain_product(factors)
@@ -242,7 +257,10 @@ def controller_sensitivity(
         left = domain_product(factors[v + 1 :], P.shape[0]) @ tab.D @ tab.Pi
         right = domain_product(factors[:v], P.shape[0]) @ chart
         alpha, beta = lin.state_derivative(tab, st)
-        per_xi = _contract(np.delete(left @ alpha, j, axis=1), beta @ right)
+        if reference:
+            per_xi = _contract(np.delete(left @ alpha, j, axis=1), beta @ right)
+        else:
+            per_xi = _contract_folded(alpha, beta, np.delete(left, j, axis=0), right)
         total += np.tensordot(maps[tab.domain].T, per_xi, 1)
     return Sensitivity(lin.reduce(P), total, theta, maps)
 
@@ -272,7 +290,9 @@ def observer_sensitivity(
         maps = observer_parameter_maps(lin.model, lin.measurement, lin.domains[0])
     maps = dict(maps)
     eta = {d: gains.eta(d) for d in lin.domains}
-    theta = _least_squares_parameters(eta, maps, lin.model.name, "observer gains (L0, eps)")
+    theta = _least_squares_parameters(
+        eta, maps, lin.model.name, "observer gains (L0, eps)", reference
+    )
     L = {d: gains.L(d) for d in lin.domains}
     errors = [lin.error_factors(tab, L[tab.domain], reference) for tab in lin.tables]
     factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
@@ -284,7 +304,10 @@ def observer_sensitivity(
         left = domain_product(factors[v + 1 :], n) @ tab.D
         right = domain_product(factors[:v], n)
         alpha, beta = lin.error_derivative(tab, er)
-        per_L = _contract(left @ alpha, beta @ right)  # d/d vec(L), column-major
+        if reference:
+            per_L = _contract(left @ alpha, beta @ right)  # d/d vec(L), column-major
+        else:
+            per_L = _contract_folded(alpha, beta, left, right)
         e = gains.eps[tab.domain]
         per_eta = np.concatenate(
             [per_L / e, -np.tensordot(L[tab.domain].ravel(order="F"), per_L, 1)[None] / e]
@@ -294,17 +317,28 @@ def observer_sensitivity(
 
 
 def _parameters(
-    lin: OrbitLinearization, xi: Mapping[str, Array] | None, maps: Mapping[str, Array]
+    lin: OrbitLinearization,
+    xi: Mapping[str, Array] | None,
+    maps: Mapping[str, Array],
+    reference: bool = False,
 ) -> Array:
     source = lin.controller.xi if xi is None else xi
     values = {d: np.ravel(source[d]) for d in lin.domains}
-    return _least_squares_parameters(values, maps, lin.model.name, "output matrices H")
+    return _least_squares_parameters(values, maps, lin.model.name, "output matrices H", reference)
 
 
 def _least_squares_parameters(
-    values: Mapping[str, Array], maps: Mapping[str, Array], model: str, kind: str
+    values: Mapping[str, Array],
+    maps: Mapping[str, Array],
+    model: str,
+    kind: str,
+    reference: bool = False,
 ) -> Array:
     """``theta`` with ``Pi_v theta`` equal to the given per-domain parameters.
+
+    By the normal equations where they are well conditioned (``GRAM_MAX_COND``; a tenth
+    of the SVD's time for biped3d's 542 x 271 maps), else (and for ``reference``, the
+    previous kernel's way) by ``np.linalg.lstsq``.
 
     Raises:
         ValueError: No such ``theta`` (e.g. gains that are not left/right mirrors under
@@ -313,7 +347,7 @@ def _least_squares_parameters(
     """
     Pi = np.vstack([maps[d] for d in values])
     p = np.concatenate([values[d] for d in values])
-    theta = _normal_equations(Pi, p)
+    theta = None if reference else _normal_equations(Pi, p)
     if theta is None:
         theta = np.linalg.lstsq(Pi, p, rcond=None)[0]
     residual = float(np.max(np.abs(Pi @ theta - p)))
