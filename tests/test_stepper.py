@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from scipy.integrate import simpson
 
 from modelgen.compiler import cached_library
 from modelgen.errors import BuildError
@@ -24,6 +25,7 @@ from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_obser
 from synth.control.virtual_constraints import DecouplingSingular
 from synth.errors import ContactInfeasible, GuardNotReached
 from synth.gaits.orbit import load_orbit
+from synth.sim.disturbance import Disturbance, point_jacobian
 from synth.sim.hybrid import Simulation, simulate, simulate_batch
 from synth.sim.stepper import compiled_loop
 
@@ -47,6 +49,9 @@ RATIO_ATOL = 1e-6
 #: foot moves at ~0.5 m/s and the routes' samples differ by their meshes (measured
 #: 8.5e-7 m on fivelink).
 CLEARANCE_ATOL = 1e-5
+#: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
+#: output at TOL and Simpson's rule on 2001 samples, ~1e-12 of the work.
+WORK_RTOL = 1e-8
 
 SLOPE = math.radians(3.0)
 COMPASS_GAIT = np.array([0.271028680499, -0.542057360998, -1.092383589884, 0.715009640976])
@@ -102,6 +107,45 @@ def test_observer_routes_agree(name: str) -> None:
     x_hat = orbit.x0.copy()
     x_hat[model.n_q :] *= 1.1
     _both(model, observer, orbit.domain, np.concatenate([orbit.x0, x_hat]), steps=2)
+
+
+def test_compass_push_routes_agree() -> None:
+    """A push on the hip during part of the second step: split at its switches, both routes."""
+    push = Disturbance(force=(0.0, 6.0, -2.0), t_start=0.9, t_end=1.1, point="hip")
+    _both(_model("compass"), None, "stance", COMPASS_GAIT, steps=3, disturbances=[push])
+
+
+def test_observer_push_routes_agree() -> None:
+    """A frontal push on the COM (world x; 20 N: 70 N is the paper's on its designed
+    controller, xi0's walk cannot take it in its first step) during a biped3d step."""
+    model = _model("biped3d")
+    orbit = load_orbit(model)
+    observer = high_gain_observer(
+        orbit.controller, MeasurementModel(IMU_BODIES), orbit.x0[: model.n_q], 40.0
+    )
+    T = orbit.step_time
+    push = Disturbance(force=(20.0, 0.0, 0.0), t_start=0.3 * T, t_end=0.5 * T)
+    z0 = np.concatenate([orbit.x0, orbit.x0])
+    _both(model, observer, orbit.domain, z0, steps=1, disturbances=[push])
+
+
+def test_push_work_equals_energy_change_on_the_compiled_route() -> None:
+    """d(T + V)/dt = F . v_point inside the window: the compiled field's push term."""
+    model = _model("compass")
+    push = Disturbance(force=(0.0, 8.0, -3.0), t_start=0.05, t_end=0.25, point="hip")
+    sim = simulate(
+        model, None, "stance", COMPASS_GAIT, integrator="compiled", rtol=TOL, atol=TOL,
+        disturbances=[push],
+    )  # fmt: skip
+    rec = sim.steps[0]
+    t = np.linspace(push.t_start, push.t_end, 2001)
+    X = rec.trajectory(t).T
+    energy = np.array([sum(model.energy("stance", x)) for x in X])
+    J = point_jacobian(model, "stance", push.point)
+    power = [np.asarray(push.force) @ (np.asarray(J(x[:2])) @ x[2:]) for x in X]
+    work = simpson(power, x=t)
+    assert abs(work) > 0.1  # the push did real work (J)
+    assert energy[-1] - energy[0] == pytest.approx(work, rel=WORK_RTOL)
 
 
 @pytest.mark.parametrize(

@@ -29,6 +29,7 @@ import numpy as np
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import MeasurementModel, Observer, augmented_function
 from synth.control.virtual_constraints import VirtualConstraintController, closed_loop_function
+from synth.sim.disturbance import point_jacobian
 
 __all__ = [
     "PROBE_FIELDS",
@@ -56,6 +57,10 @@ class LoopDefinition:
         build: Returns ``(field, guard, probe)`` as CasADi functions (see the module).
         singular_error: ``(z, rcond) -> DecouplingSingular``: the feedback's own error
             for a singular decoupling matrix found by the probe at ``z``.
+        push_points: Points (or ``"com"``) that external forces may push: the C
+            functions then take ``P`` followed by the forces ``(3 k,)`` N in world axes,
+            which add ``M^-1 sum_i J_i^T F_i`` to the plant's accelerations (as
+            :func:`synth.sim.disturbance.push_acceleration`; the probe ignores them).
     """
 
     name: str
@@ -64,6 +69,14 @@ class LoopDefinition:
     parameters: np.ndarray
     build: Callable[[], tuple[ca.Function, ca.Function, ca.Function]]
     singular_error: Callable[[np.ndarray, float], Exception]
+    push_points: tuple[str, ...] = ()
+
+
+def _push_suffix(points: tuple[str, ...]) -> str:
+    """Library-name suffix of the pushed variant (point names may hold any character)."""
+    if not points:
+        return ""
+    return "_push_" + "_".join("".join(c if c.isalnum() else "_" for c in p) for p in points)
 
 
 def _split(P: ca.SX, sizes: list[int]) -> list[ca.SX]:
@@ -83,19 +96,41 @@ def _probe_outputs(
 
 
 def _functions(
-    model: GeneratedModel, domain: str, z: ca.SX, P: ca.SX, dz: ca.SX, probe: ca.SX
+    model: GeneratedModel,
+    domain: str,
+    z: ca.SX,
+    P: ca.SX,
+    dz: ca.SX,
+    probe: ca.SX,
+    points: tuple[str, ...],
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``."""
+    """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``.
+
+    With push ``points`` the functions take ``(P, forces)`` and the field adds the
+    pushes' accelerations to the plant part of ``dz``.
+    """
     n = model.n_q
+    forces = ca.SX.sym("forces", 3 * len(points))
+    if points:
+        q = z[:n]
+        tau = ca.SX.zeros(n)
+        for i, point in enumerate(points):
+            J = point_jacobian(model, domain, point)(q)
+            tau += ca.mtimes(J.T, forces[3 * i : 3 * i + 3])
+        push = ca.solve(model.casadi[f"M_{domain}"](q), tau)
+        dz = ca.vertcat(dz[:n], dz[n : 2 * n] + push, dz[2 * n :])
+    P_all = ca.vertcat(P, forces)
     s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
     return (
-        ca.Function("hz_loop_field", [z, P], [dz], ["z", "P"], ["dz"]),
+        ca.Function("hz_loop_field", [z, P_all], [dz], ["z", "P"], ["dz"]),
         ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"]),
-        ca.Function("hz_loop_probe", [z, P], [probe], ["z", "P"], ["probe"]),
+        ca.Function("hz_loop_probe", [z, P_all], [probe], ["z", "P"], ["probe"]),
     )
 
 
-def passive_loop(model: GeneratedModel, domain: str, p: np.ndarray) -> LoopDefinition:
+def passive_loop(
+    model: GeneratedModel, domain: str, p: np.ndarray, push_points: tuple[str, ...] = ()
+) -> LoopDefinition:
     """The unforced model ``x' = f(x)`` of ``domain`` (``P = p``, the model parameters).
 
     Its probe has no decoupling matrix (``n_probe = 4``).
@@ -108,18 +143,19 @@ def passive_loop(model: GeneratedModel, domain: str, p: np.ndarray) -> LoopDefin
         F = model.casadi
         ddq = ca.solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P))
         probe = _probe_outputs(model, domain, z, ddq, ca.SX(0, 1), P)
-        return _functions(model, domain, z, P, ca.vertcat(z[n:], ddq), probe)
+        return _functions(model, domain, z, P, ca.vertcat(z[n:], ddq), probe, push_points)
 
     def never(z: np.ndarray, rcond: float) -> Exception:
         raise AssertionError("the unforced model has no decoupling matrix")
 
     return LoopDefinition(
-        name=f"passive_loop_{domain}",
-        key=f"{domain}:{np.size(p)}",
+        name=f"passive_loop_{domain}" + _push_suffix(push_points),
+        key=f"{domain}:{np.size(p)}:{push_points}",
         n_state=model.n_x,
         parameters=np.atleast_1d(np.asarray(p, dtype=float)),
         build=build,
         singular_error=never,
+        push_points=push_points,
     )
 
 
@@ -129,6 +165,7 @@ def plant_loop(
     K: int,
     parameters: list[np.ndarray],
     singular_error: Callable[[np.ndarray, float], Exception],
+    push_points: tuple[str, ...] = (),
 ) -> LoopDefinition:
     """The closed loop ``x' = f(x) + g(x) Gamma(x)`` of ``domain`` for the stepper.
 
@@ -138,6 +175,7 @@ def plant_loop(
         K: Series length of the phase curve.
         parameters: ``controller.parameter_arguments(domain)``: xi, C, range, gains, p.
         singular_error: See :class:`LoopDefinition`.
+        push_points: See :class:`LoopDefinition`.
     """
     sizes = [int(np.size(a)) for a in parameters]
 
@@ -148,15 +186,16 @@ def plant_loop(
         pieces = _split(P, sizes)
         dx, _u, _z, _dz, decoupling = loop(z, *pieces)
         probe = _probe_outputs(model, domain, z, dx[model.n_q :], decoupling, pieces[-1])
-        return _functions(model, domain, z, P, dx, probe)
+        return _functions(model, domain, z, P, dx, probe, push_points)
 
     return LoopDefinition(
-        name=f"plant_loop_{domain}",
-        key=f"{domain}:{K}:{sizes}",
+        name=f"plant_loop_{domain}" + _push_suffix(push_points),
+        key=f"{domain}:{K}:{sizes}:{push_points}",
         n_state=model.n_x,
         parameters=np.concatenate([np.ravel(a) for a in parameters]),
         build=build,
         singular_error=singular_error,
+        push_points=push_points,
     )
 
 
@@ -167,6 +206,7 @@ def observer_loop(
     measurement: MeasurementModel,
     parameters: list[np.ndarray],
     singular_error: Callable[[np.ndarray, float], Exception],
+    push_points: tuple[str, ...] = (),
 ) -> LoopDefinition:
     """The plant driven by ``Gamma(x_hat)`` plus the observer of eq. (5), ``z = (x, x_hat)``.
 
@@ -178,6 +218,7 @@ def observer_loop(
         parameters: xi, C, range, gains, p (as ``controller.parameter_arguments``), then
             vec L0 (column-major) and ``(eps,)``.
         singular_error: See :class:`LoopDefinition`.
+        push_points: See :class:`LoopDefinition`.
     """
     sizes = [int(np.size(a)) for a in parameters]
     n_x = model.n_x
@@ -197,29 +238,36 @@ def observer_loop(
         rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
         ddq = ca.solve(F[f"M_{domain}"](z[:n]), rhs)
         probe = _probe_outputs(model, domain, z[:n_x], ddq, decoupling, p)
-        return _functions(model, domain, z, P, ca.vertcat(dx, dx_hat), probe)
+        return _functions(model, domain, z, P, ca.vertcat(dx, dx_hat), probe, push_points)
 
     return LoopDefinition(
-        name=f"observer_loop_{domain}",
-        key=f"{domain}:{K}:{measurement.key()}:{sizes}",
+        name=f"observer_loop_{domain}" + _push_suffix(push_points),
+        key=f"{domain}:{K}:{measurement.key()}:{sizes}:{push_points}",
         n_state=2 * n_x,
         parameters=np.concatenate([np.ravel(a) for a in parameters]),
         build=build,
         singular_error=singular_error,
+        push_points=push_points,
     )
 
 
 def loop_definition(
-    model: GeneratedModel, feedback: object, domain: str, p: np.ndarray | None = None
+    model: GeneratedModel,
+    feedback: object,
+    domain: str,
+    p: np.ndarray | None = None,
+    push_points: tuple[str, ...] = (),
 ) -> LoopDefinition | None:
     """The loop of ``feedback`` in ``domain`` for the compiled stepper.
 
     ``feedback`` is a ``VirtualConstraintController``, an ``Observer``, or ``None`` for
-    the unforced model with parameters ``p`` (default the model's). Returns ``None``
-    for any other feedback (the stepper then cannot run it; the scipy route can).
+    the unforced model with parameters ``p`` (default the model's); ``push_points`` as
+    in :class:`LoopDefinition`. Returns ``None`` for any other feedback (the stepper
+    then cannot run it; the scipy route can).
     """
     if feedback is None:
-        return passive_loop(model, domain, model.default_p if p is None else np.atleast_1d(p))
+        p_ = model.default_p if p is None else np.atleast_1d(p)
+        return passive_loop(model, domain, p_, push_points)
     if isinstance(feedback, Observer):
         ctl = feedback.controller
         gains = feedback.gains
@@ -235,7 +283,7 @@ def loop_definition(
             return ctl.singular_decoupling(domain, z[n_x:], rcond)
 
         return observer_loop(
-            feedback.model, domain, K, feedback.measurement, parameters, at_estimate
+            feedback.model, domain, K, feedback.measurement, parameters, at_estimate, push_points
         )
     if isinstance(feedback, VirtualConstraintController):
         K = feedback.curves[domain].coefficients.shape[1]
@@ -244,5 +292,7 @@ def loop_definition(
         def at_state(z: np.ndarray, rcond: float) -> Exception:
             return controller.singular_decoupling(domain, z, rcond)
 
-        return plant_loop(feedback.model, domain, K, feedback.parameter_arguments(domain), at_state)
+        return plant_loop(
+            feedback.model, domain, K, feedback.parameter_arguments(domain), at_state, push_points
+        )
     return None

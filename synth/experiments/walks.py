@@ -36,7 +36,7 @@ import numpy as np
 from synth.control.observer import Observer
 from synth.errors import HybridSimulationError, InvalidInput
 from synth.gaits.orbit import ClosedLoopOrbit, stride_mirror
-from synth.sim.disturbance import Disturbance, check_point, disturbed_field
+from synth.sim.disturbance import Disturbance, check_point
 from synth.sim.hybrid import simulate
 from synth.sim.poincare_map import domain_cycle
 
@@ -412,24 +412,23 @@ def walk(
     x = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
     if x.shape != (2 * n_x,):
         raise InvalidInput(f"{model.name}: x0 and x_hat0 must have shape ({n_x},)")
-    field_plain = observer.simulation_options()["vector_field"]
     domain, t = orbit.domain, 0.0
     records = []
     failure: Failure | None = None
     window: tuple[float, float] | None = None
     for k in range(1, steps + 1):
-        vf = None  # the observer's own loop: the compiled route (synth.sim.stepper)
-        if push is not None and k == push.step:  # a time-dependent field: the scipy route
+        pushes: list[Disturbance] = []
+        if push is not None and k == push.step:
             T = orbit.step_time
             window = (t + push.onset * T, t + (push.onset + push.duration) * T)
-            vf = disturbed_field(model, field_plain, [Disturbance(push.force, *window, push.point)])
+            pushes = [Disturbance(push.force, *window, push.point)]
         try:
             sim = simulate(
                 model,
                 observer,
                 domain,
                 x,
-                vector_field=vf,
+                disturbances=pushes,
                 steps=1,
                 t0=t,
                 rtol=cfg.rtol,

@@ -4,7 +4,10 @@ A force F (N, world axes) at a point p(q) adds the generalized force J_p(q)^T F 
 pinned dynamics, M ddq + h = B u + J_p^T F, with J_p the Jacobian of p relative to the
 stance foot. The paper pushes with 70 N horizontally in the frontal plane (world x) at
 the centre of mass for 20 % of step 5 (sec. 6.4). The force switches on and off
-discontinuously; the adaptive integrator resolves the switch by rejecting steps.
+discontinuously: :func:`synth.sim.hybrid.simulate` (``disturbances=``) stops and restarts
+the integration at every switch (:func:`switch_times`), on both routes, so no step
+straddles one; :func:`disturbed_field` (a field of ``t``) leaves the switch to the
+integrator's step rejection. The stance-foot contact checks do not include the push.
 """
 
 from __future__ import annotations
@@ -18,7 +21,16 @@ import numpy as np
 from modelgen.runtime import GeneratedModel
 from synth.errors import InvalidInput
 
-__all__ = ["Disturbance", "check_point", "disturbed_field", "point_jacobian"]
+__all__ = [
+    "Disturbance",
+    "check_point",
+    "disturbed_field",
+    "point_jacobian",
+    "push_points",
+    "push_forces",
+    "push_acceleration",
+    "switch_times",
+]
 
 
 @dataclass(frozen=True)
@@ -70,6 +82,37 @@ def point_jacobian(model: GeneratedModel, domain: str, point: str) -> ca.Functio
     return _JACOBIANS[key]
 
 
+def push_points(disturbances: Sequence[Disturbance]) -> tuple[str, ...]:
+    """The distinct points pushed by ``disturbances``, sorted (the compiled loops' key)."""
+    return tuple(sorted({d.point for d in disturbances}))
+
+
+def push_forces(disturbances: Sequence[Disturbance], points: Sequence[str], t: float) -> np.ndarray:
+    """Total force on each of ``points`` at time ``t`` (s): ``(len(points) * 3,)`` N."""
+    out = np.zeros((len(points), 3))
+    for d in disturbances:
+        if d.active(t):
+            out[list(points).index(d.point)] += np.asarray(d.force, dtype=float)
+    return out.ravel()
+
+
+def switch_times(disturbances: Sequence[Disturbance]) -> np.ndarray:
+    """Sorted times (s) at which some force switches on or off."""
+    return np.unique([t for d in disturbances for t in (d.t_start, d.t_end)])
+
+
+def push_acceleration(
+    model: GeneratedModel, domain: str, q: np.ndarray, points: Sequence[str], forces: np.ndarray
+) -> np.ndarray:
+    """``M^-1 sum_i J_i^T F_i`` ``(n_q,)`` (rad/s^2) of forces ``(3 k,)`` N on ``points``."""
+    tau = np.zeros(model.n_q)
+    for i, point in enumerate(points):
+        F = forces[3 * i : 3 * i + 3]
+        if np.any(F):
+            tau += np.asarray(point_jacobian(model, domain, point)(q)).T @ F
+    return np.linalg.solve(model.M(domain, q), tau)
+
+
 def disturbed_field(
     model: GeneratedModel,
     field: Callable[[str, float, np.ndarray], np.ndarray],
@@ -84,16 +127,13 @@ def disturbed_field(
     for d in disturbances:  # bad input is reported here, not at the first push
         check_point(model, d.point)
 
+    points = push_points(disturbances)
+
     def disturbed(domain: str, t: float, x: np.ndarray) -> np.ndarray:
         dx = np.array(field(domain, t, x), dtype=float)
-        active = [d for d in disturbances if d.active(t)]
-        if active:
-            q = x[:n]
-            tau = sum(
-                (np.asarray(point_jacobian(model, domain, d.point)(q)).T @ np.asarray(d.force))
-                for d in active
-            )
-            dx[n:n_x] += np.linalg.solve(model.M(domain, q), tau)
+        forces = push_forces(disturbances, points, t)
+        if np.any(forces):
+            dx[n:n_x] += push_acceleration(model, domain, x[:n], points, forces)
         return dx
 
     return disturbed

@@ -85,6 +85,14 @@ from synth.errors import (
     InvalidInput,
     SynthError,
 )
+from synth.sim.disturbance import (
+    Disturbance,
+    check_point,
+    push_acceleration,
+    push_forces,
+    push_points,
+    switch_times,
+)
 from synth.sim.stepper import EVENT, STEP_TOO_SMALL, compiled_loop
 
 __all__ = [
@@ -319,6 +327,7 @@ class _Options:
     sample_dt: float | None
     #: Compiled stepper of a domain (``None``: the scipy route).
     loop: Callable[[str], Any] | None
+    disturbances: tuple[Disturbance, ...]
 
 
 @dataclass(frozen=True)
@@ -345,6 +354,9 @@ class _StepSimulator:
         self.model, self.domain, self.o = model, domain, opts
         self.guard = _Guard(model, domain)
         self.loop = None if opts.loop is None else opts.loop(domain)
+        self.points = push_points(opts.disturbances)
+        #: Push forces on ``points`` during the current segment, ``(3 k,)`` N.
+        self.forces = np.zeros(3 * len(self.points))
         axes = list(model.meta.get("translation_axes", []))
         self.normal_axis = axes.index("z") if "z" in axes else len(axes) - 1
 
@@ -354,8 +366,16 @@ class _StepSimulator:
 
     def rhs(self, t: float, x: Array) -> Array:
         if self.o.vector_field is not None:
-            return np.asarray(self.o.vector_field(self.domain, t, x))
-        return np.asarray(self.model.dynamics(self.domain, x, self.u(t, x), self.o.p))
+            dx = np.array(self.o.vector_field(self.domain, t, x), dtype=float)
+        else:
+            dx = np.asarray(self.model.dynamics(self.domain, x, self.u(t, x), self.o.p))
+        if np.any(self.forces):
+            n = self.model.n_q
+            dx = dx.copy()
+            dx[n : 2 * n] += push_acceleration(
+                self.model, self.domain, x[:n], self.points, self.forces
+            )
+        return dx
 
     def ahead(self, x: Array) -> bool:
         if self.o.min_step_length is None:
@@ -394,7 +414,7 @@ class _StepSimulator:
             )
         seg = self.loop.integrate(
             t_seg, x_seg, t_end, rtol=o.rtol, atol=o.atol, max_step=o.t_max_step,
-            mode=0 if above else 1, lift=LIFT_OFF_HEIGHT,
+            mode=0 if above else 1, lift=LIFT_OFF_HEIGHT, forces=self.forces,
         )  # fmt: skip
         if seg.status < 0 or seg.steps is None:
             message = (
@@ -529,13 +549,22 @@ class _StepSimulator:
         minima: list[tuple[float, float]] = []
         stats: dict[str, Any] = {"min_fn": np.inf, "max_ratio": 0.0, "s": []}
 
+        switches = [t for t in switch_times(o.disturbances) if t_start < t < t_end]
         for _ in range(_MAX_SEGMENTS):
             events = (ev_down, ev_min) if above else (ev_up,)
-            sol = self.segment(t_seg, t_end, x_seg, events, above)
+            # a segment never straddles a push switch: the field is smooth inside it
+            t_stop = min([t for t in switches if t > t_seg] + [t_end])
+            self.forces = push_forces(o.disturbances, self.points, 0.5 * (t_seg + t_stop))
+            sol = self.segment(t_seg, t_stop, x_seg, events, above)
             t_last = float(sol.t[-1])
             if sol.status < 0:
                 raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
             mesh.extend(sol.t)
+            if sol.status == 0 and t_stop < t_end:  # at a push switch: go on from there
+                self.check_contact(sol.sol, t_seg, t_last, t_start, stats)
+                pieces.append((t_seg, t_last, sol.sol))
+                t_seg, x_seg = t_last, np.asarray(sol.y_last, dtype=float)
+                continue
             if sol.status == 0:
                 self.check_contact(sol.sol, t_seg, t_last, t_start, stats)
                 raise self.fail(
@@ -709,6 +738,7 @@ def simulate(
     graze_tol: float = 1e-9,
     sample_dt: float | None = 2e-3,
     integrator: str = "auto",
+    disturbances: Sequence[Disturbance] = (),
 ) -> Simulation:
     """Simulate ``steps`` impacts of the hybrid model from ``x0`` in ``domain``.
 
@@ -754,6 +784,9 @@ def simulate(
             explicit ``control`` / ``vector_field``); ``"scipy"``: ``solve_ivp`` calling
             the field from Python (the reference route); ``"auto"``: compiled where
             possible.
+        disturbances: External pushes (:class:`~synth.sim.disturbance.Disturbance`,
+            absolute times) on the plant, on either route; the integration stops and
+            restarts at each switch. The contact checks do not include them.
 
     Returns:
         A :class:`Simulation` with one :class:`StepRecord` per impact.
@@ -769,12 +802,16 @@ def simulate(
     if integrator not in ("auto", "compiled", "scipy"):
         raise InvalidInput(f"integrator must be 'auto', 'compiled' or 'scipy', got {integrator!r}")
     explicit = control is not None or vector_field is not None
+    pushes = tuple(disturbances)
+    for push in pushes:  # bad input is reported before anything runs
+        check_point(model, push.point)
+    points = push_points(pushes)
     loop = None
     if integrator != "scipy" and not explicit:
-        if compiled_loop(model, controller, domain, p) is not None:
+        if compiled_loop(model, controller, domain, p, points) is not None:
 
             def loop(d: str) -> Any:
-                return compiled_loop(model, controller, d, p)
+                return compiled_loop(model, controller, d, p, points)
 
         elif integrator == "compiled":
             raise InvalidInput(
@@ -810,6 +847,7 @@ def simulate(
         graze_tol=graze_tol,
         sample_dt=sample_dt,
         loop=loop,
+        disturbances=pushes,
     )
     records: list[StepRecord] = []
     t = float(t0)

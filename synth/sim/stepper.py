@@ -137,8 +137,11 @@ class CompiledLoop:
         self._lib = lib
         self.n = int(lib.hz_state_size())
         self.n_probe = int(lib.hz_probe_size())
-        self.P = np.ascontiguousarray(definition.parameters, dtype=float)
         self.definition = definition
+        self.n_forces = 3 * len(definition.push_points)
+        self.P = np.ascontiguousarray(
+            np.concatenate([definition.parameters, np.zeros(self.n_forces)]), dtype=float
+        )
 
     def integrate(
         self,
@@ -151,6 +154,7 @@ class CompiledLoop:
         max_step: float,
         mode: int,
         lift: float,
+        forces: Array | None = None,
     ) -> Segment:
         """Integrate from ``(t0, y0)`` to ``t_end`` or the first ground event.
 
@@ -164,7 +168,13 @@ class CompiledLoop:
             mode: 0: events ``s`` (downward) and ``sigma`` (upward); 1: ``s - lift``
                 (upward), as the "above" and "below" modes of :mod:`synth.sim.hybrid`.
             lift: ``LIFT_OFF_HEIGHT``, m.
+            forces: Push forces ``(3 k,)`` N on the definition's push points, constant
+                over the segment (default none).
         """
+        P = self.P
+        if forces is not None and self.n_forces:
+            P = self.P.copy()
+            P[P.size - self.n_forces :] = forces
         t = ctypes.c_double(t0)
         h_abs = ctypes.c_double(0.0)  # <= 0: scipy's initial step selection
         y = np.array(y0, dtype=float)
@@ -176,7 +186,7 @@ class CompiledLoop:
             Y0 = np.empty((CAPACITY, self.n))
             F = np.empty((CAPACITY, _POWER, self.n))
             status = self._lib.hz_integrate(
-                ctypes.byref(t), y, ctypes.byref(h_abs), t_end, self.P,
+                ctypes.byref(t), y, ctypes.byref(h_abs), t_end, P,
                 rtol, atol, max_step, mode, lift,
                 CAPACITY, ts, Y0, F, ctypes.byref(n_steps), ctypes.byref(active),
                 ctypes.byref(nfev),
@@ -305,17 +315,22 @@ def _c_text(model: GeneratedModel, definition: LoopDefinition) -> str:
 
 
 def compiled_loop(
-    model: GeneratedModel, feedback: Any, domain: str, p: Any = None
+    model: GeneratedModel,
+    feedback: Any,
+    domain: str,
+    p: Any = None,
+    push_points: tuple[str, ...] = (),
 ) -> CompiledLoop | None:
     """The compiled stepper of ``feedback`` in ``domain``.
 
     ``feedback``: a controller, an observer, or ``None`` for the unforced model with
-    parameters ``p``. ``None`` if the feedback has no loop definition
+    parameters ``p``; ``push_points``: the points external forces push (a separate
+    library). ``None`` if the feedback has no loop definition
     (:func:`synth.control.loops.loop_definition`).
     The library is compiled on first use (a few seconds) and cached by content hash under
     ``<package>/_build``; loaded libraries are shared by the threads of a process.
     """
-    definition = loops.loop_definition(model, feedback, domain, p)
+    definition = loops.loop_definition(model, feedback, domain, p, push_points)
     if definition is None:
         return None
     return CompiledLoop(loop_library(model, definition), definition)
