@@ -18,6 +18,7 @@ the reference: ``tests/test_stepper.py`` compares the two.
 
 from __future__ import annotations
 
+import bisect
 import ctypes
 import functools
 import hashlib
@@ -89,6 +90,16 @@ class DenseSteps:
     def __call__(self, t: Any) -> Array:
         """State at ``t`` (s): ``(n,)`` for a scalar, ``(n, len(t))`` for an array."""
         ts = np.asarray(t, dtype=float)
+        if ts.ndim == 0:  # the event root finders' case: no fancy indexing
+            k = bisect.bisect_left(self.ts, float(ts)) - 1
+            k = min(max(k, 0), len(self.starts) - 1)
+            x = (float(ts) - self.starts[k]) / (self.ends[k] - self.starts[k])
+            F = self.F[k]
+            y = np.zeros(self.y_old.shape[1])
+            for j in range(_POWER):
+                y += F[_POWER - 1 - j]
+                y *= x if j % 2 == 0 else 1.0 - x
+            return y + self.y_old[k]
         tt = np.atleast_1d(ts)
         i = np.searchsorted(self.ts, tt, side="left") - 1
         i = np.clip(i, 0, len(self.starts) - 1)
@@ -100,7 +111,7 @@ class DenseSteps:
             y += F[:, _POWER - 1 - j]
             y *= x if j % 2 == 0 else 1.0 - x
         y += self.y_old[i]
-        return y[0] if ts.ndim == 0 else y.T
+        return y.T
 
 
 @dataclass(frozen=True)
