@@ -5,10 +5,16 @@ The hybrid system of a :class:`~modelgen.runtime.GeneratedModel` is, per domain 
     x' = f_v(x) + g_v(x) u,        u = control(v, t, x)  (or no input),
     x+ = Delta_v(x-)               when the swing foot reaches the ground,
 
-with ``x = (q, dq)``. :func:`simulate` integrates each domain with ``solve_ivp`` (DOP853,
-dense output), finds the impact on the guard, applies ``model.impact`` (which already
-relabels into the next domain's coordinates) and continues in ``model.next_domain(v)``
-for the requested number of steps, recording a :class:`StepRecord` per step.
+with ``x = (q, dq)``. :func:`simulate` integrates each domain with DOP853 (dense output),
+finds the impact on the guard, applies ``model.impact`` (which already relabels into
+the next domain's coordinates) and continues in ``model.next_domain(v)`` for the
+requested number of steps, recording a :class:`StepRecord` per step.
+
+Two routes integrate a continuous phase, with the same steps up to round-off: the
+compiled one (:mod:`synth.sim.stepper`: scipy's DOP853 ported to C with the loop's field,
+one C call per segment, contact samples probed in one batch) and the reference,
+``scipy.integrate.solve_ivp`` calling the field from Python. Everything below (events,
+their location, impacts, checks, errors) is this module's Python, shared by both.
 
 The guard and how an impact is recognised
 -----------------------------------------
@@ -37,8 +43,9 @@ rate. An *impact* is a downward crossing ``s = 0, sigma < 0`` that satisfies bot
    already rejects these events for walking, rule 2 also covers ``min_step_length =
    None`` (no impact region, e.g. stepping in place).
 
-Crossings are found by ``solve_ivp``'s own event detection (sign change of ``s``
-between integrator steps, terminal) and then located to ``EVENT_XTOL = 1e-13`` s with
+Crossings are found by ``solve_ivp``'s event detection (sign change of ``s`` between
+integrator steps, terminal; the compiled route tests the same signs in C and solves for
+the root as ``solve_ivp`` does) and then located to ``EVENT_XTOL = 1e-13`` s with
 ``scipy.optimize.brentq`` on ``s`` along the dense interpolant of that integrator step,
 so the impact time does not depend on the output grid or ``t_max_step``. A crossing that
 is not an impact stops the integration too, which restarts there (from the dense
