@@ -206,6 +206,22 @@ def test_batch_equals_single_calls() -> None:
         assert np.array_equal(sim.x, single.x)
 
 
+def test_batch_of_pushes_equals_single_calls() -> None:
+    """A small push map: one start, one push per simulation."""
+    model = _model("compass")
+    pushes = [
+        [Disturbance(force=(0.0, f, 0.0), t_start=0.1, t_end=0.3, point="hip")]
+        for f in (-4.0, 0.0, 4.0)
+    ]
+    batch = simulate_batch(model, None, "stance", COMPASS_GAIT, disturbances=pushes)
+    for push, sim in zip(pushes, batch, strict=True):
+        single = simulate(model, None, "stance", COMPASS_GAIT, disturbances=push)
+        assert isinstance(sim, Simulation)
+        assert sim.t == single.t and np.array_equal(sim.x, single.x)
+    assert isinstance(batch[0], Simulation) and isinstance(batch[2], Simulation)
+    assert batch[0].t != batch[2].t  # the pushes were felt
+
+
 def test_batch_returns_failures_in_place() -> None:
     model = _model("compass")
     x0s = np.array([COMPASS_GAIT, [0.15, -0.3, -2.5, 1.0]])
