@@ -29,6 +29,9 @@ from typing import Any
 
 import numpy as np
 import scipy
+
+# scipy's own DOP853 tableau (a private module, read at generation time only: the cache
+# key holds scipy's version, so another release regenerates the library)
 from scipy.integrate._ivp import dop853_coefficients as dop853
 
 from modelgen.compiler import cached_library, casadi_source
@@ -277,16 +280,19 @@ def _source_key() -> str:
     """Text of everything the generated C depends on besides the model and the loop key."""
     from importlib import resources
 
+    import casadi
+
     import synth.control.observer as observer
     import synth.control.virtual_constraints as virtual_constraints
+    import synth.sim.disturbance as disturbance
 
     parts = [
         resources.files("templates").joinpath(TEMPLATE).read_text(),
+        *(Path(m.__file__).read_text() for m in (loops, observer, virtual_constraints)),
+        Path(disturbance.__file__).read_text(),
         Path(__file__).read_text(),
-        Path(loops.__file__).read_text(),
-        Path(observer.__file__).read_text(),
-        Path(virtual_constraints.__file__).read_text(),
-        scipy.__version__,
+        scipy.__version__,  # the tableau is scipy's
+        casadi.__version__,  # CasADi's code generation
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
