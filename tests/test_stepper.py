@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from scipy.integrate import simpson
+from scipy.integrate import simpson, solve_ivp
 
 from modelgen.compiler import cached_library
 from modelgen.errors import BuildError
@@ -28,7 +28,7 @@ from synth.errors import ContactInfeasible, GuardNotReached
 from synth.gaits.orbit import load_orbit
 from synth.sim.disturbance import Disturbance, point_jacobian
 from synth.sim.hybrid import Simulation, simulate, simulate_batch
-from synth.sim.stepper import compiled_loop, loop_library
+from synth.sim.stepper import CAPACITY, compiled_loop, loop_library
 
 # ---------------------------------------------------------------- tolerances (why)
 #: Integrator tolerance of the comparisons (rtol = atol).
@@ -83,6 +83,24 @@ def _both(model: Any, feedback: Any, domain: str, x0: np.ndarray, **kw: Any) -> 
     a = simulate(model, feedback, domain, x0, integrator="scipy", rtol=TOL, atol=TOL, **kw)
     b = simulate(model, feedback, domain, x0, integrator="compiled", rtol=TOL, atol=TOL, **kw)
     _compare(a, b)
+
+
+def test_long_segment_takes_scipys_steps_across_buffer_refills() -> None:
+    """1501 steps (the C buffer holds CAPACITY = 512): the same steps as solve_ivp."""
+    model = _model("compass")
+    loop = compiled_loop(model, None, "stance")
+    assert loop is not None
+    seg = loop.integrate(
+        0.0, COMPASS_GAIT, 3.0, rtol=TOL, atol=TOL, max_step=0.002, mode=1, lift=np.inf
+    )  # lift = inf: no event
+    ref = solve_ivp(
+        lambda _t, x: model.dynamics("stance", x), (0.0, 3.0), COMPASS_GAIT,
+        method="DOP853", rtol=TOL, atol=TOL, max_step=0.002,
+    )  # fmt: skip
+    assert seg.steps is not None and seg.steps.starts.size > 2 * CAPACITY
+    assert seg.steps.starts.size == ref.t.size - 1
+    assert_allclose(seg.steps.starts, ref.t[:-1], rtol=0, atol=IMPACT_TIME_ATOL)
+    assert_allclose(seg.y, ref.y[:, -1], rtol=0, atol=STATE_RTOL)
 
 
 def test_compass_passive_gait_routes_agree() -> None:

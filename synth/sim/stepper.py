@@ -42,6 +42,7 @@ from synth.control.loops import LoopDefinition
 from synth.control.virtual_constraints import DECOUPLING_RCOND, decoupling_rcond
 
 __all__ = [
+    "CAPACITY",
     "FINISHED",
     "EVENT",
     "STEP_TOO_SMALL",
