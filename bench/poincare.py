@@ -25,8 +25,9 @@ without this library: ``synth.sim.hybrid.simulate``, scipy ``solve_ivp`` DOP853 
   all 54 and 271 are that per-parameter time times the count (labelled
   ``extrapolated``: the full run would take hours).
 
-Kernels (keys ``"A"`` and ``"sensitivities"``, at ``KERNEL_TOL``): the batched kernels
-against the previous ones (``reference=True`` of ``augmented_jacobian``,
+Kernels (keys ``"A"`` and ``"sensitivities"``, at ``KERNEL_TOL``): the default kernels
+(for A the compiled one of ``synth.analysis.compiled``, for the sensitivities the batched
+numpy kernels) against the previous ones (``reference=True`` of ``augmented_jacobian``,
 ``controller_sensitivity`` and ``observer_sensitivity``) on the same tables, timed side
 by side (the two interleaved in each of ``--kernel-repeat`` rounds, medians); the
 accuracy of each: A against the CVODES route at 1e-12, all dA11/dxi and dA22/deta

@@ -384,3 +384,26 @@ def test_batched_kernels_equal_the_reference(name: str, request: pytest.FixtureR
     local_new, local_old = lin.local_errors(None, gains), lin.local_errors(None, gains, True)
     for d in lin.domains:
         assert np.max(np.abs(local_new[d] - local_old[d])) <= KERNEL_RTOL
+
+
+def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> None:
+    """One C call per domain (synth.analysis.compiled) gives the numpy batched kernel's
+    Phi_a; it serves configuration measurements only (J22 of second-order form)."""
+    from dataclasses import replace
+
+    from synth.analysis import collocation, compiled
+    from synth.analysis.linearization import CHART_MAX_COND
+
+    model, _, lin, gains, *_ = biped3d
+    for tab in lin.tables:
+        assert compiled.applies(model, tab)
+        inputs = compiled.table_inputs(tab, lin._fast_terms(tab))
+        H, L = lin.H(None, tab.domain), gains.L(tab.domain)
+        Phi, bound = compiled.augmented_factor(model, inputs, H, L)
+        st, er, R12 = lin._augmented_kernel(tab, None, gains)
+        batched = collocation.block_triangular_product(st.R, R12, er.prop.R)
+        assert np.max(np.abs(Phi - batched)) <= KERNEL_RTOL * np.max(np.abs(batched))
+        assert 1.0 <= bound < CHART_MAX_COND
+        velocity = tab.C.copy()
+        velocity[..., model.n_q] = 1.0  # a rate measurement: J_qv = I - L C_v
+        assert not compiled.applies(model, replace(tab, C=velocity))

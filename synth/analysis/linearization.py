@@ -65,8 +65,11 @@ LU of the slow stage matrix for all its right-hand sides (coupling included), th
 observer's stage equations and the adjoint weights of its derivative on ``s n_q``
 unknowns (:func:`synth.analysis.collocation.second_order_propagators`,
 :func:`~synth.analysis.collocation.second_order_adjoint_weights`, one reduced matrix),
-pairwise products, and BLAS pinned to one thread (:func:`one_blas_thread`); the
-sensitivities fold the outer factors into all pieces with one product each and fit
+pairwise products, and BLAS pinned to one thread (:func:`one_blas_thread`). The full
+``A`` (:meth:`OrbitLinearization.augmented_jacobian`) runs all of one domain's steps in
+one call of a compiled C kernel (:mod:`synth.analysis.compiled`: the same formulas fused
+per step) where the observer's ``J22`` is of second-order form, else the numpy kernels;
+the sensitivities fold the outer factors into all pieces with one product each and fit
 the parameters by Cholesky normal equations where well conditioned. ``reference=True``
 (on :meth:`OrbitLinearization.augmented_jacobian`, ``state_jacobian``,
 ``error_jacobian``, ``state_factors``, ``error_factors``, ``local_errors`` and the two
@@ -88,7 +91,7 @@ from typing import Any, TypeVar
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
-from synth.analysis import collocation
+from synth.analysis import collocation, compiled
 from synth.analysis.jacobians import AugmentedJacobian, ErrorJacobian, StateJacobian
 from synth.analysis.orbit_terms import closed_loop_field
 from synth.analysis.output_coordinates import fast_exponentials, fast_response, slow_rows
@@ -239,6 +242,7 @@ class OrbitLinearization:
     measurement: Any = None
     collocation_error: dict[str, float] = field(default_factory=dict)
     _fast: dict[int, tuple[Array, Array, Array]] = field(default_factory=dict, repr=False)
+    _compiled: dict[int, tuple[Array, ...] | None] = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------ construction
     @classmethod
@@ -837,8 +841,12 @@ class OrbitLinearization:
                 er = self.error_factors(tab, gains.L(tab.domain), reference=True)
                 Phi_a, _ = collocation.transition(self._augmented_steps(tab, st, er))
             else:
-                st, er, R12 = self._augmented_kernel(tab, xi, gains)
-                Phi_a = collocation.block_triangular_product(st.R, R12, er.prop.R)
+                compiled_Phi = self._compiled_factor(tab, xi, gains)
+                if compiled_Phi is not None:
+                    Phi_a = compiled_Phi
+                else:
+                    st, er, R12 = self._augmented_kernel(tab, xi, gains)
+                    Phi_a = collocation.block_triangular_product(st.R, R12, er.prop.R)
             factors.append(_augmented_outer(tab) @ Phi_a)
         A = domain_product(factors)
         state = self._state_result(A[:n, :n], tuple(f[:n, :n] for f in factors))
@@ -849,6 +857,30 @@ class OrbitLinearization:
             [[state.A11, np.delete(A12, j, axis=0)], [np.zeros((n, n - 1)), error.A22]]
         )
         return AugmentedJacobian(A, A_red, A12, state, error)
+
+    def _compiled_factor(
+        self, tab: DomainTable, xi: Mapping[str, Array] | None, gains: ObserverGains
+    ) -> Array | None:
+        """``Phi_a(T)`` of one domain by :mod:`synth.analysis.compiled`, or None.
+
+        None where that kernel does not apply (passive, or an observer ``J22`` not of
+        second-order form) or a chart fails the cheap bound (the batched kernel then
+        checks it and raises); the inputs are cached per table.
+        """
+        H = self.H(xi, tab.domain)
+        if H is None:
+            return None
+        key = id(tab)
+        if key not in self._compiled:
+            applies = compiled.applies(self.model, tab)
+            self._compiled[key] = (
+                compiled.table_inputs(tab, self._fast_terms(tab)) if applies else None
+            )
+        inputs = self._compiled[key]
+        if inputs is None:
+            return None
+        Phi, bound = compiled.augmented_factor(self.model, inputs, H, gains.L(tab.domain))
+        return Phi if bound < CHART_MAX_COND else None
 
     def _augmented_kernel(
         self, tab: DomainTable, xi: Mapping[str, Array] | None, gains: ObserverGains
