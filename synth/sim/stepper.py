@@ -279,9 +279,7 @@ def _load(library: Path) -> ctypes.CDLL:
 @functools.lru_cache(maxsize=1)
 def _source_key() -> str:
     """Text of everything the generated C depends on besides the model and the loop key."""
-    from importlib import resources
-
-    import casadi
+    from importlib import metadata, resources
 
     import synth.control.observer as observer
     import synth.control.virtual_constraints as virtual_constraints
@@ -289,11 +287,11 @@ def _source_key() -> str:
 
     parts = [
         resources.files("templates").joinpath(TEMPLATE).read_text(),
-        *(Path(m.__file__).read_text() for m in (loops, observer, virtual_constraints)),
-        Path(disturbance.__file__).read_text(),
+        *(Path(str(m.__file__)).read_text() for m in (loops, observer, virtual_constraints)),
+        Path(str(disturbance.__file__)).read_text(),
         Path(__file__).read_text(),
         scipy.__version__,  # the tableau is scipy's
-        casadi.__version__,  # CasADi's code generation
+        metadata.version("casadi"),  # CasADi's code generation
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
