@@ -388,7 +388,9 @@ def test_batched_kernels_equal_the_reference(name: str, request: pytest.FixtureR
 
 def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> None:
     """One C call per domain (synth.analysis.compiled) gives the numpy batched kernel's
-    Phi_a; it serves configuration measurements only (J22 of second-order form)."""
+    Phi_a and the observer's reduced stage solve; it serves configuration measurements
+    only (J22 of second-order form). Its adjoint weights are checked through dA22 in
+    test_batched_kernels_equal_the_reference."""
     from dataclasses import replace
 
     from synth.analysis import collocation, compiled
@@ -404,6 +406,10 @@ def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> Non
         batched = collocation.block_triangular_product(st.R, R12, er.prop.R)
         assert np.max(np.abs(Phi - batched)) <= KERNEL_RTOL * np.max(np.abs(batched))
         assert 1.0 <= bound < CHART_MAX_COND
+        J, prop = compiled.observer_propagators(model, inputs, L)  # the observer alone
+        reduced = collocation.second_order_propagators(J, tab.edges, model.n_q)
+        for a, b in ((prop.Z, reduced.Z), (prop.R, reduced.R)):
+            assert np.max(np.abs(a - b)) <= KERNEL_RTOL * np.max(np.abs(b))
         velocity = tab.C.copy()
         velocity[..., model.n_q] = 1.0  # a rate measurement: J_qv = I - L C_v
         assert not compiled.applies(model, replace(tab, C=velocity))

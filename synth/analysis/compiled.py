@@ -10,6 +10,10 @@ and formulas, small LU factorizations with partial pivoting, so the same ``Phi_a
 round-off (tests/test_linearization.py, ``KERNEL_RTOL``); the chart bases by Householder
 reflections with LAPACK's signs. The fast exponentials come from numpy (once per table).
 
+The observer block alone has two more entry points: its stage solve
+(:func:`observer_propagators`, for ``A22`` and its derivative) and the adjoint weights of
+the exact derivative (:func:`observer_adjoint_weights`).
+
 It applies when the observer's ``J22`` has the second-order rows ``[J_qq, I]``
 (:func:`synth.analysis.collocation.second_order`: a configuration measurement); callers
 use the numpy kernels otherwise. The library depends only on the dimensions: it is
@@ -31,7 +35,14 @@ from modelgen.compiler import cached_library
 from modelgen.emit import render_template
 from synth.analysis import collocation
 
-__all__ = ["TEMPLATE", "applies", "table_inputs", "augmented_factor"]
+__all__ = [
+    "TEMPLATE",
+    "applies",
+    "table_inputs",
+    "augmented_factor",
+    "observer_propagators",
+    "observer_adjoint_weights",
+]
 
 Array = np.ndarray
 #: The template of the kernel (under ``templates/``).
@@ -78,6 +89,10 @@ def _library(model: Any, n_y: int) -> ctypes.CDLL:
         lib.hz_augmented.argtypes = (
             [ctypes.c_int] + [_DOUBLES] * 16 + [ctypes.POINTER(ctypes.c_double)]
         )
+        lib.hz_observer.restype = ctypes.c_int
+        lib.hz_observer.argtypes = [ctypes.c_int] + [_DOUBLES] * 8
+        lib.hz_observer_adjoint.restype = ctypes.c_int
+        lib.hz_observer_adjoint.argtypes = [ctypes.c_int] + [_DOUBLES] * 4
         _LIBRARIES[(model.package_dir, dims)] = lib
         return lib
 
@@ -155,3 +170,46 @@ def augmented_factor(
     if status != 0:
         raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
     return Phi, bound.value
+
+
+def observer_propagators(
+    model: Any, inputs: tuple[Array, ...], L: Array
+) -> tuple[Array, collocation.Propagators]:
+    """``(J22, propagators)`` of the observer block alone, all steps in one C call.
+
+    The values of :func:`synth.analysis.collocation.second_order_propagators` for ``J22 =
+    F_x - L C`` (to round-off), with ``reduced_matrix`` for
+    :func:`observer_adjoint_weights`. ``inputs``: :func:`table_inputs` of a table that
+    :func:`applies`.
+
+    Raises:
+        numpy.linalg.LinAlgError: A singular reduced stage matrix (names the step).
+    """
+    h, F_x, C = inputs[0], inputs[1], inputs[9]
+    N, s, n, _ = F_x.shape
+    sp = s * model.n_q
+    J, Z = np.empty((N, s, n, n)), np.empty((N, s, n, n))
+    R, M = np.empty((N, n, n)), np.empty((N, sp, sp))
+    lib = _library(model, C.shape[-2])
+    status = lib.hz_observer(N, h, F_x, C, np.ascontiguousarray(L, dtype=float), J, Z, R, M)
+    if status != 0:
+        raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
+    return J, collocation.Propagators(h=h, R=R, Z=Z, stage_matrix=None, reduced_matrix=M)
+
+
+def observer_adjoint_weights(
+    model: Any, prop: collocation.Propagators, J: Array, n_y: int
+) -> Array:
+    """:func:`synth.analysis.collocation.second_order_adjoint_weights` in one C call.
+
+    ``prop`` from :func:`observer_propagators` (its ``reduced_matrix``), ``J`` its
+    ``J22``, ``n_y`` the measurement size (selects the library).
+    """
+    if prop.reduced_matrix is None:
+        raise ValueError("need the reduced matrices of observer_propagators")
+    Lam = np.empty(J.shape)
+    lib = _library(model, n_y)
+    status = lib.hz_observer_adjoint(J.shape[0], prop.h, J, prop.reduced_matrix, Lam)
+    if status != 0:
+        raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
+    return Lam

@@ -68,7 +68,9 @@ unknowns (:func:`synth.analysis.collocation.second_order_propagators`,
 pairwise products, and BLAS pinned to one thread (:func:`one_blas_thread`). The full
 ``A`` (:meth:`OrbitLinearization.augmented_jacobian`) runs all of one domain's steps in
 one call of a compiled C kernel (:mod:`synth.analysis.compiled`: the same formulas fused
-per step) where the observer's ``J22`` is of second-order form, else the numpy kernels;
+per step) where the observer's ``J22`` is of second-order form, and so do the observer's
+stage solve and adjoint weights (:meth:`~OrbitLinearization.error_factors`,
+:meth:`~OrbitLinearization.error_derivative`); else the numpy kernels;
 the sensitivities fold the outer factors into all pieces with one product each and fit
 the parameters by Cholesky normal equations where well conditioned. ``reference=True``
 (on :meth:`OrbitLinearization.augmented_jacobian`, ``state_jacobian``,
@@ -687,16 +689,25 @@ class OrbitLinearization:
         ``dPhi22/dL[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``, from ``dJ22 = -dL C`` and
         ``dPhi = sum_kj P_k Lam_kj dJ_kj Z_kj Phi_k``; ``Lam`` on ``s n_q`` unknowns when
         :meth:`error_factors` solved the stages so
-        (:func:`synth.analysis.collocation.second_order_adjoint_weights`).
+        (:func:`synth.analysis.collocation.second_order_adjoint_weights`, in C where
+        :mod:`synth.analysis.compiled` applies; then ``C`` has no velocity columns and
+        ``C Z`` reads only the configuration rows of ``Z``).
         """
         _, prefix = collocation.transition(er.prop.R)
         suffix = collocation.suffix_products(er.prop.R)
-        if er.prop.stage_matrix is None:  # second_order_propagators
+        inputs = self._compiled_inputs(table)
+        if er.prop.stage_matrix is None and inputs is not None:  # C of observer_propagators
+            Lam = compiled.observer_adjoint_weights(self.model, er.prop, er.J, inputs[9].shape[-2])
+        elif er.prop.stage_matrix is None:  # second_order_propagators
             Lam = collocation.second_order_adjoint_weights(er.prop, er.J, self.model.n_q)
         else:
             Lam = er.prop.adjoint_weights(er.J)
         alpha = -(suffix[:, None] @ Lam)
-        beta = table.C @ er.prop.Z @ prefix[:, None]
+        if inputs is not None:
+            p = self.model.n_q
+            beta = inputs[9][..., :p] @ er.prop.Z[..., :p, :] @ prefix[:, None]
+        else:
+            beta = table.C @ er.prop.Z @ prefix[:, None]
         n = self.model.n_x
         return alpha.reshape(-1, n, n), beta.reshape(-1, beta.shape[-2], n)
 
@@ -781,10 +792,15 @@ class OrbitLinearization:
         The stage equations are solved on ``s n_q`` unknowns when ``J22`` has the
         second-order rows ``[J_qq, I]`` (a configuration measurement,
         :func:`synth.analysis.collocation.second_order_propagators`), and ``Phi`` is a
-        pairwise product; ``reference``: full stage matrices and a sequential product.
+        pairwise product (all steps in one C call of :mod:`synth.analysis.compiled`
+        where it applies); ``reference``: full stage matrices and a sequential product.
         """
         if table.C is None:
             raise InvalidInput(f"{self.model.name}: prepared without a measurement model")
+        inputs = None if reference else self._compiled_inputs(table)
+        if inputs is not None:  # one C call (synth.analysis.compiled), the same values
+            J, prop = compiled.observer_propagators(self.model, inputs, L)
+            return DomainError(collocation.product(prop.R), prop, J)
         J = table.F_x - np.asarray(L, dtype=float) @ table.C
         n_q = self.model.n_q
         if reference or not collocation.second_order(J, n_q):
@@ -858,6 +874,20 @@ class OrbitLinearization:
         )
         return AugmentedJacobian(A, A_red, A12, state, error)
 
+    def _compiled_inputs(self, tab: DomainTable) -> tuple[Array, ...] | None:
+        """:func:`synth.analysis.compiled.table_inputs` of a table, cached, or None.
+
+        None where the compiled kernels do not apply (passive, or ``J22`` not of
+        second-order form).
+        """
+        key = id(tab)
+        if key not in self._compiled:
+            applies = self.controller is not None and compiled.applies(self.model, tab)
+            self._compiled[key] = (
+                compiled.table_inputs(tab, self._fast_terms(tab)) if applies else None
+            )
+        return self._compiled[key]
+
     def _compiled_factor(
         self, tab: DomainTable, xi: Mapping[str, Array] | None, gains: ObserverGains
     ) -> Array | None:
@@ -868,16 +898,8 @@ class OrbitLinearization:
         checks it and raises); the inputs are cached per table.
         """
         H = self.H(xi, tab.domain)
-        if H is None:
-            return None
-        key = id(tab)
-        if key not in self._compiled:
-            applies = compiled.applies(self.model, tab)
-            self._compiled[key] = (
-                compiled.table_inputs(tab, self._fast_terms(tab)) if applies else None
-            )
-        inputs = self._compiled[key]
-        if inputs is None:
+        inputs = self._compiled_inputs(tab)
+        if H is None or inputs is None:
             return None
         Phi, bound = compiled.augmented_factor(self.model, inputs, H, gains.L(tab.domain))
         return Phi if bound < CHART_MAX_COND else None
