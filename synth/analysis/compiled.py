@@ -101,10 +101,10 @@ def applies(model: Any, table: Any) -> bool:
     """Whether the kernel serves this table (measured, ``J22`` of second-order form).
 
     ``J22 = F_x - L C`` has the rows ``[J_qq, I]`` for every ``L`` when ``F_x`` has them
-    and ``C`` has no velocity columns.
+    and ``C`` has no velocity columns; the loop must be underactuated (a slow block).
     """
     p = model.n_q
-    if table.C is None or 2 * p != model.n_x or model.n_u == 0:
+    if table.C is None or 2 * p != model.n_x or not 0 < 2 * model.n_u < model.n_x:
         return False
     eye = np.broadcast_to(np.eye(p), (*table.F_x.shape[:2], p, p))
     return bool(np.array_equal(table.F_x[..., :p, p:], eye) and not np.any(table.C[..., p:]))
