@@ -63,11 +63,14 @@ SENSITIVITY_RTOL = 1e-5
 PARAMETER_STEP = 1e-4
 #: Proposition 1's yaw columns (issue target), relative to the block's size.
 YAW_COLUMN_TOL = 1e-10
-#: The batched kernels against the reference kernel (``reference=True``) on the same
-#: tables: the same discrete scheme solved by other factorizations, associations and an
-#: other basis of each slow chart, so they agree to round-off relative to the largest
-#: entry (measured 1e-13 to 4e-13 for A and its blocks).
-KERNEL_RTOL = 1e-12
+#: The batched and compiled kernels against the reference kernel (``reference=True``) on
+#: the same tables: the same discrete scheme solved by other factorizations, associations
+#: and another basis of each slow chart, so they agree to round-off relative to the
+#: largest entry. The products cancel: on fivelink |D Pi| |Phi| / |A| = 168 * 283 / 3.7
+#: ~ 1.3e4, so round-off of either kernel reaches ~1.3e4 eps = 2.9e-12 (a bound that
+#: does not depend on the BLAS build); measured up to 9.1e-13 (fivelink, numpy kernel)
+#: and 8.5e-13 (biped3d, compiled kernel).
+KERNEL_RTOL = 3e-12
 #: The same for dA11/dxi: a difference of products with |A11| ~ 1e3 (rho 15.6) in
 #: which the charts are held, relative to max |dA11/dxi| (measured 3.4e-12 on biped3d).
 KERNEL_SENSITIVITY_RTOL = 1e-11
