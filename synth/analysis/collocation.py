@@ -44,9 +44,14 @@ __all__ = [
     "GAUSS_A",
     "GAUSS_B",
     "GAUSS_C",
+    "GAUSS_ALPHA",
+    "GAUSS_ALPHA2",
     "ORDER",
     "Propagators",
     "stage_times",
+    "stage_matrix",
+    "stage_rhs",
+    "weighted_sum",
     "graded_edges",
     "propagators",
     "coupling_propagators",
@@ -83,8 +88,9 @@ GAUSS_A = np.array(
 #: Order of the method at the step ends.
 ORDER = 2 * GAUSS_STAGES
 #: ``alpha = A^-1``, ``alpha 1`` and ``alpha^T b`` (the stage equations divided by ``A``).
-_ALPHA = np.linalg.inv(GAUSS_A)
-_ALPHA2 = _ALPHA @ _ALPHA
+GAUSS_ALPHA = np.linalg.inv(GAUSS_A)
+#: ``alpha^2`` (the second-order stage equations divided by ``A^2``).
+GAUSS_ALPHA2 = GAUSS_ALPHA @ GAUSS_ALPHA
 
 
 def stage_times(edges: Array) -> Array:
@@ -152,7 +158,7 @@ class Propagators:
         return np.swapaxes(X.reshape(N, s, n, n), 2, 3)
 
 
-def _stage_matrix(J: Array, h: Array) -> Array:
+def stage_matrix(J: Array, h: Array) -> Array:
     """``S_k = I - h (A (x) I) blockdiag(J_k)`` ``(N, s n, s n)``: blocks ``-h a_ij J_j``."""
     return _identity_minus(h, np.swapaxes(J, 1, 2)[:, None])
 
@@ -188,10 +194,10 @@ def propagators(J: Array, edges: Array) -> Propagators:
     h = np.diff(np.asarray(edges, dtype=float))
     if h.size != N:
         raise ValueError(f"{N} steps of J but {h.size} between the edges")
-    S = _stage_matrix(J, h)
+    S = stage_matrix(J, h)
     ones = np.broadcast_to(np.tile(np.eye(n), (s, 1)), (N, s * n, n))
     Z = np.linalg.solve(S, ones).reshape(N, s, n, n)
-    R = np.eye(n) + _weighted_sum(h, J @ Z)
+    R = np.eye(n) + weighted_sum(h, J @ Z)
     return Propagators(h=h, R=R, Z=Z, stage_matrix=S)
 
 
@@ -218,16 +224,16 @@ def driven_propagators(first: Propagators, J11: Array, F: Array) -> tuple[Array,
     N, s, n1, n2 = F.shape
     if first.stage_matrix is None:
         raise ValueError("driven blocks need the full stage matrix (propagators, not second_order)")
-    Z12 = np.linalg.solve(first.stage_matrix, _stage_rhs(first.h, F)).reshape(N, s, n1, n2)
-    return _weighted_sum(first.h, J11 @ Z12 + F), Z12
+    Z12 = np.linalg.solve(first.stage_matrix, stage_rhs(first.h, F)).reshape(N, s, n1, n2)
+    return weighted_sum(first.h, J11 @ Z12 + F), Z12
 
 
-def _weighted_sum(h: Array, X: Array) -> Array:
+def weighted_sum(h: Array, X: Array) -> Array:
     """``h_k sum_i b_i X_ki`` ``(N, a, b)`` of stage arrays ``X`` ``(N, s, a, b)``."""
     return np.tensordot(GAUSS_B, X, axes=(0, 1)) * h[:, None, None]
 
 
-def _stage_rhs(h: Array, F: Array) -> Array:
+def stage_rhs(h: Array, F: Array) -> Array:
     """``h_k sum_j a_ij F_kj`` stacked over ``i``: ``(N, s a, b)`` from ``F`` ``(N, s, a, b)``."""
     N, s, a, b = F.shape
     out = np.tensordot(GAUSS_A, F, axes=(1, 1))  # (s, N, a, b)
@@ -275,12 +281,12 @@ def second_order_propagators(J: Array, edges: Array, n_q: int) -> Propagators:
     p = n_q
     Jqq = J[..., :p, :p]
     out, Kq = _second_order_matrix(J, h, p)
-    ha = h[:, None, None] * _ALPHA[None]  # (N, s, s): h alpha_ij
+    ha = h[:, None, None] * GAUSS_ALPHA[None]  # (N, s, s): h alpha_ij
     hh = (h * h)[:, None, None]
     rhs = np.empty((N, s, p, n))
     rhs[..., :p] = np.einsum("kij,kjab->kiab", ha, Jqq) + hh[:, None] * Kq
     rhs[..., p:] = 0.0
-    rho = _ALPHA @ np.ones(s)
+    rho = GAUSS_ALPHA @ np.ones(s)
     for i in range(s):
         rhs[:, i, :, p:] += (h[:, None, None] * rho[i]) * np.eye(p)
     Dq = np.linalg.solve(out, rhs.reshape(N, s * p, n)).reshape(N, s, p, n)
@@ -288,12 +294,12 @@ def second_order_propagators(J: Array, edges: Array, n_q: int) -> Propagators:
     Zq = Z[:, :, :p]
     np.copyto(Zq, Dq)
     Zq[..., :p] += np.eye(p)
-    aDq = np.einsum("ij,kjab->kiab", _ALPHA, Dq) / h[:, None, None, None]
+    aDq = np.einsum("ij,kjab->kiab", GAUSS_ALPHA, Dq) / h[:, None, None, None]
     Z[:, :, p:] = aDq - Jqq @ Zq
     # R - I = h sum_i b_i J_i Z_i; its q rows are h sum_i b_i (J_qq Z^q + Z^v)_i =
     # sum_j (alpha^T b)_j Delta^q_j, its v rows one product [h b_i J_v,i]_i [Z_i]_i
     R = np.empty((N, n, n))
-    R[:, :p] = np.tensordot(_ALPHA.T @ GAUSS_B, Dq, axes=(0, 1))
+    R[:, :p] = np.tensordot(GAUSS_ALPHA.T @ GAUSS_B, Dq, axes=(0, 1))
     Jv = (h[:, None, None, None] * GAUSS_B[None, :, None, None]) * J[:, :, p:]
     R[:, p:] = np.swapaxes(Jv, 1, 2).reshape(N, p, s * n) @ Z.reshape(N, s * n, n)
     R += np.eye(n)
@@ -305,12 +311,12 @@ def _second_order_matrix(J: Array, h: Array, p: int) -> tuple[Array, Array]:
     N, s = J.shape[:2]
     Jqq, Jvq, Jvv = J[..., :p, :p], J[..., p:, :p], J[..., p:, p:]
     Kq = Jvq - Jvv @ Jqq  # (N, s, p, p)
-    ha = h[:, None, None] * _ALPHA[None]  # (N, s, s): h alpha_ij
+    ha = h[:, None, None] * GAUSS_ALPHA[None]  # (N, s, s): h alpha_ij
     M = np.empty((N, s, p, s, p))
     np.add(Jqq.transpose(0, 2, 1, 3)[:, None], Jvv[:, :, :, None, :], out=M)
     M *= -ha[:, :, None, :, None]
     out = M.reshape(N, s * p, s * p)
-    out += np.kron(_ALPHA2, np.eye(p))
+    out += np.kron(GAUSS_ALPHA2, np.eye(p))
     hh = (h * h)[:, None, None]
     for i in range(s):
         M[:, i, :, i, :] -= hh * Kq[:, i]
@@ -336,8 +342,8 @@ def second_order_adjoint_weights(prop: Propagators, J: Array, n_q: int) -> Array
         raise ValueError("J is not of second-order form [J_qq, I] in its first n_q rows")
     p, h = n_q, prop.h
     M = prop.reduced_matrix if prop.reduced_matrix is not None else _second_order_matrix(J, h, p)[0]
-    beta = _ALPHA.T @ GAUSS_B
-    gamma = _ALPHA.T @ beta
+    beta = GAUSS_ALPHA.T @ GAUSS_B
+    gamma = GAUSS_ALPHA.T @ beta
     hh = (h * h)[:, None, None]
     # r^T_i (p, n): [h^2 beta_i I, h gamma_i I - h^2 beta_i J_qq,i^T]
     rhs = np.zeros((N, s, p, n))
@@ -349,7 +355,7 @@ def second_order_adjoint_weights(prop: Propagators, J: Array, n_q: int) -> Array
     Lam = np.empty((N, s, n, n))
     Lam[..., p:] = np.swapaxes(LvT, -1, -2)
     # Lq_i^T = sum_j alpha_ji Lv_j^T / h - beta_i E_v^T - J_vv,i^T Lv_i^T
-    LqT = np.einsum("ji,kjab->kiab", _ALPHA, LvT) / h[:, None, None, None]
+    LqT = np.einsum("ji,kjab->kiab", GAUSS_ALPHA, LvT) / h[:, None, None, None]
     LqT -= np.swapaxes(J[..., p:, p:], -1, -2) @ LvT
     LqT[..., p:] -= beta[None, :, None, None] * np.eye(p)
     Lam[..., :p] = np.swapaxes(LqT, -1, -2)

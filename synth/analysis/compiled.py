@@ -69,8 +69,8 @@ def _c_text(n_x: int, n_u: int, n_q: int, n_y: int) -> str:
         n_y=n_y,
         A=[_numbers(row) for row in collocation.GAUSS_A],
         b=_numbers(collocation.GAUSS_B),
-        alpha=[_numbers(row) for row in collocation._ALPHA],
-        alpha2=[_numbers(row) for row in collocation._ALPHA2],
+        alpha=[_numbers(row) for row in collocation.GAUSS_ALPHA],
+        alpha2=[_numbers(row) for row in collocation.GAUSS_ALPHA2],
     )
 
 

@@ -518,10 +518,10 @@ class OrbitLinearization:
         C22 = P[..., f2:] - C21 @ Oq
         fast_step, fast_stage, weights = self._fast_terms(table)
         h = np.diff(table.edges)
-        S = collocation._stage_matrix(C22, h)
+        S = collocation.stage_matrix(C22, h)
         F21 = C21 @ fast_stage  # (N, s, ns, 2m)
         parts = [np.broadcast_to(np.tile(np.eye(ns), (s, 1)), (N, s * ns, ns))]
-        parts.append(collocation._stage_rhs(h, F21))
+        parts.append(collocation.stage_rhs(h, F21))
         drive = None if Z22 is None else -(table.F_u @ (K @ Z22))  # J12 Z22 = -F_u K Z22
         if drive is not None:
             c = drive.shape[-1]
@@ -529,18 +529,18 @@ class OrbitLinearization:
             w1 = weights @ fast_drive.reshape(N, s * 2, m * c)  # rows (pos, vel) x m
             w1 = w1.reshape(N, 1 + s, f2, c)
             F12 = C21 @ w1[:, 1:] + Q[:, None] @ drive
-            parts.append(collocation._stage_rhs(h, F12))
+            parts.append(collocation.stage_rhs(h, F12))
         sol = np.linalg.solve(S, np.concatenate(parts, axis=-1)).reshape(N, s, ns, -1)
         Z_slow = sol[..., :ns]
         Z21 = sol[..., ns : ns + f2]
-        R_slow = np.eye(ns) + collocation._weighted_sum(h, C22 @ Z_slow)
-        R21 = collocation._weighted_sum(h, C22 @ Z21 + F21)
+        R_slow = np.eye(ns) + collocation.weighted_sum(h, C22 @ Z_slow)
+        R21 = collocation.weighted_sum(h, C22 @ Z21 + F21)
         slow = collocation.Propagators(h=h, R=R_slow, Z=Z_slow, stage_matrix=S)
         # R_w T_l, T_l = [O_l; Q]: rows [fast_step O_l; R21 O_l + R_slow Q]
         top = [fast_step @ O_l]
         bottom = [R21 @ O_l + R_slow @ Q]
         if drive is not None:
-            R12_slow = collocation._weighted_sum(h, C22 @ sol[..., ns + f2 :] + F12)
+            R12_slow = collocation.weighted_sum(h, C22 @ sol[..., ns + f2 :] + F12)
             top.append(w1[:, 0])
             bottom.append(R12_slow)
         Y1 = np.concatenate(top, axis=-1)
