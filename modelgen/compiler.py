@@ -10,13 +10,15 @@ never loaded and a changed one never overwritten in place.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,7 @@ __all__ = [
     "cached_library",
     "casadi_library",
     "casadi_source",
+    "ctypes_library",
 ]
 
 #: Flags for the model library. No -ffast-math: results must match IEEE evaluation order.
@@ -41,6 +44,9 @@ LARGE_FUNCTION_FLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
 
 #: Libraries loaded in this process, by path (a path names its content) and load options.
 _LOADED: dict[tuple[Path, tuple[tuple[str, Any], ...]], Any] = {}
+#: Plain C libraries loaded in this process, by path (ctypes keeps one handle per path).
+_CTYPES: dict[Path, ctypes.CDLL] = {}
+_CTYPES_LOCK = threading.Lock()
 
 
 def compiler() -> str:
@@ -162,6 +168,28 @@ def casadi_library(
     function = ca.external(name, str(lib), options or {})
     _LOADED[memo] = function
     return function
+
+
+def ctypes_library(path: Path, signatures: Mapping[str, tuple[Any, list[Any]]]) -> ctypes.CDLL:
+    """The library at ``path`` (from :func:`cached_library`), loaded once per process.
+
+    Args:
+        path: The compiled library.
+        signatures: ``{function: (restype, argtypes)}`` set on first load.
+
+    Returns:
+        A ``ctypes.CDLL`` (the GIL is released during its calls).
+    """
+    with _CTYPES_LOCK:
+        lib = _CTYPES.get(path)
+        if lib is None:
+            lib = ctypes.CDLL(str(path))
+            for name, (restype, argtypes) in signatures.items():
+                function = getattr(lib, name)
+                function.restype = restype
+                function.argtypes = argtypes
+            _CTYPES[path] = lib
+        return lib
 
 
 def casadi_source(functions: list[Any]) -> str:

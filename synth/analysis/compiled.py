@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from modelgen.compiler import cached_library
+from modelgen.compiler import cached_library, ctypes_library
 from modelgen.emit import render_template
 from synth.analysis import collocation
 
@@ -48,6 +48,16 @@ Array = np.ndarray
 #: The template of the kernel (under ``templates/``).
 TEMPLATE = "c/augmented_steps.c.jinja"
 _DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+#: The C entry points of the kernel (see the template).
+_SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
+    "hz_augmented": (
+        ctypes.c_int,
+        [ctypes.c_int] + [_DOUBLES] * 16 + [ctypes.POINTER(ctypes.c_double)],
+    ),
+    "hz_observer": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 8),
+    "hz_observer_adjoint": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 4),
+}
+#: Loaded kernels by package and dimensions (the text is rendered once per process).
 _LIBRARIES: dict[tuple[Path, tuple[int, ...]], ctypes.CDLL] = {}
 _LOCK = threading.Lock()
 
@@ -84,15 +94,7 @@ def _library(model: Any, n_y: int) -> ctypes.CDLL:
         text = _c_text(*dims)
         # the rendered text is the key: it holds every input (template, sizes, tableau)
         path = cached_library(model.package_dir, "augmented_steps", lambda: text, text)
-        lib = ctypes.CDLL(str(path))
-        lib.hz_augmented.restype = ctypes.c_int
-        lib.hz_augmented.argtypes = (
-            [ctypes.c_int] + [_DOUBLES] * 16 + [ctypes.POINTER(ctypes.c_double)]
-        )
-        lib.hz_observer.restype = ctypes.c_int
-        lib.hz_observer.argtypes = [ctypes.c_int] + [_DOUBLES] * 8
-        lib.hz_observer_adjoint.restype = ctypes.c_int
-        lib.hz_observer_adjoint.argtypes = [ctypes.c_int] + [_DOUBLES] * 4
+        lib = ctypes_library(path, _SIGNATURES)
         _LIBRARIES[(model.package_dir, dims)] = lib
         return lib
 

@@ -34,7 +34,7 @@ import scipy
 # key holds scipy's version, so another release regenerates the library)
 from scipy.integrate._ivp import dop853_coefficients as dop853
 
-from modelgen.compiler import cached_library, casadi_source
+from modelgen.compiler import cached_library, casadi_source, ctypes_library
 from modelgen.emit import render_template
 from modelgen.runtime import GeneratedModel
 from synth.control import loops
@@ -63,9 +63,19 @@ _POWER = dop853.INTERPOLATOR_POWER
 
 Array = np.ndarray
 _DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-_LIBRARIES: dict[Path, ctypes.CDLL] = {}
-_LOCK = threading.Lock()
 _COMPILE_LOCK = threading.Lock()
+_DP, _IP, _LP = (ctypes.POINTER(t) for t in (ctypes.c_double, ctypes.c_int, ctypes.c_long))
+_C = ctypes.c_double
+#: The C entry points of the stepper library (see the template).
+_SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
+    "hz_integrate": (ctypes.c_int, [
+        _DP, _DOUBLES, _DP, _C, _DOUBLES, _C, _C, _C, ctypes.c_int, _C, ctypes.c_int,
+        _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
+    ]),
+    "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES]),
+    "hz_state_size": (ctypes.c_int, []),
+    "hz_probe_size": (ctypes.c_int, []),
+}  # fmt: skip
 
 
 class DenseSteps:
@@ -148,7 +158,7 @@ class CompiledLoop:
     """
 
     def __init__(self, library: Path, definition: LoopDefinition) -> None:
-        lib = _load(library)
+        lib = ctypes_library(library, _SIGNATURES)
         self._lib = lib
         self.n = int(lib.hz_state_size())
         self.n_probe = int(lib.hz_probe_size())
@@ -254,26 +264,6 @@ class CompiledLoop:
         if Z.shape[0] and self._lib.hz_probe(Z.shape[0], Z, self.P, out) != 0:
             raise FloatingPointError("probe evaluation failed")
         return out
-
-
-def _load(library: Path) -> ctypes.CDLL:
-    """The library at ``library`` with the stepper's signatures (loaded once per process)."""
-    with _LOCK:
-        lib = _LIBRARIES.get(library)
-        if lib is None:
-            lib = ctypes.CDLL(str(library))  # CDLL: the GIL is released during calls
-            dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
-            lp = ctypes.POINTER(ctypes.c_long)
-            lib.hz_integrate.restype = ctypes.c_int
-            lib.hz_integrate.argtypes = [
-                dp, _DOUBLES, dp, ctypes.c_double, _DOUBLES,
-                ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_int,
-                ctypes.c_double, ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ip, ip, lp,
-            ]  # fmt: skip
-            lib.hz_probe.restype = ctypes.c_int
-            lib.hz_probe.argtypes = [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES]
-            _LIBRARIES[library] = lib
-        return lib
 
 
 @functools.lru_cache(maxsize=1)
