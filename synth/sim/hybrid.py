@@ -362,8 +362,6 @@ class _StepSimulator:
         self.guard = _Guard(model, domain)
         self.loop = None if opts.loop is None else opts.loop(domain)
         self.points = push_points(opts.disturbances)
-        #: Push forces on ``points`` during the current segment, ``(3 k,)`` N.
-        self.forces = np.zeros(3 * len(self.points))
         axes = list(model.meta.get("translation_axes", []))
         self.normal_axis = axes.index("z") if "z" in axes else len(axes) - 1
 
@@ -371,17 +369,16 @@ class _StepSimulator:
     def u(self, t: float, x: Array) -> Any:
         return None if self.o.control is None else self.o.control(self.domain, t, x)
 
-    def rhs(self, t: float, x: Array) -> Array:
+    def rhs(self, t: float, x: Array, forces: Array) -> Array:
+        """Closed-loop field plus the push ``forces`` ``(3 k,)`` N on ``points``."""
         if self.o.vector_field is not None:
             dx = np.array(self.o.vector_field(self.domain, t, x), dtype=float)
         else:
             dx = np.asarray(self.model.dynamics(self.domain, x, self.u(t, x), self.o.p))
-        if np.any(self.forces):
+        if np.any(forces):
             n = self.model.n_q
             dx = dx.copy()
-            dx[n : 2 * n] += push_acceleration(
-                self.model, self.domain, x[:n], self.points, self.forces
-            )
+            dx[n : 2 * n] += push_acceleration(self.model, self.domain, x[:n], self.points, forces)
         return dx
 
     def ahead(self, x: Array) -> bool:
@@ -400,12 +397,18 @@ class _StepSimulator:
 
     # -- one integration segment, by either route
     def segment(
-        self, t_seg: float, t_end: float, x_seg: Array, events: tuple[Any, ...], above: bool
+        self,
+        t_seg: float,
+        t_end: float,
+        x_seg: Array,
+        events: tuple[Any, ...],
+        above: bool,
+        forces: Array,
     ) -> _Segment:
         o = self.o
         if self.loop is None:
             sol = solve_ivp(
-                self.rhs,
+                lambda t, x: self.rhs(t, x, forces),
                 (t_seg, t_end),
                 x_seg,
                 method="DOP853",
@@ -421,7 +424,7 @@ class _StepSimulator:
             )
         seg = self.loop.integrate(
             t_seg, x_seg, t_end, rtol=o.rtol, atol=o.atol, max_step=o.t_max_step,
-            mode=0 if above else 1, lift=LIFT_OFF_HEIGHT, forces=self.forces,
+            mode=0 if above else 1, lift=LIFT_OFF_HEIGHT, forces=forces,
         )  # fmt: skip
         if seg.status < 0 or seg.steps is None:
             message = (
@@ -561,8 +564,8 @@ class _StepSimulator:
             events = (ev_down, ev_min) if above else (ev_up,)
             # a segment never straddles a push switch: the field is smooth inside it
             t_stop = min([t for t in switches if t > t_seg] + [t_end])
-            self.forces = push_forces(o.disturbances, self.points, 0.5 * (t_seg + t_stop))
-            sol = self.segment(t_seg, t_stop, x_seg, events, above)
+            forces = push_forces(o.disturbances, self.points, 0.5 * (t_seg + t_stop))
+            sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
             t_last = float(sol.t[-1])
             if sol.status < 0:
                 raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
@@ -813,23 +816,28 @@ def simulate(
     for push in pushes:  # bad input is reported before anything runs
         check_point(model, push.point)
     points = push_points(pushes)
-    loop = None
-    if integrator != "scipy" and not explicit:
-        if compiled_loop(model, controller, domain, p, points) is not None:
-
-            def loop(d: str) -> Any:
-                return compiled_loop(model, controller, d, p, points)
-
-        elif integrator == "compiled":
-            raise InvalidInput(
-                f"{model.name}: the compiled integrator runs a VirtualConstraintController, "
-                f"an Observer or the unforced model, not {type(controller).__name__}"
-            )
-    elif integrator == "compiled":
+    if integrator == "compiled" and explicit:
         raise InvalidInput(
             f"{model.name}: the compiled integrator cannot run an explicit control or "
             f"vector_field (use integrator='scipy')"
         )
+    loop = None
+    first = None
+    if integrator != "scipy" and not explicit:
+        first = compiled_loop(model, controller, domain, p, points)
+        if first is None and integrator == "compiled":
+            raise InvalidInput(
+                f"{model.name}: the compiled integrator runs a VirtualConstraintController, "
+                f"an Observer or the unforced model, not {type(controller).__name__}"
+            )
+    if first is not None:
+        loops: dict[str, Any] = {domain: first}  # one per domain for all steps of this call
+
+        def loop(d: str) -> Any:
+            if d not in loops:
+                loops[d] = compiled_loop(model, controller, d, p, points)
+            return loops[d]
+
     if controller is not None:  # explicit callables override the controller's own
         feedback = controller.simulation_options()
         control = feedback["control"] if control is None else control
