@@ -133,7 +133,7 @@ class Setting:
         return observer_gains(eta, self.obs_maps, self.model.n_x, self.measurement.size)
 
     def step_times(self) -> tuple[float, ...]:
-        return (self.orbit.step_time,) * 2
+        return self.orbit.step_times
 
     def controller(self, theta: np.ndarray) -> Any:
         xi = {d: Pi @ theta for d, Pi in self.ctl_maps.items()}

@@ -207,16 +207,14 @@ def _configure_orbit(p: argparse.ArgumentParser) -> None:
 
 def _a11(orbit: Any) -> Any:
     from synth.analysis.linearization import OrbitLinearization
-    from synth.sim.poincare_map import domain_cycle
 
     model = orbit.controller.model
-    cycle = domain_cycle(model, orbit.domain)
     lin = OrbitLinearization.prepare(
         model=model,
         controller=orbit.controller,
         domain=orbit.domain,
         x0=orbit.x0,
-        step_times=(orbit.step_time,) * len(cycle),
+        step_times=orbit.step_times,
     )
     return lin.state_jacobian(estimate_error=True)
 

@@ -116,7 +116,7 @@ def biped3d() -> tuple:
     from generated.biped3d import model
 
     orbit = load_orbit(model)
-    lin = prepare_design(model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,) * 2)
+    lin = prepare_design(model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times)
     return model, orbit, lin
 
 

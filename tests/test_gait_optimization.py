@@ -270,14 +270,14 @@ def test_invalid_json(tmp_path: Path) -> None:
     path = _write(tmp_path, '{"format": 1, "model": ')
     with pytest.raises(GaitFileError) as exc:
         Gait.load(path)
-    _assert_one_line(exc, path, "<json>")
+    _assert_one_line(exc, path, "json")
 
 
 def test_missing_file(tmp_path: Path) -> None:
     path = tmp_path / "nope.json"
     with pytest.raises(GaitFileError) as exc:
         Gait.load(path)
-    _assert_one_line(exc, path, "<file>")
+    _assert_one_line(exc, path, "file")
 
 
 def test_hash_mismatch(tmp_path: Path, good_file: dict[str, Any]) -> None:

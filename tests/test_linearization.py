@@ -266,7 +266,7 @@ def test_biped3d_augmented_matches_cvodes(biped3d: tuple) -> None:
     model, orbit, lin, gains, _ = biped3d
     observer = Observer(orbit.controller, lin.measurement, gains)
     ref = output_feedback_jacobian(
-        model, observer, orbit.domain, orbit.x0, step_times=(orbit.step_time,) * 2
+        model, observer, orbit.domain, orbit.x0, step_times=orbit.step_times
     )
     ours = lin.augmented_jacobian(gains)
     assert _rel(ours.A11, ref.A11) <= 1e-8

@@ -62,7 +62,7 @@ def test_phase_strictly_monotone_on_orbit(name: str) -> None:
 
 def test_orbit_file_errors(tmp_path: Path) -> None:
     model = _model("fivelink")
-    with pytest.raises(OrbitFileError, match=r"missing.json: <file>: cannot read"):
+    with pytest.raises(OrbitFileError, match=r"missing.json: file: cannot read"):
         load_orbit(model, tmp_path / "missing.json")
     good = json.loads((model.package_dir / ORBIT_FILE).read_text())
     bad = dict(good, model_hash="0" * 64)

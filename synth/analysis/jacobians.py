@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from synth.sim.poincare_map import Section
+from synth.cycle import Section
 from synth.spectra import eigenvalues
 
 __all__ = ["StateJacobian", "ErrorJacobian", "AugmentedJacobian"]

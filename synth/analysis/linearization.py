@@ -38,7 +38,7 @@ collocated directly (block-triangular stage equations in ``(w, e)``).
 
 Per domain ``v`` (post-impact section, later domains on the left, as in
 :mod:`synth.analysis.reference`): ``M_v = D_v Pi_v Phi11_v(T_v)``, ``P = prod M_v``, ``A11`` is
-``P`` in the chart of :class:`synth.sim.poincare_map.Section`; ``A22 = prod D_v Phi22_v``;
+``P`` in the chart of :class:`synth.cycle.Section`; ``A22 = prod D_v Phi22_v``;
 ``A = prod diag(D_v, D_v) diag(Pi_v, I) Phi_a,v`` ``(2 n_x, 2 n_x)``. ``A11`` never
 touches the observer tables, ``A22`` never the controller's.
 
@@ -105,8 +105,8 @@ from synth.analysis.tables import (
     nominal_solution,
 )
 from synth.control.observer import ObserverGains
+from synth.cycle import Section, domain_cycle
 from synth.errors import IntegrationFailed, InvalidInput
-from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
     "COLLOCATION_TOL",

@@ -32,7 +32,7 @@ with, for each domain ``v`` of the nominal cycle started at its post-impact stat
 (:func:`synth.sim.hybrid.simulate`, impacts to 1e-13 s), or, with ``step_times`` (e.g. the
 stored ``orbit.step_time`` per domain), from the given times with each domain started at
 ``Delta`` of the previous integrated end state. For a stored orbit they agree with
-the stride symmetry ``x*_L(t) = S_x x*_R(t)`` (:func:`synth.gaits.orbit.stride_mirror`),
+the stride symmetry ``x*_L(t) = S_x x*_R(t)`` (:func:`synth.cycle.stride_mirror`),
 which is not assumed: both domains are integrated with the controller's own
 ``curves[d]`` and ``xi[d]``.
 
@@ -48,7 +48,7 @@ and :mod:`synth.analysis.sensitivity` (eqs. 35-36).
 
 **Section basis.** ``DP`` maps onto the tangent space of the post-impact surface
 ``Sigma = {s_v1(q) = 0}`` and has the flow direction in its kernel. ``A11`` is the
-Jacobian of the section map in the chart of :class:`synth.sim.poincare_map.Section`
+Jacobian of the section map in the chart of :class:`synth.cycle.Section`
 (``Section.at(model, v1, x*)``): coordinates ``z = x`` without ``q[j]``, ``j`` the
 dependent coordinate (largest ``|ds/dq_j|``),
 
@@ -91,9 +91,9 @@ from synth.analysis.jacobians import AugmentedJacobian, ErrorJacobian, StateJaco
 from synth.control import virtual_constraints
 from synth.control.compiled import compiled_function
 from synth.control.virtual_constraints import control_expressions
+from synth.cycle import Section, domain_cycle
 from synth.errors import IntegrationFailed, InvalidInput
 from synth.sim.hybrid import StepRecord, simulate
-from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
     "VARIATIONAL_TOL",

@@ -40,8 +40,8 @@ from scipy.linalg import lapack
 from synth.analysis.linearization import OrbitLinearization, domain_product, one_blas_thread
 from synth.control.observer import ObserverGains
 from synth.control.virtual_constraints import mirror_output_matrix
+from synth.cycle import domain_cycle
 from synth.errors import InvalidInput
-from synth.sim.poincare_map import domain_cycle
 
 __all__ = [
     "MIRROR_TOL",

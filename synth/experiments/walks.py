@@ -34,11 +34,11 @@ import casadi as ca
 import numpy as np
 
 from synth.control.observer import Observer
+from synth.cycle import domain_cycle, stride_mirror
 from synth.errors import HybridSimulationError, InvalidInput
-from synth.gaits.orbit import ClosedLoopOrbit, stride_mirror
+from synth.gaits.orbit import ClosedLoopOrbit
 from synth.sim.disturbance import Disturbance, check_point
 from synth.sim.hybrid import simulate
-from synth.sim.poincare_map import domain_cycle
 
 __all__ = [
     "PAPER_FORCE",

@@ -31,26 +31,27 @@ the file and the field on malformed files and, if asked, on a model-hash mismatc
 
 from __future__ import annotations
 
-import json
-import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from synth.errors import SynthError
+from synth.persistence import (
+    DataFileError,
+    matrix_field,
+    plain,
+    read_json,
+    scalar_field,
+    write_json,
+)
 
 __all__ = [
-    "DataFileError",
     "FORMAT_VERSION",
     "Gait",
     "GaitFileError",
     "gait_path",
     "load_gait",
-    "write_atomic",
 ]
 
 #: Version of the JSON layout written by :meth:`Gait.save`.
@@ -77,19 +78,6 @@ _KEYS = (
     "solver",
     "verification",
 )
-
-
-class DataFileError(SynthError, ValueError):
-    """A synth data file (gait, orbit, options) is at fault: ``<file>: <field>: <problem>``.
-
-    One line; ``source``, ``field`` and ``problem`` are kept for callers.
-    """
-
-    def __init__(self, source: str, field: str, problem: str) -> None:
-        self.source = source
-        self.field = field
-        self.problem = problem
-        super().__init__(f"{source}: {field}: {problem}")
 
 
 class GaitFileError(DataFileError):
@@ -212,16 +200,15 @@ class Gait:
             "x": [[float(v) for v in row] for row in self.x],
             "u": [[float(v) for v in row] for row in self.u],
             "symmetry": [[float(v) for v in row] for row in self.symmetry],
-            "options": _plain(self.options),
-            "solver": _plain(self.solver),
-            "verification": _plain(self.verification),
+            "options": plain(self.options),
+            "solver": plain(self.solver),
+            "verification": plain(self.verification),
         }
 
     def save(self, path: str | Path) -> Path:
         """Write the gait as deterministic JSON text; returns the path."""
         path = Path(path)
-        write_atomic(path, _dumps(self.to_dict()) + "\n")
-        return path
+        return write_json(path, self.to_dict())
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<gait>") -> Gait:
@@ -231,7 +218,7 @@ class Gait:
             GaitFileError: On a missing, mistyped or inconsistent field.
         """
         if not isinstance(data, dict):
-            raise GaitFileError(source, "<top>", "must be a JSON object")
+            raise GaitFileError(source, "top level", "must be a JSON object")
         for key in _KEYS:
             if key not in data:
                 raise GaitFileError(source, key, "missing")
@@ -309,19 +296,8 @@ class Gait:
             GaitFileError: One line naming the file and field, on unreadable or malformed
                 files and on a hash mismatch.
         """
-        path = Path(path)
         source = str(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise GaitFileError(source, "<file>", f"cannot read ({exc.strerror})") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise GaitFileError(
-                source, "<json>", f"invalid JSON at line {exc.lineno}: {exc.msg}"
-            ) from None
-        gait = cls.from_dict(data, source)
+        gait = cls.from_dict(read_json(path, GaitFileError), source)
         if model_hash is not None and gait.model_hash != model_hash:
             raise GaitFileError(
                 source,
@@ -330,22 +306,6 @@ class Gait:
                 f"the model has {model_hash[:12]}... (re-run the gait optimization)",
             )
         return gait
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file beside it and ``os.replace``.
-
-    A reader never sees a half-written file, and a failure leaves the old file intact.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def gait_path(model: Any) -> Path:
@@ -373,54 +333,8 @@ def load_gait(model: Any, *, check_hash: bool = True) -> Gait:
 
 # ---------------------------------------------------------------------- helpers
 def _scalar(source: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise GaitFileError(source, key, f"must be a finite number, got {value!r}")
-    return float(value)
+    return scalar_field(source, key, value, GaitFileError)
 
 
 def _matrix(source: str, key: str, value: Any, *, ndim: int) -> Array:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise GaitFileError(source, key, "must be a (nested) list of numbers") from None
-    if arr.ndim != ndim or arr.size == 0:
-        kind = "list" if ndim == 1 else "list of equal-length rows"
-        raise GaitFileError(source, key, f"must be a non-empty {kind} of numbers")
-    if not np.all(np.isfinite(arr)):
-        raise GaitFileError(source, key, "contains a non-finite number")
-    return arr
-
-
-def _plain(value: Any) -> Any:
-    """Convert numpy scalars / arrays inside nested dicts and lists to plain JSON values."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    return value
-
-
-def _is_flat(value: Any) -> bool:
-    return isinstance(value, list) and not any(isinstance(v, list | dict) for v in value)
-
-
-def _dumps(value: Any, indent: int = 0) -> str:
-    """JSON text with dicts one key per line and flat lists (e.g. matrix rows) on one line."""
-    pad = "  " * (indent + 1)
-    if isinstance(value, dict):
-        if not value:
-            return "{}"
-        items = [f"{pad}{json.dumps(k)}: {_dumps(v, indent + 1)}" for k, v in value.items()]
-        return "{\n" + ",\n".join(items) + "\n" + "  " * indent + "}"
-    if isinstance(value, list) and value and not _is_flat(value):
-        items = [pad + _dumps(v, indent + 1) for v in value]
-        return "[\n" + ",\n".join(items) + "\n" + "  " * indent + "]"
-    return json.dumps(value, allow_nan=False)
+    return matrix_field(source, key, value, ndim=ndim, error=GaitFileError)

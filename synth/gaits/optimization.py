@@ -64,7 +64,8 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from synth.errors import InvalidInput, SynthError
+from synth.cycle import stride_mirror
+from synth.errors import SynthError
 from synth.gaits.gait import Gait
 from synth.gaits.options import (
     GUESS_STEP_LENGTH,
@@ -161,8 +162,7 @@ class _Pieces:
 # ---------------------------------------------------------------------- initial guess
 def _end_pose_map(model: Any, domain: str) -> Array:
     """``E`` with ``q(T) = E q(0)`` on a periodic gait: ``R^-1 S`` (``S = I``, one domain)."""
-    one_domain = model.next_domain(domain) == domain
-    S = np.eye(model.n_q) if one_domain else np.asarray(model.symmetry)
+    S = stride_mirror(model, domain)[: model.n_q, : model.n_q]
     return np.asarray(np.linalg.solve(model.relabel[domain], S))
 
 
@@ -335,11 +335,7 @@ class _Transcription:
         self.mg = mg
         # one-domain cycles (the impact relabels the legs): x+ = x0; two-domain cycles
         # (R -> L -> R): the next step is the mirror image, x+ = S_x x0
-        one_domain = pc.next == domain
-        if not one_domain and model.symmetry is None:
-            raise InvalidInput(f"{model.name}: a two-domain gait needs the model's symmetry")
-        S = np.eye(n_q) if one_domain else np.asarray(model.symmetry)
-        self.S_x = np.kron(np.eye(2), S)
+        self.S_x = stride_mirror(model, domain)
         p = ca.DM(model.default_p)
 
         # ---- variables (scaled): real = scale * z

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from synth.gaits.gait import DataFileError
+from synth.persistence import DataFileError
 
 __all__ = [
     "DEFAULT_Q_BOUND",
@@ -416,7 +416,7 @@ def load_options(path: str | Path, model: Any) -> GaitOptions:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise GaitOptionsError(source, "<file>", f"cannot read ({exc.strerror})") from None
+        raise GaitOptionsError(source, "file", f"cannot read ({exc.strerror})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -20,7 +20,6 @@ error of one full stride from x* with the final controller, and (b) the largest
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 from functools import partial
@@ -34,24 +33,21 @@ from scipy.interpolate import CubicHermiteSpline
 
 from modelgen.runtime import GeneratedModel
 from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintController
-from synth.errors import FixedPointNotConverged, HybridSimulationError, InvalidInput
-from synth.gaits.gait import DataFileError, write_atomic
+from synth.cycle import Section, curves_for_cycle, domain_cycle, stride_mirror, xi_for_cycle
+from synth.errors import FixedPointNotConverged, HybridSimulationError
 from synth.gaits.phase import PhaseFit, phase_curve_from_trajectory
+from synth.persistence import DataFileError, read_json, write_json
 from synth.sim.hybrid import simulate
-from synth.sim.poincare_map import Section, domain_cycle
 
 __all__ = [
     "ClosedLoopOrbit",
     "closed_loop_orbit",
-    "curves_for_cycle",
-    "xi_for_cycle",
     "ORBIT_FILE",
     "OrbitFileError",
     "load_orbit",
     "orbit_path",
     "measure_exactness",
     "save_orbit",
-    "stride_mirror",
 ]
 
 #: Newton stops when the half-stride map moves the state by less than this (rad, rad/s).
@@ -72,50 +68,6 @@ FRICTION = 0.6
 #: Integration tolerances of every orbit computation (DOP853).
 ORBIT_RTOL = 1e-12
 ORBIT_ATOL = 1e-12
-
-
-def stride_mirror(model: GeneratedModel, domain: str) -> np.ndarray:
-    """State map S_x taking the post-impact state of the next domain back to ``domain``.
-
-    Two-domain symmetric gaits: blockdiag(S, S) with S the coordinate mirror. One-domain
-    models: the identity (their impact map already swaps the legs).
-    """
-    if model.next_domain(domain) == domain:
-        return np.eye(model.n_x)
-    if model.symmetry is None:
-        raise InvalidInput(f"{model.name}: two domains but no symmetry map for a half stride")
-    S = model.symmetry
-    return np.block([[S, np.zeros_like(S)], [np.zeros_like(S), S]])
-
-
-def curves_for_cycle(
-    model: GeneratedModel, domain: str, curve: PhaseCurve
-) -> dict[str, PhaseCurve]:
-    """The first domain's curve and its mirror images for the rest of the cycle."""
-    curves = {}
-    for k, d in enumerate(domain_cycle(model, domain)):
-        curves[d] = (
-            curve if k % 2 == 0 or model.symmetry is None else curve.mirrored(model.symmetry)
-        )
-    return curves
-
-
-def xi_for_cycle(model: GeneratedModel, domain: str, H: np.ndarray) -> dict[str, np.ndarray]:
-    """``xi = vec H`` of each domain of the cycle from ``domain``, ``H`` ``(n_u, n_q)``.
-
-    Alternate domains get the left/right mirror of ``H`` (as :func:`curves_for_cycle`).
-    """
-    from synth.control.virtual_constraints import mirror_output_matrix
-
-    xi = {}
-    for k, d in enumerate(domain_cycle(model, domain)):
-        Hd = (
-            H
-            if k % 2 == 0 or model.symmetry is None
-            else mirror_output_matrix(H, model.symmetry, model.B)
-        )
-        xi[d] = Hd.ravel(order="F")
-    return xi
 
 
 class OrbitFileError(DataFileError):
@@ -156,6 +108,11 @@ class ClosedLoopOrbit:
     def model(self) -> GeneratedModel:
         """The model of the controller."""
         return self.controller.model
+
+    @property
+    def step_times(self) -> tuple[float, ...]:
+        """Duration of each step of the cycle from ``domain`` (s), one per domain."""
+        return (self.step_time,) * len(domain_cycle(self.model, self.domain))
 
     def samples(self, count: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(t, x, u)`` on the first step by re-simulating from ``x0`` (s, state, N m)."""
@@ -598,8 +555,7 @@ def save_orbit(orbit: ClosedLoopOrbit, path: Path | None = None) -> Path:
     The file is written atomically (a temporary file beside it, then ``os.replace``).
     """
     target = Path(path) if path is not None else orbit_path(orbit.controller.model)
-    write_atomic(target, json.dumps(orbit.record, indent=1) + "\n")
-    return target
+    return write_json(target, orbit.record)
 
 
 def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrbit:
@@ -613,15 +569,10 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
     """
     source = Path(path) if path is not None else orbit_path(model)
     where = str(source)
-    try:
-        record = json.loads(source.read_text())
-    except OSError as exc:
-        raise OrbitFileError(where, "<file>", f"cannot read: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise OrbitFileError(where, "<json>", f"not JSON: {exc.msg} (line {exc.lineno})") from None
+    record = read_json(source, OrbitFileError)
     if not isinstance(record, dict):
-        raise OrbitFileError(where, "<top>", "must be a JSON object")
-    key = "<top>"
+        raise OrbitFileError(where, "top level", "must be a JSON object")
+    key = "top level"
     try:
         key = "model_hash"
         if record[key] != model.meta["hash"]:

@@ -40,15 +40,14 @@ from typing import Any
 
 import numpy as np
 
-from synth.errors import FixedPointNotConverged, InvalidInput
+from synth.cycle import Section, domain_cycle
+from synth.errors import FixedPointNotConverged
 from synth.sim.hybrid import Simulation, StepRecord, simulate
 from synth.spectra import eigenvalues
 
 __all__ = [
     "FD_EPS",
-    "Section",
     "FixedPoint",
-    "domain_cycle",
     "poincare_simulation",
     "poincare_map",
     "fd_jacobian",
@@ -60,18 +59,6 @@ Array = np.ndarray
 #: Default central-difference step for Poincare-map Jacobians (rad, rad/s); see the
 #: module docstring for the error balance.
 FD_EPS = 1e-5
-
-
-def domain_cycle(model: Any, domain: str) -> list[str]:
-    """The domains visited from ``domain`` until it recurs, e.g. ``["R", "L"]``."""
-    cycle = [domain]
-    nxt = model.next_domain(domain)
-    while nxt != domain:
-        if nxt in cycle or len(cycle) > len(model.domains):
-            raise InvalidInput(f"{model.name}: domain {domain!r} is not on a cycle ({cycle})")
-        cycle.append(nxt)
-        nxt = model.next_domain(nxt)
-    return cycle
 
 
 def poincare_simulation(
@@ -137,64 +124,6 @@ def fd_jacobian(
         minus = poincare_map(model, controller, domain, x - e, p, **sim)
         J[:, j] = (plus - minus) / (2.0 * eps)
     return J
-
-
-@dataclass(frozen=True)
-class Section:
-    """Chart of the post-impact surface ``{s_domain(q) = 0}`` eliminating ``q[dependent]``.
-
-    Attributes:
-        model: The ``GeneratedModel``.
-        domain: Domain whose guard defines the surface (the cycle's first domain).
-        dependent: Index ``j`` of the eliminated position coordinate.
-        q_ref: Starting value (rad) of the scalar Newton solve for ``q_j``; selects the
-            branch of ``s = 0``.
-    """
-
-    model: Any
-    domain: str
-    dependent: int
-    q_ref: float
-
-    @classmethod
-    def at(cls, model: Any, domain: str, x: Any, dependent: int | None = None) -> Section:
-        """Section through (near) ``x``; ``dependent`` defaults to argmax ``|ds/dq_j|``."""
-        q = np.asarray(x, dtype=float)[: model.n_q]
-        if dependent is None:
-            dependent = int(np.argmax(np.abs(model.J_swing(domain, q)[2])))
-        return cls(model, domain, dependent, float(q[dependent]))
-
-    def coords(self, x: Any) -> Array:
-        """Section coordinates ``z`` ``(n_x - 1,)``: ``x`` without ``q[dependent]``."""
-        return np.delete(np.asarray(x, dtype=float), self.dependent)
-
-    def state(self, z: Any) -> Array:
-        """The state ``(n_x,)`` on the surface with section coordinates ``z``."""
-        j, model = self.dependent, self.model
-        x = np.insert(np.asarray(z, dtype=float), j, self.q_ref)
-        for _ in range(50):
-            s, _ = model.guard(self.domain, x)
-            ds = model.J_swing(self.domain, x[: model.n_q])[2, j]
-            if ds == 0.0:
-                break
-            step = s / ds
-            x[j] -= step
-            if abs(step) <= 1e-15 * max(1.0, abs(x[j])):
-                return x
-        raise FixedPointNotConverged(
-            f"{model.name}: cannot solve s(q) = 0 for {model.coordinates[j]} at z = {z}"
-        )
-
-    def tangent(self, x: Any) -> Array:
-        """``d state / d z`` at ``x`` on the surface, ``(n_x, n_x - 1)``."""
-        model, j = self.model, self.dependent
-        x = np.asarray(x, dtype=float)
-        grad = model.J_swing(self.domain, x[: model.n_q])[2]
-        B = np.insert(np.eye(x.size - 1), j, 0.0, axis=0)
-        for i in range(model.n_q):
-            if i != j:
-                B[j, i if i < j else i - 1] = -grad[i] / grad[j]
-        return B
 
 
 @dataclass(frozen=True, eq=False)

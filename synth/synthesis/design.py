@@ -377,12 +377,12 @@ def structured_outputs(
 
     Row ``joint`` of the first domain's ``H`` measures ``coordinate`` instead (e.g. the
     stance hip holds the torso pitch); the other domains follow by the left/right mirror
-    (:func:`synth.gaits.orbit.xi_for_cycle`).
+    (:func:`synth.cycle.xi_for_cycle`).
 
     Raises:
         SynthesisError: An unknown actuated joint or coordinate (one line).
     """
-    from synth.gaits.orbit import xi_for_cycle
+    from synth.cycle import xi_for_cycle
 
     H = np.asarray(model.B, dtype=float).T.copy()
     for joint, coordinate in outputs:
@@ -1244,7 +1244,7 @@ def stride_contraction(
     modulo yaw: the heading settles to a new constant and is not a deviation).
 
     The start is ``x0`` moved by ``offset`` (max norm) along a seeded random direction of
-    the post-impact section (:class:`synth.sim.poincare_map.Section`). Each stride
+    the post-impact section (:class:`synth.cycle.Section`). Each stride
     (one step per domain of the cycle) the deviation from ``x0`` in section coordinates
     is measured; the ratio of consecutive deviations tends to the spectral radius of
     A11 when the dominant eigenvalue is real and simple.
@@ -1252,8 +1252,8 @@ def stride_contraction(
     Returns:
         ``{"deviations", "ratios", "strides_completed", "failure"}``.
     """
+    from synth.cycle import Section, domain_cycle
     from synth.sim.hybrid import simulate
-    from synth.sim.poincare_map import Section, domain_cycle
 
     section = Section.at(model, domain, x0)
     z0 = section.coords(x0)
@@ -1316,10 +1316,8 @@ def design(
     Returns:
         ``(result, seconds)`` with ``seconds["prepare"]`` the preparation time.
     """
-    from synth.sim.poincare_map import domain_cycle
-
     domain = orbit.domain
-    step_times = (orbit.step_time,) * len(domain_cycle(model, domain))
+    step_times = orbit.step_times
     measurement = gains0 = None
     if observer_options is not None:
         measurement = observer_options.measurement(model)

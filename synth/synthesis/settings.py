@@ -25,7 +25,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from synth.gaits.gait import DataFileError
+from synth.persistence import DataFileError
 from synth.synthesis.design import ControllerOptions, ObserverOptions
 
 __all__ = ["DesignSettingsError", "builtin_settings_path", "load_settings", "settings_for"]
@@ -94,9 +94,9 @@ def load_settings(path: str | Path) -> tuple[ControllerOptions, ObserverOptions]
     try:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
-        raise DesignSettingsError(source, "<file>", f"cannot read ({exc.strerror})") from None
+        raise DesignSettingsError(source, "file", f"cannot read ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
-        raise DesignSettingsError(source, "<file>", f"invalid TOML ({exc})") from None
+        raise DesignSettingsError(source, "file", f"invalid TOML ({exc})") from None
     unknown = set(data) - {"controller", "observer"}
     if unknown:
         raise DesignSettingsError(source, sorted(unknown)[0], "unknown table")
