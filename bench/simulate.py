@@ -32,7 +32,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from synth.control.loops import loop_definition
 from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
@@ -42,6 +41,7 @@ from synth.errors import HybridSimulationError
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit, measure_exactness
 from synth.sim.hybrid import simulate, simulate_batch
+from synth.sim.loops import loop_definition
 from synth.sim.stepper import compiled_loop, loop_library
 
 MODEL = "biped3d"

@@ -9,7 +9,14 @@ import pytest
 from scipy.integrate import simpson, solve_ivp
 
 from synth.errors import InvalidInput
-from synth.sim.disturbance import Disturbance, disturbed_field, point_jacobian
+from synth.sim.disturbance import (
+    Disturbance,
+    point_jacobian,
+    push_acceleration,
+    push_forces,
+    push_points,
+)
+from synth.sim.hybrid import simulate
 
 #: Work-energy balance over the push window, relative to the work done; the
 #: trajectory is integrated at 1e-12 and the work by Simpson's rule on 2001 samples
@@ -17,11 +24,25 @@ from synth.sim.disturbance import Disturbance, disturbed_field, point_jacobian
 WORK_RTOL = 1e-8
 
 
+def _pushed_field(model, disturbances):
+    """The passive compass field plus the pushes, as the simulator adds them."""
+    points = push_points(disturbances)
+
+    def field(domain, t, x):
+        dx = np.array(model.dynamics(domain, x), dtype=float)
+        forces = push_forces(disturbances, points, t)
+        if np.any(forces):
+            dx[2:] += push_acceleration(model, domain, x[:2], points, forces)
+        return dx
+
+    return field
+
+
 @pytest.mark.parametrize("point", ["com", "hip"])
 def test_push_work_equals_energy_change(point: str) -> None:
     model = importlib.import_module("generated.compass").model
     push = Disturbance(force=(0.0, 8.0, -3.0), t_start=0.0, t_end=0.25, point=point)
-    field = disturbed_field(model, lambda d, _t, x: model.dynamics(d, x), [push])
+    field = _pushed_field(model, [push])
     x0 = np.array([0.27, -0.54, -1.09, 0.72])
     t = np.linspace(0.0, 0.2, 2001)
     sol = solve_ivp(
@@ -44,7 +65,7 @@ def test_push_work_equals_energy_change(point: str) -> None:
 def test_no_push_outside_window() -> None:
     model = importlib.import_module("generated.compass").model
     push = Disturbance(force=(0.0, 50.0, 0.0), t_start=1.0, t_end=2.0)
-    field = disturbed_field(model, lambda d, _t, x: model.dynamics(d, x), [push])
+    field = _pushed_field(model, [push])
     x = np.array([0.27, -0.54, -1.09, 0.72])
     assert np.array_equal(field("stance", 0.5, x), model.dynamics("stance", x))
     # inside the window the push adds exactly (0, M^-1 J^T F), computed independently
@@ -58,12 +79,14 @@ def test_no_push_outside_window() -> None:
     )
 
 
-def test_unknown_point_is_reported_when_the_field_is_built() -> None:
+def test_unknown_point_is_one_line() -> None:
     model = importlib.import_module("generated.compass").model
     with pytest.raises(InvalidInput, match="unknown disturbance point 'toe'") as err:
-        disturbed_field(
+        simulate(
             model,
-            lambda d, _t, x: model.dynamics(d, x),
-            [Disturbance((1.0, 0.0, 0.0), 0.0, 1.0, point="toe")],
+            None,
+            "stance",
+            np.array([0.27, -0.54, -1.09, 0.72]),
+            disturbances=[Disturbance((1.0, 0.0, 0.0), 0.0, 1.0, point="toe")],
         )
     assert "\n" not in str(err.value)

@@ -21,13 +21,13 @@ from scipy.integrate import simpson, solve_ivp
 
 from modelgen.compiler import cached_library
 from modelgen.errors import BuildError
-from synth.control.loops import loop_definition
 from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_observer
 from synth.control.virtual_constraints import DecouplingSingular
 from synth.errors import ContactInfeasible, GuardNotReached
 from synth.gaits.orbit import load_orbit
 from synth.sim.disturbance import Disturbance, point_jacobian
 from synth.sim.hybrid import Simulation, simulate, simulate_batch
+from synth.sim.loops import loop_definition
 from synth.sim.stepper import CAPACITY, compiled_loop, loop_library
 
 # ---------------------------------------------------------------- tolerances (why)

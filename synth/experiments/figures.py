@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from modelgen.runtime import GeneratedModel
 from synth.errors import InvalidInput  # noqa: E402
 from synth.experiments.walks import WalkResult, YawComparison  # noqa: E402
 
@@ -104,7 +105,7 @@ def _title(result: WalkResult, what: str) -> str:
 
 
 def velocity_estimation_errors(
-    result: WalkResult, path: str | Path, *, steps: int = 5, model: Any = None
+    result: WalkResult, path: str | Path, *, steps: int = 5, model: GeneratedModel | None = None
 ) -> Path:
     """Velocity-estimate errors ``dq - dq_hat`` over the first ``steps`` steps (fig. 2).
 
@@ -260,7 +261,7 @@ def com_top_view(results: Mapping[str, WalkResult], path: str | Path) -> Path:
 
 # ---------------------------------------------------------------------- stick figures
 def skeleton(
-    model: Any, spec: Any, domain: str, q: Any, stance_foot: Any = (0.0, 0.0, 0.0)
+    model: GeneratedModel, spec: Any, domain: str, q: Any, stance_foot: Any = (0.0, 0.0, 0.0)
 ) -> tuple[dict[str, np.ndarray], list[tuple[np.ndarray, np.ndarray, int]]]:
     """Body-frame origins and the segments of a stick figure at ``q`` (world, m).
 
@@ -326,7 +327,7 @@ def skeleton(
 
 
 def stick_strip(
-    model: Any,
+    model: GeneratedModel,
     spec: Any,
     result: WalkResult,
     path: str | Path,

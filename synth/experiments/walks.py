@@ -33,6 +33,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from modelgen.runtime import GeneratedModel
 from synth.control.observer import Observer
 from synth.cycle import domain_cycle, stride_mirror
 from synth.errors import HybridSimulationError, InvalidInput
@@ -319,7 +320,7 @@ def _nums(a: Array) -> list[float | None]:
 
 
 # ---------------------------------------------------------------------- model helpers
-def yaw_coordinate(model: Any, q: Any | None = None) -> int | None:
+def yaw_coordinate(model: GeneratedModel, q: Any | None = None) -> int | None:
     """Index of the coordinate that turns every body about the world vertical, or ``None``.
 
     Tested numerically at ``q`` (default: zeros): a small change of the coordinate must
@@ -344,7 +345,7 @@ def yaw_coordinate(model: Any, q: Any | None = None) -> int | None:
     return None
 
 
-def orbit_start_states(model: Any, orbit: ClosedLoopOrbit) -> dict[str, Array]:
+def orbit_start_states(model: GeneratedModel, orbit: ClosedLoopOrbit) -> dict[str, Array]:
     """Post-impact orbit state at the start of every domain of the cycle.
 
     ``orbit.x0`` for the first domain; for a two-domain cycle the other follows from the
@@ -363,7 +364,7 @@ def orbit_start_states(model: Any, orbit: ClosedLoopOrbit) -> dict[str, Array]:
     return states
 
 
-def _euler_function(model: Any) -> ca.Function:
+def _euler_function(model: GeneratedModel) -> ca.Function:
     """``(q, dq) -> (euler (3,), rate (3,))`` of the base body."""
     q = ca.SX.sym("q", model.n_q)
     dq = ca.SX.sym("dq", model.n_q)
@@ -374,7 +375,7 @@ def _euler_function(model: Any) -> ca.Function:
 
 # ---------------------------------------------------------------------- the walk
 def walk(
-    model: Any,
+    model: GeneratedModel,
     observer: Observer,
     orbit: ClosedLoopOrbit,
     x0: Any,
@@ -465,7 +466,7 @@ def _torque(observer: Observer, domain: str, x: Array | None) -> float | None:
 
 
 def _result(
-    model: Any,
+    model: GeneratedModel,
     orbit: ClosedLoopOrbit,
     x_init: Array,
     records: Sequence[Any],
@@ -517,7 +518,7 @@ def _result(
     )
 
 
-def _trace(model: Any, records: Sequence[Any], dt: float) -> WalkTrace:
+def _trace(model: GeneratedModel, records: Sequence[Any], dt: float) -> WalkTrace:
     n_q, n_x = model.n_q, model.n_x
     ts, xs, idx = [np.empty(0)], [np.empty((0, 2 * n_x))], [np.empty(0, dtype=int)]
     for i, rec in enumerate(records):
@@ -529,7 +530,7 @@ def _trace(model: Any, records: Sequence[Any], dt: float) -> WalkTrace:
     e, de = np.empty((3, 0)), np.empty((3, 0))
     if t_all.size:
         euler = _euler_function(model).map(t_all.size)
-        e, de = euler(x_all[:, :n_q].T, x_all[:, n_q:n_x].T)
+        e, de = (np.array(v) for v in euler(x_all[:, :n_q].T, x_all[:, n_q:n_x].T))
     # World positions: each impact moves the stance foot to where the swing foot landed.
     feet = [np.zeros(3)]
     for rec in records:
@@ -553,7 +554,9 @@ def _trace(model: Any, records: Sequence[Any], dt: float) -> WalkTrace:
     )
 
 
-def _heading(model: Any, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: WalkTrace) -> Array:
+def _heading(
+    model: GeneratedModel, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: WalkTrace
+) -> Array:
     """Stride-averaged torso yaw (rad) at each step start; nan before a full stride."""
     cycle = len(domain_cycle(model, orbit.domain))
     yaw = np.unwrap(trace.torso_euler[:, 0])
@@ -570,7 +573,7 @@ def _heading(model: Any, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: 
 
 # ---------------------------------------------------------------------- experiments
 def _velocity_error_start(
-    model: Any, orbit: ClosedLoopOrbit, velocity_error: float
+    model: GeneratedModel, orbit: ClosedLoopOrbit, velocity_error: float
 ) -> tuple[Array, Array]:
     x0 = np.array(orbit.x0, dtype=float)
     x_hat0 = x0.copy()
@@ -579,7 +582,7 @@ def _velocity_error_start(
 
 
 def velocity_error_walk(
-    model: Any,
+    model: GeneratedModel,
     observer: Observer,
     orbit: ClosedLoopOrbit,
     *,
@@ -614,7 +617,7 @@ def _with_metrics(res: WalkResult, metrics: Mapping[str, Any]) -> WalkResult:
 
 
 def push_walk(
-    model: Any,
+    model: GeneratedModel,
     observer: Observer,
     orbit: ClosedLoopOrbit,
     *,

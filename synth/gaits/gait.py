@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from modelgen.runtime import GeneratedModel
 from synth.persistence import (
     DataFileError,
     matrix_field,
@@ -308,12 +309,12 @@ class Gait:
         return gait
 
 
-def gait_path(model: Any) -> Path:
+def gait_path(model: GeneratedModel) -> Path:
     """Where the gait of a generated model lives: ``<package_dir>/gait.json``."""
     return Path(model.package_dir) / "gait.json"
 
 
-def load_gait(model: Any, *, check_hash: bool = True) -> Gait:
+def load_gait(model: GeneratedModel, *, check_hash: bool = True) -> Gait:
     """Load the saved gait of a generated model (a ``modelgen.runtime.GeneratedModel``).
 
     Args:

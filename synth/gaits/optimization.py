@@ -48,9 +48,8 @@ After IPOPT the gait is verified by re-integrating the open-loop dynamics (scipy
 interpolant, and the periodicity error of the re-integrated step is reported.
 
 Settings: one :class:`synth.gaits.options.GaitOptions` (read from the model's options
-file, see :mod:`synth.gaits.options`). Command line: ``synth gait MODEL|SPEC`` (also
-``python -m synth.gaits.optimization``, see :mod:`synth.cli`) writes ``gait.json`` into
-the model's package folder.
+file, see :mod:`synth.gaits.options`). Command line: ``synth gait MODEL|SPEC`` (:mod:`synth.cli`)
+writes ``gait.json`` into the model's package folder.
 """
 
 from __future__ import annotations
@@ -64,6 +63,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from modelgen.runtime import GeneratedModel
 from synth.cycle import stride_mirror
 from synth.errors import SynthError
 from synth.gaits.gait import Gait
@@ -79,7 +79,6 @@ __all__ = [
     "GaitNotConverged",
     "initial_guess",
     "guess_start_pose",
-    "main",
     "optimize_gait",
     "verify_gait",
 ]
@@ -99,7 +98,7 @@ def _log(msg: str) -> None:
 class _Pieces:
     """The CasADi functions of one domain that the transcription needs."""
 
-    def __init__(self, model: Any, domain: str) -> None:
+    def __init__(self, model: GeneratedModel, domain: str) -> None:
         F = model.casadi
         self.model = model
         self.domain = domain
@@ -160,13 +159,13 @@ class _Pieces:
 
 
 # ---------------------------------------------------------------------- initial guess
-def _end_pose_map(model: Any, domain: str) -> Array:
+def _end_pose_map(model: GeneratedModel, domain: str) -> Array:
     """``E`` with ``q(T) = E q(0)`` on a periodic gait: ``R^-1 S`` (``S = I``, one domain)."""
     S = stride_mirror(model, domain)[: model.n_q, : model.n_q]
     return np.asarray(np.linalg.solve(model.relabel[domain], S))
 
 
-def guess_start_pose(model: Any, step_length: float) -> Array:
+def guess_start_pose(model: GeneratedModel, step_length: float) -> Array:
     """Post-impact pose from the leg geometry, nearest ``q = 0`` (least squares).
 
     The swing foot is on the ground ``step_length`` (m) behind the stance foot.
@@ -195,7 +194,7 @@ def guess_start_pose(model: Any, step_length: float) -> Array:
     return q
 
 
-def initial_guess(model: Any, options: GaitOptions) -> dict[str, Array]:
+def initial_guess(model: GeneratedModel, options: GaitOptions) -> dict[str, Array]:
     """The deterministic guess: joints moving linearly between the start and end poses.
 
     The coordinates go linearly from the start pose ``q0`` (``options.guess.start``, or
@@ -243,7 +242,7 @@ def initial_guess(model: Any, options: GaitOptions) -> dict[str, Array]:
     return {"T": np.array(T), "x": x, "a": a, "u": u}
 
 
-def _impact_velocity(model: Any, domain: str, x: Array) -> tuple[Array, Array]:
+def _impact_velocity(model: GeneratedModel, domain: str, x: Array) -> tuple[Array, Array]:
     """Post-impact floating velocity ``dqe+`` ``(n_qe,)`` and impulse ``(n_t,)`` (numpy)."""
     d = {e["name"]: e for e in model.meta["domains"]}[domain]
     q, dq = x[: model.n_q], x[model.n_q :]
@@ -315,7 +314,7 @@ class _IterationPrinter(ca.Callback):
 class _Transcription:
     """The Hermite-Simpson NLP of one step (built once, solved in phases)."""
 
-    def __init__(self, model: Any, options: GaitOptions) -> None:
+    def __init__(self, model: GeneratedModel, options: GaitOptions) -> None:
         o = options
         speed, n_intervals, mu, torque_limit = o.speed, o.n_intervals, o.mu, o.torque_limit
         step_time_bounds, rate_limit = o.step_time_bounds, o.rate_limit
@@ -597,7 +596,7 @@ class _Transcription:
 
 
 def optimize_gait(
-    model: Any,
+    model: GeneratedModel,
     options: GaitOptions | None = None,
     *,
     print_every: int = 10,
@@ -708,7 +707,7 @@ def optimize_gait(
 
 # ---------------------------------------------------------------------- verification
 def verify_gait(
-    model: Any, gait: Gait, *, rtol: float = 1e-10, atol: float = 1e-10
+    model: GeneratedModel, gait: Gait, *, rtol: float = 1e-10, atol: float = 1e-10
 ) -> dict[str, Any]:
     """Re-integrate the open-loop step and measure how periodic it is.
 
@@ -763,15 +762,3 @@ def verify_gait(
         "touchdown_height": float(s),
         "cmt_integrated": work / (mg * gait.step_length),
     }
-
-
-# ---------------------------------------------------------------------- CLI
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m synth.gaits.optimization ...``: the same as ``synth gait ...``."""
-    from synth.cli import main as synth_main
-
-    return synth_main(["gait", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(main())

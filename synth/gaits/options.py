@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from modelgen.runtime import GeneratedModel
 from synth.persistence import DataFileError
 
 __all__ = [
@@ -220,7 +221,7 @@ class GaitOptions:
             np.array([table[c][1] for c in coordinates]),
         )
 
-    def check_model(self, model: Any) -> None:
+    def check_model(self, model: GeneratedModel) -> None:
         """Raise a one-line error if a name does not belong to ``model``."""
         names = set(model.coordinates)
         for name, _, _ in self.q_bounds:
@@ -267,14 +268,14 @@ class GaitOptions:
 
 
 # ---------------------------------------------------------------------- defaults
-def leg_length(model: Any) -> float:
+def leg_length(model: GeneratedModel) -> float:
     """Hip height above the stance foot at ``q = 0`` (m): the model's leg length."""
     domain = model.domains[0]
     hip = {d["name"]: d for d in model.meta["domains"]}[domain]["hip"]
     return float(model.points(domain, np.zeros(model.n_q))[hip][2])
 
 
-def default_options(model: Any, source: str = "<defaults>") -> GaitOptions:
+def default_options(model: GeneratedModel, source: str = "<defaults>") -> GaitOptions:
     """Options derived from the model alone (leg length, coordinates).
 
     Speed from the Froude number ``FROUDE``, step-time bounds ``STEP_TIME_BOUNDS``
@@ -328,7 +329,7 @@ def _pair(source: str, where: str, value: Any) -> tuple[float, float]:
 
 
 def options_from_table(
-    table: Mapping[str, Any], model: Any, source: str = "<options>"
+    table: Mapping[str, Any], model: GeneratedModel, source: str = "<options>"
 ) -> GaitOptions:
     """Options from a parsed ``[gait]`` table over :func:`default_options` of ``model``.
 
@@ -379,7 +380,7 @@ def options_from_table(
     return options
 
 
-def _guess(source: str, table: Any, model: Any) -> GaitGuess:
+def _guess(source: str, table: Any, model: GeneratedModel) -> GaitGuess:
     if not isinstance(table, dict):
         raise GaitOptionsError(source, "gait.guess", "must be a table")
     known = {"start", "bump_joint", "bump", "step_time"}
@@ -404,7 +405,7 @@ def _guess(source: str, table: Any, model: Any) -> GaitGuess:
     return GaitGuess(start=start, bump_joint=joint, bump=bump, step_time=step_time)
 
 
-def load_options(path: str | Path, model: Any) -> GaitOptions:
+def load_options(path: str | Path, model: GeneratedModel) -> GaitOptions:
     """Read a gait-options TOML file (a ``[gait]`` table) for ``model``.
 
     Raises:
@@ -441,7 +442,7 @@ def spec_options_path(spec: str | Path) -> Path:
     return spec.with_name(f"{spec.stem}.gait.toml")
 
 
-def options_for(model: Any, path: str | Path | None = None) -> GaitOptions:
+def options_for(model: GeneratedModel, path: str | Path | None = None) -> GaitOptions:
     """The options of ``model``.
 
     From ``path`` if given, else the built-in file of its name if there is one, else

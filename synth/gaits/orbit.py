@@ -644,14 +644,3 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
         invariance_error=values["invariance_error"],
         decoupling_rcond=values["decoupling_rcond"],
     )
-
-
-def _main(argv: list[str] | None = None) -> int:
-    """``python -m synth.gaits.orbit ...``: the same as ``synth orbit ...``."""
-    from synth.cli import main as synth_main
-
-    return synth_main(["orbit", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(_main())

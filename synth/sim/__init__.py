@@ -4,7 +4,8 @@
   records (impact time, clearance, normal force, friction ratio) and the one-line errors
   of :mod:`synth.errors` when the walk fails.
 - :mod:`synth.sim.stepper`: the compiled route: scipy's DOP853 and the closed-loop field
-  in one C library, one call per continuous phase.
+  in one C library, one call per continuous phase; :mod:`synth.sim.loops` packs each
+  closed loop (field, guard, contact probe) for it.
 - :mod:`synth.sim.disturbance`: forces on a point or the centre of mass over a window.
 - :mod:`synth.sim.poincare_map`: the stride map on a section, its finite-difference
   Jacobian and Newton fixed points.

@@ -6,13 +6,12 @@ stance foot. The paper pushes with 70 N horizontally in the frontal plane (world
 the centre of mass for 20 % of step 5 (sec. 6.4). The force switches on and off
 discontinuously: :func:`synth.sim.hybrid.simulate` (``disturbances=``) stops and restarts
 the integration at every switch (:func:`switch_times`), on both routes, so no step
-straddles one; :func:`disturbed_field` (a field of ``t``) leaves the switch to the
-integrator's step rejection. The stance-foot contact checks do not include the push.
+straddles one. The stance-foot contact checks do not include the push.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -24,7 +23,6 @@ from synth.errors import InvalidInput
 __all__ = [
     "Disturbance",
     "check_point",
-    "disturbed_field",
     "point_jacobian",
     "push_points",
     "push_forces",
@@ -111,29 +109,3 @@ def push_acceleration(
         if np.any(F):
             tau += np.asarray(point_jacobian(model, domain, point)(q)).T @ F
     return np.linalg.solve(model.M(domain, q), tau)
-
-
-def disturbed_field(
-    model: GeneratedModel,
-    field: Callable[[str, float, np.ndarray], np.ndarray],
-    disturbances: Sequence[Disturbance],
-) -> Callable[[str, float, np.ndarray], np.ndarray]:
-    """``field`` plus the pushes: adds ``(0, M^-1 J^T F)`` to the plant part of ``dx``.
-
-    Works for plant states ``(n_x,)`` and augmented states ``(x, x_hat)`` (the observer
-    does not feel the push; it sees it only through the measurements).
-    """
-    n, n_x = model.n_q, model.n_x
-    for d in disturbances:  # bad input is reported here, not at the first push
-        check_point(model, d.point)
-
-    points = push_points(disturbances)
-
-    def disturbed(domain: str, t: float, x: np.ndarray) -> np.ndarray:
-        dx = np.array(field(domain, t, x), dtype=float)
-        forces = push_forces(disturbances, points, t)
-        if np.any(forces):
-            dx[n:n_x] += push_acceleration(model, domain, x[:n], points, forces)
-        return dx
-
-    return disturbed

@@ -83,6 +83,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from modelgen.runtime import GeneratedModel
+from synth.control.feedback import Controller
 from synth.errors import (
     ContactInfeasible,
     FootScuff,
@@ -266,14 +268,14 @@ class Simulation:
 
 
 # ---------------------------------------------------------------------- helpers
-def _domain_meta(model: Any, domain: str) -> dict[str, Any]:
+def _domain_meta(model: GeneratedModel, domain: str) -> dict[str, Any]:
     for d in model.meta["domains"]:
         if d["name"] == domain:
             return dict(d)
     raise InvalidInput(f"{model.name}: unknown domain {domain!r} (have {list(model.domains)})")
 
 
-def swing_foot_ahead(model: Any, domain: str, x: Any) -> float:
+def swing_foot_ahead(model: GeneratedModel, domain: str, x: Any) -> float:
     """Distance (m) of the swing foot ahead of the stance foot along the walking axis +y.
 
     Args:
@@ -289,7 +291,7 @@ def swing_foot_ahead(model: Any, domain: str, x: Any) -> float:
 class _Guard:
     """``model.guard`` with a one-entry cache (solve_ivp calls each event separately)."""
 
-    def __init__(self, model: Any, domain: str) -> None:
+    def __init__(self, model: GeneratedModel, domain: str) -> None:
         self.model, self.domain = model, domain
         self._key: bytes | None = None
         self._val = (0.0, 0.0)
@@ -357,7 +359,7 @@ class _Segment:
 class _StepSimulator:
     """Integrates one domain from a start state to its impact (see the module docstring)."""
 
-    def __init__(self, model: Any, domain: str, opts: _Options) -> None:
+    def __init__(self, model: GeneratedModel, domain: str, opts: _Options) -> None:
         self.model, self.domain, self.o = model, domain, opts
         self.guard = _Guard(model, domain)
         self.loop = None if opts.loop is None else opts.loop(domain)
@@ -727,8 +729,8 @@ class _StepSimulator:
 
 # ---------------------------------------------------------------------- public API
 def simulate(
-    model: Any,
-    controller: Any,
+    model: GeneratedModel,
+    controller: Controller | None,
     domain: str,
     x0: Any,
     *,
@@ -754,7 +756,7 @@ def simulate(
 
     Args:
         model: A ``modelgen.runtime.GeneratedModel``.
-        controller: The feedback: anything with ``simulation_options()`` giving
+        controller: A :class:`~synth.control.feedback.Controller` giving
             ``control`` and ``vector_field`` (a ``VirtualConstraintController``, an
             ``Observer`` for ``(x, x_hat)`` states), or ``None`` (unforced model, or the
             explicit ``control`` / ``vector_field`` below, which override the
@@ -874,8 +876,8 @@ def simulate(
 
 
 def simulate_batch(
-    model: Any,
-    controller: Any,
+    model: GeneratedModel,
+    controller: Controller | None,
     domain: str,
     x0s: Any,
     *,

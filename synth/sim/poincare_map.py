@@ -15,7 +15,7 @@ Jacobians are **central finite differences** of ``P`` (:func:`fd_jacobian`), ste
 ``eps`` (default ``FD_EPS = 1e-5`` in rad, rad/s): with DOP853 at ``rtol = atol = 1e-12``
 the integration error of ``P`` is ~1e-12, giving a round-off part ~1e-12 / eps ~ 1e-7
 and a truncation part ~eps^2 |P'''| ~ 1e-9 in the Jacobian. The analytic Jacobian from
-the variational equations (with the saltation matrix at the impact) is a later issue.
+the variational equations is :mod:`synth.analysis`; this map is its independent check.
 
 Eigenvalues of the full ``(n_x, n_x)`` Jacobian at a fixed point ``x*``: ``DP`` maps onto
 the tangent space of ``Sigma`` (rank <= n_x - 1) and vanishes on the flow direction,
@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from modelgen.runtime import GeneratedModel
+from synth.control.feedback import Controller
 from synth.cycle import Section, domain_cycle
 from synth.errors import FixedPointNotConverged
 from synth.sim.hybrid import Simulation, StepRecord, simulate
@@ -62,7 +64,12 @@ FD_EPS = 1e-5
 
 
 def poincare_simulation(
-    model: Any, controller: Any, domain: str, x: Any, p: Any = None, **sim: Any
+    model: GeneratedModel,
+    controller: Controller | None,
+    domain: str,
+    x: Any,
+    p: Any = None,
+    **sim: Any,
 ) -> Simulation:
     """Simulate one full domain cycle from the post-impact state ``x``.
 
@@ -82,7 +89,12 @@ def poincare_simulation(
 
 
 def poincare_map(
-    model: Any, controller: Any, domain: str, x: Any, p: Any = None, **sim: Any
+    model: GeneratedModel,
+    controller: Controller | None,
+    domain: str,
+    x: Any,
+    p: Any = None,
+    **sim: Any,
 ) -> Array:
     """``P(x)``: post-impact state after one domain cycle from post-impact ``x``.
 
@@ -92,8 +104,8 @@ def poincare_map(
 
 
 def fd_jacobian(
-    model: Any,
-    controller: Any,
+    model: GeneratedModel,
+    controller: Controller | None,
     domain: str,
     x: Any,
     eps: float = FD_EPS,
@@ -164,8 +176,8 @@ class FixedPoint:
 
 
 def fixed_point(
-    model: Any,
-    controller: Any,
+    model: GeneratedModel,
+    controller: Controller | None,
     domain: str,
     x_guess: Any,
     p: Any = None,

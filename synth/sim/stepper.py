@@ -2,7 +2,7 @@
 
 ``solve_ivp`` calls the compiled field from Python at every stage (~30 us a call with its
 own overhead). Here one C call integrates a whole segment: the loop of
-:mod:`synth.control.loops` (field, guard, probe) and ``templates/c/hybrid_stepper.c.jinja``
+:mod:`synth.sim.loops` (field, guard, probe) and ``templates/c/hybrid_stepper.c.jinja``
 (a port of scipy's DOP853: tableau, error norm, step-size control, initial step and
 dense output, with the ground events of :mod:`synth.sim.hybrid` tested at every accepted
 step) are generated into one C file and compiled through
@@ -37,9 +37,10 @@ from scipy.integrate._ivp import dop853_coefficients as dop853
 from modelgen.compiler import cached_library, casadi_source, ctypes_library
 from modelgen.emit import render_template
 from modelgen.runtime import GeneratedModel
-from synth.control import loops
-from synth.control.loops import LoopDefinition
+from synth.control.feedback import Controller
 from synth.control.virtual_constraints import DECOUPLING_RCOND, decoupling_rcond
+from synth.sim import loops
+from synth.sim.loops import LoopDefinition
 
 __all__ = [
     "CAPACITY",
@@ -258,7 +259,7 @@ class CompiledLoop:
         return out[:, 0], out[:, 2], out[:, 3], singular
 
     def probe(self, Z: Array) -> Array:
-        """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.control.loops)."""
+        """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.sim.loops)."""
         Z = np.ascontiguousarray(Z, dtype=float)
         out = np.empty((Z.shape[0], self.n_probe))
         if Z.shape[0] and self._lib.hz_probe(Z.shape[0], Z, self.P, out) != 0:
@@ -322,21 +323,21 @@ def _c_text(model: GeneratedModel, definition: LoopDefinition) -> str:
 
 def compiled_loop(
     model: GeneratedModel,
-    feedback: Any,
+    controller: Controller | None,
     domain: str,
     p: Any = None,
     push_points: tuple[str, ...] = (),
 ) -> CompiledLoop | None:
-    """The compiled stepper of ``feedback`` in ``domain``.
+    """The compiled stepper of ``controller`` in ``domain``.
 
-    ``feedback``: a controller, an observer, or ``None`` for the unforced model with
-    parameters ``p``; ``push_points``: the points external forces push (a separate
-    library). ``None`` if the feedback has no loop definition
-    (:func:`synth.control.loops.loop_definition`).
+    ``controller``: a virtual-constraint controller, an observer, or ``None`` for the
+    unforced model with parameters ``p``; ``push_points``: the points external forces push
+    (a separate library). ``None`` if the controller has no loop definition
+    (:func:`synth.sim.loops.loop_definition`).
     The library is compiled on first use (a few seconds) and cached by content hash under
     ``<package>/_build``; loaded libraries are shared by the threads of a process.
     """
-    definition = loops.loop_definition(model, feedback, domain, p, push_points)
+    definition = loops.loop_definition(model, controller, domain, p, push_points)
     if definition is None:
         return None
     return CompiledLoop(loop_library(model, definition), definition)

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.feedback import Controller
 from synth.control.observer import MeasurementModel, Observer, augmented_function
 from synth.control.virtual_constraints import VirtualConstraintController, closed_loop_function
 from synth.sim.disturbance import point_jacobian
@@ -253,46 +254,52 @@ def observer_loop(
 
 def loop_definition(
     model: GeneratedModel,
-    feedback: object,
+    controller: Controller | None,
     domain: str,
     p: np.ndarray | None = None,
     push_points: tuple[str, ...] = (),
 ) -> LoopDefinition | None:
-    """The loop of ``feedback`` in ``domain`` for the compiled stepper.
+    """The loop of ``controller`` in ``domain`` for the compiled stepper.
 
-    ``feedback`` is a ``VirtualConstraintController``, an ``Observer``, or ``None`` for
+    ``controller`` is a ``VirtualConstraintController``, an ``Observer``, or ``None`` for
     the unforced model with parameters ``p`` (default the model's); ``push_points`` as
-    in :class:`LoopDefinition`. Returns ``None`` for any other feedback (the stepper
+    in :class:`LoopDefinition`. Returns ``None`` for any other controller (the stepper
     then cannot run it; the scipy route can).
     """
-    if feedback is None:
+    if controller is None:
         p_ = model.default_p if p is None else np.atleast_1d(p)
         return passive_loop(model, domain, p_, push_points)
-    if isinstance(feedback, Observer):
-        ctl = feedback.controller
-        gains = feedback.gains
+    if isinstance(controller, Observer):
+        observer = controller
+        ctl = observer.controller
+        gains = observer.gains
         parameters = [
             *ctl.parameter_arguments(domain),
             gains.L0[domain].ravel(order="F"),
             np.array([gains.eps[domain]]),
         ]
         K = ctl.curves[domain].coefficients.shape[1]
-        n_x = feedback.model.n_x
+        n_x = observer.model.n_x
 
         def at_estimate(z: np.ndarray, rcond: float) -> Exception:
             return ctl.singular_decoupling(domain, z[n_x:], rcond)
 
         return observer_loop(
-            feedback.model, domain, K, feedback.measurement, parameters, at_estimate, push_points
+            observer.model, domain, K, observer.measurement, parameters, at_estimate, push_points
         )
-    if isinstance(feedback, VirtualConstraintController):
-        K = feedback.curves[domain].coefficients.shape[1]
-        controller = feedback
+    if isinstance(controller, VirtualConstraintController):
+        K = controller.curves[domain].coefficients.shape[1]
+        state_feedback = controller
 
         def at_state(z: np.ndarray, rcond: float) -> Exception:
-            return controller.singular_decoupling(domain, z, rcond)
+            return state_feedback.singular_decoupling(domain, z, rcond)
 
         return plant_loop(
-            feedback.model, domain, K, feedback.parameter_arguments(domain), at_state, push_points
+            controller.model,
+            domain,
+            K,
+            controller.parameter_arguments(domain),
+            at_state,
+            push_points,
         )
     return None

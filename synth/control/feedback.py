@@ -1,0 +1,35 @@
+"""What a feedback law offers the simulator and the analysis: the :class:`Controller` protocol.
+
+:class:`~synth.control.virtual_constraints.VirtualConstraintController` (state feedback,
+states ``(n_x,)``) and :class:`~synth.control.observer.Observer` (controller plus
+observer, states ``(x, x_hat)`` of size ``2 n_x``) both satisfy it; so does any user
+feedback that gives :func:`synth.sim.hybrid.simulate` its ``control`` and
+``vector_field`` callables (those run on the scipy route).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+from modelgen.runtime import GeneratedModel
+
+__all__ = ["Controller"]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A feedback law of one generated model.
+
+    Attributes:
+        model: The model it controls.
+    """
+
+    model: GeneratedModel
+
+    def simulation_options(self) -> dict[str, Any]:
+        """Keyword options of :func:`synth.sim.hybrid.simulate` for this feedback.
+
+        ``control(domain, t, x)`` (N m, ``(n_u,)``) and/or ``vector_field(domain, t, x)``
+        (the closed-loop ``dx``).
+        """
+        ...
