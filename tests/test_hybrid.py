@@ -14,7 +14,15 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from generated.compass import model
-from synth.errors import ContactInfeasible, FootScuff, GuardNotReached, HybridSimulationError
+from generated.fivelink import model as fivelink_model
+from synth.errors import (
+    ContactInfeasible,
+    FootScuff,
+    GuardNotReached,
+    HybridSimulationError,
+    InvalidInput,
+)
+from synth.gaits.orbit import load_orbit
 from synth.sim.hybrid import Simulation, simulate, swing_foot_ahead
 
 # ---------------------------------------------------------------- tolerances (why)
@@ -216,3 +224,10 @@ def test_impact_region_excludes_mid_stance_scuff() -> None:
         simulate(model, None, "stance", X_GAIT, min_step_length=None)
     assert info.value.t < 0.5 * GAIT_PERIOD
     assert "impulse" in _one_line(info.value)
+
+
+def test_a_controller_of_another_model_is_one_line() -> None:
+    orbit = load_orbit(fivelink_model)
+    with pytest.raises(InvalidInput, match=r"compass: the controller is for model fivelink") as exc:
+        simulate(model, orbit.controller, "stance", np.zeros(model.n_x))
+    assert "\n" not in str(exc.value)

@@ -12,8 +12,9 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 from modelgen.runtime import GeneratedModel
+from synth.errors import InvalidInput
 
-__all__ = ["Controller"]
+__all__ = ["Controller", "require_model"]
 
 
 @runtime_checkable
@@ -33,3 +34,23 @@ class Controller(Protocol):
         (the closed-loop ``dx``).
         """
         ...
+
+
+def require_model(model: GeneratedModel, **carriers: Any) -> None:
+    """Check that every object passed (a controller, observer, orbit) is for ``model``.
+
+    Objects carry their model (``.model``); an argument ``model`` beside them must be the
+    same model (the same object or the same content hash).
+
+    Raises:
+        InvalidInput: One line naming the object and both models.
+    """
+    for what, carrier in carriers.items():
+        other = getattr(carrier, "model", None)
+        if other is None or other is model:
+            continue
+        if other.name != model.name or other.meta["hash"] != model.meta["hash"]:
+            raise InvalidInput(
+                f"{model.name}: the {what} is for model {other.name} "
+                f"(hash {other.meta['hash'][:12]}, not {model.meta['hash'][:12]})"
+            )

@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.feedback import require_model
 from synth.control.observer import Observer
 from synth.cycle import domain_cycle, stride_mirror
 from synth.errors import HybridSimulationError, InvalidInput
@@ -405,8 +406,7 @@ def walk(
     cfg = settings or WalkSettings()
     if steps < 1:
         raise InvalidInput(f"{model.name}: steps must be >= 1, got {steps}")
-    if observer.model is not model and observer.model.meta["hash"] != model.meta["hash"]:
-        raise InvalidInput(f"{model.name}: the observer is for model {observer.model.name}")
+    require_model(model, observer=observer, orbit=orbit)
     if push is not None:
         check_point(model, push.point)
     n_x = model.n_x

@@ -84,7 +84,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from modelgen.runtime import GeneratedModel
-from synth.control.feedback import Controller
+from synth.control.feedback import Controller, require_model
 from synth.errors import (
     ContactInfeasible,
     FootScuff,
@@ -811,6 +811,7 @@ def simulate(
     """
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
+    require_model(model, controller=controller)
     if integrator not in ("auto", "compiled", "scipy"):
         raise InvalidInput(f"integrator must be 'auto', 'compiled' or 'scipy', got {integrator!r}")
     explicit = control is not None or vector_field is not None
