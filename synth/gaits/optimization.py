@@ -27,10 +27,9 @@ Formulation (separated Hermite-Simpson, ``N`` intervals, ``K = 2 N + 1`` points)
   and a small torque-rate penalty (both weights in the options; they keep the torques
   from collapsing to spikes at the points where the joint rates vanish, which the
   quadrature would count as free); a first phase minimizes the mean squared torque from
-  the built-in guess and warm-starts the CMT phase (one IPOPT solver, expanded to SX,
-  exact Hessian; measured on biped3d with 40 intervals: ~3.5x less time per iteration
-  than the unexpanded MX graph, and 159 iterations against 3,639 for limited-memory
-  BFGS);
+  the built-in guess and warm-starts the CMT phase (one IPOPT solver, expanded to SX
+  with the exact Hessian: cheaper iterations than the unexpanded MX graph and far fewer
+  than limited-memory BFGS; ``python -m bench.gait`` times it);
 * constraints: the guard at touchdown ``s(x_2N) = 0``, ``sigma(x_2N) <= touchdown_rate``;
   swing-foot height above a clearance profile ``s_k >= c (4 t/T (1 - t/T))^2``; the ground
   reaction force ``F_z >= grf_margin m g`` and the friction cone ``|F_t| <= mu F_z``

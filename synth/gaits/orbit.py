@@ -13,7 +13,7 @@ A gait from trajectory optimization solves the dynamics only to collocation accu
    z = H (q - q*(tau)) vanishes on the orbit for every H: the orbit is a solution of the
    closed loop for every xi (paper Assumption 4), up to the measured interpolation error.
 
-Both exactness measures of the gait issue are computed and returned: (a) the periodicity
+Two exactness measures are computed and returned: (a) the periodicity
 error of one full stride from x* with the final controller, and (b) the largest
 |Gamma(x*(t), xi) - u*(t)| over the orbit for seeded random xi.
 """

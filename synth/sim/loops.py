@@ -7,8 +7,8 @@ pointer carries every controller and observer parameter):
 - ``field(z, P) -> dz``: the closed loop (:func:`closed_loop_function`, ``z = x``) or the
   observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the same formulas as
   the compiled functions the scipy route integrates, generated as SX with CasADi's
-  symbolic solves instead of MX with run-time QR (one flat C function, measured 1.5x
-  faster on biped3d; the two agree to round-off);
+  symbolic solves instead of MX with run-time QR (one flat C function, faster; the two
+  agree to round-off, tests/test_stepper.py);
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
 - ``probe(z, P) -> (s, sigma, F_n, |F_t|, vec D)``: guard, stance-foot normal and
   tangential force (N, from the plant's closed-loop accelerations) and the decoupling
