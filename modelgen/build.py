@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,7 +22,8 @@ from importlib import resources
 from pathlib import Path
 
 from modelgen.compiler import compile_library, library_path
-from modelgen.errors import SpecError
+from modelgen.errors import OutputError, SpecError
+from modelgen.files import normal_mode, remove_stale, temporary_dir
 from modelgen.hashing import build_key
 from modelgen.loader import load_spec
 from modelgen.spec import RobotSpec
@@ -35,7 +35,10 @@ __all__ = [
     "builtin_models",
     "resolve_spec",
     "build",
+    "check_output_dir",
     "default_output_dir",
+    "output_dir_for",
+    "SPEC_OUTPUT_DIR",
     "render_package",
 ]
 
@@ -91,6 +94,23 @@ def default_output_dir() -> Path:
     return Path(str(resources.files("generated")))
 
 
+#: Where a robot description's package goes without ``--out``: ``build/<name>/`` under
+#: the current folder, for ``modelgen`` and ``synth`` alike.
+SPEC_OUTPUT_DIR = Path("build")
+
+
+def output_dir_for(name_or_path: str, out: str | Path | None = None) -> Path:
+    """The folder that receives ``<name>/``: ``out``, else the convention.
+
+    Built-in names go to the installed ``generated/`` (:func:`default_output_dir`);
+    description files to ``build/`` under the current folder (:data:`SPEC_OUTPUT_DIR`),
+    never beside the description, so a repository of robot files stays clean.
+    """
+    if out is not None:
+        return Path(out)
+    return default_output_dir() if name_or_path in builtin_models() else SPEC_OUTPUT_DIR
+
+
 def render_package(
     spec: RobotSpec, target: Path, progress: Progress
 ) -> tuple[str, dict[str, float]]:
@@ -133,7 +153,7 @@ def build(
 
     Args:
         name_or_path: Built-in model name or path to a description.
-        out_dir: Folder that receives ``<name>/``; default the installed ``generated/``.
+        out_dir: Folder that receives ``<name>/``; default :func:`output_dir_for`.
         force: Rebuild even when the build key is unchanged.
         progress: Called as ``progress(stage, seconds)`` after each stage.
 
@@ -144,7 +164,7 @@ def build(
     start = time.perf_counter()
     spec = resolve_spec(name_or_path)
     report("parse", time.perf_counter() - start)
-    out_dir = Path(out_dir) if out_dir is not None else default_output_dir()
+    out_dir = output_dir_for(name_or_path, out_dir)
     package = out_dir / spec.name
     key = build_key(spec)
     stages = {"parse": time.perf_counter() - start}
@@ -157,8 +177,11 @@ def build(
             report("compile", stages["compile"])
         return BuildResult(spec.name, package, digest, True, stages)
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{spec.name}-build-", dir=out_dir))
+    _prepare_output(out_dir, package)
+    for what in (f"{spec.name}-build", f"{spec.name}-old"):  # leftovers of killed builds
+        remove_stale(out_dir, what)
+    tmp = temporary_dir(out_dir, f"{spec.name}-build")
+    normal_mode(tmp)
     try:
         digest, more = render_package(spec, tmp, report)
         stages.update(more)
@@ -172,6 +195,35 @@ def build(
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return BuildResult(spec.name, package, digest, False, stages)
+
+
+def check_output_dir(folder: Path) -> None:
+    """Refuse, before any work, an output folder that cannot receive a package.
+
+    ``folder`` may not exist yet (it is created, with its parents); it must not be a
+    file, and it (or its nearest existing parent) must be writable.
+
+    Raises:
+        OutputError: One line naming the folder and the problem.
+    """
+    folder = Path(folder).absolute()
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputError(f"{existing}: is a file, not a folder (choose another --out)")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputError(f"{existing}: folder is not writable (choose another --out)")
+
+
+def _prepare_output(out_dir: Path, package: Path) -> None:
+    check_output_dir(package if package.exists() else out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(
+            f"{out_dir.absolute()}: cannot create the folder ({exc.strerror})"
+        ) from None
 
 
 def _current_hash(package: Path, key: str) -> str | None:
@@ -197,7 +249,7 @@ def _replace_dir(new: Path, target: Path) -> None:
         if (target / name).is_file() and not (new / name).exists():
             shutil.copy2(target / name, new / name)
     if target.exists():
-        old = target.with_name(f".{target.name}-old-{os.getpid()}")
+        old = target.with_name(f".{target.name}-old-{os.getpid()}-{time.time_ns()}")
         os.replace(target, old)
     os.replace(new, target)
     if old is not None:

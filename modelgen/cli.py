@@ -50,9 +50,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 def _package_dir(model: str, out: str | None) -> Path:
     """The package folder of ``model``: a built package's name, a built-in, or a spec path."""
-    from modelgen.build import builtin_models, default_output_dir, resolve_spec
+    from modelgen.build import builtin_models, output_dir_for, resolve_spec
 
-    root = (Path(out) if out else default_output_dir()).absolute()
+    root = output_dir_for(model, out).absolute()
     again = f"modelgen build {model}" + (f" --out {out}" if out else "")
     if model.isidentifier():
         if (root / model / "model.json").exists():
@@ -119,11 +119,12 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 def _cmd_urdf(args: argparse.Namespace) -> int:
     from modelgen.build import resolve_spec
+    from modelgen.files import write_text_atomic
     from modelgen.urdf_export import export_urdf
 
     text = export_urdf(resolve_spec(args.model))
     if args.output:
-        Path(args.output).write_text(text)
+        write_text_atomic(Path(args.output), text)
     else:
         sys.stdout.write(text)
     return 0
@@ -142,12 +143,18 @@ def _parser() -> argparse.ArgumentParser:
         default=DEFAULT_MODEL,
         help=f"built-in model name or path to a .toml description (default: {DEFAULT_MODEL})",
     )
-    b.add_argument("--out", help="folder receiving <name>/ (default: the generated package)")
+    b.add_argument(
+        "--out",
+        help="folder receiving <name>/ (default: generated/ for a built-in, ./build for a spec)",
+    )
     b.add_argument("--force", action="store_true", help="rebuild even if up to date")
     b.set_defaults(run=_cmd_build)
     s = sub.add_parser("show", help="summarize a built model")
     s.add_argument("model", help="model name (built-in or built with --out), or a spec path")
-    s.add_argument("--out", help="folder holding <name>/ (default: the generated package)")
+    s.add_argument(
+        "--out",
+        help="folder holding <name>/ (default: generated/ for a built-in, ./build for a spec)",
+    )
     s.add_argument("--json", action="store_true", help="print JSON")
     s.set_defaults(run=_cmd_show)
     u = sub.add_parser("urdf", help="export the floating-base model as URDF")
@@ -168,6 +175,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.run(args))
     except ModelgenError as exc:
         print(f"modelgen: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # a file the user named cannot be read or written
+        where = exc.filename if exc.filename is not None else "file system"
+        print(f"modelgen: error: {where}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("modelgen: interrupted", file=sys.stderr)

@@ -15,7 +15,6 @@ import hashlib
 import os
 import shutil
 import subprocess
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -23,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from modelgen.errors import BuildError
+from modelgen.files import normal_mode, remove_stale, temporary_file
 
 __all__ = [
     "C_FLAGS",
@@ -77,8 +77,8 @@ def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS
     """
     target.parent.mkdir(parents=True, exist_ok=True)
     cc = compiler()
-    fd, tmp_name = tempfile.mkstemp(suffix=".so", dir=target.parent)
-    os.close(fd)
+    remove_stale(target.parent, target.name)
+    tmp_name = str(temporary_file(target.parent, target.name, ".so"))
     start = time.perf_counter()
     try:
         proc = subprocess.run(
@@ -90,6 +90,7 @@ def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS
         if proc.returncode != 0:
             first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
             raise BuildError(f"{cc} failed on {c_file}: {first}")
+        normal_mode(Path(tmp_name), executable=True)
         os.replace(tmp_name, target)
     finally:
         if os.path.exists(tmp_name):

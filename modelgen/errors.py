@@ -7,6 +7,7 @@ __all__ = [
     "ModelgenError",
     "SpecError",
     "BuildError",
+    "OutputError",
     "UnknownName",
     "UnknownDomain",
     "UnknownPoint",
@@ -42,6 +43,10 @@ class SpecError(ModelgenError):
 
 class BuildError(ModelgenError):
     """Emission or compilation of a generated package failed."""
+
+
+class OutputError(ModelgenError):
+    """An output folder cannot receive results: a file, not writable (one line naming it)."""
 
 
 class UnknownName(ModelgenError, KeyError):

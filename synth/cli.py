@@ -31,12 +31,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
+import shutil
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from modelgen.errors import HzdsynthError
 
@@ -82,21 +84,29 @@ class Target:
         model: The loaded ``GeneratedModel``.
         spec: The spec path for a user robot, ``None`` for a built-in name.
         cached: Whether the build was reused (content hash unchanged).
+        created: The folders this call created, deepest first (the package, then
+            ``--out`` folders that did not exist): a failing command removes them again,
+            so nothing is left behind.
     """
 
     model: Any
     spec: Path | None
     cached: bool
+    created: tuple[Path, ...] = ()
 
 
 def resolve_target(target: str, out: Path | None) -> Target:
     """Load a built-in model by name, or build a spec TOML (cached) and load it by path.
 
+    Without ``out``, a spec is built into ``build/<name>/`` under the current folder
+    (:func:`modelgen.build.output_dir_for`, the convention of ``modelgen build`` too).
+
     Raises:
         CliError: Neither a built-in name nor an existing ``.toml`` file.
         modelgen.errors.SpecError: The spec is malformed (one line naming file and field).
+        modelgen.errors.OutputError: The output folder is a file or not writable.
     """
-    from modelgen.build import build, builtin_models
+    from modelgen.build import build, builtin_models, output_dir_for, resolve_spec
     from modelgen.runtime import GeneratedModel
 
     names = builtin_models()
@@ -111,10 +121,31 @@ def resolve_target(target: str, out: Path | None) -> Target:
             )
         if not path.is_file():
             raise CliError(f"{path.absolute()}: spec file does not exist")
-    out_dir = out if out is not None else path.absolute().parent
+    out_dir = output_dir_for(target, out).absolute()
+    package = out_dir / resolve_spec(target).name
+    new = [d for d in (package, *package.parents) if not d.exists()]
     result = build(target, out_dir, progress=lambda stage, s: _progress(f"build:{stage}", s))
     spec = None if target in names else path
-    return Target(GeneratedModel(result.package_dir), spec, result.cached)
+    return Target(GeneratedModel(result.package_dir), spec, result.cached, tuple(new))
+
+
+def _resolve(args: argparse.Namespace) -> Target:
+    """:func:`resolve_target` of the command's model, checked writable before any work.
+
+    A package this call creates is removed again if the command fails (``args.created``).
+    """
+    from modelgen.build import check_output_dir
+
+    target = resolve_target(args.model, _out(args))
+    args.created.extend(target.created)
+    check_output_dir(Path(target.model.package_dir))
+    return target
+
+
+def _refresh(args: argparse.Namespace, command: str) -> str:
+    """The command line that (re)computes what ``command`` writes for this model."""
+    out = f" --out {args.out}" if args.out else ""
+    return f"synth {command} {args.model}{out}"
 
 
 def _out(args: argparse.Namespace) -> Path | None:
@@ -129,31 +160,38 @@ def _emit(args: argparse.Namespace, summary: dict[str, Any], lines: list[str]) -
 
 
 # ---------------------------------------------------------------------- gait
+def _positive(kind: type) -> Callable[[str], Any]:
+    """An argparse type: a finite number > 0 of ``kind`` (int or float)."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+        return value
+
+    return parse
+
+
 def _configure_gait(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="built-in model name or path to a robot .toml")
-    p.add_argument("--speed", type=float, help="average speed, m/s (default: the options)")
+    p.add_argument(
+        "--speed", type=_positive(float), help="average speed, m/s (default: the options)"
+    )
     p.add_argument("--options", help="gait-options TOML (default: <spec>.gait.toml / built-in)")
-    p.add_argument("--intervals", type=int, help="Hermite-Simpson intervals (default: options)")
-    p.add_argument("--out", help="folder receiving <name>/ (default: beside the spec)")
+    p.add_argument(
+        "--intervals", type=_positive(int), help="Hermite-Simpson intervals (default: options)"
+    )
+    p.add_argument("--out", help="folder receiving <name>/ (default: ./build for a spec)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
 def _gait_options(target: Target, path: str | None) -> Any:
-    from synth.gaits.options import (
-        builtin_options_path,
-        default_options,
-        load_options,
-        spec_options_path,
-    )
+    from synth.gaits.options import options_for
 
-    model = target.model
-    if path is not None:
-        return load_options(path, model)
-    if target.spec is not None:
-        beside = spec_options_path(target.spec)
-        return load_options(beside, model) if beside.is_file() else default_options(model)
-    builtin = builtin_options_path(model.name)
-    return load_options(builtin, model) if builtin.is_file() else default_options(model)
+    return options_for(target.model, path, target.spec)
 
 
 def _cmd_gait(args: argparse.Namespace) -> int:
@@ -161,7 +199,7 @@ def _cmd_gait(args: argparse.Namespace) -> int:
     from synth.gaits.optimization import optimize_gait
 
     stages = _Stages()
-    target = stages.run("model", lambda: resolve_target(args.model, _out(args)))
+    target = stages.run("model", lambda: _resolve(args))
     model = target.model
     options = stages.run("options", lambda: _gait_options(target, args.options))
     options = options.replace(speed=args.speed, n_intervals=args.intervals)
@@ -201,7 +239,7 @@ def _cmd_gait(args: argparse.Namespace) -> int:
 def _configure_orbit(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="built-in model name or path to a robot .toml")
     p.add_argument("--degree", type=int, default=60, help="degree of q*(tau) (default 60)")
-    p.add_argument("--out", help="folder holding <name>/ (default: beside the spec)")
+    p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -220,16 +258,18 @@ def _a11(orbit: Any) -> Any:
 
 
 def _cmd_orbit(args: argparse.Namespace) -> int:
-    from synth.gaits.gait import load_gait
+    from synth.gaits.gait import gait_path, load_gait
     from synth.gaits.orbit import FRICTION, closed_loop_orbit, orbit_path, save_orbit
 
     if args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")
     stages = _Stages()
-    target = stages.run("model", lambda: resolve_target(args.model, _out(args)))
+    target = stages.run("model", lambda: _resolve(args))
     model = target.model
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: no virtual-constraint orbit")
+    if not gait_path(model).is_file():
+        raise CliError(f"{gait_path(model)}: no gait yet (run {_refresh(args, 'gait')} first)")
     gait = stages.run("gait", lambda: load_gait(model))
     orbit = stages.run(
         "orbit", lambda: closed_loop_orbit(model, gait, degree=args.degree, mu=FRICTION)
@@ -280,7 +320,7 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-controller", action="store_true", help="skip the controller BMI")
     p.add_argument("--no-observer", action="store_true", help="skip the observer BMI")
-    p.add_argument("--out", help="folder receiving <name>/ (default: beside the spec)")
+    p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -288,16 +328,18 @@ def _cmd_design(args: argparse.Namespace) -> int:
     # cvxpy and the BMI engine load only for this command
     from dataclasses import replace
 
-    from synth.gaits.orbit import load_orbit
+    from synth.gaits.orbit import load_orbit, orbit_path
     from synth.synthesis.design import design
     from synth.synthesis.results import save_result
     from synth.synthesis.settings import settings_for
 
     stages = _Stages()
-    target = stages.run("model", lambda: resolve_target(args.model, _out(args)))
+    target = stages.run("model", lambda: _resolve(args))
     model = target.model
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: nothing to design")
+    if not orbit_path(model).is_file():
+        raise CliError(f"{orbit_path(model)}: no orbit yet (run {_refresh(args, 'orbit')} first)")
     orbit = stages.run("orbit", lambda: load_orbit(model))
     ctl_options, obs_options = settings_for(model, args.options)
     controller = None if args.no_controller else replace(ctl_options, modulo_yaw=args.modulo_yaw)
@@ -360,10 +402,16 @@ COMMANDS: tuple[Command, ...] = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``synth: error: synth gait: argument --speed: ...``."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"synth: error: {self.prog}: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="synth", description="Gaits and closed loops of generated robot models."
-    )
+    parser = _Parser(prog="synth", description="Gaits and closed loops of generated robot models.")
     sub = parser.add_subparsers(dest="command", required=True)
     for cmd in COMMANDS:
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help)
@@ -378,15 +426,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:  # argparse printed its one-line usage error
         return int(exc.code or 0)
+    args.created = []
     try:
         return int(args.run(args))
-    except HzdsynthError as exc:
-        message = " ".join(str(exc).split())  # one line, whatever the source
+    except (HzdsynthError, OSError) as exc:
+        _remove(args.created)
+        if isinstance(exc, OSError):  # a file or folder that cannot be read or written
+            where = exc.filename if exc.filename is not None else "file system"
+            message = f"{where}: {exc.strerror or exc}"
+        else:
+            message = " ".join(str(exc).split())  # one line, whatever the source
+        refresh = getattr(exc, "refresh", None)
+        if refresh:
+            message += f" (refresh: {_refresh(args, refresh)})"
         print(f"synth: error: {message}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
+        _remove(args.created)
         print("synth: interrupted", file=sys.stderr)
         return 130
+
+
+def _remove(paths: list[Path]) -> None:
+    """Remove the folders a failed command created, deepest first (nothing is left behind)."""
+    for path in paths:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 if __name__ == "__main__":

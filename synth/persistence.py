@@ -6,21 +6,19 @@ failure leaves the previous file intact; every file it reads goes through
 :func:`read_json` and the field readers, so a malformed file is one
 :class:`DataFileError` line ``<file>: <field>: <problem>``.
 
-Written files get the user's normal permissions (``0666`` masked by the umask), not the
-``0600`` of :func:`tempfile.mkstemp`.
+Written files get the user's normal permissions (``0666`` masked by the umask).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from modelgen.files import write_text_atomic
 from synth.errors import SynthError
 
 __all__ = [
@@ -38,40 +36,27 @@ __all__ = [
 class DataFileError(SynthError, ValueError):
     """A synth data file (gait, orbit, design, options) is at fault: ``<file>: <field>: <problem>``.
 
-    One line; ``source``, ``field`` and ``problem`` are kept for callers.
+    One line; ``source``, ``field`` and ``problem`` are kept for callers. ``refresh``
+    names the ``synth`` subcommand that recomputes the file (a stale file: made for
+    another model build or from another upstream file); the CLI completes it into the
+    command line to run.
     """
 
-    def __init__(self, source: str, field: str, problem: str) -> None:
+    def __init__(self, source: str, field: str, problem: str, refresh: str | None = None) -> None:
         self.source = source
         self.field = field
         self.problem = problem
+        self.refresh = refresh
         super().__init__(f"{source}: {field}: {problem}")
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def write_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file beside it and ``os.replace``.
+    """Write ``text`` to ``path`` atomically (:func:`modelgen.files.write_text_atomic`).
 
-    A reader never sees a half-written file, and a failure leaves the old file intact.
-    The file gets mode ``0666 & ~umask``. Returns the path.
+    A reader never sees a half-written file, a failure leaves the old file intact, and the
+    file gets mode ``0666 & ~umask``. Returns the path.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_text_atomic(Path(path), text)
 
 
 def write_json(path: str | Path, record: Any) -> Path:

@@ -170,23 +170,34 @@ def _copy_walker(tmp_path: Path, options: str) -> Path:
     return spec
 
 
-def test_malformed_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_malformed_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
     spec = _copy_walker(tmp_path, "[gait]\nspeed = -0.7\n")
     result = _run(["gait", str(spec)], capsys)
     _one_line_error(*result, str(tmp_path / "threelink.gait.toml"), "gait.speed")
-    assert not (tmp_path / "threelink" / "gait.json").exists()
+    assert not (tmp_path / "build").exists()  # the model built for it is gone again
 
 
-def test_gait_not_converged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_gait_not_converged(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
     text = SPEC.with_name("threelink.gait.toml").read_text() + "max_iter = 3\n"
     spec = _copy_walker(tmp_path, text)
     result = _run(["gait", str(spec)], capsys)
     _one_line_error(*result, "threelink", "IPOPT did not converge")
-    assert not (tmp_path / "threelink" / "gait.json").exists()
+    assert not (tmp_path / "build").exists()
 
 
-def test_orbit_without_gait(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_orbit_without_gait(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
     spec = _copy_walker(tmp_path, "[gait]\n")
     result = _run(["orbit", str(spec)], capsys)
-    _one_line_error(*result, str(tmp_path / "threelink" / "gait.json"))
+    gait = tmp_path / "build" / "threelink" / "gait.json"
+    _one_line_error(*result, str(gait), f"run synth gait {spec} first")
+    assert not (tmp_path / "build").exists()
     assert not (tmp_path / "threelink" / "orbit.json").exists()

@@ -304,7 +304,8 @@ class Gait:
                 source,
                 "model_hash",
                 f"gait was optimized for model hash {gait.model_hash[:12]}..., "
-                f"the model has {model_hash[:12]}... (re-run the gait optimization)",
+                f"the model has {model_hash[:12]}...",
+                refresh="gait",
             )
         return gait
 

@@ -63,7 +63,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from modelgen.runtime import GeneratedModel
-from synth.cycle import stride_mirror
+from synth.cycle import domain_cycle, stride_mirror
 from synth.errors import SynthError
 from synth.gaits.gait import Gait
 from synth.gaits.options import (
@@ -87,6 +87,30 @@ Array = np.ndarray
 
 class GaitNotConverged(SynthError, ValueError):
     """IPOPT did not converge to a gait (one line naming the model and the status)."""
+
+
+#: The option that relaxes each constraint group (named in a failure's diagnosis).
+RELAXED_BY: dict[str, str] = {
+    "clearance": "clearance or scuff_window",
+    "grf_normal": "grf_margin",
+    "friction_plus": "mu",
+    "friction_minus": "mu",
+    "friction_cone": "mu",
+    "impulse_friction": "mu",
+    "impulse_normal": "impulse_min",
+    "phase_rate": "tau_rate",
+    "touchdown_rate": "touchdown_rate",
+    "liftoff": "liftoff_rate",
+    "lateral_gap": "lateral_gap",
+    "speed": "speed or step_time_bounds",
+}
+#: Variable bounds and the options that set them.
+BOUND_OPTIONS: dict[str, str] = {
+    "T": "step_time_bounds",
+    "q": "q_bounds",
+    "dq": "rate_limit",
+    "u": "torque_limit",
+}
 
 
 def _log(msg: str) -> None:
@@ -536,6 +560,58 @@ class _Transcription:
         v["pm"] = np.maximum(-power, 0.0) + 1e-3
         return self.pack(v)
 
+    def diagnosis(self, zval: Array, gval: Array) -> str:
+        """Which constraints hold the problem: the most violated, the binding options.
+
+        ``gval`` ``(n_g,)``: the constraint values at ``zval`` (scaled as the NLP states
+        them). An infeasible problem spreads its violation over the equality constraints
+        (dynamics) to satisfy the inequalities, so besides the most violated group this
+        names the inequality groups held at their bound and the option relaxing each,
+        and the variable bounds that are active. Returns e.g. ``"most violated:
+        hs_simpson (8.5e-02); binding: clearance (relax clearance or scuff_window);
+        at their bounds: u (torque_limit)"``.
+        """
+        excess = np.maximum(self.lbg - gval, 0) + np.maximum(gval - self.ubg, 0)
+        worst, where = 0.0, ""
+        binding: list[str] = []
+        offset = 0
+        for name, n in self.g_names:
+            part = slice(offset, offset + n)
+            offset += n
+            value = float(np.max(excess[part], initial=0.0))
+            if value > worst:
+                worst, where = value, name
+            lo, hi, g = self.lbg[part], self.ubg[part], gval[part]
+            at_bound = (np.isfinite(lo) & (g <= lo + 1e-6)) | (np.isfinite(hi) & (g >= hi - 1e-6))
+            inequality = np.any(lo != hi)
+            if name in RELAXED_BY and inequality and np.any(at_bound) and name not in binding:
+                binding.append(name)
+        parts = []
+        if where:
+            relax = RELAXED_BY.get(where, "n_intervals, step_time_bounds or q_bounds")
+            parts.append(f"most violated: {where} ({worst:.1e}; relax {relax})")
+        if binding:
+            parts.append("binding: " + ", ".join(f"{n} (relax {RELAXED_BY[n]})" for n in binding))
+        v = self.unpack(zval)
+        low_z, high_z = self.unpack(self.lbz), self.unpack(self.ubz)
+        n_q = self.model.n_q
+        slices = {
+            "T": (v["T"], low_z["T"], high_z["T"]),
+            "q": (v["x"][:, :n_q], low_z["x"][:, :n_q], high_z["x"][:, :n_q]),
+            "dq": (v["x"][:, n_q:], low_z["x"][:, n_q:], high_z["x"][:, n_q:]),
+            "u": (v["u"], low_z["u"], high_z["u"]),
+        }
+        active = []
+        for name, (val, low, high) in slices.items():
+            width = np.maximum(np.abs(high - low), 1.0)
+            if np.any(np.abs(val - low) <= 1e-6 * width) or np.any(
+                np.abs(high - val) <= 1e-6 * width
+            ):
+                active.append(f"{name} ({BOUND_OPTIONS[name]})")
+        if active:
+            parts.append("at their bounds: " + ", ".join(active))
+        return "; ".join(parts) if parts else "no constraint violated"
+
     def build_solver(self, *, hessian: str, max_iter: int, tol: float, print_every: int) -> None:
         """Create the IPOPT solver (once) for the weighted objective of both phases.
 
@@ -586,12 +662,21 @@ class _Transcription:
             "success": bool(stats["success"]),
             "objective": float(sol["f"]),
             "constraint_violation": viol,
+            "diagnosis": self.diagnosis(zval, gval),
         }
         _log(
             f"  [{label}] {info['status']}: {info['iterations']} iterations, "
             f"{seconds:.1f} s, objective {info['objective']:.6e}, violation {viol:.1e}"
         )
         return zval, info
+
+
+def _not_converged(model: GeneratedModel, options: GaitOptions, info: dict[str, Any]) -> Exception:
+    return GaitNotConverged(
+        f"{model.name}: IPOPT did not converge ({info['status']}, {info['iterations']} "
+        f"iterations, constraint violation {info['constraint_violation']:.1e}; "
+        f"{info['diagnosis']}; options {options.source})"
+    )
 
 
 def optimize_gait(
@@ -652,14 +737,12 @@ def optimize_gait(
     build_seconds = time.perf_counter() - t_build
     _log(f"  IPOPT solver (expanded to SX, exact derivatives) built in {build_seconds:.1f} s")
     z1, info1 = tr.solve(z0, (1.0, 0.0), label="effort")
+    if not info1["success"] and info1["status"] == "Infeasible_Problem_Detected":
+        raise _not_converged(model, options, info1)
     z1 = tr.reset_power_split(z1)
     z2, info2 = tr.solve(z1, (0.0, 1.0), label="cmt")
     if not info2["success"]:
-        raise GaitNotConverged(
-            f"{model.name}: IPOPT did not converge ({info2['status']}, "
-            f"{info2['iterations']} iterations, constraint violation "
-            f"{info2['constraint_violation']:.1e}; options {options.source})"
-        )
+        raise _not_converged(model, options, info2)
     sol = tr.unpack(z2)
     T = float(sol["T"])
     K = tr.K
@@ -681,9 +764,7 @@ def optimize_gait(
         "n_variables": int(tr.z.shape[0]),
         "n_constraints": int(tr.g.shape[0]),
     }
-    cycle = [model.domains[0]]
-    while model.next_domain(cycle[-1]) != cycle[0]:
-        cycle.append(model.next_domain(cycle[-1]))
+    cycle = domain_cycle(model, model.domains[0])
     gait = Gait(
         model=model.name,
         model_hash=model.meta["hash"],

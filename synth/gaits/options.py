@@ -77,6 +77,12 @@ FROUDE = 0.05
 STEP_TIME_BOUNDS = (0.5, 3.0)
 #: Default guess step length, in leg lengths.
 GUESS_STEP_LENGTH = 0.4
+#: Default swing-foot clearance of legs with knees, in leg lengths (2 cm for a 1 m leg).
+CLEARANCE_FRACTION = 0.02
+#: Rigid legs: no clearance asked for this fraction of the step around mid-stance.
+RIGID_SCUFF_WINDOW = (0.25, 0.75)
+#: Legs whose hip-to-foot distance varies less than this (relative) have no knees.
+RIGID_LEG_RTOL = 1e-9
 
 
 class GaitOptionsError(DataFileError):
@@ -275,17 +281,40 @@ def leg_length(model: GeneratedModel) -> float:
     return float(model.points(domain, np.zeros(model.n_q))[hip][2])
 
 
+def rigid_legs(model: GeneratedModel) -> bool:
+    """Whether the swing foot keeps its distance from the hip in every pose (no knees).
+
+    Such a leg cannot lift its foot as it swings past the stance leg: near mid-stance
+    the foot passes through the ground, so no clearance can be asked of it there.
+    Decided on seeded random poses (``+-0.5`` rad in every coordinate).
+    """
+    domain = model.domains[0]
+    meta = {d["name"]: d for d in model.meta["domains"]}[domain]
+    poses = np.random.default_rng(0).uniform(-0.5, 0.5, (8, model.n_q))
+    reach = []
+    for q in poses:
+        points = model.points(domain, q)
+        reach.append(float(np.linalg.norm(points[meta["swing"]] - points[meta["hip"]])))
+    return float(np.ptp(reach)) <= RIGID_LEG_RTOL * max(reach)
+
+
 def default_options(model: GeneratedModel, source: str = "<defaults>") -> GaitOptions:
-    """Options derived from the model alone (leg length, coordinates).
+    """Options derived from the model alone (leg length, coordinates, knees).
 
     Speed from the Froude number ``FROUDE``, step-time bounds ``STEP_TIME_BOUNDS``
     pendulum times, every joint within ``+-DEFAULT_Q_BOUND``, torque limit ``m g l / 2``,
-    the guess pose solved from the leg geometry; the rest the dataclass defaults.
+    the guess pose solved from the leg geometry. Legs with knees keep the swing foot
+    ``CLEARANCE_FRACTION`` of the leg length above the ground; rigid legs
+    (:func:`rigid_legs`) get no clearance and the scuff window ``RIGID_SCUFF_WINDOW``
+    around mid-stance. The rest are the dataclass defaults.
     """
     length = leg_length(model)
     g = float(model.meta["gravity"])
     tp = math.sqrt(length / g)
+    rigid = rigid_legs(model)
     return GaitOptions(
+        clearance=0.0 if rigid else round(CLEARANCE_FRACTION * length, 3),
+        scuff_window=RIGID_SCUFF_WINDOW if rigid else None,
         speed=round(math.sqrt(FROUDE * g * length), 3),
         step_time_bounds=(round(STEP_TIME_BOUNDS[0] * tp, 3), round(STEP_TIME_BOUNDS[1] * tp, 3)),
         q_bounds=tuple((c, -DEFAULT_Q_BOUND, DEFAULT_Q_BOUND) for c in model.coordinates),
@@ -442,15 +471,18 @@ def spec_options_path(spec: str | Path) -> Path:
     return spec.with_name(f"{spec.stem}.gait.toml")
 
 
-def options_for(model: GeneratedModel, path: str | Path | None = None) -> GaitOptions:
-    """The options of ``model``.
+def options_for(
+    model: GeneratedModel, path: str | Path | None = None, spec: str | Path | None = None
+) -> GaitOptions:
+    """The options of ``model``, looked up in one order for built-in models and specs.
 
-    From ``path`` if given, else the built-in file of its name if there is one, else
-    :func:`default_options`.
+    1. ``path`` (``--options FILE``), if given;
+    2. ``<spec>.gait.toml`` beside the robot's ``spec`` TOML, if there is one;
+    3. ``synth/gaits/builtin/<model name>.toml``, if there is one;
+    4. :func:`default_options` derived from the model.
     """
     if path is not None:
         return load_options(path, model)
-    builtin = builtin_options_path(model.name)
-    if builtin.is_file():
-        return load_options(builtin, model)
-    return default_options(model)
+    found = [spec_options_path(spec)] if spec is not None else []
+    found = [p for p in [*found, builtin_options_path(model.name)] if p.is_file()]
+    return load_options(found[0], model) if found else default_options(model)

@@ -577,10 +577,7 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
         key = "model_hash"
         if record[key] != model.meta["hash"]:
             raise OrbitFileError(
-                where,
-                key,
-                f"made for another build of {model.name} (recompute with: synth orbit "
-                f"{model.name})",
+                where, key, f"made for another build of {model.name}", refresh="orbit"
             )
         key = "coefficients"
         coefficients = np.array(record[key], dtype=float)
