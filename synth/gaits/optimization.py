@@ -104,6 +104,8 @@ RELAXED_BY: dict[str, str] = {
     "lateral_gap": "lateral_gap",
     "speed": "speed or step_time_bounds",
 }
+#: How many binding constraint groups a failure names (those bound at most points first).
+BINDING_NAMED = 2
 #: Variable bounds and the options that set them.
 BOUND_OPTIONS: dict[str, str] = {
     "T": "step_time_bounds",
@@ -573,7 +575,7 @@ class _Transcription:
         """
         excess = np.maximum(self.lbg - gval, 0) + np.maximum(gval - self.ubg, 0)
         worst, where = 0.0, ""
-        binding: list[str] = []
+        binding: dict[str, float] = {}  # group -> fraction of its constraints at the bound
         offset = 0
         for name, n in self.g_names:
             part = slice(offset, offset + n)
@@ -583,15 +585,15 @@ class _Transcription:
                 worst, where = value, name
             lo, hi, g = self.lbg[part], self.ubg[part], gval[part]
             at_bound = (np.isfinite(lo) & (g <= lo + 1e-6)) | (np.isfinite(hi) & (g >= hi - 1e-6))
-            inequality = np.any(lo != hi)
-            if name in RELAXED_BY and inequality and np.any(at_bound) and name not in binding:
-                binding.append(name)
+            if name in RELAXED_BY and np.any(lo != hi) and np.any(at_bound):
+                binding[name] = max(binding.get(name, 0.0), float(np.mean(at_bound)))
         parts = []
         if where:
             relax = RELAXED_BY.get(where, "n_intervals, step_time_bounds or q_bounds")
             parts.append(f"most violated: {where} ({worst:.1e}; relax {relax})")
-        if binding:
-            parts.append("binding: " + ", ".join(f"{n} (relax {RELAXED_BY[n]})" for n in binding))
+        if binding:  # the groups held at their bound at the most of their points
+            ranked = sorted(binding, key=lambda n: -binding[n])[:BINDING_NAMED]
+            parts.append("binding: " + ", ".join(f"{n} (relax {RELAXED_BY[n]})" for n in ranked))
         v = self.unpack(zval)
         low_z, high_z = self.unpack(self.lbz), self.unpack(self.ubz)
         n_q = self.model.n_q
