@@ -1,29 +1,32 @@
-"""The ``synth`` command: gaits and exact closed-loop orbits of any robot model.
+"""The ``synth`` command: gaits, exact closed-loop orbits and designs of any robot model.
 
 Usage::
 
-    synth gait  MODEL|SPEC [--speed V] [--options FILE] [--intervals N] [--out DIR] [--json]
-    synth orbit MODEL|SPEC [--degree N] [--out DIR] [--json]
+    synth gait   MODEL|SPEC [--speed V] [--options FILE] [--intervals N] [--out DIR]
+                 [--force] [--json]
+    synth orbit  MODEL|SPEC [--degree N] [--out DIR] [--force] [--json]
+    synth design MODEL|SPEC [--options FILE] [--modulo-yaw] [--no-yaw-measurements]
+                 [--no-controller] [--no-observer] [--out DIR] [--json]
 
 ``MODEL`` is a built-in name (``compass``, ``fivelink``, ``biped3d``: the installed
 package ``generated.<name>``); ``SPEC`` is the path of a robot TOML, built with
-:func:`modelgen.build.build` into ``--out DIR`` (default: the spec's own folder, so
-``robots/walker.toml`` becomes the package ``robots/walker/``), cached by content hash,
-and loaded by path with :class:`modelgen.runtime.GeneratedModel`. With ``--out DIR`` a
-built-in model is built into ``DIR`` too, leaving the installed package alone.
+:func:`modelgen.build.build` into ``--out DIR`` (default ``./build``, as ``modelgen
+build``: ``robots/walker.toml`` becomes the package ``build/walker/``), cached by content
+hash, and loaded by path with :class:`modelgen.runtime.GeneratedModel`. With ``--out
+DIR`` a built-in model is built into ``DIR`` too, leaving the installed package alone.
 
-``gait`` reads the options (:mod:`synth.gaits.options`) from ``--options FILE``, else
-``<spec>.gait.toml`` beside a spec (``walker.gait.toml``), else the built-in file of a
-built-in model, else defaults derived from the model; it writes ``gait.json`` into the
-package folder. ``orbit`` reads that gait, computes the exact closed-loop orbit
-(:func:`synth.gaits.orbit.closed_loop_orbit`) and its Poincare Jacobian ``A11``
-(:class:`synth.analysis.linearization.OrbitLinearization`), and writes ``orbit.json``.
+Each stage's file records what it was derived from: the gait its model's hash and
+options, the orbit the gait's fingerprint, the design the orbit's hash. A stage whose
+file is up to date is not recomputed (``--force`` recomputes it); a consumer refuses a
+stale file with one line naming the command that refreshes it. Options are looked up
+in one order for models and specs (:func:`synth.gaits.options.options_for`).
 
 Progress lines (one per stage, with seconds) go to stderr; ``--json`` prints one JSON
 object on stdout. Bad input (unknown model, malformed spec or options, a gait that does
-not converge, a guard never reached, ...) prints one line ``synth: error: ...`` on stderr
-and exits with code 2; outputs are written atomically and only after success, so nothing
-is half-written. Subcommands are rows of :data:`COMMANDS`.
+not converge, a guard never reached, a folder that cannot be written, ...) prints one
+line ``synth: error: ...`` on stderr and exits with code 2; outputs are written
+atomically and only after success, and folders a failing command created are removed,
+so nothing is half-written. Subcommands are rows of :data:`COMMANDS`.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ __all__ = ["COMMANDS", "EXIT_USAGE", "Command", "CliError", "Target", "main", "r
 
 #: Exit code of every bad-input error (as ``modelgen``).
 EXIT_USAGE = 2
+#: Degree of the Chebyshev series of q*(tau) of ``synth orbit`` without ``--degree``.
+DEFAULT_DEGREE = 60
 
 
 class CliError(HzdsynthError):
@@ -185,7 +190,23 @@ def _configure_gait(p: argparse.ArgumentParser) -> None:
         "--intervals", type=_positive(int), help="Hermite-Simpson intervals (default: options)"
     )
     p.add_argument("--out", help="folder receiving <name>/ (default: ./build for a spec)")
+    p.add_argument(
+        "--force", action="store_true", help="re-optimize even if the stored gait is up to date"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _stored_gait(model: Any, options: Any) -> Any:
+    """The stored gait if it was optimized for this model build with these options."""
+    from synth.gaits.gait import Gait, GaitFileError, gait_path
+
+    if not gait_path(model).is_file():
+        return None
+    try:
+        gait = Gait.load(gait_path(model), model_hash=model.meta["hash"])
+    except GaitFileError:
+        return None
+    return gait if gait.same_options(options.to_dict()) else None
 
 
 def _gait_options(target: Target, path: str | None) -> Any:
@@ -203,12 +224,17 @@ def _cmd_gait(args: argparse.Namespace) -> int:
     model = target.model
     options = stages.run("options", lambda: _gait_options(target, args.options))
     options = options.replace(speed=args.speed, n_intervals=args.intervals)
-    gait = stages.run("optimize", lambda: optimize_gait(model, options, print_every=50))
-    path = stages.run("write", lambda: gait.save(gait_path(model)))
+    gait = None if args.force else _stored_gait(model, options)
+    cached = gait is not None
+    path = gait_path(model)
+    if gait is None:
+        gait = stages.run("optimize", lambda: optimize_gait(model, options, print_every=50))
+        stages.run("write", lambda: gait.save(path))
     v = gait.verification
     summary = {
         "command": "gait",
         "model": model.name,
+        "cached": cached,
         "speed": gait.speed,
         "step_time": gait.step_time,
         "step_length": gait.step_length,
@@ -225,7 +251,9 @@ def _cmd_gait(args: argparse.Namespace) -> int:
         args,
         summary,
         [
-            f"{model.name}: gait written to {path}",
+            f"{model.name}: gait "
+            + ("up to date (cached; --force re-optimizes)" if cached else "written")
+            + f" at {path}",
             f"  speed {gait.speed:.4f} m/s, step time {gait.step_time:.4f} s, "
             f"step length {gait.step_length:.4f} m, CMT {gait.cmt:.4f}",
             f"  IPOPT {gait.solver['status']}: {gait.solver['iterations']} iterations, "
@@ -238,8 +266,15 @@ def _cmd_gait(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------- orbit
 def _configure_orbit(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="built-in model name or path to a robot .toml")
-    p.add_argument("--degree", type=int, default=60, help="degree of q*(tau) (default 60)")
+    p.add_argument(
+        "--degree",
+        type=int,
+        help=f"degree of q*(tau) (default {DEFAULT_DEGREE}; given: the orbit is recomputed)",
+    )
     p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
+    p.add_argument(
+        "--force", action="store_true", help="recompute even if the stored orbit is up to date"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -259,9 +294,16 @@ def _a11(orbit: Any) -> Any:
 
 def _cmd_orbit(args: argparse.Namespace) -> int:
     from synth.gaits.gait import gait_path, load_gait
-    from synth.gaits.orbit import FRICTION, closed_loop_orbit, orbit_path, save_orbit
+    from synth.gaits.orbit import (
+        FRICTION,
+        OrbitFileError,
+        closed_loop_orbit,
+        load_orbit,
+        orbit_path,
+        save_orbit,
+    )
 
-    if args.degree < 4:
+    if args.degree is not None and args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")
     stages = _Stages()
     target = stages.run("model", lambda: _resolve(args))
@@ -271,15 +313,27 @@ def _cmd_orbit(args: argparse.Namespace) -> int:
     if not gait_path(model).is_file():
         raise CliError(f"{gait_path(model)}: no gait yet (run {_refresh(args, 'gait')} first)")
     gait = stages.run("gait", lambda: load_gait(model))
-    orbit = stages.run(
-        "orbit", lambda: closed_loop_orbit(model, gait, degree=args.degree, mu=FRICTION)
-    )
+    path = orbit_path(model)
+    orbit = None
+    if not args.force and args.degree is None and path.is_file():
+        try:  # up to date: made for this model build from this gait
+            orbit = load_orbit(model)
+        except OrbitFileError:
+            orbit = None
+    cached = orbit is not None
+    if orbit is None:
+        degree = DEFAULT_DEGREE if args.degree is None else args.degree
+        orbit = stages.run(
+            "orbit", lambda: closed_loop_orbit(model, gait, degree=degree, mu=FRICTION)
+        )
     jac = stages.run("A11", lambda: _a11(orbit))
-    path = stages.run("write", lambda: save_orbit(orbit, orbit_path(model)))
+    if not cached:
+        stages.run("write", lambda: save_orbit(orbit, path))
     eig = [[float(z.real), float(z.imag)] for z in jac.eigenvalues]
     summary = {
         "command": "orbit",
         "model": model.name,
+        "cached": cached,
         "step_time": orbit.step_time,
         "periodicity_error": orbit.periodicity_error,
         "invariance_error": orbit.invariance_error,
@@ -295,7 +349,9 @@ def _cmd_orbit(args: argparse.Namespace) -> int:
         args,
         summary,
         [
-            f"{model.name}: orbit written to {path}",
+            f"{model.name}: orbit "
+            + ("up to date (cached; --force recomputes)" if cached else "written")
+            + f" at {path}",
             f"  step time {orbit.step_time:.6f} s, periodicity error "
             f"{orbit.periodicity_error:.2e}, invariance error {orbit.invariance_error:.2e}",
             f"  A11 spectral radius {jac.spectral_radius:.6g}; eigenvalues {spectrum}",

@@ -11,6 +11,7 @@ Written files get the user's normal permissions (``0666`` masked by the umask).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -27,6 +28,7 @@ __all__ = [
     "matrix_field",
     "plain",
     "read_json",
+    "record_hash",
     "scalar_field",
     "write_atomic",
     "write_json",
@@ -57,6 +59,11 @@ def write_atomic(path: str | Path, text: str) -> Path:
     file gets mode ``0666 & ~umask``. Returns the path.
     """
     return write_text_atomic(Path(path), text)
+
+
+def record_hash(record: Any) -> str:
+    """SHA-256 of a JSON record with sorted keys: what a derived file records of its input."""
+    return hashlib.sha256(json.dumps(plain(record), sort_keys=True).encode()).hexdigest()
 
 
 def write_json(path: str | Path, record: Any) -> Path:

@@ -43,6 +43,7 @@ from synth.persistence import (
     matrix_field,
     plain,
     read_json,
+    record_hash,
     scalar_field,
     write_json,
 )
@@ -205,6 +206,24 @@ class Gait:
             "solver": plain(self.solver),
             "verification": plain(self.verification),
         }
+
+    @property
+    def fingerprint(self) -> str:
+        """Hash of what the gait is (model, trajectory, options), not of how long it took.
+
+        The orbit records it (``gait_hash``); a re-optimized gait with other numbers or
+        options makes that orbit stale. The solver's timings and the options file's
+        path are left out, so the same optimization run twice has one fingerprint.
+        """
+        record = self.to_dict()
+        del record["solver"]
+        record["options"] = {k: v for k, v in record["options"].items() if k != "source"}
+        return record_hash(record)
+
+    def same_options(self, options: dict[str, Any]) -> bool:
+        """Whether this gait was optimized with ``options`` (``GaitOptions.to_dict()``)."""
+        ours = {k: v for k, v in self.options.items() if k != "source"}
+        return ours == {k: v for k, v in plain(options).items() if k != "source"}
 
     def save(self, path: str | Path) -> Path:
         """Write the gait as deterministic JSON text; returns the path."""

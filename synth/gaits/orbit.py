@@ -35,6 +35,7 @@ from modelgen.runtime import GeneratedModel
 from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintController
 from synth.cycle import Section, curves_for_cycle, domain_cycle, stride_mirror, xi_for_cycle
 from synth.errors import FixedPointNotConverged, HybridSimulationError
+from synth.gaits.gait import Gait, gait_path
 from synth.gaits.phase import PhaseFit, phase_curve_from_trajectory
 from synth.persistence import DataFileError, read_json, write_json
 from synth.sim.hybrid import simulate
@@ -92,6 +93,8 @@ class ClosedLoopOrbit:
         periodicity_error: (a) ||P_stride(x0) - x0||_inf / ||x||_inf over the orbit.
         invariance_error: (b) max |Gamma(x*(t), xi) - u*(t)| / max |u*| over seeded xi.
         decoupling_rcond: Smallest reciprocal condition number of L_g L_f z on the orbit.
+        gait_hash: :attr:`synth.gaits.gait.Gait.fingerprint` of the gait it was computed
+            from (``load_orbit`` refuses the orbit once the stored gait has changed).
     """
 
     controller: VirtualConstraintController
@@ -103,6 +106,7 @@ class ClosedLoopOrbit:
     periodicity_error: float = float("nan")
     invariance_error: float = float("nan")
     decoupling_rcond: float = float("nan")
+    gait_hash: str = ""
 
     @property
     def model(self) -> GeneratedModel:
@@ -139,6 +143,7 @@ class ClosedLoopOrbit:
             "format": 1,
             "model": model.name,
             "model_hash": model.meta["hash"],
+            "gait_hash": self.gait_hash,
             "domain": self.domain,
             "x0": [float(v) for v in self.x0],
             "step_time": float(self.step_time),
@@ -348,7 +353,7 @@ def _shooting_fixed_point(
 
 def closed_loop_orbit(
     model: GeneratedModel,
-    gait: Any,
+    gait: Gait,
     *,
     degree: int = 60,
     samples: int = 200,
@@ -484,6 +489,7 @@ def closed_loop_orbit(
         periodicity_error=periodicity,
         invariance_error=invariance,
         decoupling_rcond=rcond,
+        gait_hash=gait.fingerprint,
     )
     return orbit
 
@@ -579,6 +585,15 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
             raise OrbitFileError(
                 where, key, f"made for another build of {model.name}", refresh="orbit"
             )
+        key = "gait_hash"
+        gait_hash = record[key]
+        if not isinstance(gait_hash, str) or len(gait_hash) != 64:
+            raise OrbitFileError(where, key, "must be the gait's 64-digit hash", refresh="orbit")
+        gait_file = gait_path(model)
+        if gait_file.is_file() and Gait.load(gait_file).fingerprint != gait_hash:
+            raise OrbitFileError(
+                where, key, f"computed from another gait than {gait_file}", refresh="orbit"
+            )
         key = "coefficients"
         coefficients = np.array(record[key], dtype=float)
         if coefficients.ndim != 2 or coefficients.shape[0] != model.n_q:
@@ -640,4 +655,5 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
         periodicity_error=values["periodicity_error"],
         invariance_error=values["invariance_error"],
         decoupling_rcond=values["decoupling_rcond"],
+        gait_hash=gait_hash,
     )
