@@ -1,7 +1,7 @@
 """Benchmark: controller and observer synthesis on biped3d's stored orbit, JSON on stdout.
 
-Runs :func:`synth.synthesis.design.design` (full-state and, with ``--modulo-yaw``, modulo
-yaw), then issue 9's nonlinear checks: the state feedback with the final xi from 1e-3
+Runs :func:`synth.design.run.design` (full-state and, with ``--modulo-yaw``, modulo
+yaw), then the nonlinear checks: the state feedback with the final xi from 1e-3
 off the orbit over 30 strides (per-stride contraction ratio vs the computed rho) and
 the synthesized observer's 90 % velocity-error test. Progress lines go to stderr.
 
@@ -19,19 +19,17 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from synth.gaits.orbit import load_orbit
-from synth.synthesis.design import (
-    design,
-    estimation_error_test,
-    stride_contraction,
-)
-from synth.synthesis.results import (
+from synth.design.observer import estimation_error_test
+from synth.design.results import (
     SynthesisResult,
     controller_from_result,
     observer_from_result,
     save_result,
 )
-from synth.synthesis.settings import settings_for
+from synth.design.run import design
+from synth.design.settings import settings_for
+from synth.experiments.contraction import stride_contraction
+from synth.gaits.orbit import load_orbit
 
 
 def _evidence(res: SynthesisResult) -> dict[str, Any]:

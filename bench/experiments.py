@@ -71,7 +71,7 @@ def pseudo_inverse_observer(
 
 
 def _design(path: str, orbit: Any) -> tuple[Any, Any]:
-    from synth.synthesis.results import (
+    from synth.design.results import (
         controller_from_result,
         load_result,
         observer_from_result,

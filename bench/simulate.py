@@ -181,7 +181,7 @@ def _designed(model, orbit):  # type: ignore[no-untyped-def]
     path = model.package_dir / "design.json"
     if not path.exists():
         return orbit.controller, "xi0"
-    from synth.synthesis.results import controller_from_result, load_result
+    from synth.design.results import controller_from_result, load_result
 
     result = load_result(str(path))
     if result.controller is None:

@@ -288,10 +288,10 @@ def _cmd_design(args: argparse.Namespace) -> int:
     # cvxpy and the BMI engine load only for this command
     from dataclasses import replace
 
+    from synth.design.results import save_result
+    from synth.design.run import design
+    from synth.design.settings import settings_for
     from synth.gaits.orbit import load_orbit
-    from synth.synthesis.design import design
-    from synth.synthesis.results import save_result
-    from synth.synthesis.settings import settings_for
 
     stages = _Stages()
     target = stages.run("model", lambda: resolve_target(args.model, _out(args)))

@@ -1,4 +1,4 @@
-"""Synthesis on real models (synth.synthesis.design): fivelink's observer from an unstable
+"""Synthesis on real models (synth.design): fivelink's observer from an unstable
 seed, fivelink's controller refusal, one real BMI step on biped3d, the feedback measure's
 derivative against central differences, the gauge-fixed basis, and result files.
 
@@ -13,32 +13,29 @@ import json
 import numpy as np
 import pytest
 
+from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import controller_parameter_maps, observer_parameter_maps
 from synth.control.virtual_constraints import mirror_output_matrix
-from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
-from synth.gaits.orbit import load_orbit
-from synth.synthesis.certificates import lyapunov_rate
-from synth.synthesis.design import (
-    ControllerOptions,
-    ObserverOptions,
-    feedback_constraint,
-    feedback_gains,
+from synth.design.controller import (
     gauge_fixed_basis,
-    prepare_design,
     screen_outputs,
-    seed_observer_gains,
     structured_outputs,
     synthesize_controller,
-    synthesize_observer,
 )
-from synth.synthesis.results import (
+from synth.design.feedback import feedback_constraint, feedback_gains
+from synth.design.observer import seed_observer_gains, synthesize_observer
+from synth.design.options import DESIGN_COLLOCATION_TOL, ControllerOptions, ObserverOptions
+from synth.design.results import (
     DesignResult,
     controller_from_result,
     load_result,
     observer_from_result,
     save_result,
 )
-from synth.synthesis.settings import DesignSettingsError, load_settings, settings_for
+from synth.design.settings import DesignSettingsError, load_settings, settings_for
+from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
+from synth.gaits.orbit import load_orbit
+from synth.synthesis.certificates import lyapunov_rate
 from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
 
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
@@ -61,9 +58,10 @@ def fivelink() -> tuple:
     measurement = options.measurement(model)
     maps = observer_parameter_maps(model, measurement)
     seed = seed_observer_gains(model, measurement, orbit.x0[: model.n_q], options.bandwidth, maps)
-    lin = prepare_design(
-        model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,), measurement, seed
-    )
+    lin = OrbitLinearization.prepare(
+        model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times,
+        measurement=measurement, gains=seed, tol=DESIGN_COLLOCATION_TOL,
+    )  # fmt: skip
     return model, orbit, lin, options, seed
 
 
@@ -116,7 +114,10 @@ def biped3d() -> tuple:
     from generated.biped3d import model
 
     orbit = load_orbit(model)
-    lin = prepare_design(model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times)
+    lin = OrbitLinearization.prepare(
+        model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times,
+        tol=DESIGN_COLLOCATION_TOL,
+    )  # fmt: skip
     return model, orbit, lin
 
 
@@ -210,14 +211,14 @@ def test_structured_outputs_and_settings(tmp_path) -> None:
     """Torso-angle rows of H, mirrored; design settings files with one-line errors."""
     from generated.biped3d import model
 
-    xi = structured_outputs(model, (("qRHS", "qx"), ("qRHF", "qy")), "R")
+    xi = structured_outputs(model, "R", (("qRHS", "qx"), ("qRHF", "qy")))
     H_R = xi["R"].reshape(model.n_u, model.n_q, order="F")
     H_L = xi["L"].reshape(model.n_u, model.n_q, order="F")
     row = list(model.actuated).index("qRHS")
     assert H_R[row].tolist() == np.eye(model.n_q)[model.coordinates.index("qx")].tolist()
     np.testing.assert_array_equal(H_L, mirror_output_matrix(H_R, model.symmetry, model.B))
     with pytest.raises(SynthesisError, match="'qX' is not an actuated joint"):
-        structured_outputs(model, (("qX", "qx"),), "R")
+        structured_outputs(model, "R", (("qX", "qx"),))
     ctl, obs = settings_for(model)  # the built-in file
     assert dict(ctl.outputs) == {"qRHS": "qx", "qRHF": "qy"} and ctl.screen_starts > 0
     bad = tmp_path / "bad.toml"

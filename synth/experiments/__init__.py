@@ -2,9 +2,12 @@
 
 :mod:`synth.experiments.walks` runs the observer-in-the-loop walks and computes their
 metrics (frozen results with ``to_json()``); :mod:`synth.experiments.figures` draws them
-with matplotlib's Agg backend. Any controller and observer can be passed in.
+with matplotlib's Agg backend; :mod:`synth.experiments.contraction` measures a state
+feedback's per-stride contraction from a start off the orbit. Any controller and
+observer can be passed in.
 """
 
+from synth.experiments.contraction import stride_contraction
 from synth.experiments.walks import (
     PAPER_FORCE,
     PAPER_PUSH_STEP,
@@ -42,6 +45,7 @@ __all__ = [
     "compare_yaw_measurements",
     "orbit_start_states",
     "push_walk",
+    "stride_contraction",
     "velocity_error_walk",
     "walk",
     "yaw_coordinate",

@@ -1,8 +1,8 @@
 """Design settings files: the options of ``synth design`` as data, validated.
 
 A file holds a ``[controller]`` and an ``[observer]`` table whose keys are fields of
-:class:`~synth.synthesis.design.ControllerOptions` and
-:class:`~synth.synthesis.design.ObserverOptions`; missing keys keep their defaults::
+:class:`~synth.design.options.ControllerOptions` and
+:class:`~synth.design.options.ObserverOptions`; missing keys keep their defaults::
 
     [controller]
     outputs = { qRHS = "qx", qRHF = "qy" }   # start: these rows of H = B^T measure torso angles
@@ -12,7 +12,7 @@ A file holds a ``[controller]`` and an ``[observer]`` table whose keys are field
     [observer]
     weight = 1e3
 
-Built-in models read ``synth/synthesis/builtin/<model>.toml`` when it exists; any file
+Built-in models read ``synth/design/builtin/<model>.toml`` when it exists; any file
 can be given with ``synth design --options FILE``. Errors are one
 :class:`DesignSettingsError` line ``<file>: <table>.<field>: <problem>``.
 """
@@ -25,8 +25,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from synth.design.options import ControllerOptions, ObserverOptions
 from synth.persistence import DataFileError
-from synth.synthesis.design import ControllerOptions, ObserverOptions
 
 __all__ = ["DesignSettingsError", "builtin_settings_path", "load_settings", "settings_for"]
 
@@ -37,7 +37,7 @@ class DesignSettingsError(DataFileError):
 
 def builtin_settings_path(model_name: str) -> Path:
     """Where the built-in design settings of ``model_name`` would be."""
-    return Path(str(resources.files("synth.synthesis"))) / "builtin" / f"{model_name}.toml"
+    return Path(str(resources.files("synth.design"))) / "builtin" / f"{model_name}.toml"
 
 
 def _options(source: str, table: str, raw: Any, cls: type) -> Any:

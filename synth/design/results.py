@@ -172,7 +172,8 @@ class SynthesisResult:
         feedback_initial: Controller: largest ``||du/dx||_2`` over the orbit at the start.
         feedback_final: ... at the end. feedback_limit: The cap ``factor * initial``.
         certificate: The final certificate, or ``None`` if no step was accepted.
-        nonlinear: The nonlinear check (observer: :func:`estimation_error_test` fields),
+        nonlinear: The nonlinear check (observer:
+            :func:`~synth.design.observer.estimation_error_test` fields),
             or ``None``.
         reprepares: How often the collocation mesh was re-prepared.
         seconds: Wall times, s: ``synthesis`` (after prepare), ``certificate``,

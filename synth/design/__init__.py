@@ -1,0 +1,116 @@
+r"""Robot design: controller and observer synthesis on a generated model (paper 5, 6.3-6.5).
+
+This package connects the robot-free BMI engine (:mod:`synth.synthesis`) to a real
+orbit. The true Jacobians and sensitivities come from one
+:class:`~synth.analysis.linearization.OrbitLinearization` (``A11(xi)``, ``A22(eta)``,
+:mod:`synth.analysis.sensitivity`); every iteration recomputes the true Jacobian at the
+new parameters together with its collocation error estimate, and when that estimate
+exceeds the tolerance the mesh is prepared again at the new parameters.
+
+One module per job:
+
+* :mod:`~synth.design.options`: :class:`ControllerOptions`, :class:`ObserverOptions`
+  and the design's constants (targets, caps, tolerances, solver options).
+* :mod:`~synth.design.feedback`: the gauge-invariant feedback measure
+  ``max ||du/dx||_2`` over the orbit and its linearized cap.
+* :mod:`~synth.design.controller`: the output matrices ``H`` (``xi``): structured
+  starting outputs, screening, the gauge-fixed basis, :func:`synthesize_controller`.
+* :mod:`~synth.design.observer`: the observer gains (``eta``): the high-gain seed, the
+  nonlinear :func:`estimation_error_test`, :func:`synthesize_observer`.
+* :mod:`~synth.design.tracking`: what both syntheses share: the true Jacobian of each
+  point once, the iteration records, re-preparation, the final certificate.
+* :mod:`~synth.design.run`: :func:`design` (both syntheses on one linearization) and
+  the CVODES re-check :func:`reference_radius`.
+* :mod:`~synth.design.results` and :mod:`~synth.design.settings`: the result files and
+  the settings files (``synth/design/builtin/<model>.toml``) of ``synth design``.
+
+**Certificates** (:func:`synth.synthesis.certificates.certify`): Theorem 2's hull LP
+over the linear models of the accepted steps, and the direct Lyapunov rate of the final
+true Jacobian with the last ``W``. An infeasible BMI step stops a synthesis with one
+line (:class:`~synth.errors.BMIInfeasible`) naming the model, the synthesis, the
+iteration and why.
+"""
+
+from synth.design.controller import (
+    Screening,
+    gauge_fixed_basis,
+    screen_outputs,
+    structured_outputs,
+    synthesize_controller,
+)
+from synth.design.feedback import feedback_constraint, feedback_gains, feedback_measure
+from synth.design.observer import (
+    estimation_error_test,
+    seed_observer_gains,
+    synthesize_observer,
+)
+from synth.design.options import (
+    CONTINUATION_FACTOR,
+    CONTROLLER_TARGET,
+    DESIGN_COLLOCATION_TOL,
+    DESIGN_SOLVER_OPTIONS,
+    FEEDBACK_GAIN_FACTOR,
+    FEEDBACK_LINEAR_MARGIN,
+    FEEDBACK_ROWS,
+    OBSERVER_REDUCTION,
+    OBSERVER_TARGET,
+    OBSERVER_TARGET_NO_YAW,
+    REFERENCE_RTOL,
+    SEED_BANDWIDTH,
+    VELOCITY_ERROR,
+    ControllerOptions,
+    ObserverOptions,
+)
+from synth.design.results import (
+    DesignResult,
+    SynthesisResult,
+    controller_from_result,
+    load_result,
+    observer_from_result,
+    save_result,
+)
+from synth.design.run import design, reference_radius
+from synth.design.settings import DesignSettingsError, load_settings, settings_for
+from synth.design.tracking import Point, Tracker
+
+__all__ = [
+    "CONTINUATION_FACTOR",
+    "CONTROLLER_TARGET",
+    "DESIGN_COLLOCATION_TOL",
+    "DESIGN_SOLVER_OPTIONS",
+    "FEEDBACK_GAIN_FACTOR",
+    "FEEDBACK_LINEAR_MARGIN",
+    "FEEDBACK_ROWS",
+    "OBSERVER_REDUCTION",
+    "OBSERVER_TARGET",
+    "OBSERVER_TARGET_NO_YAW",
+    "REFERENCE_RTOL",
+    "SEED_BANDWIDTH",
+    "VELOCITY_ERROR",
+    "ControllerOptions",
+    "ObserverOptions",
+    "feedback_gains",
+    "feedback_measure",
+    "feedback_constraint",
+    "structured_outputs",
+    "Screening",
+    "screen_outputs",
+    "gauge_fixed_basis",
+    "synthesize_controller",
+    "seed_observer_gains",
+    "estimation_error_test",
+    "synthesize_observer",
+    "Point",
+    "Tracker",
+    "design",
+    "reference_radius",
+    "DesignResult",
+    "SynthesisResult",
+    "save_result",
+    "load_result",
+    "controller_from_result",
+    "observer_from_result",
+    "DesignSettingsError",
+    "load_settings",
+    "settings_for",
+]

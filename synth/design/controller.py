@@ -1,0 +1,521 @@
+r"""Controller synthesis: the output matrices ``H`` of the virtual constraints (paper 5, 6.3).
+
+Parameters ``xi = vec H`` of the first domain; the other domain follows by the left/right
+maps (:func:`synth.analysis.sensitivity.controller_parameter_maps`). The true ``A11(xi)``
+and its sensitivities come from one
+:class:`~synth.analysis.linearization.OrbitLinearization`; every trial recomputes the
+true Jacobian with its collocation error estimate (:class:`synth.design.tracking.Tracker`).
+
+*Gauge*: ``H -> T H`` leaves the closed loop unchanged, so the BMI moves only
+``Delta H`` orthogonal to the gauge orbit at the start, ``Delta H H^T = 0``
+(:func:`gauge_fixed_basis`; 18 of biped3d's 54 directions), and ``effective_parameters``
+reports its size.
+
+*Start*: ``H = B^T`` (xi0) or, with ``outputs``, xi0 with some rows measuring other
+coordinates (:func:`structured_outputs`, e.g. torso pitch and roll held by the stance
+hip), then optionally a screening by derivative-free searches on the true rho
+(:func:`screen_outputs`).
+
+*Modulo yaw* (Remark 9): H's yaw column is also held at zero, and the BMI runs on
+``A11`` without its yaw row and column; *full-state* lets the yaw column vary and
+stabilises all of ``A11``.
+
+*Feedback sanity*: every step must keep the gauge-invariant feedback measure
+(:mod:`synth.design.feedback`) within ``feedback_factor`` times its value at xi0, as a
+linearized constraint of the step and as a rejection of any trial whose true measure
+exceeds the cap; ``amplification_cap`` likewise rejects trials with a large entry of
+``A11``.
+
+With one degree of underactuation ``H`` cannot change ``A11``: the synthesis then stops
+with one :class:`~synth.errors.BMIInfeasible` line instead of iterating.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import scipy.linalg
+from threadpoolctl import threadpool_limits
+
+from modelgen.runtime import GeneratedModel
+from synth.analysis.linearization import OrbitLinearization
+from synth.analysis.sensitivity import controller_parameter_maps, controller_sensitivity
+from synth.design.feedback import feedback_constraint, feedback_measure
+from synth.design.options import DESIGN_SOLVER_OPTIONS, ControllerOptions
+from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
+from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
+from synth.errors import BMIInfeasible, SynthesisError
+from synth.spectra import eigenvalues, spectral_radius
+from synth.synthesis.bmi import SENSITIVITY_RTOL, sensitivity_basis
+from synth.synthesis.iteration import IterationResult, iterate
+
+if TYPE_CHECKING:
+    from synth.gaits.orbit import ClosedLoopOrbit
+
+__all__ = [
+    "SCREEN_XATOL",
+    "SCREEN_FATOL",
+    "SCREEN_FEEDBACK_PENALTY",
+    "SCREEN_CAP_SLACK",
+    "structured_outputs",
+    "Screening",
+    "screen_outputs",
+    "gauge_fixed_basis",
+    "synthesize_controller",
+]
+
+FloatArray = np.ndarray
+Progress = Callable[[str], None]
+
+#: Screening (:func:`screen_outputs`): simplex steps stop below these changes of the
+#: gauge-fixed parameters and of rho (a start is polished, not solved to round-off).
+SCREEN_XATOL = 1e-4
+SCREEN_FATOL = 1e-6
+#: Penalty per unit of feedback ratio above the cap (rho units): any excess costs more
+#: than the whole rho range the screening works in.
+SCREEN_FEEDBACK_PENALTY = 10.0
+#: End points of the screening may exceed a cap by this fraction (the penalties are zero
+#: up to the cap, so the searches end on it or just past it).
+SCREEN_CAP_SLACK = 0.01
+
+
+def structured_outputs(
+    model: GeneratedModel, domain: str, outputs: tuple[tuple[str, str], ...]
+) -> dict[str, FloatArray]:
+    """``xi`` of every domain: ``H = B^T`` with some rows replaced by coordinates.
+
+    Row ``joint`` of ``domain``'s ``H`` measures ``coordinate`` instead, for every
+    ``(joint, coordinate)`` of ``outputs`` (e.g. the stance hip holds the torso pitch);
+    the other domains follow by the left/right mirror (:func:`synth.cycle.xi_for_cycle`).
+
+    Raises:
+        SynthesisError: An unknown actuated joint or coordinate (one line).
+    """
+    from synth.cycle import xi_for_cycle
+
+    H = np.asarray(model.B, dtype=float).T.copy()
+    for joint, coordinate in outputs:
+        if joint not in model.actuated:
+            raise SynthesisError(f"{model.name}: outputs: {joint!r} is not an actuated joint")
+        if coordinate not in model.coordinates:
+            raise SynthesisError(f"{model.name}: outputs: unknown coordinate {coordinate!r}")
+        row = list(model.actuated).index(joint)
+        H[row] = 0.0
+        H[row, list(model.coordinates).index(coordinate)] = 1.0
+    return xi_for_cycle(model, domain, H)
+
+
+@dataclass(frozen=True)
+class Screening:
+    """What :func:`screen_outputs` did: its starts' end points and the best one.
+
+    Attributes:
+        radius_start: True rho at the unperturbed start.
+        radius: True rho at the best end point. feedback: Its feedback ratio.
+        theta: The best parameters ``(p,)``.
+        runs: Per search ``(rho, feedback ratio, evaluations)`` at its end point.
+        seconds: Wall time.
+    """
+
+    radius_start: float
+    radius: float
+    feedback: float
+    theta: FloatArray
+    runs: tuple[tuple[float, float, int], ...]
+    seconds: float
+
+
+def screen_outputs(
+    radius: Callable[[FloatArray], float],
+    feedback_ratio: Callable[[FloatArray], float],
+    theta0: FloatArray,
+    basis: FloatArray,
+    cap: float,
+    starts: int,
+    evaluations: int,
+    scale: float,
+    seed: int,
+    progress: Progress | None = None,
+    amplification: Callable[[FloatArray], float] | None = None,
+    amplification_cap: float = math.inf,
+) -> Screening:
+    """Derivative-free local searches (Nelder-Mead) of the true rho over ``theta0 + N phi``.
+
+    The BMI iteration is local and its steps minimise a Lyapunov bound of the linear
+    model, which moves slowly where several eigenvalues share the spectral radius (rho is
+    not Lipschitz there). Nelder-Mead needs no derivatives and walks through those
+    points, so a few seeded searches on the TRUE rho (each evaluation one
+    :meth:`~synth.analysis.linearization.OrbitLinearization.state_jacobian`) choose the
+    starting xi of the BMI. The feedback cap is a penalty
+    (``SCREEN_FEEDBACK_PENALTY`` per unit of ratio above ``cap``), and only end points
+    within the caps are kept.
+
+    Args:
+        radius: ``theta -> rho`` (inf where the loop is undefined, e.g. singular outputs).
+        feedback_ratio: ``theta ->`` feedback measure over its reference.
+        theta0: The start ``(p,)``.
+        basis: Gauge-fixed directions ``N`` ``(p, r)``.
+        cap: Largest feedback ratio allowed.
+        starts: Searches (the first from ``theta0``, the others from perturbations).
+        evaluations: Evaluations per search.
+        scale: Standard deviation of the perturbations of ``phi``.
+        seed: Seed of the perturbations.
+        progress: Called with one line per search.
+        amplification: ``theta ->`` a transient measure (e.g. ``max |A11|``), penalised
+            by its relative excess over ``amplification_cap`` like the feedback.
+        amplification_cap: Largest value of ``amplification`` kept.
+    """
+    from scipy.optimize import minimize
+
+    start = time.perf_counter()
+    r = basis.shape[1]
+    rng = np.random.default_rng(seed)
+    best = (math.inf, math.inf, theta0)
+
+    def cost(phi: FloatArray) -> float:
+        # the same penalties everywhere (Nelder-Mead compares values, and a start outside
+        # a cap must see the way back inside as progress)
+        theta = theta0 + basis @ phi
+        value = radius(theta)
+        if not math.isfinite(value):
+            return 1e6
+        value += SCREEN_FEEDBACK_PENALTY * max(0.0, feedback_ratio(theta) - cap)
+        if amplification is not None:
+            value += max(0.0, amplification(theta) / amplification_cap - 1.0)
+        return value
+
+    def within_caps(theta: FloatArray, ratio: float) -> bool:
+        if ratio > cap * (1.0 + SCREEN_CAP_SLACK):
+            return False
+        if amplification is None:
+            return True
+        return amplification(theta) <= amplification_cap * (1.0 + SCREEN_CAP_SLACK)
+
+    runs = []
+    rho_start = radius(theta0)
+    for k in range(starts):
+        phi0 = np.zeros(r) if k == 0 else rng.normal(scale=scale, size=r)
+        res = minimize(
+            cost, phi0, method="Nelder-Mead",
+            options={"maxfev": evaluations, "xatol": SCREEN_XATOL, "fatol": SCREEN_FATOL,
+                     "adaptive": True},
+        )  # fmt: skip
+        theta = theta0 + basis @ res.x
+        rho, ratio = radius(theta), feedback_ratio(theta)
+        runs.append((rho, ratio, int(res.nfev)))
+        if progress is not None:
+            progress(
+                f"controller screening {k}: rho {rho:.6g}, feedback {ratio:.3g}x, "
+                f"{res.nfev} evaluations, {time.perf_counter() - start:.0f} s"
+            )
+        if within_caps(theta, ratio) and rho < best[0]:
+            best = (rho, ratio, theta)
+    if not math.isfinite(best[0]):
+        best = (rho_start, feedback_ratio(theta0), theta0)
+    return Screening(rho_start, best[0], best[1], best[2], tuple(runs), time.perf_counter() - start)
+
+
+def gauge_fixed_basis(
+    model: GeneratedModel,
+    maps: Mapping[str, FloatArray],
+    H: Mapping[str, FloatArray],
+    zero_columns: tuple[int, ...] = (),
+) -> FloatArray:
+    """Orthonormal basis of the ``theta`` directions with ``Delta H_v H_v^T = 0`` for all v.
+
+    ``H -> T H`` changes nothing: the gauge orbit through ``H`` has the tangent
+    ``{X H}``, whose orthogonal complement (Frobenius) is ``{Delta H : Delta H H^T = 0}``:
+    the rows of ``Delta H`` orthogonal to the row space of ``H``. This slice is transversal
+    to the orbit for every ``H`` of full row rank, also when the actuated block ``H B``
+    is singular (outputs such as torso angles, which ``Delta H B = 0`` cannot describe),
+    and leaves ``m (n_q - m)`` directions. ``zero_columns``: coordinates whose column of
+    ``Delta H_v`` is also held at zero (the yaw, modulo yaw).
+
+    Args:
+        model: The generated model.
+        maps: The controller parameter maps ``vec H_v = Pi_v theta``.
+        H: The current output matrix of each domain ``(n_u, n_q)``.
+        zero_columns: Coordinates held fixed.
+    """
+    m, n_q = model.n_u, model.n_q
+    rows = []
+    for domain, Pi in maps.items():
+        # vec(dH A) = (A^T (x) I_m) vec(dH) for column-major vec
+        A = np.asarray(H[domain], dtype=float).T
+        if zero_columns:
+            A = np.hstack([A, np.eye(n_q)[:, list(zero_columns)]])
+        rows.append(np.kron(A.T, np.eye(m)) @ Pi)
+    return np.asarray(scipy.linalg.null_space(np.vstack(rows)))
+
+
+class _ControllerProblem:
+    """One controller synthesis on ``lin``: maps, gauge-fixed basis, start and caps.
+
+    Built from the options (all checks of the start happen here); its methods are the
+    callables of :func:`~synth.synthesis.iteration.iterate` and :func:`screen_outputs`.
+    ``tracker.lin`` is the linearization in use (re-prepared by accepted steps).
+    """
+
+    def __init__(
+        self, lin: OrbitLinearization, options: ControllerOptions, progress: Progress | None
+    ) -> None:
+        model = lin.model
+        first = lin.domains[0]
+        self.options = options
+        self.maps = controller_parameter_maps(model, first)
+        yaw = yaw_index(model, options.yaw_coordinate) if options.modulo_yaw else None
+        dependent = lin.section.dependent
+        if yaw is not None and yaw == dependent:
+            raise SynthesisError(f"{model.name}: the yaw is the section's dependent coordinate")
+        self.yaw = yaw
+        #: The yaw's index among the section coordinates (``A11`` drops the dependent one).
+        self.chart_yaw = None if yaw is None else (yaw if yaw < dependent else yaw - 1)
+        self.xi_start = (
+            structured_outputs(model, first, options.outputs)
+            if options.outputs
+            else {domain: np.asarray(lin.controller.xi[domain]) for domain in lin.domains}
+        )
+        m, n_q = model.n_u, model.n_q
+        H_start = {domain: v.reshape(m, n_q, order="F") for domain, v in self.xi_start.items()}
+        if yaw is not None:
+            worst = max(float(np.max(np.abs(H[:, yaw]))) for H in H_start.values())
+            if worst > 0.0:
+                raise SynthesisError(
+                    f"{model.name}: modulo yaw needs H's yaw column zero at the start "
+                    f"(max {worst:.3g})"
+                )
+        self.basis = gauge_fixed_basis(model, self.maps, H_start, () if yaw is None else (yaw,))
+        # the feedback cap is relative to xi0 (H = B^T, the actuated joints), whatever the start
+        xi0 = structured_outputs(model, first, ())
+        self.feedback_reference = feedback_measure(lin, xi0)
+        self.limit = options.feedback_factor * self.feedback_reference
+        self.A_xi0 = self.reduce(lin.state_jacobian(xi0).A11)
+        self.theta_start = np.linalg.lstsq(
+            np.vstack([self.maps[domain] for domain in lin.domains]),
+            np.concatenate([self.xi_start[domain] for domain in lin.domains]),
+            rcond=None,
+        )[0]
+        self.tracker = Tracker(lin, "controller", self.evaluate, progress, self.feedback_reference)
+        self._sensitivities: dict[bytes, FloatArray] = {}
+
+    def reduce(self, A: FloatArray) -> FloatArray:
+        """``A11`` (or its sensitivities) without the yaw, modulo yaw; else unchanged."""
+        return reduce_index(A, self.chart_yaw)
+
+    def xi(self, theta: FloatArray) -> dict[str, FloatArray]:
+        """``xi`` of every domain at ``theta``."""
+        return {domain: Pi @ theta for domain, Pi in self.maps.items()}
+
+    def evaluate(self, lin: OrbitLinearization, theta: FloatArray) -> Point:
+        """The true (reduced) ``A11`` at ``theta`` on ``lin``, with the feedback measure."""
+        xi = self.xi(theta)
+        jac = lin.state_jacobian(xi, estimate_error=True)
+        A = self.reduce(jac.A11)
+        return Point(
+            A, spectral_radius(A), eigenvalues(A), jac.error_estimate, feedback_measure(lin, xi)
+        )
+
+    def screen(self, progress: Progress | None) -> Screening:
+        """:func:`screen_outputs` from :attr:`theta_start` on the true ``A11``."""
+        options = self.options
+        last: dict[bytes, FloatArray | None] = {}  # the latest A11: radius, then amplification
+
+        def screened_A(theta: FloatArray) -> FloatArray | None:
+            key = theta.tobytes()
+            if key not in last:
+                last.clear()
+                try:
+                    last[key] = self.reduce(self.tracker.lin.state_jacobian(self.xi(theta)).A11)
+                except (ValueError, np.linalg.LinAlgError):  # singular outputs on the orbit
+                    last[key] = None
+            return last[key]
+
+        def radius(theta: FloatArray) -> float:
+            A = screened_A(theta)
+            return math.inf if A is None else spectral_radius(A)
+
+        def amplification(theta: FloatArray) -> float:
+            A = screened_A(theta)
+            return math.inf if A is None else float(np.max(np.abs(A)))
+
+        def feedback_ratio(theta: FloatArray) -> float:
+            return feedback_measure(self.tracker.lin, self.xi(theta)) / self.feedback_reference
+
+        cap = options.amplification_cap
+        with threadpool_limits(1):
+            return screen_outputs(
+                radius, feedback_ratio, self.theta_start, self.basis, options.feedback_factor,
+                options.screen_starts, options.screen_evaluations, options.screen_scale,
+                options.seed, progress, None if cap is None else amplification, cap or math.inf,
+            )  # fmt: skip
+
+    def start_sensitivities(self, theta: FloatArray) -> FloatArray:
+        """``dA11/dtheta`` at the BMI's start (full, not reduced), kept for its first step."""
+        derivatives = controller_sensitivity(self.tracker.lin, self.xi(theta), self.maps)
+        self._sensitivities[theta.tobytes()] = derivatives.derivatives
+        return derivatives.derivatives
+
+    def sensitivities(self, theta: FloatArray) -> FloatArray:
+        """Reduced ``dA11/dtheta`` at ``theta`` (the start's from :meth:`start_sensitivities`)."""
+        derivatives = self._sensitivities.pop(theta.tobytes(), None)
+        if derivatives is None:
+            derivatives = controller_sensitivity(
+                self.tracker.lin, self.xi(theta), self.maps
+            ).derivatives
+        return self.reduce(derivatives)
+
+    def accept(self, theta: FloatArray, A_true: FloatArray) -> tuple[bool, str]:
+        """Reject trials over the feedback or amplification cap, then keep ``tol``."""
+        feedback = self.tracker.point(theta).feedback
+        assert feedback is not None
+        if feedback > self.limit:
+            ratio = feedback / self.feedback_reference
+            return False, f"feedback {ratio:.3g}x > {self.options.feedback_factor:g}x"
+        cap = self.options.amplification_cap
+        if cap is not None and float(np.max(np.abs(A_true))) > cap:
+            return False, f"max |A11| {float(np.max(np.abs(A_true))):.4g} > {cap:g}"
+        # the step passed the radius tests: keep its true Jacobian within tol
+        controller = self.tracker.lin.controller.with_parameters(xi=self.xi(theta))
+        why = self.tracker.refine(theta, self.options.tol, controller, None)
+        return not why, why
+
+    def constraint(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The linearized feedback cap of the step from ``theta``."""
+        return feedback_constraint(self.tracker.lin, self.xi(theta), self.maps, self.limit)
+
+    def run(self, theta0: FloatArray) -> IterationResult:
+        """The BMI iteration from ``theta0``."""
+        options = self.options
+        try:
+            with threadpool_limits(1):
+                return iterate(
+                    theta0, self.tracker.jacobian, self.sensitivities, options.target_radius,
+                    options.max_iterations, trust_radius=options.trust_radius,
+                    min_trust_radius=options.min_trust_radius, weight=options.weight,
+                    mode=options.mode, basis=self.basis, linear_constraint=self.constraint,
+                    accept=self.accept, progress=self.tracker.on_step, rounds=options.rounds,
+                    solver_options=DESIGN_SOLVER_OPTIONS,
+                )  # fmt: skip
+        except BMIInfeasible as exc:
+            raise self.tracker.infeasible(exc) from None
+
+
+def _screening_notes(screening: Screening, options: ControllerOptions) -> dict[str, Any]:
+    return {
+        "starts": options.screen_starts,
+        "evaluations_per_start": options.screen_evaluations,
+        "scale": options.screen_scale,
+        "seed": options.seed,
+        "radius_start": screening.radius_start,
+        "radius": screening.radius,
+        "feedback": screening.feedback,
+        "runs": [list(run) for run in screening.runs],
+        "seconds": screening.seconds,
+    }
+
+
+def synthesize_controller(
+    lin: OrbitLinearization,
+    orbit: ClosedLoopOrbit,
+    options: ControllerOptions = ControllerOptions(),
+    progress: Progress | None = None,
+) -> SynthesisResult:
+    """Iterative BMI synthesis of ``xi`` for ``rho(A11) <= target`` (module docstring).
+
+    Args:
+        lin: The orbit's linearization (its controller is the starting xi).
+        orbit: The orbit (for the result's hashes).
+        options: :class:`~synth.design.options.ControllerOptions`.
+        progress: Called with one line per iteration.
+
+    Raises:
+        BMIInfeasible: The sensitivities vanish, or a BMI step is infeasible (one line
+            naming the iteration and why).
+        SynthesisError: The modulo-yaw start has a nonzero yaw column, or a step failed
+            its numpy checks.
+    """
+    start = time.perf_counter()
+    model = lin.model
+    problem = _ControllerProblem(lin, options, progress)
+    tracker, basis = problem.tracker, problem.basis
+    screening = problem.screen(progress) if options.screen_starts > 0 else None
+    theta0 = problem.theta_start if screening is None else screening.theta
+    derivatives0 = problem.reduce(problem.start_sensitivities(theta0))
+    p0 = tracker.point(theta0)
+    dA0 = np.tensordot(basis.T, derivatives0, axes=1)
+    rank = sensitivity_basis(dA0).shape[1] if basis.shape[1] else 0
+    scale = max(1.0, float(np.linalg.norm(p0.A, 2)))
+    size = float(np.max(np.abs(dA0))) if dA0.size else 0.0
+    if p0.radius > options.target_radius and size <= SENSITIVITY_RTOL * scale:
+        raise BMIInfeasible(
+            f"{model.name}: controller synthesis stopped at iteration 0: dA11/dxi vanishes "
+            f"along all {basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}): H "
+            f"cannot change A11 (rho = {p0.radius:.6g}; with {model.n_q - model.n_u} "
+            "unactuated coordinate(s) every change of H recombines the same outputs)"
+        )
+    result = problem.run(theta0)
+    seconds = {"synthesis": time.perf_counter() - start}
+    final = tracker.point(result.theta)
+    t0 = time.perf_counter()
+    certificate = final_certificate(final.A, list(result.approximations), result.W)
+    seconds["certificate"] = time.perf_counter() - t0
+    xi_final = problem.xi(result.theta)
+    notes: dict[str, Any] = {
+        "gauge_rank_all_directions": int(sensitivity_basis(derivatives0).shape[1]),
+        "feedback_cap_factor": options.feedback_factor,
+        "feedback_reference": "xi0 (H = B^T)",
+        "spectral_radius_xi0": spectral_radius(problem.A_xi0),
+        "spectral_radius_bmi_start": p0.radius,
+        "amplification_cap": options.amplification_cap,
+        "amplification_xi0": float(np.max(np.abs(problem.A_xi0))),
+        "amplification_final": float(np.max(np.abs(final.A))),
+        "outputs": [list(pair) for pair in options.outputs],
+        "spectral_radius_start": spectral_radius(
+            problem.reduce(tracker.lin.state_jacobian(problem.xi_start).A11)
+        ),
+    }
+    if screening is not None:
+        notes["screening"] = _screening_notes(screening, options)
+    if problem.chart_yaw is not None:
+        from synth.analysis.structure import yaw_column_error
+
+        A11 = tracker.lin.state_jacobian(xi_final).A11
+        notes["yaw_coordinate"] = options.yaw_coordinate
+        notes["yaw_column_error"] = yaw_column_error(A11, problem.chart_yaw)
+        notes["spectral_radius_full_state"] = spectral_radius(A11)
+    return SynthesisResult(
+        kind="controller",
+        model=model.name,
+        model_hash=model.meta["hash"],
+        orbit_hash=orbit_hash(orbit),
+        modulo_yaw=options.modulo_yaw,
+        measurement=None,
+        parameters={"xi": {domain: v.tolist() for domain, v in xi_final.items()}},
+        initial_parameters={"xi": {domain: v.tolist() for domain, v in problem.xi(theta0).items()}},
+        parameter_count=int(theta0.size),
+        effective_parameters=int(basis.shape[1]),
+        sensitivity_rank=int(rank),
+        gauge="Delta H H^T = 0 (orthogonal to the gauge orbit H -> T H at the start)"
+        + (", yaw column of H held at zero" if problem.yaw is not None else ""),
+        target_radius=options.target_radius,
+        spectral_radius_initial=spectral_radius(problem.A_xi0),
+        spectral_radius_final=final.radius,
+        spectral_radius_reference=float("nan"),
+        eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
+        eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
+        converged=result.converged,
+        reason=result.reason,
+        iterations=tuple(tracker.records),
+        feedback_initial=problem.feedback_reference,
+        feedback_final=final.feedback,
+        feedback_limit=problem.limit,
+        certificate=certificate,
+        reprepares=tracker.reprepares,
+        seconds=seconds,
+        notes=notes,
+    )

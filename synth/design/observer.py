@@ -1,0 +1,351 @@
+r"""Observer synthesis: the gains ``L = L0 / eps`` of the full-order observer (paper 5, 6.4).
+
+Parameters ``eta = (vec L0, eps)`` of the first domain; the other domain follows by the
+left/right maps (:func:`synth.analysis.sensitivity.observer_parameter_maps`). The true
+``A22(eta)`` and its sensitivities come from one
+:class:`~synth.analysis.linearization.OrbitLinearization` prepared with the measurement
+model; every trial recomputes the true Jacobian with its collocation error estimate
+(:class:`synth.design.tracking.Tracker`).
+
+*Gauge*: ``L = L0 / eps``, so eps and the scale of L0 are one direction; eps is held
+fixed (the basis leaves out its coordinate).
+
+*Seed and scaling*: the seed is a low-bandwidth high-gain observer
+(:data:`~synth.design.options.SEED_BANDWIDTH`). Its gains span two orders of magnitude
+(``2 w C+`` on the position rows, ``w^2 C+`` on the velocity rows), so the BMI works in
+scaled coordinates ``eta = eta_0 + S phi``, with ``S`` each row's largest seed gain. A
+trust region in ``phi`` is then a relative change of the gains. The steps run in the
+beta mode (minimising a bound on the spectral radius): from a seed with rho in the
+hundreds it reaches 1e-3 in about a dozen steps, while the gamma mode saturates at
+``gamma -> 1`` long before.
+
+*Nonlinear test*: a linear target alone does not make a good observer (peaking). After
+the target is reached, :func:`estimation_error_test` starts the observer with a 90 %
+error in every velocity estimate. If the estimation error does not fall by
+``OBSERVER_REDUCTION`` within the first step, the iteration continues towards a target
+``CONTINUATION_FACTOR`` times lower, within the iteration budget.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from modelgen.runtime import GeneratedModel
+from synth.analysis.linearization import OrbitLinearization
+from synth.analysis.sensitivity import (
+    observer_gains,
+    observer_parameter_maps,
+    observer_sensitivity,
+)
+from synth.control.observer import MeasurementModel, Observer, ObserverGains
+from synth.design.options import (
+    DESIGN_SOLVER_OPTIONS,
+    OBSERVER_REDUCTION,
+    VELOCITY_ERROR,
+    ObserverOptions,
+)
+from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
+from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
+from synth.errors import BMIInfeasible, HybridSimulationError, SynthesisError
+from synth.spectra import eigenvalues, spectral_radius
+from synth.synthesis.bmi import sensitivity_basis
+from synth.synthesis.iteration import IterationResult, iterate
+
+if TYPE_CHECKING:
+    from synth.gaits.orbit import ClosedLoopOrbit
+
+__all__ = ["seed_observer_gains", "estimation_error_test", "synthesize_observer"]
+
+FloatArray = np.ndarray
+Progress = Callable[[str], None]
+
+
+def seed_observer_gains(
+    model: GeneratedModel,
+    measurement: MeasurementModel,
+    q: FloatArray,
+    bandwidth: float,
+    maps: Mapping[str, FloatArray],
+) -> ObserverGains:
+    """High-gain seed ``L0 = [2 w C+; w^2 C+]``, ``eps = 1``, mirrored by ``maps``.
+
+    As :func:`synth.control.observer.high_gain_observer`, with the pseudo-inverse also
+    when the measurements leave the yaw unobservable (no yaw angles): the yaw error is
+    then not corrected, and its eigenvalue 1 is what "modulo yaw" removes.
+    """
+    C = measurement.jacobian(model, q)
+    Cp = np.linalg.pinv(C)
+    L0 = np.vstack([2.0 * bandwidth * Cp, bandwidth**2 * Cp])
+    eta = np.concatenate([L0.ravel(order="F"), [1.0]])
+    return observer_gains(eta, maps, model.n_x, measurement.size)
+
+
+def estimation_error_test(
+    model: GeneratedModel,
+    observer: Observer,
+    domain: str,
+    x0: FloatArray,
+    velocity_error: float = VELOCITY_ERROR,
+    reduction: float = OBSERVER_REDUCTION,
+    samples: int = 200,
+) -> dict[str, Any]:
+    """Start the observer with ``velocity_error`` in every velocity estimate; one step.
+
+    ``x_hat(0) = (q0, (1 - velocity_error) dq0)``. The estimation error
+    ``max |x - x_hat|`` is sampled over the first step. The test passes when the error
+    just before the impact is below ``reduction`` times its initial value.
+
+    Returns:
+        ``{"passed", "initial_error", "final_error", "reduction", "peak_ratio",
+        "failure"}`` (plain values; ``failure`` names a simulation error, else ``""``).
+    """
+    from synth.sim.hybrid import simulate
+
+    n, n_q = model.n_x, model.n_q
+    x0 = np.asarray(x0, dtype=float)
+    x_hat0 = x0.copy()
+    x_hat0[n_q:] *= 1.0 - velocity_error
+    e0 = float(np.max(np.abs(x0 - x_hat0)))
+    out: dict[str, Any] = {
+        "velocity_error": velocity_error,
+        "required_reduction": reduction,
+        "initial_error": e0,
+        "failure": "",
+    }
+    try:
+        sim = simulate(model, observer, domain, np.concatenate([x0, x_hat0]), steps=1)
+    except HybridSimulationError as exc:
+        out.update(passed=False, final_error=float("nan"), reduction=float("nan"))
+        out.update(peak_ratio=float("nan"), failure=" ".join(str(exc).split()))
+        return out
+    rec = sim.steps[0]
+    ts = np.linspace(rec.t_start, rec.t_impact, samples)
+    errors = np.array([float(np.max(np.abs(xa[:n] - xa[n:]))) for xa in rec.trajectory(ts).T])
+    final = errors[-1]
+    out.update(
+        passed=bool(final <= reduction * e0),
+        final_error=float(final),
+        reduction=float(final / e0),
+        peak_ratio=float(np.max(errors) / e0),
+        step_time=float(rec.duration),
+    )
+    return out
+
+
+class _ObserverProblem:
+    """One observer synthesis on ``lin``: maps, seed, scaling ``S`` and the basis.
+
+    Its methods are the callables of :func:`~synth.synthesis.iteration.iterate`;
+    ``tracker.lin`` is the linearization in use (re-prepared by accepted steps).
+    """
+
+    def __init__(
+        self,
+        lin: OrbitLinearization,
+        options: ObserverOptions,
+        progress: Progress | None,
+        gains0: ObserverGains | None,
+    ) -> None:
+        model = lin.model
+        measurement = lin.measurement
+        if measurement is None:
+            raise SynthesisError(f"{model.name}: the linearization has no measurement model")
+        first = lin.domains[0]
+        self.options = options
+        self.measurement = measurement
+        self.n, self.zeta = model.n_x, measurement.size
+        self.maps = observer_parameter_maps(model, measurement, first)
+        if gains0 is None:
+            gains0 = seed_observer_gains(
+                model, measurement, lin.x0[: model.n_q], options.bandwidth, self.maps
+            )
+        self.gains0 = gains0
+        self.yaw = None if options.yaw_measurements else yaw_index(model, options.yaw_coordinate)
+        self.eta0 = observer_sensitivity(lin, gains0, self.maps).parameters
+        rows = np.max(np.abs(gains0.L0[first]), axis=1)
+        rows = np.where(rows > 0.0, rows, 1.0)
+        # vec L0 is column-major: row = k % n; eps (the last coordinate) unscaled
+        self.S = np.concatenate([np.tile(rows, self.zeta), [1.0]])
+        self.basis = np.eye(self.eta0.size)[:, :-1]  # eps fixed: the gauge of L = L0 / eps
+        self.tracker = Tracker(lin, "observer", self.evaluate, progress)
+
+    def gains(self, phi: FloatArray) -> ObserverGains:
+        """The gains of every domain at ``phi`` (``eta = eta_0 + S phi``)."""
+        return observer_gains(self.eta0 + self.S * phi, self.maps, self.n, self.zeta)
+
+    def evaluate(self, lin: OrbitLinearization, phi: FloatArray) -> Point:
+        """The true ``A22`` at ``phi`` on ``lin`` (without the yaw, modulo yaw)."""
+        jac = lin.error_jacobian(self.gains(phi), estimate_error=True)
+        A = reduce_index(jac.A22, self.yaw)
+        return Point(A, spectral_radius(A), eigenvalues(A), jac.error_estimate, None)
+
+    def sensitivities(self, phi: FloatArray) -> FloatArray:
+        """``dA22/dphi``: the sensitivities to eta scaled by ``S``, reduced like ``A22``."""
+        derivatives = observer_sensitivity(self.tracker.lin, self.gains(phi), self.maps)
+        return reduce_index(self.S[:, None, None] * derivatives.derivatives, self.yaw)
+
+    def accept(self, phi: FloatArray, _A: FloatArray) -> tuple[bool, str]:
+        """Keep the accepted step's true Jacobian within ``tol`` (re-preparing if needed)."""
+        why = self.tracker.refine(
+            phi, self.options.tol, self.tracker.lin.controller, self.gains(phi)
+        )
+        return not why, why
+
+    def run(self, phi: FloatArray, target: float, budget: int, r: float) -> IterationResult:
+        """``budget`` BMI iterations from ``phi`` towards ``target``, trust radius ``r``."""
+        options = self.options
+        self.tracker.offset = self.tracker.iteration
+        try:
+            with threadpool_limits(1):
+                return iterate(
+                    phi, self.tracker.jacobian, self.sensitivities, target, budget,
+                    trust_radius=r, min_trust_radius=options.min_trust_radius,
+                    weight=options.weight, mode=options.mode, basis=self.basis,
+                    accept=self.accept, progress=self.tracker.on_step, rounds=options.rounds,
+                    solver_options=DESIGN_SOLVER_OPTIONS,
+                )  # fmt: skip
+        except BMIInfeasible as exc:
+            raise self.tracker.infeasible(exc) from None
+
+    def nonlinear_test(
+        self, orbit: ClosedLoopOrbit, phi: FloatArray, target: float
+    ) -> dict[str, Any]:
+        """:func:`estimation_error_test` of the observer at ``phi`` on the orbit's controller."""
+        lin = self.tracker.lin
+        observer = Observer(orbit.controller, self.measurement, self.gains(phi))
+        check = estimation_error_test(lin.model, observer, lin.domains[0], lin.x0)
+        check["linear_target"] = target
+        check["spectral_radius"] = self.tracker.point(phi).radius
+        check["iteration"] = self.tracker.iteration
+        return check
+
+
+def _report(progress: Progress | None, check: Mapping[str, Any]) -> None:
+    if progress is None:
+        return
+    verdict = "passed" if check["passed"] else "failed"
+    progress(
+        f"observer nonlinear test at rho {check['spectral_radius']:.3g}: error "
+        f"{check['initial_error']:.3g} -> {check['final_error']:.3g} in the first "
+        f"step (peak {check['peak_ratio']:.3g}x) {verdict}"
+        + (f" ({check['failure']})" if check["failure"] else "")
+    )
+
+
+def synthesize_observer(
+    lin: OrbitLinearization,
+    orbit: ClosedLoopOrbit,
+    options: ObserverOptions = ObserverOptions(),
+    progress: Progress | None = None,
+    gains0: ObserverGains | None = None,
+) -> SynthesisResult:
+    """Iterative BMI synthesis of ``eta`` for ``rho(A22) <= target`` (module docstring).
+
+    Args:
+        lin: The orbit's linearization, prepared with ``options.measurement(model)``.
+        orbit: The orbit (nonlinear test, hashes).
+        options: :class:`~synth.design.options.ObserverOptions`.
+        progress: Called with one line per iteration.
+        gains0: Seed gains (default :func:`seed_observer_gains` at ``options.bandwidth``).
+
+    Raises:
+        BMIInfeasible: A BMI step is infeasible (one line naming the iteration and why).
+        SynthesisError: No measurement model in ``lin``, or a failed numpy check.
+    """
+    start = time.perf_counter()
+    model = lin.model
+    problem = _ObserverProblem(lin, options, progress, gains0)
+    tracker, basis = problem.tracker, problem.basis
+    phi = np.zeros(problem.eta0.size)
+    p0 = tracker.point(phi)
+    dA0 = problem.sensitivities(phi)
+    rank = sensitivity_basis(np.tensordot(basis.T, dA0, axes=1)).shape[1]
+    target = options.target()
+    r = options.trust_radius
+    approximations: list[FloatArray] = []
+    W = None
+    checks: list[dict[str, Any]] = []
+    reason = ""
+    converged = False
+    nonlinear_seconds = 0.0
+    while True:
+        budget = options.max_iterations - tracker.iteration
+        if budget <= 0:
+            reason = reason or f"iteration budget {options.max_iterations} spent"
+            break
+        result = problem.run(phi, target, budget, r)
+        phi = result.theta
+        approximations += list(result.approximations)
+        W = result.W if result.W is not None else W
+        if result.history:
+            r = result.history[-1].trust_radius
+        reason = result.reason
+        converged = result.converged
+        if not result.converged or not options.nonlinear_check:
+            break
+        t0 = time.perf_counter()
+        check = problem.nonlinear_test(orbit, phi, target)
+        nonlinear_seconds += time.perf_counter() - t0
+        checks.append(check)
+        _report(progress, check)
+        if check["passed"]:
+            break
+        target *= options.continuation_factor
+        reason = f"nonlinear test failed at rho {check['spectral_radius']:.3g}; continuing"
+    seconds = {"synthesis": time.perf_counter() - start - nonlinear_seconds}
+    seconds["nonlinear"] = nonlinear_seconds
+    final = tracker.point(phi)
+    t0 = time.perf_counter()
+    certificate = final_certificate(final.A, approximations, W)
+    seconds["certificate"] = time.perf_counter() - t0
+    nonlinear = checks[-1] if checks else None
+    if nonlinear is not None:
+        nonlinear = {**nonlinear, "attempts": len(checks)}
+    measurement = problem.measurement
+    return SynthesisResult(
+        kind="observer",
+        model=model.name,
+        model_hash=model.meta["hash"],
+        orbit_hash=orbit_hash(orbit),
+        modulo_yaw=problem.yaw is not None,
+        measurement={
+            "bodies": list(measurement.bodies),
+            "components": list(measurement.components),
+        },
+        parameters=_gains_record(problem.gains(phi)),
+        initial_parameters=_gains_record(problem.gains0),
+        parameter_count=int(problem.eta0.size),
+        effective_parameters=int(basis.shape[1]),
+        sensitivity_rank=int(rank),
+        gauge="eps held fixed (L = L0 / eps); BMI in eta = eta_0 + S phi, S the seed's row scales",
+        target_radius=options.target(),
+        spectral_radius_initial=p0.radius,
+        spectral_radius_final=final.radius,
+        spectral_radius_reference=float("nan"),
+        eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
+        eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
+        converged=converged and final.radius <= options.target(),
+        reason=reason,
+        iterations=tuple(tracker.records),
+        certificate=certificate,
+        nonlinear=nonlinear,
+        reprepares=tracker.reprepares,
+        seconds=seconds,
+        notes={
+            "nonlinear_attempts": checks,
+            "final_linear_target": target,
+            "yaw_coordinate": options.yaw_coordinate,
+        },
+    )
+
+
+def _gains_record(gains: ObserverGains) -> dict[str, Any]:
+    return {
+        "L0": {domain: np.asarray(v).tolist() for domain, v in gains.L0.items()},
+        "eps": {domain: float(v) for domain, v in gains.eps.items()},
+    }

@@ -1,0 +1,194 @@
+"""Options and constants of the robot design (:mod:`synth.design`).
+
+:class:`ControllerOptions` and :class:`ObserverOptions` are the settings of
+:func:`~synth.design.controller.synthesize_controller` and
+:func:`~synth.design.observer.synthesize_observer` (read from TOML by
+:mod:`synth.design.settings`); the constants below are their defaults and the
+tolerances every part of the design shares, each with the reason for its value.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from modelgen.runtime import GeneratedModel
+from synth.control.observer import EULER_COMPONENTS, IMU_BODIES, MeasurementModel
+from synth.synthesis.bmi import Mode
+
+__all__ = [
+    "CONTROLLER_TARGET",
+    "OBSERVER_TARGET",
+    "OBSERVER_TARGET_NO_YAW",
+    "FEEDBACK_GAIN_FACTOR",
+    "FEEDBACK_ROWS",
+    "FEEDBACK_LINEAR_MARGIN",
+    "SEED_BANDWIDTH",
+    "VELOCITY_ERROR",
+    "OBSERVER_REDUCTION",
+    "CONTINUATION_FACTOR",
+    "DESIGN_COLLOCATION_TOL",
+    "DESIGN_SOLVER_OPTIONS",
+    "REFERENCE_RTOL",
+    "ControllerOptions",
+    "ObserverOptions",
+]
+
+#: Target of the controller's stride spectral radius rho(A11), full-state and modulo yaw
+#: (the paper's one-step 0.7621 is 0.581 per stride).
+CONTROLLER_TARGET = 0.6
+#: Targets of the observer's rho(A22): with 15 IMU angles; without the yaw angles (A22
+#: reduced modulo yaw).
+OBSERVER_TARGET = 1e-3
+OBSERVER_TARGET_NO_YAW = 1e-2
+#: The largest ``||du/dx||_2`` over the orbit may grow to this multiple of its initial
+#: value. A descent on rho alone makes the decoupling matrix nearly singular: the gain
+#: grew 47x on biped3d, and the first-order model was then off by 1e-2 at
+#: ``||Delta|| = 1e-4``. Three times the 20 ms-settling feedback of xi_0 stays physical.
+FEEDBACK_GAIN_FACTOR = 3.0
+#: Stage gains entering the linearized feedback constraint (the largest ones). A fixed
+#: count keeps one cached DPP problem; the accept check guards all the other stages.
+FEEDBACK_ROWS = 16
+#: The linearized constraint aims this fraction below the cap, so that the linearization
+#: error of ``sigma_max`` seldom pushes a trial over it.
+FEEDBACK_LINEAR_MARGIN = 0.02
+#: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) = 394 on
+#: biped3d's orbit before the yaw-free phase; 2.29 at 15 rad/s).
+SEED_BANDWIDTH = 10.0
+#: Initial velocity-estimate error of the nonlinear observer test (fraction), paper 6.4.
+VELOCITY_ERROR = 0.9
+#: The nonlinear observer test: the estimation error must fall by this factor within the
+#: first step.
+OBSERVER_REDUCTION = 1e-6
+#: A failed nonlinear test continues the synthesis towards a target this much lower.
+CONTINUATION_FACTOR = 0.1
+#: Collocation tolerance of the design's linearization. At 1e-8 biped3d's A is within
+#: 1.4e-9 of CVODES at 1e-12 (bench/poincare.py), far below the 1e-6 agreement the
+#: reference check asks of the final spectral radius, at a third of the steps of 1e-10.
+DESIGN_COLLOCATION_TOL = 1e-8
+#: Clarabel options of the design's BMI steps. The engine rechecks the trust region
+#: ``||Delta||^2 <= r^2`` to 1e-6 relative, and Clarabel's default-tightened 1e-7 gaps
+#: missed that by up to 4e-6 on biped3d when the trust region was active. 1e-9 meets it,
+#: at about one interior-point iteration more.
+DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
+    "max_threads": 1,
+    "tol_gap_abs": 1e-9,
+    "tol_gap_rel": 1e-9,
+    "tol_feas": 1e-9,
+}
+#: The final spectral radius must agree with the CVODES reference route to this
+#: (relative): the collocation error bound (DESIGN_COLLOCATION_TOL) times the
+#: eigenvalue condition of well-separated eigenvalues, with margin.
+REFERENCE_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """Options of :func:`~synth.design.controller.synthesize_controller`.
+
+    Attributes:
+        target_radius: Stop when the true rho(A11) (reduced modulo yaw) is below this.
+        max_iterations: BMI steps, accepted or rejected.
+        trust_radius: Initial trust radius in xi (dimensionless entries of H).
+        min_trust_radius: Stop when the trust radius falls below this.
+        feedback_factor: Cap on the feedback measure relative to its initial value.
+        modulo_yaw: Remark 9: H's yaw column held at zero, BMI on A11 without yaw.
+        yaw_coordinate: Name of the yaw coordinate of the model.
+        weight: ``w`` of the BMI cost.
+        mode: BMI mode (``None``: beta until Schur, then gamma).
+        rounds: Alternation rounds per BMI step.
+        tol: Collocation tolerance the true Jacobian must keep.
+        outputs: The starting output matrix: ``H = B^T`` (xi0, the actuated joints)
+            with the rows of these joints of the first domain replaced by these
+            coordinates, e.g. ``(("qRHS", "qx"), ("qRHF", "qy"))`` (the stance hip holds
+            torso pitch and roll); mirrored into the other domain. Empty: the
+            linearization's controller.
+        screen_starts: Derivative-free local searches
+            (:func:`~synth.design.controller.screen_outputs`) before the BMI, from the
+            start and from seeded perturbations of it; 0: none.
+        screen_evaluations: True-Jacobian evaluations per screening search.
+        screen_scale: Standard deviation of the perturbations (entries of H).
+        seed: Seed of the perturbations.
+        amplification_cap: Largest entry of ``A11`` allowed (``None``: no cap): the
+            largest one-stride response of a section coordinate to a unit post-impact
+            perturbation of another. rho bounds the decay, not this transient; on
+            biped3d a screened xi with rho 0.207 had entries of 2254 (a roll perturbation
+            into the swing-knee rate) and lost contact from 1e-3 off the orbit.
+    """
+
+    target_radius: float = CONTROLLER_TARGET
+    max_iterations: int = 80
+    trust_radius: float = 0.5
+    min_trust_radius: float = 1e-6
+    feedback_factor: float = FEEDBACK_GAIN_FACTOR
+    modulo_yaw: bool = False
+    yaw_coordinate: str = "qz"
+    weight: float = 10.0
+    mode: Mode | None = None
+    rounds: int = 4
+    tol: float = DESIGN_COLLOCATION_TOL
+    outputs: tuple[tuple[str, str], ...] = ()
+    screen_starts: int = 0
+    screen_evaluations: int = 1000
+    screen_scale: float = 1.0
+    seed: int = 0
+    amplification_cap: float | None = None
+
+
+@dataclass(frozen=True)
+class ObserverOptions:
+    """Options of :func:`~synth.design.observer.synthesize_observer`.
+
+    Attributes:
+        target_radius: Linear target; default ``OBSERVER_TARGET`` with yaw measurements,
+            ``OBSERVER_TARGET_NO_YAW`` without (then on A22 without yaw).
+        yaw_measurements: Measure the yaw of every IMU body.
+        bodies: The IMU bodies (default ``IMU_BODIES``, else every body of the model).
+        components: The angles each body reports (default yaw, roll and pitch, or roll
+            and pitch without yaw measurements; e.g. ``("pitch",)`` for a planar model).
+        bandwidth: Bandwidth of the seed, rad/s.
+        max_iterations: BMI steps in all (continuations included).
+        trust_radius: Initial trust radius in the scaled coordinates ``phi``.
+        min_trust_radius: Stop when the trust radius falls below this.
+        weight: ``w`` of the BMI cost.
+        mode: BMI mode (default beta: see :mod:`synth.design.observer`).
+        rounds: Alternation rounds per BMI step.
+        nonlinear_check: Run :func:`~synth.design.observer.estimation_error_test` and
+            continue until it passes.
+        continuation_factor: Target reduction per continuation.
+        yaw_coordinate: Name of the yaw coordinate.
+        tol: Collocation tolerance the true Jacobian must keep.
+    """
+
+    target_radius: float | None = None
+    yaw_measurements: bool = True
+    bodies: tuple[str, ...] | None = None
+    components: tuple[str, ...] | None = None
+    bandwidth: float = SEED_BANDWIDTH
+    max_iterations: int = 19
+    trust_radius: float = 1.0
+    min_trust_radius: float = 1e-6
+    weight: float = 10.0
+    mode: Mode | None = "beta"
+    rounds: int = 2
+    nonlinear_check: bool = True
+    continuation_factor: float = CONTINUATION_FACTOR
+    yaw_coordinate: str = "qz"
+    tol: float = DESIGN_COLLOCATION_TOL
+
+    def target(self) -> float:
+        """The linear target in effect."""
+        if self.target_radius is not None:
+            return self.target_radius
+        return OBSERVER_TARGET if self.yaw_measurements else OBSERVER_TARGET_NO_YAW
+
+    def measurement(self, model: GeneratedModel) -> MeasurementModel:
+        """The measurement model: yaw (optionally), roll and pitch of the IMU bodies."""
+        bodies = self.bodies
+        if bodies is None:
+            bodies = IMU_BODIES if set(IMU_BODIES) <= set(model.bodies) else tuple(model.bodies)
+        components = self.components
+        if components is None:
+            components = EULER_COMPONENTS if self.yaw_measurements else ("roll", "pitch")
+        return MeasurementModel(tuple(bodies), tuple(components))

@@ -1,0 +1,148 @@
+"""Both syntheses on one orbit, re-verified by the CVODES reference route.
+
+:func:`design` prepares one linearization (with the observer's measurements and seed)
+and shares it between :func:`~synth.design.controller.synthesize_controller` and
+:func:`~synth.design.observer.synthesize_observer`. The final spectral radius of each
+is then recomputed by the independent reference route (:func:`reference_radius`,
+variational equations integrated by CVODES, :mod:`synth.analysis.reference`) and
+compared with ``REFERENCE_RTOL``.
+
+``synth design MODEL`` (:mod:`synth.cli`) runs :func:`design` on the stored orbit with
+the model's design settings (:mod:`synth.design.settings`) and writes a
+:mod:`synth.design.results` file.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, replace
+from typing import TYPE_CHECKING
+
+from modelgen.runtime import GeneratedModel
+from synth.analysis.linearization import OrbitLinearization
+from synth.analysis.sensitivity import observer_parameter_maps
+from synth.control.virtual_constraints import VirtualConstraintController
+from synth.design.controller import synthesize_controller
+from synth.design.observer import seed_observer_gains, synthesize_observer
+from synth.design.options import (
+    DESIGN_COLLOCATION_TOL,
+    REFERENCE_RTOL,
+    ControllerOptions,
+    ObserverOptions,
+)
+from synth.design.results import (
+    DesignResult,
+    SynthesisResult,
+    controller_from_result,
+    observer_from_result,
+)
+from synth.design.tracking import reduce_index, yaw_index
+from synth.spectra import spectral_radius
+
+if TYPE_CHECKING:
+    from synth.gaits.orbit import ClosedLoopOrbit
+
+__all__ = ["reference_radius", "design"]
+
+Progress = Callable[[str], None]
+
+
+def reference_radius(
+    result: SynthesisResult,
+    orbit: ClosedLoopOrbit,
+    lin: OrbitLinearization,
+    controller: VirtualConstraintController | None = None,
+) -> float:
+    """The final spectral radius of ``result`` by the CVODES reference route.
+
+    Controller: :func:`synth.analysis.reference.state_feedback_jacobian` with the designed
+    xi; observer: :func:`~synth.analysis.reference.output_feedback_jacobian`'s A22 with the
+    designed gains, feeding ``controller`` (default the orbit's). Reduced modulo yaw as
+    the synthesis was.
+    """
+    from synth.analysis.reference import output_feedback_jacobian, state_feedback_jacobian
+
+    model = lin.model
+    if result.kind == "controller":
+        designed = controller_from_result(result, orbit)
+        jac = state_feedback_jacobian(
+            model, designed, orbit.domain, orbit.x0, step_times=lin.step_times
+        )
+        A = jac.A11
+        if result.modulo_yaw:
+            yaw = yaw_index(model, result.notes["yaw_coordinate"])
+            dependent = jac.section.dependent
+            A = reduce_index(A, yaw if yaw < dependent else yaw - 1)
+    else:
+        observer = observer_from_result(result, orbit, controller)
+        A = output_feedback_jacobian(
+            model, observer, orbit.domain, orbit.x0, step_times=lin.step_times
+        ).A22
+        if result.modulo_yaw:
+            A = reduce_index(A, yaw_index(model, result.notes["yaw_coordinate"]))
+    return spectral_radius(A)
+
+
+def _relative(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-300)
+
+
+def design(
+    model: GeneratedModel,
+    orbit: ClosedLoopOrbit,
+    controller_options: ControllerOptions | None = ControllerOptions(),
+    observer_options: ObserverOptions | None = ObserverOptions(),
+    progress: Progress | None = None,
+    reference: bool = True,
+) -> tuple[DesignResult, dict[str, float]]:
+    """Both syntheses on ``orbit`` (either may be skipped with ``None``).
+
+    One linearization is prepared (with the observer's measurements and seed), shared by
+    both syntheses. The final spectral radii are re-verified by the CVODES route when
+    ``reference`` (a mismatch beyond ``REFERENCE_RTOL`` is recorded in the result's
+    notes as ``reference_agrees = False``).
+
+    Returns:
+        ``(result, seconds)`` with ``seconds["prepare"]`` the preparation time.
+    """
+    domain = orbit.domain
+    measurement = gains0 = None
+    if observer_options is not None:
+        measurement = observer_options.measurement(model)
+        maps = observer_parameter_maps(model, measurement, domain)
+        gains0 = seed_observer_gains(
+            model, measurement, orbit.x0[: model.n_q], observer_options.bandwidth, maps
+        )
+    tols = [o.tol for o in (controller_options, observer_options) if o is not None]
+    tol = min(tols, default=DESIGN_COLLOCATION_TOL)
+    t0 = time.perf_counter()
+    lin = OrbitLinearization.prepare(
+        model, orbit.controller, domain, orbit.x0, orbit.step_times,
+        measurement=measurement, gains=gains0, tol=tol,
+    )  # fmt: skip
+    seconds = {"prepare": time.perf_counter() - t0}
+    ctl = obs = None
+    if controller_options is not None:
+        ctl = synthesize_controller(lin, orbit, controller_options, progress)
+    if observer_options is not None:
+        obs = synthesize_observer(lin, orbit, observer_options, progress, gains0)
+    if reference:
+        checked: list[SynthesisResult | None] = []
+        for res in (ctl, obs):
+            if res is None:
+                checked.append(None)
+                continue
+            t1 = time.perf_counter()
+            ref = reference_radius(res, orbit, lin)
+            res.seconds["reference"] = time.perf_counter() - t1
+            rel = _relative(res.spectral_radius_final, ref)
+            notes = {**res.notes, "reference_relative_difference": rel}
+            notes["reference_agrees"] = rel <= REFERENCE_RTOL
+            checked.append(replace(res, spectral_radius_reference=ref, notes=notes))
+        ctl, obs = checked
+    opts = {
+        "controller": None if controller_options is None else asdict(controller_options),
+        "observer": None if observer_options is None else asdict(observer_options),
+    }
+    return DesignResult(ctl, obs, opts), seconds

@@ -1,0 +1,269 @@
+"""The bookkeeping both syntheses share: true Jacobians, iteration records, re-preparation.
+
+A synthesis moves parameters ``theta`` (the controller's ``xi``, the observer's scaled
+``eta``). The BMI iteration (:func:`synth.synthesis.iteration.iterate`) asks for the
+true Jacobian at every trial point, the synthesis asks for it again when it accepts or
+records the step: :class:`Tracker` computes each :class:`Point` once, on the
+linearization in use, and turns every :class:`~synth.synthesis.iteration.IterationRecord`
+into a stored :class:`~synth.design.results.DesignIteration` (with the trial's
+collocation error estimate, eigenvalues and feedback measure) and a progress line.
+
+Every accepted step must keep the collocation error estimate of its true Jacobian within
+the tolerance. When it does not, :meth:`Tracker.refine` prepares the linearization again
+at the new parameters (the mesh adapts to the new closed loop) and recomputes the point;
+later points use the new linearization.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from modelgen.runtime import GeneratedModel
+from synth.analysis.linearization import OrbitLinearization
+from synth.control.observer import ObserverGains
+from synth.control.virtual_constraints import VirtualConstraintController
+from synth.design.results import CertificateRecord, DesignIteration, eigenvalue_pairs
+from synth.errors import BMIInfeasible, IntegrationFailed, SynthesisError
+from synth.spectra import spectral_radius
+from synth.synthesis.bmi import fit_lyapunov_W
+from synth.synthesis.certificates import certify, lyapunov_rate
+from synth.synthesis.iteration import IterationRecord
+
+__all__ = [
+    "STORED_EIGENVALUES",
+    "Point",
+    "Tracker",
+    "final_certificate",
+    "reduce_index",
+    "yaw_index",
+]
+
+FloatArray = np.ndarray
+Progress = Callable[[str], None]
+
+#: Eigenvalues stored per iteration (largest moduli).
+STORED_EIGENVALUES = 6
+
+
+@dataclass(frozen=True)
+class Point:
+    """The true Jacobian at one parameter point and what the synthesis reads off it.
+
+    Attributes:
+        A: The Jacobian the BMI works on (``A11`` or ``A22``, reduced modulo yaw).
+        radius: Its spectral radius.
+        eigenvalues: Its eigenvalues, by decreasing modulus.
+        error: Collocation error estimate of the Jacobian (relative).
+        feedback: Controller: the feedback measure (:mod:`synth.design.feedback`) at the
+            point; observer: ``None``.
+    """
+
+    A: FloatArray
+    radius: float
+    eigenvalues: FloatArray
+    error: float
+    feedback: float | None
+
+
+Evaluate = Callable[[OrbitLinearization, FloatArray], Point]
+
+
+class Tracker:
+    """The linearization in use, the true Jacobians computed so far and the records.
+
+    Args:
+        lin: The linearization the synthesis starts on.
+        kind: ``"controller"`` or ``"observer"`` (progress lines, errors).
+        evaluate: ``(lin, theta) -> Point``: the true Jacobian at ``theta`` on ``lin``.
+        progress: Called with one line per recorded iteration.
+        feedback_scale: The records store each trial's feedback measure over this (the
+            controller's reference measure); ``None``: no feedback stored.
+
+    Attributes:
+        lin: The linearization in use (replaced by :meth:`refine`).
+        records: One :class:`~synth.design.results.DesignIteration` per BMI step.
+        reprepares: How often :meth:`refine` prepared the linearization again.
+        offset: Iterations of earlier :func:`~synth.synthesis.iteration.iterate` calls
+            (the observer's continuations), added to the records' indices.
+    """
+
+    def __init__(
+        self,
+        lin: OrbitLinearization,
+        kind: str,
+        evaluate: Evaluate,
+        progress: Progress | None = None,
+        feedback_scale: float | None = None,
+    ) -> None:
+        self.lin = lin
+        self.kind = kind
+        self.progress = progress
+        self.feedback_scale = feedback_scale
+        self.records: list[DesignIteration] = []
+        self.reprepares = 0
+        self.offset = 0
+        self._evaluate = evaluate
+        self._points: dict[bytes, Point] = {}
+        self._trial: FloatArray | None = None
+
+    @property
+    def model(self) -> GeneratedModel:
+        """The model of the linearization."""
+        return self.lin.model
+
+    @property
+    def iteration(self) -> int:
+        """Iterations recorded so far."""
+        return len(self.records)
+
+    def point(self, theta: FloatArray) -> Point:
+        """The true Jacobian at ``theta`` (computed once per linearization)."""
+        key = theta.tobytes()
+        if key not in self._points:
+            self._points[key] = self._evaluate(self.lin, theta)
+        return self._points[key]
+
+    def jacobian(self, theta: FloatArray) -> FloatArray:
+        """``A`` of :meth:`point`, remembering ``theta`` as the trial :meth:`on_step` records.
+
+        The ``jacobian`` callable of :func:`~synth.synthesis.iteration.iterate`, which
+        evaluates the start and then each trial just before reporting its step.
+        """
+        self._trial = theta.copy()
+        return self.point(theta).A
+
+    def on_step(self, rec: IterationRecord) -> None:
+        """The ``progress`` callable of ``iterate``: :meth:`record` of the latest trial."""
+        assert self._trial is not None, "iterate evaluates the start before any step"
+        self.record(rec, self._trial)
+
+    def record(self, rec: IterationRecord, theta: FloatArray) -> None:
+        """Store ``rec`` of the trial ``theta`` and emit its progress line."""
+        point = None if math.isnan(rec.radius) else self._points.get(theta.tobytes())
+        feedback = None
+        if point is not None and point.feedback is not None and self.feedback_scale:
+            feedback = point.feedback / self.feedback_scale
+        level = rec.gamma if rec.gamma is not None else rec.beta
+        item = DesignIteration(
+            iteration=self.offset + rec.iteration,
+            accepted=rec.accepted,
+            radius_before=rec.radius_before,
+            radius=rec.radius,
+            predicted_radius=rec.predicted_radius,
+            mode=rec.mode,
+            level=float("nan") if level is None else float(level),
+            delta_bound=rec.delta_bound,
+            delta_norm=rec.delta_norm,
+            trust_radius=rec.trust_radius,
+            feedback=feedback,
+            error_estimate=float("nan") if point is None else point.error,
+            eigenvalues=[]
+            if point is None
+            else eigenvalue_pairs(point.eigenvalues[:STORED_EIGENVALUES]),
+            why=rec.why,
+            seconds=rec.seconds,
+        )
+        self.records.append(item)
+        if self.progress is not None:
+            self.progress(item.line(self.kind))
+
+    def refine(
+        self,
+        theta: FloatArray,
+        tol: float,
+        controller: VirtualConstraintController,
+        gains: ObserverGains | None,
+    ) -> str:
+        """Prepare the linearization again at ``theta`` if its error estimate exceeds ``tol``.
+
+        ``controller`` and ``gains`` are the closed loop at ``theta`` (the reference of
+        the new mesh). Called only for trial steps that passed the radius tests (a
+        rejected trial may be far off, where the nominal integration itself can fail).
+
+        Returns:
+            ``""``, or why the step must be rejected (one line).
+        """
+        if self.point(theta).error <= tol:
+            return ""
+        lin = self.lin
+        try:
+            self.lin = OrbitLinearization.prepare(
+                lin.model, controller, lin.domains[0], lin.x0, lin.step_times,
+                measurement=lin.measurement, gains=gains, tol=tol,
+            )  # fmt: skip
+        except IntegrationFailed as exc:
+            return f"re-prepare failed ({' '.join(str(exc).split())[:120]})"
+        self.reprepares += 1
+        del self._points[theta.tobytes()]
+        error = self.point(theta).error
+        return "" if error <= tol else f"collocation error {error:.2g} > {tol:.0e} after re-prepare"
+
+    def infeasible(self, exc: Exception) -> BMIInfeasible:
+        """``exc`` of a BMI step as one line naming the model, the synthesis and the iteration."""
+        return BMIInfeasible(
+            f"{self.model.name}: {self.kind} synthesis stopped at iteration {self.iteration}: "
+            + " ".join(str(exc).split())
+        )
+
+
+def reduce_index(A: FloatArray, index: int | None) -> FloatArray:
+    """``A`` (or a stack ``(..., n, n)``) without row and column ``index`` (``None``: ``A``)."""
+    if index is None:
+        return A
+    return np.delete(np.delete(A, index, axis=-2), index, axis=-1)
+
+
+def yaw_index(model: GeneratedModel, name: str) -> int:
+    """Index of the yaw coordinate ``name`` in ``model.coordinates``.
+
+    Raises:
+        SynthesisError: The model has no such coordinate (one line).
+    """
+    if name not in model.coordinates:
+        raise SynthesisError(
+            f"{model.name}: no yaw coordinate {name!r} (coordinates {', '.join(model.coordinates)})"
+        )
+    return int(model.coordinates.index(name))
+
+
+def final_certificate(
+    A: FloatArray, approximations: list[FloatArray], W: FloatArray | None
+) -> CertificateRecord | None:
+    """The stored certificate of the final true Jacobian ``A``.
+
+    With BMI steps: Theorem 2's hull LP over their linear models and the direct Lyapunov
+    rate with the last ``W`` (:func:`synth.synthesis.certificates.certify`). Without
+    (the start met the target): no hull, but the direct certificate still holds with a
+    ``W`` fitted to ``A`` (Stein equation at a bound halfway between rho and 1), checked
+    in numpy; ``None`` when ``rho(A) >= 1``.
+    """
+    if W is None or not approximations:
+        rho = spectral_radius(A)
+        if not rho < 1.0:
+            return None
+        W = fit_lyapunov_W(A, 0.5 * (rho + 1.0))
+        rate = lyapunov_rate(A, W)
+        eig_W = np.linalg.eigvalsh(W)
+        return CertificateRecord(
+            hull_feasible=False,
+            hull_distance=float("nan"),
+            lyapunov_rate=rate,
+            common_certificate=False,
+            stable=bool(rate < 1.0),
+            W_condition=float(eig_W[-1] / eig_W[0]),
+            vertices=0,
+        )
+    cert = certify(A, approximations, W)
+    return CertificateRecord(
+        hull_feasible=cert.in_hull,
+        hull_distance=cert.hull_distance,
+        lyapunov_rate=cert.lyapunov_rate,
+        common_certificate=cert.common_certificate,
+        stable=cert.stable,
+        W_condition=cert.W_condition,
+        vertices=len(approximations),
+    )
