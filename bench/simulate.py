@@ -37,6 +37,7 @@ from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
     high_gain_observer,
+    velocity_error_start,
 )
 from synth.errors import HybridSimulationError
 from synth.gaits.gait import load_gait
@@ -198,8 +199,7 @@ def main() -> int:
         orbit.controller, MeasurementModel(IMU_BODIES), orbit.x0[: model.n_q], BANDWIDTH
     )
     x0 = orbit.x0
-    x_hat0 = x0.copy()
-    x_hat0[model.n_q :] *= 1.1  # 10 % velocity-estimate error
+    x_hat0 = velocity_error_start(x0, 0.1)  # 10 % velocity-estimate error
     # Warm up: compile (cached) and load every function once.
     xa0 = np.concatenate([x0, x_hat0])
     simulate(model, ctl, orbit.domain, x0, steps=2, rtol=1e-8, atol=1e-8)

@@ -5,14 +5,20 @@ from __future__ import annotations
 import importlib
 
 import numpy as np
+import pytest
 
 from synth.control.observer import (
     IMU_BODIES,
+    PAPER_VELOCITY_ERROR,
     MeasurementModel,
+    high_gain_L0,
     high_gain_observer,
+    velocity_error_start,
 )
+from synth.errors import InvalidInput
 from synth.gaits.orbit import load_orbit
 from synth.sim.hybrid import simulate
+from tests.tolerances import HIGH_GAIN_ATOL, VELOCITY_START_RTOL
 
 #: Bandwidth of the high-gain observer (rad/s): the error dynamics linearize to
 #: e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e) with a double pole at -w, far
@@ -34,8 +40,7 @@ def test_high_gain_observer_error_converges() -> None:
     observer = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], BANDWIDTH)
     assert observer.gains.eta("stance").size == model.n_x * measurement.size + 1
     x0 = orbit.x0
-    x_hat0 = x0.copy()
-    x_hat0[model.n_q :] *= 1 + VELOCITY_ERROR
+    x_hat0 = velocity_error_start(x0, VELOCITY_ERROR)
     sim = simulate(model, observer, "stance", np.concatenate([x0, x_hat0]), steps=2)
     errors = []
     for rec in sim.steps:
@@ -67,3 +72,38 @@ def test_biped3d_imu_measurements() -> None:
         J = meas.jacobian(model, rng.uniform(-0.3, 0.3, model.n_q))
         dz = np.abs(J[:, model.coordinates.index("qz")]).max()
         assert (dz == 0.0) if yaw_free else (dz > 0.5)
+
+
+@pytest.mark.parametrize(
+    ("fraction", "factor"), [(-PAPER_VELOCITY_ERROR, 0.1), (PAPER_VELOCITY_ERROR, 1.9)]
+)
+def test_velocity_error_start_both_directions(fraction: float, factor: float) -> None:
+    """x_hat = (q, (1 + fraction) v): 0.1 v below the true velocities, 1.9 v above."""
+    x = np.array([0.3, -0.2, 0.1, 1.5, -2.0, 0.25])
+    before = x.copy()
+    x_hat = velocity_error_start(x, fraction)
+    np.testing.assert_array_equal(x, before)  # not changed in place
+    np.testing.assert_array_equal(x_hat[:3], x[:3])  # positions exact
+    np.testing.assert_allclose(x_hat[3:], factor * x[3:], rtol=VELOCITY_START_RTOL, atol=0)
+    np.testing.assert_allclose(
+        np.abs(x_hat - x)[3:], 0.9 * np.abs(x[3:]), rtol=VELOCITY_START_RTOL, atol=0
+    )
+
+
+def test_high_gain_L0_and_the_observer_refusing_unobservable_measurements() -> None:
+    """L0 = [2 w C+; w^2 C+]: with C invertible, C L0 rows are 2 w I and w^2 I."""
+    model = importlib.import_module("generated.fivelink").model
+    orbit = load_orbit(model)
+    q = orbit.x0[: model.n_q]
+    measurement = MeasurementModel(model.bodies, ("pitch",))
+    C = measurement.jacobian(model, q)
+    L0 = high_gain_L0(C, BANDWIDTH)
+    n = model.n_q
+    np.testing.assert_allclose(L0[:n] @ C, 2 * BANDWIDTH * np.eye(n), atol=HIGH_GAIN_ATOL)
+    np.testing.assert_allclose(L0[n:] @ C, BANDWIDTH**2 * np.eye(n), atol=HIGH_GAIN_ATOL)
+    observer = high_gain_observer(orbit.controller, measurement, q, BANDWIDTH)
+    for domain in model.domains:
+        np.testing.assert_array_equal(observer.gains.L0[domain], L0)
+    torso_only = MeasurementModel(("torso",), ("pitch",))
+    with pytest.raises(InvalidInput, match="do not determine q"):
+        high_gain_observer(orbit.controller, torso_only, q, BANDWIDTH)

@@ -74,6 +74,14 @@ DESIGN_RECOMPUTE_RTOL = 1e-12
 #: repeated top singular value (then sigma_max is only one-sidedly smooth).
 DESIGN_FEEDBACK_FD_RTOL = 1e-5
 
+#: velocity_error_start's (1 + fraction) v against the decimal factors 0.1 and 1.9: one
+#: rounding of 1 + fraction (1 - 0.9 = 0.09999999999999998) and one of the product,
+#: ~3e-16 relative; 1e-15.
+VELOCITY_START_RTOL = 1e-15
+#: High-gain L0 = [2 w C+; w^2 C+] times C against 2 w I and w^2 I (fivelink's link
+#: pitches, cond(C) = 5.4, w = 40 rad/s): round-off ~ w^2 cond(C) eps ~ 2e-12 (measured
+#: 3.7e-12); 1e-9 (1/s^2).
+HIGH_GAIN_ATOL = 1e-9
 #: Sec. 6 experiments on fivelink (tests/test_experiments.py), stable stored orbit with a
 #: 40 rad/s high-gain observer and the paper's 90 % velocity-estimate error. Estimation
 #: error after two steps relative to the initial one: the double pole at -40 1/s alone

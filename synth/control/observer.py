@@ -34,7 +34,10 @@ from synth.errors import InvalidInput
 __all__ = [
     "EULER_COMPONENTS",
     "IMU_BODIES",
+    "PAPER_VELOCITY_ERROR",
+    "high_gain_L0",
     "high_gain_observer",
+    "velocity_error_start",
     "MeasurementModel",
     "Observer",
     "augmented_function",
@@ -45,6 +48,9 @@ __all__ = [
 IMU_BODIES = ("torso", "right_femur", "left_femur", "right_tibia", "left_tibia")
 #: Order of the angles of each body in ``body_euler``: R = Rz(yaw) Ry(roll) Rx(pitch).
 EULER_COMPONENTS = ("yaw", "roll", "pitch")
+#: The paper's initial error of every velocity estimate, a fraction of the true velocity
+#: (sec. 6.4, fig. 2); :func:`velocity_error_start` applies it in either direction.
+PAPER_VELOCITY_ERROR = 0.9
 
 
 @dataclass(frozen=True)
@@ -274,31 +280,63 @@ class Observer:
         return np.concatenate([dx.ravel(), dx_hat.ravel()])
 
 
+def high_gain_L0(C: np.ndarray, bandwidth: float) -> np.ndarray:
+    """The high-gain observer's ``L0 = [2 w C+; w^2 C+]`` ``(n_x, zeta)``, for ``eps = 1``.
+
+    With ``C = dh/dq`` ``(zeta, n_q)`` of full column rank and C+ its pseudo-inverse, the
+    error dynamics linearize to e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e): a
+    double pole at -w (rad/s), stable when w is well above the walking dynamics' rates.
+    With C rank deficient (e.g. no yaw angles measured) the pseudo-inverse leaves the
+    unobservable directions uncorrected: their error eigenvalues stay the plant's (the
+    yaw's 1, which "modulo yaw" removes).
+
+    Args:
+        C: ``dh/dq`` at a configuration (:meth:`MeasurementModel.jacobian`), rad/rad.
+        bandwidth: w, rad/s.
+    """
+    Cp = np.linalg.pinv(np.asarray(C, dtype=float))
+    return np.vstack([2.0 * bandwidth * Cp, bandwidth**2 * Cp])
+
+
 def high_gain_observer(
     controller: VirtualConstraintController,
     measurement: MeasurementModel,
     q: np.ndarray,
     bandwidth: float,
 ) -> Observer:
-    """Observer with L0 = [2 w C+; w^2 C+], eps = 1, in every domain.
-
-    With C = dh/dq at ``q`` of full column rank and C+ its pseudo-inverse, the error
-    dynamics linearize to e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e): a double
-    pole at -w (rad/s), stable when w is well above the walking dynamics' rates.
+    """Observer with :func:`high_gain_L0`, ``eps = 1``, the same in every domain.
 
     Args:
         controller: The controller the observer feeds.
-        measurement: The measurement model.
+        measurement: The measurement model; it must determine ``q`` (C of full column
+            rank at ``q``).
         q: Configuration at which C is evaluated ``(n_q,)`` (e.g. the orbit's start).
         bandwidth: w, rad/s.
+
+    Raises:
+        InvalidInput: The measurements do not determine ``q`` (one line).
     """
     model = controller.model
     C = measurement.jacobian(model, q)
-    if np.linalg.matrix_rank(C) < model.n_q:
+    rank = np.linalg.matrix_rank(C)
+    if rank < model.n_q:
         raise InvalidInput(
             f"{model.name}: measurements {measurement.key()} do not determine q "
-            f"(rank {np.linalg.matrix_rank(C)} < {model.n_q}); no high-gain observer"
+            f"(rank {rank} < {model.n_q}); no high-gain observer"
         )
-    Cp = np.linalg.pinv(C)
-    L0 = np.vstack([2 * bandwidth * Cp, bandwidth**2 * Cp])
+    L0 = high_gain_L0(C, bandwidth)
     return Observer(controller, measurement, ObserverGains.uniform(L0, 1.0, model.domains))
+
+
+def velocity_error_start(x: np.ndarray, fraction: float) -> np.ndarray:
+    """The estimate of ``x = (q, v)`` with every velocity off by ``fraction``.
+
+    ``x_hat = (q, (1 + fraction) v)``: positions exact, ``|v - v_hat| = |fraction| |v|``
+    per coordinate. Both signs are meaningful: ``+0.9`` overestimates every velocity
+    (1.9 v, the paper's fig. 2 walks), ``-0.9`` underestimates it (0.1 v, the design's
+    nonlinear observer test). ``x`` is ``(2 n_q,)`` and is not changed.
+    """
+    x = np.asarray(x, dtype=float)
+    x_hat = x.copy()
+    x_hat[x.size // 2 :] *= 1.0 + fraction
+    return x_hat

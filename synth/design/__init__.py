@@ -57,7 +57,6 @@ from synth.design.options import (
     OBSERVER_TARGET_NO_YAW,
     REFERENCE_RTOL,
     SEED_BANDWIDTH,
-    VELOCITY_ERROR,
     ControllerOptions,
     ObserverOptions,
 )
@@ -86,7 +85,6 @@ __all__ = [
     "OBSERVER_TARGET_NO_YAW",
     "REFERENCE_RTOL",
     "SEED_BANDWIDTH",
-    "VELOCITY_ERROR",
     "ControllerOptions",
     "ObserverOptions",
     "feedback_gains",

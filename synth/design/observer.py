@@ -20,8 +20,8 @@ hundreds it reaches 1e-3 in about a dozen steps, while the gamma mode saturates 
 ``gamma -> 1`` long before.
 
 *Nonlinear test*: a linear target alone does not make a good observer (peaking). After
-the target is reached, :func:`estimation_error_test` starts the observer with a 90 %
-error in every velocity estimate. If the estimation error does not fall by
+the target is reached, :func:`estimation_error_test` starts the observer with every
+velocity estimate 90 % below the true one. If the estimation error does not fall by
 ``OBSERVER_REDUCTION`` within the first step, the iteration continues towards a target
 ``CONTINUATION_FACTOR`` times lower, within the iteration budget.
 """
@@ -42,13 +42,15 @@ from synth.analysis.sensitivity import (
     observer_parameter_maps,
     observer_sensitivity,
 )
-from synth.control.observer import MeasurementModel, Observer, ObserverGains
-from synth.design.options import (
-    DESIGN_SOLVER_OPTIONS,
-    OBSERVER_REDUCTION,
-    VELOCITY_ERROR,
-    ObserverOptions,
+from synth.control.observer import (
+    PAPER_VELOCITY_ERROR,
+    MeasurementModel,
+    Observer,
+    ObserverGains,
+    high_gain_L0,
+    velocity_error_start,
 )
+from synth.design.options import DESIGN_SOLVER_OPTIONS, OBSERVER_REDUCTION, ObserverOptions
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
 from synth.errors import BMIInfeasible, HybridSimulationError, SynthesisError
@@ -72,15 +74,15 @@ def seed_observer_gains(
     bandwidth: float,
     maps: Mapping[str, FloatArray],
 ) -> ObserverGains:
-    """High-gain seed ``L0 = [2 w C+; w^2 C+]``, ``eps = 1``, mirrored by ``maps``.
+    """The seed: :func:`~synth.control.observer.high_gain_L0` at ``q``, ``eps = 1``.
 
-    As :func:`synth.control.observer.high_gain_observer`, with the pseudo-inverse also
-    when the measurements leave the yaw unobservable (no yaw angles): the yaw error is
-    then not corrected, and its eigenvalue 1 is what "modulo yaw" removes.
+    The first domain's gains, mirrored into the others by ``maps`` (the symmetric
+    parameterization the synthesis moves). Unlike
+    :func:`~synth.control.observer.high_gain_observer` it also seeds measurements that
+    leave the yaw unobservable (no yaw angles): the yaw error is then not corrected, and
+    its eigenvalue 1 is what "modulo yaw" removes.
     """
-    C = measurement.jacobian(model, q)
-    Cp = np.linalg.pinv(C)
-    L0 = np.vstack([2.0 * bandwidth * Cp, bandwidth**2 * Cp])
+    L0 = high_gain_L0(measurement.jacobian(model, q), bandwidth)
     eta = np.concatenate([L0.ravel(order="F"), [1.0]])
     return observer_gains(eta, maps, model.n_x, measurement.size)
 
@@ -90,13 +92,15 @@ def estimation_error_test(
     observer: Observer,
     domain: str,
     x0: FloatArray,
-    velocity_error: float = VELOCITY_ERROR,
+    velocity_error: float = -PAPER_VELOCITY_ERROR,
     reduction: float = OBSERVER_REDUCTION,
     samples: int = 200,
 ) -> dict[str, Any]:
     """Start the observer with ``velocity_error`` in every velocity estimate; one step.
 
-    ``x_hat(0) = (q0, (1 - velocity_error) dq0)``. The estimation error
+    ``x_hat(0) = (q0, (1 + velocity_error) dq0)``
+    (:func:`~synth.control.observer.velocity_error_start`); the default, the paper's
+    90 % error below the true velocities, starts from ``0.1 dq0``. The estimation error
     ``max |x - x_hat|`` is sampled over the first step. The test passes when the error
     just before the impact is below ``reduction`` times its initial value.
 
@@ -106,10 +110,9 @@ def estimation_error_test(
     """
     from synth.sim.hybrid import simulate
 
-    n, n_q = model.n_x, model.n_q
+    n = model.n_x
     x0 = np.asarray(x0, dtype=float)
-    x_hat0 = x0.copy()
-    x_hat0[n_q:] *= 1.0 - velocity_error
+    x_hat0 = velocity_error_start(x0, velocity_error)
     e0 = float(np.max(np.abs(x0 - x_hat0)))
     out: dict[str, Any] = {
         "velocity_error": velocity_error,

@@ -25,7 +25,6 @@ __all__ = [
     "FEEDBACK_ROWS",
     "FEEDBACK_LINEAR_MARGIN",
     "SEED_BANDWIDTH",
-    "VELOCITY_ERROR",
     "OBSERVER_REDUCTION",
     "CONTINUATION_FACTOR",
     "DESIGN_COLLOCATION_TOL",
@@ -56,8 +55,6 @@ FEEDBACK_LINEAR_MARGIN = 0.02
 #: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) = 394 on
 #: biped3d's orbit before the yaw-free phase; 2.29 at 15 rad/s).
 SEED_BANDWIDTH = 10.0
-#: Initial velocity-estimate error of the nonlinear observer test (fraction), paper 6.4.
-VELOCITY_ERROR = 0.9
 #: The nonlinear observer test: the estimation error must fall by this factor within the
 #: first step.
 OBSERVER_REDUCTION = 1e-6

@@ -33,7 +33,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from synth.control.observer import Observer
+from synth.control.observer import PAPER_VELOCITY_ERROR, Observer, velocity_error_start
 from synth.cycle import domain_cycle, stride_mirror
 from synth.errors import HybridSimulationError, InvalidInput
 from synth.gaits.orbit import ClosedLoopOrbit
@@ -65,8 +65,6 @@ Array = np.ndarray
 
 #: Steps of the paper's walks (sec. 6.4, figs. 2-5).
 PAPER_STEPS = 100
-#: Initial relative error of every velocity estimate: dq_hat = (1 + 0.9) dq (fig. 2).
-PAPER_VELOCITY_ERROR = 0.9
 #: The paper's push: 70 N on the centre of mass, world x (frontal plane), fig. 3.
 PAPER_FORCE = (70.0, 0.0, 0.0)
 #: The pushed step (1-based), fig. 3.
@@ -569,15 +567,6 @@ def _heading(model: Any, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: 
 
 
 # ---------------------------------------------------------------------- experiments
-def _velocity_error_start(
-    model: Any, orbit: ClosedLoopOrbit, velocity_error: float
-) -> tuple[Array, Array]:
-    x0 = np.array(orbit.x0, dtype=float)
-    x_hat0 = x0.copy()
-    x_hat0[model.n_q :] *= 1.0 + velocity_error
-    return x0, x_hat0
-
-
 def velocity_error_walk(
     model: Any,
     observer: Observer,
@@ -591,12 +580,13 @@ def velocity_error_walk(
     """Fig. 2 (and 4-5 with other measurements): velocity estimates off, plant on the orbit.
 
     Every velocity estimate is off by ``velocity_error``: ``dq_hat = (1 + velocity_error)
-    dq`` (the paper: 0.9).
+    dq`` (:func:`~synth.control.observer.velocity_error_start`; the paper: +0.9).
 
     Own metrics: ``initial_estimation_error``, ``distance_reduction`` and
     ``estimation_error_reduction`` (final / largest value over the walk).
     """
-    x0, x_hat0 = _velocity_error_start(model, orbit, velocity_error)
+    x0 = np.array(orbit.x0, dtype=float)
+    x_hat0 = velocity_error_start(x0, velocity_error)
     res = walk(model, observer, orbit, x0, x_hat0, steps=steps, name=name, settings=settings)
     d, e = res.distances(), res.estimation_errors()
     metrics = {
@@ -634,7 +624,8 @@ def push_walk(
     window opened before the walk ended).
     """
     push = push or Push()
-    x0, x_hat0 = _velocity_error_start(model, orbit, velocity_error)
+    x0 = np.array(orbit.x0, dtype=float)
+    x_hat0 = velocity_error_start(x0, velocity_error)
     res = walk(
         model, observer, orbit, x0, x_hat0, steps=steps, name=name, push=push, settings=settings
     )
