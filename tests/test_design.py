@@ -9,6 +9,8 @@ recomputed from the saved-and-loaded controller or observer, not read off the re
 from __future__ import annotations
 
 import json
+import math
+import re
 
 import numpy as np
 import pytest
@@ -26,6 +28,7 @@ from synth.design.feedback import feedback_constraint, feedback_gains
 from synth.design.observer import seed_observer_gains, synthesize_observer
 from synth.design.options import DESIGN_COLLOCATION_TOL, ControllerOptions, ObserverOptions
 from synth.design.results import (
+    DesignFileError,
     DesignResult,
     controller_from_result,
     load_result,
@@ -37,6 +40,11 @@ from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
 from synth.gaits.orbit import load_orbit
 from synth.synthesis.certificates import lyapunov_rate
 from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
+
+
+def _refuse(constant: str) -> None:
+    raise ValueError(f"non-standard JSON constant {constant}")
+
 
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
 FIVELINK_SEED_BANDWIDTH = 6.0
@@ -76,8 +84,10 @@ def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None
     assert len(lines) == len(result.iterations) and all("\n" not in s for s in lines)
     # the saved, loaded observer has the claimed spectrum (recomputed here)
     path = save_result(DesignResult(None, result), tmp_path / "design.json")
+    json.loads(path.read_text(), parse_constant=_refuse)  # strict JSON: no NaN literals
     loaded = load_result(path).observer
     assert loaded is not None
+    assert math.isnan(loaded.spectral_radius_reference)  # written as null, restored
     assert json.dumps(loaded.to_json()) == json.dumps(result.to_json())  # NaN-safe
     observer = observer_from_result(loaded, orbit)
     A22 = lin.error_jacobian(observer.gains).A22
@@ -205,6 +215,39 @@ def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
         controller_from_result(other, orbit)
     with pytest.raises(InvalidInput, match="holds no observer"):
         observer_from_result(result, orbit)
+
+
+def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) -> None:
+    """The stored format-1 file (NaN literals) loads; bad fields are one line each."""
+    model, orbit, lin = biped3d
+    stored = load_result(model.package_dir / "design.json")
+    assert stored.controller is not None and stored.observer is None
+    assert stored.controller.certificate is not None
+    assert math.isnan(stored.controller.certificate.hull_distance)  # NaN literal, format 1
+
+    result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
+    good = json.loads(save_result(DesignResult(result, None), tmp_path / "d.json").read_text())
+    assert ["controller", "spectral_radius_reference"] in [p for p, _ in good["non_finite"]]
+    bad = tmp_path / "bad.json"
+
+    def refused(record: object, match: str) -> None:
+        bad.write_text(json.dumps(record))
+        with pytest.raises(DesignFileError, match=f"^{re.escape(str(bad))}: {match}") as info:
+            load_result(bad)
+        assert "\n" not in str(info.value)
+
+    refused({**good, "format": 7}, "format: not a design result")
+    ctl = good["controller"]
+    refused({**good, "controller": {**ctl, "spectral_radius_final": "0.5"}},
+            r"controller\.spectral_radius_final: must be a number")  # fmt: skip
+    refused({**good, "controller": {k: v for k, v in ctl.items() if k != "reason"}},
+            r"controller\.reason: missing")  # fmt: skip
+    refused({**good, "controller": {**ctl, "kind": "observer"}}, r"controller\.kind: must be")
+    refused({**good, "non_finite": [[["controller", "nowhere", 0], "nan"]]},
+            r"non_finite\[0\]: the path leads nowhere")  # fmt: skip
+    bad.write_text("{")
+    with pytest.raises(DesignFileError, match="json: invalid JSON"):
+        load_result(bad)
 
 
 def test_structured_outputs_and_settings(tmp_path) -> None:

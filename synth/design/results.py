@@ -4,8 +4,10 @@ A :class:`SynthesisResult` holds one synthesis (the controller's ``xi`` or the
 observer's ``(L0, eps)``): its parameters per domain, the spectra and modes of every
 BMI iteration (:class:`DesignIteration`), the certificate of the final true Jacobian
 (:class:`CertificateRecord`), the nonlinear check, the timings, and the model and orbit
-hashes it was computed for. A :class:`DesignResult` pairs the two.
-:func:`save_result` writes one JSON file and :func:`load_result` reads it back;
+hashes it was computed for. A :class:`DesignResult` pairs the two. Every record has
+``to_json()`` and ``from_json()``. :func:`save_result` writes one JSON file atomically
+(:func:`synth.persistence.write_json`) and :func:`load_result` reads it back, refusing a
+malformed file with one :class:`DesignFileError` line ``<file>: <field>: <problem>``;
 :func:`controller_from_result` and :func:`observer_from_result` rebuild the
 :class:`~synth.control.virtual_constraints.VirtualConstraintController` and
 :class:`~synth.control.observer.Observer` on the stored orbit, refusing (one line) a
@@ -14,24 +16,38 @@ file made for another build of the model or another orbit.
 Complex eigenvalues are stored as ``[re, im]`` pairs; arrays as nested lists. Units:
 spectral radii are dimensionless, feedback gains ``||du/dx||_2`` mix N m/rad and
 N m s/rad, times are s.
+
+*Non-finite numbers.* A result holds NaN where nothing was computed (the reference
+radius of an unchecked synthesis, the hull distance without BMI steps, the radius of a
+step that was not tried) and may hold infinities (screening radii of singular outputs).
+Format 2 files are strict JSON: each non-finite float is written as ``null`` and listed
+under ``"non_finite"`` as ``[path, "nan" | "inf" | "-inf"]``, with ``path`` the keys
+and list indices leading to it; loading puts the same values back, so no number changes
+(a bare ``null`` alone could not tell NaN from a field that is ``None``). Format 1 files
+(the non-standard ``NaN`` literals of Python's ``json``) still load.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Mapping, Sequence
+import types
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
 from synth.errors import InvalidInput
+from synth.persistence import DataFileError, read_json, write_json
 
 __all__ = [
     "RESULT_FORMAT",
+    "READABLE_FORMATS",
+    "DesignFileError",
     "CertificateRecord",
     "DesignIteration",
     "SynthesisResult",
@@ -44,10 +60,16 @@ __all__ = [
     "observer_from_result",
 ]
 
-#: Version of the JSON layout written by :func:`save_result`.
-RESULT_FORMAT = 1
+#: Version of the JSON layout written by :func:`save_result` (strict JSON, see above).
+RESULT_FORMAT = 2
+#: Versions :func:`load_result` reads: 1 wrote non-finite floats as ``NaN`` literals.
+READABLE_FORMATS = (1, 2)
 
 Kind = Literal["controller", "observer"]
+
+
+class DesignFileError(DataFileError):
+    """A design result file is unreadable or has an invalid field (one line)."""
 
 
 def orbit_hash(orbit: Any) -> str:
@@ -117,6 +139,15 @@ class DesignIteration:
             f"r {self.trust_radius:.3g}), mode {self.mode}{fb}, {verdict}, {self.seconds:.2f} s"
         )
 
+    def to_json(self) -> dict[str, Any]:
+        """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, record: Any, source: str = "<record>") -> DesignIteration:
+        """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
+        return _read_record(cls, record, source, "iteration")
+
 
 @dataclass(frozen=True)
 class CertificateRecord:
@@ -139,6 +170,15 @@ class CertificateRecord:
     stable: bool
     W_condition: float
     vertices: int
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, record: Any, source: str = "<record>") -> CertificateRecord:
+        """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
+        return _read_record(cls, record, source, "certificate")
 
 
 @dataclass(frozen=True)
@@ -247,17 +287,21 @@ class SynthesisResult:
     def to_json(self) -> dict[str, Any]:
         """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
         out = asdict(self)
-        out["iterations"] = [asdict(it) for it in self.iterations]
+        out["iterations"] = [it.to_json() for it in self.iterations]
+        out["certificate"] = None if self.certificate is None else self.certificate.to_json()
         return out
 
     @classmethod
-    def from_json(cls, record: Mapping[str, Any]) -> SynthesisResult:
-        """Rebuild from :meth:`to_json`'s dictionary."""
-        values = dict(record)
-        values["iterations"] = tuple(DesignIteration(**it) for it in values["iterations"])
-        cert = values.get("certificate")
-        values["certificate"] = None if cert is None else CertificateRecord(**cert)
-        return cls(**values)
+    def from_json(
+        cls, record: Any, source: str = "<record>", where: str = "result"
+    ) -> SynthesisResult:
+        """Rebuild from :meth:`to_json`'s dictionary.
+
+        Raises:
+            DesignFileError: ``<source>: <where>.<field>: <problem>`` for a missing,
+                unknown or mistyped field.
+        """
+        return _read_record(cls, record, source, where)
 
 
 @dataclass(frozen=True)
@@ -281,46 +325,155 @@ class DesignResult:
             "observer": None if self.observer is None else self.observer.summary(),
         }
 
+    def to_json(self) -> dict[str, Any]:
+        """``{"options", "controller", "observer"}`` (inverse of :meth:`from_json`)."""
+        return {
+            "options": self.options,
+            "controller": None if self.controller is None else self.controller.to_json(),
+            "observer": None if self.observer is None else self.observer.to_json(),
+        }
+
+    @classmethod
+    def from_json(cls, record: Any, source: str = "<record>") -> DesignResult:
+        """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
+        if not isinstance(record, dict):
+            raise DesignFileError(source, "top level", "must be a JSON object")
+        unknown = sorted(set(record) - {"options", "controller", "observer"})
+        if unknown:
+            raise DesignFileError(source, unknown[0], "unknown field")
+        parts = {}
+        for kind in ("controller", "observer"):
+            if kind not in record:
+                raise DesignFileError(source, kind, "missing")
+            raw = record[kind]
+            part = None if raw is None else SynthesisResult.from_json(raw, source, kind)
+            if part is not None and part.kind != kind:
+                raise DesignFileError(source, f"{kind}.kind", f"must be {kind!r}")
+            parts[kind] = part
+        options = _check_value(record.get("options", {}), dict[str, Any], source, "options")
+        return cls(parts["controller"], parts["observer"], options)
+
+
+# ---------------------------------------------------------------- files
+def _strict(value: Any, path: list[Any], found: list[list[Any]]) -> Any:
+    """``value`` with each non-finite float as ``None``; ``found`` gets ``[path, text]``."""
+    if isinstance(value, dict):
+        return {k: _strict(v, [*path, k], found) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict(v, [*path, i], found) for i, v in enumerate(value)]
+    if isinstance(value, float) and not math.isfinite(value):
+        found.append([path, repr(value)])  # 'nan', 'inf' or '-inf'
+        return None
+    return value
+
+
+def _restore(record: Any, entries: Any, source: str) -> None:
+    """Put the non-finite floats listed by :func:`_strict` back into ``record``."""
+    if not isinstance(entries, list):
+        raise DesignFileError(source, "non_finite", "must be a list of [path, value]")
+    for k, entry in enumerate(entries):
+        where = f"non_finite[{k}]"
+        if (
+            not isinstance(entry, list)
+            or len(entry) != 2
+            or not isinstance(entry[0], list)
+            or not entry[0]
+            or entry[1] not in ("nan", "inf", "-inf")
+        ):
+            raise DesignFileError(source, where, 'must be [path, "nan" | "inf" | "-inf"]')
+        *parents, last = entry[0]
+        node = record
+        try:
+            for key in parents:
+                node = node[key]
+            if node[last] is not None:
+                raise DesignFileError(source, where, "the path does not lead to a null")
+        except (KeyError, IndexError, TypeError):
+            raise DesignFileError(source, where, "the path leads nowhere") from None
+        node[last] = float(entry[1])
+
 
 def save_result(result: DesignResult, path: str | Path) -> Path:
-    """Write ``result`` as one JSON file (atomically: a temporary file, then a rename)."""
-    target = Path(path)
-    record = {
-        "format": RESULT_FORMAT,
-        "options": result.options,
-        "controller": None if result.controller is None else result.controller.to_json(),
-        "observer": None if result.observer is None else result.observer.to_json(),
-    }
-    text = json.dumps(record, indent=1, allow_nan=True) + "\n"
-    tmp = target.with_name(target.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(target)
-    return target
+    """Write ``result`` as one strict JSON file, atomically (module docstring)."""
+    found: list[list[Any]] = []
+    record = _strict({"format": RESULT_FORMAT, **result.to_json()}, [], found)
+    record["non_finite"] = found
+    return write_json(path, record)
 
 
 def load_result(path: str | Path) -> DesignResult:
-    """Read a file written by :func:`save_result`.
+    """Read a file written by :func:`save_result` (formats ``READABLE_FORMATS``).
 
     Raises:
-        InvalidInput: One line naming the file and what is wrong with it.
+        DesignFileError: One line ``<file>: <field>: <problem>``.
     """
-    source = Path(path)
-    try:
-        record = json.loads(source.read_text())
-    except OSError as exc:
-        raise InvalidInput(f"{source}: cannot read: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise InvalidInput(f"{source}: not JSON: {exc.msg} (line {exc.lineno})") from None
-    if not isinstance(record, dict) or record.get("format") != RESULT_FORMAT:
-        raise InvalidInput(f"{source}: format: not a design result of format {RESULT_FORMAT}")
-    try:
-        parts = {
-            k: None if record[k] is None else SynthesisResult.from_json(record[k])
-            for k in ("controller", "observer")
-        }
-    except (KeyError, TypeError) as exc:
-        raise InvalidInput(f"{source}: malformed design result ({exc})") from None
-    return DesignResult(parts["controller"], parts["observer"], dict(record.get("options", {})))
+    source = str(path)
+    record = read_json(path, DesignFileError)
+    if not isinstance(record, dict):
+        raise DesignFileError(source, "top level", "must be a JSON object")
+    version = record.pop("format", None)
+    if version not in READABLE_FORMATS:
+        raise DesignFileError(
+            source, "format", f"not a design result of format 1 or 2 (got {version!r})"
+        )
+    if version >= 2:
+        _restore(record, record.pop("non_finite", []), source)
+    return DesignResult.from_json(record, source)
+
+
+# ---------------------------------------------------------------- field readers
+def _read_record(cls: Any, raw: Any, source: str, where: str) -> Any:
+    """The dataclass ``cls`` from ``raw``, every field checked against its annotation."""
+    if not isinstance(raw, dict):
+        raise DesignFileError(source, where, "must be a JSON object")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise DesignFileError(source, f"{where}.{unknown[0]}", "unknown field")
+    hints = get_type_hints(cls)
+    values = {}
+    for name, f in fields.items():
+        if name not in raw:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise DesignFileError(source, f"{where}.{name}", "missing")
+            continue
+        values[name] = _check_value(raw[name], hints[name], source, f"{where}.{name}")
+    return cls(**values)
+
+
+def _check_value(value: Any, tp: Any, source: str, where: str) -> Any:
+    """``value`` if it has the annotated type ``tp`` (numbers unchanged), else one error."""
+    origin, args = get_origin(tp), get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = (a for a in args if a is not type(None))
+        return _check_value(value, inner, source, where)
+    if origin is Literal:
+        if value not in args:
+            choices = " or ".join(repr(a) for a in args)
+            raise DesignFileError(source, where, f"must be {choices}, got {value!r}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        return _read_record(tp, value, source, where)
+    if origin in (list, tuple):
+        if not isinstance(value, list):
+            raise DesignFileError(source, where, "must be a list")
+        items = [_check_value(v, args[0], source, f"{where}[{i}]") for i, v in enumerate(value)]
+        return items if origin is list else tuple(items)
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise DesignFileError(source, where, "must be a JSON object")
+        return {k: _check_value(v, args[1], source, f"{where}.{k}") for k, v in value.items()}
+    kinds = {float: (int, float), int: (int,), bool: (bool,), str: (str,)}
+    names = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
+    if tp not in kinds:
+        raise TypeError(f"design result field {where}: unhandled annotation {tp!r}")
+    if not isinstance(value, kinds[tp]) or (tp is not bool and isinstance(value, bool)):
+        raise DesignFileError(source, where, f"must be {names[tp]}, got {value!r}")
+    return value
 
 
 def _check_build(result: SynthesisResult, orbit: Any) -> None:
