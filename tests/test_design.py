@@ -35,6 +35,7 @@ from synth.design.results import (
     observer_from_result,
     save_result,
 )
+from synth.design.run import design
 from synth.design.settings import DesignSettingsError, load_settings, settings_for
 from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
 from synth.gaits.orbit import load_orbit
@@ -202,6 +203,14 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     assert result.certificate is not None
     assert result.certificate.lyapunov_rate >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
     assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
+
+
+def test_design_refuses_the_orbit_of_another_model(biped3d: tuple) -> None:
+    from generated.fivelink import model as fivelink_model
+
+    _, orbit, _ = biped3d
+    with pytest.raises(InvalidInput, match="^fivelink: design: the orbit is an orbit of biped3d"):
+        design(fivelink_model, orbit, None, None, reference=False)
 
 
 def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:

@@ -37,12 +37,17 @@ import types
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import TYPE_CHECKING, Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
 from synth.errors import InvalidInput
 from synth.persistence import DataFileError, read_json, write_json
+
+if TYPE_CHECKING:
+    from synth.control.observer import Observer
+    from synth.control.virtual_constraints import VirtualConstraintController
+    from synth.gaits.orbit import ClosedLoopOrbit
 
 __all__ = [
     "RESULT_FORMAT",
@@ -72,7 +77,7 @@ class DesignFileError(DataFileError):
     """A design result file is unreadable or has an invalid field (one line)."""
 
 
-def orbit_hash(orbit: Any) -> str:
+def orbit_hash(orbit: ClosedLoopOrbit) -> str:
     """SHA-256 of the orbit's JSON record (``ClosedLoopOrbit.record``): what a design used."""
     text = json.dumps(orbit.record, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
@@ -476,7 +481,7 @@ def _check_value(value: Any, tp: Any, source: str, where: str) -> Any:
     return value
 
 
-def _check_build(result: SynthesisResult, orbit: Any) -> None:
+def _check_build(result: SynthesisResult, orbit: ClosedLoopOrbit) -> None:
     model = orbit.controller.model
     if result.model_hash != model.meta["hash"]:
         raise InvalidInput(
@@ -490,7 +495,9 @@ def _check_build(result: SynthesisResult, orbit: Any) -> None:
         )
 
 
-def controller_from_result(result: SynthesisResult, orbit: Any) -> Any:
+def controller_from_result(
+    result: SynthesisResult, orbit: ClosedLoopOrbit
+) -> VirtualConstraintController:
     """The designed controller: ``orbit.controller`` with the stored ``xi`` per domain.
 
     Raises:
@@ -503,7 +510,11 @@ def controller_from_result(result: SynthesisResult, orbit: Any) -> Any:
     return orbit.controller.with_parameters(xi=xi)
 
 
-def observer_from_result(result: SynthesisResult, orbit: Any, controller: Any = None) -> Any:
+def observer_from_result(
+    result: SynthesisResult,
+    orbit: ClosedLoopOrbit,
+    controller: VirtualConstraintController | None = None,
+) -> Observer:
     """The designed observer, feeding ``controller`` (default the orbit's).
 
     Raises:

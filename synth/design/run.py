@@ -38,6 +38,7 @@ from synth.design.results import (
     observer_from_result,
 )
 from synth.design.tracking import reduce_index, yaw_index
+from synth.errors import InvalidInput
 from synth.spectra import spectral_radius
 
 if TYPE_CHECKING:
@@ -105,7 +106,15 @@ def design(
 
     Returns:
         ``(result, seconds)`` with ``seconds["prepare"]`` the preparation time.
+
+    Raises:
+        InvalidInput: ``orbit`` is an orbit of another model (one line naming both).
     """
+    if orbit.model is not model:
+        raise InvalidInput(
+            f"{model.name}: design: the orbit is an orbit of {orbit.model.name} "
+            f"({orbit.model.package_dir}), not of this model ({model.package_dir})"
+        )
     domain = orbit.domain
     measurement = gains0 = None
     if observer_options is not None:

@@ -25,6 +25,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from modelgen.runtime import GeneratedModel
 from synth.design.options import ControllerOptions, ObserverOptions
 from synth.persistence import DataFileError
 
@@ -107,7 +108,7 @@ def load_settings(path: str | Path) -> tuple[ControllerOptions, ObserverOptions]
 
 
 def settings_for(
-    model: Any, path: str | Path | None = None
+    model: GeneratedModel, path: str | Path | None = None
 ) -> tuple[ControllerOptions, ObserverOptions]:
     """The design options of ``model``: from ``path``, else its built-in file, else defaults."""
     if path is not None:
