@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from synth.errors import BMIInfeasible, SynthesisError
-from synth.synthesis import bmi as bmi_module
 from synth.synthesis import (
     bmi_step,
     certify,
@@ -207,7 +206,7 @@ def test_theorem2_hull_alone_is_not_a_proof() -> None:
     assert cert.lyapunov_rate == pytest.approx(lyapunov_rate(A, np.eye(2)))
 
 
-def test_check_step_refuses_tampered_results(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_check_step_refuses_tampered_results() -> None:
     A0, dA, _ = planted(4, 3, SEED + 6, scale=0.5)
     step = bmi_step(A0, dA, trust_radius=1.0)
     args = (A0, dA, step.delta, step.W, step.mode, step.level, step.delta_bound, 1.0)
@@ -229,16 +228,14 @@ def test_check_step_refuses_tampered_results(monkeypatch: pytest.MonkeyPatch) ->
     # The paper-form LMI used by the check is the one documented.
     assert lmi_matrix(A0, np.eye(4), "beta", 2.0).shape == (8, 8)
 
-    # A solve "reported optimal" whose numbers fail the recheck raises SynthesisError.
-    real = bmi_module._solve_round
-
-    def lying_solver(*a, **k):
-        rnd = real(*a, **k)
-        return bmi_module._Round(rnd.theta, rnd.delta_bound, 1e-3, rnd.objective, "optimal")
-
-    monkeypatch.setattr(bmi_module, "_solve_round", lying_solver)
-    with pytest.raises(SynthesisError, match="LMI minimum eigenvalue"):
-        bmi_step(A0, dA, trust_radius=1.0, mode="beta")
+    # A solver that reports "optimal" at loose tolerances (1e-1 gaps and feasibility)
+    # returns an LMI violated by far more than LMI_CHECK_MARGIN: bmi_step's numpy recheck
+    # refuses it, whatever the solver status said.
+    loose = {"max_threads": 1, "tol_gap_abs": 0.1, "tol_gap_rel": 0.1, "tol_feas": 0.1}
+    for mode in ("beta", "gamma"):
+        with pytest.raises(SynthesisError, match="BMI step check: LMI minimum eigenvalue"):
+            bmi_step(A0, dA, trust_radius=1.0, mode=mode, solver_options=loose)
+    bmi_step(A0, dA, trust_radius=1.0, mode="beta")  # default tolerances pass the recheck
 
 
 def test_fit_lyapunov_W_bounds_the_rate() -> None:
