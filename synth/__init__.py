@@ -11,8 +11,12 @@ The package follows the pipeline of Akbari Hamed & Gregg; each subpackage is one
   orbit that holds for every output matrix (Assumption 4).
 - :mod:`synth.analysis`: Theorem 1's Poincaré-map Jacobian (fast collocation route and
   CVODES reference route), sensitivities (eqs. 35-36) and structure checks.
-- :mod:`synth.synthesis`: the iterative BMI synthesis (§5) with numpy-checked
+- :mod:`synth.synthesis`: the robot-free iterative BMI engine (§5) with numpy-checked
   certificates.
+- :mod:`synth.design`: the robot design on that engine: controller (output matrices) and
+  observer (gains) synthesis on a stored orbit, result and settings files.
+- :mod:`synth.experiments`: the paper's sec. 6 walks, their metrics and figures, and the
+  per-stride contraction of a state feedback.
 
 Conventions: functions take ``(model, controller, domain, x0, ...)`` in that order; units
 are rad, rad/s, s, N, N m; every user-facing error is a :class:`synth.errors.SynthError`

@@ -1,6 +1,7 @@
 """Model-independent BMI synthesis (paper section 5: eqs. 35-44, Theorem 2).
 
-Nothing here knows about robots. The subpackage offers:
+Nothing here knows about robots: the robot design that drives this engine with true
+Jacobians of an orbit is :mod:`synth.design`. The subpackage offers:
 
 * :func:`bmi_step`: one local BMI step (41)-(44). Given ``A0`` ``(n, n)`` and
   sensitivities ``dA`` ``(p, n, n)``, it finds ``Delta`` such that
