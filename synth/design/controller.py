@@ -46,13 +46,13 @@ from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import controller_parameter_maps, controller_sensitivity
 from synth.design.feedback import feedback_constraint, feedback_measure
-from synth.design.options import DESIGN_SOLVER_OPTIONS, ControllerOptions
+from synth.design.options import ControllerOptions
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
 from synth.errors import BMIInfeasible, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, sensitivity_basis
-from synth.synthesis.iteration import IterationResult, iterate
+from synth.synthesis.iteration import IterationResult
 
 if TYPE_CHECKING:
     from synth.gaits.orbit import ClosedLoopOrbit
@@ -391,18 +391,12 @@ class _ControllerProblem:
     def run(self, theta0: FloatArray) -> IterationResult:
         """The BMI iteration from ``theta0``."""
         options = self.options
-        try:
-            with threadpool_limits(1):
-                return iterate(
-                    theta0, self.tracker.jacobian, self.sensitivities, options.target_radius,
-                    options.max_iterations, trust_radius=options.trust_radius,
-                    min_trust_radius=options.min_trust_radius, weight=options.weight,
-                    mode=options.mode, basis=self.basis, linear_constraint=self.constraint,
-                    accept=self.accept, progress=self.tracker.on_step, rounds=options.rounds,
-                    solver_options=DESIGN_SOLVER_OPTIONS,
-                )  # fmt: skip
-        except BMIInfeasible as exc:
-            raise self.tracker.infeasible(exc) from None
+        return self.tracker.iterate(
+            theta0, self.sensitivities, options.target_radius, options.max_iterations,
+            trust_radius=options.trust_radius, min_trust_radius=options.min_trust_radius,
+            weight=options.weight, mode=options.mode, basis=self.basis,
+            linear_constraint=self.constraint, accept=self.accept, rounds=options.rounds,
+        )  # fmt: skip
 
 
 def _screening_notes(screening: Screening, options: ControllerOptions) -> dict[str, Any]:

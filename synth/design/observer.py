@@ -33,7 +33,6 @@ from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
@@ -50,13 +49,13 @@ from synth.control.observer import (
     high_gain_L0,
     velocity_error_start,
 )
-from synth.design.options import DESIGN_SOLVER_OPTIONS, OBSERVER_REDUCTION, ObserverOptions
+from synth.design.options import OBSERVER_REDUCTION, ObserverOptions
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
-from synth.errors import BMIInfeasible, HybridSimulationError, SynthesisError
+from synth.errors import HybridSimulationError, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import sensitivity_basis
-from synth.synthesis.iteration import IterationResult, iterate
+from synth.synthesis.iteration import IterationResult
 
 if TYPE_CHECKING:
     from synth.gaits.orbit import ClosedLoopOrbit
@@ -202,18 +201,11 @@ class _ObserverProblem:
     def run(self, phi: FloatArray, target: float, budget: int, r: float) -> IterationResult:
         """``budget`` BMI iterations from ``phi`` towards ``target``, trust radius ``r``."""
         options = self.options
-        self.tracker.offset = self.tracker.iteration
-        try:
-            with threadpool_limits(1):
-                return iterate(
-                    phi, self.tracker.jacobian, self.sensitivities, target, budget,
-                    trust_radius=r, min_trust_radius=options.min_trust_radius,
-                    weight=options.weight, mode=options.mode, basis=self.basis,
-                    accept=self.accept, progress=self.tracker.on_step, rounds=options.rounds,
-                    solver_options=DESIGN_SOLVER_OPTIONS,
-                )  # fmt: skip
-        except BMIInfeasible as exc:
-            raise self.tracker.infeasible(exc) from None
+        return self.tracker.iterate(
+            phi, self.sensitivities, target, budget, trust_radius=r,
+            min_trust_radius=options.min_trust_radius, weight=options.weight,
+            mode=options.mode, basis=self.basis, accept=self.accept, rounds=options.rounds,
+        )  # fmt: skip
 
     def nonlinear_test(
         self, orbit: ClosedLoopOrbit, phi: FloatArray, target: float

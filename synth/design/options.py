@@ -15,7 +15,7 @@ from typing import Any
 
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import EULER_COMPONENTS, IMU_BODIES, MeasurementModel
-from synth.synthesis.bmi import Mode
+from synth.synthesis.bmi import DEFAULT_SOLVER_OPTIONS, Mode
 
 __all__ = [
     "CONTROLLER_TARGET",
@@ -64,15 +64,13 @@ CONTINUATION_FACTOR = 0.1
 #: 1.4e-9 of CVODES at 1e-12 (bench/poincare.py), far below the 1e-6 agreement the
 #: reference check asks of the final spectral radius, at a third of the steps of 1e-10.
 DESIGN_COLLOCATION_TOL = 1e-8
-#: Clarabel options of the design's BMI steps. The engine rechecks the trust region
-#: ``||Delta||^2 <= r^2`` to 1e-6 relative, and Clarabel's default-tightened 1e-7 gaps
-#: missed that by up to 4e-6 on biped3d when the trust region was active. 1e-9 meets it,
-#: at about one interior-point iteration more.
+#: Clarabel options of the design's BMI steps: the engine's with tighter tolerances. The
+#: engine rechecks the trust region ``||Delta||^2 <= r^2`` to 1e-6 relative, and its
+#: default 1e-7 gaps missed that by up to 4e-6 on biped3d when the trust region was
+#: active. 1e-9 meets it, at about one interior-point iteration more.
 DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
-    "max_threads": 1,
-    "tol_gap_abs": 1e-9,
-    "tol_gap_rel": 1e-9,
-    "tol_feas": 1e-9,
+    **DEFAULT_SOLVER_OPTIONS,
+    **{key: 1e-9 for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas")},
 }
 #: The final spectral radius must agree with the CVODES reference route to this
 #: (relative): the collocation error bound (DESIGN_COLLOCATION_TOL) times the

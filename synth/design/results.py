@@ -37,7 +37,18 @@ import types
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import (
+    TYPE_CHECKING,
+    Any,
+    ClassVar,
+    Literal,
+    Self,
+    Union,
+    cast,
+    get_args,
+    get_origin,
+    get_type_hints,
+)
 
 import numpy as np
 
@@ -92,8 +103,24 @@ def _finite_or_none(value: float | None) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
 
+class _FlatRecord:
+    """``to_json``/``from_json`` of a frozen dataclass of plain fields."""
+
+    #: Field name of the record in error messages.
+    WHERE: ClassVar[str]
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
+        return asdict(cast(Any, self))
+
+    @classmethod
+    def from_json(cls, record: Any, source: str = "<record>") -> Self:
+        """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
+        return cast(Self, _read_record(cls, record, source, cls.WHERE))
+
+
 @dataclass(frozen=True)
-class DesignIteration:
+class DesignIteration(_FlatRecord):
     """One BMI iteration of a synthesis, accepted or rejected.
 
     Attributes:
@@ -115,6 +142,8 @@ class DesignIteration:
         why: Reason for a rejection (empty if accepted).
         seconds: Wall time of the iteration, s.
     """
+
+    WHERE: ClassVar[str] = "iteration"
 
     iteration: int
     accepted: bool
@@ -144,18 +173,9 @@ class DesignIteration:
             f"r {self.trust_radius:.3g}), mode {self.mode}{fb}, {verdict}, {self.seconds:.2f} s"
         )
 
-    def to_json(self) -> dict[str, Any]:
-        """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
-        return asdict(self)
-
-    @classmethod
-    def from_json(cls, record: Any, source: str = "<record>") -> DesignIteration:
-        """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
-        return _read_record(cls, record, source, "iteration")
-
 
 @dataclass(frozen=True)
-class CertificateRecord:
+class CertificateRecord(_FlatRecord):
     """The stored part of :class:`synth.synthesis.certificates.Certificate`.
 
     Attributes:
@@ -168,6 +188,8 @@ class CertificateRecord:
         vertices: Number of linear models in the hull.
     """
 
+    WHERE: ClassVar[str] = "certificate"
+
     hull_feasible: bool
     hull_distance: float
     lyapunov_rate: float
@@ -175,15 +197,6 @@ class CertificateRecord:
     stable: bool
     W_condition: float
     vertices: int
-
-    def to_json(self) -> dict[str, Any]:
-        """Plain JSON-ready dictionary (inverse of :meth:`from_json`)."""
-        return asdict(self)
-
-    @classmethod
-    def from_json(cls, record: Any, source: str = "<record>") -> CertificateRecord:
-        """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
-        return _read_record(cls, record, source, "certificate")
 
 
 @dataclass(frozen=True)

@@ -19,19 +19,22 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
 from synth.control.observer import ObserverGains
 from synth.control.virtual_constraints import VirtualConstraintController
+from synth.design.options import DESIGN_SOLVER_OPTIONS
 from synth.design.results import CertificateRecord, DesignIteration, eigenvalue_pairs
 from synth.errors import BMIInfeasible, IntegrationFailed, SynthesisError
 from synth.spectra import spectral_radius
 from synth.synthesis.bmi import fit_lyapunov_W
 from synth.synthesis.certificates import certify, lyapunov_rate
-from synth.synthesis.iteration import IterationRecord
+from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
 
 __all__ = [
     "STORED_EIGENVALUES",
@@ -201,6 +204,34 @@ class Tracker:
         del self._points[theta.tobytes()]
         error = self.point(theta).error
         return "" if error <= tol else f"collocation error {error:.2g} > {tol:.0e} after re-prepare"
+
+    def iterate(
+        self,
+        theta0: FloatArray,
+        sensitivities: Callable[[FloatArray], FloatArray],
+        target_radius: float,
+        max_iterations: int,
+        **options: Any,
+    ) -> IterationResult:
+        """:func:`~synth.synthesis.iteration.iterate` on this tracker's true Jacobians.
+
+        Records every step (:meth:`on_step`, after the steps of earlier calls), runs on
+        one BLAS thread with ``DESIGN_SOLVER_OPTIONS``, and turns an infeasible step into
+        one line naming the model, the synthesis and the iteration (:meth:`infeasible`).
+        ``options`` are the other keyword arguments of ``iterate``.
+
+        Raises:
+            BMIInfeasible: A BMI step is infeasible.
+        """
+        self.offset = self.iteration
+        try:
+            with threadpool_limits(1):
+                return iterate(
+                    theta0, self.jacobian, sensitivities, target_radius, max_iterations,
+                    progress=self.on_step, solver_options=DESIGN_SOLVER_OPTIONS, **options,
+                )  # fmt: skip
+        except BMIInfeasible as exc:
+            raise self.infeasible(exc) from None
 
     def infeasible(self, exc: Exception) -> BMIInfeasible:
         """``exc`` of a BMI step as one line naming the model, the synthesis and the iteration."""
