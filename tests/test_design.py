@@ -1,4 +1,4 @@
-"""Synthesis on real models (synth.synthesis.design): fivelink's observer from an unstable
+"""Synthesis on real models (synth.design): fivelink's observer from an unstable
 seed, fivelink's controller refusal, one real BMI step on biped3d, the feedback measure's
 derivative against central differences, the gauge-fixed basis, and result files.
 
@@ -9,37 +9,43 @@ recomputed from the saved-and-loaded controller or observer, not read off the re
 from __future__ import annotations
 
 import json
+import math
+import re
 
 import numpy as np
 import pytest
 
+from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import controller_parameter_maps, observer_parameter_maps
 from synth.control.virtual_constraints import mirror_output_matrix
-from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
-from synth.gaits.orbit import load_orbit
-from synth.synthesis.certificates import lyapunov_rate
-from synth.synthesis.design import (
-    ControllerOptions,
-    ObserverOptions,
-    feedback_constraint,
-    feedback_gains,
+from synth.design.controller import (
     gauge_fixed_basis,
-    prepare_design,
     screen_outputs,
-    seed_observer_gains,
     structured_outputs,
     synthesize_controller,
-    synthesize_observer,
 )
-from synth.synthesis.results import (
+from synth.design.feedback import feedback_constraint, feedback_gains
+from synth.design.observer import seed_observer_gains, synthesize_observer
+from synth.design.options import DESIGN_COLLOCATION_TOL, ControllerOptions, ObserverOptions
+from synth.design.results import (
+    DesignFileError,
     DesignResult,
     controller_from_result,
     load_result,
     observer_from_result,
     save_result,
 )
-from synth.synthesis.settings import DesignSettingsError, load_settings, settings_for
+from synth.design.run import design
+from synth.design.settings import DesignSettingsError, load_settings, settings_for
+from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
+from synth.gaits.orbit import load_orbit
+from synth.synthesis.certificates import lyapunov_rate
 from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
+
+
+def _refuse(constant: str) -> None:
+    raise ValueError(f"non-standard JSON constant {constant}")
+
 
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
 FIVELINK_SEED_BANDWIDTH = 6.0
@@ -61,9 +67,10 @@ def fivelink() -> tuple:
     measurement = options.measurement(model)
     maps = observer_parameter_maps(model, measurement)
     seed = seed_observer_gains(model, measurement, orbit.x0[: model.n_q], options.bandwidth, maps)
-    lin = prepare_design(
-        model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,), measurement, seed
-    )
+    lin = OrbitLinearization.prepare(
+        model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times,
+        measurement=measurement, gains=seed, tol=DESIGN_COLLOCATION_TOL,
+    )  # fmt: skip
     return model, orbit, lin, options, seed
 
 
@@ -78,8 +85,10 @@ def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None
     assert len(lines) == len(result.iterations) and all("\n" not in s for s in lines)
     # the saved, loaded observer has the claimed spectrum (recomputed here)
     path = save_result(DesignResult(None, result), tmp_path / "design.json")
+    json.loads(path.read_text(), parse_constant=_refuse)  # strict JSON: no NaN literals
     loaded = load_result(path).observer
     assert loaded is not None
+    assert math.isnan(loaded.spectral_radius_reference)  # written as null, restored
     assert json.dumps(loaded.to_json()) == json.dumps(result.to_json())  # NaN-safe
     observer = observer_from_result(loaded, orbit)
     A22 = lin.error_jacobian(observer.gains).A22
@@ -116,7 +125,10 @@ def biped3d() -> tuple:
     from generated.biped3d import model
 
     orbit = load_orbit(model)
-    lin = prepare_design(model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times)
+    lin = OrbitLinearization.prepare(
+        model, orbit.controller, orbit.domain, orbit.x0, orbit.step_times,
+        tol=DESIGN_COLLOCATION_TOL,
+    )  # fmt: skip
     return model, orbit, lin
 
 
@@ -193,6 +205,14 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
 
 
+def test_design_refuses_the_orbit_of_another_model(biped3d: tuple) -> None:
+    from generated.fivelink import model as fivelink_model
+
+    _, orbit, _ = biped3d
+    with pytest.raises(InvalidInput, match="^fivelink: design: the orbit is an orbit of biped3d"):
+        design(fivelink_model, orbit, None, None, reference=False)
+
+
 def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
     from dataclasses import replace
 
@@ -206,18 +226,51 @@ def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
         observer_from_result(result, orbit)
 
 
+def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) -> None:
+    """The stored format-1 file (NaN literals) loads; bad fields are one line each."""
+    model, orbit, lin = biped3d
+    stored = load_result(model.package_dir / "design.json")
+    assert stored.controller is not None and stored.observer is None
+    assert stored.controller.certificate is not None
+    assert math.isnan(stored.controller.certificate.hull_distance)  # NaN literal, format 1
+
+    result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
+    good = json.loads(save_result(DesignResult(result, None), tmp_path / "d.json").read_text())
+    assert ["controller", "spectral_radius_reference"] in [p for p, _ in good["non_finite"]]
+    bad = tmp_path / "bad.json"
+
+    def refused(record: object, match: str) -> None:
+        bad.write_text(json.dumps(record))
+        with pytest.raises(DesignFileError, match=f"^{re.escape(str(bad))}: {match}") as info:
+            load_result(bad)
+        assert "\n" not in str(info.value)
+
+    refused({**good, "format": 7}, "format: not a design result")
+    ctl = good["controller"]
+    refused({**good, "controller": {**ctl, "spectral_radius_final": "0.5"}},
+            r"controller\.spectral_radius_final: must be a number")  # fmt: skip
+    refused({**good, "controller": {k: v for k, v in ctl.items() if k != "reason"}},
+            r"controller\.reason: missing")  # fmt: skip
+    refused({**good, "controller": {**ctl, "kind": "observer"}}, r"controller\.kind: must be")
+    refused({**good, "non_finite": [[["controller", "nowhere", 0], "nan"]]},
+            r"non_finite\[0\]: the path leads nowhere")  # fmt: skip
+    bad.write_text("{")
+    with pytest.raises(DesignFileError, match="json: invalid JSON"):
+        load_result(bad)
+
+
 def test_structured_outputs_and_settings(tmp_path) -> None:
     """Torso-angle rows of H, mirrored; design settings files with one-line errors."""
     from generated.biped3d import model
 
-    xi = structured_outputs(model, (("qRHS", "qx"), ("qRHF", "qy")), "R")
+    xi = structured_outputs(model, "R", (("qRHS", "qx"), ("qRHF", "qy")))
     H_R = xi["R"].reshape(model.n_u, model.n_q, order="F")
     H_L = xi["L"].reshape(model.n_u, model.n_q, order="F")
     row = list(model.actuated).index("qRHS")
     assert H_R[row].tolist() == np.eye(model.n_q)[model.coordinates.index("qx")].tolist()
     np.testing.assert_array_equal(H_L, mirror_output_matrix(H_R, model.symmetry, model.B))
     with pytest.raises(SynthesisError, match="'qX' is not an actuated joint"):
-        structured_outputs(model, (("qX", "qx"),), "R")
+        structured_outputs(model, "R", (("qX", "qx"),))
     ctl, obs = settings_for(model)  # the built-in file
     assert dict(ctl.outputs) == {"qRHS": "qx", "qRHF": "qy"} and ctl.screen_starts > 0
     bad = tmp_path / "bad.toml"
