@@ -25,13 +25,13 @@ without this library: ``synth.sim.hybrid.simulate``, scipy ``solve_ivp`` DOP853 
   all 54 and 271 are that per-parameter time times the count (labelled
   ``extrapolated``: the full run would take hours).
 
-Kernels (keys ``"A"`` and ``"sensitivities"``, at ``KERNEL_TOL``): the default kernels
-(for A the compiled one of ``synth.analysis.compiled``, for the sensitivities the batched
-numpy kernels) against the previous ones (``reference=True`` of ``augmented_jacobian``,
-``controller_sensitivity`` and ``observer_sensitivity``) on the same tables, timed side
-by side (the two interleaved in each of ``--kernel-repeat`` rounds, medians); the
-accuracy of each: A against the CVODES route at 1e-12, all dA11/dxi and dA22/deta
-against ours at the tightest of ``--tols`` and against each other.
+Kernels (keys ``"A"`` and ``"sensitivities"``, at ``KERNEL_TOL``): the default kernel
+(``synth.analysis.kernels.CompiledKernel``: A and the observer block in C, the rest the
+batched numpy kernel) against the reference kernel (``lin.with_kernel(ReferenceKernel())``)
+on the same tables, timed side by side (the two interleaved in each of
+``--kernel-repeat`` rounds, medians); the accuracy of each: A against the CVODES route
+at 1e-12, all dA11/dxi and dA22/deta against ours at the tightest of ``--tols`` and
+against each other.
 
 Ratios are FD seconds over ours at each tolerance, timed in the same run. The machine is
 shared: rerun for spread. Run as a module (bench/modelgen.py would shadow the package):
@@ -53,6 +53,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from synth.analysis.kernels import ReferenceKernel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.reference import output_feedback_jacobian
 from synth.analysis.sensitivity import (
@@ -132,9 +133,6 @@ class Setting:
     def gains(self, eta: np.ndarray) -> ObserverGains:
         return observer_gains(eta, self.obs_maps, self.model.n_x, self.measurement.size)
 
-    def step_times(self) -> tuple[float, ...]:
-        return self.orbit.step_times
-
     def controller(self, theta: np.ndarray) -> Any:
         xi = {d: Pi @ theta for d, Pi in self.ctl_maps.items()}
         return self.orbit.controller.with_parameters(xi=xi)
@@ -143,15 +141,8 @@ class Setting:
         return Observer(self.orbit.controller, self.measurement, self.gains(eta))
 
     def prepare(self, tol: float) -> OrbitLinearization:
-        return OrbitLinearization.prepare(
-            self.model,
-            self.orbit.controller,
-            self.orbit.domain,
-            self.orbit.x0,
-            self.step_times(),
-            measurement=self.measurement,
-            gains=self.reference_gains,
-            tol=tol,
+        return OrbitLinearization.from_orbit(
+            self.orbit, measurement=self.measurement, gains=self.reference_gains, tol=tol
         )
 
 
@@ -190,16 +181,17 @@ def ours(s: Setting, tol: float, repeat: int, ref: Any) -> tuple[dict, dict]:
 
 # ---------------------------------------------------------------- kernels
 def kernels(s: Setting, repeat: int, ref: Any, tightest: dict) -> tuple[dict, dict]:
-    """Old vs new kernels at ``KERNEL_TOL``, interleaved; ``("A", "sensitivities")``."""
+    """Reference vs default kernel at ``KERNEL_TOL``, interleaved; ``("A", "sensitivities")``."""
     lin = s.prepare(KERNEL_TOL)
+    by_kernel = {True: lin.with_kernel(ReferenceKernel()), False: lin}
     gains = s.reference_gains
 
     def A(reference: bool) -> np.ndarray:
-        return lin.augmented_jacobian(gains, reference=reference).A
+        return by_kernel[reference].augmented_jacobian(gains).A
 
     def sensitivities(reference: bool) -> tuple[np.ndarray, np.ndarray]:
-        d11 = controller_sensitivity(lin, maps=s.ctl_maps, reference=reference)
-        d22 = observer_sensitivity(lin, gains, s.obs_maps, reference=reference)
+        d11 = controller_sensitivity(by_kernel[reference], maps=s.ctl_maps)
+        d22 = observer_sensitivity(by_kernel[reference], gains, s.obs_maps)
         return d11.derivatives, d22.derivatives
 
     times: dict[str, dict[bool, list[float]]] = {"A": {}, "sensitivities": {}}
@@ -216,6 +208,7 @@ def kernels(s: Setting, repeat: int, ref: Any, tightest: dict) -> tuple[dict, di
     def timing(key: str) -> dict:
         return {
             "tol": KERNEL_TOL,
+            "new_kernel": repr(lin.kernel),
             "steps_per_domain": steps,
             "repeat": repeat,
             "reference_s": med[key][True],
@@ -352,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fd-parameters", type=int, default=1, help="FD sensitivities timed")
     parser.add_argument("--skip-fd", action="store_true", help="skip the FD route")
     parser.add_argument(
-        "--kernel-repeat", type=int, default=15, help="interleaved rounds, old vs new kernel"
+        "--kernel-repeat", type=int, default=15, help="interleaved rounds, reference vs new"
     )
     args = parser.parse_args(argv)
     s = Setting()
@@ -373,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
             s.orbit.domain,
             s.orbit.x0,
             REFERENCE_TOL,
-            step_times=s.step_times(),
+            step_times=s.orbit.step_times,
         )
     )
     out["cvodes_reference"] = {"tol": REFERENCE_TOL, "seconds_A": t_ref}
@@ -397,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
             prev["d22"].derivatives, last["d22"].derivatives
         )
     out["ours"] = rows
-    _log(f"old vs new kernels at tol {KERNEL_TOL:g} ({args.kernel_repeat} rounds) ...")
+    _log(f"reference vs new kernel at tol {KERNEL_TOL:g} ({args.kernel_repeat} rounds) ...")
     out["A"], out["sensitivities"] = kernels(s, args.kernel_repeat, ref, last)
     _log(
         f"  A {1e3 * out['A']['reference_s']:.1f} -> {1e3 * out['A']['new_s']:.1f} ms "

@@ -19,8 +19,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from synth.analysis.kernels import BatchedKernel, CompiledKernel, ReferenceKernel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import (
+    controller_parameter_maps,
     controller_sensitivity,
     observer_gains,
     observer_parameter_maps,
@@ -63,7 +65,7 @@ SENSITIVITY_RTOL = 1e-5
 PARAMETER_STEP = 1e-4
 #: Proposition 1's yaw columns (issue target), relative to the block's size.
 YAW_COLUMN_TOL = 1e-10
-#: The batched and compiled kernels against the reference kernel (``reference=True``) on
+#: The batched and compiled kernels against the reference kernel (``ReferenceKernel``) on
 #: the same tables: the same discrete scheme solved by other factorizations, associations
 #: and another basis of each slow chart, so they agree to round-off relative to the
 #: largest entry. The products cancel: on fivelink |D Pi| |Phi| / |A| = 168 * 283 / 3.7
@@ -120,32 +122,27 @@ def test_misuse_is_named_in_one_line() -> None:
         observer_sensitivity(lin, ObserverGains({}, {}))
     with pytest.raises(ValueError, match="^compass: prepared without a measurement model"):
         lin.error_jacobian(ObserverGains.uniform(np.zeros((4, 1)), 1.0, model.domains))
+    with pytest.raises(ValueError, match=r"^compass: CompiledKernel\(\) does not serve"):
+        lin.with_kernel(CompiledKernel())  # a passive loop has no compiled kernel
 
 
 def test_parameter_fit_normal_equations_and_fallback() -> None:
     """theta from the normal equations (well-conditioned maps) equals the SVD least squares;
     a singular Gram matrix (a parameter no map reads) falls back to the SVD."""
-    from synth.analysis.sensitivity import _least_squares_parameters, _normal_equations
+    from synth.analysis.kernels.batched import normal_equations
 
     rng = np.random.default_rng(11)
     maps = {"a": np.eye(6), "b": rng.permutation(np.eye(6)) * rng.choice([-1.0, 1.0], 6)}
     theta = rng.normal(size=6)
-    values = {d: Pi @ theta for d, Pi in maps.items()}
-    assert _normal_equations(np.vstack(list(maps.values())), np.zeros(12)) is not None
-    np.testing.assert_allclose(
-        _least_squares_parameters(values, maps, "m", "x"), theta, atol=PARAMETER_FIT_ATOL
-    )
-    deficient = {d: np.hstack([Pi, np.zeros((6, 1))]) for d, Pi in maps.items()}
-    assert _normal_equations(np.vstack(list(deficient.values())), np.zeros(12)) is None
-    fit = _least_squares_parameters(values, deficient, "m", "x")
+    Pi = np.vstack(list(maps.values()))
+    p = Pi @ theta
+    assert normal_equations(Pi, p) is not None
+    for kernel in (BatchedKernel(), ReferenceKernel()):
+        np.testing.assert_allclose(kernel.least_squares(Pi, p), theta, atol=PARAMETER_FIT_ATOL)
+    deficient = np.hstack([Pi, np.zeros((12, 1))])
+    assert normal_equations(deficient, p) is None
+    fit = BatchedKernel().least_squares(deficient, p)
     np.testing.assert_allclose(fit, np.append(theta, 0.0), atol=PARAMETER_FIT_ATOL)
-
-
-def _linearize(model, orbit, strides: int, **options) -> OrbitLinearization:
-    """The orbit's linearization over `strides` steps of its stored step time."""
-    return OrbitLinearization.prepare(
-        model, orbit.controller, orbit.domain, orbit.x0, (orbit.step_time,) * strides, **options
-    )
 
 
 # ---------------------------------------------------------------- fivelink
@@ -160,7 +157,9 @@ def fivelink() -> tuple:
     measurement = MeasurementModel(model.bodies, ("pitch",))
     observer = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
     gains = observer.gains
-    lin = _linearize(model, orbit, 1, measurement=measurement, gains=gains, tol=COLLOCATION_TOL)
+    lin = OrbitLinearization.from_orbit(
+        orbit, measurement=measurement, gains=gains, tol=COLLOCATION_TOL
+    )
     return model, orbit, observer, gains, lin
 
 
@@ -205,6 +204,22 @@ def test_fivelink_controller_sensitivity_vanishes(fivelink: tuple) -> None:
     assert np.max(np.abs(sens.value)) > 0.1
 
 
+def test_controller_sensitivity_with_an_unread_parameter(fivelink: tuple) -> None:
+    """Maps with a parameter no domain reads (a singular Gram matrix) still fit the
+    controller's xi: the minimum-norm theta, the same A11, no derivative along it."""
+    model, _, _, _, lin = fivelink
+    maps = controller_parameter_maps(model)
+    plain = controller_sensitivity(lin, maps=maps)
+    padded = {d: np.hstack([Pi, np.zeros((Pi.shape[0], 1))]) for d, Pi in maps.items()}
+    sens = controller_sensitivity(lin, maps=padded)
+    np.testing.assert_allclose(
+        sens.parameters, np.append(plain.parameters, 0.0), atol=PARAMETER_FIT_ATOL
+    )
+    np.testing.assert_array_equal(sens.value, plain.value)
+    assert sens.derivatives.shape == (plain.derivatives.shape[0] + 1, 9, 9)
+    assert np.all(sens.derivatives[-1] == 0.0)
+
+
 def test_theorem1_structure_on_the_cvodes_route(fivelink: tuple) -> None:
     """The whole augmented system integrated by CVODES keeps Theorem 1's structure."""
     from synth.analysis.reference import output_feedback_jacobian
@@ -245,7 +260,9 @@ def biped3d() -> tuple:
     seed = high_gain_observer(orbit.controller, measurement, orbit.x0[: model.n_q], 40.0)
     maps = observer_parameter_maps(model, measurement)
     gains = observer_gains(seed.gains.eta(orbit.domain), maps, model.n_x, measurement.size)
-    lin = _linearize(model, orbit, 2, measurement=measurement, gains=gains, tol=COLLOCATION_TOL)
+    lin = OrbitLinearization.from_orbit(
+        orbit, measurement=measurement, gains=gains, tol=COLLOCATION_TOL
+    )
     return model, orbit, lin, gains, maps
 
 
@@ -349,7 +366,7 @@ def test_proposition1_yaw_columns(biped3d: tuple) -> None:
     assert np.array_equal(lin.H(None, model.domains[0]), H0)
     assert yaw_column_error(lin.state_jacobian().A11, yaw) <= YAW_COLUMN_TOL
     measurement = MeasurementModel(IMU_BODIES, ("roll", "pitch"))
-    yaw_free = _linearize(model, orbit, 2, measurement=measurement, steps=lin.steps)
+    yaw_free = OrbitLinearization.from_orbit(orbit, measurement=measurement, steps=lin.steps)
     C = measurement.jacobian(model, orbit.x0[: model.n_q])
     Cp = np.linalg.pinv(C)  # yaw is unobservable: observe the rest at 40 rad/s
     gains = ObserverGains.uniform(np.vstack([80.0 * Cp, 1600.0 * Cp]), 1.0, model.domains)
@@ -362,31 +379,39 @@ def test_proposition1_yaw_columns(biped3d: tuple) -> None:
 
 @pytest.mark.parametrize("name", ["fivelink", "biped3d"])
 def test_batched_kernels_equal_the_reference(name: str, request: pytest.FixtureRequest) -> None:
-    """A, A11, A22 and the sensitivities of the batched kernels equal the reference's."""
+    """A, A11, A22 and the sensitivities of the default (compiled) and the batched numpy
+    kernels equal the reference kernel's on the same tables."""
     fixture = request.getfixturevalue(name)
     lin = fixture[-1] if name == "fivelink" else fixture[2]
     gains = fixture[3]
-    new, old = lin.augmented_jacobian(gains), lin.augmented_jacobian(gains, reference=True)
+    assert isinstance(lin.kernel, CompiledKernel)  # a configuration measurement
+    ref = lin.with_kernel(ReferenceKernel())
+    old = ref.augmented_jacobian(gains)
     scale = np.max(np.abs(old.A))
-    assert np.max(np.abs(new.A - old.A)) <= KERNEL_RTOL * scale
-    assert _rel(new.A11, old.A11) <= KERNEL_RTOL
-    assert _rel(new.A22, old.A22) <= KERNEL_RTOL
-    assert _rel(lin.state_jacobian().P, lin.state_jacobian(reference=True).P) <= KERNEL_RTOL
-    a22 = lin.error_jacobian(gains)
-    assert _rel(a22.A22, lin.error_jacobian(gains, reference=True).A22) <= KERNEL_RTOL
-    d_new, d_old = controller_sensitivity(lin), controller_sensitivity(lin, reference=True)
-    assert _rel(d_new.value, d_old.value) <= KERNEL_RTOL
-    if name == "biped3d":  # fivelink's dA11/dxi vanishes (a gauge): nothing to compare
-        assert _rel(d_new.derivatives, d_old.derivatives) <= KERNEL_SENSITIVITY_RTOL
-        maps = fixture[4]
-        e_new = observer_sensitivity(lin, gains, maps)
-        e_old = observer_sensitivity(lin, gains, maps, reference=True)
-        assert _rel(e_new.derivatives, e_old.derivatives) <= KERNEL_RTOL
-    # the local error shares that choose the mesh agree as well (they are already relative
-    # to max |X|; each is a difference of one pair and its coarse step, ~1e-11 here)
-    local_new, local_old = lin.local_errors(None, gains), lin.local_errors(None, gains, True)
-    for d in lin.domains:
-        assert np.max(np.abs(local_new[d] - local_old[d])) <= KERNEL_RTOL
+    d_old = controller_sensitivity(ref)
+    local_old = ref.local_errors(None, gains)
+    for kernel in (lin.kernel, BatchedKernel()):
+        ours = lin.with_kernel(kernel)
+        new = ours.augmented_jacobian(gains)
+        assert np.max(np.abs(new.A - old.A)) <= KERNEL_RTOL * scale
+        assert _rel(new.A11, old.A11) <= KERNEL_RTOL
+        assert _rel(new.A22, old.A22) <= KERNEL_RTOL
+        assert _rel(ours.state_jacobian().P, ref.state_jacobian().P) <= KERNEL_RTOL
+        a22 = ours.error_jacobian(gains)
+        assert _rel(a22.A22, ref.error_jacobian(gains).A22) <= KERNEL_RTOL
+        d_new = controller_sensitivity(ours)
+        assert _rel(d_new.value, d_old.value) <= KERNEL_RTOL
+        if name == "biped3d":  # fivelink's dA11/dxi vanishes (a gauge): nothing to compare
+            assert _rel(d_new.derivatives, d_old.derivatives) <= KERNEL_SENSITIVITY_RTOL
+            maps = fixture[4]
+            e_new = observer_sensitivity(ours, gains, maps)
+            e_old = observer_sensitivity(ref, gains, maps)
+            assert _rel(e_new.derivatives, e_old.derivatives) <= KERNEL_RTOL
+        # the local error shares that choose the mesh agree as well (they are already
+        # relative to max |X|; each is a difference of one pair and its coarse step)
+        local_new = ours.local_errors(None, gains)
+        for d in lin.domains:
+            assert np.max(np.abs(local_new[d] - local_old[d])) <= KERNEL_RTOL
 
 
 def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> None:
@@ -397,22 +422,26 @@ def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> Non
     from dataclasses import replace
 
     from synth.analysis import collocation, compiled
-    from synth.analysis.linearization import CHART_MAX_COND
+    from synth.analysis.kernels import CHART_MAX_COND
 
     model, _, lin, gains, *_ = biped3d
     for tab in lin.tables:
         assert compiled.applies(model, tab)
-        inputs = compiled.table_inputs(tab, lin._fast_terms(tab))
         H, L = lin.H(None, tab.domain), gains.L(tab.domain)
-        Phi, bound = compiled.augmented_factor(model, inputs, H, L)
-        st, er, R12 = lin._augmented_kernel(tab, None, gains)
-        batched = collocation.block_triangular_product(st.R, R12, er.prop.R)
+        Phi, bound = compiled.augmented_factor(model, tab, H, L)
+        batched = BatchedKernel().augmented_factor(model, tab, H, L)
         assert np.max(np.abs(Phi - batched)) <= KERNEL_RTOL * np.max(np.abs(batched))
         assert 1.0 <= bound < CHART_MAX_COND
-        J, prop = compiled.observer_propagators(model, inputs, L)  # the observer alone
+        J, prop = compiled.observer_propagators(model, tab, L)  # the observer alone
         reduced = collocation.second_order_propagators(J, tab.edges, model.n_q)
         for a, b in ((prop.Z, reduced.Z), (prop.R, reduced.R)):
             assert np.max(np.abs(a - b)) <= KERNEL_RTOL * np.max(np.abs(b))
+    # a rate measurement (J_qv = I - L C_v) is not of second-order form: not served
+    rate = []
+    for tab in lin.tables:
         velocity = tab.C.copy()
-        velocity[..., model.n_q] = 1.0  # a rate measurement: J_qv = I - L C_v
-        assert not compiled.applies(model, replace(tab, C=velocity))
+        velocity[..., model.n_q] = 1.0
+        rate.append(replace(tab, C=velocity))
+        assert not compiled.applies(model, rate[-1])
+    with pytest.raises(ValueError, match=r"^biped3d: CompiledKernel\(\) does not serve"):
+        replace(lin, tables=tuple(rate)).with_kernel(CompiledKernel())

@@ -6,6 +6,8 @@
   exact derivatives and mesh refinement.
 - :mod:`synth.analysis.linearization`: the orbit tabulated once, then A11(xi), A22(L) and
   the augmented A in milliseconds.
+- :mod:`synth.analysis.kernels`: how each domain's matrices are computed (compiled,
+  batched numpy and reference kernels of the same scheme).
 - :mod:`synth.analysis.compiled`: the augmented A's per-step work in one C call per
   domain (templates/c/augmented_steps.c.jinja).
 - :mod:`synth.analysis.sensitivity`: dA11/dxi and dA22/deta (eqs. 35-36).

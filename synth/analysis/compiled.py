@@ -1,25 +1,28 @@
 """Compiled kernel of Theorem 1's augmented transition matrix, one C call per domain.
 
-:meth:`synth.analysis.linearization.OrbitLinearization.augmented_jacobian` spends its time
-in some forty numpy operations per domain on stacks of matrices of order 6 to 27, each a
-fraction of a millisecond (per-matrix LAPACK calls and temporaries). The C kernel of
-``templates/c/augmented_steps.c.jinja`` fuses the per-step work of the batched kernels
-(the observer's reduced stage solve, the controller's output-coordinate step with the
-coupling, and the block-triangular product) over all steps of a domain: the same scheme
-and formulas, small LU factorizations with partial pivoting, so the same ``Phi_a`` to
-round-off (tests/test_linearization.py, ``KERNEL_RTOL``); the chart bases by Householder
-reflections with LAPACK's signs. The fast exponentials come from numpy (once per table).
+The batched numpy kernels (:mod:`synth.analysis.kernels.batched`) spend the full ``A``'s
+time in many small operations per domain on stacks of matrices of order 6 to 27, where
+per-matrix LAPACK calls and temporaries dominate. The C kernel of
+``templates/c/augmented_steps.c.jinja`` fuses their per-step work (the observer's reduced
+stage solve, the controller's output-coordinate step with the coupling, and the
+block-triangular product) over all steps of a domain: the same scheme and formulas,
+small LU factorizations with partial pivoting, so the same ``Phi_a`` to round-off
+(tests/test_linearization.py, ``KERNEL_RTOL``); the chart bases by Householder reflections
+with LAPACK's signs. It reads the arrays of a
+:class:`~synth.analysis.tables.DomainTable` in place (they are contiguous), the fast
+exponentials included (:class:`~synth.analysis.output_coordinates.FastTerms`).
 
 The observer block alone has two more entry points: its stage solve
 (:func:`observer_propagators`, for ``A22`` and its derivative) and the adjoint weights of
 the exact derivative (:func:`observer_adjoint_weights`).
 
-It applies when the observer's ``J22`` has the second-order rows ``[J_qq, I]``
-(:func:`synth.analysis.collocation.second_order`: a configuration measurement); callers
-use the numpy kernels otherwise. The library depends only on the dimensions: it is
-rendered from the template, compiled by :func:`modelgen.compiler.cached_library` (plain
-C, ``C_FLAGS``) into the model package's ``_build`` folder under the hash of its text, and
-loaded with ctypes (which releases the GIL during the call).
+It applies (:func:`applies`) when the observer's ``J22`` has the second-order rows ``[J_qq,
+I]`` (:func:`synth.analysis.collocation.second_order`: a configuration measurement);
+:class:`synth.analysis.kernels.compiled.CompiledKernel` uses it for such tables. The
+library depends only on the dimensions: it is rendered from the template, compiled by
+:func:`modelgen.compiler.cached_library` (plain C, ``C_FLAGS``) into the model package's
+``_build`` folder under the hash of its text, and loaded with ctypes (which releases the
+GIL during the call).
 """
 
 from __future__ import annotations
@@ -33,12 +36,13 @@ import numpy as np
 
 from modelgen.compiler import cached_library, ctypes_library
 from modelgen.emit import render_template
+from modelgen.runtime import GeneratedModel
 from synth.analysis import collocation
+from synth.analysis.tables import DomainTable
 
 __all__ = [
     "TEMPLATE",
     "applies",
-    "table_inputs",
     "augmented_factor",
     "observer_propagators",
     "observer_adjoint_weights",
@@ -84,7 +88,7 @@ def _c_text(n_x: int, n_u: int, n_q: int, n_y: int) -> str:
     )
 
 
-def _library(model: Any, n_y: int) -> ctypes.CDLL:
+def _library(model: GeneratedModel, n_y: int) -> ctypes.CDLL:
     """The loaded kernel for the model's dimensions (compiled on first use)."""
     dims = (model.n_x, model.n_u, model.n_q, n_y)
     with _LOCK:  # rendered, hashed and loaded once per process and package
@@ -99,7 +103,7 @@ def _library(model: Any, n_y: int) -> ctypes.CDLL:
         return lib
 
 
-def applies(model: Any, table: Any) -> bool:
+def applies(model: GeneratedModel, table: DomainTable) -> bool:
     """Whether the kernel serves this table (measured, ``J22`` of second-order form).
 
     ``J22 = F_x - L C`` has the rows ``[J_qq, I]`` for every ``L`` when ``F_x`` has them
@@ -112,27 +116,20 @@ def applies(model: Any, table: Any) -> bool:
     return bool(np.array_equal(table.F_x[..., :p, p:], eye) and not np.any(table.C[..., p:]))
 
 
-def table_inputs(table: Any, fast: tuple[Array, Array, Array]) -> tuple[Array, ...]:
-    """The H- and L-independent inputs of :func:`augmented_factor`, contiguous (cache them).
-
-    ``fast``: ``(exp(A_out h), exp(A_out c h), fast-response weights)`` of the steps.
-    """
-    c = np.ascontiguousarray
-    arrays = (table.F_x, table.F_u, table.G, table.W, table.Y, table.Yd)
-    edges = (table.Y_edges, table.Yd_edges, table.C)
-    return (c(np.diff(table.edges)), *(c(a) for a in arrays), *(c(a) for a in edges)) + tuple(
-        c(f) for f in fast
-    )
+def _measurement(table: DomainTable) -> Array:
+    if table.C is None or table.fast is None:
+        raise ValueError(f"domain {table.domain}: the compiled kernel needs a measured loop")
+    return table.C
 
 
 def augmented_factor(
-    model: Any, inputs: tuple[Array, ...], H: Array, L: Array
+    model: GeneratedModel, table: DomainTable, H: Array, L: Array
 ) -> tuple[Array, float]:
     """``(Phi_a(T), bound)`` of one domain: ``Phi_a`` ``(2 n_x, 2 n_x)`` in ``(x, e)``.
 
     Args:
-        model: The ``GeneratedModel``.
-        inputs: :func:`table_inputs` of a table that :func:`applies`.
+        model: The model of the table.
+        table: A table that :func:`applies`.
         H: Output matrix ``(n_u, n_q)``.
         L: Observer gain ``(n_x, zeta)``.
 
@@ -144,28 +141,29 @@ def augmented_factor(
         numpy.linalg.LinAlgError: A singular stage or chart matrix (names the step).
     """
     n = model.n_x
-    h, F_x, F_u, G, W, Y, Yd, Y_edges, Yd_edges, C, step, stage, weights = inputs
+    C = _measurement(table)
+    assert table.fast is not None
     lib = _library(model, C.shape[-2])
-    c = np.ascontiguousarray
+    c = np.ascontiguousarray  # no copies: the table's arrays are contiguous
     Phi = np.empty((2 * n, 2 * n))
     bound = ctypes.c_double(0.0)
     status = lib.hz_augmented(
-        h.size,
-        h,
+        table.steps,
+        c(table.h),
         c(H, dtype=float),
-        F_x,
-        F_u,
-        G,
-        W,
-        Y,
-        Yd,
-        Y_edges,
-        Yd_edges,
-        C,
+        c(table.F_x),
+        c(table.F_u),
+        c(table.G),
+        c(table.W),
+        c(table.Y),
+        c(table.Yd),
+        c(table.Y_edges),
+        c(table.Yd_edges),
+        c(C),
         c(L, dtype=float),
-        step,
-        stage,
-        weights,
+        c(table.fast.step),
+        c(table.fast.stage),
+        c(table.fast.weights),
         Phi,
         ctypes.byref(bound),
     )
@@ -175,32 +173,33 @@ def augmented_factor(
 
 
 def observer_propagators(
-    model: Any, inputs: tuple[Array, ...], L: Array
+    model: GeneratedModel, table: DomainTable, L: Array
 ) -> tuple[Array, collocation.Propagators]:
     """``(J22, propagators)`` of the observer block alone, all steps in one C call.
 
     The values of :func:`synth.analysis.collocation.second_order_propagators` for ``J22 =
     F_x - L C`` (to round-off), with ``reduced_matrix`` for
-    :func:`observer_adjoint_weights`. ``inputs``: :func:`table_inputs` of a table that
-    :func:`applies`.
+    :func:`observer_adjoint_weights`. ``table``: a table that :func:`applies`.
 
     Raises:
         numpy.linalg.LinAlgError: A singular reduced stage matrix (names the step).
     """
-    h, F_x, C = inputs[0], inputs[1], inputs[9]
-    N, s, n, _ = F_x.shape
+    C = _measurement(table)
+    N, s, n, _ = table.F_x.shape
     sp = s * model.n_q
     J, Z = np.empty((N, s, n, n)), np.empty((N, s, n, n))
     R, M = np.empty((N, n, n)), np.empty((N, sp, sp))
     lib = _library(model, C.shape[-2])
-    status = lib.hz_observer(N, h, F_x, C, np.ascontiguousarray(L, dtype=float), J, Z, R, M)
+    c = np.ascontiguousarray
+    h = c(table.h)
+    status = lib.hz_observer(N, h, c(table.F_x), c(C), c(L, dtype=float), J, Z, R, M)
     if status != 0:
         raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
     return J, collocation.Propagators(h=h, R=R, Z=Z, stage_matrix=None, reduced_matrix=M)
 
 
 def observer_adjoint_weights(
-    model: Any, prop: collocation.Propagators, J: Array, n_y: int
+    model: GeneratedModel, prop: collocation.Propagators, J: Array, n_y: int
 ) -> Array:
     """:func:`synth.analysis.collocation.second_order_adjoint_weights` in one C call.
 

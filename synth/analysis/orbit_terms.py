@@ -14,6 +14,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from modelgen.runtime import GeneratedModel
 from synth.control.virtual_constraints import chebyshev_series_function, compiled_closed_loop
 
 __all__ = [
@@ -27,7 +28,9 @@ __all__ = [
 Array = np.ndarray
 
 
-def orbit_terms_function(model: Any, domain: str, K: int, measurement: Any = None) -> ca.Function:
+def orbit_terms_function(
+    model: GeneratedModel, domain: str, measurement: Any, K: int
+) -> ca.Function:
     """SX ``(x, v, u, C, range, gains, p) -> (M, R_x, N, B_x, Y, Yd, r[, C_h])``.
 
     At a state ``x`` with acceleration ``v = ddq`` ``(n_q,)`` and torques ``u``: ``M``
@@ -36,8 +39,8 @@ def orbit_terms_function(model: Any, domain: str, K: int, measurement: Any = Non
     ``N = I - q*' dtau/dq``; ``B_x = d(N v + b)/dx`` at fixed ``v``, ``b = -(q*'' tau'^2 +
     q*' bias)`` (so ``d y''/dx = B_x + N d ddq/dx``); ``Y = dy/dx``, ``Yd = dy'/dx``
     ``(n_q, n_x)``; ``r = y'' + k1 y' + k0 y`` ``(n_q,)`` (zero on an exact orbit) and,
-    with a ``measurement`` model, ``C_h = dh/dx`` ``(zeta, n_x)``. Everything is a plain
-    SX graph (derivatives of M and h in one direction each, no elimination), cheap to
+    with a ``measurement`` model (or ``None``), ``C_h = dh/dx`` ``(zeta, n_x)``. Everything
+    is a plain SX graph (derivatives of M and h in one direction each, no elimination), cheap to
     evaluate in CasADi's virtual machine: no compilation is needed.
     """
     n, m = model.n_q, model.n_u
@@ -69,7 +72,9 @@ def orbit_terms_function(model: Any, domain: str, K: int, measurement: Any = Non
     return ca.Function(f"orbit_terms_{domain}", [x, v, u, C, rng, gains, p], outs)
 
 
-def passive_terms_function(model: Any, domain: str, measurement: Any = None) -> ca.Function:
+def passive_terms_function(
+    model: GeneratedModel, domain: str, measurement: Any = None
+) -> ca.Function:
     """SX ``(x) -> (f, F_x[, C_h])`` of the unactuated model."""
     n = model.n_q
     x = ca.SX.sym("x", 2 * n)
@@ -83,7 +88,7 @@ def passive_terms_function(model: Any, domain: str, measurement: Any = None) -> 
 
 
 def node_terms(
-    model: Any, controller: Any, domain: str, xs: Array, measurement: Any = None
+    model: GeneratedModel, controller: Any, domain: str, measurement: Any, xs: Array
 ) -> dict[str, Array]:
     """The (H, L)-independent terms at orbit states ``xs`` ``(count, n_x)``.
 
@@ -91,7 +96,7 @@ def node_terms(
     ``F_x`` ``(n_x, n_x)``, ``F_u`` ``(n_x, n_u)``, ``G``, ``W``, ``Y``, ``Yd`` (module
     docstring), ``r`` ``(n_q,)`` and, with ``measurement``, ``C`` ``(zeta, n_x)``. ``u*``
     and ``ddq`` come from the controller's compiled closed loop (its reference xi; on
-    the orbit they are the same for every xi).
+    the orbit they are the same for every xi). ``measurement`` may be ``None``.
     """
     count, nq, n = xs.shape[0], model.n_q, model.n_x
     if controller is None:
@@ -107,7 +112,7 @@ def node_terms(
     dx, u = dx[..., 0], u[..., 0]
     curve_args = args[1:]  # C, range, gains, p
     outs = mapped_outputs(
-        orbit_terms_function(model, domain, K, measurement), [xs.T, dx[:, nq:].T, u.T, *curve_args]
+        orbit_terms_function(model, domain, measurement, K), [xs.T, dx[:, nq:].T, u.T, *curve_args]
     )
     M, R_x, N, B_x, Y, Yd, r = outs[:7]
     Minv = np.linalg.solve(
@@ -150,7 +155,7 @@ def mapped_outputs(fn: ca.Function, args: list[Any]) -> list[Array]:
     return result
 
 
-def closed_loop_field(model: Any, controller: Any, domain: str) -> ca.Function:
+def closed_loop_field(model: GeneratedModel, controller: Any, domain: str) -> ca.Function:
     """MX ``x -> x'`` of the closed loop (compiled) or of the passive model."""
     x = ca.MX.sym("x", model.n_x)
     if controller is None:

@@ -2,18 +2,27 @@
 
 The slow charts ``Q_k`` (:func:`slow_rows`), the closed-form exponential of the constant
 fast block ``A_out`` (:func:`expm2`, :func:`fast_exponentials`) and the exact weights of
-its forced response (:func:`fast_response`); see :mod:`synth.analysis.linearization`.
+its forced response (:func:`fast_response`), which :class:`FastTerms` holds per table of
+steps; see :mod:`synth.analysis.linearization`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from synth.analysis import collocation
 
-__all__ = ["FAST_QUADRATURE", "slow_rows", "expm2", "fast_exponentials", "fast_response"]
+__all__ = [
+    "FAST_QUADRATURE",
+    "FastTerms",
+    "slow_rows",
+    "expm2",
+    "fast_exponentials",
+    "fast_response",
+]
 
 Array = np.ndarray
 
@@ -114,3 +123,28 @@ def fast_response(gains: Any, h: Array) -> Array:
     psi2 = np.einsum("kcq,cqj,kcqab->kcjab", scale, basis, e2)
     N, ends_, s = psi2.shape[:3]
     return np.ascontiguousarray(psi2.transpose(0, 1, 3, 2, 4)).reshape(N, ends_ * 2, s * 2)
+
+
+@dataclass(frozen=True, eq=False)
+class FastTerms:
+    """The H-independent terms of the fast block ``A_out`` on the steps of a mesh.
+
+    They depend only on the controller's gains ``(k0, k1)`` and the step lengths, so they
+    are computed once per table (:func:`synth.analysis.tables.domain_table`). Contiguous.
+
+    Attributes:
+        step: ``exp(A_out h_k)`` ``(N, 2 n_u, 2 n_u)``.
+        stage: ``exp(A_out c_i h_k)`` ``(N, s, 2 n_u, 2 n_u)``.
+        weights: :func:`fast_response` ``(N, (1 + s) 2, s 2)``.
+    """
+
+    step: Array
+    stage: Array
+    weights: Array
+
+    @classmethod
+    def of(cls, gains: Any, n_u: int, h: Array) -> FastTerms:
+        """The terms for the gains ``(k0, k1)``, ``n_u`` outputs and step lengths ``h`` (s)."""
+        step, stage = fast_exponentials(gains, n_u, h)
+        c = np.ascontiguousarray
+        return cls(c(step), c(stage), c(fast_response(gains, h)))

@@ -10,8 +10,11 @@ forward differentiation of the variational integration of
 Each domain's ``dPhi/dH`` arrives as rank-structured pieces ``sum_c alpha_c[:, a]
 beta_c[b, :]`` (:meth:`~synth.analysis.linearization.OrbitLinearization.state_derivative`); the
 chain ``P = prod_v D_v Pi_v Phi_v`` and the section chart fold into ``alpha`` (on the
-left) and ``beta`` (on the right), and one matrix product contracts the pieces into the
-``(n_params, rows, cols)`` tensor.
+left) and ``beta`` (on the right), and the linearization's kernel contracts the pieces
+into the ``(n_params, rows, cols)`` tensor
+(:meth:`synth.analysis.kernels.Kernel.contract`). The parameters of the given point are
+fitted by the kernel's least squares (:meth:`~synth.analysis.kernels.Kernel.least_squares`)
+and checked (``PARAMETER_FIT_TOL``).
 
 **Parameters.** With the left/right symmetry of a two-domain gait, the second domain's
 parameters are fixed linear images of the first's (``H_L = S_u H_R S``,
@@ -32,13 +35,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
-from scipy.linalg import lapack
 
+from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization, domain_product, one_blas_thread
-from synth.control.observer import ObserverGains
+from synth.control.observer import MeasurementModel, ObserverGains
 from synth.control.virtual_constraints import mirror_output_matrix
 from synth.cycle import domain_cycle
 from synth.errors import InvalidInput
@@ -46,7 +48,6 @@ from synth.errors import InvalidInput
 __all__ = [
     "MIRROR_TOL",
     "PARAMETER_FIT_TOL",
-    "GRAM_MAX_COND",
     "Sensitivity",
     "measurement_mirror",
     "controller_parameter_maps",
@@ -64,11 +65,6 @@ MIRROR_TOL = 1e-9
 #: Largest misfit ``max |Pi theta - p|`` (relative to ``max(1, |p|)``) of the given
 #: per-domain parameters by one parameter vector (round-off when they are consistent).
 PARAMETER_FIT_TOL = 1e-9
-#: Largest condition number (1-norm estimate) of the Gram matrix ``Pi^T Pi`` of the
-#: stacked parameter maps for which ``theta`` comes from the normal equations by Cholesky
-#: (``cond(Pi)^2``: theta to ~1e4 eps relative, below the fit check); past it, and for a
-#: singular Gram matrix, the SVD least squares. The symmetric maps have ``Pi^T Pi = 2 I``.
-GRAM_MAX_COND = 1e4
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,7 +90,7 @@ class Sensitivity:
 
 # ---------------------------------------------------------------- parameter maps
 def measurement_mirror(
-    model: Any, measurement: Any, samples: int = 40, seed: int = 0
+    model: GeneratedModel, measurement: MeasurementModel, samples: int = 40, seed: int = 0
 ) -> Array | None:
     """Signed permutation ``S_y`` with ``h(S q) = S_y h(q)`` for the coordinate mirror ``S``.
 
@@ -132,7 +128,7 @@ def measurement_mirror(
 
 
 def controller_parameter_maps(
-    model: Any, domain: str | None = None, symmetric: bool = True
+    model: GeneratedModel, domain: str | None = None, symmetric: bool = True
 ) -> dict[str, Array]:
     """Per domain ``Pi_v`` ``(n_u n_q, n_theta)`` with ``xi_v = Pi_v theta``.
 
@@ -158,7 +154,10 @@ def controller_parameter_maps(
 
 
 def observer_parameter_maps(
-    model: Any, measurement: Any, domain: str | None = None, symmetric: bool = True
+    model: GeneratedModel,
+    measurement: MeasurementModel,
+    domain: str | None = None,
+    symmetric: bool = True,
 ) -> dict[str, Array]:
     """Per domain ``Pi_v`` ``(n_x zeta + 1, n_eta)`` with ``(vec L0_v, eps_v) = Pi_v eta``.
 
@@ -199,45 +198,18 @@ def _stacked(cycle: list[str], size: int) -> dict[str, Array]:
 
 
 # ---------------------------------------------------------------- sensitivities
-def _contract(alpha: Array, beta: Array) -> Array:
-    """``D[b * a_dim + a] = sum_c alpha[c][:, a] beta[c][b, :]`` ``(a_dim b_dim, r, s)``."""
-    c, r, a_dim = alpha.shape
-    _, b_dim, s = beta.shape
-    X = alpha.reshape(c, r * a_dim).T @ beta.reshape(c, b_dim * s)
-    return X.reshape(r, a_dim, b_dim, s).transpose(2, 1, 0, 3).reshape(b_dim * a_dim, r, s)
-
-
-def _contract_folded(alpha: Array, beta: Array, left: Array, right: Array) -> Array:
-    """:func:`_contract` of ``left @ alpha_c`` and ``beta_c @ right``.
-
-    ``left`` ``(r, n)`` and ``right`` ``(n, s)`` multiply all pieces at once (one matrix
-    product each instead of one per piece); equal to folding each piece to round-off.
-    """
-    c, _, a_dim = alpha.shape
-    _, b_dim, n = beta.shape
-    r, s = left.shape[0], right.shape[1]
-    La = np.tensordot(alpha, left, axes=(1, 1))  # (c, a, r)
-    Br = beta.reshape(c * b_dim, n) @ right  # (c b, s)
-    X = La.reshape(c, a_dim * r).T @ Br.reshape(c, b_dim * s)
-    return X.reshape(a_dim, r, b_dim, s).transpose(2, 0, 1, 3).reshape(b_dim * a_dim, r, s)
-
-
 @one_blas_thread
 def controller_sensitivity(
     lin: OrbitLinearization,
     xi: Mapping[str, Array] | None = None,
     maps: Mapping[str, Array] | None = None,
-    reference: bool = False,
 ) -> Sensitivity:
     """``A11(xi)`` and ``dA11/dtheta`` ``(n_theta, n_x - 1, n_x - 1)`` (eq. 35).
 
     Args:
-        lin: The tabulated orbit (with a controller).
+        lin: The tabulated orbit (with a controller); its kernel computes.
         xi: Per domain ``vec H_v``; default the controller's.
         maps: :func:`controller_parameter_maps` (default: symmetric where possible).
-        reference: Use the previous kernel of
-            :meth:`~synth.analysis.linearization.OrbitLinearization.state_factors` (the
-            benchmark's reference; equal to round-off).
 
     Raises:
         ValueError: A passive model, or output matrices that ``maps`` cannot represent.
@@ -245,8 +217,10 @@ def controller_sensitivity(
     if lin.controller is None:
         raise InvalidInput(f"{lin.model.name}: a passive model has no controller parameters")
     maps = dict(maps) if maps is not None else controller_parameter_maps(lin.model, lin.domains[0])
-    theta = _parameters(lin, xi, maps, reference)
-    states = [lin.state_factors(tab, lin.H(xi, tab.domain), None, reference) for tab in lin.tables]
+    source = lin.controller.xi if xi is None else xi
+    values = {d: np.ravel(source[d]) for d in lin.domains}
+    theta = _fit_parameters(lin, values, maps, "output matrices H")
+    states = [lin.state_factors(tab, lin.H(xi, tab.domain)) for tab in lin.tables]
     factors = [tab.D @ tab.Pi @ st.Phi for tab, st in zip(lin.tables, states, strict=True)]
     P = domain_product(factors)
     j = lin.section.dependent
@@ -257,10 +231,7 @@ def controller_sensitivity(
         left = domain_product(factors[v + 1 :], P.shape[0]) @ tab.D @ tab.Pi
         right = domain_product(factors[:v], P.shape[0]) @ chart
         alpha, beta = lin.state_derivative(tab, st)
-        if reference:
-            per_xi = _contract(np.delete(left @ alpha, j, axis=1), beta @ right)
-        else:
-            per_xi = _contract_folded(alpha, beta, np.delete(left, j, axis=0), right)
+        per_xi = lin.kernel.contract(alpha, beta, np.delete(left, j, axis=0), right)
         total += np.tensordot(maps[tab.domain].T, per_xi, 1)
     return Sensitivity(lin.reduce(P), total, theta, maps)
 
@@ -270,16 +241,13 @@ def observer_sensitivity(
     lin: OrbitLinearization,
     gains: ObserverGains,
     maps: Mapping[str, Array] | None = None,
-    reference: bool = False,
 ) -> Sensitivity:
     """``A22(eta)`` and ``dA22/deta`` ``(n_eta, n_x, n_x)`` (eq. 36), L = L0 / eps.
 
     Args:
-        lin: The tabulated orbit, prepared with the measurement model.
+        lin: The tabulated orbit, prepared with the measurement model; its kernel computes.
         gains: The observer gains ``(L0_v, eps_v)`` at which the derivatives are taken.
         maps: :func:`observer_parameter_maps` (default: symmetric where possible).
-        reference: Use the previous kernel of
-            :meth:`~synth.analysis.linearization.OrbitLinearization.error_factors`.
 
     Raises:
         ValueError: No measurement model, or gains that ``maps`` cannot represent.
@@ -290,11 +258,9 @@ def observer_sensitivity(
         maps = observer_parameter_maps(lin.model, lin.measurement, lin.domains[0])
     maps = dict(maps)
     eta = {d: gains.eta(d) for d in lin.domains}
-    theta = _least_squares_parameters(
-        eta, maps, lin.model.name, "observer gains (L0, eps)", reference
-    )
+    theta = _fit_parameters(lin, eta, maps, "observer gains (L0, eps)")
     L = {d: gains.L(d) for d in lin.domains}
-    errors = [lin.error_factors(tab, L[tab.domain], reference) for tab in lin.tables]
+    errors = [lin.error_factors(tab, L[tab.domain]) for tab in lin.tables]
     factors = [tab.D @ er.Phi for tab, er in zip(lin.tables, errors, strict=True)]
     A22 = domain_product(factors)
     n = A22.shape[0]
@@ -304,10 +270,7 @@ def observer_sensitivity(
         left = domain_product(factors[v + 1 :], n) @ tab.D
         right = domain_product(factors[:v], n)
         alpha, beta = lin.error_derivative(tab, er)
-        if reference:
-            per_L = _contract(left @ alpha, beta @ right)  # d/d vec(L), column-major
-        else:
-            per_L = _contract_folded(alpha, beta, left, right)
+        per_L = lin.kernel.contract(alpha, beta, left, right)  # d/d vec(L), column-major
         e = gains.eps[tab.domain]
         per_eta = np.concatenate(
             [per_L / e, -np.tensordot(L[tab.domain].ravel(order="F"), per_L, 1)[None] / e]
@@ -316,29 +279,12 @@ def observer_sensitivity(
     return Sensitivity(A22, total, theta, maps)
 
 
-def _parameters(
-    lin: OrbitLinearization,
-    xi: Mapping[str, Array] | None,
-    maps: Mapping[str, Array],
-    reference: bool = False,
-) -> Array:
-    source = lin.controller.xi if xi is None else xi
-    values = {d: np.ravel(source[d]) for d in lin.domains}
-    return _least_squares_parameters(values, maps, lin.model.name, "output matrices H", reference)
-
-
-def _least_squares_parameters(
-    values: Mapping[str, Array],
-    maps: Mapping[str, Array],
-    model: str,
-    kind: str,
-    reference: bool = False,
+def _fit_parameters(
+    lin: OrbitLinearization, values: Mapping[str, Array], maps: Mapping[str, Array], kind: str
 ) -> Array:
     """``theta`` with ``Pi_v theta`` equal to the given per-domain parameters.
 
-    By the normal equations where they are well conditioned (``GRAM_MAX_COND``; a tenth
-    of the SVD's time for biped3d's 542 x 271 maps), else (and for ``reference``, the
-    previous kernel's way) by ``np.linalg.lstsq``.
+    By the kernel's least squares (:meth:`synth.analysis.kernels.Kernel.least_squares`).
 
     Raises:
         ValueError: No such ``theta`` (e.g. gains that are not left/right mirrors under
@@ -347,26 +293,11 @@ def _least_squares_parameters(
     """
     Pi = np.vstack([maps[d] for d in values])
     p = np.concatenate([values[d] for d in values])
-    theta = None if reference else _normal_equations(Pi, p)
-    if theta is None:
-        theta = np.linalg.lstsq(Pi, p, rcond=None)[0]
+    theta = lin.kernel.least_squares(Pi, p)
     residual = float(np.max(np.abs(Pi @ theta - p)))
     if residual > PARAMETER_FIT_TOL * max(1.0, float(np.max(np.abs(p)))):
         raise InvalidInput(
-            f"{model}: the {kind} of the domains are not one parameter vector under these "
-            f"maps (residual {residual:.1e}); mirror them or pass maps with symmetric=False"
+            f"{lin.model.name}: the {kind} of the domains are not one parameter vector under "
+            f"these maps (residual {residual:.1e}); mirror them or pass maps with symmetric=False"
         )
     return theta
-
-
-def _normal_equations(Pi: Array, p: Array) -> Array | None:
-    """``(Pi^T Pi)^-1 Pi^T p`` by Cholesky, or None if ``cond(Pi^T Pi) > GRAM_MAX_COND``."""
-    G = Pi.T @ Pi
-    factor, info = lapack.dpotrf(G)
-    if info != 0:
-        return None
-    rcond, info = lapack.dpocon(factor, float(np.max(np.sum(np.abs(G), axis=0))))
-    if info != 0 or not rcond * GRAM_MAX_COND >= 1.0:
-        return None
-    theta, info = lapack.dpotrs(factor, (Pi.T @ p)[:, None])
-    return theta[:, 0] if info == 0 else None

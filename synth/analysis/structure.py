@@ -19,11 +19,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from synth.control.observer import ObserverGains
+
+if TYPE_CHECKING:
+    from synth.analysis.linearization import OrbitLinearization
 
 __all__ = [
     "lower_left_block",
@@ -135,7 +138,7 @@ def yaw_column_error(block: Array, yaw: int = 0) -> float:
 
 
 def yaw_dependence(
-    lin: Any, xi: Mapping[str, Array] | None = None, yaw: int = 0
+    lin: OrbitLinearization, xi: Mapping[str, Array] | None = None, yaw: int = 0
 ) -> dict[str, float]:
     """Where the yaw enters the tabulated linearization (Proposition 1's hypotheses).
 

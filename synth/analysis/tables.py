@@ -2,7 +2,10 @@
 
 :func:`domain_table` evaluates :func:`synth.analysis.orbit_terms.node_terms` at the stage
 states of a mesh (from one CVODES run of the nominal orbit, :func:`nominal_solution`),
-with the saltation and impact Jacobians at the domain's end (:func:`domain_common`).
+with the saltation and impact Jacobians at the domain's end (:func:`domain_common`) and
+the H-independent fast-block terms of its steps
+(:class:`synth.analysis.output_coordinates.FastTerms`). A table is a value: the kernels of
+:mod:`synth.analysis.kernels` read it and never cache anything beside it.
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from modelgen.runtime import GeneratedModel
 from synth.analysis import collocation
 from synth.analysis.orbit_terms import node_terms
+from synth.analysis.output_coordinates import FastTerms
 from synth.analysis.reference import impact_jacobian, saltation_matrix
 
 __all__ = ["NOMINAL_TOL", "DomainTable", "nominal_solution", "domain_common", "domain_table"]
@@ -29,11 +34,12 @@ NOMINAL_TOL = 1e-12
 class DomainTable:
     """The (H, L)-independent terms of one domain at the stage times of its steps.
 
-    Stage arrays have the leading shape ``(N, s)`` (steps, Gauss stages).
+    Stage arrays have the leading shape ``(N, s)`` (steps, Gauss stages); every array is
+    C-contiguous (the compiled kernel reads them in place).
 
     Attributes:
         domain: The domain. T: Its duration on the orbit, s.
-        edges: Step edges ``(N + 1,)``, s.
+        edges: Step edges ``(N + 1,)``, s. h: Step lengths ``(N,)``, s.
         x: Nominal state ``(N, s, n_x)``.
         F_x: ``(N, s, n_x, n_x)``. F_u: ``(N, s, n_x, n_u)``. G: ``(N, s, n_q, n_u)``.
         W, Y, Yd: ``(N, s, n_q, n_x)``; Y_edges, Yd_edges: at the edges ``(N + 1, n_q, n_x)``.
@@ -42,6 +48,7 @@ class DomainTable:
         x_start, x_minus: Post- and pre-impact states ``(n_x,)``.
         guard_end: ``|s(x(T))|``, m: how well ``T`` lands on the guard.
         Pi: Saltation matrix ``(n_x, n_x)``. D: Impact Jacobian ``(n_x, n_x)``.
+        fast: The fast-block terms of the steps, or ``None`` for a passive model.
     """
 
     domain: str
@@ -63,6 +70,8 @@ class DomainTable:
     guard_end: float
     Pi: Array
     D: Array
+    h: Array
+    fast: FastTerms | None
 
     @property
     def steps(self) -> int:
@@ -91,18 +100,18 @@ def nominal_solution(field_fn: ca.Function, x0: Array, times: Array, tol: float)
 
 
 def domain_common(
-    model: Any, controller: Any, measurement: Any, d: str, T: float, x_edges: Array
+    model: GeneratedModel, controller: Any, domain: str, T: float, x_edges: Array
 ) -> dict[str, Any]:
     """Terms at the step edges ``x_edges`` ``(N + 1, n_x)`` of the fine grid."""
-    ends = node_terms(model, controller, d, x_edges)
+    ends = node_terms(model, controller, domain, None, x_edges)
     x_start, x_minus = x_edges[0], x_edges[-1]
     common: dict[str, Any] = {
         "T": T,
         "x_start": x_start,
         "x_minus": x_minus,
-        "guard_end": abs(float(model.guard(d, x_minus)[0])),
-        "Pi": saltation_matrix(ends["f"][-1], model.guard_gradient(d, x_minus)),
-        "D": impact_jacobian(model, d, x_minus),
+        "guard_end": abs(float(model.guard(domain, x_minus)[0])),
+        "Pi": saltation_matrix(ends["f"][-1], model.guard_gradient(domain, x_minus)),
+        "D": impact_jacobian(model, domain, x_minus),
     }
     z = np.zeros((x_edges.shape[0], model.n_q, model.n_x))
     common["Y_edges"] = ends.get("Y", z)
@@ -111,10 +120,10 @@ def domain_common(
 
 
 def domain_table(
-    model: Any,
+    model: GeneratedModel,
     controller: Any,
+    domain: str,
     measurement: Any,
-    d: str,
     edges: Array,
     xs: Array,
     common: dict[str, Any],
@@ -122,20 +131,21 @@ def domain_table(
 ) -> DomainTable:
     """Table on ``edges`` (every ``stride``-th fine edge) from the states at its stages."""
     steps = edges.size - 1
-    terms = node_terms(model, controller, d, xs, measurement)
+    terms = node_terms(model, controller, domain, measurement, xs)
 
     def grid(a: Array) -> Array:
-        return a.reshape(steps, collocation.GAUSS_STAGES, *a.shape[1:])
+        return np.ascontiguousarray(a.reshape(steps, collocation.GAUSS_STAGES, *a.shape[1:]))
 
     n, nq, m = model.n_x, model.n_q, model.n_u
     F_x = grid(terms["F_x"])
     shape = F_x.shape[:2]
     zero = np.zeros((*shape, nq, n))
     fields = dict(common)
-    fields["Y_edges"] = common["Y_edges"][::stride]
-    fields["Yd_edges"] = common["Yd_edges"][::stride]
+    fields["Y_edges"] = np.ascontiguousarray(common["Y_edges"][::stride])
+    fields["Yd_edges"] = np.ascontiguousarray(common["Yd_edges"][::stride])
+    h = np.diff(edges)
     return DomainTable(
-        domain=d,
+        domain=domain,
         edges=edges,
         x=grid(xs),
         F_x=F_x,
@@ -146,5 +156,7 @@ def domain_table(
         Yd=grid(terms["Yd"]) if "Yd" in terms else zero,
         C=grid(terms["C"]) if "C" in terms else None,
         residual=float(np.max(np.abs(terms["r"]))) if "r" in terms else 0.0,
+        h=h,
+        fast=None if controller is None else FastTerms.of(controller.gains, m, h),
         **fields,
     )
