@@ -208,15 +208,7 @@ def _configure_orbit(p: argparse.ArgumentParser) -> None:
 def _a11(orbit: Any) -> Any:
     from synth.analysis.linearization import OrbitLinearization
 
-    model = orbit.controller.model
-    lin = OrbitLinearization.prepare(
-        model=model,
-        controller=orbit.controller,
-        domain=orbit.domain,
-        x0=orbit.x0,
-        step_times=orbit.step_times,
-    )
-    return lin.state_jacobian(estimate_error=True)
+    return OrbitLinearization.from_orbit(orbit).state_jacobian(estimate_error=True)
 
 
 def _cmd_orbit(args: argparse.Namespace) -> int:
