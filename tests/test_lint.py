@@ -30,3 +30,17 @@ def test_ruff_format() -> None:
 def test_mypy() -> None:
     proc = _run("mypy", "modelgen", "synth")
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_every_package_is_distributed() -> None:
+    import tomllib
+
+    listed = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("modelgen", "synth")
+        for p in (ROOT / top).rglob("__init__.py")
+    }
+    assert found <= listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
