@@ -19,6 +19,7 @@ import time
 from dataclasses import replace
 from typing import Any
 
+from bench import run
 from synth.design.observer import estimation_error_test
 from synth.design.results import (
     SynthesisResult,
@@ -120,4 +121,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main, "bench.design"))

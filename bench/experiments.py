@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import run
 from modelgen.build import resolve_spec
 from synth.control.observer import (
     IMU_BODIES,
@@ -71,23 +72,9 @@ def pseudo_inverse_observer(
 
 
 def _design(path: str, orbit: Any) -> tuple[Any, Any]:
-    from synth.design.results import (
-        controller_from_result,
-        load_result,
-        observer_from_result,
-    )
+    from synth.design.results import stored_design
 
-    result = load_result(path)
-    controller = (
-        orbit.controller
-        if result.controller is None
-        else controller_from_result(result.controller, orbit)
-    )
-    observer = (
-        None
-        if result.observer is None
-        else observer_from_result(result.observer, orbit, controller)
-    )
+    controller, observer, _source = stored_design(orbit, path)
     return controller, observer
 
 
@@ -231,4 +218,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run(main, "bench.experiments", MODEL))

@@ -53,6 +53,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from bench import run
 from synth.analysis.kernels import ReferenceKernel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.reference import output_feedback_jacobian
@@ -431,4 +432,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main, "bench.poincare"))

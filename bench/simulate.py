@@ -32,6 +32,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from bench import run
 from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
@@ -179,15 +180,10 @@ def _first_compile(model, controller, observer):  # type: ignore[no-untyped-def]
 
 def _designed(model, orbit):  # type: ignore[no-untyped-def]
     """The stored design's controller (generated/<model>/design.json), else xi0."""
-    path = model.package_dir / "design.json"
-    if not path.exists():
-        return orbit.controller, "xi0"
-    from synth.design.results import controller_from_result, load_result
+    from synth.design.results import stored_design
 
-    result = load_result(str(path))
-    if result.controller is None:
-        return orbit.controller, "xi0"
-    return controller_from_result(result.controller, orbit), str(path.name)
+    controller, _observer, source = stored_design(orbit)
+    return controller, source
 
 
 def main() -> int:
@@ -284,4 +280,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(main, "bench.simulate", MODEL))

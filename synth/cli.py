@@ -376,11 +376,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
     # cvxpy and the BMI engine load only for this command
     from dataclasses import replace
 
-    from synth.design.results import save_result
+    from synth.design.results import DesignResult, save_result
     from synth.design.run import design
     from synth.design.settings import settings_for
     from synth.gaits.orbit import load_orbit, orbit_path
 
+    if args.no_controller and args.no_observer:
+        raise CliError("--no-controller and --no-observer: nothing to design")
     stages = _Stages()
     target = stages.run("model", lambda: _resolve(args))
     model = target.model
@@ -389,7 +391,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     if not orbit_path(model).is_file():
         raise CliError(f"{orbit_path(model)}: no orbit yet (run {_refresh(args, 'orbit')} first)")
     orbit = stages.run("orbit", lambda: load_orbit(model))
-    ctl_options, obs_options = settings_for(model, args.options)
+    ctl_options, obs_options = settings_for(model, args.options, target.spec)
     controller = None if args.no_controller else replace(ctl_options, modulo_yaw=args.modulo_yaw)
     observer = (
         None
@@ -403,6 +405,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
         ),
     )
     path = Path(model.package_dir) / "design.json"
+    kept = _kept_parts(path, orbit, controller is None, observer is None)
+    if kept:  # a part not run this time stays as stored
+        result = DesignResult(
+            result.controller or kept.get("controller"),
+            result.observer or kept.get("observer"),
+            result.options,
+        )
     stages.run("write", lambda: save_result(result, path))
     summary = {
         "command": "design",
@@ -424,6 +433,22 @@ def _cmd_design(args: argparse.Namespace) -> int:
     lines.append(f"  written to {path}")
     _emit(args, summary, lines)
     return 0
+
+
+def _kept_parts(path: Path, orbit: Any, keep_controller: bool, keep_observer: bool) -> dict:
+    """The stored parts of ``design.json`` a partial run keeps: still valid for ``orbit``."""
+    from synth.design.results import DesignFileError, load_result, orbit_hash
+
+    if not path.is_file() or not (keep_controller or keep_observer):
+        return {}
+    try:
+        stored = load_result(path)
+    except DesignFileError:
+        return {}
+    parts = {"controller": stored.controller if keep_controller else None,
+             "observer": stored.observer if keep_observer else None}  # fmt: skip
+    valid = orbit_hash(orbit)
+    return {k: v for k, v in parts.items() if v is not None and v.orbit_hash == valid}
 
 
 # ---------------------------------------------------------------------- table

@@ -8,6 +8,7 @@ written. The fuzz test over whole argument vectors is tests/test_cli_fuzz.py.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import stat
@@ -168,3 +169,53 @@ def test_infeasible_gait_names_the_binding_option(
     line = _one_line(code, err, "IPOPT did not converge")
     assert "binding: clearance (relax clearance or scuff_window)" in line
     assert not (walker.parent / "build").exists()
+
+
+def _fivelink_copy(tmp_path: Path) -> Path:
+    """fivelink built into ``tmp_path`` with the stored gait and orbit beside it."""
+    package = build("fivelink", tmp_path).package_dir
+    for name in ("gait.json", "orbit.json"):
+        shutil.copy(ROOT / "generated" / "fivelink" / name, package / name)
+    return package
+
+
+def test_a_new_gait_makes_the_orbit_stale(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    package = _fivelink_copy(tmp_path)
+    gait = json.loads((package / "gait.json").read_text())
+    gait["x"][0][0] += 1e-9  # re-optimized: another gait
+    (package / "gait.json").write_text(json.dumps(gait))
+    design_before = (package / "design.json").exists()
+    code, _, err = _synth(["design", "fivelink", "--out", str(tmp_path)], capsys)
+    line = _one_line(code, err, "orbit.json: gait_hash: computed from another gait")
+    assert line.endswith(f"(refresh: synth orbit fivelink --out {tmp_path})")
+    assert (package / "design.json").exists() == design_before
+
+
+def test_nothing_to_design_overwrites_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    package = _fivelink_copy(tmp_path)
+    (package / "design.json").write_text("kept\n")
+    argv = ["design", "fivelink", "--out", str(tmp_path), "--no-controller", "--no-observer"]
+    code, _, err = _synth(argv, capsys)
+    _one_line(code, err, "nothing to design")
+    assert (package / "design.json").read_text() == "kept\n"
+
+
+def test_a_stale_design_stops_a_bench_in_one_line(tmp_path: Path) -> None:
+    record = json.loads((ROOT / "generated" / "biped3d" / "design.json").read_text())
+    record["controller"]["orbit_hash"] = "0" * 64
+    stale = tmp_path / "design.json"
+    stale.write_text(json.dumps(record))
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.experiments", "--design", str(stale), "--steps", "1"],
+        capture_output=True, text=True, cwd=ROOT, check=False,
+    )  # fmt: skip
+    assert proc.returncode == EXIT_USAGE and proc.stdout == "", proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith("bench.experiments: stale or invalid input: biped3d: controller")
+    assert "orbit_hash: made for another orbit (000000000000 != " in lines[0]
+    assert lines[0].endswith("(refresh: synth design biped3d)")

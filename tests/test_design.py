@@ -37,7 +37,7 @@ from synth.design.results import (
 )
 from synth.design.run import design
 from synth.design.settings import DesignSettingsError, load_settings, settings_for
-from synth.errors import BMIInfeasible, InvalidInput, SynthesisError
+from synth.errors import InvalidInput, SynthesisError
 from synth.gaits.orbit import load_orbit
 from synth.synthesis.certificates import lyapunov_rate
 from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
@@ -108,15 +108,16 @@ def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None
             assert it.why
 
 
-def test_fivelink_controller_refuses_in_one_line(fivelink: tuple) -> None:
+def test_fivelink_gait_sets_rho_a11(fivelink: tuple) -> None:
+    """One degree of underactuation: H cannot change A11; the result says so, no steps."""
     _, orbit, lin, _, _ = fivelink
-    with pytest.raises(BMIInfeasible) as info:
-        synthesize_controller(lin, orbit, ControllerOptions())
-    message = str(info.value)
-    assert "\n" not in message
-    assert message.startswith(
-        "fivelink: controller synthesis stopped at iteration 0: dA11/dxi vanishes"
-    )
+    result = synthesize_controller(lin, orbit, ControllerOptions())
+    rho = lin.state_jacobian().spectral_radius  # A11 at xi0, the orbit's own
+    assert result.reason.startswith(f"the gait sets rho(A11) = {rho:.6g}: dA11/dxi vanishes")
+    assert "1 degree(s) of underactuation" in result.reason and "\n" not in result.reason
+    assert result.iterations == () and result.parameters == result.initial_parameters
+    assert result.spectral_radius_final == pytest.approx(rho, rel=1e-12)
+    assert result.converged == (rho <= ControllerOptions().target_radius)
 
 
 # ---------------------------------------------------------------- biped3d
@@ -209,7 +210,7 @@ def test_design_refuses_the_orbit_of_another_model(biped3d: tuple) -> None:
     from generated.fivelink import model as fivelink_model
 
     _, orbit, _ = biped3d
-    with pytest.raises(InvalidInput, match="^fivelink: design: the orbit is an orbit of biped3d"):
+    with pytest.raises(InvalidInput, match="^fivelink: the orbit is for model biped3d"):
         design(fivelink_model, orbit, None, None, reference=False)
 
 
@@ -220,8 +221,10 @@ def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
     result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
     assert result.iterations == () and not result.converged
     other = replace(result, orbit_hash="0" * 64)
-    with pytest.raises(InvalidInput, match="^biped3d: controller design made for another orbit"):
+    match = "^biped3d: controller design: orbit_hash: made for another orbit"
+    with pytest.raises(DesignFileError, match=match) as info:
         controller_from_result(other, orbit)
+    assert info.value.refresh == "design"  # the CLI names `synth design ...`
     with pytest.raises(InvalidInput, match="holds no observer"):
         observer_from_result(result, orbit)
 

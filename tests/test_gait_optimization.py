@@ -374,7 +374,7 @@ def test_passive_model_has_no_gait() -> None:
 
 def test_cli_unknown_model() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "synth.gaits.optimization", "no_such_robot"],
+        [sys.executable, "-m", "synth.cli", "gait", "no_such_robot"],
         capture_output=True,
         text=True,
         check=False,

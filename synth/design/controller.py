@@ -26,8 +26,10 @@ linearized constraint of the step and as a rejection of any trial whose true mea
 exceeds the cap; ``amplification_cap`` likewise rejects trials with a large entry of
 ``A11``.
 
-With one degree of underactuation ``H`` cannot change ``A11``: the synthesis then stops
-with one :class:`~synth.errors.BMIInfeasible` line instead of iterating.
+With one degree of underactuation ``H`` cannot change ``A11`` (every change of ``H``
+recombines the same outputs, so the zero dynamics and ``A11`` are the gait's): when the
+sensitivities vanish the synthesis does not iterate and reports "the gait sets
+rho(A11) = ..." as its result, and the observer synthesis runs as usual.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from synth.design.feedback import feedback_constraint, feedback_measure
 from synth.design.options import ControllerOptions
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
-from synth.errors import BMIInfeasible, SynthesisError
+from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
@@ -427,9 +429,12 @@ def synthesize_controller(
         options: :class:`~synth.design.options.ControllerOptions`.
         progress: Called with one line per iteration.
 
+    Returns:
+        The result; when ``dA11/dxi`` vanishes (one degree of underactuation) it holds the
+        start unchanged, no iterations, and the reason "the gait sets rho(A11) = ...".
+
     Raises:
-        BMIInfeasible: The sensitivities vanish, or a BMI step is infeasible (one line
-            naming the iteration and why).
+        BMIInfeasible: A BMI step is infeasible (one line naming the iteration and why).
         SynthesisError: The modulo-yaw start has a nonzero yaw column, or a step failed
             its numpy checks.
     """
@@ -445,20 +450,25 @@ def synthesize_controller(
     rank = sensitivity_basis(dA0).shape[1] if basis.shape[1] else 0
     scale = max(1.0, float(np.linalg.norm(p0.A, 2)))
     size = float(np.max(np.abs(dA0))) if dA0.size else 0.0
-    if p0.radius > options.target_radius and size <= SENSITIVITY_RTOL * scale:
-        raise BMIInfeasible(
-            f"{model.name}: controller synthesis stopped at iteration 0: dA11/dxi vanishes "
-            f"along all {basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}): H "
-            f"cannot change A11 (rho = {p0.radius:.6g}; with {model.n_q - model.n_u} "
-            "unactuated coordinate(s) every change of H recombines the same outputs)"
+    fixed = size <= SENSITIVITY_RTOL * scale
+    if fixed:  # H cannot change A11: nothing to iterate on
+        theta_final, approximations, W_last = theta0, [], None
+        converged = p0.radius <= options.target_radius
+        reason = (
+            f"the gait sets rho(A11) = {p0.radius:.6g}: dA11/dxi vanishes along all "
+            f"{basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}; "
+            f"{model.n_q - model.n_u} degree(s) of underactuation)"
         )
-    result = problem.run(theta0)
+    else:
+        result = problem.run(theta0)
+        theta_final, approximations, W_last = result.theta, list(result.approximations), result.W
+        converged, reason = result.converged, result.reason
     seconds = {"synthesis": time.perf_counter() - start}
-    final = tracker.point(result.theta)
+    final = tracker.point(theta_final)
     t0 = time.perf_counter()
-    certificate = final_certificate(final.A, list(result.approximations), result.W)
+    certificate = final_certificate(final.A, approximations, W_last)
     seconds["certificate"] = time.perf_counter() - t0
-    xi_final = problem.xi(result.theta)
+    xi_final = problem.xi(theta_final)
     notes: dict[str, Any] = {
         "gauge_rank_all_directions": int(sensitivity_basis(derivatives0).shape[1]),
         "feedback_cap_factor": options.feedback_factor,
@@ -502,8 +512,8 @@ def synthesize_controller(
         spectral_radius_reference=float("nan"),
         eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
         eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
-        converged=result.converged,
-        reason=result.reason,
+        converged=converged,
+        reason=reason,
         iterations=tuple(tracker.records),
         feedback_initial=problem.feedback_reference,
         feedback_final=final.feedback,

@@ -30,8 +30,6 @@ and list indices leading to it; loading puts the same values back, so no number 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 import types
 from collections.abc import Sequence
@@ -53,9 +51,10 @@ from typing import (
 import numpy as np
 
 from synth.errors import InvalidInput
-from synth.persistence import DataFileError, read_json, write_json
+from synth.persistence import DataFileError, read_json, record_hash, write_json
 
 if TYPE_CHECKING:
+    from modelgen.runtime import GeneratedModel
     from synth.control.observer import Observer
     from synth.control.virtual_constraints import VirtualConstraintController
     from synth.gaits.orbit import ClosedLoopOrbit
@@ -74,6 +73,8 @@ __all__ = [
     "load_result",
     "controller_from_result",
     "observer_from_result",
+    "design_path",
+    "stored_design",
 ]
 
 #: Version of the JSON layout written by :func:`save_result` (strict JSON, see above).
@@ -90,8 +91,7 @@ class DesignFileError(DataFileError):
 
 def orbit_hash(orbit: ClosedLoopOrbit) -> str:
     """SHA-256 of the orbit's JSON record (``ClosedLoopOrbit.record``): what a design used."""
-    text = json.dumps(orbit.record, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()
+    return record_hash(orbit.record)
 
 
 def eigenvalue_pairs(values: Sequence[complex] | np.ndarray) -> list[list[float]]:
@@ -495,16 +495,23 @@ def _check_value(value: Any, tp: Any, source: str, where: str) -> Any:
 
 
 def _check_build(result: SynthesisResult, orbit: ClosedLoopOrbit) -> None:
+    """Refuse a design of another model build or orbit (stale: ``synth design`` refreshes)."""
     model = orbit.controller.model
+    where = f"{result.model}: {result.kind} design"
     if result.model_hash != model.meta["hash"]:
-        raise InvalidInput(
-            f"{result.model}: {result.kind} design made for another build of the model "
-            f"(hash {result.model_hash[:12]} != {model.meta['hash'][:12]})"
+        raise DesignFileError(
+            where,
+            "model_hash",
+            f"made for another build of the model ({result.model_hash[:12]} != "
+            f"{model.meta['hash'][:12]})",
+            refresh="design",
         )
     if result.orbit_hash != orbit_hash(orbit):
-        raise InvalidInput(
-            f"{result.model}: {result.kind} design made for another orbit "
-            f"(hash {result.orbit_hash[:12]} != {orbit_hash(orbit)[:12]})"
+        raise DesignFileError(
+            where,
+            "orbit_hash",
+            f"made for another orbit ({result.orbit_hash[:12]} != {orbit_hash(orbit)[:12]})",
+            refresh="design",
         )
 
 
@@ -514,7 +521,8 @@ def controller_from_result(
     """The designed controller: ``orbit.controller`` with the stored ``xi`` per domain.
 
     Raises:
-        InvalidInput: ``result`` is not a controller design of this model and orbit.
+        InvalidInput: ``result`` is not a controller design.
+        DesignFileError: ``result`` was made for another build of the model or orbit.
     """
     if result.kind != "controller":
         raise InvalidInput(f"{result.model}: a {result.kind} design holds no controller")
@@ -531,7 +539,8 @@ def observer_from_result(
     """The designed observer, feeding ``controller`` (default the orbit's).
 
     Raises:
-        InvalidInput: ``result`` is not an observer design of this model and orbit.
+        InvalidInput: ``result`` is not an observer design.
+        DesignFileError: ``result`` was made for another build of the model or orbit.
     """
     from synth.control.observer import MeasurementModel, Observer, ObserverGains
 
@@ -546,3 +555,44 @@ def observer_from_result(
         {d: float(v) for d, v in result.parameters["eps"].items()},
     )
     return Observer(orbit.controller if controller is None else controller, measurement, gains)
+
+
+def design_path(model: GeneratedModel) -> Path:
+    """Where the design of a generated model lives: ``<package_dir>/design.json``."""
+    return Path(model.package_dir) / "design.json"
+
+
+def stored_design(
+    orbit: ClosedLoopOrbit, path: str | Path | None = None
+) -> tuple[VirtualConstraintController, Observer | None, str]:
+    """The controller and observer of the stored design on ``orbit``.
+
+    Args:
+        orbit: The orbit the design must have been made on.
+        path: The design file; default :func:`design_path` of the orbit's model.
+
+    Returns:
+        ``(controller, observer, source)``: the designed controller (the orbit's, xi0,
+        if the file holds none or does not exist), the designed observer or ``None``,
+        and a one-line description of where they came from.
+
+    Raises:
+        DesignFileError: The file is malformed, or stale (made for another build of the
+            model or another orbit; ``refresh`` names ``synth design``).
+    """
+    source = Path(path) if path is not None else design_path(orbit.model)
+    if path is None and not source.is_file():
+        return orbit.controller, None, "xi0 (no design file)"
+    result = load_result(source)
+    controller = (
+        orbit.controller
+        if result.controller is None
+        else controller_from_result(result.controller, orbit)
+    )
+    observer = (
+        None
+        if result.observer is None
+        else observer_from_result(result.observer, orbit, controller)
+    )
+    parts = [k for k in ("controller", "observer") if getattr(result, k) is not None]
+    return controller, observer, f"{source} ({' and '.join(parts)})"

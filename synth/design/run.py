@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import observer_parameter_maps
+from synth.control.feedback import require_model
 from synth.control.virtual_constraints import VirtualConstraintController
 from synth.design.controller import synthesize_controller
 from synth.design.observer import seed_observer_gains, synthesize_observer
@@ -38,7 +39,6 @@ from synth.design.results import (
     observer_from_result,
 )
 from synth.design.tracking import reduce_index, yaw_index
-from synth.errors import InvalidInput
 from synth.spectra import spectral_radius
 
 if TYPE_CHECKING:
@@ -110,11 +110,7 @@ def design(
     Raises:
         InvalidInput: ``orbit`` is an orbit of another model (one line naming both).
     """
-    if orbit.model is not model:
-        raise InvalidInput(
-            f"{model.name}: design: the orbit is an orbit of {orbit.model.name} "
-            f"({orbit.model.package_dir}), not of this model ({model.package_dir})"
-        )
+    require_model(model, orbit=orbit)
     domain = orbit.domain
     measurement = gains0 = None
     if observer_options is not None:

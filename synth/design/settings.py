@@ -12,8 +12,9 @@ A file holds a ``[controller]`` and an ``[observer]`` table whose keys are field
     [observer]
     weight = 1e3
 
-Built-in models read ``synth/design/builtin/<model>.toml`` when it exists; any file
-can be given with ``synth design --options FILE``. Errors are one
+Looked up in one order (:func:`settings_for`): ``synth design --options FILE``, else
+``<spec>.design.toml`` beside a robot spec, else ``synth/design/builtin/<model>.toml``,
+else the defaults. Errors are one
 :class:`DesignSettingsError` line ``<file>: <table>.<field>: <problem>``.
 """
 
@@ -29,7 +30,13 @@ from modelgen.runtime import GeneratedModel
 from synth.design.options import ControllerOptions, ObserverOptions
 from synth.persistence import DataFileError
 
-__all__ = ["DesignSettingsError", "builtin_settings_path", "load_settings", "settings_for"]
+__all__ = [
+    "DesignSettingsError",
+    "builtin_settings_path",
+    "load_settings",
+    "settings_for",
+    "spec_settings_path",
+]
 
 
 class DesignSettingsError(DataFileError):
@@ -107,13 +114,24 @@ def load_settings(path: str | Path) -> tuple[ControllerOptions, ObserverOptions]
     )
 
 
+def spec_settings_path(spec: str | Path) -> Path:
+    """``robot.design.toml`` beside a spec ``robot.toml``."""
+    spec = Path(spec)
+    return spec.with_name(f"{spec.stem}.design.toml")
+
+
 def settings_for(
-    model: GeneratedModel, path: str | Path | None = None
+    model: GeneratedModel, path: str | Path | None = None, spec: str | Path | None = None
 ) -> tuple[ControllerOptions, ObserverOptions]:
-    """The design options of ``model``: from ``path``, else its built-in file, else defaults."""
+    """The design options of ``model``, in the order of the gait options.
+
+    1. ``path`` (``--options FILE``), if given;
+    2. ``<spec>.design.toml`` beside the robot's ``spec`` TOML, if there is one;
+    3. ``synth/design/builtin/<model name>.toml``, if there is one;
+    4. the defaults of :class:`ControllerOptions` and :class:`ObserverOptions`.
+    """
     if path is not None:
         return load_settings(path)
-    builtin = builtin_settings_path(model.name)
-    if builtin.is_file():
-        return load_settings(builtin)
-    return ControllerOptions(), ObserverOptions()
+    found = [spec_settings_path(spec)] if spec is not None else []
+    found = [p for p in [*found, builtin_settings_path(model.name)] if p.is_file()]
+    return load_settings(found[0]) if found else (ControllerOptions(), ObserverOptions())
