@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: synth's layers, lowest first: a module imports only from its layer or lower ones.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("synth.errors", "synth.spectra", "synth.persistence"),
+    ("synth.errors", "synth.spectra", "synth.persistence", "synth.threads"),
     ("synth.control",),
     ("synth.cycle",),
     ("synth.sim",),

@@ -73,13 +73,11 @@ Units: rad, rad/s, s, N m.
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis import collocation
@@ -104,6 +102,7 @@ from synth.analysis.tables import (
 from synth.control.observer import MeasurementModel, ObserverGains
 from synth.cycle import Section, domain_cycle
 from synth.errors import IntegrationFailed, InvalidInput
+from synth.threads import one_blas_thread
 
 if TYPE_CHECKING:
     from synth.gaits.orbit import ClosedLoopOrbit
@@ -118,30 +117,9 @@ __all__ = [
     "DomainError",
     "OrbitLinearization",
     "domain_product",
-    "one_blas_thread",
 ]
 
 Array = np.ndarray
-_F = TypeVar("_F", bound=Callable[..., Any])
-_blas: list[ThreadpoolController] = []
-
-
-def one_blas_thread(fn: _F) -> _F:
-    """Run ``fn`` with BLAS limited to one thread (scoped: restored on return).
-
-    The kernels multiply and factor stacks of matrices of order 6 to 54, where BLAS
-    threads cost more than they give. The controller is built once
-    (``threadpool_limits`` would rescan the libraries on every call).
-    """
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        if not _blas:
-            _blas.append(ThreadpoolController())
-        with _blas[0].limit(limits=1, user_api="blas"):
-            return fn(*args, **kwargs)
-
-    return wrapper  # type: ignore[return-value]
 
 
 #: Default bound on the Richardson estimate of the collocation error (relative, max norm).

@@ -39,11 +39,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
-from synth.analysis.linearization import OrbitLinearization, domain_product, one_blas_thread
+from synth.analysis.linearization import OrbitLinearization, domain_product
 from synth.control.observer import MeasurementModel, ObserverGains
 from synth.control.virtual_constraints import mirror_output_matrix
 from synth.cycle import domain_cycle
 from synth.errors import InvalidInput
+from synth.threads import one_blas_thread
 
 __all__ = [
     "MIRROR_TOL",

@@ -42,7 +42,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
-from threadpoolctl import threadpool_limits
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
@@ -55,6 +54,7 @@ from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
+from synth.threads import blas_limited
 
 if TYPE_CHECKING:
     from synth.gaits.orbit import ClosedLoopOrbit
@@ -349,7 +349,7 @@ class _ControllerProblem:
             return feedback_measure(self.tracker.lin, self.xi(theta)) / self.feedback_reference
 
         cap = options.amplification_cap
-        with threadpool_limits(1):
+        with blas_limited(1):
             return screen_outputs(
                 radius, feedback_ratio, self.theta_start, self.basis, options.feedback_factor,
                 options.screen_starts, options.screen_evaluations, options.screen_scale,

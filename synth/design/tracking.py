@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
@@ -35,6 +34,7 @@ from synth.spectra import spectral_radius
 from synth.synthesis.bmi import fit_lyapunov_W
 from synth.synthesis.certificates import certify, lyapunov_rate
 from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
+from synth.threads import blas_limited
 
 __all__ = [
     "STORED_EIGENVALUES",
@@ -225,7 +225,7 @@ class Tracker:
         """
         self.offset = self.iteration
         try:
-            with threadpool_limits(1):
+            with blas_limited(1):
                 return iterate(
                     theta0, self.jacobian, sensitivities, target_radius, max_iterations,
                     progress=self.on_step, solver_options=DESIGN_SOLVER_OPTIONS, **options,

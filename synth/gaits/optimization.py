@@ -73,6 +73,7 @@ from synth.gaits.options import (
     leg_length,
     options_for,
 )
+from synth.threads import blas_limited
 
 __all__ = [
     "GaitNotConverged",
@@ -649,9 +650,10 @@ class _Transcription:
         self.printer.iteration = 0
         self.printer.start = time.perf_counter()
         start = time.perf_counter()
-        sol = self.solver(
-            x0=z0, p=list(weights), lbx=self.lbz, ubx=self.ubz, lbg=self.lbg, ubg=self.ubg
-        )
+        with blas_limited(1):  # MUMPS's result must not depend on the core count
+            sol = self.solver(
+                x0=z0, p=list(weights), lbx=self.lbz, ubx=self.ubz, lbg=self.lbg, ubg=self.ubg
+            )
         seconds = time.perf_counter() - start
         stats = self.solver.stats()
         zval = np.asarray(sol["x"]).ravel()
