@@ -147,6 +147,25 @@ def _resolve(args: argparse.Namespace) -> Target:
     return target
 
 
+def _actuated_with(args: argparse.Namespace, stages: _Stages, needs: str, what: str) -> Target:
+    """The command's target, refused without actuators or without the file it ``needs``.
+
+    ``needs`` is ``"gait"`` or ``"orbit"``: the stage whose file must exist first (the
+    line names the command that makes it); ``what`` says what the command would do.
+    """
+    from synth.gaits.gait import gait_path
+    from synth.gaits.orbit import orbit_path
+
+    target: Target = stages.run("model", lambda: _resolve(args))
+    model = target.model
+    if model.n_u == 0:
+        raise CliError(f"{model.name}: has no actuators: {what}")
+    path = gait_path(model) if needs == "gait" else orbit_path(model)
+    if not path.is_file():
+        raise CliError(f"{path}: no {needs} yet (run {_refresh(args, needs)} first)")
+    return target
+
+
 def _refresh(args: argparse.Namespace, command: str) -> str:
     """The command line that (re)computes what ``command`` writes for this model."""
     out = f" --out {args.out}" if args.out else ""
@@ -285,7 +304,7 @@ def _a11(orbit: Any) -> Any:
 
 
 def _cmd_orbit(args: argparse.Namespace) -> int:
-    from synth.gaits.gait import gait_path, load_gait
+    from synth.gaits.gait import load_gait
     from synth.gaits.orbit import (
         FRICTION,
         OrbitFileError,
@@ -298,12 +317,7 @@ def _cmd_orbit(args: argparse.Namespace) -> int:
     if args.degree is not None and args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")
     stages = _Stages()
-    target = stages.run("model", lambda: _resolve(args))
-    model = target.model
-    if model.n_u == 0:
-        raise CliError(f"{model.name}: has no actuators: no virtual-constraint orbit")
-    if not gait_path(model).is_file():
-        raise CliError(f"{gait_path(model)}: no gait yet (run {_refresh(args, 'gait')} first)")
+    model = _actuated_with(args, stages, "gait", "no virtual-constraint orbit").model
     gait = stages.run("gait", lambda: load_gait(model))
     path = orbit_path(model)
     orbit = None
@@ -379,17 +393,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from synth.design.results import DesignResult, save_result
     from synth.design.run import design
     from synth.design.settings import settings_for
-    from synth.gaits.orbit import load_orbit, orbit_path
+    from synth.gaits.orbit import load_orbit
 
     if args.no_controller and args.no_observer:
         raise CliError("--no-controller and --no-observer: nothing to design")
     stages = _Stages()
-    target = stages.run("model", lambda: _resolve(args))
+    target = _actuated_with(args, stages, "orbit", "nothing to design")
     model = target.model
-    if model.n_u == 0:
-        raise CliError(f"{model.name}: has no actuators: nothing to design")
-    if not orbit_path(model).is_file():
-        raise CliError(f"{orbit_path(model)}: no orbit yet (run {_refresh(args, 'orbit')} first)")
     orbit = stages.run("orbit", lambda: load_orbit(model))
     ctl_options, obs_options = settings_for(model, args.options, target.spec)
     controller = None if args.no_controller else replace(ctl_options, modulo_yaw=args.modulo_yaw)
@@ -451,6 +461,92 @@ def _kept_parts(path: Path, orbit: Any, keep_controller: bool, keep_observer: bo
     return {k: v for k, v in parts.items() if v is not None and v.orbit_hash == valid}
 
 
+# ---------------------------------------------------------------------- robustness
+def _configure_robustness(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", help="built-in model name or path to a robot .toml")
+    p.add_argument("--design", help="design file (default: the package's design.json)")
+    p.add_argument("--eps", type=_positive(float), nargs="+", help="basin sizes (relative)")
+    p.add_argument("--n", type=_positive(int), help="perturbations per size, mode, feedback")
+    p.add_argument("--seed", type=int, help="seed of the perturbations (default 0)")
+    p.add_argument("--strides", type=_positive(int), help="longest basin run (default 30)")
+    p.add_argument("--mu", type=_positive(float), help="friction coefficient (default 0.6)")
+    p.add_argument("--workers", type=_positive(int), help="local worker processes (default: cores)")
+    p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port)")
+    p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from synth.experiments.figures import push_map
+    from synth.experiments.robustness import (
+        PAPER_PUSH_FORCE,
+        RobustnessSettings,
+        measure_robustness,
+        with_changes,
+    )
+    from synth.persistence import write_json
+
+    settings = with_changes(
+        RobustnessSettings(),
+        epsilons=None if args.eps is None else tuple(args.eps),
+        n=args.n,
+        seed=args.seed,
+        strides=args.strides,
+        mu=args.mu,
+    )
+    stages = _Stages()
+    model = _actuated_with(args, stages, "orbit", "no closed loop to perturb").model
+    if args.design is not None and not Path(args.design).is_file():
+        raise CliError(f"{Path(args.design).absolute()}: design file does not exist")
+    result = stages.run(
+        "runs",
+        lambda: measure_robustness(
+            model,
+            settings,
+            design=args.design,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=lambda line: print(line, file=sys.stderr),
+        ),  # fmt: skip
+    )
+    package = Path(model.package_dir)
+    record = result.to_json()
+    figure = stages.run("figure", lambda: push_map(result, package / "robustness_push_map.png"))
+    record["figures"] = {"push_map": str(figure.absolute())}
+    path = stages.run("write", lambda: write_json(package / "robustness.json", record))
+    summary = {
+        "command": "robustness",
+        "model": model.name,
+        **{k: record[k] for k in ("basin", "push_tolerance", "paper_push", "settings", "source")},
+        "file": str(path.absolute()),
+        "figures": record["figures"],
+        "seconds": {**stages.seconds, "total": stages.total},
+    }
+    basin = "; ".join(
+        f"eps {eps}: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
+        for eps, parts in result.basin.items()
+    )
+    tolerance = ", ".join(
+        f"{d} {'falls unpushed' if v is None else f'{v:.0f} N'}"
+        for d, v in result.push_tolerance.items()
+    )
+    fall = result.paper_push.failure
+    fate = "survived" if fall is None else f"fell in step {fall['step']} ({fall['error']})"
+    _emit(
+        args,
+        summary,
+        [
+            f"{model.name} robustness ({result.source}; mu = {settings.mu:g}):",
+            f"  basin (converged within {settings.strides} strides): {basin}",
+            f"  push tolerance (first {settings.push_duration:.0%} of step "
+            f"{settings.push_step}): {tolerance}",
+            f"  paper push ({PAPER_PUSH_FORCE:.0f} N frontal): {fate}",
+            f"  written to {path}; push map {figure}",
+        ],
+    )
+    return 0
+
+
 # ---------------------------------------------------------------------- table
 @dataclass(frozen=True)
 class Command:
@@ -472,6 +568,12 @@ COMMANDS: tuple[Command, ...] = (
         _cmd_orbit,
     ),
     Command("design", "BMI synthesis: controller, observer", _configure_design, _cmd_design),
+    Command(
+        "robustness",
+        "basin, push tolerance and push map of the designed walker (dask)",
+        _configure_robustness,
+        _cmd_robustness,
+    ),
 )
 
 

@@ -1,6 +1,7 @@
 """Figures of the sec. 6 experiments (paper figs. 2-6), matplotlib with the Agg backend.
 
-Every function draws from :class:`~synth.experiments.walks.WalkResult` objects, writes
+Every function draws from :class:`~synth.experiments.walks.WalkResult` objects (the push
+map from a :class:`~synth.experiments.robustness.RobustnessResult`), writes
 one PNG (``DPI`` dots per inch, sizes in inches below) and returns its path. Angles are
 shown in degrees, rates in deg/s, positions in m, times in s.
 """
@@ -21,6 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from modelgen.runtime import GeneratedModel
 from synth.errors import InvalidInput  # noqa: E402
+from synth.experiments.robustness import RobustnessResult  # noqa: E402
 from synth.experiments.walks import WalkResult, YawComparison  # noqa: E402
 
 __all__ = [
@@ -28,6 +30,7 @@ __all__ = [
     "com_top_view",
     "convergence",
     "phase_portraits",
+    "push_map",
     "skeleton",
     "stick_strip",
     "velocity_estimation_errors",
@@ -405,4 +408,65 @@ def stick_strip(
         ax_f.set_xlabel(f"world x, lateral (m; snapshot n shifted by n x {spread} m)")
         ax_f.set_title("front view, seen from behind (x to the right)")
     fig.suptitle(_title(result, f"{count} snapshots over the first {last + 1} steps"))
+    return _save(fig, path)
+
+
+#: Short labels of the simulator's error classes in the push map.
+_FAILURE_LABELS = {
+    "ContactInfeasible": "slip/lift",
+    "GuardNotReached": "no touchdown",
+    "FootScuff": "scuff",
+    "IntegrationFailed": "singular",
+    "DecouplingSingular": "singular",
+}
+
+
+def push_map(result: RobustnessResult, path: str | Path) -> Path:
+    """Push survival over force and onset, frontal and sagittal, both signs.
+
+    One panel per axis (world x frontal, y sagittal); the horizontal axis is the signed
+    force (N), the vertical one the window's opening within the pushed step (fraction
+    of the step). Green circles survived, red crosses fell (labelled by how); the dashed
+    lines are the bisected push tolerances (window at the start of the step).
+    """
+    fig, axes = plt.subplots(1, 2, figsize=_WIDE, sharey=True)
+    s = result.settings
+    for ax, axis, names in ((axes[0], 0, ("+x", "-x")), (axes[1], 1, ("+y", "-y"))):
+        for run in result.push_map:
+            force = run.spec.force[axis]
+            if run.spec.force[1 - axis] != 0.0 or force == 0.0:
+                continue
+            if run.failure is None:
+                ax.plot(force, run.spec.onset, "o", color="tab:green", ms=9)
+            else:
+                ax.plot(force, run.spec.onset, "x", color="tab:red", ms=10, mew=2)
+                label = _FAILURE_LABELS.get(run.failure["error"], run.failure["error"])
+                ax.annotate(label, (force, run.spec.onset), textcoords="offset points",
+                            xytext=(0, 7), ha="center", fontsize=8, color="tab:red")  # fmt: skip
+        for name in names:
+            value = result.push_tolerance.get(name)
+            if value is not None:
+                sign = 1.0 if name[0] == "+" else -1.0
+                ax.axvline(sign * value, color="0.3", ls="--", lw=1.0)
+                ax.annotate(f"{name}: {value:.0f} N", (sign * value, 1.0), ha="center",
+                            xycoords=("data", "axes fraction"), fontsize=9,
+                            xytext=(0, 3), textcoords="offset points")  # fmt: skip
+        ax.axvline(0.0, color="0.8", lw=0.8)
+        ax.set_xlabel(
+            f"push force along world {'xy'[axis]} ({'frontal' if axis == 0 else 'sagittal'}), N"
+        )
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(f"window opening, fraction of step {s.push_step}")
+    axes[0].set_ylim(-0.1, 1.0)
+    ax_handles = [
+        plt.Line2D([], [], marker="o", color="tab:green", ls="", label="survived"),
+        plt.Line2D([], [], marker="x", color="tab:red", ls="", mew=2, label="fell"),
+        plt.Line2D([], [], color="0.3", ls="--", label="push tolerance (onset 0)"),
+    ]
+    axes[1].legend(handles=ax_handles, loc="lower right", fontsize=9)
+    fig.suptitle(
+        f"{result.model}: push map (paper Fig. 3 setting: 90 % velocity-estimate error, push "
+        f"at the COM for {s.push_duration:.0%} of step {s.push_step}, mu = {s.mu:g})"
+    )
+    fig.tight_layout()
     return _save(fig, path)

@@ -1,0 +1,668 @@
+r"""Robustness as measured quantities: the basin, the push tolerance and a push map.
+
+A linear certificate (``rho(A) < 1``) says that *small enough* perturbations die out;
+it says nothing of how small. This module measures it on the nonlinear hybrid model,
+with the friction cone enforced (``mu``; a slip is a fall, as the paper's domain of
+admissibility requires) and the torques recorded.
+
+**Runs.** Every run starts at the beginning of the cycle's first domain and walks whole
+strides with :func:`synth.sim.hybrid.simulate` (compiled route), under state feedback
+(the plant driven by the designed controller) or with the observer in the loop (the
+controller fed the estimate). It ends at a fall (the simulator's error class is the
+failure), at convergence, or after ``strides`` strides.
+
+- *Distance* to the orbit after each stride: ``||x - x*||_2 / ||x*||_2`` at the start of
+  the first domain, without the yaw angle when the design is modulo yaw (the heading then
+  settles to a new constant, Remark 9). *Converged*: distance ``<= converged``.
+- *Basin* (for each relative size ``eps``): ``n`` seeded perturbations per mode, in the
+  chart of the post-impact section (:class:`synth.cycle.Section`, so the swing foot
+  starts on the ground): ``z = z* + eps ||z*||_2 u`` with ``u`` uniform on the unit
+  sphere of the velocity coordinates (``"velocities"``) or of all of them (``"all"``).
+  With the observer the estimate starts at the unperturbed ``x*``.
+- *Push tolerance*: the paper's start (every velocity estimate 90 % off,
+  :func:`synth.control.observer.velocity_error_start`) with the observer, and a force
+  at the centre of mass in one world direction (``+x``, ``-x`` frontal; ``+y``, ``-y``
+  sagittal) during the first ``push_duration`` of step ``push_step``. Survived: no fall
+  within ``push_strides`` strides. The largest survived force is found to
+  ``push_resolution`` N by doubling from ``push_start`` N, then bisection (survival is
+  taken as monotone in the force).
+- *Paper push* (Fig. 3): 70 N along ``+x``, the same start and window; its final
+  distance, peak torque and friction ratio.
+- *Push map*: survival over ``push_map_forces`` x ``push_map_onsets`` (fraction of the
+  step at which the window opens), frontal and sagittal, both signs.
+
+Every survived run records its peak torque (``max |u|`` sampled along each step, N m),
+peak friction ratio ``|F_t| / F_n``, smallest normal force (N) and smallest mid-swing
+clearance (m).
+
+**Execution.** The runs are independent: they go to a dask.distributed cluster (a
+``LocalCluster`` with one single-threaded worker process per core by default, or an
+existing scheduler), and results are gathered as they finish. Each run's random draw
+is seeded by its own index, and results are ordered by run, so the same seed gives the
+same numbers on any number of workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import logging
+import math
+import os
+import time
+import zlib
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modelgen.runtime import GeneratedModel
+from synth.control.observer import (
+    PAPER_VELOCITY_ERROR,
+    Observer,
+    high_gain_observer,
+    velocity_error_start,
+)
+from synth.cycle import Section, domain_cycle
+from synth.design.options import ObserverOptions
+from synth.design.results import design_path, load_result, orbit_hash, stored_design
+from synth.errors import HybridSimulationError, InvalidInput
+from synth.gaits.orbit import ClosedLoopOrbit, load_orbit
+from synth.persistence import plain, record_hash
+from synth.sim.disturbance import Disturbance
+from synth.sim.hybrid import StepRecord, simulate
+
+__all__ = [
+    "DIRECTIONS",
+    "PAPER_PUSH_FORCE",
+    "RobustnessSettings",
+    "RunSpec",
+    "RunOutcome",
+    "RobustnessResult",
+    "LoopContext",
+    "loop_context",
+    "basin_start",
+    "execute",
+    "measure_robustness",
+]
+
+#: Push directions: name -> unit world vector (x frontal, y sagittal / walking).
+DIRECTIONS: dict[str, tuple[float, float, float]] = {
+    "+x": (1.0, 0.0, 0.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0),
+    "-y": (0.0, -1.0, 0.0),
+}
+#: The paper's push (sec. 6.4): 70 N in the frontal plane, at the centre of mass.
+PAPER_PUSH_FORCE = 70.0
+#: Torque samples per step for the peak torque (plus both ends).
+TORQUE_SAMPLES = 24
+
+
+@dataclass(frozen=True)
+class RobustnessSettings:
+    """What to measure and how (every field is in the result's ``settings``).
+
+    Attributes:
+        epsilons: Relative perturbation sizes of the basin.
+        n: Perturbations per size, mode and feedback.
+        seed: Seed of the perturbations.
+        modes: ``"velocities"`` and/or ``"all"`` (see the module docstring).
+        feedbacks: ``"state_feedback"`` and/or ``"observer"``.
+        strides: Longest basin run, strides.
+        converged: Relative distance that counts as converged.
+        mu: Friction coefficient enforced by the simulator.
+        modulo_yaw: Distances without the yaw angle; ``None``: as the design.
+        velocity_error: The paper's start of the push runs (``x_hat`` velocities
+            ``(1 + velocity_error) v``).
+        push_step: The pushed step (1-based).
+        push_duration: Window length, fraction of the orbit's step time.
+        push_strides: Length of the push runs, strides.
+        push_start: First force of the doubling search, N.
+        push_max: Largest force tried, N.
+        push_resolution: Bisection stops when the bracket is this narrow, N.
+        push_map_forces: Magnitudes of the push map, N.
+        push_map_onsets: Window openings of the push map, fractions of the step.
+        push_map_strides: Length of the push-map runs, strides.
+        observer_bandwidth: High-gain observer (rad/s) used when the design holds none.
+        rtol: DOP853 tolerance of every run (relative and absolute).
+        max_step_ratio: A step longer than this many orbit step times is a fall
+            (``GuardNotReached``: the swing foot hovers instead of touching down).
+    """
+
+    epsilons: tuple[float, ...] = (1e-3, 1e-2, 3e-2, 1e-1)
+    n: int = 20
+    seed: int = 0
+    modes: tuple[str, ...] = ("velocities", "all")
+    feedbacks: tuple[str, ...] = ("state_feedback", "observer")
+    strides: int = 30
+    converged: float = 1e-6
+    mu: float = 0.6
+    modulo_yaw: bool | None = None
+    velocity_error: float = PAPER_VELOCITY_ERROR
+    push_step: int = 5
+    push_duration: float = 0.2
+    push_strides: int = 15
+    push_start: float = 8.0
+    push_max: float = 512.0
+    push_resolution: float = 1.0
+    push_map_forces: tuple[float, ...] = (25.0, 50.0, 75.0, 100.0, 150.0)
+    push_map_onsets: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75)
+    push_map_strides: int = 8
+    observer_bandwidth: float = 40.0
+    rtol: float = 1e-8
+    max_step_ratio: float = 3.0
+
+    def __post_init__(self) -> None:
+        def bad(name: str, problem: str) -> InvalidInput:
+            return InvalidInput(f"robustness settings: {name}: {problem}")
+
+        if not self.epsilons or not all(math.isfinite(e) and e > 0 for e in self.epsilons):
+            raise bad("epsilons", f"need finite sizes > 0, got {self.epsilons}")
+        if self.n < 1:
+            raise bad("n", f"need at least one run per size, got {self.n}")
+        if not set(self.modes) <= {"velocities", "all"} or not self.modes:
+            raise bad("modes", f"'velocities' and/or 'all', got {self.modes}")
+        if not set(self.feedbacks) <= {"state_feedback", "observer"} or not self.feedbacks:
+            raise bad("feedbacks", f"'state_feedback' and/or 'observer', got {self.feedbacks}")
+        for name in ("strides", "push_step", "push_strides", "push_map_strides"):
+            if getattr(self, name) < 1:
+                raise bad(name, f"must be >= 1, got {getattr(self, name)}")
+        positive = ("converged", "mu", "push_duration", "push_start", "push_max",
+                    "push_resolution", "observer_bandwidth", "rtol", "max_step_ratio")  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise bad(name, f"must be a finite number > 0, got {value}")
+        if self.push_step > 2 * self.push_strides:
+            raise bad("push_step", f"step {self.push_step} is after the push runs end")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run (see the module docstring).
+
+    Attributes:
+        kind: ``"basin"``, ``"push"`` (tolerance and paper push) or ``"map"``.
+        feedback: ``"state_feedback"`` or ``"observer"``.
+        strides: Longest run, strides.
+        eps: Basin: relative size. mode: Basin: ``"velocities"`` or ``"all"``.
+        index: Basin: the draw's index (seeds its perturbation).
+        force: Push: world force, N ``(3,)``. onset: Push: window opening, fraction of T.
+    """
+
+    kind: str
+    feedback: str
+    strides: int
+    eps: float = 0.0
+    mode: str = ""
+    index: int = 0
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    onset: float = 0.0
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What one run did.
+
+    Attributes:
+        spec: The run.
+        survived: No fall.
+        converged: Distance reached ``converged``.
+        strides: Strides completed.
+        distances: Relative distance after each completed stride.
+        failure: ``None``, or ``{"error", "message", "step", "t"}`` of the fall.
+        peak_torque: Largest sampled ``|u|``, N m (``None``: no step completed).
+        peak_friction_ratio: Largest ``|F_t| / F_n`` of the stance foot.
+        min_normal_force: Smallest stance-foot normal force, N.
+        min_clearance: Smallest mid-swing swing-foot height, m.
+        seconds: Wall time of the run, s.
+    """
+
+    spec: RunSpec
+    survived: bool
+    converged: bool
+    strides: int
+    distances: tuple[float, ...]
+    failure: dict[str, Any] | None
+    peak_torque: float | None
+    peak_friction_ratio: float | None
+    min_normal_force: float | None
+    min_clearance: float | None
+    seconds: float
+
+    def record(self) -> dict[str, Any]:
+        """The physical record (plain JSON)."""
+        return {
+            "peak_torque": self.peak_torque,
+            "peak_friction_ratio": self.peak_friction_ratio,
+            "min_normal_force": self.min_normal_force,
+            "min_clearance": self.min_clearance,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class LoopContext:
+    """What a worker needs to run: the model, orbit, feedbacks, reference values.
+
+    Attributes:
+        model: The generated model. orbit: Its stored orbit.
+        controller: The designed controller (state feedback).
+        observer: The designed observer, or a high-gain one on the designed controller.
+        source: Where the controller and observer came from (one line).
+        modulo_yaw: Distances without the yaw angle.
+        yaw: Index of the yaw angle in the state, or ``None``.
+        section: The post-impact section of the first domain.
+        strides_steps: Steps per stride.
+    """
+
+    model: GeneratedModel
+    orbit: ClosedLoopOrbit
+    controller: Any
+    observer: Observer
+    source: str
+    modulo_yaw: bool
+    yaw: int | None
+    section: Section
+    stride_steps: int
+
+
+@functools.lru_cache(maxsize=4)
+def loop_context(
+    package_dir: str, design: str | None, bandwidth: float, modulo_yaw: bool | None
+) -> LoopContext:
+    """Build (once per process) the context of the model in ``package_dir``.
+
+    Args:
+        package_dir: The model's package folder.
+        design: A design file, or ``None`` for the package's ``design.json`` (xi0 when
+            there is none).
+        bandwidth: High-gain observer (rad/s) when the design holds no observer.
+        modulo_yaw: As :class:`RobustnessSettings`.
+    """
+    model = GeneratedModel(Path(package_dir))
+    orbit = load_orbit(model)
+    controller, observer, source = stored_design(orbit, design)
+    if observer is None:  # the design's measurements, a high-gain seed's gains
+        measurement = ObserverOptions().measurement(model)
+        observer = high_gain_observer(controller, measurement, orbit.x0[: model.n_q], bandwidth)
+        source += f"; observer: {bandwidth:g} rad/s high-gain seed on {measurement.key()}"
+    file = Path(design) if design is not None else design_path(model)
+    design_modulo_yaw = False
+    if file.is_file():
+        stored = load_result(file).controller
+        design_modulo_yaw = bool(stored is not None and stored.modulo_yaw)
+    yaw = model.coordinates.index("qz") if "qz" in model.coordinates else None
+    return LoopContext(
+        model=model,
+        orbit=orbit,
+        controller=controller,
+        observer=observer,
+        source=source,
+        modulo_yaw=design_modulo_yaw if modulo_yaw is None else modulo_yaw,
+        yaw=yaw,
+        section=Section.at(model, orbit.domain, orbit.x0),
+        stride_steps=len(domain_cycle(model, orbit.domain)),
+    )
+
+
+def _distance(ctx: LoopContext, x: np.ndarray) -> float:
+    keep = np.ones(ctx.model.n_x, dtype=bool)
+    if ctx.modulo_yaw and ctx.yaw is not None:
+        keep[ctx.yaw] = False
+    ref = ctx.orbit.x0[keep]
+    return float(np.linalg.norm(x[: ctx.model.n_x][keep] - ref) / np.linalg.norm(ref))
+
+
+def basin_start(ctx: LoopContext, spec: RunSpec, seed: int) -> np.ndarray:
+    """The perturbed start of basin run ``spec``: on the section, ``eps`` relative away.
+
+    ``(n_x,)``; drawn from a generator seeded by ``(seed, eps, mode, index)`` only.
+    """
+    draw = zlib.crc32(f"{spec.eps!r}/{spec.mode}".encode())  # the same on every worker
+    rng = np.random.default_rng([seed, draw, spec.index])
+    z = ctx.section.coords(ctx.orbit.x0)
+    n_q = ctx.model.n_q
+    subspace = np.arange(n_q - 1, z.size) if spec.mode == "velocities" else np.arange(z.size)
+    u = rng.standard_normal(subspace.size)
+    z[subspace] += spec.eps * float(np.linalg.norm(z)) * u / np.linalg.norm(u)
+    return ctx.section.state(z)
+
+
+def _peak_torque(ctx: LoopContext, records: Sequence[StepRecord], observed: bool) -> float:
+    peak = 0.0
+    n_x = ctx.model.n_x
+    for rec in records:
+        ts = np.linspace(rec.t_start, rec.t_impact, TORQUE_SAMPLES)
+        for t in ts:
+            x = rec.trajectory(t)
+            state = x[n_x:] if observed else x[:n_x]
+            peak = max(peak, float(np.max(np.abs(ctx.controller.control(rec.domain, state)))))
+    return peak
+
+
+def execute(
+    package_dir: str, design: str | None, settings: RobustnessSettings, spec: RunSpec
+) -> RunOutcome:
+    """Run ``spec`` (module docstring); module-level so that cluster workers can run it."""
+    start = time.perf_counter()
+    ctx = loop_context(package_dir, design, settings.observer_bandwidth, settings.modulo_yaw)
+    model, orbit = ctx.model, ctx.orbit
+    observed = spec.feedback == "observer"
+    if spec.kind == "basin":
+        x_plant = basin_start(ctx, spec, settings.seed)
+        x_hat = orbit.x0.copy()
+    else:
+        x_plant = orbit.x0.copy()
+        x_hat = velocity_error_start(orbit.x0, settings.velocity_error)
+    loop = ctx.observer if observed else ctx.controller
+    x = np.concatenate([x_plant, x_hat]) if observed else x_plant
+    domain, t = orbit.domain, 0.0
+    records: list[StepRecord] = []
+    distances: list[float] = []
+    failure = None
+    converged = False
+    step = 0
+    try:
+        for _stride in range(spec.strides):
+            for _ in range(ctx.stride_steps):
+                step += 1
+                pushes = []
+                if spec.kind != "basin" and step == settings.push_step:
+                    T = orbit.step_time
+                    on = t + spec.onset * T
+                    pushes = [Disturbance(spec.force, on, on + settings.push_duration * T)]
+                sim = simulate(
+                    model, loop, domain, x, steps=1, t0=t, disturbances=pushes,
+                    rtol=settings.rtol, atol=settings.rtol, mu=settings.mu,
+                    max_step_time=settings.max_step_ratio * orbit.step_time,
+                )  # fmt: skip
+                records.extend(sim.steps)
+                domain, x, t = sim.domain, sim.x, sim.t
+            distances.append(_distance(ctx, x))
+            pushed = spec.kind == "basin" or step >= settings.push_step
+            if pushed and distances[-1] <= settings.converged:
+                converged = True
+                break
+    except HybridSimulationError as exc:
+        failure = {"error": type(exc).__name__, "message": str(exc), "step": step, "t": exc.t}
+    survived = failure is None
+    peak = _peak_torque(ctx, records, observed) if records else None
+    return RunOutcome(
+        spec=spec,
+        survived=survived,
+        converged=converged,
+        strides=len(distances),
+        distances=tuple(distances),
+        failure=failure,
+        peak_torque=peak,
+        peak_friction_ratio=max((r.max_friction_ratio for r in records), default=None),
+        min_normal_force=min((r.min_normal_force for r in records), default=None),
+        min_clearance=min((r.min_clearance for r in records), default=None),
+        seconds=time.perf_counter() - start,
+    )
+
+
+# ---------------------------------------------------------------------- the measurement
+@dataclass(frozen=True, eq=False)
+class RobustnessResult:
+    """The measurement (``to_json`` is the ``synth robustness --json`` object).
+
+    Attributes:
+        model: Model name. source: Where the controller and observer came from.
+        settings: The settings. lineage: Hashes of the model, orbit and design used.
+        basin: ``{eps: {feedback: fraction converged}}`` over all modes.
+        basin_runs: Every basin run.
+        push_tolerance: ``{direction: largest survived force, N}`` (``None``: the walk
+            falls without a push).
+        push_runs: Every run of the tolerance searches.
+        paper_push: The paper's push run.
+        push_map: Every push-map run.
+        orbit_peak_torque: ``max |u*|`` on the orbit, N m.
+        seconds: Wall time, s; workers: How many ran the runs.
+    """
+
+    model: str
+    source: str
+    settings: RobustnessSettings
+    lineage: dict[str, str]
+    basin: dict[str, dict[str, float]]
+    basin_runs: tuple[RunOutcome, ...]
+    push_tolerance: dict[str, float | None]
+    push_runs: tuple[RunOutcome, ...]
+    paper_push: RunOutcome
+    push_map: tuple[RunOutcome, ...]
+    orbit_peak_torque: float
+    seconds: float = 0.0
+    workers: int = 1
+    failures: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    def to_json(self, *, timings: bool = True) -> dict[str, Any]:
+        """Plain JSON; ``timings=False`` leaves out the wall times (for comparisons)."""
+
+        def run(o: RunOutcome) -> dict[str, Any]:
+            out = {**asdict(o.spec), "survived": o.survived, "converged": o.converged,
+                   "strides": o.strides, "final_distance": o.distances[-1] if o.distances
+                   else None, "failure": o.failure, **o.record()}  # fmt: skip
+            if timings:
+                out["seconds"] = o.seconds
+            return out
+
+        paper = self.paper_push
+        out = {
+            "model": self.model,
+            "source": self.source,
+            "lineage": self.lineage,
+            "settings": {**asdict(self.settings), "workers": self.workers},
+            "basin": self.basin,
+            "basin_failures": self.failures,
+            "push_tolerance": self.push_tolerance,
+            "paper_push": {
+                "force": list(paper.spec.force),
+                "survived": paper.survived,
+                "converged": paper.converged,
+                "final_distance": paper.distances[-1] if paper.distances else None,
+                "failure": paper.failure,
+                "peak_torque": paper.peak_torque,
+                "peak_torque_ratio": None
+                if paper.peak_torque is None
+                else paper.peak_torque / self.orbit_peak_torque,
+                "peak_friction_ratio": paper.peak_friction_ratio,
+                "min_normal_force": paper.min_normal_force,
+                "min_clearance": paper.min_clearance,
+            },
+            "orbit_peak_torque": self.orbit_peak_torque,
+            "runs": {
+                "basin": [run(o) for o in self.basin_runs],
+                "push_tolerance": [run(o) for o in self.push_runs],
+                "push_map": [run(o) for o in self.push_map],
+            },
+        }
+        if timings:
+            out["seconds"] = self.seconds
+        return plain(out)
+
+
+Submit = Callable[[list[RunSpec]], list[RunOutcome]]
+
+
+@contextlib.contextmanager
+def _cluster(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A dask client: on ``scheduler``, else on a new local cluster closed on exit."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="5s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            problem = " ".join(str(exc).split()) or type(exc).__name__
+            raise InvalidInput(
+                f"{scheduler}: cannot reach the dask scheduler ({problem})"
+            ) from None
+        with client:
+            yield client
+        return
+    count = workers or os.cpu_count() or 1
+    with LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster:  # fmt: skip
+        with Client(cluster) as client:
+            yield client
+
+
+def _basin_specs(settings: RobustnessSettings) -> list[RunSpec]:
+    return [
+        RunSpec("basin", feedback, settings.strides, eps=eps, mode=mode, index=i)
+        for eps in settings.epsilons
+        for feedback in settings.feedbacks
+        for mode in settings.modes
+        for i in range(settings.n)
+    ]
+
+
+def _push(direction: str, force: float, strides: int, onset: float = 0.0) -> RunSpec:
+    vector = tuple(force * c for c in DIRECTIONS[direction])
+    return RunSpec("push", "observer", strides, force=vector, onset=onset)  # type: ignore[arg-type]
+
+
+def _tolerances(
+    settings: RobustnessSettings, submit: Submit
+) -> tuple[dict[str, float | None], list[RunOutcome]]:
+    """Doubling then bisection per direction, the directions' runs in parallel rounds.
+
+    ``None`` for every direction when the walk falls without any push.
+    """
+    runs = submit([_push("+x", 0.0, settings.push_strides)])
+    if not runs[0].survived:
+        return {d: None for d in DIRECTIONS}, runs
+    low = {d: 0.0 for d in DIRECTIONS}  # survived
+    high: dict[str, float | None] = {d: None for d in DIRECTIONS}  # fell
+    trial = {d: settings.push_start for d in DIRECTIONS}
+    while True:
+        active = [
+            d for d in DIRECTIONS
+            if (high[d] is None and low[d] < settings.push_max)
+            or (high[d] is not None and high[d] - low[d] > settings.push_resolution)  # type: ignore[operator]
+        ]  # fmt: skip
+        if not active:
+            break
+        outcomes = submit([_push(d, trial[d], settings.push_strides) for d in active])
+        runs.extend(outcomes)
+        for d, outcome in zip(active, outcomes, strict=True):
+            if outcome.survived:
+                low[d] = trial[d]
+            else:
+                high[d] = trial[d]
+            upper = high[d]
+            if upper is None:
+                trial[d] = min(2.0 * trial[d], settings.push_max)
+            else:
+                trial[d] = 0.5 * (low[d] + upper)
+    return dict(low), runs
+
+
+def _fractions(runs: Iterable[RunOutcome]) -> tuple[dict[str, dict[str, float]], dict]:
+    basin: dict[str, dict[str, list[bool]]] = {}
+    failures: dict[str, dict[str, int]] = {}
+    for o in runs:
+        key = f"{o.spec.eps:g}"
+        basin.setdefault(key, {}).setdefault(o.spec.feedback, []).append(o.converged)
+        if o.failure is not None:
+            errors = failures.setdefault(f"{key}/{o.spec.feedback}", {})
+            errors[o.failure["error"]] = errors.get(o.failure["error"], 0) + 1
+    fractions = {k: {f: float(np.mean(v)) for f, v in fb.items()} for k, fb in basin.items()}
+    return fractions, failures
+
+
+def measure_robustness(
+    model: GeneratedModel,
+    settings: RobustnessSettings = RobustnessSettings(),
+    *,
+    design: str | Path | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> RobustnessResult:
+    """Measure the basin, push tolerance, paper push and push map (module docstring).
+
+    Args:
+        model: The model; its stored orbit and design (or ``design``) are used.
+        settings: What to measure.
+        design: A design file instead of the package's ``design.json``.
+        scheduler: Address of a running dask scheduler; ``None`` starts a
+            ``LocalCluster`` of ``workers`` processes (default: the machine's cores).
+        workers: Worker processes of the local cluster.
+        progress: Called with a progress line now and then.
+
+    Raises:
+        InvalidInput: The scheduler cannot be reached (one line naming it).
+        DesignFileError, OrbitFileError: Stale or malformed stored files.
+    """
+    start = time.perf_counter()
+    report = progress or (lambda _line: None)
+    package = str(Path(model.package_dir).absolute())
+    design_arg = None if design is None else str(Path(design).absolute())
+    ctx = loop_context(package, design_arg, settings.observer_bandwidth, settings.modulo_yaw)
+    with _cluster(scheduler, workers) as client:
+        _t, _x, u_orbit = ctx.orbit.samples()
+        n_workers = len(client.scheduler_info()["workers"])
+        done = [0]
+        total = [0]
+
+        def submit(specs: list[RunSpec]) -> list[RunOutcome]:
+            futures = [
+                client.submit(execute, package, design_arg, settings, s, pure=False) for s in specs
+            ]
+            index = {f.key: i for i, f in enumerate(futures)}
+            out: list[RunOutcome | None] = [None] * len(specs)
+            from distributed import as_completed
+
+            total[0] += len(specs)
+            for future in as_completed(futures):
+                out[index[future.key]] = future.result()
+                done[0] += 1
+                if done[0] % 10 == 0 or done[0] == total[0]:
+                    report(f"  runs {done[0]}/{total[0]}, {time.perf_counter() - start:.0f} s")
+            return [o for o in out if o is not None]
+
+        report(f"robustness of {model.name}: {ctx.source}; {n_workers} worker(s)")
+        basin_runs = submit(_basin_specs(settings))
+        basin, failures = _fractions(basin_runs)
+        report(f"  basin: {basin}")
+        paper = submit([_push("+x", PAPER_PUSH_FORCE, settings.push_strides)])[0]
+        map_specs = [
+            _push(d, f, settings.push_map_strides, onset)
+            for d in DIRECTIONS for f in settings.push_map_forces
+            for onset in settings.push_map_onsets
+        ]  # fmt: skip
+        push_map = submit(map_specs)
+        tolerance, push_runs = _tolerances(settings, submit)
+        report(f"  push tolerance: {tolerance}")
+    file = Path(design) if design is not None else design_path(model)
+    lineage = {
+        "model_hash": model.meta["hash"],
+        "orbit_hash": orbit_hash(ctx.orbit),
+        "design_hash": record_hash(file.read_text()) if file.is_file() else "",
+    }
+    return RobustnessResult(
+        model=model.name,
+        source=ctx.source,
+        settings=settings,
+        lineage=lineage,
+        basin=basin,
+        basin_runs=tuple(basin_runs),
+        push_tolerance=tolerance,
+        push_runs=tuple(push_runs),
+        paper_push=paper,
+        push_map=tuple(push_map),
+        orbit_peak_torque=float(np.max(np.abs(u_orbit))),
+        seconds=time.perf_counter() - start,
+        workers=n_workers,
+        failures=failures,
+    )
+
+
+def with_changes(settings: RobustnessSettings, **changes: Any) -> RobustnessSettings:
+    """``settings`` with the non-``None`` ``changes`` (validated)."""
+    return replace(settings, **{k: v for k, v in changes.items() if v is not None})

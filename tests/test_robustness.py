@@ -1,0 +1,128 @@
+"""The robustness measurement on fivelink: basin and pushes, determinism, slips, bad input.
+
+Small settings (one size, one or two runs each, a few strides) keep this to seconds;
+``python -m synth.cli robustness biped3d`` is the full measurement (bench/README).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from generated.fivelink import model
+from synth.cli import EXIT_USAGE, main
+from synth.errors import InvalidInput
+from synth.experiments.robustness import (
+    DIRECTIONS,
+    RobustnessSettings,
+    RunSpec,
+    basin_start,
+    execute,
+    loop_context,
+    measure_robustness,
+)
+
+PACKAGE = str(Path(model.package_dir).absolute())
+#: A few runs of every kind.
+SMALL = RobustnessSettings(
+    epsilons=(1e-3,), n=2, strides=3, push_strides=3, push_start=16.0, push_max=64.0,
+    push_resolution=16.0, push_map_forces=(40.0,), push_map_onsets=(0.0, 0.5),
+    push_map_strides=3,
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def measured() -> dict:
+    return {
+        workers: measure_robustness(model, SMALL, workers=workers).to_json(timings=False)
+        for workers in (1, 2)
+    }
+
+
+def test_same_seed_same_numbers_on_any_number_of_workers(measured: dict) -> None:
+    one, two = measured[1], measured[2]
+    assert one["settings"].pop("workers") == 1 and two["settings"].pop("workers") == 2
+    assert one == two
+
+
+def test_the_result_has_the_documented_keys(measured: dict) -> None:
+    out = measured[1]
+    assert set(out["basin"]) == {"0.001"}
+    assert set(out["basin"]["0.001"]) == {"state_feedback", "observer"}
+    assert set(out["push_tolerance"]) == set(DIRECTIONS)
+    assert {"survived", "final_distance", "peak_torque", "peak_friction_ratio"} <= set(
+        out["paper_push"]
+    )
+    assert out["settings"]["mu"] == 0.6 and out["settings"]["seed"] == 0
+    assert out["settings"]["n"] == 2
+    runs = out["runs"]["basin"]
+    assert len(runs) == 1 * 2 * 2 * 2  # sizes x feedbacks x modes x n
+    fraction = np.mean([r["converged"] for r in runs if r["feedback"] == "observer"])
+    assert out["basin"]["0.001"]["observer"] == fraction
+    assert len(out["runs"]["push_map"]) == len(DIRECTIONS) * 1 * 2
+
+
+def test_basin_perturbations_have_the_requested_size_and_stay_on_the_section() -> None:
+    ctx = loop_context(PACKAGE, None, SMALL.observer_bandwidth, None)
+    z_star = ctx.section.coords(ctx.orbit.x0)
+    for mode in ("velocities", "all"):
+        spec = RunSpec("basin", "state_feedback", 1, eps=1e-2, mode=mode, index=3)
+        x = basin_start(ctx, spec, seed=0)
+        s, _ = model.guard(ctx.orbit.domain, x)
+        assert abs(s) < 1e-12  # the swing foot starts on the ground
+        dz = ctx.section.coords(x) - z_star
+        assert np.linalg.norm(dz) == pytest.approx(1e-2 * np.linalg.norm(z_star), rel=1e-9)
+        if mode == "velocities":
+            assert np.all(dz[: model.n_q - 1] == 0.0)
+
+
+def test_a_slip_is_a_failure() -> None:
+    slippery = RobustnessSettings(epsilons=(1e-3,), n=1, strides=2, mu=0.05)
+    spec = RunSpec("basin", "state_feedback", 2, eps=1e-3, mode="velocities", index=0)
+    outcome = execute(PACKAGE, None, slippery, spec)
+    assert not outcome.survived and not outcome.converged
+    assert outcome.failure is not None and outcome.failure["error"] == "ContactInfeasible"
+    assert "friction exceeded" in outcome.failure["message"]
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [({"epsilons": (0.0,)}, "epsilons"), ({"epsilons": (-1e-2,)}, "epsilons"),
+     ({"n": 0}, "n"), ({"mu": float("nan")}, "mu"), ({"modes": ("some",)}, "modes")],
+)  # fmt: skip
+def test_bad_settings_are_one_line(changes: dict, field: str) -> None:
+    with pytest.raises(InvalidInput, match=f"robustness settings: {field}: ") as info:
+        RobustnessSettings(**changes)
+    assert "\n" not in str(info.value)
+
+
+def _cli(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [(["--eps", "0"], "argument --eps"), (["--n", "0"], "argument --n"),
+     (["--design", "no/such/design.json"], "design file does not exist"),
+     (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the dask scheduler")],
+)  # fmt: skip
+def test_bad_input_on_the_command_line(argv: list[str], needle: str) -> None:
+    before = sorted(p.name for p in Path(PACKAGE).iterdir())
+    code, out, err = _cli(["robustness", "fivelink", *argv])
+    assert code == EXIT_USAGE and out == ""
+    lines = [ln for ln in err.splitlines() if ln.startswith("synth: error:")]
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, err
+    assert sorted(p.name for p in Path(PACKAGE).iterdir()) == before  # nothing written
+
+
+def test_json_output_is_plain(measured: dict) -> None:
+    text = json.dumps(measured[1], allow_nan=False)  # no NaN or numpy scalars left
+    assert json.loads(text) == measured[1]
