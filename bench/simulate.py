@@ -42,7 +42,8 @@ from synth.control.observer import (
 from synth.errors import HybridSimulationError
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit, measure_exactness
-from synth.sim.hybrid import simulate, simulate_batch
+from synth.sim.batch import simulate_batch
+from synth.sim.hybrid import simulate
 from synth.sim.loops import loop_definition
 from synth.sim.stepper import compiled_loop, loop_library
 

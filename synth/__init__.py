@@ -40,7 +40,7 @@ _EXPORTS: dict[str, str] = {
     "stride_mirror": "synth.cycle",
     "Section": "synth.cycle",
     "simulate": "synth.sim.hybrid",
-    "simulate_batch": "synth.sim.hybrid",
+    "simulate_batch": "synth.sim.batch",
     "Disturbance": "synth.sim.disturbance",
     "poincare_map": "synth.sim.poincare_map",
     "fd_jacobian": "synth.sim.poincare_map",

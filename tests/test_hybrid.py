@@ -23,7 +23,8 @@ from synth.errors import (
     InvalidInput,
 )
 from synth.gaits.orbit import load_orbit
-from synth.sim.hybrid import Simulation, simulate, swing_foot_ahead
+from synth.sim.hybrid import simulate, swing_foot_ahead
+from synth.sim.records import Simulation
 
 # ---------------------------------------------------------------- tolerances (why)
 #: Impact times from different integrator grids (issue target): each is located to 1e-13 s

@@ -25,9 +25,11 @@ from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_obser
 from synth.control.virtual_constraints import DecouplingSingular
 from synth.errors import ContactInfeasible, GuardNotReached
 from synth.gaits.orbit import load_orbit
+from synth.sim.batch import simulate_batch
 from synth.sim.disturbance import Disturbance, point_jacobian
-from synth.sim.hybrid import Simulation, simulate, simulate_batch
+from synth.sim.hybrid import simulate
 from synth.sim.loops import loop_definition
+from synth.sim.records import Simulation
 from synth.sim.stepper import CAPACITY, compiled_loop, loop_library
 
 # ---------------------------------------------------------------- tolerances (why)

@@ -93,7 +93,8 @@ from synth.control.compiled import compiled_function
 from synth.control.virtual_constraints import control_expressions
 from synth.cycle import Section, domain_cycle
 from synth.errors import IntegrationFailed, InvalidInput
-from synth.sim.hybrid import StepRecord, simulate
+from synth.sim.hybrid import simulate
+from synth.sim.records import StepRecord
 
 __all__ = [
     "VARIATIONAL_TOL",

@@ -1,8 +1,10 @@
 """Hybrid simulation: event-driven integration with impacts, disturbances, the Poincaré map.
 
-- :mod:`synth.sim.hybrid`: ``simulate`` over the domains of a generated model, per-step
-  records (impact time, clearance, normal force, friction ratio) and the one-line errors
-  of :mod:`synth.errors` when the walk fails.
+- :mod:`synth.sim.hybrid`: ``simulate`` over the domains of a generated model, and the
+  one-line errors of :mod:`synth.errors` when the walk fails.
+- :mod:`synth.sim.records`: what a run returns: the ``Simulation`` and its per-step
+  records (impact time, clearance, normal force, friction ratio, dense trajectory).
+- :mod:`synth.sim.batch`: ``simulate_batch``, many simulations on threads.
 - :mod:`synth.sim.stepper`: the compiled route: scipy's DOP853 and the closed-loop field
   in one C library, one call per continuous phase; :mod:`synth.sim.loops` packs each
   closed loop (field, guard, contact probe) for it.

@@ -8,7 +8,13 @@ The hybrid system of a :class:`~modelgen.runtime.GeneratedModel` is, per domain 
 with ``x = (q, dq)``. :func:`simulate` integrates each domain with DOP853 (dense output),
 finds the impact on the guard, applies ``model.impact`` (which already relabels into
 the next domain's coordinates) and continues in ``model.next_domain(v)`` for the
-requested number of steps, recording a :class:`StepRecord` per step.
+requested number of steps, recording a :class:`~synth.sim.records.StepRecord` per step
+(the value types of a run are in :mod:`synth.sim.records`; many runs on threads,
+:func:`~synth.sim.batch.simulate_batch`, in :mod:`synth.sim.batch`).
+
+Why one long module: it is one event loop, and the rules below (what an impact is, the
+hysteresis, how events are located, which errors) are stated beside the code that
+implements them, which both integration routes share.
 
 Two routes integrate a continuous phase, with the same steps up to round-off: the
 compiled one (:mod:`synth.sim.stepper`: scipy's DOP853 ported to C with the loop's field,
@@ -73,9 +79,7 @@ between samples. Units: s, rad, m, N, N s. Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,7 +93,6 @@ from synth.errors import (
     ContactInfeasible,
     FootScuff,
     GuardNotReached,
-    HybridSimulationError,
     IntegrationFailed,
     InvalidInput,
     SynthError,
@@ -102,6 +105,7 @@ from synth.sim.disturbance import (
     push_points,
     switch_times,
 )
+from synth.sim.records import DenseTrajectory, Simulation, StepRecord
 from synth.sim.stepper import EVENT, STEP_TOO_SMALL, compiled_loop
 
 __all__ = [
@@ -109,11 +113,7 @@ __all__ = [
     "LIFT_OFF_HEIGHT",
     "Control",
     "VectorField",
-    "DenseTrajectory",
-    "StepRecord",
-    "Simulation",
     "simulate",
-    "simulate_batch",
     "swing_foot_ahead",
 ]
 
@@ -138,133 +138,6 @@ LIFT_OFF_HEIGHT = 1e-10
 _RESTART_SKIP = 1e-9
 #: Safety bound on integration restarts within one step (ignored crossings and minima).
 _MAX_SEGMENTS = 2000
-
-
-# ---------------------------------------------------------------------- trajectory
-class DenseTrajectory:
-    """Continuous state trajectory of one step, pieced from ``solve_ivp`` dense outputs.
-
-    Args:
-        pieces: ``(t_a, t_b, sol)`` with ``sol`` callable on ``[t_a, t_b]`` (a
-            ``scipy.integrate.OdeSolution``), contiguous and increasing in time.
-        mesh: The integrator's accepted step times, s.
-    """
-
-    def __init__(self, pieces: Sequence[tuple[float, float, Any]], mesh: Sequence[float]) -> None:
-        if not pieces:
-            raise ValueError("DenseTrajectory needs at least one piece")
-        self._starts = [float(a) for a, _, _ in pieces]
-        self._pieces = list(pieces)
-        self.t_min: float = float(pieces[0][0])
-        self.t_max: float = float(pieces[-1][1])
-        self.mesh: Array = np.unique(np.asarray(mesh, dtype=float))
-
-    def _piece(self, t: float) -> Any:
-        i = bisect.bisect_right(self._starts, t) - 1
-        return self._pieces[min(max(i, 0), len(self._pieces) - 1)][2]
-
-    def __call__(self, t: Any) -> Array:
-        """State at time(s) ``t`` (s): ``(n_x,)`` for a scalar, ``(n_x, len(t))`` for an array."""
-        ts = np.asarray(t, dtype=float)
-        span = max(1.0, abs(self.t_max)) * 1e-12
-        if ts.size and (ts.min() < self.t_min - span or ts.max() > self.t_max + span):
-            raise ValueError(
-                f"t outside the trajectory [{self.t_min:.9g}, {self.t_max:.9g}] s: "
-                f"[{ts.min():.9g}, {ts.max():.9g}]"
-            )
-        if ts.ndim == 0:
-            return np.asarray(self._piece(float(ts))(float(ts)), dtype=float)
-        which = np.clip(np.searchsorted(self._starts, ts, side="right") - 1, 0, None)
-        out: Array | None = None
-        for i in np.unique(which):
-            sel = which == i
-            vals = np.asarray(self._pieces[i][2](ts[sel]), dtype=float)
-            if out is None:
-                out = np.empty((vals.shape[0], ts.size))
-            out[:, sel] = vals
-        if out is None:  # no times
-            out = np.empty((np.asarray(self._pieces[0][2](self.t_min)).size, 0))
-        return out
-
-
-# ---------------------------------------------------------------------- records
-@dataclass(frozen=True, eq=False)
-class StepRecord:
-    """One continuous phase of a domain ended by its impact.
-
-    Attributes:
-        domain: The domain of this step.
-        next_domain: The domain after the impact (``x_plus`` is in its coordinates).
-        t_start: Start time, s.
-        t_impact: Impact time, s (located to ``EVENT_XTOL``).
-        x_start: State at ``t_start``, ``(n_x,)``.
-        x_minus: Pre-impact state at ``t_impact``, ``(n_x,)`` (``s(x_minus) ~ 0``).
-        x_plus: Post-impact state, next domain's coordinates, ``(n_x,)``.
-        impulse: Impulse on the new stance foot, N s, ``(n_t,)`` (model translation axes).
-        sigma_minus: Swing-foot normal velocity just before the impact, m/s (< 0).
-        min_normal_force: Smallest sampled stance-foot normal force (world z), N.
-        max_friction_ratio: Largest sampled ``|F_t| / F_n`` of the stance foot.
-        min_clearance: Smallest swing-foot height over the middle half of the step
-            ``[t_start + T/4, t_start + 3T/4]``, m; negative for the mid-stance dip of
-            straight-legged walkers (see the module docstring).
-        ground_crossings: Times (s) at which the swing foot went below the ground
-            without an impact (outside the impact region or within ``min_time``) or came
-            back above it (``s = LIFT_OFF_HEIGHT``; the first entry is usually the lift-off
-            right after the previous impact).
-        trajectory: Dense state trajectory on ``[t_start, t_impact]``.
-    """
-
-    domain: str
-    next_domain: str
-    t_start: float
-    t_impact: float
-    x_start: Array
-    x_minus: Array
-    x_plus: Array
-    impulse: Array
-    sigma_minus: float
-    min_normal_force: float
-    max_friction_ratio: float
-    min_clearance: float
-    ground_crossings: tuple[float, ...]
-    trajectory: DenseTrajectory
-
-    @property
-    def duration(self) -> float:
-        """Step duration ``t_impact - t_start``, s."""
-        return self.t_impact - self.t_start
-
-
-@dataclass(frozen=True, eq=False)
-class Simulation:
-    """Result of :func:`simulate`.
-
-    Attributes:
-        steps: One record per impact, in order.
-        domain: The domain after the last impact.
-        x: The post-impact state after the last impact (start of the next step), ``(n_x,)``.
-        t: Time of the last impact, s.
-    """
-
-    steps: tuple[StepRecord, ...]
-    domain: str
-    x: Array
-    t: float
-
-    def sample(self, dt: float) -> tuple[Array, Array, Array]:
-        """Sample all steps on a grid of spacing ``dt`` (s) plus each step's end.
-
-        Returns:
-            ``(t (K,), x (K, n_x), step (K,))``: times, states (pre-impact at each step's
-            end) and the index of the step each sample belongs to.
-        """
-        ts, xs, idx = [], [], []
-        for i, rec in enumerate(self.steps):
-            t = np.append(np.arange(rec.t_start, rec.t_impact, dt), rec.t_impact)
-            ts.append(t)
-            xs.append(rec.trajectory(t).T)
-            idx.append(np.full(t.size, i))
-        return np.concatenate(ts), np.concatenate(xs), np.concatenate(idx)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -874,76 +747,3 @@ def simulate(
         records.append(rec)
         domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
     return Simulation(steps=tuple(records), domain=domain, x=x, t=t)
-
-
-def simulate_batch(
-    model: GeneratedModel,
-    controller: Controller | None,
-    domain: str,
-    x0s: Any,
-    *,
-    disturbances: Sequence[Sequence[Disturbance]] | None = None,
-    workers: int = 2,
-    errors: str = "raise",
-    **options: Any,
-) -> list[Simulation | HybridSimulationError]:
-    """:func:`simulate` for ``N`` initial states and/or ``N`` sets of pushes, on threads.
-
-    Each simulation is exactly the single call ``simulate(model, controller, domain, x0,
-    disturbances=..., **options)``. On the compiled route the C integration releases the
-    GIL, so the threads run the continuous phases in parallel (the event and contact
-    bookkeeping between them is Python and takes turns); the scipy route runs in this
-    thread alone.
-
-    Args:
-        model: As in :func:`simulate`.
-        controller: As in :func:`simulate`.
-        domain: Domain of every first step.
-        x0s: Initial states ``(N, n)``, or one state ``(n,)`` for all.
-        disturbances: ``N`` lists of pushes, one per simulation (a push map); ``None``:
-            none.
-        workers: Threads (1: one after the other, in this thread).
-        errors: ``"raise"``: the first failed simulation's error (in input order) is
-            raised; ``"return"``: it takes that simulation's place in the list (push
-            maps count falls, they do not stop on them).
-        **options: Other keyword arguments of :func:`simulate`.
-
-    Returns:
-        One :class:`Simulation` (or, with ``errors="return"``, the
-        ``HybridSimulationError``) per simulation, in input order.
-    """
-    if errors not in ("raise", "return"):
-        raise InvalidInput(f"errors must be 'raise' or 'return', got {errors!r}")
-    if workers < 1:
-        raise InvalidInput(f"workers must be >= 1, got {workers}")
-    states = np.atleast_2d(np.asarray(x0s, dtype=float))
-    pushes = [()] * len(states) if disturbances is None else [tuple(d) for d in disturbances]
-    if len(states) == 1 and len(pushes) > 1:
-        states = np.repeat(states, len(pushes), axis=0)
-    if len(pushes) != len(states):
-        raise InvalidInput(
-            f"{model.name}: {len(states)} initial states but {len(pushes)} sets of pushes"
-        )
-    points = push_points([d for ds in pushes for d in ds])
-
-    def one(item: tuple[Array, tuple[Disturbance, ...]]) -> Simulation | HybridSimulationError:
-        x0, push = item
-        try:
-            return simulate(model, controller, domain, x0, disturbances=push, **options)
-        except HybridSimulationError as error:
-            if errors == "raise":
-                raise
-            return error
-
-    explicit = options.get("control") is not None or options.get("vector_field") is not None
-    compiled = (
-        options.get("integrator", "auto") != "scipy"
-        and not explicit
-        and compiled_loop(model, controller, domain, options.get("p"), points) is not None
-    )
-    items = list(zip(states, pushes, strict=True))
-    if workers == 1 or len(items) <= 1 or not compiled:
-        # the scipy route's Python fields keep per-instance buffers: one thread
-        return [one(item) for item in items]
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(one, items))

@@ -44,7 +44,8 @@ from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller
 from synth.cycle import Section, domain_cycle
 from synth.errors import FixedPointNotConverged
-from synth.sim.hybrid import Simulation, StepRecord, simulate
+from synth.sim.hybrid import simulate
+from synth.sim.records import Simulation, StepRecord
 from synth.spectra import eigenvalues
 
 __all__ = [
@@ -82,7 +83,7 @@ def poincare_simulation(
         **sim: Further options of :func:`synth.sim.hybrid.simulate`.
 
     Returns:
-        The :class:`~synth.sim.hybrid.Simulation`; its ``x`` is ``P(x)``.
+        The :class:`~synth.sim.records.Simulation`; its ``x`` is ``P(x)``.
     """
     n = len(domain_cycle(model, domain))
     return simulate(model, controller, domain, x, p=p, steps=n, **sim)

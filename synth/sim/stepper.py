@@ -8,7 +8,7 @@ dense output, with the ground events of :mod:`synth.sim.hybrid` tested at every 
 step) are generated into one C file and compiled through
 :func:`modelgen.compiler.cached_library` (content-hashed, beside the model). The C code
 holds no global state and ctypes releases the GIL during a call, so threads can run
-segments in parallel (:func:`synth.sim.hybrid.simulate_batch`).
+segments in parallel (:func:`synth.sim.batch.simulate_batch`).
 
 :meth:`CompiledLoop.integrate` returns the accepted steps as a :class:`DenseSteps`,
 scipy's ``Dop853DenseOutput`` evaluated over many steps at once; event roots are then
