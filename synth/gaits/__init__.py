@@ -1,7 +1,9 @@
 """Periodic gaits: trajectory optimization, gait files and exact closed-loop orbits.
 
-- :mod:`synth.gaits.optimization`: Hermite-Simpson collocation with IPOPT (contact,
-  friction, clearance, transversal guard), cost of mechanical transport.
+- :mod:`synth.gaits.optimization`: gait optimization with IPOPT: initial guess, the
+  effort and CMT phases, re-integration of the result.
+- :mod:`synth.gaits.transcription`: the Hermite-Simpson NLP (contact, friction,
+  clearance, transversal guard, cost of mechanical transport) and its failure diagnosis.
 - :mod:`synth.gaits.gait`: the stored gait file format.
 - :mod:`synth.gaits.orbit`: multiple-shooting Newton for the closed-loop orbit, q*(tau)
   re-interpolated from it so that it holds for every xi (Assumption 4), orbit files.
