@@ -40,8 +40,9 @@ from synth.control.observer import (
     velocity_error_start,
 )
 from synth.errors import HybridSimulationError
+from synth.gaits.closed_loop import measure_exactness
 from synth.gaits.gait import load_gait
-from synth.gaits.orbit import load_orbit, measure_exactness
+from synth.gaits.orbit import load_orbit
 from synth.sim.batch import simulate_batch
 from synth.sim.hybrid import simulate
 from synth.sim.loops import loop_definition

@@ -60,7 +60,7 @@ _EXPORTS: dict[str, str] = {
     "load_gait": "synth.gaits.gait",
     "GaitOptions": "synth.gaits.options",
     "ClosedLoopOrbit": "synth.gaits.orbit",
-    "closed_loop_orbit": "synth.gaits.orbit",
+    "closed_loop_orbit": "synth.gaits.closed_loop",
     "load_orbit": "synth.gaits.orbit",
     "save_orbit": "synth.gaits.orbit",
     # Theorem 1 and the sensitivities

@@ -285,15 +285,9 @@ def _a11(orbit: Any) -> Any:
 
 
 def _cmd_orbit(args: argparse.Namespace) -> int:
+    from synth.gaits.closed_loop import FRICTION, closed_loop_orbit
     from synth.gaits.gait import gait_path, load_gait
-    from synth.gaits.orbit import (
-        FRICTION,
-        OrbitFileError,
-        closed_loop_orbit,
-        load_orbit,
-        orbit_path,
-        save_orbit,
-    )
+    from synth.gaits.orbit import OrbitFileError, load_orbit, orbit_path, save_orbit
 
     if args.degree is not None and args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")

@@ -18,6 +18,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from synth.errors import SynthError
+from synth.gaits.closed_loop import FRICTION
 from synth.gaits.gait import Gait, GaitFileError, gait_path, load_gait
 from synth.gaits.optimization import guess_start_pose, optimize_gait
 from synth.gaits.options import (
@@ -29,7 +30,6 @@ from synth.gaits.options import (
     load_options,
     options_for,
 )
-from synth.gaits.orbit import FRICTION
 from tests.tolerances import CMT_QUADRATURE_RTOL, COARSE_CMT_RTOL, GUESS_POSE_ATOL
 
 GAIT_MODELS = ("fivelink", "biped3d")

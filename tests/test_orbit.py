@@ -11,15 +11,8 @@ import pytest
 
 from modelgen.runtime import GeneratedModel
 from synth.errors import SynthError
-from synth.gaits.orbit import (
-    FRICTION,
-    ORBIT_FILE,
-    ClosedLoopOrbit,
-    OrbitFileError,
-    load_orbit,
-    measure_exactness,
-    save_orbit,
-)
+from synth.gaits.closed_loop import FRICTION, measure_exactness
+from synth.gaits.orbit import ORBIT_FILE, ClosedLoopOrbit, OrbitFileError, load_orbit, save_orbit
 from synth.gaits.phase import check_phase_monotone
 from synth.sim.hybrid import simulate
 

@@ -20,8 +20,9 @@ import pytest
 from modelgen.runtime import GeneratedModel
 from synth.cli import EXIT_USAGE, main
 from synth.cycle import Section
+from synth.gaits.closed_loop import measure_exactness
 from synth.gaits.gait import load_gait
-from synth.gaits.orbit import load_orbit, measure_exactness
+from synth.gaits.orbit import load_orbit
 from synth.sim.poincare_map import fd_jacobian
 from synth.spectra import eigenvalues
 from tests.tolerances import WALKER_A11_FD_ATOL

@@ -121,9 +121,9 @@ class GaitOptions:
         torque_limit: ``|u_j| <=`` this, N m.
         q_bounds: ``(name, lower, upper)`` per coordinate, rad (every coordinate).
         mu: Friction coefficient of the ground-reaction and impulse cones: a design
-            value below the ground's 0.6 (``synth.gaits.orbit.FRICTION``), so that the
-            exact closed-loop orbit, which differs slightly from the gait, stays inside
-            the physical cone.
+            value below the ground's 0.6 (``synth.gaits.closed_loop.FRICTION``), so that
+            the exact closed-loop orbit, which differs slightly from the gait, stays
+            inside the physical cone.
         grf_margin: Normal force ``F_z >= grf_margin * m g`` at every point.
         touchdown_rate: Swing-foot vertical velocity at touchdown ``<=`` this, m/s.
         liftoff_rate: Vertical velocity of the old stance foot just after the impact
