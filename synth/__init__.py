@@ -72,8 +72,8 @@ _EXPORTS: dict[str, str] = {
     "controller_parameter_maps": "synth.analysis.sensitivity",
     # experiments
     "walk": "synth.experiments.walks",
-    "velocity_error_walk": "synth.experiments.walks",
-    "push_walk": "synth.experiments.walks",
+    "velocity_error_walk": "synth.experiments.paper",
+    "push_walk": "synth.experiments.paper",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -25,6 +25,7 @@ from synth.errors import SynthError
 __all__ = [
     "DataFileError",
     "dumps",
+    "finite_or_none",
     "matrix_field",
     "plain",
     "read_json",
@@ -107,6 +108,11 @@ def matrix_field(
     if not np.all(np.isfinite(arr)):
         raise error(source, key, "contains a non-finite number")
     return arr
+
+
+def finite_or_none(value: float | None) -> float | None:
+    """``value`` as a float, or ``None`` for ``None``, ``nan`` and infinities (JSON ``null``)."""
+    return None if value is None or not math.isfinite(value) else float(value)
 
 
 def plain(value: Any) -> Any:

@@ -21,7 +21,8 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from modelgen.runtime import GeneratedModel
 from synth.errors import InvalidInput  # noqa: E402
-from synth.experiments.walks import WalkResult, YawComparison  # noqa: E402
+from synth.experiments.paper import YawComparison  # noqa: E402
+from synth.experiments.walks import WalkResult  # noqa: E402
 
 __all__ = [
     "DPI",

@@ -1,10 +1,12 @@
-r"""The paper's sec. 6 experiments: long observer-in-the-loop walks and their metrics.
+r"""The walk engine of the sec. 6 experiments: long observer-in-the-loop walks, metrics.
 
-Every experiment walks the augmented closed loop (plant ``x`` driven by Gamma(x_hat),
+:func:`walk` runs the augmented closed loop (plant ``x`` driven by Gamma(x_hat),
 estimate ``x_hat`` reset at impacts; :class:`~synth.control.observer.Observer`) from the
 start of the orbit's first domain, one :func:`~synth.sim.hybrid.simulate` call per step,
 so that a walk that falls stops at the failing step and reports it (:class:`Failure`:
-the step, the error class and its one-line message) instead of raising.
+the step, the error class and its one-line message) instead of raising; an optional
+:class:`Push` acts during one step. The paper's experiments built on it (velocity
+error, push, yaw comparison) are :mod:`synth.experiments.paper`.
 
 Metrics, per step start ``k = 0..n`` (``k`` = impacts so far; ``k = 0`` the initial state):
 
@@ -25,9 +27,8 @@ that turns every body about the world vertical. Units: s, m, rad, rad/s, N.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -35,49 +36,33 @@ import numpy as np
 
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import require_model
-from synth.control.observer import PAPER_VELOCITY_ERROR, Observer, velocity_error_start
+from synth.control.observer import Observer
 from synth.cycle import domain_cycle, stride_mirror
 from synth.errors import HybridSimulationError, InvalidInput
 from synth.gaits.orbit import ClosedLoopOrbit
+from synth.persistence import finite_or_none
 from synth.sim.disturbance import Disturbance, check_point
 from synth.sim.hybrid import simulate
 
 __all__ = [
     "PAPER_FORCE",
     "PAPER_PUSH_STEP",
-    "PAPER_STEPS",
-    "PAPER_VELOCITY_ERROR",
-    "RECOVERY_DISTANCE",
-    "SETTLE_STEPS",
     "Failure",
     "Push",
     "WalkSettings",
     "WalkTrace",
     "WalkResult",
-    "YawComparison",
-    "compare_yaw_measurements",
     "orbit_start_states",
-    "push_walk",
-    "velocity_error_walk",
     "walk",
     "yaw_coordinate",
 ]
 
 Array = np.ndarray
 
-#: Steps of the paper's walks (sec. 6.4, figs. 2-5).
-PAPER_STEPS = 100
 #: The paper's push: 70 N on the centre of mass, world x (frontal plane), fig. 3.
 PAPER_FORCE = (70.0, 0.0, 0.0)
 #: The pushed step (1-based), fig. 3.
 PAPER_PUSH_STEP = 5
-#: A walk has recovered from a push once the distance to the orbit at every later step
-#: start stays below this (rad, rad/s, Euclidean over the state; modulo yaw when the walk
-#: measures modulo yaw): about 1 deg and 1 deg/s per coordinate, far below the push's
-#: deviation and far above the integration error (~1e-6 at WalkSettings' tolerances).
-RECOVERY_DISTANCE = 0.02
-#: Values "settled" are summarized over this many last steps (fig. 4-5: value, spread).
-SETTLE_STEPS = 10
 
 
 @dataclass(frozen=True)
@@ -178,7 +163,7 @@ class Failure:
             "message": self.message,
             "t": self.t,
             "domain": self.domain,
-            "max_torque": _num(self.max_torque),
+            "max_torque": finite_or_none(self.max_torque),
         }
 
 
@@ -293,8 +278,8 @@ class WalkResult:
             "survived": self.survived,
             "steps": self.steps,
             "steps_requested": self.steps_requested,
-            "final_distance": _num(self.final_distance),
-            "final_estimation_error": _num(self.final_estimation_error),
+            "final_distance": finite_or_none(self.final_distance),
+            "final_estimation_error": finite_or_none(self.final_estimation_error),
             "modulo_yaw": bool(self.modulo_yaw and self.distance_modulo_yaw is not None),
             "failure": None if self.failure is None else self.failure.to_json(),
             "distance_per_step": _nums(self.distances()),
@@ -310,12 +295,8 @@ class WalkResult:
         return out
 
 
-def _num(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
-
-
 def _nums(a: Array) -> list[float | None]:
-    return [_num(float(v)) for v in a]
+    return [finite_or_none(float(v)) for v in a]
 
 
 # ---------------------------------------------------------------------- model helpers
@@ -567,138 +548,3 @@ def _heading(
     for k in range(cycle, len(records) + 1):
         heading[k] = sum(integral[k - cycle : k]) / sum(duration[k - cycle : k])
     return heading
-
-
-# ---------------------------------------------------------------------- experiments
-def velocity_error_walk(
-    model: GeneratedModel,
-    observer: Observer,
-    orbit: ClosedLoopOrbit,
-    *,
-    steps: int = PAPER_STEPS,
-    velocity_error: float = PAPER_VELOCITY_ERROR,
-    name: str = "velocity_error",
-    settings: WalkSettings | None = None,
-) -> WalkResult:
-    """Fig. 2 (and 4-5 with other measurements): velocity estimates off, plant on the orbit.
-
-    Every velocity estimate is off by ``velocity_error``: ``dq_hat = (1 + velocity_error)
-    dq`` (:func:`~synth.control.observer.velocity_error_start`; the paper: +0.9).
-
-    Own metrics: ``initial_estimation_error``, ``distance_reduction`` and
-    ``estimation_error_reduction`` (final / largest value over the walk).
-    """
-    x0 = np.array(orbit.x0, dtype=float)
-    x_hat0 = velocity_error_start(x0, velocity_error)
-    res = walk(model, observer, orbit, x0, x_hat0, steps=steps, name=name, settings=settings)
-    d, e = res.distances(), res.estimation_errors()
-    metrics = {
-        "velocity_error": velocity_error,
-        "initial_estimation_error": _num(float(e[0])),
-        "peak_distance": _num(float(np.max(d))),
-        "distance_reduction": _num(float(d[-1] / np.max(d))) if np.max(d) > 0 else None,
-        "estimation_error_reduction": _num(float(e[-1] / e[0])) if e[0] > 0 else None,
-    }
-    return _with_metrics(res, metrics)
-
-
-def _with_metrics(res: WalkResult, metrics: Mapping[str, Any]) -> WalkResult:
-    return replace(res, metrics={**res.metrics, **metrics})
-
-
-def push_walk(
-    model: GeneratedModel,
-    observer: Observer,
-    orbit: ClosedLoopOrbit,
-    *,
-    steps: int = PAPER_STEPS,
-    velocity_error: float = PAPER_VELOCITY_ERROR,
-    push: Push | None = None,
-    recovery_distance: float = RECOVERY_DISTANCE,
-    name: str = "push",
-    settings: WalkSettings | None = None,
-) -> WalkResult:
-    """Fig. 3: the velocity-error walk plus a push during one step (default the paper's).
-
-    Own metrics: ``peak_deviation`` (largest distance to the orbit at the step starts
-    after the push), ``steps_to_recover`` (counting the pushed step, the steps after
-    whose impact the distance stays below ``recovery_distance`` to the end of the walk;
-    ``None`` if it never does or the walk fell), ``recovery_distance``, ``pushed`` (the
-    window opened before the walk ended).
-    """
-    push = push or Push()
-    x0 = np.array(orbit.x0, dtype=float)
-    x_hat0 = velocity_error_start(x0, velocity_error)
-    res = walk(
-        model, observer, orbit, x0, x_hat0, steps=steps, name=name, push=push, settings=settings
-    )
-    d = res.distances()
-    after = d[push.step :]  # step starts after the pushed step's impact
-    end = res.failure.t if res.failure is not None else float(res.t_starts[-1])
-    pushed = res.push_window is not None and res.push_window[0] < end
-    steps_to_recover: int | None = None
-    if after.size and res.survived:
-        above = np.flatnonzero(after > recovery_distance)
-        first_ok = 0 if above.size == 0 else int(above[-1]) + 1
-        if first_ok < after.size:
-            steps_to_recover = first_ok + 1
-    metrics = {
-        "velocity_error": velocity_error,
-        "recovery_distance": recovery_distance,
-        "pushed": bool(pushed),
-        "distance_before_push": _num(float(d[push.step - 1])) if d.size >= push.step else None,
-        "peak_deviation": _num(float(np.max(after))) if after.size else None,
-        "peak_deviation_step": (int(np.argmax(after)) + push.step) if after.size else None,
-        "steps_to_recover": steps_to_recover,
-    }
-    return _with_metrics(res, metrics)
-
-
-@dataclass(frozen=True, eq=False)
-class YawComparison:
-    """Figs. 4-5: the same walk with and without the IMU yaw angles.
-
-    Attributes:
-        with_yaw: Walk with every IMU angle measured.
-        without_yaw: Walk with roll and pitch only.
-        last: Steps the settled values are summarized over.
-    """
-
-    with_yaw: WalkResult
-    without_yaw: WalkResult
-    last: int = SETTLE_STEPS
-
-    @staticmethod
-    def _settled(values: Array | None, last: int) -> dict[str, float | None]:
-        if values is None:
-            return {"value": None, "spread": None}
-        tail = values[-last:]
-        tail = tail[np.isfinite(tail)]
-        if tail.size == 0:
-            return {"value": None, "spread": None}
-        return {"value": float(np.mean(tail)), "spread": float(np.ptp(tail))}
-
-    def to_json(self) -> dict[str, Any]:
-        """Both walks' metrics and the settled yaw error and heading of each."""
-        out: dict[str, Any] = {}
-        for key, res in (("with_yaw", self.with_yaw), ("without_yaw", self.without_yaw)):
-            rec = res.to_json()
-            rec["full_state_final_estimation_error"] = _num(float(res.estimation_error[-1]))
-            rec["settled_yaw_estimation_error"] = self._settled(res.yaw_estimation_error, self.last)
-            rec["settled_heading"] = self._settled(res.heading, self.last)
-            out[key] = rec
-        out["settle_steps"] = self.last
-        return out
-
-
-def compare_yaw_measurements(
-    with_yaw: WalkResult, without_yaw: WalkResult, last: int = SETTLE_STEPS
-) -> YawComparison:
-    """Pair two walks (e.g. two :func:`velocity_error_walk` runs with different observers)."""
-    if with_yaw.model != without_yaw.model:
-        raise InvalidInput(f"yaw comparison of two models: {with_yaw.model}, {without_yaw.model}")
-    return YawComparison(with_yaw, without_yaw, last)
-
-
-#: A function building a walk from (model, observer, orbit); used by the bench.
-Experiment = Callable[[Any, Observer, ClosedLoopOrbit], WalkResult]
