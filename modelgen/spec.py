@@ -1,5 +1,9 @@
 """Robot descriptions: the TOML format, its typed model and its validation.
 
+Why one long module: this docstring is the format's reference and the code below is its
+only implementation; every rule stated here (including the mass-matrix check, which
+needs the numeric kinematics at the end) is enforced in the same file.
+
 A description is a kinematic tree of rigid bodies joined by revolute joints, rooted at a
 *base* body whose orientation is given by absolute angles, plus named body points (feet,
 hips), the walking domains and the left/right symmetry. Frames: world ``z`` is up and

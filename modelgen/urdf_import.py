@@ -1,5 +1,10 @@
 """URDF + TOML sidecar import (URDF -> spec).
 
+Why one long module: it is one conversion, a URDF tree into the tables of
+:mod:`modelgen.spec`. The XML readers, the base-chain detection and the tree walk share
+the private URDF types and name URDF fields in their errors; split, they would only
+export those internals to each other.
+
 :func:`spec_from_urdf_sidecar`, reached through :func:`modelgen.loader.load_spec` when a TOML
 file has a top-level ``urdf`` key, reads a *sidecar*: a TOML file naming the
 URDF and adding what a URDF lacks::

@@ -1,5 +1,10 @@
 """One local step of the paper's BMI (41)-(44), solved by alternating convex SDPs.
 
+Why one long module: it is one algorithm. The SDP of a round (whitened LMI), the numpy
+fit of ``W`` between rounds and :func:`check_step`, which re-checks every SDP solution
+on the paper-form LMI, state the same conditions and must agree term for term, so they
+are kept side by side.
+
 The paper (Akbari Hamed & Gregg, section 5.1, Step 2) asks for an increment ``Delta``
 of the parameters such that the first-order model of the Poincare Jacobian,
 
