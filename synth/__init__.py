@@ -40,7 +40,7 @@ _EXPORTS: dict[str, str] = {
     "stride_mirror": "synth.cycle",
     "Section": "synth.cycle",
     "simulate": "synth.sim.hybrid",
-    "simulate_batch": "synth.sim.hybrid",
+    "simulate_batch": "synth.sim.batch",
     "Disturbance": "synth.sim.disturbance",
     "poincare_map": "synth.sim.poincare_map",
     "fd_jacobian": "synth.sim.poincare_map",
@@ -60,7 +60,7 @@ _EXPORTS: dict[str, str] = {
     "load_gait": "synth.gaits.gait",
     "GaitOptions": "synth.gaits.options",
     "ClosedLoopOrbit": "synth.gaits.orbit",
-    "closed_loop_orbit": "synth.gaits.orbit",
+    "closed_loop_orbit": "synth.gaits.closed_loop",
     "load_orbit": "synth.gaits.orbit",
     "save_orbit": "synth.gaits.orbit",
     # Theorem 1 and the sensitivities
@@ -72,8 +72,8 @@ _EXPORTS: dict[str, str] = {
     "controller_parameter_maps": "synth.analysis.sensitivity",
     # experiments
     "walk": "synth.experiments.walks",
-    "velocity_error_walk": "synth.experiments.walks",
-    "push_walk": "synth.experiments.walks",
+    "velocity_error_walk": "synth.experiments.paper",
+    "push_walk": "synth.experiments.paper",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -51,7 +51,13 @@ from typing import (
 import numpy as np
 
 from synth.errors import InvalidInput
-from synth.persistence import DataFileError, read_json, record_hash, write_json
+from synth.persistence import (
+    DataFileError,
+    finite_or_none,
+    read_json,
+    record_hash,
+    write_json,
+)
 
 if TYPE_CHECKING:
     from modelgen.runtime import GeneratedModel
@@ -97,10 +103,6 @@ def orbit_hash(orbit: ClosedLoopOrbit) -> str:
 def eigenvalue_pairs(values: Sequence[complex] | np.ndarray) -> list[list[float]]:
     """Eigenvalues as ``[re, im]`` pairs (the stored form)."""
     return [[float(np.real(z)), float(np.imag(z))] for z in values]
-
-
-def _finite_or_none(value: float | None) -> float | None:
-    return None if value is None or not math.isfinite(value) else float(value)
 
 
 class _FlatRecord:
@@ -280,7 +282,7 @@ class SynthesisResult:
         return {
             "spectral_radius_initial": self.spectral_radius_initial,
             "spectral_radius_final": self.spectral_radius_final,
-            "spectral_radius_reference": _finite_or_none(self.spectral_radius_reference),
+            "spectral_radius_reference": finite_or_none(self.spectral_radius_reference),
             "target_radius": self.target_radius,
             "converged": self.converged,
             "reason": self.reason,

@@ -22,8 +22,9 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from modelgen.runtime import GeneratedModel
 from synth.errors import InvalidInput  # noqa: E402
+from synth.experiments.paper import YawComparison  # noqa: E402
 from synth.experiments.robustness import RobustnessResult  # noqa: E402
-from synth.experiments.walks import WalkResult, YawComparison  # noqa: E402
+from synth.experiments.walks import WalkResult  # noqa: E402
 
 __all__ = [
     "DPI",

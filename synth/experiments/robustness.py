@@ -72,7 +72,8 @@ from synth.errors import HybridSimulationError, InvalidInput
 from synth.gaits.orbit import ClosedLoopOrbit, load_orbit
 from synth.persistence import plain, record_hash
 from synth.sim.disturbance import Disturbance
-from synth.sim.hybrid import StepRecord, simulate
+from synth.sim.hybrid import simulate
+from synth.sim.records import StepRecord
 
 __all__ = [
     "DIRECTIONS",
