@@ -272,14 +272,13 @@ def _source_key() -> str:
     """Text of everything the generated C depends on besides the model and the loop key."""
     from importlib import metadata, resources
 
-    import synth.control.observer as observer
-    import synth.control.virtual_constraints as virtual_constraints
     import synth.sim.disturbance as disturbance
+    from synth.control.compiled import EXPRESSION_SOURCES
 
     parts = [
         resources.files("templates").joinpath(TEMPLATE).read_text(),
-        *(Path(str(m.__file__)).read_text() for m in (loops, observer, virtual_constraints)),
-        Path(str(disturbance.__file__)).read_text(),
+        *(path.read_text() for path in EXPRESSION_SOURCES),
+        *(Path(str(m.__file__)).read_text() for m in (loops, disturbance)),
         Path(__file__).read_text(),
         scipy.__version__,  # the tableau is scipy's
         metadata.version("casadi"),  # CasADi's code generation
