@@ -18,7 +18,12 @@ from synth.control.virtual_constraints import (
     mirror_output_matrix,
     output_gains,
 )
-from tests.tolerances import FD_STEP, INTEGRATOR_TOL
+from tests.tolerances import (
+    FD_STEP,
+    INTEGRATOR_TOL,
+    PHASE_CONTINUATION_ATOL,
+    PHASE_END_CONTINUITY_RTOL,
+)
 
 ACTUATED = ("fivelink", "biped3d")
 #: ddz from central differences of dz along the closed-loop field (step FD_STEP) vs the
@@ -116,3 +121,36 @@ def test_observer_with_exact_estimate_reproduces_state_feedback() -> None:
     assert_allclose(r["dx"], state_feedback["dx"], rtol=1e-12, atol=1e-9)
     assert_allclose(r["dx_hat"], state_feedback["dx"], rtol=1e-12, atol=1e-9)
     assert_allclose(r["y_error"], 0.0, atol=0)
+
+
+def test_phase_curves_continue_smoothly_beyond_the_step() -> None:
+    """Taylor continuation past both ends: C3 at the ends, the SX and numpy forms agree."""
+    from generated.biped3d import model as biped3d
+    from synth.control.virtual_constraints import PHASE_MARGIN, chebyshev_series_function
+    from synth.gaits.orbit import load_orbit
+
+    curve = load_orbit(biped3d).controller.curves["R"]
+    series = chebyshev_series_function(biped3d.n_q, curve.coefficients.shape[1])
+    lo, hi = sorted((curve.tau_start, curve.tau_end))
+    span = hi - lo
+    margin = PHASE_MARGIN * span  # the series runs this far past the range
+    for end, outward in ((lo - margin, -1.0), (hi + margin, 1.0)):
+        inner = [np.asarray(v) for v in curve(end - outward * 1e-10 * span)]
+        outer = [np.asarray(v) for v in curve(end + outward * 1e-10 * span)]
+        for a, b, order in zip(inner, outer, range(3), strict=True):
+            scale = max(1.0, float(np.max(np.abs(a))))
+            assert np.max(np.abs(a - b)) <= PHASE_END_CONTINUITY_RTOL * scale, order
+        far = end + outward * 0.3 * span
+        q_end, d1_end, d2_end = curve(end)
+        d3_end = (curve(end + outward * 1e-6 * span)[2] - d2_end) / (outward * 1e-6 * span)
+        delta = far - end  # beyond: the cubic with the series' four derivatives at the end
+        expected = q_end + delta * d1_end + delta**2 / 2 * d2_end + delta**3 / 6 * d3_end
+        scale = max(1.0, float(np.max(np.abs(expected))))
+        assert np.max(np.abs(curve(far)[0] - expected)) <= PHASE_END_CONTINUITY_RTOL * scale
+        sx = [
+            np.asarray(v).ravel()
+            for v in series(far, curve.flat(), [curve.tau_start, curve.tau_end])
+        ]
+        for a, b in zip(sx, curve(far), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=PHASE_CONTINUATION_ATOL)
+        assert np.max(np.abs(curve(far)[0])) < 20.0  # rad: bounded (the raw series: ~1e11)
