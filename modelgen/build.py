@@ -47,7 +47,13 @@ Progress = Callable[[str, float], None]
 #: Files of a generated package written by the generator (and checked by the drift test).
 GENERATED_FILES = ("__init__.py", "_casadi.py", "model.c", "model.json")
 #: Files stored beside the generated sources by other tools; a rebuild keeps them.
-DATA_FILES = ("gait.json", "orbit.json", "design.json")
+DATA_FILES = (
+    "gait.json",
+    "orbit.json",
+    "design.json",
+    "robustness.json",
+    "robustness_push_map.png",
+)
 
 
 @dataclass

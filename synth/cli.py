@@ -464,6 +464,11 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="seed of the perturbations (default 0)")
     p.add_argument("--strides", type=_positive(int), help="longest basin run (default 30)")
     p.add_argument("--mu", type=_positive(float), help="friction coefficient (default 0.6)")
+    p.add_argument(
+        "--settling-time",
+        type=_positive(float),
+        help="output dynamics' 2 %% settling time, s (default: the orbit's gains, 0.02)",
+    )
     p.add_argument("--workers", type=_positive(int), help="local worker processes (default: cores)")
     p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port)")
     p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
@@ -487,6 +492,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         seed=args.seed,
         strides=args.strides,
         mu=args.mu,
+        settling_time=args.settling_time,
     )
     stages = _Stages()
     model = _actuated_with(args, stages, "orbit", "no closed loop to perturb").model

@@ -123,34 +123,46 @@ def test_observer_with_exact_estimate_reproduces_state_feedback() -> None:
     assert_allclose(r["y_error"], 0.0, atol=0)
 
 
-def test_phase_curves_continue_smoothly_beyond_the_step() -> None:
-    """Taylor continuation past both ends: C3 at the ends, the SX and numpy forms agree."""
+def test_phase_curves_continue_along_their_tangent_beyond_the_step() -> None:
+    """Past both ends (and the margin): C1 at the widened ends, tangent beyond, SX = numpy."""
     from generated.biped3d import model as biped3d
     from synth.control.virtual_constraints import PHASE_MARGIN, chebyshev_series_function
     from synth.gaits.orbit import load_orbit
 
     curve = load_orbit(biped3d).controller.curves["R"]
     series = chebyshev_series_function(biped3d.n_q, curve.coefficients.shape[1])
+
+    def compiled(tau: float) -> list[np.ndarray]:
+        rng = [curve.tau_start, curve.tau_end]
+        return [np.asarray(v).ravel() for v in series(tau, curve.flat(), rng)]
+
     lo, hi = sorted((curve.tau_start, curve.tau_end))
     span = hi - lo
     margin = PHASE_MARGIN * span  # the series runs this far past the range
     for end, outward in ((lo - margin, -1.0), (hi + margin, 1.0)):
         inner = [np.asarray(v) for v in curve(end - outward * 1e-10 * span)]
         outer = [np.asarray(v) for v in curve(end + outward * 1e-10 * span)]
-        for a, b, order in zip(inner, outer, range(3), strict=True):
+        for a, b, order in zip(inner[:2], outer[:2], range(2), strict=True):
             scale = max(1.0, float(np.max(np.abs(a))))
             assert np.max(np.abs(a - b)) <= PHASE_END_CONTINUITY_RTOL * scale, order
+        q_end, d1_end, _ = curve(end)
         far = end + outward * 0.3 * span
-        q_end, d1_end, d2_end = curve(end)
-        d3_end = (curve(end + outward * 1e-6 * span)[2] - d2_end) / (outward * 1e-6 * span)
-        delta = far - end  # beyond: the cubic with the series' four derivatives at the end
-        expected = q_end + delta * d1_end + delta**2 / 2 * d2_end + delta**3 / 6 * d3_end
-        scale = max(1.0, float(np.max(np.abs(expected))))
-        assert np.max(np.abs(curve(far)[0] - expected)) <= PHASE_END_CONTINUITY_RTOL * scale
+        q, d1, d2 = curve(far)
+        np.testing.assert_allclose(q, q_end + (far - end) * d1_end, rtol=0,
+                                   atol=PHASE_CONTINUATION_ATOL)  # fmt: skip
+        np.testing.assert_allclose(d1, d1_end, rtol=0, atol=PHASE_CONTINUATION_ATOL)
+        assert np.all(d2 == 0.0)
         sx = [
             np.asarray(v).ravel()
             for v in series(far, curve.flat(), [curve.tau_start, curve.tau_end])
         ]
-        for a, b in zip(sx, curve(far), strict=True):
+        for a, b in zip(sx, (q, d1, d2), strict=True):
             np.testing.assert_allclose(a, b, rtol=0, atol=PHASE_CONTINUATION_ATOL)
-        assert np.max(np.abs(curve(far)[0])) < 20.0  # rad: bounded (the raw series: ~1e11)
+        assert np.max(np.abs(q)) < 2.0  # rad: bounded (the raw series there: ~1e11)
+    inside = 0.5 * (lo + hi)  # on the range the series itself, SX and numpy alike
+    sx = [
+        np.asarray(v).ravel()
+        for v in series(inside, curve.flat(), [curve.tau_start, curve.tau_end])
+    ]
+    for a, b in zip(sx, curve(inside), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=PHASE_CONTINUATION_ATOL)

@@ -99,11 +99,11 @@ PUSH_IMPULSE_RTOL = 0.1
 #: Stick figures: points recomputed along the kinematic chain from body rotations and the
 #: spec's offsets vs the model's compiled point functions: round-off of a few products.
 SKELETON_ATOL = 1e-12
-#: Phase curves across an end of their range, evaluated 1e-10 of the range inside and
-#: outside: the two sides differ by the next-higher derivative times that offset
-#: (biped3d's ends: q*'' ~ 5e2, q*''' ~ 1e4 per rad^k, range 0.3 rad: <= 1e-6 relative
-#: to max(1, |q*|)); a jump of the continuation in q*, q*' or q*'' is of order 1.
+#: Phase curves across an end of their widened range, evaluated 1e-10 of the range
+#: inside and outside: the two sides differ by the next-higher derivative times that
+#: offset (biped3d's ends: q*'' ~ 5e2 per rad^2, range 0.3 rad: <= 1e-7 relative to
+#: max(1, |q*|)); a jump of the continuation in q* or q*' is of order 1.
 PHASE_END_CONTINUITY_RTOL = 1e-5
-#: The continuation's SX form (compiled controllers) against its numpy form beyond the
-#: range: the same polynomial, round-off of the series sum (~1e-13 measured); 1e-10.
+#: The continuation's SX form (compiled controllers) against its numpy form: the same
+#: series and tangent, round-off of the series sum (~1e-13 measured); 1e-10.
 PHASE_CONTINUATION_ATOL = 1e-10

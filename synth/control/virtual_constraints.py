@@ -61,7 +61,7 @@ __all__ = [
 #: Settling time of the output dynamics ddz + k1 dz + k0 z = 0 (paper sec. 6.3), s.
 SETTLING_TIME = 0.02
 #: The phase curves' series is used this far (fraction of the phase range) past both ends
-#: before the Taylor continuation takes over: it covers the perturbations of finite
+#: before its tangent takes over: it covers the perturbations of finite
 #: differences and Newton steps around the orbit (1e-5 rad against ranges of ~0.3 rad),
 #: and a degree-60 Chebyshev series stays tame there (T_60(1.002) ~ 22).
 PHASE_MARGIN = 1e-3
@@ -143,8 +143,8 @@ class PhaseCurve:
 
     The controller also needs dq*/dtau and d2q*/dtau2; they are the exact derivatives of
     this one series (so z, dz and ddz stay consistent off the orbit too). Outside the
-    range (a perturbed step that lands late or early) the curve is the third-order
-    Taylor continuation of the series at the nearer end: HZD practice extends virtual
+    range (a perturbed step that lands late or early) the curve continues along the
+    series' tangent at the nearer end: HZD practice extends virtual
     constraints smoothly past the step, and the raw series of degree 60 would swing
     wildly there and make the decoupling matrix singular.
 
@@ -164,8 +164,8 @@ class PhaseCurve:
         """Degree of the series (K - 1)."""
         return int(self.coefficients.shape[1]) - 1
 
-    def series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(n_q, K)`` coefficients of q*, dq*/dtau, d2q*/dtau2, d3q*/dtau3 (zero-padded)."""
+    def series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(n_q, K)`` coefficients of q*, dq*/dtau and d2q*/dtau2 (zero-padded)."""
         K = self.coefficients.shape[1]
         ds = 2.0 / (self.tau_end - self.tau_start)
 
@@ -174,27 +174,22 @@ class PhaseCurve:
             return np.hstack([d, np.zeros((c.shape[0], K - d.shape[1]))])
 
         first = derivative(self.coefficients)
-        second = derivative(first)
-        return self.coefficients, first, second, derivative(second)
+        return self.coefficients, first, derivative(first)
 
     def __call__(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q*, dq*/dtau, d2q*/dtau2)`` at phase ``tau``, each ``(n_q,)``.
 
-        Beyond the phase range and its margin ``PHASE_MARGIN``: the third-order Taylor
-        continuation of the series at the nearer widened end (as
+        Beyond the phase range and its margin ``PHASE_MARGIN``: the tangent of the
+        series at the nearer widened end, ``d2q*/dtau2 = 0`` (as
         :func:`chebyshev_series_function`).
         """
         lo, hi = sorted((self.tau_start, self.tau_end))
         margin = PHASE_MARGIN * (hi - lo)
         end = min(max(tau, lo - margin), hi + margin)
         s = (2.0 * end - self.tau_start - self.tau_end) / (self.tau_end - self.tau_start)
-        q, d1, d2, d3 = (np.asarray(chebyshev.chebval(s, c.T)) for c in self.series())
+        q, d1, d2 = (np.asarray(chebyshev.chebval(s, c.T)) for c in self.series())
         h = tau - end
-        return (
-            q + h * (d1 + h / 2 * (d2 + h / 3 * d3)),
-            d1 + h * (d2 + h / 2 * d3),
-            d2 + h * d3,
-        )
+        return q + h * d1, d1, d2 if h == 0 else np.zeros_like(d2)
 
     def flat(self) -> np.ndarray:
         """The compiled controller's input C: the coefficients, column-major."""
@@ -226,13 +221,13 @@ def chebyshev_series_function(n: int, K: int) -> ca.Function:
 
     On the phase range, widened by ``PHASE_MARGIN`` of its length at both ends, the
     series and its exact derivatives (CasADi's, in tau). Beyond (a late or early
-    touchdown) the curve continues as the third-order Taylor polynomial of the series at
-    the widened end (:meth:`PhaseCurve.__call__` does the same): q*, ..., d3q*/dtau3 are
-    continuous there, so the closed-loop field (which holds d2q*/dtau2) stays
-    continuously differentiable; beyond, it grows at most cubically, where the degree-K
-    series itself would grow like T_K(s). The margin keeps the orbit, whose phase runs
-    exactly over the range, and its neighbourhood inside the analytic series, so the
-    Poincare map stays smooth there.
+    touchdown) the curve continues along its tangent at the widened end
+    (:meth:`PhaseCurve.__call__` does the same): q* and dq*/dtau continuous, so the
+    outputs z and dz/dt are, and d2q*/dtau2 = 0, so the feedforward stays bounded and
+    the decoupling matrix H (I - dq*/dtau dtau/dq) M^-1 B keeps its end value's form,
+    where the degree-K series itself would grow like T_K(s). The margin keeps the orbit,
+    whose phase runs exactly over the range, and its neighbourhood inside the analytic
+    series, so the Poincare map stays smooth there.
     """
     t = ca.SX.sym("t")
     C = ca.SX.sym("C", n * K)
@@ -244,23 +239,16 @@ def chebyshev_series_function(n: int, K: int) -> ca.Function:
     q = ca.mtimes(ca.reshape(C, n, K), ca.vertcat(*T[:K]))
     d1 = ca.jacobian(q, t)
     d2 = ca.jacobian(d1, t)
-    d3 = ca.jacobian(d2, t)
-    inside = ca.Function("phase_series", [t, C, rng], [q, d1, d2, d3])
+    inside = ca.Function("phase_series", [t, C, rng], [q, d1, d2])
     tau = ca.SX.sym("tau")
     margin = PHASE_MARGIN * ca.fabs(rng[1] - rng[0])
-    end = ca.fmin(
-        ca.fmax(tau, ca.fmin(rng[0], rng[1]) - margin), ca.fmax(rng[0], rng[1]) + margin
-    )
-    q_end, d1_end, d2_end, d3_end = inside(end, C, rng)
-    h = tau - end  # zero on the range
+    end = ca.fmin(ca.fmax(tau, ca.fmin(rng[0], rng[1]) - margin), ca.fmax(rng[0], rng[1]) + margin)
+    q_end, d1_end, d2_end = inside(end, C, rng)
+    h = tau - end  # zero on the widened range
     return ca.Function(
         "phase_curve",
         [tau, C, rng],
-        [
-            q_end + h * (d1_end + h / 2 * (d2_end + h / 3 * d3_end)),
-            d1_end + h * (d2_end + h / 2 * d3_end),
-            d2_end + h * d3_end,
-        ],
+        [q_end + h * d1_end, d1_end, ca.if_else(h == 0, d2_end, ca.SX.zeros(n))],
         ["tau", "C", "range"],
         ["qs", "dqs", "ddqs"],
     )

@@ -30,6 +30,7 @@ __all__ = [
     "DPI",
     "com_top_view",
     "convergence",
+    "failure_label",
     "phase_portraits",
     "push_map",
     "skeleton",
@@ -412,14 +413,17 @@ def stick_strip(
     return _save(fig, path)
 
 
-#: Short labels of the simulator's error classes in the push map.
-_FAILURE_LABELS = {
-    "ContactInfeasible": "slip/lift",
-    "GuardNotReached": "no touchdown",
-    "FootScuff": "scuff",
-    "IntegrationFailed": "singular",
-    "DecouplingSingular": "singular",
-}
+def failure_label(failure: Mapping[str, Any]) -> str:
+    """A short label of how a run fell (its error class, the contact case by message)."""
+    error, message = failure["error"], failure.get("message", "")
+    if error == "ContactInfeasible":
+        return "slip" if "friction" in message else "lift-off"
+    return {
+        "GuardNotReached": "no touchdown",
+        "FootScuff": "scuff",
+        "IntegrationFailed": "integration",
+        "DecouplingSingular": "singular",
+    }.get(error, error)
 
 
 def push_map(result: RobustnessResult, path: str | Path) -> Path:
@@ -441,17 +445,17 @@ def push_map(result: RobustnessResult, path: str | Path) -> Path:
                 ax.plot(force, run.spec.onset, "o", color="tab:green", ms=9)
             else:
                 ax.plot(force, run.spec.onset, "x", color="tab:red", ms=10, mew=2)
-                label = _FAILURE_LABELS.get(run.failure["error"], run.failure["error"])
-                ax.annotate(label, (force, run.spec.onset), textcoords="offset points",
-                            xytext=(0, 7), ha="center", fontsize=8, color="tab:red")  # fmt: skip
+                ax.annotate(failure_label(run.failure), (force, run.spec.onset),
+                            textcoords="offset points", xytext=(0, 7), ha="center",
+                            fontsize=8, color="tab:red")  # fmt: skip
+        found = []
         for name in names:
             value = result.push_tolerance.get(name)
+            found.append(f"{name} {'falls unpushed' if value is None else f'{value:.0f} N'}")
             if value is not None:
                 sign = 1.0 if name[0] == "+" else -1.0
                 ax.axvline(sign * value, color="0.3", ls="--", lw=1.0)
-                ax.annotate(f"{name}: {value:.0f} N", (sign * value, 1.0), ha="center",
-                            xycoords=("data", "axes fraction"), fontsize=9,
-                            xytext=(0, 3), textcoords="offset points")  # fmt: skip
+        ax.set_title("push tolerance (onset 0): " + ", ".join(found), fontsize=10)
         ax.axvline(0.0, color="0.8", lw=0.8)
         ax.set_xlabel(
             f"push force along world {'xy'[axis]} ({'frontal' if axis == 0 else 'sagittal'}), N"
@@ -464,10 +468,10 @@ def push_map(result: RobustnessResult, path: str | Path) -> Path:
         plt.Line2D([], [], marker="x", color="tab:red", ls="", mew=2, label="fell"),
         plt.Line2D([], [], color="0.3", ls="--", label="push tolerance (onset 0)"),
     ]
-    axes[1].legend(handles=ax_handles, loc="lower right", fontsize=9)
+    fig.legend(handles=ax_handles, loc="lower center", ncol=3, fontsize=9)
     fig.suptitle(
         f"{result.model}: push map (paper Fig. 3 setting: 90 % velocity-estimate error, push "
         f"at the COM for {s.push_duration:.0%} of step {s.push_step}, mu = {s.mu:g})"
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return _save(fig, path)

@@ -65,6 +65,7 @@ from synth.control.observer import (
     high_gain_observer,
     velocity_error_start,
 )
+from synth.control.virtual_constraints import output_gains
 from synth.cycle import Section, domain_cycle
 from synth.design.options import ObserverOptions
 from synth.design.results import design_path, load_result, orbit_hash, stored_design
@@ -131,6 +132,8 @@ class RobustnessSettings:
         rtol: DOP853 tolerance of every run (relative and absolute).
         max_step_ratio: A step longer than this many orbit step times is a fall
             (``GuardNotReached``: the swing foot hovers instead of touching down).
+        settling_time: Output dynamics of the controller (s, 2 % settling of
+            ``ddz + k1 dz + k0 z = 0``); ``None``: the orbit's gains (the paper's 20 ms).
     """
 
     epsilons: tuple[float, ...] = (1e-3, 1e-2, 3e-2, 1e-1)
@@ -155,6 +158,7 @@ class RobustnessSettings:
     observer_bandwidth: float = 40.0
     rtol: float = 1e-8
     max_step_ratio: float = 3.0
+    settling_time: float | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, problem: str) -> InvalidInput:
@@ -177,6 +181,10 @@ class RobustnessSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise bad(name, f"must be a finite number > 0, got {value}")
+        if self.settling_time is not None and not (
+            math.isfinite(self.settling_time) and self.settling_time > 0
+        ):
+            raise bad("settling_time", f"must be a finite number > 0, got {self.settling_time}")
         if self.push_step > 2 * self.push_strides:
             raise bad("push_step", f"step {self.push_step} is after the push runs end")
 
@@ -272,7 +280,11 @@ class LoopContext:
 
 @functools.lru_cache(maxsize=4)
 def loop_context(
-    package_dir: str, design: str | None, bandwidth: float, modulo_yaw: bool | None
+    package_dir: str,
+    design: str | None,
+    bandwidth: float,
+    modulo_yaw: bool | None,
+    settling_time: float | None = None,
 ) -> LoopContext:
     """Build (once per process) the context of the model in ``package_dir``.
 
@@ -282,10 +294,15 @@ def loop_context(
             there is none).
         bandwidth: High-gain observer (rad/s) when the design holds no observer.
         modulo_yaw: As :class:`RobustnessSettings`.
+        settling_time: As :class:`RobustnessSettings`.
     """
     model = GeneratedModel(Path(package_dir))
     orbit = load_orbit(model)
     controller, observer, source = stored_design(orbit, design)
+    if settling_time is not None:
+        controller = controller.with_parameters(gains=output_gains(settling_time))
+        observer = None if observer is None else observer.with_controller(controller)
+        source += f"; output gains for {settling_time * 1e3:g} ms settling"
     if observer is None:  # the design's measurements, a high-gain seed's gains
         measurement = ObserverOptions().measurement(model)
         observer = high_gain_observer(controller, measurement, orbit.x0[: model.n_q], bandwidth)
@@ -349,7 +366,10 @@ def execute(
 ) -> RunOutcome:
     """Run ``spec`` (module docstring); module-level so that cluster workers can run it."""
     start = time.perf_counter()
-    ctx = loop_context(package_dir, design, settings.observer_bandwidth, settings.modulo_yaw)
+    ctx = loop_context(
+        package_dir, design, settings.observer_bandwidth, settings.modulo_yaw,
+        settings.settling_time,
+    )  # fmt: skip
     model, orbit = ctx.model, ctx.orbit
     observed = spec.feedback == "observer"
     if spec.kind == "basin":
@@ -604,7 +624,10 @@ def measure_robustness(
     report = progress or (lambda _line: None)
     package = str(Path(model.package_dir).absolute())
     design_arg = None if design is None else str(Path(design).absolute())
-    ctx = loop_context(package, design_arg, settings.observer_bandwidth, settings.modulo_yaw)
+    ctx = loop_context(
+        package, design_arg, settings.observer_bandwidth, settings.modulo_yaw,
+        settings.settling_time,
+    )  # fmt: skip
     with _cluster(scheduler, workers) as client:
         _t, _x, u_orbit = ctx.orbit.samples()
         n_workers = len(client.scheduler_info()["workers"])
