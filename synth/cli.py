@@ -1,4 +1,4 @@
-"""The ``synth`` command: gaits, exact closed-loop orbits and designs of any robot model.
+"""The ``synth`` command: gaits, exact orbits, designs and robustness of any robot model.
 
 Usage::
 
@@ -7,6 +7,9 @@ Usage::
     synth orbit  MODEL|SPEC [--degree N] [--out DIR] [--force] [--json]
     synth design MODEL|SPEC [--options FILE] [--modulo-yaw] [--no-yaw-measurements]
                  [--no-controller] [--no-observer] [--out DIR] [--json]
+    synth robustness MODEL|SPEC [--design FILE] [--eps E ...] [--n N] [--seed S]
+                 [--strides N] [--mu MU] [--settling-time S] [--workers W]
+                 [--scheduler ADDRESS] [--out DIR] [--json]
 
 ``MODEL`` is a built-in name (``compass``, ``fivelink``, ``biped3d``: the installed
 package ``generated.<name>``); ``SPEC`` is the path of a robot TOML, built with
