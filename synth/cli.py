@@ -481,7 +481,6 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
 def _cmd_robustness(args: argparse.Namespace) -> int:
     from synth.experiments.figures import push_map
     from synth.experiments.robustness import (
-        PAPER_PUSH_FORCE,
         RobustnessSettings,
         measure_robustness,
         with_changes,
@@ -543,7 +542,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             f"  basin (converged within {settings.strides} strides): {basin}",
             f"  push tolerance (first {settings.push_duration:.0%} of step "
             f"{settings.push_step}): {tolerance}",
-            f"  paper push ({PAPER_PUSH_FORCE:.0f} N frontal): {fate}",
+            f"  paper push ({result.paper_push.spec.force[0]:.0f} N frontal): {fate}",
             f"  written to {path}; push map {figure}",
         ],
     )

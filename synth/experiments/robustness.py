@@ -70,6 +70,7 @@ from synth.cycle import Section, domain_cycle
 from synth.design.options import ObserverOptions
 from synth.design.results import design_path, load_result, orbit_hash, stored_design
 from synth.errors import HybridSimulationError, InvalidInput
+from synth.experiments.walks import PAPER_FORCE, PAPER_PUSH_STEP
 from synth.gaits.orbit import ClosedLoopOrbit, load_orbit
 from synth.persistence import plain, record_hash
 from synth.sim.disturbance import Disturbance
@@ -78,7 +79,6 @@ from synth.sim.records import StepRecord
 
 __all__ = [
     "DIRECTIONS",
-    "PAPER_PUSH_FORCE",
     "RobustnessSettings",
     "RunSpec",
     "RunOutcome",
@@ -97,8 +97,6 @@ DIRECTIONS: dict[str, tuple[float, float, float]] = {
     "+y": (0.0, 1.0, 0.0),
     "-y": (0.0, -1.0, 0.0),
 }
-#: The paper's push (sec. 6.4): 70 N in the frontal plane, at the centre of mass.
-PAPER_PUSH_FORCE = 70.0
 #: Torque samples per step for the peak torque (plus both ends).
 TORQUE_SAMPLES = 24
 
@@ -146,7 +144,7 @@ class RobustnessSettings:
     mu: float = 0.6
     modulo_yaw: bool | None = None
     velocity_error: float = PAPER_VELOCITY_ERROR
-    push_step: int = 5
+    push_step: int = PAPER_PUSH_STEP
     push_duration: float = 0.2
     push_strides: int = 15
     push_start: float = 8.0
@@ -654,7 +652,8 @@ def measure_robustness(
         basin_runs = submit(_basin_specs(settings))
         basin, failures = _fractions(basin_runs)
         report(f"  basin: {basin}")
-        paper = submit([_push("+x", PAPER_PUSH_FORCE, settings.push_strides)])[0]
+        paper_run = RunSpec("push", "observer", settings.push_strides, force=PAPER_FORCE)
+        paper = submit([paper_run])[0]
         map_specs = [
             _push(d, f, settings.push_map_strides, onset)
             for d in DIRECTIONS for f in settings.push_map_forces
