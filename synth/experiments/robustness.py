@@ -40,6 +40,10 @@ clearance (m).
 existing scheduler), and results are gathered as they finish. Each run's random draw
 is seeded by its own index, and results are ordered by run, so the same seed gives the
 same numbers on any number of workers.
+
+One module (~700 lines) because the measurement is one definition: the settings, the
+run a worker executes and the searches built on it state the same quantities, and the
+JSON keys of the result are the issue's contract.
 """
 
 from __future__ import annotations
