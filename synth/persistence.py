@@ -1,9 +1,9 @@
 """Data files: atomic writes, deterministic JSON text and one-line errors naming the field.
 
-Every file synth writes (gait, orbit, design results, run results) goes through
-:func:`write_json` / :func:`write_atomic`, so a reader never sees a half-written file and a
-failure leaves the previous file intact; every file it reads goes through
-:func:`read_json` and the field readers, so a malformed file is one
+Every file synth writes (gait, orbit, design results, robustness results) goes through
+:func:`write_json` (atomic, :func:`modelgen.files.write_text_atomic`), so a reader never
+sees a half-written file and a failure leaves the previous file intact; every file it
+reads goes through :func:`read_json` and the field readers, so a malformed file is one
 :class:`DataFileError` line ``<file>: <field>: <problem>``.
 
 Written files get the user's normal permissions (``0666`` masked by the umask).
@@ -31,7 +31,6 @@ __all__ = [
     "read_json",
     "record_hash",
     "scalar_field",
-    "write_atomic",
     "write_json",
 ]
 
@@ -53,15 +52,6 @@ class DataFileError(SynthError, ValueError):
         super().__init__(f"{source}: {field}: {problem}")
 
 
-def write_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically (:func:`modelgen.files.write_text_atomic`).
-
-    A reader never sees a half-written file, a failure leaves the old file intact, and the
-    file gets mode ``0666 & ~umask``. Returns the path.
-    """
-    return write_text_atomic(Path(path), text)
-
-
 def record_hash(record: Any) -> str:
     """SHA-256 of a JSON record with sorted keys: what a derived file records of its input."""
     return hashlib.sha256(json.dumps(plain(record), sort_keys=True).encode()).hexdigest()
@@ -69,7 +59,7 @@ def record_hash(record: Any) -> str:
 
 def write_json(path: str | Path, record: Any) -> Path:
     """Write ``record`` as deterministic JSON text (:func:`dumps`), atomically."""
-    return write_atomic(path, dumps(plain(record)) + "\n")
+    return write_text_atomic(Path(path), dumps(plain(record)) + "\n")
 
 
 def read_json(path: str | Path, error: type[DataFileError] = DataFileError) -> Any:
