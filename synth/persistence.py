@@ -31,6 +31,7 @@ __all__ = [
     "read_json",
     "record_hash",
     "scalar_field",
+    "settings_file",
     "write_json",
 ]
 
@@ -50,6 +51,19 @@ class DataFileError(SynthError, ValueError):
         self.problem = problem
         self.refresh = refresh
         super().__init__(f"{source}: {field}: {problem}")
+
+
+def settings_file(path: str | Path | None, beside_spec: Path | None, builtin: Path) -> Path | None:
+    """The settings file of a model, in synth's one lookup order.
+
+    ``path`` (``--options FILE``) if given; else ``beside_spec`` (``<spec>.<kind>.toml``
+    of a robot spec, ``None`` for a built-in model) if it exists; else ``builtin`` (the
+    shipped file of the model's name) if it exists; else ``None`` (the defaults).
+    """
+    if path is not None:
+        return Path(path)
+    found = [p for p in (beside_spec, builtin) if p is not None and p.is_file()]
+    return found[0] if found else None
 
 
 def record_hash(record: Any) -> str:

@@ -28,7 +28,7 @@ from typing import Any
 
 from modelgen.runtime import GeneratedModel
 from synth.design.options import ControllerOptions, ObserverOptions
-from synth.persistence import DataFileError
+from synth.persistence import DataFileError, settings_file
 
 __all__ = [
     "DesignSettingsError",
@@ -130,8 +130,6 @@ def settings_for(
     3. ``synth/design/builtin/<model name>.toml``, if there is one;
     4. the defaults of :class:`ControllerOptions` and :class:`ObserverOptions`.
     """
-    if path is not None:
-        return load_settings(path)
-    found = [spec_settings_path(spec)] if spec is not None else []
-    found = [p for p in [*found, builtin_settings_path(model.name)] if p.is_file()]
-    return load_settings(found[0]) if found else (ControllerOptions(), ObserverOptions())
+    beside = None if spec is None else spec_settings_path(spec)
+    file = settings_file(path, beside, builtin_settings_path(model.name))
+    return (ControllerOptions(), ObserverOptions()) if file is None else load_settings(file)

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
-from synth.persistence import DataFileError
+from synth.persistence import DataFileError, settings_file
 
 __all__ = [
     "DEFAULT_Q_BOUND",
@@ -481,8 +481,6 @@ def options_for(
     3. ``synth/gaits/builtin/<model name>.toml``, if there is one;
     4. :func:`default_options` derived from the model.
     """
-    if path is not None:
-        return load_options(path, model)
-    found = [spec_options_path(spec)] if spec is not None else []
-    found = [p for p in [*found, builtin_options_path(model.name)] if p.is_file()]
-    return load_options(found[0], model) if found else default_options(model)
+    beside = None if spec is None else spec_options_path(spec)
+    file = settings_file(path, beside, builtin_options_path(model.name))
+    return default_options(model) if file is None else load_options(file, model)
