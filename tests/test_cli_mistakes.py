@@ -22,6 +22,7 @@ from modelgen.build import build
 from modelgen.runtime import GeneratedModel
 from synth.cli import EXIT_USAGE, main
 from synth.gaits.options import default_options, options_for, rigid_legs
+from tests.test_cli import run as modelgen_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "examples" / "threelink.toml"
@@ -40,16 +41,6 @@ def _one_line(code: int, err: str, *needles: str) -> str:
     for needle in needles:
         assert needle in lines[0], lines[0]
     return lines[0]
-
-
-def _modelgen(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "modelgen.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        check=False,
-    )
 
 
 @pytest.fixture
@@ -79,7 +70,7 @@ def test_output_folder_that_is_a_file(walker: Path, capsys: pytest.CaptureFixtur
     afile.write_text("x")
     code, _, err = _synth(["gait", str(walker), "--out", str(afile)], capsys)
     _one_line(code, err, str(afile), "is a file")
-    proc = _modelgen("build", str(walker), "--out", str(afile), cwd=walker.parent)
+    proc = modelgen_run("build", str(walker), "--out", str(afile), cwd=walker.parent)
     assert proc.returncode == EXIT_USAGE and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
         f"modelgen: error: {afile}: is a file, not a folder (choose another --out)"
@@ -94,7 +85,7 @@ def test_read_only_output_folder(walker: Path, capsys: pytest.CaptureFixture[str
     try:
         code, _, err = _synth(["gait", str(walker), "--out", str(locked)], capsys)
         _one_line(code, err, str(locked), "not writable")
-        proc = _modelgen("build", str(walker), "--out", str(locked), cwd=walker.parent)
+        proc = modelgen_run("build", str(walker), "--out", str(locked), cwd=walker.parent)
         assert proc.returncode == EXIT_USAGE and "not writable" in proc.stderr
     finally:
         locked.chmod(0o755)
@@ -131,7 +122,7 @@ def test_written_files_have_normal_permissions(tmp_path: Path) -> None:
 def test_one_output_convention_for_both_commands(
     walker: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    proc = _modelgen("build", str(walker), cwd=walker.parent)
+    proc = modelgen_run("build", str(walker), cwd=walker.parent)
     assert proc.returncode == 0, proc.stderr
     assert (walker.parent / "build" / "threelink" / "model.json").is_file()
     code, _, err = _synth(["orbit", str(walker)], capsys)  # finds the same package
