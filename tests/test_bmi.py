@@ -2,8 +2,8 @@
 
 Planted family: ``A(theta) = A0 + sum theta_k dA_k`` with ``A0 = S - sum Delta*_k dA_k``
 and ``S`` Schur, so ``theta = Delta*`` stabilizes ``A0``. Certificates are recomputed
-here from the returned ``Delta`` and ``W`` (eigenvalues, LMI eigenvalues), not read off
-the result objects.
+here from the returned ``Delta`` and ``W`` (Cholesky factors, eigenvalues, matrix
+powers), not read off the result objects.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from synth.errors import BMIInfeasible, SynthesisError
+from synth.errors import SynthesisError
 from synth.synthesis import (
     bmi_step,
     certify,
@@ -22,7 +22,14 @@ from synth.synthesis import (
     lyapunov_rate,
     sensitivity_basis,
 )
-from synth.synthesis.bmi import LMI_CHECK_MARGIN, lmi_matrix, step_problem
+from synth.synthesis.bmi import (
+    CHECK_RTOL,
+    KAPPA,
+    RATE_RTOL,
+    certified_weight,
+    step_problem,
+    transient_bound,
+)
 from tests.tolerances import BMI_GAUGE_ATOL, BMI_HULL_ATOL, BMI_LINEAR_ATOL
 
 SEED = 20240611
@@ -31,6 +38,12 @@ TARGET = 0.9
 
 def rho(A: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def rate_of(A: np.ndarray, W: np.ndarray) -> float:
+    """||L^-1 A L||_2 for W = L L^T, by numpy's own Cholesky and solve."""
+    L = np.linalg.cholesky(W)
+    return float(np.linalg.norm(np.linalg.solve(L, A @ L), 2))
 
 
 def planted(n: int, p: int, seed: int, rho_S: float = 0.5, scale: float = 1.0):
@@ -50,79 +63,94 @@ def affine(A0: np.ndarray, dA: np.ndarray):
     return (lambda th: A0 + np.tensordot(th, dA, axes=1)), (lambda th: dA)
 
 
-def assert_step_certificate(A0: np.ndarray, dA: np.ndarray, step) -> None:
-    """Recompute the step's LMI in numpy from (Delta, W, level)."""
+def assert_step_certificate(A0: np.ndarray, dA: np.ndarray, step, kappa: float = KAPPA) -> None:
+    """Recompute the step's certificate in numpy from (Delta, W, rate)."""
     A_bar = A0 + np.tensordot(step.delta, dA, axes=1)
-    assert np.linalg.eigvalsh(step.W)[0] > 0
-    c = 1 - step.gamma if step.mode == "gamma" else step.beta**2
+    eig = np.linalg.eigvalsh(step.W)
+    assert eig[0] >= 1 - CHECK_RTOL and eig[-1] <= kappa * (1 + CHECK_RTOL)
+    # the paper's LMI (42) with c = rate^2: [[W, Abar W], [*, c W]] >= 0
     AW = A_bar @ step.W
-    lmi = np.block([[step.W, AW], [AW.T, c * step.W]])
-    assert np.linalg.eigvalsh(lmi)[0] >= LMI_CHECK_MARGIN
-    assert step.delta_bound >= step.delta @ step.delta - BMI_LINEAR_ATOL
+    lmi = np.block([[step.W, AW], [AW.T, step.rate**2 * step.W]])
+    assert np.linalg.eigvalsh(lmi)[0] >= -CHECK_RTOL * np.linalg.norm(lmi, 2)
+    assert rate_of(A_bar, step.W) <= step.rate * (1 + CHECK_RTOL)
+    assert step.delta_norm <= step.trust_radius * (1 + BMI_LINEAR_ATOL)
     assert rho(A_bar) == pytest.approx(step.predicted_radius, rel=1e-12)
 
 
-def test_planted_affine_family_reaches_schur() -> None:
+def test_planted_family_reaches_target_with_monotone_certified_decrease() -> None:
     A0, dA, _ = planted(6, 4, SEED, scale=1.5)
     assert rho(A0) > 1.5  # strongly unstable start
 
     lines: list[str] = []
     result = iterate(
-        np.zeros(4),
-        *affine(A0, dA),
-        TARGET,
-        20,
-        trust_radius=0.5,
+        np.zeros(4), *affine(A0, dA), TARGET, 30, trust_radius=0.5,
         progress=lambda rec: lines.append(rec.line()),
-    )
+    )  # fmt: skip
     assert result.converged, result.reason
     A_final = A0 + np.tensordot(result.theta, dA, axes=1)
-    assert rho(A_final) <= TARGET
-    assert result.radius == pytest.approx(rho(A_final), rel=1e-12)
+    assert rho(A_final) <= rate_of(A_final, result.W) <= TARGET
+    assert result.rate == pytest.approx(rate_of(A_final, result.W), rel=1e-10)
     assert len(lines) == len(result.history) and all("\n" not in s for s in lines)
-    assert {rec.mode for rec in result.history} <= {"beta", "gamma"}
-    # Every accepted step's LMI, rechecked from its Delta and W.
+    # Every accepted step's certificate, rechecked from its Delta and W, and the certified
+    # rate of the TRUE Jacobian decreases at every accepted step.
     theta = np.zeros(4)
-    for step in result.steps:
-        assert_step_certificate(A0 + np.tensordot(theta, dA, axes=1), dA, step)
+    accepted = [rec for rec in result.history if rec.accepted]
+    for rec, step in zip(accepted, result.steps, strict=True):
+        A_l = A0 + np.tensordot(theta, dA, axes=1)
+        assert_step_certificate(A_l, dA, step)
         theta = theta + step.delta
+        assert rec.rate == pytest.approx(rate_of(A0 + np.tensordot(theta, dA, axes=1), step.W))
+        assert rec.rate < rec.rate_before
     np.testing.assert_allclose(theta, result.theta, rtol=0, atol=1e-14)
-    # Direct Lyapunov certificate of the true final A with the last W, recomputed here.
-    assert result.W is not None
-    L = np.linalg.cholesky(result.W)
-    rate = np.linalg.norm(np.linalg.solve(L, A_final @ L), 2)
+    # The transient the certificate claims, against matrix powers computed here.
+    bound = np.sqrt(np.linalg.cond(result.W))
+    P = np.eye(6)
+    for k in range(1, 60):
+        P = P @ A_final
+        assert np.linalg.norm(P, 2) <= bound * result.rate**k * (1 + 1e-9)
     cert = certify(A_final, result.approximations, result.W)
-    assert cert.stable == (rate < 1)
-    assert cert.lyapunov_rate == pytest.approx(rate, rel=1e-10)
-    assert cert.spectral_radius <= cert.lyapunov_rate + 1e-12
+    assert cert.stable and cert.lyapunov_rate == pytest.approx(result.rate, rel=1e-10)
 
 
-def test_strongly_unstable_start_begins_in_beta_mode() -> None:
-    A0, dA, _ = planted(5, 3, SEED + 1, scale=3.0)
-    step = bmi_step(A0, dA, trust_radius=0.3)
-    assert step.mode == "beta" and step.gamma is None and step.beta is not None
-    assert step.predicted_radius <= step.beta
-    assert_step_certificate(A0, dA, step)
-    with pytest.raises(BMIInfeasible, match="gamma SDP") as info:
-        bmi_step(A0, dA, trust_radius=0.3, mode="gamma")
-    assert "\n" not in str(info.value)
+def test_known_optimum_of_a_shifted_family() -> None:
+    # A(theta) = diag(3, 2.6) + theta I: rho is smallest, 0.2, at theta = -2.8, where the
+    # matrix is normal and W = I certifies exactly rho.
+    A0, dA = np.diag([3.0, 2.6]), np.eye(2)[None]
+    result = iterate(np.zeros(1), *affine(A0, dA), 0.0, 40, trust_radius=0.5)
+    assert not result.converged
+    assert result.theta[0] == pytest.approx(-2.8, abs=0.01)
+    assert 0.2 <= result.rate <= 0.2 * (1 + 10 * RATE_RTOL)
 
 
-def test_vanishing_sensitivities_raise_one_line() -> None:
-    A0 = np.diag([2.0, 0.5, -0.3])
-    with pytest.raises(BMIInfeasible, match="sensitivities vanish") as info:
-        bmi_step(A0, np.zeros((4, 3, 3)), trust_radius=1.0)
-    assert "\n" not in str(info.value)
-    with pytest.raises(BMIInfeasible, match="sensitivities vanish"):
-        iterate(np.zeros(4), lambda th: A0, lambda th: np.full((4, 3, 3), 1e-300), TARGET, 5)
+def test_kappa_bounds_the_transient_of_a_nilpotent_family() -> None:
+    # A(theta) = [[0, 10], [theta, 0]]: theta = 0 is nilpotent (rho 0) but
+    # ||A|| = 10. With cond(W) <= kappa the best certified rate at theta = 0 is
+    # 10 / sqrt(kappa) (W = diag(kappa, 1)): the cap trades rate for transient.
+    A0 = np.array([[0.0, 10.0], [0.0, 0.0]])
+    for kappa in (4.0, 100.0):
+        W, rate = certified_weight(A0, kappa)
+        assert np.linalg.cond(W) <= kappa * (1 + 1e-9)
+        assert rate == pytest.approx(10 / np.sqrt(kappa), rel=1e-3)
+        assert transient_bound(A0)[0] == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize("mode", ["beta", "gamma"])
+def test_transient_bound_against_powers() -> None:
+    A, _, _ = planted(5, 1, SEED + 8, rho_S=0.5, scale=1.0)
+    A = A / (1.2 * rho(A))
+    powers = [np.linalg.norm(np.linalg.matrix_power(A, k), 2) for k in range(1, 300)]
+    value, k = transient_bound(A)
+    assert value == pytest.approx(max(powers), rel=1e-12) and powers[k - 1] == value
+    W, rate = certified_weight(A, 1e4)
+    assert rho(A) <= rate < 1
+    assert all(p <= np.sqrt(np.linalg.cond(W)) * rate ** (i + 1) * (1 + 1e-9)
+               for i, p in enumerate(powers))  # fmt: skip
+
+
 @pytest.mark.parametrize("m", [0, 2])
-def test_step_problems_are_dpp(mode: str, m: int) -> None:
-    sp = step_problem(4, 3, m, mode)  # type: ignore[arg-type]
+def test_step_problems_are_dpp(m: int) -> None:
+    sp = step_problem(4, 3, m)
     assert sp.problem.is_dpp()
-    assert step_problem(4, 3, m, mode) is sp  # built once, re-solved from parameters
+    assert step_problem(4, 3, m) is sp  # built once, re-solved from parameters
 
 
 def test_gauge_basis_removes_null_directions() -> None:
@@ -135,12 +163,12 @@ def test_gauge_basis_removes_null_directions() -> None:
     null = np.linalg.svd(T)[2][4:]  # (2, 6): T @ null.T = 0
     np.testing.assert_allclose(np.tensordot(null, dA, axes=1), 0, atol=BMI_GAUGE_ATOL)
 
-    step = bmi_step(A0, dA, trust_radius=1.0, basis=N)
-    assert step.effective_parameters == 4
+    W0, _ = certified_weight(A0)
+    step = bmi_step(A0, dA, W0, trust_radius=1.0, basis=N)
     np.testing.assert_allclose(null @ step.delta, 0, atol=BMI_GAUGE_ATOL)
     assert_step_certificate(A0, dA, step)
 
-    result = iterate(np.zeros(6), *affine(A0, dA), TARGET, 20, basis=N)
+    result = iterate(np.zeros(6), *affine(A0, dA), TARGET, 30, basis=N)
     assert result.converged, result.reason
     assert rho(A0 + np.tensordot(result.theta, dA, axes=1)) <= TARGET
 
@@ -155,9 +183,9 @@ def test_mildly_nonlinear_family_converges_on_true_jacobians() -> None:
     def sensitivities(th: np.ndarray) -> np.ndarray:
         return dA + 2 * th[:, None, None] * B
 
-    result = iterate(np.zeros(4), jacobian, sensitivities, TARGET, 30, trust_radius=0.5)
+    result = iterate(np.zeros(4), jacobian, sensitivities, TARGET, 40, trust_radius=0.5)
     assert result.converged, result.reason
-    assert rho(jacobian(result.theta)) <= TARGET
+    assert rate_of(jacobian(result.theta), result.W) <= TARGET
     # The recorded radii are the true ones, not the linear model's.
     theta = np.zeros(4)
     accepted = [rec for rec in result.history if rec.accepted]
@@ -172,8 +200,10 @@ def test_linear_constraint_and_accept_callback() -> None:
     assert rho(A0) > 1
     G = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
     h = np.array([0.05, 0.05])
-    step = bmi_step(A0, dA, trust_radius=1.0, linear_constraint=(G, h))
+    W0, _ = certified_weight(A0)
+    step = bmi_step(A0, dA, W0, trust_radius=1.0, linear_constraint=(G, h))
     assert np.all(G @ step.delta <= h + BMI_LINEAR_ATOL)
+    assert step.rate < step.rate_start
 
     veto = lambda th, A: (False, "gain measure grew")  # noqa: E731
     result = iterate(np.zeros(3), *affine(A0, dA), TARGET, 10, min_trust_radius=0.2, accept=veto)
@@ -182,6 +212,38 @@ def test_linear_constraint_and_accept_callback() -> None:
         not r.accepted and r.why == "gain measure grew" for r in result.history
     )
     np.testing.assert_array_equal(result.theta, np.zeros(3))
+
+
+def test_no_certified_decrease_stops_in_one_line() -> None:
+    A0 = np.diag([2.0, 0.5, -0.3])
+    result = iterate(np.zeros(4), lambda th: A0, lambda th: np.zeros((4, 3, 3)), TARGET, 5)
+    assert not result.converged and "certifies a lower rate" in result.reason
+    assert "\n" not in result.reason and len(result.history) == 1
+
+
+def test_check_step_refuses_tampered_results() -> None:
+    A0, dA, _ = planted(4, 3, SEED + 6, scale=0.5)
+    W0, _ = certified_weight(A0)
+    step = bmi_step(A0, dA, W0, trust_radius=1.0)
+    args = (A0, dA, step.delta, step.W, step.rate, KAPPA, 1.0)
+    cond, margin = check_step(*args)
+    assert cond == pytest.approx(step.W_condition) and margin == pytest.approx(step.lmi_margin)
+
+    for tampered, what in [
+        ((A0, dA, step.delta, 0.5 * step.W, *args[4:]), "eigenvalues of W"),
+        ((*args[:4], 0.9 * step.rate, *args[5:]), "exceeds the rate"),
+        ((*args[:5], 0.5 * np.linalg.cond(step.W), 1.0), "eigenvalues of W"),
+        ((*args[:6], 0.5 * step.delta_norm), "trust radius"),
+    ]:
+        with pytest.raises(SynthesisError, match=what) as info:
+            check_step(*tampered)  # type: ignore[arg-type]
+        assert "\n" not in str(info.value)
+
+    # A solver that reports "optimal" at loose tolerances returns points the numpy recheck
+    # refuses; the step counts them as infeasible, so whatever it returns is certified.
+    loose = {"max_threads": 1, "tol_gap_abs": 0.1, "tol_gap_rel": 0.1, "tol_feas": 0.1}
+    loose_step = bmi_step(A0, dA, W0, trust_radius=1.0, solver_options=loose)
+    assert_step_certificate(A0, dA, loose_step)
 
 
 def test_hull_membership_and_hand_computed_distance() -> None:
@@ -204,38 +266,6 @@ def test_theorem2_hull_alone_is_not_a_proof() -> None:
     assert cert.in_hull and rho(A) == pytest.approx(1.0)
     assert not cert.stable and not cert.common_certificate
     assert cert.lyapunov_rate == pytest.approx(lyapunov_rate(A, np.eye(2)))
-
-
-def test_check_step_refuses_tampered_results() -> None:
-    A0, dA, _ = planted(4, 3, SEED + 6, scale=0.5)
-    step = bmi_step(A0, dA, trust_radius=1.0)
-    args = (A0, dA, step.delta, step.W, step.mode, step.level, step.delta_bound, 1.0)
-    margin, cond = check_step(*args)
-    assert margin == pytest.approx(step.lmi_margin) and cond == pytest.approx(step.W_condition)
-
-    indefinite = step.W - 2 * np.linalg.eigvalsh(step.W)[-1] * np.eye(4)
-    for tampered, what in [
-        ((A0, dA, step.delta, indefinite, *args[4:]), "not positive definite"),
-        ((*args[:6], 0.5 * step.delta @ step.delta - 1e-3, 1.0), "delta ="),
-        ((*args[:5], 1.5 if step.mode == "beta" else 0.999, *args[6:]), "LMI minimum"),
-        ((*args[:7], 0.5 * step.delta_norm), "trust radius"),
-    ]:
-        if what == "LMI minimum" and step.mode == "beta":
-            tampered = (*args[:5], 0.5 * step.predicted_radius, *args[6:])
-        with pytest.raises(SynthesisError, match=what) as info:
-            check_step(*tampered)  # type: ignore[arg-type]
-        assert "\n" not in str(info.value)
-    # The paper-form LMI used by the check is the one documented.
-    assert lmi_matrix(A0, np.eye(4), "beta", 2.0).shape == (8, 8)
-
-    # A solver that reports "optimal" at loose tolerances (1e-1 gaps and feasibility)
-    # returns an LMI violated by far more than LMI_CHECK_MARGIN: bmi_step's numpy recheck
-    # refuses it, whatever the solver status said.
-    loose = {"max_threads": 1, "tol_gap_abs": 0.1, "tol_gap_rel": 0.1, "tol_feas": 0.1}
-    for mode in ("beta", "gamma"):
-        with pytest.raises(SynthesisError, match="BMI step check: LMI minimum eigenvalue"):
-            bmi_step(A0, dA, trust_radius=1.0, mode=mode, solver_options=loose)
-    bmi_step(A0, dA, trust_radius=1.0, mode="beta")  # default tolerances pass the recheck
 
 
 def test_fit_lyapunov_W_bounds_the_rate() -> None:

@@ -43,6 +43,14 @@ from synth.synthesis.certificates import lyapunov_rate
 from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
 
 
+def assert_certifies(A: np.ndarray, W: np.ndarray, rate: float, kappa: float) -> None:
+    """``A W A^T <= rate^2 W`` and ``I <= W <= kappa I``, by numpy eigenvalues."""
+    eig = np.linalg.eigvalsh(W)
+    assert eig[0] >= 1 - 1e-6 and eig[-1] <= kappa * (1 + 1e-6)
+    gap = rate**2 * W - A @ W @ A.T
+    assert np.linalg.eigvalsh(0.5 * (gap + gap.T))[0] >= -1e-9 * np.linalg.norm(W, 2)
+
+
 def _refuse(constant: str) -> None:
     raise ValueError(f"non-standard JSON constant {constant}")
 
@@ -100,12 +108,19 @@ def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None
     assert cert is not None and cert.stable
     assert cert.lyapunov_rate >= rho  # a bound on rho
     assert cert.W_condition < 1e10
-    # accepted steps decrease the true radius; rejected ones name why
+    # accepted steps decrease the certified rate of the true A22; rejected ones name why
     for it in result.iterations:
         if it.accepted:
-            assert it.radius < it.radius_before
+            assert it.rate < it.rate_before
         else:
             assert it.why
+    # the stored W re-checked here: A22 W A22^T <= rate^2 W, I <= W <= kappa I
+    W = np.asarray(loaded.W)
+    assert_certifies(A22, W, loaded.certified_rate, loaded.kappa)
+    assert loaded.certified_rate < 1.0
+    powers = [np.linalg.norm(np.linalg.matrix_power(A22, k), 2) for k in range(1, 200)]
+    assert loaded.transient_bound == pytest.approx(max(powers), rel=1e-9)
+    assert max(powers) <= math.sqrt(loaded.kappa) * (1 + 1e-9)
 
 
 def test_fivelink_gait_sets_rho_a11(fivelink: tuple) -> None:
@@ -189,7 +204,7 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=1))
     step = result.iterations[0]
     assert step.accepted, step.why
-    assert step.radius < step.radius_before
+    assert step.rate < step.rate_before  # certified rate of the true A11 with the step's W
     assert result.effective_parameters == 18  # the 36 gauge directions are fixed
     assert result.feedback_final is not None and result.feedback_limit is not None
     assert result.feedback_final <= result.feedback_limit
@@ -203,6 +218,7 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     # the last step's W bounds the true A11 (direct certificate; rho > 1 here, so no proof)
     assert result.certificate is not None
     assert result.certificate.lyapunov_rate >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
+    assert_certifies(A11, np.asarray(result.W), result.certified_rate * (1 + 1e-9), result.kappa)
     assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
 
 
@@ -230,12 +246,18 @@ def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
 
 
 def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) -> None:
-    """The stored format-1 file (NaN literals) loads; bad fields are one line each."""
+    """The stored file loads and its W certifies its A11; bad fields are one line each."""
     model, orbit, lin = biped3d
     stored = load_result(model.package_dir / "design.json")
-    assert stored.controller is not None and stored.observer is None
-    assert stored.controller.certificate is not None
-    assert math.isnan(stored.controller.certificate.hull_distance)  # NaN literal, format 1
+    assert stored.controller is not None and stored.controller.W is not None
+    ctl_stored = stored.controller
+    A11 = lin.state_jacobian(controller_from_result(ctl_stored, orbit).xi).A11
+    if ctl_stored.modulo_yaw:
+        yaw = model.coordinates.index(ctl_stored.notes["yaw_coordinate"])
+        k = yaw if yaw < lin.section.dependent else yaw - 1  # A11 drops the dependent coordinate
+        A11 = np.delete(np.delete(A11, k, axis=0), k, axis=1)
+    assert_certifies(A11, np.asarray(ctl_stored.W), ctl_stored.certified_rate * (1 + 1e-6),
+                     ctl_stored.kappa)  # fmt: skip
 
     result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
     good = json.loads(save_result(DesignResult(result, None), tmp_path / "d.json").read_text())
@@ -248,7 +270,7 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
             load_result(bad)
         assert "\n" not in str(info.value)
 
-    refused({**good, "format": 7}, "format: not a design result")
+    refused({**good, "format": 2}, "format: format 2 is not 3 .made by an older synth")
     ctl = good["controller"]
     refused({**good, "controller": {**ctl, "spectral_radius_final": "0.5"}},
             r"controller\.spectral_radius_final: must be a number")  # fmt: skip
@@ -275,10 +297,10 @@ def test_structured_outputs_and_settings(tmp_path) -> None:
     with pytest.raises(SynthesisError, match="'qX' is not an actuated joint"):
         structured_outputs(model, "R", (("qX", "qx"),))
     ctl, obs = settings_for(model)  # the built-in file
-    assert dict(ctl.outputs) == {"qRHS": "qx", "qRHF": "qy"} and ctl.screen_starts > 0
+    assert dict(ctl.outputs) == {"qRHS": "qx", "qRHF": "qy"} and ctl.kappa == 900.0
     bad = tmp_path / "bad.toml"
-    bad.write_text("[controller]\nweight = -1.0\n")
-    with pytest.raises(DesignSettingsError, match=r"bad.toml: controller.weight: must be > 0"):
+    bad.write_text("[controller]\nkappa = -1.0\n")
+    with pytest.raises(DesignSettingsError, match=r"bad.toml: controller.kappa: must be > 0"):
         load_settings(bad)
     bad.write_text("[controller]\nspeed = 1.0\n")
     with pytest.raises(DesignSettingsError, match="controller.speed: unknown field"):

@@ -49,10 +49,17 @@ from synth.analysis.sensitivity import controller_parameter_maps, controller_sen
 from synth.design.feedback import feedback_constraint, feedback_measure
 from synth.design.options import ControllerOptions
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
-from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
+from synth.design.tracking import (
+    Point,
+    Tracker,
+    final_certificate,
+    reduce_index,
+    transient_fields,
+    yaw_index,
+)
 from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
-from synth.synthesis.bmi import SENSITIVITY_RTOL, sensitivity_basis
+from synth.synthesis.bmi import SENSITIVITY_RTOL, certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
 from synth.threads import blas_limited
 
@@ -396,8 +403,8 @@ class _ControllerProblem:
         return self.tracker.iterate(
             theta0, self.sensitivities, options.target_radius, options.max_iterations,
             trust_radius=options.trust_radius, min_trust_radius=options.min_trust_radius,
-            weight=options.weight, mode=options.mode, basis=self.basis,
-            linear_constraint=self.constraint, accept=self.accept, rounds=options.rounds,
+            kappa=options.kappa, basis=self.basis, linear_constraint=self.constraint,
+            accept=self.accept,
         )  # fmt: skip
 
 
@@ -452,7 +459,8 @@ def synthesize_controller(
     size = float(np.max(np.abs(dA0))) if dA0.size else 0.0
     fixed = size <= SENSITIVITY_RTOL * scale
     if fixed:  # H cannot change A11: nothing to iterate on
-        theta_final, approximations, W_last = theta0, [], None
+        theta_final, approximations = theta0, []
+        W_last, _ = certified_weight(p0.A, options.kappa)
         converged = p0.radius <= options.target_radius
         reason = (
             f"the gait sets rho(A11) = {p0.radius:.6g}: dA11/dxi vanishes along all "
@@ -485,6 +493,9 @@ def synthesize_controller(
     }
     if screening is not None:
         notes["screening"] = _screening_notes(screening, options)
+        notes["bmi_start_parameters"] = {
+            "xi": {domain: v.tolist() for domain, v in problem.xi(theta0).items()}
+        }
     if problem.chart_yaw is not None:
         from synth.analysis.structure import yaw_column_error
 
@@ -500,14 +511,16 @@ def synthesize_controller(
         modulo_yaw=options.modulo_yaw,
         measurement=None,
         parameters={"xi": {domain: v.tolist() for domain, v in xi_final.items()}},
-        initial_parameters={"xi": {domain: v.tolist() for domain, v in problem.xi(theta0).items()}},
+        initial_parameters={
+            "xi": {domain: v.tolist() for domain, v in problem.xi(problem.theta_start).items()}
+        },
         parameter_count=int(theta0.size),
         effective_parameters=int(basis.shape[1]),
         sensitivity_rank=int(rank),
         gauge="Delta H H^T = 0 (orthogonal to the gauge orbit H -> T H at the start)"
         + (", yaw column of H held at zero" if problem.yaw is not None else ""),
         target_radius=options.target_radius,
-        spectral_radius_initial=spectral_radius(problem.A_xi0),
+        spectral_radius_initial=notes["spectral_radius_start"],  # the real start (xi0 in notes)
         spectral_radius_final=final.radius,
         spectral_radius_reference=float("nan"),
         eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
@@ -519,6 +532,7 @@ def synthesize_controller(
         feedback_final=final.feedback,
         feedback_limit=problem.limit,
         certificate=certificate,
+        **transient_fields(final.A, W_last, options.kappa),
         reprepares=tracker.reprepares,
         seconds=seconds,
         notes=notes,

@@ -14,10 +14,10 @@ fixed (the basis leaves out its coordinate).
 (:data:`~synth.design.options.SEED_BANDWIDTH`). Its gains span two orders of magnitude
 (``2 w C+`` on the position rows, ``w^2 C+`` on the velocity rows), so the BMI works in
 scaled coordinates ``eta = eta_0 + S phi``, with ``S`` each row's largest seed gain. A
-trust region in ``phi`` is then a relative change of the gains. The steps run in the
-beta mode (minimising a bound on the spectral radius): from a seed with rho in the
-hundreds it reaches 1e-3 in about a dozen steps, while the gamma mode saturates at
-``gamma -> 1`` long before.
+trust region in ``phi`` is then a relative change of the gains. Each step is the
+joint BMI step (:func:`synth.synthesis.bmi.bmi_step`), whose certified rate bounds the
+spectral radius and, through ``kappa`` (:data:`~synth.design.options.OBSERVER_KAPPA`),
+the peaking of the linearized estimation error.
 
 *Nonlinear test*: a linear target alone does not make a good observer (peaking). After
 the target is reached, :func:`estimation_error_test` starts the observer with every
@@ -51,10 +51,17 @@ from synth.control.observer import (
 )
 from synth.design.options import OBSERVER_REDUCTION, ObserverOptions
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
-from synth.design.tracking import Point, Tracker, final_certificate, reduce_index, yaw_index
+from synth.design.tracking import (
+    Point,
+    Tracker,
+    final_certificate,
+    reduce_index,
+    transient_fields,
+    yaw_index,
+)
 from synth.errors import HybridSimulationError, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
-from synth.synthesis.bmi import sensitivity_basis
+from synth.synthesis.bmi import certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
 
 if TYPE_CHECKING:
@@ -203,8 +210,8 @@ class _ObserverProblem:
         options = self.options
         return self.tracker.iterate(
             phi, self.sensitivities, target, budget, trust_radius=r,
-            min_trust_radius=options.min_trust_radius, weight=options.weight,
-            mode=options.mode, basis=self.basis, accept=self.accept, rounds=options.rounds,
+            min_trust_radius=options.min_trust_radius, kappa=options.kappa, basis=self.basis,
+            accept=self.accept,
         )  # fmt: skip
 
     def nonlinear_test(
@@ -276,7 +283,7 @@ def synthesize_observer(
         result = problem.run(phi, target, budget, r)
         phi = result.theta
         approximations += list(result.approximations)
-        W = result.W if result.W is not None else W
+        W = result.W
         if result.history:
             r = result.history[-1].trust_radius
         reason = result.reason
@@ -295,6 +302,8 @@ def synthesize_observer(
     seconds = {"synthesis": time.perf_counter() - start - nonlinear_seconds}
     seconds["nonlinear"] = nonlinear_seconds
     final = tracker.point(phi)
+    if W is None:  # no BMI run (an empty budget): the final A's own fitted weight
+        W = certified_weight(final.A, options.kappa)[0]
     t0 = time.perf_counter()
     certificate = final_certificate(final.A, approximations, W)
     seconds["certificate"] = time.perf_counter() - t0
@@ -328,6 +337,7 @@ def synthesize_observer(
         reason=reason,
         iterations=tuple(tracker.records),
         certificate=certificate,
+        **transient_fields(final.A, W, options.kappa),
         nonlinear=nonlinear,
         reprepares=tracker.reprepares,
         seconds=seconds,

@@ -15,7 +15,7 @@ from typing import Any
 
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import EULER_COMPONENTS, IMU_BODIES, MeasurementModel
-from synth.synthesis.bmi import DEFAULT_SOLVER_OPTIONS, Mode
+from synth.synthesis.bmi import DEFAULT_SOLVER_OPTIONS, KAPPA
 
 __all__ = [
     "CONTROLLER_TARGET",
@@ -29,6 +29,7 @@ __all__ = [
     "CONTINUATION_FACTOR",
     "DESIGN_COLLOCATION_TOL",
     "DESIGN_SOLVER_OPTIONS",
+    "OBSERVER_KAPPA",
     "REFERENCE_RTOL",
     "ControllerOptions",
     "ObserverOptions",
@@ -72,6 +73,10 @@ DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
     **DEFAULT_SOLVER_OPTIONS,
     **{key: 1e-9 for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas")},
 }
+#: Transient cap of the observer's certificates: a high-gain observer peaks (its error
+#: grows before it decays, Khalil), so its ``W`` needs a wider range than the
+#: controller's ``KAPPA``; ``sqrt(1e6)`` = 1000x growth of the estimation error at most.
+OBSERVER_KAPPA = 1e6
 #: The final spectral radius must agree with the CVODES reference route to this
 #: (relative): the collocation error bound (DESIGN_COLLOCATION_TOL) times the
 #: eigenvalue condition of well-separated eigenvalues, with margin.
@@ -83,16 +88,16 @@ class ControllerOptions:
     """Options of :func:`~synth.design.controller.synthesize_controller`.
 
     Attributes:
-        target_radius: Stop when the true rho(A11) (reduced modulo yaw) is below this.
+        target_radius: Stop when the certified rate of the true A11 (reduced modulo yaw),
+            a bound on its rho, is below this.
         max_iterations: BMI steps, accepted or rejected.
         trust_radius: Initial trust radius in xi (dimensionless entries of H).
         min_trust_radius: Stop when the trust radius falls below this.
         feedback_factor: Cap on the feedback measure relative to its initial value.
         modulo_yaw: Remark 9: H's yaw column held at zero, BMI on A11 without yaw.
         yaw_coordinate: Name of the yaw coordinate of the model.
-        weight: ``w`` of the BMI cost.
-        mode: BMI mode (``None``: beta until Schur, then gamma).
-        rounds: Alternation rounds per BMI step.
+        kappa: Transient cap of every certificate, ``I <= W <= kappa I``: an accepted
+            design has ``||A11^k||_2 <= sqrt(kappa) rate^k``.
         tol: Collocation tolerance the true Jacobian must keep.
         outputs: The starting output matrix: ``H = B^T`` (xi0, the actuated joints)
             with the rows of these joints of the first domain replaced by these
@@ -105,11 +110,11 @@ class ControllerOptions:
         screen_evaluations: True-Jacobian evaluations per screening search.
         screen_scale: Standard deviation of the perturbations (entries of H).
         seed: Seed of the perturbations.
-        amplification_cap: Largest entry of ``A11`` allowed (``None``: no cap): the
-            largest one-stride response of a section coordinate to a unit post-impact
-            perturbation of another. rho bounds the decay, not this transient; on
-            biped3d a screened xi with rho 0.207 had entries of 2254 (a roll perturbation
-            into the swing-knee rate) and lost contact from 1e-3 off the orbit.
+        amplification_cap: Screening only: largest entry of ``A11`` its end points may
+            have (``None``: no cap). The screening minimises rho, which bounds the decay,
+            not the transient; on biped3d a screened xi with rho 0.207 had entries of
+            2254 and lost contact from 1e-3 off the orbit. The BMI bounds the transient
+            by ``kappa`` instead.
     """
 
     target_radius: float = CONTROLLER_TARGET
@@ -119,9 +124,7 @@ class ControllerOptions:
     feedback_factor: float = FEEDBACK_GAIN_FACTOR
     modulo_yaw: bool = False
     yaw_coordinate: str = "qz"
-    weight: float = 10.0
-    mode: Mode | None = None
-    rounds: int = 4
+    kappa: float = KAPPA
     tol: float = DESIGN_COLLOCATION_TOL
     outputs: tuple[tuple[str, str], ...] = ()
     screen_starts: int = 0
@@ -146,9 +149,7 @@ class ObserverOptions:
         max_iterations: BMI steps in all (continuations included).
         trust_radius: Initial trust radius in the scaled coordinates ``phi``.
         min_trust_radius: Stop when the trust radius falls below this.
-        weight: ``w`` of the BMI cost.
-        mode: BMI mode (default beta: see :mod:`synth.design.observer`).
-        rounds: Alternation rounds per BMI step.
+        kappa: Transient cap of every certificate, ``I <= W <= kappa I``.
         nonlinear_check: Run :func:`~synth.design.observer.estimation_error_test` and
             continue until it passes.
         continuation_factor: Target reduction per continuation.
@@ -164,9 +165,7 @@ class ObserverOptions:
     max_iterations: int = 19
     trust_radius: float = 1.0
     min_trust_radius: float = 1e-6
-    weight: float = 10.0
-    mode: Mode | None = "beta"
-    rounds: int = 2
+    kappa: float = OBSERVER_KAPPA
     nonlinear_check: bool = True
     continuation_factor: float = CONTINUATION_FACTOR
     yaw_coordinate: str = "qz"

@@ -84,9 +84,12 @@ __all__ = [
 ]
 
 #: Version of the JSON layout written by :func:`save_result` (strict JSON, see above).
-RESULT_FORMAT = 2
-#: Versions :func:`load_result` reads: 1 wrote non-finite floats as ``NaN`` literals.
-READABLE_FORMATS = (1, 2)
+#: Format 3: iterations of the joint BMI step (certified rates, no modes), the final
+#: Lyapunov weight and the transient bound.
+RESULT_FORMAT = 3
+#: Versions :func:`load_result` reads. Formats 1 and 2 held the alternating engine's
+#: iterations; their files must be made again (``synth design``).
+READABLE_FORMATS = (3,)
 
 Kind = Literal["controller", "observer"]
 
@@ -132,9 +135,14 @@ class DesignIteration(_FlatRecord):
         radius: True spectral radius at the trial parameters (recomputed, never the
             linear model's); NaN when no step was tried.
         predicted_radius: Spectral radius of the linear model at the trial.
-        mode: ``"gamma"`` or ``"beta"`` (:func:`synth.synthesis.bmi.bmi_step`).
-        level: ``gamma`` (mode gamma) or ``beta`` (mode beta).
-        delta_bound: ``delta`` of LMI (43), a bound on ``||Delta||^2``.
+        rate_before: Certified rate of the current true Jacobian with its weight ``W``.
+        rate: Certified rate of the trial's true Jacobian with the step's ``W`` (NaN: no
+            trial): ``||A^k|| <= sqrt(cond W) rate^k``.
+        predicted_rate: The rate the step certified for the linear model.
+        gamma: The paper's decay rate of LMI (42), ``1 - predicted_rate^2``.
+        transient_bound: ``sqrt(cond W) max(1, rate)``, the certified ``max_k ||A^k||``.
+        W_condition: ``cond(W)`` (at most the setting ``kappa``).
+        lmi_margin: The step's LMI slack in numpy, ``predicted_rate^2 - ||L^-1 Abar L||^2``.
         delta_norm: ``||Delta||`` in the synthesis coordinates.
         trust_radius: Trust radius of the step.
         feedback: Controller: largest ``||du/dx||_2`` over the orbit at the trial,
@@ -142,6 +150,7 @@ class DesignIteration(_FlatRecord):
         error_estimate: Collocation error estimate of the true Jacobian at the trial.
         eigenvalues: The largest-modulus eigenvalues at the trial, ``[re, im]`` pairs.
         why: Reason for a rejection (empty if accepted).
+        solves: SDPs of the step (bisection on the rate).
         seconds: Wall time of the iteration, s.
     """
 
@@ -152,27 +161,31 @@ class DesignIteration(_FlatRecord):
     radius_before: float
     radius: float
     predicted_radius: float
-    mode: str
-    level: float
-    delta_bound: float
+    rate_before: float
+    rate: float
+    predicted_rate: float
+    gamma: float
+    transient_bound: float
+    W_condition: float
+    lmi_margin: float
     delta_norm: float
     trust_radius: float
     feedback: float | None
     error_estimate: float
     eigenvalues: list[list[float]]
     why: str
+    solves: int
     seconds: float
 
     def line(self, kind: str) -> str:
-        """The progress line: rho, gamma/beta, delta, mode, feedback measure, seconds."""
-        name = "gamma" if self.mode == "gamma" else "beta"
+        """The progress line: rate and rho before and after, step, cond(W), seconds."""
         fb = "" if self.feedback is None else f", feedback {self.feedback:.3g}x"
         verdict = "accepted" if self.accepted else f"rejected ({self.why})"
         return (
-            f"{kind} iter {self.iteration}: rho {self.radius_before:.6g} -> {self.radius:.6g} "
-            f"(predicted {self.predicted_radius:.4g}), {name} {self.level:.4g}, "
-            f"delta {self.delta_bound:.3g} (|Delta| {self.delta_norm:.3g}, "
-            f"r {self.trust_radius:.3g}), mode {self.mode}{fb}, {verdict}, {self.seconds:.2f} s"
+            f"{kind} iter {self.iteration}: rate {self.rate_before:.6g} -> {self.rate:.6g} "
+            f"(certified {self.predicted_rate:.4g}), rho {self.radius_before:.6g} -> "
+            f"{self.radius:.6g}, |Delta| {self.delta_norm:.3g} (r {self.trust_radius:.3g}), "
+            f"cond(W) {self.W_condition:.3g}{fb}, {verdict}, {self.seconds:.2f} s"
         )
 
 
@@ -232,6 +245,12 @@ class SynthesisResult:
         feedback_initial: Controller: largest ``||du/dx||_2`` over the orbit at the start.
         feedback_final: ... at the end. feedback_limit: The cap ``factor * initial``.
         certificate: The final certificate, or ``None`` if no step was accepted.
+        kappa: Transient cap of the certificates, ``I <= W <= kappa I``.
+        certified_rate: ``||L^-1 A L||_2`` of the final true Jacobian with :attr:`W`.
+        transient_bound: ``max_k ||A^k||_2`` of the final true Jacobian, computed directly
+            (:func:`synth.synthesis.bmi.transient_bound`).
+        W: The Lyapunov weight certifying the final Jacobian ``(n, n)`` (nested lists;
+            re-check ``A W A^T <= certified_rate^2 W`` with it), or ``None``.
         nonlinear: The nonlinear check (observer:
             :func:`~synth.design.observer.estimation_error_test` fields),
             or ``None``.
@@ -266,6 +285,10 @@ class SynthesisResult:
     feedback_final: float | None = None
     feedback_limit: float | None = None
     certificate: CertificateRecord | None = None
+    kappa: float = float("nan")
+    certified_rate: float = float("nan")
+    transient_bound: float = float("nan")
+    W: list[list[float]] | None = None
     nonlinear: dict[str, Any] | None = None
     reprepares: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
@@ -283,6 +306,14 @@ class SynthesisResult:
             "spectral_radius_initial": self.spectral_radius_initial,
             "spectral_radius_final": self.spectral_radius_final,
             "spectral_radius_reference": finite_or_none(self.spectral_radius_reference),
+            # the stride map is two steps of a symmetric gait: rho_stride = rho_step^2
+            "spectral_radius_per_step": {
+                "initial": math.sqrt(self.spectral_radius_initial),
+                "final": math.sqrt(self.spectral_radius_final),
+            },
+            "transient_bound": finite_or_none(self.transient_bound),
+            "certified_rate": finite_or_none(self.certified_rate),
+            "kappa": finite_or_none(self.kappa),
             "target_radius": self.target_radius,
             "converged": self.converged,
             "reason": self.reason,
@@ -434,7 +465,9 @@ def load_result(path: str | Path) -> DesignResult:
     version = record.pop("format", None)
     if version not in READABLE_FORMATS:
         raise DesignFileError(
-            source, "format", f"not a design result of format 1 or 2 (got {version!r})"
+            source,
+            "format",
+            f"format {version!r} is not {RESULT_FORMAT} (made by an older synth; run synth design)",
         )
     if version >= 2:
         _restore(record, record.pop("non_finite", []), source)

@@ -6,11 +6,10 @@ A file holds a ``[controller]`` and an ``[observer]`` table whose keys are field
 
     [controller]
     outputs = { qRHS = "qx", qRHF = "qy" }   # start: these rows of H = B^T measure torso angles
-    screen_starts = 6                        # derivative-free searches before the BMI
-    weight = 1e5                             # w of the BMI cost
+    kappa = 900.0                            # transient cap: ||A11^k|| <= 30 rate^k
 
     [observer]
-    weight = 1e3
+    bandwidth = 10.0                         # rad/s of the high-gain seed
 
 Looked up in one order (:func:`settings_for`): ``synth design --options FILE``, else
 ``<spec>.design.toml`` beside a robot spec, else ``synth/design/builtin/<model>.toml``,

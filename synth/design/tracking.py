@@ -31,7 +31,7 @@ from synth.design.options import DESIGN_SOLVER_OPTIONS
 from synth.design.results import CertificateRecord, DesignIteration, eigenvalue_pairs
 from synth.errors import BMIInfeasible, IntegrationFailed, SynthesisError
 from synth.spectra import spectral_radius
-from synth.synthesis.bmi import fit_lyapunov_W
+from synth.synthesis.bmi import certified_rate, fit_lyapunov_W, transient_bound
 from synth.synthesis.certificates import certify, lyapunov_rate
 from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
 from synth.threads import blas_limited
@@ -41,6 +41,7 @@ __all__ = [
     "Point",
     "Tracker",
     "final_certificate",
+    "transient_fields",
     "reduce_index",
     "yaw_index",
 ]
@@ -150,16 +151,19 @@ class Tracker:
         feedback = None
         if point is not None and point.feedback is not None and self.feedback_scale:
             feedback = point.feedback / self.feedback_scale
-        level = rec.gamma if rec.gamma is not None else rec.beta
         item = DesignIteration(
             iteration=self.offset + rec.iteration,
             accepted=rec.accepted,
             radius_before=rec.radius_before,
             radius=rec.radius,
             predicted_radius=rec.predicted_radius,
-            mode=rec.mode,
-            level=float("nan") if level is None else float(level),
-            delta_bound=rec.delta_bound,
+            rate_before=rec.rate_before,
+            rate=rec.rate,
+            predicted_rate=rec.predicted_rate,
+            gamma=rec.gamma,
+            transient_bound=rec.transient_bound,
+            W_condition=rec.W_condition,
+            lmi_margin=rec.lmi_margin,
             delta_norm=rec.delta_norm,
             trust_radius=rec.trust_radius,
             feedback=feedback,
@@ -168,6 +172,7 @@ class Tracker:
             if point is None
             else eigenvalue_pairs(point.eigenvalues[:STORED_EIGENVALUES]),
             why=rec.why,
+            solves=rec.solves,
             seconds=rec.seconds,
         )
         self.records.append(item)
@@ -298,3 +303,18 @@ def final_certificate(
         W_condition=cert.W_condition,
         vertices=len(approximations),
     )
+
+
+def transient_fields(A: FloatArray, W: FloatArray, kappa: float) -> dict[str, Any]:
+    """The :class:`~synth.design.results.SynthesisResult` fields of the final ``A``.
+
+    ``kappa``; ``certified_rate`` of ``A`` with ``W``; ``transient_bound``, the direct
+    ``max_k ||A^k||_2`` (inf when ``rho(A) >= 1``); ``W`` as nested lists.
+    """
+    bound = transient_bound(A)[0] if spectral_radius(A) < 1.0 else math.inf
+    return {
+        "kappa": float(kappa),
+        "certified_rate": certified_rate(A, W),
+        "transient_bound": bound,
+        "W": np.asarray(W, dtype=float).tolist(),
+    }

@@ -1,27 +1,29 @@
 """The paper's iterative BMI algorithm (section 5.1, Steps 1-3), generic over callables.
 
 Each iteration ``l`` computes the sensitivities at ``theta_l`` (Step 1) and solves one
-local BMI step (Step 2, :func:`synth.synthesis.bmi.bmi_step`). It then sets
-``theta_l+1 = theta_l + Delta`` (Step 3) and recomputes the TRUE Jacobian there: the
-linear model only proposes steps, it never judges them.
+local BMI step (Step 2, :func:`synth.synthesis.bmi.bmi_step`, jointly in ``Delta`` and
+the Lyapunov weight ``W``). It then sets ``theta_l+1 = theta_l + Delta`` (Step 3) and
+recomputes the TRUE Jacobian there: the linear model only proposes steps, it never
+judges them.
 
-A trust-region rule accepts or rejects each step, since the first-order model (35) is
-only local. It compares the true decrease of the spectral radius with the decrease the
-linear model predicted:
+The merit is the *certified rate*: ``rate_l = ||L^-1 A(theta_l) L||_2`` of the true
+Jacobian with the accepted weight ``W_l = L L^T`` (``I <= W_l <= kappa I``). It bounds
+the spectral radius and the transient, ``||A^k||_2 <= sqrt(kappa) rate_l^k``. A
+trust-region rule compares its true decrease with the one the step certified for the
+linear model:
 
-* ``ratio = (rho_l - rho_true) / (rho_l - rho_pred)``;
-* accept if the true radius decreased, ``ratio >= ACCEPT_RATIO`` and the caller's
-  ``accept`` callback agrees;
-* shrink the radius if ``ratio < SHRINK_RATIO`` or the step was rejected;
-* enlarge it if ``ratio > GROW_RATIO`` and the step reached the boundary.
+* ``ratio = (rate_l - rate_true) / (rate_l - rate_step)``, ``rate_true`` the trial's
+  true Jacobian with the step's ``W``;
+* accept if ``ratio >= ACCEPT_RATIO`` and the caller's ``accept`` callback agrees;
+* shrink the radius below the step's length if ``ratio < SHRINK_RATIO`` or the step was
+  rejected; enlarge it if ``ratio > GROW_RATIO`` and the step reached the boundary.
 
 A rejected step reuses the sensitivities at ``theta_l``: the point has not moved.
 
-The algorithm stops when the true ``rho <= target_radius``. It also stops, unconverged,
-when the iteration budget is spent, when the trust radius falls below
-``min_trust_radius``, or when the model predicts no decrease. A step that is infeasible
-(:class:`~synth.errors.BMIInfeasible`) propagates: the paper stops there ("not
-successful").
+The algorithm stops when the certified rate is ``<= target_radius`` (so the true
+``rho`` is too). It also stops, unconverged, when the iteration budget is spent, when
+the trust radius falls below ``min_trust_radius``, or when no step within the trust
+region certifies a lower rate for the linear model.
 """
 
 from __future__ import annotations
@@ -36,7 +38,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from synth.errors import SynthesisError
-from synth.synthesis.bmi import BMIStep, Mode, bmi_step, spectral_radius
+from synth.synthesis.bmi import (
+    KAPPA,
+    RATE_RTOL,
+    BMIStep,
+    bmi_step,
+    certified_rate,
+    certified_weight,
+    spectral_radius,
+)
 
 __all__ = [
     "IterationRecord",
@@ -49,15 +59,13 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Minimum (true decrease) / (predicted decrease) to accept a step (Conn, Gould & Toint,
-#: "Trust-region methods", 2000: eta_1 in 0.01-0.1; larger is more cautious).
+#: Minimum (true decrease) / (certified decrease of the model) to accept a step (Conn,
+#: Gould & Toint, "Trust-region methods", 2000: eta_1 in 0.01-0.1).
 ACCEPT_RATIO = 0.1
 #: Below this ratio the trust radius is halved.
 SHRINK_RATIO = 0.25
 #: Above this ratio, with the step at the boundary, the trust radius is doubled.
 GROW_RATIO = 0.75
-#: A predicted decrease below this fraction of rho counts as "no predicted decrease".
-NO_DECREASE_RTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -67,19 +75,23 @@ class IterationRecord:
     Attributes:
         iteration: Index ``l`` (counts rejected steps too).
         radius_before: True ``rho(A(theta_l))``.
-        radius: True ``rho`` at the trial point ``theta_l + Delta``.
+        radius: True ``rho`` at the trial point ``theta_l + Delta`` (``nan``: no trial).
         predicted_radius: ``rho`` of the linear model ``Abar(Delta)``.
-        mode: ``"gamma"`` or ``"beta"``.
-        gamma: Decay rate (mode gamma) or ``None``.
-        beta: Spectral-radius bound (mode beta) or ``None``.
-        delta_bound: ``delta`` of LMI (43).
-        delta_norm: ``||Delta||``.
-        trust_radius: Radius used for this step.
-        lmi_margin: Numpy-checked LMI minimum eigenvalue.
-        W_condition: ``cond(W)``.
-        ratio: True over predicted decrease (``nan`` if no decrease was predicted).
+        rate_before: Certified rate of ``A(theta_l)`` with ``W_l``.
+        rate: Certified rate of the trial's true Jacobian with the step's ``W``.
+        predicted_rate: Rate the step certified for the linear model.
+        gamma: The paper's decay rate of LMI (42), ``1 - predicted_rate^2``.
+        kappa: Transient cap ``I <= W <= kappa I``.
+        transient_bound: ``sqrt(cond W) * max(1, rate)``: the certified
+            ``max_k ||A^k||_2`` of the trial (meaningful when ``rate < 1``).
+        delta_norm: ``||Delta||``. trust_radius: Radius used for this step.
+        W_condition: ``cond(W)`` of the step.
+        lmi_margin: The step's LMI slack checked in numpy,
+            ``predicted_rate^2 - ||L^-1 Abar L||_2^2`` (:func:`~synth.synthesis.bmi.check_step`).
+        ratio: True over certified decrease (``nan`` if no trial).
         accepted: Whether ``theta`` moved.
         why: Reason for a rejection (empty if accepted).
+        solves: SDPs of the step's bisection.
         seconds: Wall time of the iteration (sensitivities, SDPs, true Jacobian), s.
     """
 
@@ -87,29 +99,30 @@ class IterationRecord:
     radius_before: float
     radius: float
     predicted_radius: float
-    mode: Mode
-    gamma: float | None
-    beta: float | None
-    delta_bound: float
+    rate_before: float
+    rate: float
+    predicted_rate: float
+    gamma: float
+    kappa: float
+    transient_bound: float
     delta_norm: float
     trust_radius: float
-    lmi_margin: float
     W_condition: float
+    lmi_margin: float
     ratio: float
     accepted: bool
     why: str
+    solves: int
     seconds: float
 
     def line(self) -> str:
         """One line for a progress log."""
-        level = f"gamma={self.gamma:.4g}" if self.gamma is not None else f"beta={self.beta:.4g}"
         verdict = "accepted" if self.accepted else f"rejected ({self.why})"
         return (
-            f"iter {self.iteration}: rho {self.radius_before:.6g} -> {self.radius:.6g} "
-            f"(predicted {self.predicted_radius:.6g}), {self.mode} {level}, "
-            f"|Delta|={self.delta_norm:.3g} (r={self.trust_radius:.3g}), "
-            f"margin={self.lmi_margin:.2g}, cond(W)={self.W_condition:.2g}, "
-            f"{verdict}, {self.seconds:.2f} s"
+            f"iter {self.iteration}: rate {self.rate_before:.6g} -> {self.rate:.6g} "
+            f"(certified {self.predicted_rate:.6g}), rho {self.radius_before:.6g} -> "
+            f"{self.radius:.6g}, |Delta|={self.delta_norm:.3g} (r={self.trust_radius:.3g}), "
+            f"cond(W)={self.W_condition:.3g}, {verdict}, {self.seconds:.2f} s"
         )
 
 
@@ -120,26 +133,29 @@ class IterationResult:
     Attributes:
         theta: Final parameters ``(p,)``.
         radius: True ``rho(A(theta))`` at ``theta``.
-        converged: ``radius <= target_radius``.
+        rate: Certified rate of the final true Jacobian with :attr:`W`.
+        converged: ``rate <= target_radius``.
         reason: Why the iteration stopped (one line).
         history: One :class:`IterationRecord` per BMI step.
         jacobians: True ``A(theta_l)`` at every accepted iterate, ``theta_0`` first.
         approximations: The linear models ``Abar^l = A(theta_l) + sum Delta^l dA``
             of the accepted steps: the vertices of Theorem 2's convex hull.
         weights: The Lyapunov weights ``W^l`` certifying each ``Abar^l``.
-        W: The last accepted step's ``W`` (``None`` if no step was accepted).
+        W: The weight certifying the final true Jacobian (the start's fitted weight when
+            no step was accepted).
         steps: The accepted :class:`~synth.synthesis.bmi.BMIStep` objects.
     """
 
     theta: FloatArray
     radius: float
+    rate: float
     converged: bool
     reason: str
     history: tuple[IterationRecord, ...]
     jacobians: tuple[FloatArray, ...]
     approximations: tuple[FloatArray, ...]
     weights: tuple[FloatArray, ...]
-    W: FloatArray | None
+    W: FloatArray
     steps: tuple[BMIStep, ...]
 
 
@@ -153,51 +169,48 @@ def iterate(
     trust_radius: float = 1.0,
     min_trust_radius: float = 1e-6,
     max_trust_radius: float = math.inf,
-    weight: float = 10.0,
-    mode: Mode | None = None,
+    kappa: float = KAPPA,
     basis: ArrayLike | Callable[[FloatArray], ArrayLike] | None = None,
     linear_constraint: Callable[[FloatArray], tuple[ArrayLike, ArrayLike]] | None = None,
     accept: Callable[[FloatArray, FloatArray], tuple[bool, str]] | None = None,
     progress: Callable[[IterationRecord], None] | None = None,
-    rounds: int = 4,
     solver_options: Mapping[str, Any] | None = None,
 ) -> IterationResult:
-    """Run the iterative BMI algorithm until the true spectral radius is ``<= target``.
+    """Run the iterative BMI algorithm until the certified rate is ``<= target``.
 
     Args:
         theta0: Initial parameters ``(p,)``.
         jacobian: ``theta -> A(theta)`` ``(n, n)``, the true Jacobian.
         sensitivities: ``theta -> dA/dtheta`` ``(p, n, n)``.
-        target_radius: Stop when ``rho(A(theta)) <= target_radius`` (e.g. 0.95).
+        target_radius: Stop when the certified rate (``>= rho``) is ``<= target_radius``.
         max_iterations: Maximum number of BMI steps (accepted or rejected).
         trust_radius: Initial ``r`` (``||Delta|| <= r``).
         min_trust_radius: Stop (unconverged) when ``r`` falls below this.
         max_trust_radius: Cap on ``r`` when it grows.
-        weight: ``w`` of the cost (41).
-        mode: ``None`` (auto), ``"beta"`` or ``"gamma"``, passed to every step.
+        kappa: Transient cap ``I <= W <= kappa I`` of every certificate.
         basis: ``N`` ``(p, r)`` or ``theta -> N``: ``Delta = N theta_N`` (gauge fixing).
         linear_constraint: ``theta -> (G_lin, h_lin)``, constraining
             ``G_lin @ Delta <= h_lin`` (e.g. a linearized gain measure at ``theta``).
         accept: ``(theta_trial, A_trial) -> (ok, why)``, a caller veto on each step.
-        progress: Called with each :class:`IterationRecord`
-            (:meth:`IterationRecord.line` gives one log line).
-        rounds: Alternation rounds per step (see :func:`~synth.synthesis.bmi.bmi_step`).
+        progress: Called with each :class:`IterationRecord`.
         solver_options: Clarabel options.
 
     Returns:
         The :class:`IterationResult`.
 
     Raises:
-        BMIInfeasible: A BMI step was infeasible (the paper's "not successful").
+        BMIInfeasible: The solver failed on a step.
         SynthesisError: Bad input, or a step failed its numpy checks.
     """
-    if max_iterations < 0 or trust_radius <= 0:
+    if max_iterations < 0 or trust_radius <= 0 or not kappa >= 1.0:
         raise SynthesisError(
-            f"need max_iterations >= 0 and trust_radius > 0, got {max_iterations}, {trust_radius}"
+            f"need max_iterations >= 0, trust_radius > 0 and kappa >= 1, got "
+            f"{max_iterations}, {trust_radius}, {kappa}"
         )
     theta = np.array(theta0, dtype=float)
     A = np.asarray(jacobian(theta), dtype=float)
     rho = spectral_radius(A)
+    W, rate = certified_weight(A, kappa)
     r = float(trust_radius)
     history: list[IterationRecord] = []
     jacobians = [A]
@@ -207,7 +220,7 @@ def iterate(
     dA: FloatArray | None = None
     reason = f"iteration budget {max_iterations} spent"
     for it in range(max_iterations):
-        if rho <= target_radius:
+        if rate <= target_radius:
             break
         t0 = time.perf_counter()
         if dA is None:  # Step 1, only when theta moved
@@ -215,35 +228,38 @@ def iterate(
         N = basis(theta) if callable(basis) else basis
         lin = None if linear_constraint is None else linear_constraint(theta)
         step = bmi_step(
-            A, dA, trust_radius=r, weight=weight, mode=mode, basis=N,
-            linear_constraint=lin, rounds=rounds, solver_options=solver_options,
+            A, dA, W, trust_radius=r, kappa=kappa, basis=N, linear_constraint=lin,
+            solver_options=solver_options,
         )  # fmt: skip
-        predicted_decrease = rho - step.predicted_radius
-        if predicted_decrease <= NO_DECREASE_RTOL * max(rho, 1.0):
+        certified_decrease = rate - step.rate
+        if certified_decrease <= RATE_RTOL * rate:
             reason = (
-                f"the linear model predicts no decrease of rho = {rho:.6g} "
-                f"(predicted {step.predicted_radius:.6g}, r = {r:.3g})"
+                f"no step within r = {r:.3g} certifies a lower rate than {rate:.6g} "
+                f"for the linear model (kappa {kappa:g})"
             )
-            history.append(_record(it, rho, math.nan, step, math.nan, False, reason, t0))
+            history.append(_record(it, rho, math.nan, rate, math.nan, step, math.nan,
+                                   False, reason, t0))  # fmt: skip
             if progress is not None:
                 progress(history[-1])
             break
         theta_trial = theta + step.delta
         A_trial = np.asarray(jacobian(theta_trial), dtype=float)  # the TRUE Jacobian
-        rho_trial = spectral_radius(A_trial)
-        ratio = (rho - rho_trial) / predicted_decrease
+        finite = bool(np.all(np.isfinite(A_trial)))
+        rho_trial = spectral_radius(A_trial) if finite else math.inf
+        rate_trial = certified_rate(A_trial, step.W) if finite else math.inf
+        ratio = (rate - rate_trial) / certified_decrease
         ok, why = True, ""
-        if not np.all(np.isfinite(A_trial)):
+        if not finite:
             ok, why = False, "non-finite true Jacobian"
-        elif rho_trial >= rho or ratio < ACCEPT_RATIO:
-            ok, why = False, f"true/predicted decrease {ratio:.3g} < {ACCEPT_RATIO}"
+        elif ratio < ACCEPT_RATIO:
+            ok, why = False, f"true/certified decrease {ratio:.3g} < {ACCEPT_RATIO}"
         elif accept is not None:
             ok, why = accept(theta_trial, A_trial)
-        history.append(_record(it, rho, rho_trial, step, ratio, ok, why, t0))
+        history.append(_record(it, rho, rho_trial, rate, rate_trial, step, ratio, ok, why, t0))
         if progress is not None:
             progress(history[-1])
         if ok:
-            theta, A, rho, dA = theta_trial, A_trial, rho_trial, None
+            theta, A, rho, W, rate, dA = theta_trial, A_trial, rho_trial, step.W, rate_trial, None
             jacobians.append(A)
             approximations.append(step.A_bar)
             weights.append(step.W)
@@ -251,24 +267,25 @@ def iterate(
             if ratio > GROW_RATIO and step.delta_norm >= 0.9 * r:
                 r = min(2.0 * r, max_trust_radius)
             elif ratio < SHRINK_RATIO:
-                r *= 0.5
+                r = 0.5 * min(r, step.delta_norm)
         else:
-            r *= 0.5
+            r = 0.5 * min(r, step.delta_norm)  # below the rejected step: a new step
             if r < min_trust_radius:
                 reason = f"trust radius {r:.3g} fell below {min_trust_radius:.3g} ({why})"
                 break
-    if rho <= target_radius:
-        reason = f"rho = {rho:.6g} <= target {target_radius:.6g}"
+    if rate <= target_radius:
+        reason = f"certified rate {rate:.6g} <= target {target_radius:.6g} (rho {rho:.6g})"
     return IterationResult(
         theta=theta,
         radius=rho,
-        converged=rho <= target_radius,
+        rate=rate,
+        converged=rate <= target_radius,
         reason=reason,
         history=tuple(history),
         jacobians=tuple(jacobians),
         approximations=tuple(approximations),
         weights=tuple(weights),
-        W=weights[-1] if weights else None,
+        W=W,
         steps=tuple(steps),
     )
 
@@ -277,6 +294,8 @@ def _record(
     it: int,
     rho: float,
     rho_trial: float,
+    rate: float,
+    rate_trial: float,
     step: BMIStep,
     ratio: float,
     accepted: bool,
@@ -288,16 +307,21 @@ def _record(
         radius_before=rho,
         radius=rho_trial,
         predicted_radius=step.predicted_radius,
-        mode=step.mode,
+        rate_before=rate,
+        rate=rate_trial,
+        predicted_rate=step.rate,
         gamma=step.gamma,
-        beta=step.beta,
-        delta_bound=step.delta_bound,
+        kappa=step.kappa,
+        transient_bound=math.sqrt(step.W_condition) * max(1.0, rate_trial)
+        if math.isfinite(rate_trial)
+        else math.inf,
         delta_norm=step.delta_norm,
         trust_radius=step.trust_radius,
-        lmi_margin=step.lmi_margin,
         W_condition=step.W_condition,
+        lmi_margin=step.lmi_margin,
         ratio=ratio,
         accepted=accepted,
         why=why,
+        solves=step.solves,
         seconds=time.perf_counter() - t0,
     )
