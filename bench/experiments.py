@@ -41,8 +41,6 @@ from modelgen.build import resolve_spec
 from synth.control.observer import (
     IMU_BODIES,
     MeasurementModel,
-    Observer,
-    ObserverGains,
     high_gain_observer,
 )
 from synth.experiments import (
@@ -59,16 +57,6 @@ from synth.gaits.orbit import load_orbit
 MODEL = "biped3d"
 #: Bandwidth of the default observers (rad/s), as in the fivelink observer test.
 BANDWIDTH = 40.0
-
-
-def pseudo_inverse_observer(
-    controller: Any, measurement: MeasurementModel, q: np.ndarray, bandwidth: float
-) -> Observer:
-    """``L0 = [2 w C+; w^2 C+]`` with the pseudo-inverse of a possibly rank-deficient C."""
-    model = controller.model
-    Cp = np.linalg.pinv(measurement.jacobian(model, q))
-    L0 = np.vstack([2 * bandwidth * Cp, bandwidth**2 * Cp])
-    return Observer(controller, measurement, ObserverGains.uniform(L0, 1.0, model.domains))
 
 
 def _design(path: str, orbit: Any) -> tuple[Any, Any]:
@@ -116,7 +104,9 @@ def main(argv: list[str] | None = None) -> int:
         if observer_no_yaw is not None:
             observer_no_yaw = observer_no_yaw.with_controller(controller)
     if observer_no_yaw is None:
-        observer_no_yaw = pseudo_inverse_observer(controller, no_yaw, q0, args.bandwidth)
+        observer_no_yaw = high_gain_observer(
+            controller, no_yaw, q0, args.bandwidth, require_rank=False
+        )
 
     # Warm up: compile (cached on disk) and load the augmented fields.
     start = time.perf_counter()

@@ -52,8 +52,6 @@ __all__ = ["COMMANDS", "EXIT_USAGE", "Command", "CliError", "Target", "main", "r
 
 #: Exit code of every bad-input error (as ``modelgen``).
 EXIT_USAGE = 2
-#: Degree of the Chebyshev series of q*(tau) of ``synth orbit`` without ``--degree``.
-DEFAULT_DEGREE = 60
 
 
 class CliError(HzdsynthError):
@@ -218,19 +216,6 @@ def _configure_gait(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
-def _stored_gait(model: Any, options: Any) -> Any:
-    """The stored gait if it was optimized for this model build with these options."""
-    from synth.gaits.gait import Gait, GaitFileError, gait_path
-
-    if not gait_path(model).is_file():
-        return None
-    try:
-        gait = Gait.load(gait_path(model), model_hash=model.meta["hash"])
-    except GaitFileError:
-        return None
-    return gait if gait.same_options(options.to_dict()) else None
-
-
 def _gait_options(target: Target, path: str | None) -> Any:
     from synth.gaits.options import options_for
 
@@ -238,7 +223,7 @@ def _gait_options(target: Target, path: str | None) -> Any:
 
 
 def _cmd_gait(args: argparse.Namespace) -> int:
-    from synth.gaits.gait import gait_path
+    from synth.gaits.gait import gait_path, stored_gait
     from synth.gaits.optimization import optimize_gait
 
     stages = _Stages()
@@ -246,7 +231,7 @@ def _cmd_gait(args: argparse.Namespace) -> int:
     model = target.model
     options = stages.run("options", lambda: _gait_options(target, args.options))
     options = options.replace(speed=args.speed, n_intervals=args.intervals)
-    gait = None if args.force else _stored_gait(model, options)
+    gait = None if args.force else stored_gait(model, options)
     cached = gait is not None
     path = gait_path(model)
     if gait is None:
@@ -291,7 +276,7 @@ def _configure_orbit(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--degree",
         type=int,
-        help=f"degree of q*(tau) (default {DEFAULT_DEGREE}; given: the orbit is recomputed)",
+        help="degree of q*(tau) (default 60; given: the orbit is recomputed)",
     )
     p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
     p.add_argument(
@@ -309,7 +294,13 @@ def _a11(orbit: Any) -> Any:
 def _cmd_orbit(args: argparse.Namespace) -> int:
     from synth.gaits.closed_loop import FRICTION, closed_loop_orbit
     from synth.gaits.gait import load_gait
-    from synth.gaits.orbit import OrbitFileError, load_orbit, orbit_path, save_orbit
+    from synth.gaits.orbit import (
+        DEFAULT_DEGREE,
+        OrbitFileError,
+        load_orbit,
+        orbit_path,
+        save_orbit,
+    )
 
     if args.degree is not None and args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")
@@ -549,6 +540,60 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- run
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", help="built-in model name or path to a robot .toml")
+    p.add_argument("--out", help="results folder (default: ./results/<name>)")
+    p.add_argument("--steps", type=_positive(int), help="steps of every walk (default 100)")
+    p.add_argument("--mu", type=_positive(float), help="friction coefficient (default 0.6)")
+    p.add_argument("--redesign", action="store_true", help="run the syntheses (else stored)")
+    p.add_argument("--modulo-yaw", action="store_true", help="with --redesign: modulo yaw")
+    p.add_argument(
+        "--no-yaw-measurements", action="store_true", help="with --redesign: observer without yaw"
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--json", action="store_true", help="print result.json on stdout")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from modelgen.build import check_output_dir
+    from synth.experiments.pipeline import RunSettings, run_paper
+
+    t0 = time.perf_counter()
+    target = resolve_target(args.model, None)  # --out is the results folder here
+    args.created.extend(target.created)
+    model = target.model
+    check_output_dir(Path(model.package_dir))
+    if model.n_u == 0:
+        raise CliError(f"{model.name}: has no actuators: no closed loop to run")
+    model_seconds = time.perf_counter() - t0
+    _progress("model", model_seconds)
+    out = Path(args.out) if args.out else Path("results") / model.name
+    settings = RunSettings(
+        out=out.absolute(),
+        redesign=args.redesign,
+        modulo_yaw=args.modulo_yaw,
+        yaw_measurements=not args.no_yaw_measurements,
+        figures=not args.no_figures,
+        **{k: v for k, v in (("steps", args.steps), ("mu", args.mu)) if v is not None},
+    )
+    record = run_paper(
+        model, target.spec, settings, progress=lambda line: print(line, file=sys.stderr),
+        model_stage=(model_seconds, target.cached),
+    )  # fmt: skip
+    lines = [f"{model.name}: {record['source']}"]
+    for name, exp in record["experiments"].items():
+        fate = "survived" if exp["survived"] else (
+            f"fell in step {exp['failure']['step']} ({exp['failure']['error']})")  # fmt: skip
+        lines.append(
+            f"  {name}: {exp['steps']} steps, {fate}, final distance "
+            f"{exp['final_distance']}, estimation error {exp['final_estimation_error']}"
+        )
+    lines.append(f"  written to {settings.out} (result.json, report.md, figures)")
+    _emit(args, {"command": "run", **record, "folder": str(settings.out)}, lines)
+    return 0
+
+
 # ---------------------------------------------------------------------- table
 @dataclass(frozen=True)
 class Command:
@@ -560,7 +605,7 @@ class Command:
     run: Callable[[argparse.Namespace], int]
 
 
-#: The subcommands, in help order (``design``, ``run`` ... slot in here).
+#: The subcommands, in help order.
 COMMANDS: tuple[Command, ...] = (
     Command("gait", "optimize a periodic gait (IPOPT collocation)", _configure_gait, _cmd_gait),
     Command(
@@ -575,6 +620,12 @@ COMMANDS: tuple[Command, ...] = (
         "basin, push tolerance and push map of the designed walker (dask)",
         _configure_robustness,
         _cmd_robustness,
+    ),
+    Command(
+        "run",
+        "the paper end to end: gait, orbit, design, sec. 6 experiments, figures, report",
+        _configure_run,
+        _cmd_run,
     ),
 )
 

@@ -202,3 +202,71 @@ def test_orbit_without_gait(
     _one_line_error(*result, str(gait), f"run synth gait {spec} first")
     assert not (tmp_path / "build").exists()
     assert not (tmp_path / "threelink" / "orbit.json").exists()
+
+
+# ---------------------------------------------------------------------- synth run
+#: The keys result.json documents (synth/experiments/pipeline.py).
+RUN_KEYS = {"model", "stages", "controller", "observer", "figures", "experiments", "spectra",
+            "source", "robustness", "paper", "settings", "figures_skipped"}  # fmt: skip
+#: Every experiment record holds at least these.
+EXPERIMENT_KEYS = {"survived", "steps", "final_distance", "final_estimation_error", "failure",
+                   "physical"}  # fmt: skip
+
+
+def test_run_on_the_walker(
+    walker: dict[str, Any], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`synth run` end to end on the walker: cached stages, honest falls, result files."""
+    root = walker["package"].parents[1]
+    monkeypatch.chdir(root)  # the spec builds into ./build, where the fixture built it
+    out = root / "results"
+    code, stdout, err = _run(
+        ["run", str(root / "threelink.toml"), "--steps", "2", "--out", str(out), "--json"], capsys
+    )
+    assert code == 0, err
+    record = json.loads(stdout)
+    assert RUN_KEYS <= set(record)
+    stages = record["stages"]
+    for stage in ("model", "gait", "orbit", "spectra", "design", "experiments", "figures"):
+        assert stage in stages and stages[stage]["seconds"] >= 0, stage
+        assert f"  {stage}" in err  # one progress line per stage
+    assert stages["gait"]["cached"] and stages["orbit"]["cached"]  # the fixture's files
+    assert record["controller"] is None and "no design file" in record["source"]
+    assert set(record["experiments"]) == {"velocity_error", "push", "initial_controller"}
+    for name, exp in record["experiments"].items():
+        assert EXPERIMENT_KEYS <= set(exp), name
+        if not exp["survived"]:  # a fall is said, with its step and error class
+            assert exp["failure"]["step"] >= 1 and exp["failure"]["error"]
+        else:
+            assert exp["steps"] == 2
+    # what was printed is what was written; no partial folder is left
+    written = json.loads((out / "result.json").read_text())
+    assert written["experiments"] == record["experiments"]
+    assert sorted(p.name for p in root.iterdir() if "partial" in p.name) == []
+    report = (out / "report.md").read_text()
+    assert report.startswith("# synth run threelink") and "| velocity_error |" in report
+    for name in record["figures"].values():
+        assert (out / name).is_file()
+    assert set(record["figures"]) | set(record["figures_skipped"]) >= {"fig2_phase", "fig3_phase"}
+
+
+def test_run_stops_in_one_line_and_leaves_nothing(
+    walker: dict[str, Any], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root = walker["package"].parents[1]
+    monkeypatch.chdir(root)
+    design = walker["package"] / "design.json"
+    design.write_text("{")  # a broken design file: the design stage fails
+    out = root / "failed"
+    try:
+        code, stdout, err = _run(["run", str(root / "threelink.toml"), "--out", str(out)], capsys)
+    finally:
+        design.unlink()
+    _one_line_error(code, stdout, err, "design.json", "invalid JSON")
+    assert not out.exists() and not [p for p in root.iterdir() if "partial" in p.name]
+    assert (walker["package"] / "orbit.json").is_file()  # earlier results stay
+    for argv, needle in [
+        (["run", "nosuchmodel"], "unknown model"),
+        (["run", "biped3d", "--steps", "0"], "--steps"),
+    ]:
+        _one_line_error(*_run(argv, capsys), needle)

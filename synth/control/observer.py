@@ -303,15 +303,20 @@ def high_gain_observer(
     measurement: MeasurementModel,
     q: np.ndarray,
     bandwidth: float,
+    *,
+    require_rank: bool = True,
 ) -> Observer:
     """Observer with :func:`high_gain_L0`, ``eps = 1``, the same in every domain.
 
     Args:
         controller: The controller the observer feeds.
         measurement: The measurement model; it must determine ``q`` (C of full column
-            rank at ``q``).
+            rank at ``q``) unless ``require_rank`` is false.
         q: Configuration at which C is evaluated ``(n_q,)`` (e.g. the orbit's start).
         bandwidth: w, rad/s.
+        require_rank: ``False`` accepts a rank-deficient C: the pseudo-inverse then
+            injects nothing into the unmeasured directions (e.g. the yaw without the IMU
+            yaw angles: a stand-in for a designed observer, figs. 4-5).
 
     Raises:
         InvalidInput: The measurements do not determine ``q`` (one line).
@@ -319,7 +324,7 @@ def high_gain_observer(
     model = controller.model
     C = measurement.jacobian(model, q)
     rank = np.linalg.matrix_rank(C)
-    if rank < model.n_q:
+    if require_rank and rank < model.n_q:
         raise InvalidInput(
             f"{model.name}: measurements {measurement.key()} do not determine q "
             f"(rank {rank} < {model.n_q}); no high-gain observer"

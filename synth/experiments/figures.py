@@ -3,7 +3,9 @@
 Every function draws from :class:`~synth.experiments.walks.WalkResult` objects (the push
 map from a :class:`~synth.experiments.robustness.RobustnessResult`), writes
 one PNG (``DPI`` dots per inch, sizes in inches below) and returns its path. Angles are
-shown in degrees, rates in deg/s, positions in m, times in s.
+shown in degrees, rates in deg/s, positions in m, times in s. The walk figures take
+``paper_figure`` (e.g. ``"2"``): the number of the paper's figure they redraw, shown
+first in the title.
 """
 
 from __future__ import annotations
@@ -47,7 +49,10 @@ _TALL = (13.0, 8.0)
 _RAD2DEG = 180.0 / np.pi
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+def _save(fig: Figure, path: str | Path, paper_figure: str | None = None) -> Path:
+    # the paper's figure number leads the title, so a figure read alone says what it redraws
+    if paper_figure:
+        fig.suptitle(f"Paper fig. {paper_figure} | {fig.get_suptitle()}")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=DPI)
@@ -67,7 +72,9 @@ def _impacts(ax: Any, result: WalkResult, t_max: float | None = None) -> None:
             ax.axvline(t, color="0.75", lw=0.6, ls=":", zorder=0)
 
 
-def phase_portraits(result: WalkResult, path: str | Path, *, early_steps: int = 5) -> Path:
+def phase_portraits(
+    result: WalkResult, path: str | Path, *, early_steps: int = 5, paper_figure: str | None = None
+) -> Path:
     """Torso yaw, roll and pitch against their rates (figs. 2-3).
 
     The first ``early_steps`` steps and the rest are drawn in two colours, so that the
@@ -97,7 +104,7 @@ def phase_portraits(result: WalkResult, path: str | Path, *, early_steps: int = 
         ax.grid(alpha=0.3)
     axes[0][0].legend(loc="best", fontsize=9)
     fig.suptitle(_title(result, "phase portraits"))
-    return _save(fig, path)
+    return _save(fig, path, paper_figure)
 
 
 def _title(result: WalkResult, what: str) -> str:
@@ -110,7 +117,12 @@ def _title(result: WalkResult, what: str) -> str:
 
 
 def velocity_estimation_errors(
-    result: WalkResult, path: str | Path, *, steps: int = 5, model: GeneratedModel | None = None
+    result: WalkResult,
+    path: str | Path,
+    *,
+    steps: int = 5,
+    model: GeneratedModel | None = None,
+    paper_figure: str | None = None,
 ) -> Path:
     """Velocity-estimate errors ``dq - dq_hat`` over the first ``steps`` steps (fig. 2).
 
@@ -141,7 +153,7 @@ def velocity_estimation_errors(
     for a in (ax, ax_log):
         _impacts(a, result, float(t[-1]))
     fig.suptitle(_title(result, "velocity estimation errors"))
-    return _save(fig, path)
+    return _save(fig, path, paper_figure)
 
 
 def convergence(
@@ -149,6 +161,7 @@ def convergence(
     path: str | Path,
     *,
     threshold: float | None = None,
+    paper_figure: str | None = None,
 ) -> Path:
     """Distance to the orbit and estimation error per step start, several walks (log).
 
@@ -198,10 +211,12 @@ def convergence(
         ax.grid(alpha=0.3, which="both")
         ax.legend(loc="best", fontsize=8)
     fig.suptitle(f"{items[0][1].model}: convergence per step")
-    return _save(fig, path)
+    return _save(fig, path, paper_figure)
 
 
-def yaw_comparison(comparison: YawComparison, path: str | Path) -> Path:
+def yaw_comparison(
+    comparison: YawComparison, path: str | Path, *, paper_figure: str | None = None
+) -> Path:
     """Figs. 4-5: yaw estimation error, heading and estimation error modulo yaw per step."""
     runs = (("with IMU yaw", comparison.with_yaw), ("without IMU yaw", comparison.without_yaw))
     if any(r.yaw_estimation_error is None for _, r in runs):
@@ -231,10 +246,12 @@ def yaw_comparison(comparison: YawComparison, path: str | Path) -> Path:
             ax.axvspan(n - last, n, color="0.85", alpha=0.5, label=f"last {last} steps")
         ax.legend(loc="best", fontsize=9)
     fig.suptitle(f"{comparison.with_yaw.model}: measurements with and without the IMU yaw")
-    return _save(fig, path)
+    return _save(fig, path, paper_figure)
 
 
-def com_top_view(results: Mapping[str, WalkResult], path: str | Path) -> Path:
+def com_top_view(
+    results: Mapping[str, WalkResult], path: str | Path, *, paper_figure: str | None = None
+) -> Path:
     """Fig. 6: top view of the centre-of-mass path (world y forward, x to the right).
 
     The axes are not to scale (the sway is centimetres over metres of walking); footholds
@@ -261,7 +278,7 @@ def com_top_view(results: Mapping[str, WalkResult], path: str | Path) -> Path:
     )
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=9)
-    return _save(fig, path)
+    return _save(fig, path, paper_figure)
 
 
 # ---------------------------------------------------------------------- stick figures
@@ -339,6 +356,7 @@ def stick_strip(
     *,
     count: int = 10,
     steps: int = 4,
+    paper_figure: str | None = None,
 ) -> Path:
     """Fig. 6: snapshots of the walk over its first ``steps`` steps, side and front views.
 
@@ -410,7 +428,7 @@ def stick_strip(
         ax_f.set_xlabel(f"world x, lateral (m; snapshot n shifted by n x {spread} m)")
         ax_f.set_title("front view, seen from behind (x to the right)")
     fig.suptitle(_title(result, f"{count} snapshots over the first {last + 1} steps"))
-    return _save(fig, path)
+    return _save(fig, path, paper_figure)
 
 
 def failure_label(failure: Mapping[str, Any]) -> str:

@@ -28,7 +28,7 @@ that turns every body about the world vertical. Units: s, m, rad, rad/s, N.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -218,6 +218,10 @@ class WalkResult:
         push: The push, if any; ``push_window`` its actual ``(t_on, t_off)``, s.
         metrics: The experiment's own metrics (plain JSON values).
         trace: The sampled walk.
+        physical: ``peak_torque`` (N m, sampled on the trace), ``orbit_peak_torque``,
+            ``peak_torque_ratio``, ``peak_friction_ratio`` (``|F_t| / F_n``),
+            ``min_normal_force`` (N), ``min_clearance`` (m, mid-swing) of the completed
+            steps.
     """
 
     name: str
@@ -239,6 +243,7 @@ class WalkResult:
     push_window: tuple[float, float] | None = None
     metrics: Mapping[str, Any] = field(default_factory=dict)
     trace: WalkTrace | None = field(default=None, repr=False)
+    physical: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def survived(self) -> bool:
@@ -291,6 +296,9 @@ class WalkResult:
         if self.push is not None:
             out["push"] = self.push.to_json()
             out["push_window"] = None if self.push_window is None else list(self.push_window)
+        out["physical"] = {
+            k: v if v is None else finite_or_none(float(v)) for k, v in self.physical.items()
+        }
         out.update(self.metrics)
         return out
 
@@ -429,7 +437,34 @@ def walk(
             end = failure.t
         window = (window[0], float(min(window[1], end)))
     x_init = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
-    return _result(model, orbit, x_init, records, steps, failure, name, push, window, cfg)
+    result = _result(model, orbit, x_init, records, steps, failure, name, push, window, cfg)
+    return replace(result, physical=_physical(observer, orbit, records, result.trace))
+
+
+def _physical(
+    observer: Observer, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: WalkTrace | None
+) -> dict[str, Any]:
+    """Peak torque over the trace (the controller acts on the estimate), contact extremes.
+
+    ``peak_torque`` (N m) is sampled at the trace's points; ``orbit_peak_torque`` is
+    ``max |u*|`` on the orbit's samples, so their ratio says how much harder than
+    the gait the walk pushed the motors.
+    """
+    peak = None
+    if trace is not None and trace.t.size:
+        peak = 0.0
+        for j in range(trace.t.size):
+            u = observer.controller.control(trace.domain[trace.step[j]], trace.x_hat[j])
+            peak = max(peak, float(np.max(np.abs(np.asarray(u, dtype=float)))))
+    orbit_peak = float(np.max(np.abs(orbit.samples()[2])))
+    return {
+        "peak_torque": peak,
+        "orbit_peak_torque": orbit_peak,
+        "peak_torque_ratio": None if peak is None else peak / orbit_peak,
+        "peak_friction_ratio": max((r.max_friction_ratio for r in records), default=None),
+        "min_normal_force": min((r.min_normal_force for r in records), default=None),
+        "min_clearance": min((r.min_clearance for r in records), default=None),
+    }
 
 
 def _torque(observer: Observer, domain: str, x: Array | None) -> float | None:

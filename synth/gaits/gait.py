@@ -54,6 +54,7 @@ __all__ = [
     "GaitFileError",
     "gait_path",
     "load_gait",
+    "stored_gait",
 ]
 
 #: Version of the JSON layout written by :meth:`Gait.save`.
@@ -350,6 +351,25 @@ def load_gait(model: GeneratedModel, *, check_hash: bool = True) -> Gait:
             str(gait_path(model)), "model", f"is {gait.model!r}, expected {model.name!r}"
         )
     return gait
+
+
+def stored_gait(model: GeneratedModel, options: Any) -> Gait | None:
+    """The stored gait if it was optimized for this model build with these options.
+
+    Args:
+        model: The generated model.
+        options: The gait options (:class:`synth.gaits.options.GaitOptions`).
+
+    Returns:
+        The gait, or ``None`` when there is none, it is unreadable, or it is stale.
+    """
+    if not gait_path(model).is_file():
+        return None
+    try:
+        gait = Gait.load(gait_path(model), model_hash=model.meta["hash"])
+    except GaitFileError:
+        return None
+    return gait if gait.same_options(options.to_dict()) else None
 
 
 # ---------------------------------------------------------------------- helpers

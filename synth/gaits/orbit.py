@@ -28,6 +28,7 @@ from synth.persistence import DataFileError, read_json, write_json
 from synth.sim.hybrid import simulate
 
 __all__ = [
+    "DEFAULT_DEGREE",
     "ClosedLoopOrbit",
     "ORBIT_FILE",
     "OrbitFileError",
@@ -36,6 +37,8 @@ __all__ = [
     "save_orbit",
 ]
 
+#: Degree of the Chebyshev series of q*(tau) of an orbit computed without a given degree.
+DEFAULT_DEGREE = 60
 #: Integration tolerances of every orbit computation (DOP853).
 ORBIT_RTOL = 1e-12
 ORBIT_ATOL = 1e-12

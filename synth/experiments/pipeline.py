@@ -1,0 +1,506 @@
+"""``synth run``: the paper end to end on one model, stage by stage, with a report.
+
+Stages, in order, each timed and reported by one progress line (cached stages say so):
+
+1. ``gait``: the stored gait if it was optimized for this build with these options, else
+   IPOPT (:func:`synth.gaits.optimization.optimize_gait`), saved;
+2. ``orbit``: the stored exact closed-loop orbit of that gait, else Newton
+   (:func:`synth.gaits.closed_loop.closed_loop_orbit`), saved;
+3. ``spectra``: rho(A11) at xi0, the start of any synthesis;
+4. ``design``: the stored design (re-verified: the controller's final rho by the CVODES
+   reference route, and its stored ``W`` certifies the recomputed A11), or the
+   syntheses with ``redesign``; without any, xi0 with a high-gain observer (said so);
+5. ``experiments``: the paper's section 6 walks with the friction cone enforced and the
+   torques recorded (:mod:`synth.experiments.paper`): the 90 % velocity-error walk
+   (fig. 2), the same with the 70 N push (fig. 3), on 3D models the walk without the IMU
+   yaw angles (figs. 4-5), and the same start with xi0 and the seed observer;
+6. ``robustness``: the stored ``synth robustness`` measurement of this design, if any;
+7. ``figures`` and ``report``: PNG figures, ``result.json`` and ``report.md``.
+
+The output folder is written as a sibling temporary folder and renamed into place at the
+end, so a failing stage leaves no half-written output (the gait and orbit files it
+already saved stay: they are valid caches).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from modelgen.files import write_text_atomic
+from modelgen.runtime import GeneratedModel
+from synth.control.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
+from synth.experiments.paper import (
+    PAPER_STEPS,
+    compare_yaw_measurements,
+    push_walk,
+    velocity_error_walk,
+)
+from synth.experiments.walks import WalkResult, WalkSettings, yaw_coordinate
+from synth.gaits.closed_loop import FRICTION
+from synth.persistence import dumps
+
+__all__ = [
+    "PAPER",
+    "SEED_OBSERVER_BANDWIDTH",
+    "RunSettings",
+    "run_paper",
+]
+
+Progress = Callable[[str], None]
+
+#: The paper's figures (Akbari Hamed & Gregg, sec. 6) beside which the report shows ours.
+#: One-step maps (with the left/right mirror); per stride rho_step^2 on a symmetric gait.
+PAPER: Mapping[str, Any] = {
+    "controller_rho_per_step": {"initial": 4.0307, "final": 0.7621, "iterations": 4},
+    "observer_rho_per_step": {"initial": 26.8856, "final": 0.0053, "iterations": 19},
+    "velocity_error": 0.9,
+    "push": {"force_N": 70.0, "step": 5, "fraction_of_step": 0.2, "survived": True},
+    "steps": 100,
+}
+#: Bandwidth (rad/s) of the observer used when the design holds none: the high-gain
+#: observer that rejects the paper's 90 % velocity error on biped3d (1.94 -> 3.8e-5 in
+#: one step).
+SEED_OBSERVER_BANDWIDTH = 40.0
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Settings of :func:`run_paper`.
+
+    Attributes:
+        out: Output folder (``result.json``, ``report.md``, figures).
+        steps: Steps of every walk (the paper: 100).
+        mu: Friction coefficient enforced in the walks (a slip is a fall).
+        redesign: Run the syntheses instead of using the stored design.
+        modulo_yaw: With ``redesign``: the controller modulo yaw (Remark 9).
+        yaw_measurements: With ``redesign``: the observer with the IMU yaw angles.
+        figures: Draw the figures.
+    """
+
+    out: Path
+    steps: int = PAPER_STEPS
+    mu: float = FRICTION
+    redesign: bool = False
+    modulo_yaw: bool = True
+    yaw_measurements: bool = True
+    figures: bool = True
+
+
+class _Stages:
+    """Runs and times the stages; ``cached`` stages say so in their progress line."""
+
+    def __init__(self, progress: Progress | None) -> None:
+        self.progress = progress
+        self.record: dict[str, dict[str, Any]] = {}
+
+    def run(self, name: str, work: Callable[[], tuple[Any, bool]]) -> Any:
+        t0 = time.perf_counter()
+        value, cached = work()
+        seconds = time.perf_counter() - t0
+        self.record[name] = {"seconds": seconds, "cached": cached}
+        if self.progress is not None:
+            self.progress(f"  {name:<12s} {seconds:8.2f} s" + ("  (cached)" if cached else ""))
+        return value
+
+
+def _gait(model: GeneratedModel, spec: Path | None) -> tuple[Any, bool]:
+    from synth.gaits.gait import gait_path, stored_gait
+    from synth.gaits.optimization import optimize_gait
+    from synth.gaits.options import options_for
+
+    options = options_for(model, None, spec)
+    gait = stored_gait(model, options)
+    if gait is not None:
+        return gait, True
+    gait = optimize_gait(model, options)
+    gait.save(gait_path(model))
+    return gait, False
+
+
+def _orbit(model: GeneratedModel, gait: Any) -> tuple[Any, bool]:
+    from synth.gaits.closed_loop import closed_loop_orbit
+    from synth.gaits.orbit import (
+        DEFAULT_DEGREE,
+        OrbitFileError,
+        load_orbit,
+        orbit_path,
+        save_orbit,
+    )
+
+    if orbit_path(model).is_file():
+        try:
+            return load_orbit(model), True
+        except OrbitFileError:
+            pass  # stale: recompute
+    orbit = closed_loop_orbit(model, gait, degree=DEFAULT_DEGREE, mu=FRICTION)
+    save_orbit(orbit, orbit_path(model))
+    return orbit, False
+
+
+def _spectra(orbit: Any) -> tuple[dict[str, Any], bool]:
+    from synth.analysis.linearization import OrbitLinearization
+
+    jac = OrbitLinearization.from_orbit(orbit).state_jacobian()
+    rho = float(jac.spectral_radius)
+    return {"A11_xi0_per_stride": rho, "A11_xi0_per_step": math.sqrt(rho)}, False
+
+
+def _design(
+    model: GeneratedModel, orbit: Any, spec: Path | None, settings: RunSettings,
+    progress: Progress | None,
+) -> tuple[dict[str, Any], bool]:  # fmt: skip
+    """The controller and observer of the run, and their record (re-verified)."""
+    from dataclasses import replace
+
+    from synth.design.results import (
+        DesignResult,
+        design_path,
+        load_result,
+        save_result,
+        stored_design,
+    )
+    from synth.design.run import design, reference_radius
+
+    path = design_path(model)
+    result: DesignResult | None = None
+    cached = path.is_file()  # the stored design is used
+    if settings.redesign:
+        from synth.design.settings import settings_for
+
+        ctl, obs = settings_for(model, None, spec)
+        result, _ = design(
+            model, orbit, replace(ctl, modulo_yaw=settings.modulo_yaw),
+            replace(obs, yaw_measurements=settings.yaw_measurements), progress=progress,
+        )  # fmt: skip
+        save_result(result, path)
+        cached = False
+    elif path.is_file():
+        result = load_result(path)
+    controller, observer, source = stored_design(orbit, path if path.is_file() else None)
+    record: dict[str, Any] = {"source": source, "controller": None, "observer": None}
+    if result is not None:
+        from synth.analysis.linearization import OrbitLinearization
+
+        lin = OrbitLinearization.from_orbit(orbit)
+        for kind in ("controller", "observer"):
+            part = getattr(result, kind)
+            if part is None:
+                continue
+            summary = part.summary()
+            if cached and kind == "controller":  # re-verify the stored numbers
+                summary["reverified"] = _reverify(part, orbit, lin, reference_radius)
+            summary["modulo_yaw"] = part.modulo_yaw
+            summary["made_by"] = "screening + BMI" if "screening" in part.notes else "BMI"
+            record[kind] = summary
+    if observer is None:
+        measurement = _seed_measurement(model, orbit)
+        observer = high_gain_observer(
+            controller, measurement, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH
+        )
+        record["observer_source"] = (
+            f"{SEED_OBSERVER_BANDWIDTH:g} rad/s high-gain seed on "
+            f"{','.join(measurement.bodies)} (the design holds no observer)"
+        )
+    return {"record": record, "controller": controller, "observer": observer}, cached
+
+
+def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
+    """The IMU angles of the seed observer: the paper's 15 on a 3D model, pitch if planar."""
+    bodies = IMU_BODIES if set(IMU_BODIES) <= set(model.bodies) else tuple(model.bodies)
+    if yaw_coordinate(model, orbit.x0[: model.n_q]) is None:  # planar: the sagittal angle
+        return MeasurementModel(tuple(bodies), ("pitch",))
+    return MeasurementModel(tuple(bodies))
+
+
+def _reverify(part: Any, orbit: Any, lin: Any, reference_radius: Any) -> dict[str, Any]:
+    """The stored controller's rho by the reference route and its W's certificate."""
+    from synth.design.results import controller_from_result
+    from synth.design.tracking import reduce_index
+    from synth.synthesis.bmi import certified_rate
+
+    model = lin.model
+    reference = reference_radius(part, orbit, lin)
+    A11 = lin.state_jacobian(controller_from_result(part, orbit).xi).A11
+    if part.modulo_yaw:
+        yaw = model.coordinates.index(part.notes["yaw_coordinate"])
+        dependent = lin.section.dependent
+        A11 = reduce_index(A11, yaw if yaw < dependent else yaw - 1)
+    out: dict[str, Any] = {
+        "spectral_radius_reference": reference,
+        "reference_relative_difference": abs(reference - part.spectral_radius_final)
+        / part.spectral_radius_final,
+    }
+    if part.W is not None:
+        W = np.asarray(part.W, dtype=float)
+        rate = certified_rate(A11, W)
+        eig = np.linalg.eigvalsh(W)
+        out["certified_rate_recomputed"] = rate
+        out["lyapunov_check"] = bool(
+            rate < 1.0 and eig[0] > 0 and eig[-1] / eig[0] <= part.kappa * (1 + 1e-6)
+        )
+    return out
+
+
+def _experiments(
+    model: GeneratedModel, orbit: Any, observer: Observer, settings: RunSettings,
+) -> tuple[dict[str, WalkResult], bool]:  # fmt: skip
+    walk_settings = WalkSettings(mu=settings.mu)
+    n = settings.steps
+    out = {
+        "velocity_error": velocity_error_walk(
+            model, observer, orbit, steps=n, settings=walk_settings
+        ),
+        "push": push_walk(model, observer, orbit, steps=n, settings=walk_settings),
+    }
+    if yaw_coordinate(model, orbit.x0[: model.n_q]) is not None:
+        no_yaw = MeasurementModel(observer.measurement.bodies, ("roll", "pitch"))
+        seed = high_gain_observer(
+            observer.controller, no_yaw, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH,
+            require_rank=False,
+        )  # fmt: skip
+        out["no_yaw"] = velocity_error_walk(
+            model, seed, orbit, steps=n, name="no_yaw", settings=walk_settings
+        )
+    initial = high_gain_observer(
+        orbit.controller, observer.measurement, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH
+    )
+    out["initial_controller"] = velocity_error_walk(
+        model, initial, orbit, steps=n, name="initial_controller", settings=walk_settings
+    )
+    return out, False
+
+
+def _robustness(model: GeneratedModel) -> tuple[dict[str, Any] | None, bool]:
+    """The stored robustness measurement's summary, if it is of the stored design."""
+    path = Path(model.package_dir) / "robustness.json"
+    if not path.is_file():
+        return None, False
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None, False
+    design = Path(model.package_dir) / "design.json"
+    from synth.persistence import record_hash
+
+    lineage = record.get("lineage", {})
+    current = record_hash(design.read_text()) if design.is_file() else ""
+    keys = ("basin", "push_tolerance", "paper_push", "settings", "source")
+    summary = {k: record.get(k) for k in keys}
+    summary["of_stored_design"] = lineage.get("design_hash") == current
+    return summary, True
+
+
+def _figures(
+    model: GeneratedModel, spec: Path | None, walks: Mapping[str, WalkResult], out: Path
+) -> tuple[dict[str, Any], bool]:
+    """The figures of the walks that have a trace; the others are listed as skipped."""
+    from modelgen.build import resolve_spec
+    from synth.experiments import figures as fig
+
+    def drawn(*names: str) -> bool:
+        traces = [walks[n].trace for n in names]
+        return all(t is not None and t.t.size > 0 for t in traces)
+
+    ve, push = walks["velocity_error"], walks["push"]
+    spec_path = spec if spec is not None else resolve_spec(model.name)
+    plans: list[tuple[str, tuple[str, ...], Callable[[Path], Path]]] = [
+        ("fig2_phase", ("velocity_error",),
+         lambda p: fig.phase_portraits(ve, p, paper_figure="2")),
+        ("fig2_velocity_errors", ("velocity_error",),
+         lambda p: fig.velocity_estimation_errors(ve, p, model=model, paper_figure="2")),
+        ("fig2_convergence", ("velocity_error", "initial_controller"),
+         lambda p: fig.convergence({"designed": ve, "xi0 + seed observer":
+                                    walks["initial_controller"]}, p, paper_figure="2")),
+        ("fig3_phase", ("push",), lambda p: fig.phase_portraits(push, p, paper_figure="3")),
+        ("fig3_convergence", ("push", "velocity_error"),
+         lambda p: fig.convergence({"pushed": push, "not pushed": ve}, p, paper_figure="3",
+                                   threshold=push.metrics["recovery_distance"])),
+    ]  # fmt: skip
+    if "no_yaw" in walks:
+        plans += [
+            ("fig4_5_yaw", ("velocity_error", "no_yaw"),
+             lambda p: fig.yaw_comparison(compare_yaw_measurements(ve, walks["no_yaw"]), p,
+                                          paper_figure="4-5")),
+            ("fig6_com", ("velocity_error", "no_yaw"),
+             lambda p: fig.com_top_view({"with IMU yaw": ve, "without IMU yaw": walks["no_yaw"]},
+                                        p, paper_figure="6")),
+        ]  # fmt: skip
+    sticks = lambda p: fig.stick_strip(model, spec_path, ve, p, paper_figure="6")  # noqa: E731
+    plans.append(("fig6_sticks", ("velocity_error",), sticks))
+    paths: dict[str, str] = {}
+    skipped: dict[str, str] = {}
+    for name, needs, draw in plans:
+        if drawn(*needs):
+            paths[name] = draw(out / f"{name}.png").name
+        else:
+            fell = [n for n in needs if not drawn(n)]
+            skipped[name] = f"walk {', '.join(fell)} fell before completing a step"
+    return {"paths": paths, "skipped": skipped}, False
+
+
+def _experiment_record(res: WalkResult) -> dict[str, Any]:
+    record = res.to_json()
+    for key in ("distance_per_step", "estimation_error_per_step"):
+        record[key] = record[key][:10]  # the first ten: the full series is in the figures
+    record.pop("yaw_estimation_error_per_step", None)
+    record.pop("heading_per_step", None)
+    return record
+
+
+def run_paper(
+    model: GeneratedModel,
+    spec: Path | None,
+    settings: RunSettings,
+    progress: Progress | None = None,
+    model_stage: tuple[float, bool] | None = None,
+) -> dict[str, Any]:
+    """Run the pipeline (module docstring); return ``result.json``'s record.
+
+    Args:
+        model: The built model.
+        spec: Its spec path for a user robot, ``None`` for a built-in model.
+        settings: :class:`RunSettings`.
+        progress: Called with one line per stage (and the syntheses' lines).
+        model_stage: ``(seconds, cached)`` of the caller's model build, recorded first.
+
+    Raises:
+        HzdsynthError: A stage failed (one line naming it); no output folder is left.
+    """
+    stages = _Stages(progress)
+    if model_stage is not None:
+        stages.record["model"] = {"seconds": model_stage[0], "cached": model_stage[1]}
+    out = settings.out
+    partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    try:
+        gait = stages.run("gait", lambda: _gait(model, spec))
+        orbit = stages.run("orbit", lambda: _orbit(model, gait))
+        spectra = stages.run("spectra", lambda: _spectra(orbit))
+        loop = stages.run("design", lambda: _design(model, orbit, spec, settings, progress))
+        walks = stages.run(
+            "experiments", lambda: _experiments(model, orbit, loop["observer"], settings)
+        )
+        robustness = stages.run("robustness", lambda: _robustness(model))
+        figures: dict[str, Any] = {"paths": {}, "skipped": {}}
+        if settings.figures:
+            figures = stages.run("figures", lambda: _figures(model, spec, walks, partial))
+        record = {
+            "model": model.name,
+            "spec": None if spec is None else str(spec),
+            "settings": {
+                "steps": settings.steps,
+                "mu": settings.mu,
+                "redesign": settings.redesign,
+            },  # fmt: skip
+            "gait": {"speed": gait.speed, "step_time": gait.step_time, "cmt": gait.cmt},
+            "orbit": {
+                "periodicity_error": orbit.periodicity_error,
+                "invariance_error": orbit.invariance_error,
+            },  # fmt: skip
+            "spectra": spectra,
+            **loop["record"],
+            "experiments": {name: _experiment_record(w) for name, w in walks.items()},
+            "robustness": robustness,
+            "figures": figures["paths"],
+            "figures_skipped": figures["skipped"],
+            "paper": dict(PAPER),
+            "stages": stages.record,
+        }
+        stages.run("report", lambda: _write(partial, record))
+        if out.exists():
+            shutil.rmtree(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        partial.rename(out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    record["stages"] = stages.record
+    return record
+
+
+def _write(folder: Path, record: dict[str, Any]) -> tuple[None, bool]:
+    write_text_atomic(folder / "result.json", dumps(record) + "\n")
+    write_text_atomic(folder / "report.md", report(record))
+    return None, False
+
+
+def _num(value: Any, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
+
+
+def report(record: Mapping[str, Any]) -> str:
+    """``report.md``: what ran, our numbers beside the paper's, the figures."""
+    lines = [f"# synth run {record['model']}", ""]
+    stages = ", ".join(
+        f"{k} {v['seconds']:.1f} s" + (" (cached)" if v["cached"] else "")
+        for k, v in record["stages"].items()
+    )
+    lines += [f"Stages: {stages}.", "", f"Design: {record['source']}."]
+    if record.get("observer_source"):
+        lines.append(f"Observer: {record['observer_source']}.")
+    lines += ["", "## Spectral radii (per step; per stride = per step squared)", "",
+              "| | ours, initial | ours, final | paper, initial | paper, final |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    paper = record["paper"]
+    for kind in ("controller", "observer"):
+        part = record.get(kind)
+        ref = paper[f"{kind}_rho_per_step"]
+        if part is None:
+            lines.append(f"| {kind} | not designed | | {ref['initial']} | {ref['final']} |")
+            continue
+        step = part["spectral_radius_per_step"]
+        extra = " (modulo yaw)" if part.get("modulo_yaw") else ""
+        lines.append(
+            f"| {kind}{extra}, {part['made_by']} | {_num(step['initial'])} | "
+            f"{_num(step['final'])} | {ref['initial']} | {ref['final']} |"
+        )
+    xi0 = record["spectra"]["A11_xi0_per_step"]
+    lines += ["", f"At xi0 (H = B^T): rho(A11) per step {_num(xi0)} (paper 4.0307)."]
+    ctl = record.get("controller")
+    if ctl is not None:
+        lines += ["", f"Controller transient max_k ||A11^k|| = {_num(ctl.get('transient_bound'))}"
+                  f" (certified rate {_num(ctl.get('certified_rate'))}, kappa "
+                  f"{_num(ctl.get('kappa'))}).", ""]  # fmt: skip
+    lines += ["## Experiments (friction cone mu = " + _num(record["settings"]["mu"]) + ")", "",
+              "| experiment | survived | steps | final distance | final estimation error |"
+              " peak torque (x orbit) | peak friction ratio |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, exp in record["experiments"].items():
+        phys = exp.get("physical", {})
+        fell = "" if exp["survived"] else (
+            f" (fell in step {exp['failure']['step']}: {exp['failure']['error']})")  # fmt: skip
+        lines.append(
+            f"| {name} | {'yes' if exp['survived'] else 'no' + fell} | {exp['steps']} | "
+            f"{_num(exp['final_distance'])} | {_num(exp['final_estimation_error'])} | "
+            f"{_num(phys.get('peak_torque'))} N m ({_num(phys.get('peak_torque_ratio'), 3)}) | "
+            f"{_num(phys.get('peak_friction_ratio'), 3)} |"
+        )
+    push = paper["push"]
+    lines += ["", f"The paper's fig. 3 walker survives a {push['force_N']:g} N push during "
+              f"{push['fraction_of_step']:.0%} of step {push['step']}.", ""]  # fmt: skip
+    rob = record.get("robustness")
+    if rob is None:
+        lines += ["Robustness: not measured (run `synth robustness " + record["model"] + "`).", ""]
+    else:
+        which = "this design" if rob.get("of_stored_design") else "another design"
+        lines += [f"Robustness ({which}): push tolerance {rob.get('push_tolerance')} N; "
+                  f"basin {rob.get('basin')}.", ""]  # fmt: skip
+    if record["figures"] or record["figures_skipped"]:
+        lines += ["## Figures", ""]
+        lines += [f"![{name}]({path})" for name, path in record["figures"].items()]
+        lines += [f"- {name}: not drawn ({why})" for name, why in record["figures_skipped"].items()]
+        lines.append("")
+    return "\n".join(lines)
