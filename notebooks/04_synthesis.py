@@ -1,0 +1,77 @@
+# %% [markdown]
+# # 4. The syntheses (sec. 6.3-6.4): output matrices and observer gains by BMI
+#
+# Each BMI step moves the parameters and the Lyapunov weight W together (a convex-concave
+# inner approximation of LMI (42)) under I <= W <= kappa I, so every accepted step
+# certifies the *true* Jacobian at a rate r with ||A^k|| <= sqrt(kappa) r^k. This notebook
+# reads the stored design and plots its iterations; with `HZDSYNTH_NOTEBOOK_FULL=1` it
+# first reruns the controller synthesis (about 1.5 minutes on 2 cores).
+
+# %%
+import os
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from generated.biped3d import model
+from synth.design.results import design_path, load_result
+
+if os.environ.get("HZDSYNTH_NOTEBOOK_FULL") == "1":
+    from dataclasses import replace
+
+    from synth.design.run import design
+    from synth.design.settings import settings_for
+    from synth.gaits.orbit import load_orbit
+
+    ctl, _ = settings_for(model)
+    result, _ = design(model, load_orbit(model), replace(ctl, modulo_yaw=True), None)
+else:
+    result = load_result(design_path(model))
+ctl = result.controller
+print(f"controller ({'modulo yaw' if ctl.modulo_yaw else 'full state'}): {ctl.reason}")
+print(
+    f"rho per stride {ctl.spectral_radius_initial:.4g} -> {ctl.spectral_radius_final:.4g}"
+    f" (CVODES reference {ctl.spectral_radius_reference:.10g})"
+)
+print(
+    f"per step {np.sqrt(ctl.spectral_radius_initial):.4g} -> {np.sqrt(ctl.spectral_radius_final):.4g}"
+    " (paper 4.0307 -> 0.7621)"
+)
+print(
+    f"max_k ||A11^k|| = {ctl.transient_bound:.3g}, certified rate {ctl.certified_rate:.4g},"
+    f" kappa {ctl.kappa:g}"
+)
+
+# %% [markdown]
+# The per-iteration record: the certified rate falls at every accepted step; the spectral
+# radius follows it from above.
+
+# %%
+its = [it for it in ctl.iterations if it.accepted]
+fig, ax = plt.subplots(figsize=(6, 3.5))
+ax.semilogy([it.iteration for it in its], [it.rate for it in its], "o-", label="certified rate")
+ax.semilogy([it.iteration for it in its], [it.radius for it in its], "s-", label="rho(A11)")
+ax.axhline(1.0, color="0.5", lw=0.8, ls=":")
+ax.set(xlabel="BMI iteration", ylabel="per stride", title="controller synthesis, biped3d")
+ax.legend()
+fig.tight_layout()
+
+# %% [markdown]
+# The stored W is a certificate anyone can re-check: A11 W A11^T <= r^2 W.
+
+# %%
+from synth.analysis.linearization import OrbitLinearization
+from synth.design.results import controller_from_result
+from synth.design.tracking import reduce_index
+from synth.gaits.orbit import load_orbit
+
+orbit = load_orbit(model)
+lin = OrbitLinearization.from_orbit(orbit)
+A11 = lin.state_jacobian(controller_from_result(ctl, orbit).xi).A11
+k = model.coordinates.index(ctl.notes["yaw_coordinate"])
+A = reduce_index(A11, k if k < lin.section.dependent else k - 1) if ctl.modulo_yaw else A11
+W = np.asarray(ctl.W)
+gap = ctl.certified_rate**2 * W - A @ W @ A.T
+print("min eigenvalue of r^2 W - A W A^T:", np.linalg.eigvalsh(0.5 * (gap + gap.T))[0])
+print("cond(W) =", np.linalg.cond(W))
