@@ -5,8 +5,16 @@ yaw), then the nonlinear checks: the state feedback with the final xi from 1e-3
 off the orbit over 30 strides (per-stride contraction ratio vs the computed rho) and
 the synthesized observer's 90 % velocity-error test. Progress lines go to stderr.
 
+With ``--compare`` it runs instead the three controller syntheses side by side, from the
+same start (the model's design settings) and on the same orbit: (a) the derivative-free
+screening on the true rho (``--screen-starts`` x ``--screen-evaluations``), (b) BFGS on
+the true rho with analytic eigenvalue gradients (``--bfgs-evaluations``), (c) the joint
+BMI. Per method: final rho per stride and per step, ``max_k ||A11^k||`` computed
+directly, iterations, evaluations of A11 and seconds after the shared preparation.
+
 Usage: ``python -m bench.design [MODEL] [--modulo-yaw] [--no-yaw-measurements]
-[--strides N] [--out FILE]``.
+[--strides N] [--out FILE] [--compare [--screen-starts S] [--screen-evaluations E]
+[--bfgs-evaluations B]]``.
 """
 
 from __future__ import annotations
@@ -73,6 +81,48 @@ def _evidence(res: SynthesisResult) -> dict[str, Any]:
     }
 
 
+def _method_row(res: SynthesisResult) -> dict[str, Any]:
+    """One row of the ``--compare`` table."""
+    notes = res.notes
+    if "bfgs" in notes:
+        iterations, evaluations = notes["bfgs"]["iterations"], notes["bfgs"]["evaluations"]
+    elif "screening" in notes:
+        iterations = len(notes["screening"]["runs"])
+        evaluations = sum(run[2] for run in notes["screening"]["runs"])
+    else:
+        iterations, evaluations = len(res.iterations), len(res.iterations) + 1
+    return {
+        "rho_per_stride": res.spectral_radius_final,
+        "rho_per_step": res.spectral_radius_final**0.5,
+        "max_k_norm_A11_power_k": res.transient_bound,
+        "iterations": iterations,
+        "evaluations_of_A11": evaluations,
+        "seconds": res.seconds.get("synthesis"),
+        "reason": res.reason,
+    }
+
+
+def _compare(model: Any, orbit: Any, args: argparse.Namespace, log: Any) -> dict[str, Any]:
+    ctl, _ = settings_for(model)
+    base = replace(ctl, modulo_yaw=args.modulo_yaw, screen_starts=0)
+    methods = {
+        "screening": replace(
+            base, screen_starts=args.screen_starts,
+            screen_evaluations=args.screen_evaluations, max_iterations=0,
+        ),
+        "bfgs": replace(base, method="bfgs", bfgs_evaluations=args.bfgs_evaluations),
+        "bmi": base,
+    }  # fmt: skip
+    rows = {}
+    for name, options in methods.items():
+        log(f"compare: {name} ...")
+        result, seconds = design(model, orbit, options, None, progress=log, reference=False)
+        assert result.controller is not None
+        rows[name] = {**_method_row(result.controller), "prepare_seconds": seconds["prepare"]}
+        log(f"compare: {name}: {rows[name]}")
+    return {"model": model.name, "modulo_yaw": args.modulo_yaw, "compare": rows}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; print one JSON object."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -81,6 +131,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-yaw-measurements", action="store_true")
     parser.add_argument("--strides", type=int, default=30)
     parser.add_argument("--out", help="also write the design result file here")
+    parser.add_argument("--compare", action="store_true", help="screening vs BFGS vs BMI")
+    parser.add_argument("--screen-starts", type=int, default=6)
+    parser.add_argument("--screen-evaluations", type=int, default=2000)
+    parser.add_argument("--bfgs-evaluations", type=int, default=300)
     args = parser.parse_args(argv)
     model = importlib.import_module(f"generated.{args.model}").model
     orbit = load_orbit(model)
@@ -88,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
+    if args.compare:
+        print(json.dumps(_compare(model, orbit, args, log), indent=1, allow_nan=True))
+        return 0
     start = time.perf_counter()
     ctl_options, obs_options = settings_for(model)  # the model's design settings file
     result, seconds = design(

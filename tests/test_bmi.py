@@ -276,3 +276,31 @@ def test_fit_lyapunov_W_bounds_the_rate() -> None:
     assert r <= lyapunov_rate(A0, W) < 1.05 * r
     with pytest.raises(SynthesisError, match="bound"):
         fit_lyapunov_W(A0, r)
+
+
+def test_radius_gradient_matches_central_differences() -> None:
+    from synth.synthesis.nonsmooth import radius_gradient
+
+    A0, dA, _ = planted(6, 3, SEED + 9, scale=1.0)
+    rho0, grad = radius_gradient(A0, dA)
+    assert rho0 == pytest.approx(rho(A0), rel=1e-12)
+    h = 1e-6
+    for k in range(3):
+        fd = (rho(A0 + h * dA[k]) - rho(A0 - h * dA[k])) / (2 * h)
+        assert grad[k] == pytest.approx(fd, rel=1e-5, abs=1e-8)
+
+
+def test_bfgs_reaches_a_nonsmooth_minimum() -> None:
+    """rho = max(|1 + a + b|, |2 + a - b|): a kink at its minimum 0, (a, b) = (-1.5, 0.5)."""
+    from synth.synthesis.nonsmooth import bfgs_minimize, radius_gradient
+
+    dA = np.array([np.diag([1.0, 1.0]), np.diag([1.0, -1.0])])
+    A0 = np.diag([1.0, 2.0])
+    result = bfgs_minimize(
+        lambda th: radius_gradient(A0 + np.tensordot(th, dA, axes=1), dA),
+        np.zeros(2), max_evaluations=400,
+    )  # fmt: skip
+    assert result.value < 1e-4, result.reason
+    np.testing.assert_allclose(result.x, [-1.5, 0.5], atol=1e-3)
+    assert result.value == pytest.approx(rho(A0 + np.tensordot(result.x, dA, axes=1)))
+    assert all(b <= a for a, b in zip(result.history, result.history[1:], strict=False))

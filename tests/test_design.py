@@ -302,6 +302,9 @@ def test_structured_outputs_and_settings(tmp_path) -> None:
     bad.write_text("[controller]\nkappa = -1.0\n")
     with pytest.raises(DesignSettingsError, match=r"bad.toml: controller.kappa: must be > 0"):
         load_settings(bad)
+    bad.write_text('[controller]\nmethod = "newton"\n')
+    with pytest.raises(DesignSettingsError, match=r"bad.toml: controller: controller method must"):
+        load_settings(bad)
     bad.write_text("[controller]\nspeed = 1.0\n")
     with pytest.raises(DesignSettingsError, match="controller.speed: unknown field"):
         load_settings(bad)

@@ -61,6 +61,7 @@ from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
+from synth.synthesis.nonsmooth import BFGSResult, bfgs_minimize, radius_gradient
 from synth.threads import blas_limited
 
 if TYPE_CHECKING:
@@ -393,6 +394,33 @@ class _ControllerProblem:
         why = self.tracker.refine(theta, self.options.tol, controller, None)
         return not why, why
 
+    def bfgs(self, theta0: FloatArray) -> BFGSResult:
+        """The nonsmooth baseline: BFGS on the true rho over ``theta0 + N phi``.
+
+        Each evaluation is the true (reduced) A11 and its sensitivities; a point over the
+        feedback cap, or where the outputs are singular on the orbit, counts as ``inf``
+        (the line search then shortens the step).
+        """
+        basis, lin = self.basis, self.tracker.lin
+
+        def f(phi: FloatArray) -> tuple[float, FloatArray]:
+            xi = self.xi(theta0 + basis @ phi)
+            try:
+                if feedback_measure(lin, xi) > self.limit:
+                    return math.inf, np.zeros(basis.shape[1])
+                sens = controller_sensitivity(lin, xi, self.maps)
+            except (ValueError, np.linalg.LinAlgError):
+                return math.inf, np.zeros(basis.shape[1])
+            A = self.reduce(sens.value)
+            dA = np.tensordot(basis.T, self.reduce(sens.derivatives), axes=1)
+            return radius_gradient(A, dA)
+
+        with blas_limited(1):
+            return bfgs_minimize(
+                f, np.zeros(basis.shape[1]), max_evaluations=self.options.bfgs_evaluations,
+                target=self.options.target_radius,
+            )  # fmt: skip
+
     def constraint(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The linearized feedback cap of the step from ``theta``."""
         return feedback_constraint(self.tracker.lin, self.xi(theta), self.maps, self.limit)
@@ -447,6 +475,7 @@ def synthesize_controller(
     """
     start = time.perf_counter()
     model = lin.model
+    bfgs_notes: dict[str, Any] | None = None
     problem = _ControllerProblem(lin, options, progress)
     tracker, basis = problem.tracker, problem.basis
     screening = problem.screen(progress) if options.screen_starts > 0 else None
@@ -458,8 +487,9 @@ def synthesize_controller(
     scale = max(1.0, float(np.linalg.norm(p0.A, 2)))
     size = float(np.max(np.abs(dA0))) if dA0.size else 0.0
     fixed = size <= SENSITIVITY_RTOL * scale
+    approximations: list[FloatArray] = []  # Theorem 2's vertices (BMI steps only)
     if fixed:  # H cannot change A11: nothing to iterate on
-        theta_final, approximations = theta0, []
+        theta_final = theta0
         W_last, _ = certified_weight(p0.A, options.kappa)
         converged = p0.radius <= options.target_radius
         reason = (
@@ -467,6 +497,18 @@ def synthesize_controller(
             f"{basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}; "
             f"{model.n_q - model.n_u} degree(s) of underactuation)"
         )
+    elif options.method == "bfgs":
+        found = problem.bfgs(theta0)
+        theta_final = theta0 + basis @ found.x
+        W_last, _ = certified_weight(tracker.point(theta_final).A, options.kappa)
+        converged = found.value <= options.target_radius
+        reason = f"BFGS on the true rho: {found.reason} (rho {found.value:.6g})"
+        bfgs_notes = {
+            "evaluations": found.evaluations,
+            "iterations": found.iterations,
+            "history": list(found.history),
+            "seconds": found.seconds,
+        }
     else:
         result = problem.run(theta0)
         theta_final, approximations, W_last = result.theta, list(result.approximations), result.W
@@ -491,6 +533,9 @@ def synthesize_controller(
             problem.reduce(tracker.lin.state_jacobian(problem.xi_start).A11)
         ),
     }
+    notes["method"] = "fixed by the gait" if fixed else options.method
+    if bfgs_notes is not None:
+        notes["bfgs"] = bfgs_notes
     if screening is not None:
         notes["screening"] = _screening_notes(screening, options)
         notes["bmi_start_parameters"] = {

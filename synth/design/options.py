@@ -15,9 +15,11 @@ from typing import Any
 
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import EULER_COMPONENTS, IMU_BODIES, MeasurementModel
+from synth.errors import InvalidInput
 from synth.synthesis.bmi import DEFAULT_SOLVER_OPTIONS, KAPPA
 
 __all__ = [
+    "CONTROLLER_METHODS",
     "CONTROLLER_TARGET",
     "OBSERVER_TARGET",
     "OBSERVER_TARGET_NO_YAW",
@@ -35,6 +37,8 @@ __all__ = [
     "ObserverOptions",
 ]
 
+#: The controller syntheses: the joint BMI steps, or BFGS on the true rho (the baseline).
+CONTROLLER_METHODS = ("bmi", "bfgs")
 #: Target of the controller's stride spectral radius rho(A11), full-state and modulo yaw
 #: (the paper's one-step 0.7621 is 0.581 per stride).
 CONTROLLER_TARGET = 0.6
@@ -98,6 +102,9 @@ class ControllerOptions:
         yaw_coordinate: Name of the yaw coordinate of the model.
         kappa: Transient cap of every certificate, ``I <= W <= kappa I``: an accepted
             design has ``||A11^k||_2 <= sqrt(kappa) rate^k``.
+        method: ``"bmi"`` (the joint BMI steps) or ``"bfgs"`` (the nonsmooth baseline:
+            BFGS on the true rho, :mod:`synth.synthesis.nonsmooth`, no transient bound).
+        bfgs_evaluations: True-Jacobian evaluations of the BFGS baseline.
         tol: Collocation tolerance the true Jacobian must keep.
         outputs: The starting output matrix: ``H = B^T`` (xi0, the actuated joints)
             with the rows of these joints of the first domain replaced by these
@@ -125,6 +132,8 @@ class ControllerOptions:
     modulo_yaw: bool = False
     yaw_coordinate: str = "qz"
     kappa: float = KAPPA
+    method: str = "bmi"
+    bfgs_evaluations: int = 200
     tol: float = DESIGN_COLLOCATION_TOL
     outputs: tuple[tuple[str, str], ...] = ()
     screen_starts: int = 0
@@ -132,6 +141,13 @@ class ControllerOptions:
     screen_scale: float = 1.0
     seed: int = 0
     amplification_cap: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in CONTROLLER_METHODS:
+            raise InvalidInput(
+                f"controller method must be one of {', '.join(CONTROLLER_METHODS)}, "
+                f"got {self.method!r}"
+            )
 
 
 @dataclass(frozen=True)

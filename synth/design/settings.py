@@ -27,6 +27,7 @@ from typing import Any
 
 from modelgen.runtime import GeneratedModel
 from synth.design.options import ControllerOptions, ObserverOptions
+from synth.errors import InvalidInput
 from synth.persistence import DataFileError, settings_file
 
 __all__ = [
@@ -87,7 +88,10 @@ def _options(source: str, table: str, raw: Any, cls: type) -> Any:
         elif isinstance(default, str) and not isinstance(value, str):
             raise DesignSettingsError(source, f"{table}.{key}", "must be a string")
         values[key] = value
-    return cls(**values)
+    try:
+        return cls(**values)
+    except InvalidInput as exc:  # a value the options refuse (e.g. an unknown method)
+        raise DesignSettingsError(source, table, str(exc)) from None
 
 
 def load_settings(path: str | Path) -> tuple[ControllerOptions, ObserverOptions]:

@@ -1,0 +1,171 @@
+"""BFGS on the spectral radius itself: the nonsmooth baseline of the BMI (HIFOO-style).
+
+The spectral radius ``rho(A(theta))`` is not differentiable where two eigenvalues share
+the largest modulus, yet BFGS with an inexact weak-Wolfe line search is an effective
+local method for such functions (Lewis & Overton, "Nonsmooth optimization via
+quasi-Newton methods", Math. Programming 141, 2013; the engine of HIFOO, Burke, Henrion,
+Lewis & Overton 2006). Where the largest-modulus eigenvalue ``lambda`` is simple, with
+right and left eigenvectors ``x`` and ``y``,
+
+    d lambda / d theta_k = y^H dA_k x / (y^H x),
+    d rho / d theta_k = Re(conj(lambda) d lambda / d theta_k) / |lambda|,
+
+so one set of sensitivities ``dA/dtheta`` gives the whole gradient. Nothing here knows
+about robots: :mod:`synth.design.controller` drives it with true Jacobians.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from synth.errors import SynthesisError
+
+__all__ = [
+    "BFGSResult",
+    "radius_gradient",
+    "bfgs_minimize",
+    "ARMIJO",
+    "WOLFE",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Sufficient-decrease constant of the line search (Lewis & Overton: 1e-4).
+ARMIJO = 1e-4
+#: Weak Wolfe curvature constant (Lewis & Overton: 0.5).
+WOLFE = 0.5
+#: Bracketing steps of one line search before it gives up.
+LINE_SEARCH_STEPS = 30
+
+
+def radius_gradient(A: ArrayLike, dA: ArrayLike) -> tuple[float, FloatArray]:
+    """``rho(A)`` and its gradient ``(p,)`` along the sensitivities ``dA`` ``(p, n, n)``.
+
+    Uses the largest-modulus eigenvalue (module docstring); at a tie the gradient is the
+    one of the eigenvalue numpy lists first, an element of the Clarke subdifferential's
+    hull, which is what BFGS needs.
+    """
+    A = np.asarray(A, dtype=float)
+    dA = np.asarray(dA, dtype=float)
+    values, left, right = scipy.linalg.eig(A, left=True, right=True)
+    k = int(np.argmax(np.abs(values)))
+    lam, x, y = values[k], right[:, k], left[:, k]
+    rho = float(abs(lam))
+    if rho == 0.0:
+        return 0.0, np.zeros(dA.shape[0])
+    dlam = np.einsum("i,kij,j->k", y.conj(), dA, x) / (y.conj() @ x)
+    return rho, np.real(np.conj(lam) * dlam) / rho
+
+
+@dataclass(frozen=True)
+class BFGSResult:
+    """Outcome of :func:`bfgs_minimize`.
+
+    Attributes:
+        x: Best point ``(p,)``. value: ``f`` there.
+        evaluations: Calls of ``f``. iterations: BFGS steps taken.
+        history: ``f`` after every iteration (the start first).
+        reason: Why it stopped (one line). seconds: Wall time, s.
+    """
+
+    x: FloatArray
+    value: float
+    evaluations: int
+    iterations: int
+    history: tuple[float, ...]
+    reason: str
+    seconds: float
+
+
+def bfgs_minimize(
+    f: Callable[[FloatArray], tuple[float, FloatArray]],
+    x0: ArrayLike,
+    *,
+    max_evaluations: int,
+    target: float = -math.inf,
+    initial_step: float = 1.0,
+    min_step: float = 1e-10,
+) -> BFGSResult:
+    """BFGS with the weak-Wolfe bracketing line search of Lewis & Overton (2013).
+
+    Args:
+        f: ``x -> (value, gradient (p,))``; ``value`` may be ``inf`` where undefined.
+        x0: Start ``(p,)``; ``f(x0)`` must be finite.
+        max_evaluations: Budget of calls of ``f``.
+        target: Stop once ``value <= target``.
+        initial_step: Length of the first trial step (then 1 on the BFGS direction).
+        min_step: Stop when a line search's bracket is shorter than this.
+
+    Raises:
+        SynthesisError: ``f(x0)`` is not finite.
+    """
+    start = time.perf_counter()
+    x = np.array(x0, dtype=float)
+    value, grad = f(x)
+    evaluations = 1
+    if not math.isfinite(value):
+        raise SynthesisError("bfgs_minimize: the start is not a finite point of f")
+    p = x.size
+    H = np.eye(p) * initial_step / max(float(np.linalg.norm(grad)), 1e-300)
+    history = [value]
+    reason = f"evaluation budget {max_evaluations} spent"
+    iterations = 0
+    while evaluations < max_evaluations:
+        if value <= target:
+            reason = f"value {value:.6g} <= target {target:.6g}"
+            break
+        d = -H @ grad
+        slope = float(grad @ d)
+        if not slope < 0.0:
+            H, d = np.eye(p), -grad  # restart on a non-descent direction
+            slope = float(grad @ d)
+            if not slope < 0.0:
+                reason = "zero gradient"
+                break
+        lo, hi, t = 0.0, math.inf, 1.0
+        accepted = None
+        for _ in range(LINE_SEARCH_STEPS):
+            if evaluations >= max_evaluations:
+                break
+            trial_value, trial_grad = f(x + t * d)
+            evaluations += 1
+            if not math.isfinite(trial_value) or trial_value > value + ARMIJO * t * slope:
+                hi = t  # too long
+            elif float(trial_grad @ d) < WOLFE * slope:
+                lo = t  # too short
+                accepted = (t, trial_value, trial_grad)  # a decrease all the same
+            else:
+                accepted = (t, trial_value, trial_grad)
+                break
+            t = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * lo
+            if hi - lo < min_step:
+                break
+        if accepted is None:
+            reason = "line search found no decrease (a nonsmooth local minimum)"
+            break
+        t, new_value, new_grad = accepted
+        s, y = t * d, new_grad - grad
+        x, value, grad = x + s, new_value, new_grad
+        iterations += 1
+        history.append(value)
+        sy = float(s @ y)
+        if sy > 0.0:  # BFGS update of the inverse Hessian, skipped without curvature
+            r = 1.0 / sy
+            V = np.eye(p) - r * np.outer(s, y)
+            H = V @ H @ V.T + r * np.outer(s, s)
+    return BFGSResult(
+        x=x,
+        value=value,
+        evaluations=evaluations,
+        iterations=iterations,
+        history=tuple(history),
+        reason=reason,
+        seconds=time.perf_counter() - start,
+    )
