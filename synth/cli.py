@@ -552,6 +552,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
         "--no-yaw-measurements", action="store_true", help="with --redesign: observer without yaw"
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--robustness", action="store_true", help="measure robustness now (dask; ~5 min)"
+    )
+    p.add_argument("--scheduler", help="with --robustness: a running dask scheduler's address")
     p.add_argument("--json", action="store_true", help="print result.json on stdout")
 
 
@@ -566,6 +570,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     check_output_dir(Path(model.package_dir))
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: no closed loop to run")
+    if args.scheduler is not None and not args.robustness:
+        raise CliError("--scheduler: only with --robustness (the runs it distributes)")
     model_seconds = time.perf_counter() - t0
     _progress("model", model_seconds)
     out = Path(args.out) if args.out else Path("results") / model.name
@@ -575,6 +581,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         modulo_yaw=args.modulo_yaw,
         yaw_measurements=not args.no_yaw_measurements,
         figures=not args.no_figures,
+        robustness=args.robustness,
+        scheduler=args.scheduler,
         **{k: v for k, v in (("steps", args.steps), ("mu", args.mu)) if v is not None},
     )
     record = run_paper(

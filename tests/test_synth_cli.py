@@ -268,5 +268,6 @@ def test_run_stops_in_one_line_and_leaves_nothing(
     for argv, needle in [
         (["run", "nosuchmodel"], "unknown model"),
         (["run", "biped3d", "--steps", "0"], "--steps"),
+        (["run", "biped3d", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler: only with"),
     ]:
         _one_line_error(*_run(argv, capsys), needle)

@@ -15,6 +15,8 @@ Stages, in order, each timed and reported by one progress line (cached stages sa
    (fig. 2), the same with the 70 N push (fig. 3), on 3D models the walk without the IMU
    yaw angles (figs. 4-5), and the same start with xi0 and the seed observer;
 6. ``robustness``: the stored ``synth robustness`` measurement of this design, if any;
+   with ``robustness`` it is measured now (on a dask ``LocalCluster``, or the running
+   ``scheduler``), its push map drawn into the output folder;
 7. ``figures`` and ``report``: PNG figures, ``result.json`` and ``report.md``.
 
 The output folder is written as a sibling temporary folder and renamed into place at the
@@ -85,6 +87,9 @@ class RunSettings:
         modulo_yaw: With ``redesign``: the controller modulo yaw (Remark 9).
         yaw_measurements: With ``redesign``: the observer with the IMU yaw angles.
         figures: Draw the figures.
+        robustness: Measure robustness now (:func:`synth.experiments.robustness
+            .measure_robustness`, default settings with ``mu``) instead of reading it.
+        scheduler: With ``robustness``: the address of a running dask scheduler.
     """
 
     out: Path
@@ -94,6 +99,8 @@ class RunSettings:
     modulo_yaw: bool = True
     yaw_measurements: bool = True
     figures: bool = True
+    robustness: bool = False
+    scheduler: str | None = None
 
 
 class _Stages:
@@ -280,6 +287,31 @@ def _experiments(
     return out, False
 
 
+_ROBUSTNESS_KEYS = ("basin", "push_tolerance", "paper_push", "settings", "source")
+
+
+def _measure_robustness(
+    model: GeneratedModel, settings: RunSettings, out: Path, progress: Progress | None
+) -> tuple[dict[str, Any], bool]:
+    """``synth robustness`` now, on the cluster of the settings; its push map into ``out``."""
+    from synth.experiments.figures import push_map
+    from synth.experiments.robustness import (
+        RobustnessSettings,
+        measure_robustness,
+        with_changes,
+    )
+
+    measured = measure_robustness(
+        model, with_changes(RobustnessSettings(), mu=settings.mu),
+        scheduler=settings.scheduler, progress=progress,
+    )  # fmt: skip
+    record = measured.to_json()
+    summary = {k: record[k] for k in _ROBUSTNESS_KEYS}
+    summary["of_stored_design"] = True
+    summary["push_map"] = push_map(measured, out / "robustness_push_map.png").name
+    return summary, False
+
+
 def _robustness(model: GeneratedModel) -> tuple[dict[str, Any] | None, bool]:
     """The stored robustness measurement's summary, if it is of the stored design."""
     path = Path(model.package_dir) / "robustness.json"
@@ -294,8 +326,7 @@ def _robustness(model: GeneratedModel) -> tuple[dict[str, Any] | None, bool]:
 
     lineage = record.get("lineage", {})
     current = record_hash(design.read_text()) if design.is_file() else ""
-    keys = ("basin", "push_tolerance", "paper_push", "settings", "source")
-    summary = {k: record.get(k) for k in keys}
+    summary = {k: record.get(k) for k in _ROBUSTNESS_KEYS}
     summary["of_stored_design"] = lineage.get("design_hash") == current
     return summary, True
 
@@ -391,7 +422,12 @@ def run_paper(
         walks = stages.run(
             "experiments", lambda: _experiments(model, orbit, loop["observer"], settings)
         )
-        robustness = stages.run("robustness", lambda: _robustness(model))
+        if settings.robustness:
+            robustness = stages.run(
+                "robustness", lambda: _measure_robustness(model, settings, partial, progress)
+            )
+        else:
+            robustness = stages.run("robustness", lambda: _robustness(model))
         figures: dict[str, Any] = {"paths": {}, "skipped": {}}
         if settings.figures:
             figures = stages.run("figures", lambda: _figures(model, spec, walks, partial))
@@ -498,6 +534,8 @@ def report(record: Mapping[str, Any]) -> str:
         which = "this design" if rob.get("of_stored_design") else "another design"
         lines += [f"Robustness ({which}): push tolerance {rob.get('push_tolerance')} N; "
                   f"basin {rob.get('basin')}.", ""]  # fmt: skip
+        if rob.get("push_map"):
+            lines += [f"![push map]({rob['push_map']})", ""]
     if record["figures"] or record["figures_skipped"]:
         lines += ["## Figures", ""]
         lines += [f"![{name}]({path})" for name, path in record["figures"].items()]
