@@ -26,6 +26,11 @@ linearized constraint of the step and as a rejection of any trial whose true mea
 exceeds the cap; ``amplification_cap`` likewise rejects trials with a large entry of
 ``A11``.
 
+*Methods*: the joint BMI steps (:func:`synth.synthesis.iteration.iterate`, every
+accepted step certified with ``I <= W <= kappa I``), or with ``method = "bfgs"`` the
+nonsmooth baseline, BFGS on the true rho (:mod:`synth.synthesis.nonsmooth`), which bounds
+no transient. The screening may precede either.
+
 With one degree of underactuation ``H`` cannot change ``A11`` (every change of ``H``
 recombines the same outputs, so the zero dynamics and ``A11`` are the gait's): when the
 sensitivities vanish the synthesis does not iterate and reports "the gait sets

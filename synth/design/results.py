@@ -140,7 +140,8 @@ class DesignIteration(_FlatRecord):
             trial): ``||A^k|| <= sqrt(cond W) rate^k``.
         predicted_rate: The rate the step certified for the linear model.
         gamma: The paper's decay rate of LMI (42), ``1 - predicted_rate^2``.
-        transient_bound: ``sqrt(cond W) max(1, rate)``, the certified ``max_k ||A^k||``.
+        transient_bound: ``sqrt(cond W)`` when ``rate < 1`` (the certified bound on
+            ``max_k ||A^k||``), else ``inf``.
         W_condition: ``cond(W)`` (at most the setting ``kappa``).
         lmi_margin: The step's LMI slack in numpy, ``predicted_rate^2 - ||L^-1 Abar L||^2``.
         delta_norm: ``||Delta||`` in the synthesis coordinates.

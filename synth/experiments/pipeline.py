@@ -154,16 +154,17 @@ def _orbit(model: GeneratedModel, gait: Any) -> tuple[Any, bool]:
     return orbit, False
 
 
-def _spectra(orbit: Any) -> tuple[dict[str, Any], bool]:
+def _spectra(orbit: Any) -> tuple[tuple[dict[str, Any], Any], bool]:
+    """rho(A11) at xi0, and the orbit's linearization (the design stage reuses it)."""
     from synth.analysis.linearization import OrbitLinearization
 
-    jac = OrbitLinearization.from_orbit(orbit).state_jacobian()
-    rho = float(jac.spectral_radius)
-    return {"A11_xi0_per_stride": rho, "A11_xi0_per_step": math.sqrt(rho)}, False
+    lin = OrbitLinearization.from_orbit(orbit)
+    rho = float(lin.state_jacobian().spectral_radius)
+    return ({"A11_xi0_per_stride": rho, "A11_xi0_per_step": math.sqrt(rho)}, lin), False
 
 
 def _design(
-    model: GeneratedModel, orbit: Any, spec: Path | None, settings: RunSettings,
+    model: GeneratedModel, orbit: Any, lin: Any, spec: Path | None, settings: RunSettings,
     progress: Progress | None,
 ) -> tuple[dict[str, Any], bool]:  # fmt: skip
     """The controller and observer of the run, and their record (re-verified)."""
@@ -176,7 +177,7 @@ def _design(
         save_result,
         stored_design,
     )
-    from synth.design.run import design, reference_radius
+    from synth.design.run import design
 
     path = design_path(model)
     result: DesignResult | None = None
@@ -196,18 +197,16 @@ def _design(
     controller, observer, source = stored_design(orbit, path if path.is_file() else None)
     record: dict[str, Any] = {"source": source, "controller": None, "observer": None}
     if result is not None:
-        from synth.analysis.linearization import OrbitLinearization
-
-        lin = OrbitLinearization.from_orbit(orbit)
         for kind in ("controller", "observer"):
             part = getattr(result, kind)
             if part is None:
                 continue
             summary = part.summary()
             if cached and kind == "controller":  # re-verify the stored numbers
-                summary["reverified"] = _reverify(part, orbit, lin, reference_radius)
+                summary["reverified"] = _reverify(part, orbit, lin)
             summary["modulo_yaw"] = part.modulo_yaw
-            summary["made_by"] = "screening + BMI" if "screening" in part.notes else "BMI"
+            method = str(part.notes.get("method", "bmi")).upper()
+            summary["made_by"] = f"screening + {method}" if "screening" in part.notes else method
             record[kind] = summary
     if observer is None:
         measurement = _seed_measurement(model, orbit)
@@ -229,9 +228,10 @@ def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
     return MeasurementModel(tuple(bodies))
 
 
-def _reverify(part: Any, orbit: Any, lin: Any, reference_radius: Any) -> dict[str, Any]:
+def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
     """The stored controller's rho by the reference route and its W's certificate."""
     from synth.design.results import controller_from_result
+    from synth.design.run import reference_radius
     from synth.design.tracking import reduce_index
     from synth.synthesis.bmi import certified_rate
 
@@ -417,8 +417,8 @@ def run_paper(
     try:
         gait = stages.run("gait", lambda: _gait(model, spec))
         orbit = stages.run("orbit", lambda: _orbit(model, gait))
-        spectra = stages.run("spectra", lambda: _spectra(orbit))
-        loop = stages.run("design", lambda: _design(model, orbit, spec, settings, progress))
+        spectra, lin = stages.run("spectra", lambda: _spectra(orbit))
+        loop = stages.run("design", lambda: _design(model, orbit, lin, spec, settings, progress))
         walks = stages.run(
             "experiments", lambda: _experiments(model, orbit, loop["observer"], settings)
         )

@@ -82,8 +82,8 @@ class IterationRecord:
         predicted_rate: Rate the step certified for the linear model.
         gamma: The paper's decay rate of LMI (42), ``1 - predicted_rate^2``.
         kappa: Transient cap ``I <= W <= kappa I``.
-        transient_bound: ``sqrt(cond W) * max(1, rate)``: the certified
-            ``max_k ||A^k||_2`` of the trial (meaningful when ``rate < 1``).
+        transient_bound: ``sqrt(cond W)`` when ``rate < 1``, the certified bound on
+            ``max_k ||A^k||_2`` of the trial; ``inf`` otherwise.
         delta_norm: ``||Delta||``. trust_radius: Radius used for this step.
         W_condition: ``cond(W)`` of the step.
         lmi_margin: The step's LMI slack checked in numpy,
@@ -312,9 +312,7 @@ def _record(
         predicted_rate=step.rate,
         gamma=step.gamma,
         kappa=step.kappa,
-        transient_bound=math.sqrt(step.W_condition) * max(1.0, rate_trial)
-        if math.isfinite(rate_trial)
-        else math.inf,
+        transient_bound=math.sqrt(step.W_condition) if rate_trial < 1.0 else math.inf,
         delta_norm=step.delta_norm,
         trust_radius=step.trust_radius,
         W_condition=step.W_condition,
