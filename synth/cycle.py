@@ -116,6 +116,16 @@ class Section:
             dependent = int(np.argmax(np.abs(model.J_swing(domain, q)[2])))
         return cls(model, domain, dependent, float(q[dependent]))
 
+    def index(self, k: int) -> int:
+        """Where state coordinate ``k`` sits among the section coordinates (``z``, A11).
+
+        Raises:
+            ValueError: ``k`` is the eliminated coordinate.
+        """
+        if k == self.dependent:
+            raise ValueError(f"coordinate {k} is the section's dependent coordinate")
+        return k if k < self.dependent else k - 1
+
     def coords(self, x: Any) -> Array:
         """Section coordinates ``z`` ``(n_x - 1,)``: ``x`` without ``q[dependent]``."""
         return np.delete(np.asarray(x, dtype=float), self.dependent)

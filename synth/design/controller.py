@@ -289,7 +289,7 @@ class _ControllerProblem:
             raise SynthesisError(f"{model.name}: the yaw is the section's dependent coordinate")
         self.yaw = yaw
         #: The yaw's index among the section coordinates (``A11`` drops the dependent one).
-        self.chart_yaw = None if yaw is None else (yaw if yaw < dependent else yaw - 1)
+        self.chart_yaw = None if yaw is None else lin.section.index(yaw)
         self.xi_start = (
             structured_outputs(model, first, options.outputs)
             if options.outputs

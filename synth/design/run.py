@@ -73,8 +73,7 @@ def reference_radius(
         A = jac.A11
         if result.modulo_yaw:
             yaw = yaw_index(model, result.notes["yaw_coordinate"])
-            dependent = jac.section.dependent
-            A = reduce_index(A, yaw if yaw < dependent else yaw - 1)
+            A = reduce_index(A, jac.section.index(yaw))
     else:
         observer = observer_from_result(result, orbit, controller)
         A = output_feedback_jacobian(

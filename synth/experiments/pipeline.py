@@ -240,8 +240,7 @@ def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
     A11 = lin.state_jacobian(controller_from_result(part, orbit).xi).A11
     if part.modulo_yaw:
         yaw = model.coordinates.index(part.notes["yaw_coordinate"])
-        dependent = lin.section.dependent
-        A11 = reduce_index(A11, yaw if yaw < dependent else yaw - 1)
+        A11 = reduce_index(A11, lin.section.index(yaw))
     out: dict[str, Any] = {
         "spectral_radius_reference": reference,
         "reference_relative_difference": abs(reference - part.spectral_radius_final)
