@@ -38,7 +38,8 @@ Schur complement), and ``G Delta <= h`` an optional linear constraint.
 
 Every solution is rechecked in numpy (:func:`check_step`): ``W`` positive
 definite in ``[I, kappa I]`` and ``||L^-1 Abar L||_2 <= sqrt(c)``, the trust region and
-the linear constraint. A failed check raises :class:`~synth.errors.SynthesisError`.
+the linear constraint. Inside the bisection a solution the recheck refuses counts as
+infeasible, whatever the solver's status said, so the step returned is always certified.
 """
 
 from __future__ import annotations
