@@ -510,7 +510,10 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     summary = {
         "command": "robustness",
         "model": model.name,
-        **{k: record[k] for k in ("basin", "push_tolerance", "paper_push", "settings", "source")},
+        **{
+            k: record[k]
+            for k in ("basin", "survival", "push_tolerance", "paper_push", "settings", "source")
+        },  # fmt: skip
         "file": str(path.absolute()),
         "figures": record["figures"],
         "seconds": {**stages.seconds, "total": stages.total},
@@ -531,6 +534,11 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         [
             f"{model.name} robustness ({result.source}; mu = {settings.mu:g}):",
             f"  basin (converged within {settings.strides} strides): {basin}",
+            "  survived (no fall): "
+            + "; ".join(
+                f"eps {eps}: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
+                for eps, parts in result.survival.items()
+            ),
             f"  push tolerance (first {settings.push_duration:.0%} of step "
             f"{settings.push_step}): {tolerance}",
             f"  paper push ({result.paper_push.spec.force[0]:.0f} N frontal): {fate}",

@@ -64,6 +64,9 @@ def test_the_result_has_the_documented_keys(measured: dict) -> None:
     assert len(runs) == 1 * 2 * 2 * 2  # sizes x feedbacks x modes x n
     fraction = np.mean([r["converged"] for r in runs if r["feedback"] == "observer"])
     assert out["basin"]["0.001"]["observer"] == fraction
+    survived = np.mean([r["survived"] for r in runs if r["feedback"] == "state_feedback"])
+    assert out["survival"]["0.001"]["state_feedback"] == survived
+    assert out["survival"]["0.001"]["observer"] >= fraction  # converged runs did not fall
     assert len(out["runs"]["push_map"]) == len(DIRECTIONS) * 1 * 2
 
 

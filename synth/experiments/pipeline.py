@@ -286,7 +286,7 @@ def _experiments(
     return out, False
 
 
-_ROBUSTNESS_KEYS = ("basin", "push_tolerance", "paper_push", "settings", "source")
+_ROBUSTNESS_KEYS = ("basin", "survival", "push_tolerance", "paper_push", "settings", "source")
 
 
 def _measure_robustness(
@@ -532,7 +532,8 @@ def report(record: Mapping[str, Any]) -> str:
     else:
         which = "this design" if rob.get("of_stored_design") else "another design"
         lines += [f"Robustness ({which}): push tolerance {rob.get('push_tolerance')} N; "
-                  f"basin {rob.get('basin')}.", ""]  # fmt: skip
+                  f"basin (converged) {rob.get('basin')}; survived {rob.get('survival')}.",
+                  ""]  # fmt: skip
         if rob.get("push_map"):
             lines += [f"![push map]({rob['push_map']})", ""]
     if record["figures"] or record["figures_skipped"]:

@@ -436,7 +436,8 @@ class RobustnessResult:
     Attributes:
         model: Model name. source: Where the controller and observer came from.
         settings: The settings. lineage: Hashes of the model, orbit and design used.
-        basin: ``{eps: {feedback: fraction converged}}`` over all modes.
+        basin: ``{eps: {feedback: fraction converged}}`` over all modes
+            (:attr:`survival`: the fraction that did not fall).
         basin_runs: Every basin run.
         push_tolerance: ``{direction: largest survived force, N}`` (``None``: the walk
             falls without a push).
@@ -462,6 +463,20 @@ class RobustnessResult:
     workers: int = 1
     failures: dict[str, dict[str, int]] = field(default_factory=dict)
 
+    @property
+    def survival(self) -> dict[str, dict[str, float]]:
+        """``{eps: {feedback: fraction of basin runs that did not fall}}``.
+
+        Beside :attr:`basin`: a design whose rate is slower than the convergence test
+        asks (``converged`` within ``strides``) shows 0 there even when it never falls.
+        """
+        runs: dict[str, dict[str, list[bool]]] = {}
+        for o in self.basin_runs:
+            runs.setdefault(f"{o.spec.eps:g}", {}).setdefault(o.spec.feedback, []).append(
+                o.survived
+            )
+        return {k: {f: float(np.mean(v)) for f, v in fb.items()} for k, fb in runs.items()}
+
     def to_json(self, *, timings: bool = True) -> dict[str, Any]:
         """Plain JSON; ``timings=False`` leaves out the wall times (for comparisons)."""
 
@@ -480,6 +495,7 @@ class RobustnessResult:
             "lineage": self.lineage,
             "settings": {**asdict(self.settings), "workers": self.workers},
             "basin": self.basin,
+            "survival": self.survival,
             "basin_failures": self.failures,
             "push_tolerance": self.push_tolerance,
             "paper_push": {
