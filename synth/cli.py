@@ -135,14 +135,16 @@ def resolve_target(target: str, out: Path | None) -> Target:
     return Target(GeneratedModel(result.package_dir), spec, result.cached, tuple(new))
 
 
-def _resolve(args: argparse.Namespace) -> Target:
+def _resolve(args: argparse.Namespace, out: Path | None) -> Target:
     """:func:`resolve_target` of the command's model, checked writable before any work.
 
-    A package this call creates is removed again if the command fails (``args.created``).
+    ``out`` is the build folder (``_out(args)``; ``synth run``'s ``--out`` is its results
+    folder instead). A package this call creates is removed again if the command fails
+    (``args.created``).
     """
     from modelgen.build import check_output_dir
 
-    target = resolve_target(args.model, _out(args))
+    target = resolve_target(args.model, out)
     args.created.extend(target.created)
     check_output_dir(Path(target.model.package_dir))
     return target
@@ -157,7 +159,7 @@ def _actuated_with(args: argparse.Namespace, stages: _Stages, needs: str, what: 
     from synth.gaits.gait import gait_path
     from synth.gaits.orbit import orbit_path
 
-    target: Target = stages.run("model", lambda: _resolve(args))
+    target: Target = stages.run("model", lambda: _resolve(args, _out(args)))
     model = target.model
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: {what}")
@@ -227,7 +229,7 @@ def _cmd_gait(args: argparse.Namespace) -> int:
     from synth.gaits.optimization import optimize_gait
 
     stages = _Stages()
-    target = stages.run("model", lambda: _resolve(args))
+    target = stages.run("model", lambda: _resolve(args, _out(args)))
     model = target.model
     options = stages.run("options", lambda: _gait_options(target, args.options))
     options = options.replace(speed=args.speed, n_intervals=args.intervals)
@@ -294,13 +296,7 @@ def _a11(orbit: Any) -> Any:
 def _cmd_orbit(args: argparse.Namespace) -> int:
     from synth.gaits.closed_loop import FRICTION, closed_loop_orbit
     from synth.gaits.gait import load_gait
-    from synth.gaits.orbit import (
-        DEFAULT_DEGREE,
-        OrbitFileError,
-        load_orbit,
-        orbit_path,
-        save_orbit,
-    )
+    from synth.gaits.orbit import DEFAULT_DEGREE, orbit_path, save_orbit, stored_orbit
 
     if args.degree is not None and args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")
@@ -308,12 +304,7 @@ def _cmd_orbit(args: argparse.Namespace) -> int:
     model = _actuated_with(args, stages, "gait", "no virtual-constraint orbit").model
     gait = stages.run("gait", lambda: load_gait(model))
     path = orbit_path(model)
-    orbit = None
-    if not args.force and args.degree is None and path.is_file():
-        try:  # up to date: made for this model build from this gait
-            orbit = load_orbit(model)
-        except OrbitFileError:
-            orbit = None
+    orbit = None if args.force or args.degree is not None else stored_orbit(model)
     cached = orbit is not None
     if orbit is None:
         degree = DEFAULT_DEGREE if args.degree is None else args.degree
@@ -518,10 +509,13 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         "figures": record["figures"],
         "seconds": {**stages.seconds, "total": stages.total},
     }
-    basin = "; ".join(
-        f"eps {eps}: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
-        for eps, parts in result.basin.items()
-    )
+
+    def per_size(fractions: dict[str, dict[str, float]]) -> str:
+        return "; ".join(
+            f"eps {eps}: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
+            for eps, parts in fractions.items()
+        )
+
     tolerance = ", ".join(
         f"{d} {'falls unpushed' if v is None else f'{v:.0f} N'}"
         for d, v in result.push_tolerance.items()
@@ -533,12 +527,8 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         summary,
         [
             f"{model.name} robustness ({result.source}; mu = {settings.mu:g}):",
-            f"  basin (converged within {settings.strides} strides): {basin}",
-            "  survived (no fall): "
-            + "; ".join(
-                f"eps {eps}: " + ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
-                for eps, parts in result.survival.items()
-            ),
+            f"  basin (converged within {settings.strides} strides): {per_size(result.basin)}",
+            f"  survived (no fall): {per_size(result.survival)}",
             f"  push tolerance (first {settings.push_duration:.0%} of step "
             f"{settings.push_step}): {tolerance}",
             f"  paper push ({result.paper_push.spec.force[0]:.0f} N frontal): {fate}",
@@ -568,14 +558,11 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from modelgen.build import check_output_dir
     from synth.experiments.pipeline import RunSettings, run_paper
 
     t0 = time.perf_counter()
-    target = resolve_target(args.model, None)  # --out is the results folder here
-    args.created.extend(target.created)
+    target = _resolve(args, None)  # --out is the results folder here
     model = target.model
-    check_output_dir(Path(model.package_dir))
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: no closed loop to run")
     if args.scheduler is not None and not args.robustness:

@@ -40,7 +40,7 @@ import numpy as np
 
 from modelgen.files import write_text_atomic
 from modelgen.runtime import GeneratedModel
-from synth.control.observer import IMU_BODIES, MeasurementModel, Observer, high_gain_observer
+from synth.control.observer import MeasurementModel, Observer, high_gain_observer
 from synth.experiments.paper import (
     PAPER_STEPS,
     compare_yaw_measurements,
@@ -136,19 +136,11 @@ def _gait(model: GeneratedModel, spec: Path | None) -> tuple[Any, bool]:
 
 def _orbit(model: GeneratedModel, gait: Any) -> tuple[Any, bool]:
     from synth.gaits.closed_loop import closed_loop_orbit
-    from synth.gaits.orbit import (
-        DEFAULT_DEGREE,
-        OrbitFileError,
-        load_orbit,
-        orbit_path,
-        save_orbit,
-    )
+    from synth.gaits.orbit import DEFAULT_DEGREE, orbit_path, save_orbit, stored_orbit
 
-    if orbit_path(model).is_file():
-        try:
-            return load_orbit(model), True
-        except OrbitFileError:
-            pass  # stale: recompute
+    orbit = stored_orbit(model)
+    if orbit is not None:
+        return orbit, True
     orbit = closed_loop_orbit(model, gait, degree=DEFAULT_DEGREE, mu=FRICTION)
     save_orbit(orbit, orbit_path(model))
     return orbit, False
@@ -221,11 +213,11 @@ def _design(
 
 
 def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
-    """The IMU angles of the seed observer: the paper's 15 on a 3D model, pitch if planar."""
-    bodies = IMU_BODIES if set(IMU_BODIES) <= set(model.bodies) else tuple(model.bodies)
-    if yaw_coordinate(model, orbit.x0[: model.n_q]) is None:  # planar: the sagittal angle
-        return MeasurementModel(tuple(bodies), ("pitch",))
-    return MeasurementModel(tuple(bodies))
+    """The design's measurements (the paper's 15 IMU angles on biped3d), pitch if planar."""
+    from synth.design.options import ObserverOptions
+
+    planar = yaw_coordinate(model, orbit.x0[: model.n_q]) is None
+    return ObserverOptions(components=("pitch",) if planar else None).measurement(model)
 
 
 def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:

@@ -470,12 +470,7 @@ class RobustnessResult:
         Beside :attr:`basin`: a design whose rate is slower than the convergence test
         asks (``converged`` within ``strides``) shows 0 there even when it never falls.
         """
-        runs: dict[str, dict[str, list[bool]]] = {}
-        for o in self.basin_runs:
-            runs.setdefault(f"{o.spec.eps:g}", {}).setdefault(o.spec.feedback, []).append(
-                o.survived
-            )
-        return {k: {f: float(np.mean(v)) for f, v in fb.items()} for k, fb in runs.items()}
+        return _per_size(self.basin_runs, lambda o: o.survived)
 
     def to_json(self, *, timings: bool = True) -> dict[str, Any]:
         """Plain JSON; ``timings=False`` leaves out the wall times (for comparisons)."""
@@ -601,17 +596,23 @@ def _tolerances(
     return dict(low), runs
 
 
-def _fractions(runs: Iterable[RunOutcome]) -> tuple[dict[str, dict[str, float]], dict]:
-    basin: dict[str, dict[str, list[bool]]] = {}
+def _per_size(
+    runs: Iterable[RunOutcome], outcome: Callable[[RunOutcome], bool]
+) -> dict[str, dict[str, float]]:
+    """``{eps: {feedback: fraction of the runs with outcome}}``."""
+    groups: dict[str, dict[str, list[bool]]] = {}
+    for o in runs:
+        groups.setdefault(f"{o.spec.eps:g}", {}).setdefault(o.spec.feedback, []).append(outcome(o))
+    return {k: {f: float(np.mean(v)) for f, v in fb.items()} for k, fb in groups.items()}
+
+
+def _fractions(runs: Sequence[RunOutcome]) -> tuple[dict[str, dict[str, float]], dict]:
     failures: dict[str, dict[str, int]] = {}
     for o in runs:
-        key = f"{o.spec.eps:g}"
-        basin.setdefault(key, {}).setdefault(o.spec.feedback, []).append(o.converged)
         if o.failure is not None:
-            errors = failures.setdefault(f"{key}/{o.spec.feedback}", {})
+            errors = failures.setdefault(f"{o.spec.eps:g}/{o.spec.feedback}", {})
             errors[o.failure["error"]] = errors.get(o.failure["error"], 0) + 1
-    fractions = {k: {f: float(np.mean(v)) for f, v in fb.items()} for k, fb in basin.items()}
-    return fractions, failures
+    return _per_size(runs, lambda o: o.converged), failures
 
 
 def measure_robustness(
@@ -647,7 +648,6 @@ def measure_robustness(
         settings.settling_time,
     )  # fmt: skip
     with _cluster(scheduler, workers) as client:
-        _t, _x, u_orbit = ctx.orbit.samples()
         n_workers = len(client.scheduler_info()["workers"])
         done = [0]
         total = [0]
@@ -699,7 +699,7 @@ def measure_robustness(
         push_runs=tuple(push_runs),
         paper_push=paper,
         push_map=tuple(push_map),
-        orbit_peak_torque=float(np.max(np.abs(u_orbit))),
+        orbit_peak_torque=ctx.orbit.peak_torque,
         seconds=time.perf_counter() - start,
         workers=n_workers,
         failures=failures,

@@ -447,7 +447,7 @@ def _physical(
     """Peak torque over the trace (the controller acts on the estimate), contact extremes.
 
     ``peak_torque`` (N m) is sampled at the trace's points; ``orbit_peak_torque`` is
-    ``max |u*|`` on the orbit's samples, so their ratio says how much harder than
+    :attr:`~synth.gaits.orbit.ClosedLoopOrbit.peak_torque`, so their ratio says how much harder than
     the gait the walk pushed the motors.
     """
     peak = None
@@ -456,7 +456,7 @@ def _physical(
         for j in range(trace.t.size):
             u = observer.controller.control(trace.domain[trace.step[j]], trace.x_hat[j])
             peak = max(peak, float(np.max(np.abs(np.asarray(u, dtype=float)))))
-    orbit_peak = float(np.max(np.abs(orbit.samples()[2])))
+    orbit_peak = orbit.peak_torque
     return {
         "peak_torque": peak,
         "orbit_peak_torque": orbit_peak,

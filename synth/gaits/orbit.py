@@ -13,6 +13,7 @@ with :class:`OrbitFileError` naming the command that refreshes it.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ __all__ = [
     "load_orbit",
     "orbit_path",
     "save_orbit",
+    "stored_orbit",
 ]
 
 #: Degree of the Chebyshev series of q*(tau) of an orbit computed without a given degree.
@@ -109,6 +111,11 @@ class ClosedLoopOrbit:
         u = np.array([self.controller.control(self.domain, xk) for xk in x])
         return t - step.t_start, x, u
 
+    @functools.cached_property
+    def peak_torque(self) -> float:
+        """``max |u*|`` over the first step's :meth:`samples`, N m (computed once)."""
+        return float(np.max(np.abs(self.samples()[2])))
+
     @property
     def record(self) -> dict[str, Any]:
         """The JSON object of the orbit file (plain lists and floats)."""
@@ -153,6 +160,20 @@ def save_orbit(orbit: ClosedLoopOrbit, path: Path | None = None) -> Path:
     """
     target = Path(path) if path is not None else orbit_path(orbit.controller.model)
     return write_json(target, orbit.record)
+
+
+def stored_orbit(model: GeneratedModel) -> ClosedLoopOrbit | None:
+    """The stored orbit if it was made for this model build from the stored gait.
+
+    Returns:
+        The orbit, or ``None`` when there is none or it is unreadable or stale.
+    """
+    if not orbit_path(model).is_file():
+        return None
+    try:
+        return load_orbit(model)
+    except OrbitFileError:
+        return None
 
 
 def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrbit:

@@ -400,7 +400,7 @@ def _orthonormal(basis: ArrayLike | None, p: int) -> FloatArray:
     if N.ndim != 2 or N.shape[0] != p:
         raise SynthesisError(f"basis must be (p, r) = ({p}, r), got {N.shape}")
     U, s, _ = np.linalg.svd(N, full_matrices=False)
-    rank = int(np.sum(s > 1e-10 * (s[0] if s.size else 0.0)))
+    rank = int(np.sum(s > SENSITIVITY_RTOL * (s[0] if s.size else 0.0)))
     if rank == 0:
         raise SynthesisError("basis has rank 0")
     return np.ascontiguousarray(U[:, :rank])
