@@ -52,7 +52,8 @@ _RAD2DEG = 180.0 / np.pi
 def _save(fig: Figure, path: str | Path, paper_figure: str | None = None) -> Path:
     # the paper's figure number leads the title, so a figure read alone says what it redraws
     if paper_figure:
-        fig.suptitle(f"Paper fig. {paper_figure} | {fig.get_suptitle()}")
+        title = fig.get_suptitle()  # empty when the figure titles its axes only
+        fig.suptitle(f"Paper fig. {paper_figure}" + (f" | {title}" if title else ""))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=DPI)
