@@ -20,6 +20,7 @@ import pytest
 from modelgen.runtime import GeneratedModel
 from synth.cli import EXIT_USAGE, main
 from synth.cycle import Section
+from synth.design.results import orbit_hash
 from synth.gaits.closed_loop import measure_exactness
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit
@@ -206,8 +207,8 @@ def test_orbit_without_gait(
 
 # ---------------------------------------------------------------------- synth run
 #: The keys result.json documents (synth/experiments/pipeline.py).
-RUN_KEYS = {"model", "stages", "controller", "observer", "figures", "experiments", "spectra",
-            "source", "robustness", "paper", "settings", "figures_skipped"}  # fmt: skip
+RUN_KEYS = {"model", "lineage", "stages", "controller", "observer", "figures", "experiments",
+            "spectra", "source", "robustness", "paper", "settings", "figures_skipped"}  # fmt: skip
 #: Every experiment record holds at least these.
 EXPERIMENT_KEYS = {"survived", "steps", "final_distance", "final_estimation_error", "failure",
                    "physical"}  # fmt: skip
@@ -231,6 +232,10 @@ def test_run_on_the_walker(
         assert stage in stages and stages[stage]["seconds"] >= 0, stage
         assert f"  {stage}" in err  # one progress line per stage
     assert stages["gait"]["cached"] and stages["orbit"]["cached"]  # the fixture's files
+    model = GeneratedModel(walker["package"])
+    assert record["lineage"]["model_hash"] == model.meta["hash"]
+    assert record["lineage"]["orbit_hash"] == orbit_hash(load_orbit(model))
+    assert record["lineage"]["design_hash"] == ""  # no design file
     assert record["controller"] is None and "no design file" in record["source"]
     assert set(record["experiments"]) == {"velocity_error", "push", "initial_controller"}
     for name, exp in record["experiments"].items():

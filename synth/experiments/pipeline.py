@@ -49,7 +49,7 @@ from synth.experiments.paper import (
 )
 from synth.experiments.walks import WalkResult, WalkSettings, yaw_coordinate
 from synth.gaits.closed_loop import FRICTION
-from synth.persistence import dumps
+from synth.persistence import dumps, record_hash
 
 __all__ = [
     "PAPER",
@@ -303,8 +303,22 @@ def _measure_robustness(
     return summary, False
 
 
-def _robustness(model: GeneratedModel) -> tuple[dict[str, Any] | None, bool]:
-    """The stored robustness measurement's summary, if it is of the stored design."""
+def _lineage(model: GeneratedModel, orbit: Any) -> dict[str, str]:
+    """What the run came from, as ``synth robustness`` records it: model, orbit, design."""
+    from synth.design.results import design_path, orbit_hash
+
+    design = design_path(model)
+    return {
+        "model_hash": model.meta["hash"],
+        "orbit_hash": orbit_hash(orbit),
+        "design_hash": record_hash(design.read_text()) if design.is_file() else "",
+    }
+
+
+def _robustness(
+    model: GeneratedModel, lineage: Mapping[str, str]
+) -> tuple[dict[str, Any] | None, bool]:
+    """The stored robustness measurement's summary, and whether it is of this design."""
     path = Path(model.package_dir) / "robustness.json"
     if not path.is_file():
         return None, False
@@ -312,13 +326,8 @@ def _robustness(model: GeneratedModel) -> tuple[dict[str, Any] | None, bool]:
         record = json.loads(path.read_text())
     except (OSError, ValueError):
         return None, False
-    design = Path(model.package_dir) / "design.json"
-    from synth.persistence import record_hash
-
-    lineage = record.get("lineage", {})
-    current = record_hash(design.read_text()) if design.is_file() else ""
     summary = {k: record.get(k) for k in _ROBUSTNESS_KEYS}
-    summary["of_stored_design"] = lineage.get("design_hash") == current
+    summary["of_stored_design"] = record.get("lineage") == dict(lineage)
     return summary, True
 
 
@@ -413,17 +422,19 @@ def run_paper(
         walks = stages.run(
             "experiments", lambda: _experiments(model, orbit, loop["observer"], settings)
         )
+        lineage = _lineage(model, orbit)  # after the design stage: --redesign rewrites it
         if settings.robustness:
             robustness = stages.run(
                 "robustness", lambda: _measure_robustness(model, settings, partial, progress)
             )
         else:
-            robustness = stages.run("robustness", lambda: _robustness(model))
+            robustness = stages.run("robustness", lambda: _robustness(model, lineage))
         figures: dict[str, Any] = {"paths": {}, "skipped": {}}
         if settings.figures:
             figures = stages.run("figures", lambda: _figures(model, spec, walks, partial))
         record = {
             "model": model.name,
+            "lineage": lineage,
             "spec": None if spec is None else str(spec),
             "settings": {
                 "steps": settings.steps,
