@@ -55,6 +55,9 @@ CLEARANCE_ATOL = 1e-5
 #: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
 #: output at TOL and Simpson's rule on 2001 samples, ~1e-12 of the work.
 WORK_RTOL = 1e-8
+#: Ground reaction against m a_com - m g - F with a_com by central differences of the
+#: dense output (h = 1e-5 s): ~1e-7 relative of forces ~200 N.
+NEWTON_RTOL = 1e-5
 
 SLOPE = math.radians(3.0)
 COMPASS_GAIT = np.array([0.271028680499, -0.542057360998, -1.092383589884, 0.715009640976])
@@ -167,6 +170,40 @@ def test_push_work_equals_energy_change_on_the_compiled_route() -> None:
     work = simpson(power, x=t)
     assert abs(work) > 0.1  # the push did real work (J)
     assert energy[-1] - energy[0] == pytest.approx(work, rel=WORK_RTOL)
+
+
+def test_pushed_ground_reaction_obeys_newtons_law() -> None:
+    """Under a push F the stance foot carries m a_com - m g - F, on both routes.
+
+    a_com is a central difference of the COM velocity on the pushed trajectory (h =
+    1e-5 s: truncation ~h^2 |jerk| and round-off ~eps |v| / h, both below 1e-6 of m g).
+    """
+    model = _model("compass")
+    push = Disturbance(force=(0.0, 8.0, -3.0), t_start=0.05, t_end=0.25, point="hip")
+    loop = compiled_loop(model, None, "stance", push_points=("hip",))
+    assert loop is not None
+    forces = np.asarray(push.force)
+    for integrator in ("compiled", "scipy"):
+        sim = simulate(
+            model, None, "stance", COMPASS_GAIT, integrator=integrator, rtol=TOL, atol=TOL,
+            disturbances=[push],
+        )  # fmt: skip
+        rec = sim.steps[0]
+        h = 1e-5
+        m, g, slope = model.meta["total_mass"], model.meta["gravity"], model.meta["slope"]
+        gravity = g * np.array([0.0, np.sin(slope), -np.cos(slope)])  # modelgen.spec
+        for t in np.linspace(push.t_start + 0.01, push.t_end - 0.01, 7):
+            v_plus = model.com("stance", rec.trajectory(np.array([t + h]))[:, 0])[1]
+            v_minus = model.com("stance", rec.trajectory(np.array([t - h]))[:, 0])[1]
+            a_com = (v_plus - v_minus) / (2 * h)
+            expected = m * a_com - m * gravity - forces
+            x = rec.trajectory(np.array([t]))[:, 0]
+            out = loop.probe(x[None, :], forces)[0]
+            assert out[2] == pytest.approx(expected[2], rel=NEWTON_RTOL)
+            assert out[3] == pytest.approx(np.hypot(expected[0], expected[1]), rel=NEWTON_RTOL)
+        # leaving the push out (the former probe) misses by ~3 %: the check can fail
+        unpushed = loop.probe(x[None, :], np.zeros(3))[0]
+        assert abs(unpushed[3] - out[3]) > 100 * NEWTON_RTOL * out[3]
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,8 @@ stance foot. The paper pushes with 70 N horizontally in the frontal plane (world
 the centre of mass for 20 % of step 5 (sec. 6.4). The force switches on and off
 discontinuously: :func:`synth.sim.hybrid.simulate` (``disturbances=``) stops and restarts
 the integration at every switch (:func:`switch_times`), on both routes, so no step
-straddles one. The stance-foot contact checks do not include the push.
+straddles one. The stance-foot contact checks include the push: the accelerations carry
+it, and the ground reaction (Newton's law for the whole robot) excludes its force.
 """
 
 from __future__ import annotations

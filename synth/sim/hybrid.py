@@ -261,9 +261,22 @@ class _StepSimulator:
             return True
         return swing_foot_ahead(self.model, self.domain, x) > self.o.min_step_length
 
-    def contact(self, t: float, x: Array) -> tuple[float, float]:
-        """(normal force N, tangential force magnitude N) on the stance foot."""
-        F = self.model.grf(self.domain, x[: self.model.n_x], self.u(t, x), self.o.p)
+    def contact(self, t: float, x: Array, forces: Array) -> tuple[float, float]:
+        """(normal force N, tangential force magnitude N) on the stance foot.
+
+        Under push ``forces`` ``(3 k,)`` N the accelerations include the pushes and the
+        ground reaction (Newton's law for the whole robot) excludes their total.
+        """
+        model, n = self.model, self.model.n_q
+        if not np.any(forces):
+            F = model.grf(self.domain, x[: model.n_x], self.u(t, x), self.o.p)
+        else:
+            q, dq = x[:n], x[n : 2 * n]
+            ddq = model.ddq(self.domain, q, dq, self.u(t, x), self.o.p)
+            ddq = ddq + push_acceleration(model, self.domain, q, self.points, forces)
+            p = model.default_p if self.o.p is None else self.o.p
+            F = np.asarray(model.casadi[f"grf_{self.domain}"](q, dq, ddq, p)).ravel()
+            F = F - forces.reshape(-1, 3).sum(axis=0)
         return float(F[2]), float(np.hypot(F[0], F[1]))
 
     def fail(self, cls: type, t: float, problem: str, x: Any = None) -> Exception:
@@ -331,21 +344,21 @@ class _StepSimulator:
         return _Segment(status, "", steps.ts, y_last, t_events, steps, steps.last_step())
 
     def contact_samples(
-        self, times: Array, X: Array
+        self, times: Array, X: Array, forces: Array
     ) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
-        """``(s, F_n, |F_t|, singular)`` at ``times`` (states ``X`` ``(n, N)``).
+        """``(s, F_n, |F_t|, singular)`` at ``times`` (states ``X`` ``(n, N)``, push ``forces``).
 
         ``singular`` is ``(index, error)`` of the first sample where the feedback fails
         (singular decoupling matrix); the scipy route evaluates no sample after it.
         """
         if self.loop is not None:
-            return self.loop.contact_samples(X.T)
+            return self.loop.contact_samples(X.T, forces)
         s: list[float] = []
         fn: list[float] = []
         ft: list[float] = []
         for t, x in zip(times, X.T, strict=True):
             try:
-                n_, t_ = self.contact(t, x)
+                n_, t_ = self.contact(t, x, forces)
             except SynthError as error:  # the feedback's own failure at this sample
                 return np.array(s), np.array(fn), np.array(ft), (len(s), error)
             s.append(self.guard(x)[0])
@@ -354,7 +367,9 @@ class _StepSimulator:
         return np.array(s), np.array(fn), np.array(ft), None
 
     # -- contact check on one segment
-    def check_contact(self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any]) -> None:
+    def check_contact(
+        self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any], forces: Array
+    ) -> None:
         o = self.o
         ts = [t for t in sol.ts if a <= t <= b]
         if o.sample_dt is not None:
@@ -363,7 +378,7 @@ class _StepSimulator:
             ts.extend(t0 + k * o.sample_dt for k in range(max(k0, 0), k1 + 1))
         times = np.unique(np.clip(np.asarray(ts + [a, b], dtype=float), a, b))
         X = sol(times)
-        s, fn, ft, singular = self.contact_samples(times, X)
+        s, fn, ft, singular = self.contact_samples(times, X, forces)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(fn > 0, ft / fn, np.inf)
         bad = fn < 0.0
@@ -385,7 +400,7 @@ class _StepSimulator:
         mu = o.mu if o.mu is not None else 0.0
 
         def margin(tt: float, normal: bool = bad_n, mu_: float = mu) -> float:
-            n_, t_ = self.contact(tt, sol(tt))
+            n_, t_ = self.contact(tt, sol(tt), forces)
             return n_ if normal else mu_ * n_ - t_
 
         te = t
@@ -446,12 +461,12 @@ class _StepSimulator:
                 raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
             mesh.extend(sol.t)
             if sol.status == 0 and t_stop < t_end:  # at a push switch: go on from there
-                self.check_contact(sol.sol, t_seg, t_last, t_start, stats)
+                self.check_contact(sol.sol, t_seg, t_last, t_start, stats, forces)
                 pieces.append((t_seg, t_last, sol.sol))
                 t_seg, x_seg = t_last, np.asarray(sol.y_last, dtype=float)
                 continue
             if sol.status == 0:
-                self.check_contact(sol.sol, t_seg, t_last, t_start, stats)
+                self.check_contact(sol.sol, t_seg, t_last, t_start, stats, forces)
                 raise self.fail(
                     GuardNotReached,
                     t_last,
@@ -506,7 +521,7 @@ class _StepSimulator:
                 and self.ahead(interp(candidate))
             )
             end = candidate if impact and candidate is not None else root
-            self.check_contact(sol.sol, t_seg, end, t_start, stats)  # earliest error first
+            self.check_contact(sol.sol, t_seg, end, t_start, stats, forces)  # earliest error first
             if impact and candidate is not None:
                 pieces.append((t_seg, candidate, sol.sol))
                 return self.finish(

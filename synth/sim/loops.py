@@ -11,7 +11,7 @@ pointer carries every controller and observer parameter):
   agree to round-off, tests/test_stepper.py);
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
 - ``probe(z, P) -> (s, sigma, F_n, |F_t|, vec D)``: guard, stance-foot normal and
-  tangential force (N, from the plant's closed-loop accelerations) and the decoupling
+  tangential force (N, from the plant's closed-loop accelerations and the pushes) and the decoupling
   matrix ``D = L_g L_f z`` (``(n_u, n_u)`` column-major) at the state the feedback is
   evaluated at (``x``, or ``x_hat`` for the observer).
 
@@ -61,7 +61,8 @@ class LoopDefinition:
         push_points: Points (or ``"com"``) that external forces may push: the C
             functions then take ``P`` followed by the forces ``(3 k,)`` N in world axes,
             which add ``M^-1 sum_i J_i^T F_i`` to the plant's accelerations (as
-            :func:`synth.sim.disturbance.push_acceleration`; the probe ignores them).
+            :func:`synth.sim.disturbance.push_acceleration`) and whose total the probe
+            takes out of the ground reaction.
     """
 
     name: str
@@ -86,12 +87,25 @@ def _split(P: ca.SX, sizes: list[int]) -> list[ca.SX]:
 
 
 def _probe_outputs(
-    model: GeneratedModel, domain: str, x: ca.SX, ddq: ca.SX, decoupling: ca.SX, p: ca.SX
+    model: GeneratedModel,
+    domain: str,
+    x: ca.SX,
+    ddq: ca.SX,
+    decoupling: ca.SX,
+    p: ca.SX,
+    push_force: ca.SX | None = None,
 ) -> ca.SX:
+    """Probe outputs at plant state ``x`` with plant accelerations ``ddq`` (pushes included).
+
+    The ground reaction is Newton's law for the whole robot, ``m a_com - m g``, less
+    the total push force ``push_force`` ``(3,)`` N when one acts.
+    """
     n = model.n_q
     F = model.casadi
     s, sigma = F[f"guard_{domain}"](x[:n], x[n:])
     grf = F[f"grf_{domain}"](x[:n], x[n:], ddq, p)
+    if push_force is not None:
+        grf = grf - push_force
     tangential = ca.sqrt(grf[0] ** 2 + grf[1] ** 2)
     return ca.vertcat(s, sigma, grf[2], tangential, ca.vec(decoupling))  # vec: column-major
 
@@ -102,24 +116,33 @@ def _functions(
     z: ca.SX,
     P: ca.SX,
     dz: ca.SX,
-    probe: ca.SX,
+    probe_ddq: ca.SX,
+    decoupling: ca.SX,
+    p: ca.SX,
     points: tuple[str, ...],
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
     """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``.
 
-    With push ``points`` the functions take ``(P, forces)`` and the field adds the
-    pushes' accelerations to the plant part of ``dz``.
+    ``probe_ddq`` is the plant's acceleration the probe's contact forces use. With push
+    ``points`` the functions take ``(P, forces)``: the field adds the pushes'
+    accelerations to the plant part of ``dz``, and the probe adds them to
+    ``probe_ddq`` and takes the pushes out of the ground reaction.
     """
     n = model.n_q
     forces = ca.SX.sym("forces", 3 * len(points))
+    push_force = None
     if points:
         q = z[:n]
         tau = ca.SX.zeros(n)
+        push_force = ca.SX.zeros(3)
         for i, point in enumerate(points):
             J = point_jacobian(model, domain, point)(q)
             tau += ca.mtimes(J.T, forces[3 * i : 3 * i + 3])
+            push_force += forces[3 * i : 3 * i + 3]
         push = ca.solve(model.casadi[f"M_{domain}"](q), tau)
         dz = ca.vertcat(dz[:n], dz[n : 2 * n] + push, dz[2 * n :])
+        probe_ddq = probe_ddq + push
+    probe = _probe_outputs(model, domain, z[: model.n_x], probe_ddq, decoupling, p, push_force)
     P_all = ca.vertcat(P, forces)
     s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
     return (
@@ -143,8 +166,8 @@ def passive_loop(
         P = ca.SX.sym("P", np.size(p))
         F = model.casadi
         ddq = ca.solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P))
-        probe = _probe_outputs(model, domain, z, ddq, ca.SX(0, 1), P)
-        return _functions(model, domain, z, P, ca.vertcat(z[n:], ddq), probe, push_points)
+        dz = ca.vertcat(z[n:], ddq)
+        return _functions(model, domain, z, P, dz, ddq, ca.SX(0, 1), P, push_points)
 
     def never(z: np.ndarray, rcond: float) -> Exception:
         raise AssertionError("the unforced model has no decoupling matrix")
@@ -186,8 +209,8 @@ def plant_loop(
         P = ca.SX.sym("P", sum(sizes))
         pieces = _split(P, sizes)
         dx, _u, _z, _dz, decoupling = loop(z, *pieces)
-        probe = _probe_outputs(model, domain, z, dx[model.n_q :], decoupling, pieces[-1])
-        return _functions(model, domain, z, P, dx, probe, push_points)
+        ddq = dx[model.n_q :]
+        return _functions(model, domain, z, P, dx, ddq, decoupling, pieces[-1], push_points)
 
     return LoopDefinition(
         name=f"plant_loop_{domain}" + _push_suffix(push_points),
@@ -238,8 +261,8 @@ def observer_loop(
         F = model.casadi
         rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
         ddq = ca.solve(F[f"M_{domain}"](z[:n]), rhs)
-        probe = _probe_outputs(model, domain, z[:n_x], ddq, decoupling, p)
-        return _functions(model, domain, z, P, ca.vertcat(dx, dx_hat), probe, push_points)
+        dz = ca.vertcat(dx, dx_hat)
+        return _functions(model, domain, z, P, dz, ddq, decoupling, p, push_points)
 
     return LoopDefinition(
         name=f"observer_loop_{domain}" + _push_suffix(push_points),

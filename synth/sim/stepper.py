@@ -169,6 +169,14 @@ class CompiledLoop:
             np.concatenate([definition.parameters, np.zeros(self.n_forces)]), dtype=float
         )
 
+    def _with_forces(self, forces: Array | None) -> Array:
+        """The packed ``P`` with the push ``forces`` ``(3 k,)`` N in its last entries."""
+        if forces is None or not self.n_forces:
+            return self.P
+        P = self.P.copy()
+        P[P.size - self.n_forces :] = forces
+        return P
+
     def integrate(
         self,
         t0: float,
@@ -197,10 +205,7 @@ class CompiledLoop:
             forces: Push forces ``(3 k,)`` N on the definition's push points, constant
                 over the segment (default none).
         """
-        P = self.P
-        if forces is not None and self.n_forces:
-            P = self.P.copy()
-            P[P.size - self.n_forces :] = forces
+        P = self._with_forces(forces)
         t = ctypes.c_double(t0)
         h_abs = ctypes.c_double(0.0)  # <= 0: scipy's initial step selection
         y = np.array(y0, dtype=float)
@@ -238,14 +243,18 @@ class CompiledLoop:
         hit = tuple(i for i in range(2) if active.value >> i & 1)
         return Segment(status, hit, steps, float(t.value), y, evaluations)
 
-    def contact_samples(self, Z: Array) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
+    def contact_samples(
+        self, Z: Array, forces: Array | None = None
+    ) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
         """Swing-foot height (m), stance-foot normal and tangential force (N) at ``Z`` ``(N, n)``.
+
+        ``forces`` are the push forces acting at those states (as in :meth:`integrate`).
 
         Returns:
             ``(s, F_n, |F_t|, singular)``, each ``(N,)``; ``singular`` is ``(index,
             error)`` of the first state with a singular decoupling matrix, else ``None``.
         """
-        out = self.probe(Z)
+        out = self.probe(Z, forces)
         singular = None
         m2 = self.n_probe - len(loops.PROBE_FIELDS)
         if m2:
@@ -258,11 +267,11 @@ class CompiledLoop:
                 singular = (i, self.definition.singular_error(Z[i], float(rcond[i])))
         return out[:, 0], out[:, 2], out[:, 3], singular
 
-    def probe(self, Z: Array) -> Array:
+    def probe(self, Z: Array, forces: Array | None = None) -> Array:
         """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.sim.loops)."""
         Z = np.ascontiguousarray(Z, dtype=float)
         out = np.empty((Z.shape[0], self.n_probe))
-        if Z.shape[0] and self._lib.hz_probe(Z.shape[0], Z, self.P, out) != 0:
+        if Z.shape[0] and self._lib.hz_probe(Z.shape[0], Z, self._with_forces(forces), out) != 0:
             raise FloatingPointError("probe evaluation failed")
         return out
 
