@@ -304,3 +304,33 @@ def test_bfgs_reaches_a_nonsmooth_minimum() -> None:
     np.testing.assert_allclose(result.x, [-1.5, 0.5], atol=1e-3)
     assert result.value == pytest.approx(rho(A0 + np.tensordot(result.x, dA, axes=1)))
     assert all(b <= a for a, b in zip(result.history, result.history[1:], strict=False))
+
+
+def test_extrapolated_steps_decrease_the_certified_rate_in_fewer_iterations() -> None:
+    # A far-off planted start with a small trust radius: the plain trust region needs
+    # many steps; extrapolating accepted steps along Delta reaches the target sooner,
+    # every scaled point certified by its own weight, rechecked here.
+    A0, dA, _ = planted(6, 4, SEED + 5, scale=3.0)
+    G, h = np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([1.0])  # theta_3 <= 1 caps the scale
+    runs = {
+        s: iterate(np.zeros(4), *affine(A0, dA), TARGET, 40, trust_radius=0.05,
+                   max_step_scale=s, linear_constraint=lambda th: (G, h - G @ th))
+        for s in (1.0, 64.0)
+    }  # fmt: skip
+    plain, scaled = runs[1.0], runs[64.0]
+    assert plain.converged and scaled.converged, (plain.reason, scaled.reason)
+    assert len(scaled.history) < len(plain.history)
+    assert any(rec.step_scale > 1 for rec in scaled.history)
+    theta, rate = np.zeros(4), np.inf
+    accepted = [rec for rec in scaled.history if rec.accepted]
+    for rec, step, W in zip(accepted, scaled.steps, scaled.weights, strict=True):
+        assert np.all(G @ (rec.step_scale * step.delta) <= h - G @ theta + BMI_LINEAR_ATOL)
+        theta = theta + rec.step_scale * step.delta
+        A_l = A0 + np.tensordot(theta, dA, axes=1)
+        assert rec.rate == pytest.approx(rate_of(A_l, W), rel=1e-10)
+        assert np.linalg.cond(W) <= KAPPA * (1 + CHECK_RTOL)
+        assert rec.rate < min(rate, rec.rate_before)
+        rate = rec.rate
+    np.testing.assert_allclose(theta, scaled.theta, rtol=0, atol=1e-12)
+    A_final = A0 + np.tensordot(scaled.theta, dA, axes=1)
+    assert rho(A_final) <= rate_of(A_final, scaled.W) <= TARGET

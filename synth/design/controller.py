@@ -437,7 +437,7 @@ class _ControllerProblem:
             theta0, self.sensitivities, options.target_radius, options.max_iterations,
             trust_radius=options.trust_radius, min_trust_radius=options.min_trust_radius,
             kappa=options.kappa, basis=self.basis, linear_constraint=self.constraint,
-            accept=self.accept,
+            accept=self.accept, max_step_scale=options.max_step_scale,
         )  # fmt: skip
 
 

@@ -211,7 +211,7 @@ class _ObserverProblem:
         return self.tracker.iterate(
             phi, self.sensitivities, target, budget, trust_radius=r,
             min_trust_radius=options.min_trust_radius, kappa=options.kappa, basis=self.basis,
-            accept=self.accept,
+            accept=self.accept, max_step_scale=options.max_step_scale,
         )  # fmt: skip
 
     def nonlinear_test(

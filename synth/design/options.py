@@ -81,6 +81,11 @@ DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
 #: grows before it decays, Khalil), so its ``W`` needs a wider range than the
 #: controller's ``KAPPA``; ``sqrt(1e6)`` = 1000x growth of the estimation error at most.
 OBSERVER_KAPPA = 1e6
+#: Largest extrapolation of an accepted BMI step along its direction
+#: (:func:`~synth.synthesis.iteration.iterate`): six doublings. On biped3d's observer
+#: from the 10 rad/s seed, 19 iterations took rho(A22) from 125 to 0.0017 with it
+#: (1.12 after the first), to 0.042 without.
+MAX_STEP_SCALE = 64.0
 #: The final spectral radius must agree with the CVODES reference route to this
 #: (relative): the collocation error bound (DESIGN_COLLOCATION_TOL) times the
 #: eigenvalue condition of well-separated eigenvalues, with margin.
@@ -122,6 +127,8 @@ class ControllerOptions:
             not the transient; on biped3d a screened xi with rho 0.207 had entries of
             2254 and lost contact from 1e-3 off the orbit. The BMI bounds the transient
             by ``kappa`` instead.
+        max_step_scale: Largest extrapolation of an accepted BMI step along its
+            direction (1: the plain trust-region step).
     """
 
     target_radius: float = CONTROLLER_TARGET
@@ -141,6 +148,7 @@ class ControllerOptions:
     screen_scale: float = 1.0
     seed: int = 0
     amplification_cap: float | None = None
+    max_step_scale: float = MAX_STEP_SCALE
 
     def __post_init__(self) -> None:
         if self.method not in CONTROLLER_METHODS:
@@ -171,6 +179,8 @@ class ObserverOptions:
         continuation_factor: Target reduction per continuation.
         yaw_coordinate: Name of the yaw coordinate.
         tol: Collocation tolerance the true Jacobian must keep.
+        max_step_scale: Largest extrapolation of an accepted BMI step along its
+            direction (1: the plain trust-region step).
     """
 
     target_radius: float | None = None
@@ -186,6 +196,7 @@ class ObserverOptions:
     continuation_factor: float = CONTINUATION_FACTOR
     yaw_coordinate: str = "qz"
     tol: float = DESIGN_COLLOCATION_TOL
+    max_step_scale: float = MAX_STEP_SCALE
 
     def target(self) -> float:
         """The linear target in effect."""

@@ -153,6 +153,9 @@ class DesignIteration(_FlatRecord):
         why: Reason for a rejection (empty if accepted).
         solves: SDPs of the step (bisection on the rate).
         seconds: Wall time of the iteration, s.
+        step_scale: The parameters moved by ``step_scale * Delta`` (extrapolation of the
+            step; 1: the plain step); ``radius`` and ``rate`` are at that point.
+        evaluations: True Jacobians evaluated in the iteration.
     """
 
     WHERE: ClassVar[str] = "iteration"
@@ -177,6 +180,8 @@ class DesignIteration(_FlatRecord):
     why: str
     solves: int
     seconds: float
+    step_scale: float = 1.0
+    evaluations: int = 1
 
     def line(self, kind: str) -> str:
         """The progress line: rate and rho before and after, step, cond(W), seconds."""
@@ -185,8 +190,9 @@ class DesignIteration(_FlatRecord):
         return (
             f"{kind} iter {self.iteration}: rate {self.rate_before:.6g} -> {self.rate:.6g} "
             f"(certified {self.predicted_rate:.4g}), rho {self.radius_before:.6g} -> "
-            f"{self.radius:.6g}, |Delta| {self.delta_norm:.3g} (r {self.trust_radius:.3g}), "
-            f"cond(W) {self.W_condition:.3g}{fb}, {verdict}, {self.seconds:.2f} s"
+            f"{self.radius:.6g}, |Delta| {self.delta_norm:.3g} (r {self.trust_radius:.3g})"
+            + (f" x{self.step_scale:g}" if self.step_scale != 1.0 else "")
+            + f", cond(W) {self.W_condition:.3g}{fb}, {verdict}, {self.seconds:.2f} s"
         )
 
 

@@ -174,6 +174,8 @@ class Tracker:
             why=rec.why,
             solves=rec.solves,
             seconds=rec.seconds,
+            step_scale=rec.step_scale,
+            evaluations=rec.evaluations,
         )
         self.records.append(item)
         if self.progress is not None:

@@ -20,6 +20,16 @@ linear model:
 
 A rejected step reuses the sensitivities at ``theta_l``: the point has not moved.
 
+Optionally (``max_step_scale > 1``) an accepted step is extrapolated along its own
+direction: the true Jacobians at ``theta_l + s Delta``, ``s = 2, 4, ...`` up to
+``max_step_scale``, are each given their fitted weight
+(:func:`~synth.synthesis.bmi.certified_weight`), and ``theta`` moves to the scale of
+least certified rate (doubling stops at the first scale that does not improve it).
+The trust region is a model of where the LINEAR model is good; far from a solution the
+true map often keeps improving well beyond it, and each trial costs one Jacobian, not
+one bisection of SDPs. Theorem 2's vertex of such a step is the linear model at the
+scaled step.
+
 The algorithm stops when the certified rate is ``<= target_radius`` (so the true
 ``rho`` is too). It also stops, unconverged, when the iteration budget is spent, when
 the trust radius falls below ``min_trust_radius``, or when no step within the trust
@@ -93,6 +103,10 @@ class IterationRecord:
         why: Reason for a rejection (empty if accepted).
         solves: SDPs of the step's bisection.
         seconds: Wall time of the iteration (sensitivities, SDPs, true Jacobian), s.
+        step_scale: ``theta`` moved by ``step_scale * Delta`` (1 without extrapolation);
+            ``radius`` and ``rate`` are then those of the point it moved to, ``rate``
+            with that point's fitted weight.
+        evaluations: True Jacobians evaluated in this iteration.
     """
 
     iteration: int
@@ -114,6 +128,8 @@ class IterationRecord:
     why: str
     solves: int
     seconds: float
+    step_scale: float = 1.0
+    evaluations: int = 1
 
     def line(self) -> str:
         """One line for a progress log."""
@@ -121,8 +137,9 @@ class IterationRecord:
         return (
             f"iter {self.iteration}: rate {self.rate_before:.6g} -> {self.rate:.6g} "
             f"(certified {self.predicted_rate:.6g}), rho {self.radius_before:.6g} -> "
-            f"{self.radius:.6g}, |Delta|={self.delta_norm:.3g} (r={self.trust_radius:.3g}), "
-            f"cond(W)={self.W_condition:.3g}, {verdict}, {self.seconds:.2f} s"
+            f"{self.radius:.6g}, |Delta|={self.delta_norm:.3g} (r={self.trust_radius:.3g})"
+            + (f" x{self.step_scale:g}" if self.step_scale != 1.0 else "")
+            + f", cond(W)={self.W_condition:.3g}, {verdict}, {self.seconds:.2f} s"
         )
 
 
@@ -140,7 +157,9 @@ class IterationResult:
         jacobians: True ``A(theta_l)`` at every accepted iterate, ``theta_0`` first.
         approximations: The linear models ``Abar^l = A(theta_l) + sum Delta^l dA``
             of the accepted steps: the vertices of Theorem 2's convex hull.
-        weights: The Lyapunov weights ``W^l`` certifying each ``Abar^l``.
+        weights: The Lyapunov weights ``W^l`` of the accepted points, each certifying
+            its true Jacobian at the recorded ``rate`` (and, for a plain step, ``Abar^l``
+            at the step's certified rate).
         W: The weight certifying the final true Jacobian (the start's fitted weight when
             no step was accepted).
         steps: The accepted :class:`~synth.synthesis.bmi.BMIStep` objects.
@@ -175,6 +194,7 @@ def iterate(
     accept: Callable[[FloatArray, FloatArray], tuple[bool, str]] | None = None,
     progress: Callable[[IterationRecord], None] | None = None,
     solver_options: Mapping[str, Any] | None = None,
+    max_step_scale: float = 1.0,
 ) -> IterationResult:
     """Run the iterative BMI algorithm until the certified rate is ``<= target``.
 
@@ -192,8 +212,12 @@ def iterate(
         linear_constraint: ``theta -> (G_lin, h_lin)``, constraining
             ``G_lin @ Delta <= h_lin`` (e.g. a linearized gain measure at ``theta``).
         accept: ``(theta_trial, A_trial) -> (ok, why)``, a caller veto on each step.
-        progress: Called with each :class:`IterationRecord`.
+        progress: Called with each :class:`IterationRecord`, after ``jacobian`` was last
+            called on the point the record reports.
         solver_options: Clarabel options.
+        max_step_scale: Largest extrapolation ``s`` of an accepted step (module
+            docstring); 1 keeps the plain trust-region step. Scaled steps stay within
+            ``max_trust_radius`` and ``linear_constraint``.
 
     Returns:
         The :class:`IterationResult`.
@@ -202,10 +226,10 @@ def iterate(
         BMIInfeasible: The solver failed on a step.
         SynthesisError: Bad input, or a step failed its numpy checks.
     """
-    if max_iterations < 0 or trust_radius <= 0 or not kappa >= 1.0:
+    if max_iterations < 0 or trust_radius <= 0 or not kappa >= 1.0 or not max_step_scale >= 1:
         raise SynthesisError(
-            f"need max_iterations >= 0, trust_radius > 0 and kappa >= 1, got "
-            f"{max_iterations}, {trust_radius}, {kappa}"
+            f"need max_iterations >= 0, trust_radius > 0, kappa >= 1 and max_step_scale "
+            f">= 1, got {max_iterations}, {trust_radius}, {kappa}, {max_step_scale}"
         )
     theta = np.array(theta0, dtype=float)
     A = np.asarray(jacobian(theta), dtype=float)
@@ -237,8 +261,7 @@ def iterate(
                 f"no step within r = {r:.3g} certifies a lower rate than {rate:.6g} "
                 f"for the linear model (kappa {kappa:g})"
             )
-            history.append(_record(it, rho, math.nan, rate, math.nan, step, math.nan,
-                                   False, reason, t0))  # fmt: skip
+            history.append(_record(it, rho, rate, step, math.nan, False, reason, t0, None))
             if progress is not None:
                 progress(history[-1])
             break
@@ -255,16 +278,22 @@ def iterate(
             ok, why = False, f"true/certified decrease {ratio:.3g} < {ACCEPT_RATIO}"
         elif accept is not None:
             ok, why = accept(theta_trial, A_trial)
-        history.append(_record(it, rho, rho_trial, rate, rate_trial, step, ratio, ok, why, t0))
+        moved = _Move(1.0, theta_trial, A_trial, rho_trial, step.W, rate_trial, step.A_bar, 1)
+        if ok and max_step_scale > 1.0:
+            cap = min(max_step_scale, max_trust_radius / max(step.delta_norm, 1e-300))
+            moved = _extrapolate(moved, theta, A, step, jacobian, kappa, lin, cap, accept)
+        history.append(_record(it, rho, rate, step, ratio, ok, why, t0, moved))
         if progress is not None:
             progress(history[-1])
         if ok:
-            theta, A, rho, W, rate, dA = theta_trial, A_trial, rho_trial, step.W, rate_trial, None
+            theta, A, rho, W, rate, dA = moved.theta, moved.A, moved.rho, moved.W, moved.rate, None
             jacobians.append(A)
-            approximations.append(step.A_bar)
-            weights.append(step.W)
+            approximations.append(moved.A_bar)
+            weights.append(moved.W)
             steps.append(step)
-            if ratio > GROW_RATIO and step.delta_norm >= 0.9 * r:
+            if moved.scale > 1.0:
+                r = min(max(r, moved.scale * step.delta_norm), max_trust_radius)
+            elif ratio > GROW_RATIO and step.delta_norm >= 0.9 * r:
                 r = min(2.0 * r, max_trust_radius)
             elif ratio < SHRINK_RATIO:
                 r = 0.5 * min(r, step.delta_norm)
@@ -290,18 +319,89 @@ def iterate(
     )
 
 
+@dataclass(frozen=True)
+class _Move:
+    """Where an accepted step takes ``theta``: scale, point, true A, rho, weight, rate."""
+
+    scale: float
+    theta: FloatArray
+    A: FloatArray
+    rho: float
+    W: FloatArray
+    rate: float
+    A_bar: FloatArray  # the linear model at the scaled step (Theorem 2's vertex)
+    evaluations: int
+
+
+def _extrapolate(
+    base: _Move,
+    theta: FloatArray,
+    A: FloatArray,
+    step: BMIStep,
+    jacobian: Callable[[FloatArray], ArrayLike],
+    kappa: float,
+    lin: tuple[ArrayLike, ArrayLike] | None,
+    max_scale: float,
+    accept: Callable[[FloatArray, FloatArray], tuple[bool, str]] | None,
+) -> _Move:
+    """The best of ``theta + s Delta``, ``s = 1, 2, 4, ... <= max_scale``, by fitted rate.
+
+    Doubling stops at the first scale whose certified rate (with its own fitted weight)
+    is not lower. Scales leaving ``G Delta <= h`` are not tried; the chosen point must
+    pass ``accept`` (else the step stays at ``s = 1``). ``jacobian`` is called last on
+    the returned point.
+    """
+    best = base
+    W_fit, rate_fit = certified_weight(base.A, kappa)
+    if rate_fit < base.rate:
+        best = _Move(**{**base.__dict__, "W": W_fit, "rate": rate_fit})
+    if lin is not None:  # largest s with s (G Delta) <= h
+        growth = np.asarray(lin[0], dtype=float) @ step.delta
+        room = np.asarray(lin[1], dtype=float)
+        pushing = growth > 0
+        if np.any(pushing):
+            max_scale = min(max_scale, float(np.min(room[pushing] / growth[pushing])))
+    evaluations, scale, last = 1, 2.0, base.theta
+    while scale <= max_scale:
+        trial = theta + scale * step.delta
+        A_s = np.asarray(jacobian(trial), dtype=float)
+        evaluations, last = evaluations + 1, trial
+        if not np.all(np.isfinite(A_s)):
+            break
+        W_s, rate_s = certified_weight(A_s, kappa)
+        if rate_s >= best.rate:
+            break
+        A_bar = A + scale * (step.A_bar - A)  # the model is affine in Delta
+        best = _Move(scale, trial, A_s, spectral_radius(A_s), W_s, rate_s, A_bar, 0)
+        scale *= 2.0
+    if best.scale > 1.0 and accept is not None and not accept(best.theta, best.A)[0]:
+        best = base
+    if best.scale > 1.0 or last is not best.theta:
+        # re-read the chosen point: accept may have refined the Jacobian behind it
+        A_best = np.asarray(jacobian(best.theta), dtype=float)
+        if best.scale > 1.0 and not np.array_equal(A_best, best.A):
+            W_b, rate_b = certified_weight(A_best, kappa)
+            best = _Move(best.scale, best.theta, A_best, spectral_radius(A_best), W_b, rate_b,
+                         best.A_bar, 0)  # fmt: skip
+    return _Move(**{**best.__dict__, "evaluations": evaluations})
+
+
 def _record(
     it: int,
     rho: float,
-    rho_trial: float,
     rate: float,
-    rate_trial: float,
     step: BMIStep,
     ratio: float,
     accepted: bool,
     why: str,
     t0: float,
+    moved: _Move | None,
 ) -> IterationRecord:
+    rho_trial = math.nan if moved is None else moved.rho
+    rate_trial = math.nan if moved is None else moved.rate
+    W_condition = step.W_condition
+    if moved is not None and moved.W is not step.W:  # the point's own fitted weight
+        W_condition = float(np.linalg.cond(moved.W))
     return IterationRecord(
         iteration=it,
         radius_before=rho,
@@ -312,14 +412,16 @@ def _record(
         predicted_rate=step.rate,
         gamma=step.gamma,
         kappa=step.kappa,
-        transient_bound=math.sqrt(step.W_condition) if rate_trial < 1.0 else math.inf,
+        transient_bound=math.sqrt(W_condition) if rate_trial < 1.0 else math.inf,
         delta_norm=step.delta_norm,
         trust_radius=step.trust_radius,
-        W_condition=step.W_condition,
+        W_condition=W_condition,
         lmi_margin=step.lmi_margin,
         ratio=ratio,
         accepted=accepted,
         why=why,
         solves=step.solves,
         seconds=time.perf_counter() - t0,
+        step_scale=1.0 if moved is None else moved.scale,
+        evaluations=0 if moved is None else moved.evaluations,
     )
