@@ -61,6 +61,8 @@ def _evidence(res: SynthesisResult) -> dict[str, Any]:
                 "solves": it.solves,
                 "delta_norm": it.delta_norm,
                 "trust_radius": it.trust_radius,
+                "step_scale": it.step_scale,
+                "evaluations": it.evaluations,
                 "feedback_ratio": it.feedback,
                 "error_estimate": it.error_estimate,
                 "eigenvalues": it.eigenvalues,
@@ -90,7 +92,9 @@ def _method_row(res: SynthesisResult) -> dict[str, Any]:
         iterations = len(notes["screening"]["runs"])
         evaluations = sum(run[2] for run in notes["screening"]["runs"])
     else:
-        iterations, evaluations = len(res.iterations), len(res.iterations) + 1
+        # the start, then each iteration's trials (extrapolated steps try several)
+        iterations = len(res.iterations)
+        evaluations = 1 + sum(it.evaluations for it in res.iterations)
     return {
         "rho_per_stride": res.spectral_radius_final,
         "rho_per_step": res.spectral_radius_final**0.5,
