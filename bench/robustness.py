@@ -26,24 +26,10 @@ from synth.experiments.robustness import RobustnessSettings, measure_robustness,
 
 
 def _row(result: Any) -> dict[str, Any]:
-    paper = result.paper_push
-    return {
-        "survival": result.survival,
-        "basin": result.basin,
-        "basin_failures": result.failures,
-        "push_tolerance": result.push_tolerance,
-        "paper_push": {
-            "survived": paper.survived,
-            "converged": paper.converged,
-            "final_distance": paper.distances[-1] if paper.distances else None,
-            "peak_torque_ratio": None
-            if paper.peak_torque is None
-            else paper.peak_torque / result.orbit_peak_torque,
-            "peak_friction_ratio": paper.peak_friction_ratio,
-            "failure": paper.failure,
-        },
-        "seconds": result.seconds,
-    }
+    """The summary of ``result`` (its JSON without the individual runs)."""
+    record = result.to_json()
+    keep = ("survival", "basin", "basin_failures", "push_tolerance", "paper_push", "seconds")
+    return {key: record[key] for key in keep}
 
 
 def main(argv: list[str] | None = None) -> int:

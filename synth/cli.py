@@ -452,7 +452,7 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--settling-time",
         type=_positive(float),
-        help="output dynamics' 2 %% settling time, s (default: the orbit's gains, 0.02)",
+        help="output dynamics' 2 %% settling time, s (default: the design's gains)",
     )
     p.add_argument("--workers", type=_positive(int), help="local worker processes (default: cores)")
     p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port)")

@@ -17,7 +17,7 @@ import pytest
 
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import controller_parameter_maps, observer_parameter_maps
-from synth.control.virtual_constraints import mirror_output_matrix
+from synth.control.virtual_constraints import mirror_output_matrix, output_gains
 from synth.design.controller import (
     gauge_fixed_basis,
     screen_outputs,
@@ -259,7 +259,16 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
     stored = load_result(model.package_dir / "design.json")
     assert stored.controller is not None and stored.controller.W is not None
     ctl_stored = stored.controller
-    A11 = lin.state_jacobian(controller_from_result(ctl_stored, orbit).xi).A11
+    designed = controller_from_result(ctl_stored, orbit)
+    # the design's own output gains (its settings may differ from the orbit's)
+    np.testing.assert_array_equal(designed.gains, ctl_stored.parameters["gains"])
+    chosen = settings_for(model)[0].settling_time
+    expected = orbit.controller.gains if chosen is None else output_gains(chosen)
+    np.testing.assert_allclose(designed.gains, expected, rtol=1e-15)
+    stored_lin = OrbitLinearization.prepare(
+        model, designed, orbit.domain, orbit.x0, orbit.step_times, tol=DESIGN_COLLOCATION_TOL
+    )
+    A11 = stored_lin.state_jacobian(designed.xi).A11
     if ctl_stored.modulo_yaw:
         yaw = model.coordinates.index(ctl_stored.notes["yaw_coordinate"])
         k = yaw if yaw < lin.section.dependent else yaw - 1  # A11 drops the dependent coordinate
@@ -312,6 +321,11 @@ def test_structured_outputs_and_settings(tmp_path) -> None:
         load_settings(bad)
     bad.write_text('[controller]\nmethod = "newton"\n')
     with pytest.raises(DesignSettingsError, match=r"bad.toml: controller: controller method must"):
+        load_settings(bad)
+    bad.write_text("[controller]\nsettling_time = 0.0\n")
+    with pytest.raises(
+        DesignSettingsError, match=r"bad.toml: controller.settling_time: must be > 0"
+    ):
         load_settings(bad)
     bad.write_text("[controller]\nspeed = 1.0\n")
     with pytest.raises(DesignSettingsError, match="controller.speed: unknown field"):

@@ -560,9 +560,13 @@ def synthesize_controller(
         orbit_hash=orbit_hash(orbit),
         modulo_yaw=options.modulo_yaw,
         measurement=None,
-        parameters={"xi": {domain: v.tolist() for domain, v in xi_final.items()}},
+        parameters={
+            "xi": {domain: v.tolist() for domain, v in xi_final.items()},
+            "gains": lin.controller.gains.tolist(),
+        },
         initial_parameters={
-            "xi": {domain: v.tolist() for domain, v in problem.xi(problem.theta_start).items()}
+            "xi": {domain: v.tolist() for domain, v in problem.xi(problem.theta_start).items()},
+            "gains": lin.controller.gains.tolist(),
         },
         parameter_count=int(theta0.size),
         effective_parameters=int(basis.shape[1]),

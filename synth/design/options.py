@@ -9,6 +9,7 @@ tolerances every part of the design shares, each with the reason for its value.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -129,6 +130,9 @@ class ControllerOptions:
             by ``kappa`` instead.
         max_step_scale: Largest extrapolation of an accepted BMI step along its
             direction (1: the plain trust-region step).
+        settling_time: Output dynamics of the designed controller, the 2 % settling
+            time (s) of ``y'' + k1 y' + k0 y = 0``; ``None`` keeps the orbit's gains (the
+            paper's 20 ms). The BMI runs at these gains and the design stores them.
     """
 
     target_radius: float = CONTROLLER_TARGET
@@ -149,12 +153,20 @@ class ControllerOptions:
     seed: int = 0
     amplification_cap: float | None = None
     max_step_scale: float = MAX_STEP_SCALE
+    settling_time: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in CONTROLLER_METHODS:
             raise InvalidInput(
                 f"controller method must be one of {', '.join(CONTROLLER_METHODS)}, "
                 f"got {self.method!r}"
+            )
+        if self.settling_time is not None and not (
+            math.isfinite(self.settling_time) and self.settling_time > 0
+        ):
+            raise InvalidInput(
+                f"controller settling_time must be a finite number > 0 s, got "
+                f"{self.settling_time!r}"
             )
 
 

@@ -232,7 +232,8 @@ class SynthesisResult:
         modulo_yaw: Whether the BMI ran on the Jacobian without its yaw row and column
             (Remark 9).
         measurement: Observer: ``{"bodies": [...], "components": [...]}``; else ``None``.
-        parameters: Final parameters per domain: controller ``{"xi": {d: vec H_d}}``,
+        parameters: Final parameters per domain: controller ``{"xi": {d: vec H_d},
+            "gains": [k0, k1]}`` (the output gains the design was made with),
             observer ``{"L0": {d: (n_x, zeta)}, "eps": {d: eps_d}}`` (plain lists).
         initial_parameters: The same at the start.
         parameter_count: Size of the parameter vector (symmetric maps).
@@ -570,7 +571,10 @@ def controller_from_result(
         raise InvalidInput(f"{result.model}: a {result.kind} design holds no controller")
     _check_build(result, orbit)
     xi = {d: np.asarray(v, dtype=float) for d, v in result.parameters["xi"].items()}
-    return orbit.controller.with_parameters(xi=xi)
+    gains = result.parameters.get("gains")  # absent in older files: the orbit's gains
+    return orbit.controller.with_parameters(
+        xi=xi, gains=None if gains is None else np.asarray(gains, dtype=float)
+    )
 
 
 def observer_from_result(

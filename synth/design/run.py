@@ -23,7 +23,7 @@ from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import observer_parameter_maps
 from synth.control.feedback import require_model
-from synth.control.virtual_constraints import VirtualConstraintController
+from synth.control.virtual_constraints import VirtualConstraintController, output_gains
 from synth.design.controller import synthesize_controller
 from synth.design.observer import seed_observer_gains, synthesize_observer
 from synth.design.options import (
@@ -121,8 +121,14 @@ def design(
     tols = [o.tol for o in (controller_options, observer_options) if o is not None]
     tol = min(tols, default=DESIGN_COLLOCATION_TOL)
     t0 = time.perf_counter()
+    controller = orbit.controller
+    if controller_options is not None and controller_options.settling_time is not None:
+        # the design's own output dynamics: the orbit is the same, its Jacobians are not
+        controller = controller.with_parameters(
+            gains=output_gains(controller_options.settling_time)
+        )
     lin = OrbitLinearization.prepare(
-        model, orbit.controller, domain, orbit.x0, orbit.step_times,
+        model, controller, domain, orbit.x0, orbit.step_times,
         measurement=measurement, gains=gains0, tol=tol,
     )  # fmt: skip
     seconds = {"prepare": time.perf_counter() - t0}

@@ -135,7 +135,8 @@ class RobustnessSettings:
         max_step_ratio: A step longer than this many orbit step times is a fall
             (``GuardNotReached``: the swing foot hovers instead of touching down).
         settling_time: Output dynamics of the controller (s, 2 % settling of
-            ``ddz + k1 dz + k0 z = 0``); ``None``: the orbit's gains (the paper's 20 ms).
+            ``ddz + k1 dz + k0 z = 0``); ``None``: the design's gains (the orbit's,
+            the paper's 20 ms, unless the design chose its own).
     """
 
     epsilons: tuple[float, ...] = (1e-3, 1e-2, 3e-2, 1e-1)
