@@ -214,12 +214,13 @@ class _ObserverProblem:
             accept=self.accept, max_step_scale=options.max_step_scale,
         )  # fmt: skip
 
-    def nonlinear_test(
-        self, orbit: ClosedLoopOrbit, phi: FloatArray, target: float
-    ) -> dict[str, Any]:
-        """:func:`estimation_error_test` of the observer at ``phi`` on the orbit's controller."""
+    def nonlinear_test(self, phi: FloatArray, target: float) -> dict[str, Any]:
+        """:func:`estimation_error_test` of the observer at ``phi`` in its design's loop.
+
+        The loop is the linearization's controller, with the design's output gains.
+        """
         lin = self.tracker.lin
-        observer = Observer(orbit.controller, self.measurement, self.gains(phi))
+        observer = Observer(lin.controller, self.measurement, self.gains(phi))
         check = estimation_error_test(lin.model, observer, lin.domains[0], lin.x0)
         check["linear_target"] = target
         check["spectral_radius"] = self.tracker.point(phi).radius
@@ -291,7 +292,7 @@ def synthesize_observer(
         if not result.converged or not options.nonlinear_check:
             break
         t0 = time.perf_counter()
-        check = problem.nonlinear_test(orbit, phi, target)
+        check = problem.nonlinear_test(phi, target)
         nonlinear_seconds += time.perf_counter() - t0
         checks.append(check)
         _report(progress, check)

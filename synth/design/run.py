@@ -144,7 +144,7 @@ def design(
                 checked.append(None)
                 continue
             t1 = time.perf_counter()
-            ref = reference_radius(res, orbit, lin)
+            ref = reference_radius(res, orbit, lin, lin.controller)  # the design's gains
             res.seconds["reference"] = time.perf_counter() - t1
             rel = _relative(res.spectral_radius_final, ref)
             notes = {**res.notes, "reference_relative_difference": rel}
