@@ -67,10 +67,11 @@ from synth.design.tracking import reduce_index
 from synth.gaits.orbit import load_orbit
 
 orbit = load_orbit(model)
-lin = OrbitLinearization.from_orbit(orbit)
-A11 = lin.state_jacobian(controller_from_result(ctl, orbit).xi).A11
+designed = controller_from_result(ctl, orbit)  # the design's xi and output gains
+lin = OrbitLinearization.from_orbit(orbit, controller=designed)
+A11 = lin.state_jacobian(designed.xi).A11
 k = model.coordinates.index(ctl.notes["yaw_coordinate"])
-A = reduce_index(A11, k if k < lin.section.dependent else k - 1) if ctl.modulo_yaw else A11
+A = reduce_index(A11, lin.section.index(k)) if ctl.modulo_yaw else A11
 W = np.asarray(ctl.W)
 gap = ctl.certified_rate**2 * W - A @ W @ A.T
 print("min eigenvalue of r^2 W - A W A^T:", np.linalg.eigvalsh(0.5 * (gap + gap.T))[0])

@@ -265,13 +265,13 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
     chosen = settings_for(model)[0].settling_time
     expected = orbit.controller.gains if chosen is None else output_gains(chosen)
     np.testing.assert_allclose(designed.gains, expected, rtol=1e-15)
-    stored_lin = OrbitLinearization.prepare(
-        model, designed, orbit.domain, orbit.x0, orbit.step_times, tol=DESIGN_COLLOCATION_TOL
+    stored_lin = OrbitLinearization.from_orbit(
+        orbit, controller=designed, tol=DESIGN_COLLOCATION_TOL
     )
     A11 = stored_lin.state_jacobian(designed.xi).A11
     if ctl_stored.modulo_yaw:
         yaw = model.coordinates.index(ctl_stored.notes["yaw_coordinate"])
-        k = yaw if yaw < lin.section.dependent else yaw - 1  # A11 drops the dependent coordinate
+        k = stored_lin.section.index(yaw)  # A11 drops the dependent coordinate
         A11 = np.delete(np.delete(A11, k, axis=0), k, axis=1)
     assert_certifies(A11, np.asarray(ctl_stored.W), ctl_stored.certified_rate * (1 + 1e-6),
                      ctl_stored.kappa)  # fmt: skip

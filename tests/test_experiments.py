@@ -221,3 +221,22 @@ def test_biped3d_orbit_starts_and_yaw() -> None:
     assert_allclose(states[step.domain], step.x, rtol=0, atol=1e-9)
     assert yaw_coordinate(model) == model.coordinates.index("qz")
     assert yaw_coordinate(importlib.import_module("generated.fivelink").model) is None
+
+
+def test_run_reverifies_the_stored_biped3d_design(tmp_path: Path) -> None:
+    """`synth run`'s design stage re-checks the stored W on the design's own loop.
+
+    The design chooses its output gains (biped3d's settings: 200 ms settling), so the
+    re-verification must linearize at those gains, not at the orbit's.
+    """
+    from synth.design.results import load_result
+    from synth.experiments.pipeline import RunSettings, run_paper
+
+    model = importlib.import_module("generated.biped3d").model
+    stored = load_result(model.package_dir / "design.json").controller
+    assert stored is not None
+    record = run_paper(model, None, RunSettings(out=tmp_path / "run", steps=1, figures=False))
+    check = record["controller"]["reverified"]
+    assert check["lyapunov_check"], check
+    assert check["certified_rate_recomputed"] == pytest.approx(stored.certified_rate, rel=1e-6)
+    assert check["reference_relative_difference"] <= 1e-6  # REFERENCE_RTOL

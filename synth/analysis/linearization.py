@@ -297,6 +297,7 @@ class OrbitLinearization:
         cls,
         orbit: ClosedLoopOrbit,
         *,
+        controller: Any = None,
         measurement: MeasurementModel | None = None,
         gains: ObserverGains | None = None,
         steps: int | None = None,
@@ -307,12 +308,14 @@ class OrbitLinearization:
         """:meth:`prepare` on a closed-loop orbit (one stride of its cycle).
 
         ``orbit.model``, ``orbit.controller``, ``orbit.domain``, ``orbit.x0`` and
-        ``orbit.step_times`` (a ``synth.gaits.orbit.ClosedLoopOrbit``); the other
-        arguments as in :meth:`prepare`.
+        ``orbit.step_times`` (a ``synth.gaits.orbit.ClosedLoopOrbit``). ``controller``
+        replaces ``orbit.controller`` (e.g. a design's, with its own output gains: the
+        orbit is invariant under any gains, its Jacobians are not); the other arguments
+        as in :meth:`prepare`.
         """
         return cls.prepare(
             orbit.model,
-            orbit.controller,
+            orbit.controller if controller is None else controller,
             orbit.domain,
             orbit.x0,
             orbit.step_times,

@@ -553,6 +553,7 @@ def synthesize_controller(
         notes["yaw_coordinate"] = options.yaw_coordinate
         notes["yaw_column_error"] = yaw_column_error(A11, problem.chart_yaw)
         notes["spectral_radius_full_state"] = spectral_radius(A11)
+    gains = lin.controller.gains.tolist()  # the output dynamics the design was made with
     return SynthesisResult(
         kind="controller",
         model=model.name,
@@ -560,13 +561,10 @@ def synthesize_controller(
         orbit_hash=orbit_hash(orbit),
         modulo_yaw=options.modulo_yaw,
         measurement=None,
-        parameters={
-            "xi": {domain: v.tolist() for domain, v in xi_final.items()},
-            "gains": lin.controller.gains.tolist(),
-        },
+        parameters={"xi": {domain: v.tolist() for domain, v in xi_final.items()}, "gains": gains},
         initial_parameters={
             "xi": {domain: v.tolist() for domain, v in problem.xi(problem.theta_start).items()},
-            "gains": lin.controller.gains.tolist(),
+            "gains": gains,
         },
         parameter_count=int(theta0.size),
         effective_parameters=int(basis.shape[1]),

@@ -222,6 +222,7 @@ def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
 
 def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
     """The stored controller's rho by the reference route and its W's certificate."""
+    from synth.analysis.linearization import OrbitLinearization
     from synth.design.results import controller_from_result
     from synth.design.run import reference_radius
     from synth.design.tracking import reduce_index
@@ -229,7 +230,11 @@ def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
 
     model = lin.model
     reference = reference_radius(part, orbit, lin)
-    A11 = lin.state_jacobian(controller_from_result(part, orbit).xi).A11
+    designed = controller_from_result(part, orbit)
+    if not np.array_equal(designed.gains, lin.controller.gains):
+        # the design's own output dynamics: the orbit's linearization is of other gains
+        lin = OrbitLinearization.from_orbit(orbit, controller=designed)
+    A11 = lin.state_jacobian(designed.xi).A11
     if part.modulo_yaw:
         yaw = model.coordinates.index(part.notes["yaw_coordinate"])
         A11 = reduce_index(A11, lin.section.index(yaw))
