@@ -5,12 +5,13 @@ yaw), then the nonlinear checks: the state feedback with the final xi from 1e-3
 off the orbit over 30 strides (per-stride contraction ratio vs the computed rho) and
 the synthesized observer's 90 % velocity-error test. Progress lines go to stderr.
 
-With ``--compare`` it runs instead the three controller syntheses side by side, from the
+With ``--compare`` it runs instead the four controller syntheses side by side, from the
 same start (the model's design settings) and on the same orbit: (a) the derivative-free
 screening on the true rho (``--screen-starts`` x ``--screen-evaluations``), (b) BFGS on
-the true rho with analytic eigenvalue gradients (``--bfgs-evaluations``), (c) the joint
-BMI. Per method: final rho per stride and per step, ``max_k ||A11^k||`` computed
-directly, iterations, evaluations of A11 and seconds after the shared preparation.
+the true rho with analytic eigenvalue gradients (``--bfgs-evaluations``), (c) BFGS on the
+trace-certified rate with the settings' kappa (same budget), (d) the joint BMI. Per
+method: final rho per stride and per step, ``max_k ||A11^k||`` computed directly,
+iterations, evaluations of A11 and seconds after the shared preparation.
 
 Usage: ``python -m bench.design [MODEL] [--modulo-yaw] [--no-yaw-measurements]
 [--strides N] [--out FILE] [--compare [--screen-starts S] [--screen-evaluations E]
@@ -108,13 +109,14 @@ def _method_row(res: SynthesisResult) -> dict[str, Any]:
 
 def _compare(model: Any, orbit: Any, args: argparse.Namespace, log: Any) -> dict[str, Any]:
     ctl, _ = settings_for(model)
-    base = replace(ctl, modulo_yaw=args.modulo_yaw, screen_starts=0)
+    base = replace(ctl, modulo_yaw=args.modulo_yaw, screen_starts=0, method="bmi")
     methods = {
         "screening": replace(
             base, screen_starts=args.screen_starts,
             screen_evaluations=args.screen_evaluations, max_iterations=0,
         ),
         "bfgs": replace(base, method="bfgs", bfgs_evaluations=args.bfgs_evaluations),
+        "trace": replace(base, method="trace", bfgs_evaluations=args.bfgs_evaluations),
         "bmi": base,
     }  # fmt: skip
     rows = {}
@@ -135,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-yaw-measurements", action="store_true")
     parser.add_argument("--strides", type=int, default=30)
     parser.add_argument("--out", help="also write the design result file here")
-    parser.add_argument("--compare", action="store_true", help="screening vs BFGS vs BMI")
+    parser.add_argument("--compare", action="store_true", help="screening vs BFGS vs trace vs BMI")
     parser.add_argument("--screen-starts", type=int, default=6)
     parser.add_argument("--screen-evaluations", type=int, default=2000)
     parser.add_argument("--bfgs-evaluations", type=int, default=300)

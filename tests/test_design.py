@@ -230,6 +230,32 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
 
 
+def test_biped3d_trace_rate_descent_certifies_its_bound(biped3d: tuple, tmp_path) -> None:
+    from synth.synthesis.trace import trace_rate
+
+    model, orbit, lin = biped3d
+    options = ControllerOptions(method="trace", bfgs_evaluations=6, kappa=900.0)
+    result = synthesize_controller(lin, orbit, options)
+    history = result.notes["bfgs"]["history"]
+    assert len(history) >= 2 and all(b <= a for a, b in zip(history, history[1:], strict=False))
+    assert history[-1] < history[0]
+    # recompute the true A11 from the saved, loaded controller and its trace rate
+    path = save_result(DesignResult(result, None), tmp_path / "design.json")
+    controller = controller_from_result(load_result(path).controller, orbit)
+    A11 = lin.state_jacobian(controller.xi).A11
+    rate = trace_rate(A11, options.kappa).rate
+    assert rate == pytest.approx(history[-1], rel=DESIGN_RECOMPUTE_RTOL)
+    assert rate < trace_rate(lin.state_jacobian().A11, options.kappa).rate
+    # the stored W certifies that rate with I <= W <= kappa I, hence the transient bound
+    assert_certifies(A11, np.asarray(result.W), rate * (1 + 1e-9), options.kappa)
+    power = np.eye(A11.shape[0])
+    for k in range(1, 60):
+        power = power @ A11
+        assert np.linalg.norm(power, 2) <= math.sqrt(options.kappa) * rate**k * (1 + 1e-6)
+    with pytest.raises(InvalidInput, match="kappa 10 must exceed the dimension"):
+        synthesize_controller(lin, orbit, ControllerOptions(method="trace", kappa=10.0))
+
+
 def test_design_refuses_the_orbit_of_another_model(biped3d: tuple) -> None:
     from generated.fivelink import model as fivelink_model
 

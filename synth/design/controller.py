@@ -27,9 +27,11 @@ exceeds the cap; ``amplification_cap`` likewise rejects trials with a large entr
 ``A11``.
 
 *Methods*: the joint BMI steps (:func:`synth.synthesis.iteration.iterate`, every
-accepted step certified with ``I <= W <= kappa I``), or with ``method = "bfgs"`` the
+accepted step certified with ``I <= W <= kappa I``); with ``method = "trace"`` BFGS on
+the trace-certified rate ``gamma_kappa`` (:mod:`synth.synthesis.trace`), smooth, whose
+``W`` bounds the transient by the same ``sqrt(kappa)``; or with ``method = "bfgs"`` the
 nonsmooth baseline, BFGS on the true rho (:mod:`synth.synthesis.nonsmooth`), which bounds
-no transient. The screening may precede either.
+no transient. The screening may precede any of them.
 
 With one degree of underactuation ``H`` cannot change ``A11`` (every change of ``H``
 recombines the same outputs, so the zero dynamics and ``A11`` are the gait's): when the
@@ -62,11 +64,12 @@ from synth.design.tracking import (
     transient_fields,
     yaw_index,
 )
-from synth.errors import SynthesisError
+from synth.errors import InvalidInput, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
 from synth.synthesis.nonsmooth import BFGSResult, bfgs_minimize, radius_gradient
+from synth.synthesis.trace import trace_rate
 from synth.threads import blas_limited
 
 if TYPE_CHECKING:
@@ -399,14 +402,16 @@ class _ControllerProblem:
         why = self.tracker.refine(theta, self.options.tol, controller, None)
         return not why, why
 
-    def bfgs(self, theta0: FloatArray) -> BFGSResult:
-        """The nonsmooth baseline: BFGS on the true rho over ``theta0 + N phi``.
+    def bfgs(self, theta0: FloatArray, objective: str) -> BFGSResult:
+        """BFGS over ``theta0 + N phi`` on the true rho or on the trace-certified rate.
 
-        Each evaluation is the true (reduced) A11 and its sensitivities; a point over the
-        feedback cap, or where the outputs are singular on the orbit, counts as ``inf``
-        (the line search then shortens the step).
+        ``objective`` is ``"rho"`` (the nonsmooth baseline) or ``"trace"``
+        (``gamma_kappa`` with ``options.kappa``). Each evaluation is the true (reduced)
+        A11 and its sensitivities; a point over the feedback cap, or where the outputs
+        are singular on the orbit, counts as ``inf`` (the line search then shortens the
+        step).
         """
-        basis, lin = self.basis, self.tracker.lin
+        basis, lin, kappa = self.basis, self.tracker.lin, self.options.kappa
 
         def f(phi: FloatArray) -> tuple[float, FloatArray]:
             xi = self.xi(theta0 + basis @ phi)
@@ -418,7 +423,10 @@ class _ControllerProblem:
                 return math.inf, np.zeros(basis.shape[1])
             A = self.reduce(sens.value)
             dA = np.tensordot(basis.T, self.reduce(sens.derivatives), axes=1)
-            return radius_gradient(A, dA)
+            if objective == "rho":
+                return radius_gradient(A, dA)
+            rate = trace_rate(A, kappa, dA)
+            return rate.rate, rate.gradient
 
         with blas_limited(1):
             return bfgs_minimize(
@@ -502,12 +510,26 @@ def synthesize_controller(
             f"{basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}; "
             f"{model.n_q - model.n_u} degree(s) of underactuation)"
         )
-    elif options.method == "bfgs":
-        found = problem.bfgs(theta0)
+    elif options.method in ("bfgs", "trace"):
+        trace = options.method == "trace"
+        if trace and not options.kappa > p0.A.shape[0]:
+            raise InvalidInput(
+                f"{model.name}: controller kappa {options.kappa:g} must exceed the "
+                f"dimension {p0.A.shape[0]} of A11 for method 'trace' (tr W = kappa, W >= I)"
+            )
+        found = problem.bfgs(theta0, "trace" if trace else "rho")
         theta_final = theta0 + basis @ found.x
-        W_last, _ = certified_weight(tracker.point(theta_final).A, options.kappa)
+        A_final = tracker.point(theta_final).A
+        if trace:
+            W_last = trace_rate(A_final, options.kappa).W
+            reason = (
+                f"BFGS on the trace-certified rate (kappa {options.kappa:g}): {found.reason}"
+                f" (rate {found.value:.6g})"
+            )
+        else:
+            W_last, _ = certified_weight(A_final, options.kappa)
+            reason = f"BFGS on the true rho: {found.reason} (rho {found.value:.6g})"
         converged = found.value <= options.target_radius
-        reason = f"BFGS on the true rho: {found.reason} (rho {found.value:.6g})"
         bfgs_notes = {
             "evaluations": found.evaluations,
             "iterations": found.iterations,

@@ -38,8 +38,9 @@ __all__ = [
     "ObserverOptions",
 ]
 
-#: The controller syntheses: the joint BMI steps, or BFGS on the true rho (the baseline).
-CONTROLLER_METHODS = ("bmi", "bfgs")
+#: The controller syntheses: the joint BMI steps, BFGS on the trace-certified rate, or BFGS
+#: on the true rho (the baseline).
+CONTROLLER_METHODS = ("bmi", "trace", "bfgs")
 #: Target of the controller's stride spectral radius rho(A11), full-state and modulo yaw
 #: (the paper's one-step 0.7621 is 0.581 per stride).
 CONTROLLER_TARGET = 0.6
@@ -108,9 +109,11 @@ class ControllerOptions:
         yaw_coordinate: Name of the yaw coordinate of the model.
         kappa: Transient cap of every certificate, ``I <= W <= kappa I``: an accepted
             design has ``||A11^k||_2 <= sqrt(kappa) rate^k``.
-        method: ``"bmi"`` (the joint BMI steps) or ``"bfgs"`` (the nonsmooth baseline:
-            BFGS on the true rho, :mod:`synth.synthesis.nonsmooth`, no transient bound).
-        bfgs_evaluations: True-Jacobian evaluations of the BFGS baseline.
+        method: ``"bmi"`` (the joint BMI steps), ``"trace"`` (BFGS on the trace-certified
+            rate ``gamma_kappa``, :mod:`synth.synthesis.trace`: the same transient bound
+            ``sqrt(kappa)``) or ``"bfgs"`` (the nonsmooth baseline: BFGS on the true rho,
+            :mod:`synth.synthesis.nonsmooth`, no transient bound).
+        bfgs_evaluations: True-Jacobian evaluations of the two BFGS methods.
         tol: Collocation tolerance the true Jacobian must keep.
         outputs: The starting output matrix: ``H = B^T`` (xi0, the actuated joints)
             with the rows of these joints of the first domain replaced by these

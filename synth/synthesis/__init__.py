@@ -15,6 +15,10 @@ Jacobians of an orbit is :mod:`synth.design`. The subpackage offers:
   accepts or rejects steps in a trust region on the certified rate of the true Jacobian
   (a bound on ``rho`` and on the transient, ``||A^k|| <= sqrt(kappa) rate^k``), and
   returns an :class:`IterationResult`.
+* :func:`trace_rate`: the trace-certified rate ``gamma_kappa(A) = min {gamma : tr W_gamma
+  <= kappa}`` (Stein ``W_gamma``), smooth in ``A``, with its gradient along ``dA`` and a
+  certificate ``I <= W <= kappa I`` (:mod:`synth.synthesis.trace`); the design minimises
+  it by BFGS (:mod:`synth.synthesis.nonsmooth`).
 * :func:`certify`: Theorem 2's convex-hull LP and a direct Lyapunov check of the true
   final Jacobian. It returns a :class:`Certificate`.
 """
@@ -32,6 +36,7 @@ from synth.synthesis.bmi import (
 )
 from synth.synthesis.certificates import Certificate, certify, hull_distance, lyapunov_rate
 from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
+from synth.synthesis.trace import TraceRate, trace_rate, trace_weight
 
 __all__ = [
     "BMIStep",
@@ -50,4 +55,7 @@ __all__ = [
     "certify",
     "hull_distance",
     "lyapunov_rate",
+    "TraceRate",
+    "trace_rate",
+    "trace_weight",
 ]
