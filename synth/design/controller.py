@@ -100,6 +100,9 @@ SCREEN_FEEDBACK_PENALTY = 10.0
 #: End points of the screening may exceed a cap by this fraction (the penalties are zero
 #: up to the cap, so the searches end on it or just past it).
 SCREEN_CAP_SLACK = 0.01
+#: The BFGS methods print a progress line every this many evaluations (each is one true
+#: A11 with its sensitivities, ~0.1 s on biped3d).
+BFGS_PROGRESS_EVERY = 25
 
 
 def structured_outputs(
@@ -412,8 +415,25 @@ class _ControllerProblem:
         step).
         """
         basis, lin, kappa = self.basis, self.tracker.lin, self.options.kappa
+        budget, progress = self.options.bfgs_evaluations, self.tracker.progress
+        label = "rho" if objective == "rho" else f"trace-certified rate (kappa {kappa:g})"
+        seen = {"evaluations": 0, "best": math.inf, "start": time.perf_counter()}
 
         def f(phi: FloatArray) -> tuple[float, FloatArray]:
+            value, gradient = evaluate(phi)
+            seen["evaluations"] += 1
+            seen["best"] = min(seen["best"], value)
+            if progress is not None and (
+                seen["evaluations"] % BFGS_PROGRESS_EVERY == 0 or seen["evaluations"] == 1
+            ):
+                progress(
+                    f"controller BFGS on the {label}: evaluation {seen['evaluations']}/"
+                    f"{budget}, best {seen['best']:.6g}, "
+                    f"{time.perf_counter() - seen['start']:.1f} s"
+                )
+            return value, gradient
+
+        def evaluate(phi: FloatArray) -> tuple[float, FloatArray]:
             xi = self.xi(theta0 + basis @ phi)
             try:
                 if feedback_measure(lin, xi) > self.limit:
@@ -430,7 +450,7 @@ class _ControllerProblem:
 
         with blas_limited(1):
             return bfgs_minimize(
-                f, np.zeros(basis.shape[1]), max_evaluations=self.options.bfgs_evaluations,
+                f, np.zeros(basis.shape[1]), max_evaluations=budget,
                 target=self.options.target_radius,
             )  # fmt: skip
 
