@@ -193,8 +193,9 @@ def test_saved_gait_reintegration_is_reproducible(saved: tuple[Any, Gait]) -> No
     for key in ("periodicity_error", "final_state_error", "cmt_integrated"):
         assert v[key] == pytest.approx(stored[key], rel=VERIFY_RTOL, abs=1e-9), key
     assert v["periodicity_error"] < OPEN_LOOP_PERIODICITY_MAX
-    # the CMT along the re-integration is close to the collocation's quadrature
-    assert v["cmt_integrated"] == pytest.approx(gait.cmt, rel=CMT_QUADRATURE_RTOL)
+    # the CMT re-integrated interval by interval is close to the collocation's quadrature
+    # (the whole-step re-integration drifts off the open-loop-unstable orbit)
+    assert v["cmt_piecewise"] == pytest.approx(gait.cmt, rel=CMT_QUADRATURE_RTOL)
 
 
 def test_saved_gait_file_is_deterministic(saved: tuple[Any, Gait], tmp_path: Path) -> None:

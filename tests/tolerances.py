@@ -47,10 +47,12 @@ BMI_HULL_ATOL = 1e-6
 #: Linear and trust-region constraints of a BMI step hold to the SOC/LP accuracy, ~1e-8.
 BMI_LINEAR_ATOL = 1e-6
 
-#: Gait optimization (tests/test_gait_optimization.py). The CMT re-integrated along the
-#: DOP853 solution vs the collocation's Simpson quadrature of |u dq| on the stored
-#: 60-interval gaits: measured 0.6 % (fivelink) and 1.4 % (biped3d); the integrand has
-#: kinks where a joint's power changes sign, which Simpson's rule resolves to O(h). 5 %.
+#: Gait optimization (tests/test_gait_optimization.py). The CMT re-integrated by DOP853
+#: interval by interval from each node vs the collocation's Simpson quadrature of |u dq|
+#: on the stored 60-interval gaits: measured 0.39 % (fivelink), 0.95 % (biped3d); the kinks
+#: of the integrand where a joint's power changes sign are resolved to O(h). 5 %. (The
+#: whole-step re-integration, 7.8 % off on biped3d, also holds the open-loop drift: its
+#: end state is 0.18 rad from the collocated one.)
 CMT_QUADRATURE_RTOL = 0.05
 #: CMT of the 20-interval fivelink optimum vs the stored 60-interval one: measured
 #: 16.5 % (the coarse quadrature under-counts the work at those kinks); a wrong objective

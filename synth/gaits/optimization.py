@@ -293,7 +293,9 @@ def verify_gait(
         (max abs of ``x_sim(T) - x(T)``), ``node_defect_max`` (max abs over intervals of the
         re-integrated node-to-node state minus the next node), ``touchdown_height`` (swing
         height of the re-integrated ``x_sim(T)``, m), ``cmt_integrated`` (CMT integrated along
-        the re-integration), rtol, atol.
+        the re-integration), ``cmt_piecewise`` (CMT integrated interval by interval from
+        each node: the check of the collocation's quadrature, free of the open-loop drift
+        that ``cmt_integrated`` also holds), rtol, atol.
     """
     domain = gait.domains[0]
     n_q = model.n_q
@@ -313,6 +315,7 @@ def verify_gait(
     x_plus, _ = model.impact(domain, xT)
     period_err = float(np.max(np.abs(x_plus - gait.symmetry @ gait.x0)))
     defects = []
+    work_piecewise = 0.0
     for i in range(gait.n_intervals):
         t0, t1 = gait.t[2 * i], gait.t[2 * i + 2]
         si = solve_ivp(
@@ -324,6 +327,7 @@ def verify_gait(
             atol=atol,
         )
         defects.append(float(np.max(np.abs(si.y[:-1, -1] - gait.x[2 * i + 2]))))
+        work_piecewise += float(si.y[-1, -1])
     s, _ = model.guard(domain, xT)
     return {
         "method": "DOP853",
@@ -334,4 +338,5 @@ def verify_gait(
         "node_defect_max": max(defects),
         "touchdown_height": float(s),
         "cmt_integrated": work / (mg * gait.step_length),
+        "cmt_piecewise": work_piecewise / (mg * gait.step_length),
     }
