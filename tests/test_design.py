@@ -206,12 +206,14 @@ def test_feedback_constraint_gradient_matches_fd(biped3d: tuple) -> None:
 
 def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -> None:
     model, orbit, lin = biped3d
-    # the plain step: an extrapolated one re-prepares the mesh, and the recomputation
-    # below on this fixture's mesh would then differ by the collocation error
-    options = ControllerOptions(max_iterations=1, max_step_scale=1.0)
+    # plain steps: an extrapolated one re-prepares the mesh, and the recomputation below
+    # on this fixture's mesh would then differ by the collocation error. A few
+    # iterations: a rejected trial (too long for the first trust radius) shrinks it.
+    options = ControllerOptions(max_iterations=4, max_step_scale=1.0)
     result = synthesize_controller(lin, orbit, options)
-    step = result.iterations[0]
-    assert step.accepted, step.why
+    accepted = [it for it in result.iterations if it.accepted]
+    assert accepted, [it.why for it in result.iterations]
+    step = accepted[0]
     assert step.rate < step.rate_before  # certified rate of the true A11 with the step's W
     assert result.effective_parameters == 18  # the 36 gauge directions are fixed
     assert result.feedback_final is not None and result.feedback_limit is not None

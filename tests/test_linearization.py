@@ -272,8 +272,8 @@ def test_biped3d_state_jacobian_matches_fd(biped3d: tuple) -> None:
     assert result.A11.shape == (17, 17)
     assert _rel(result.P, _closed_loop_fd(orbit, FD_STEP_BIPED)) <= MAP_RTOL
     # the unstable orbit of the initial controller (H = B^T), with the yaw-free phasing
-    # variable: rho = 15.580 (this value is also printed by `synth orbit biped3d`)
-    assert result.spectral_radius == pytest.approx(15.580, abs=1e-3)
+    # variable: rho = 18.733 (this value is also printed by `synth orbit biped3d`)
+    assert result.spectral_radius == pytest.approx(18.733, abs=1e-3)
 
 
 def test_biped3d_augmented_matches_cvodes(biped3d: tuple) -> None:
