@@ -1,0 +1,150 @@
+"""Benchmark: the gait and synthesis levers of robustness side by side; JSON on stdout.
+
+Each row is one gait variant x one design variant of a built-in model, run end to end by
+the ``synth`` commands in a temporary folder (the package's stored files are not
+touched): ``synth gait`` with the built-in gait options plus the variant's overrides,
+``synth orbit``, ``synth design --modulo-yaw --no-observer`` with the built-in design
+settings plus the design variant's overrides, and ``synth robustness`` (friction cone
+enforced, the same seed and perturbations for every row). Per row: the gait (step time,
+CMT), the design (rho per stride and per step, ``max_k ||A11^k||``, seconds) and the
+robustness (survival and basin fractions, push tolerance, the paper's 70 N push).
+
+Variants are ``key=value`` lists separated by commas (values are TOML), e.g.
+``--gaits "" "touchdown_rate=-0.3" "touchdown_rate=-0.3,mu=0.3,clearance=0.04"
+--designs "" "method='trace',kappa=3000.0,bfgs_evaluations=300"`` (``""``: the
+built-in settings). A row takes ~3-6 min on 2 cores. Progress lines go to stderr.
+
+Usage: ``python -m bench.levers [MODEL] [--gaits V ...] [--designs V ...] [--n N]
+[--eps E ...] [--workers W]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from synth.design.settings import builtin_settings_path
+from synth.gaits.options import builtin_options_path
+
+
+def _overrides(variant: str) -> dict[str, Any]:
+    """``"a=1,b='x'"`` -> ``{"a": 1, "b": "x"}`` (each value parsed as TOML)."""
+    out: dict[str, Any] = {}
+    for item in filter(None, (part.strip() for part in variant.split(","))):
+        key, _, value = item.partition("=")
+        out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def _write_toml(tables: dict[str, Any], path: Path) -> Path:
+    """A TOML file of ``{table: {key: value}}``; nested tables are written inline."""
+    lines: list[str] = []
+    for table, fields in tables.items():
+        lines.append(f"[{table}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in fields.items())
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _synth(args: list[str]) -> dict[str, Any]:
+    """One ``synth`` command with ``--json``; its record, or raise with its last line."""
+    done = subprocess.run(
+        [sys.executable, "-m", "synth.cli", *args, "--json"], capture_output=True, text=True
+    )
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"synth {args[0]}: {last}")
+    return json.loads(done.stdout)
+
+
+def _row(model: str, gait: str, design: str, args: argparse.Namespace, log: Any) -> dict[str, Any]:
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="bench-levers-") as tmp:
+        folder = Path(tmp)
+        gait_options = tomllib.loads(builtin_options_path(model).read_text())
+        gait_options["gait"].update(_overrides(gait))
+        design_options = tomllib.loads(builtin_settings_path(model).read_text())
+        design_options.setdefault("controller", {}).update(_overrides(design))
+        gait_file = _write_toml(gait_options, folder / "gait.toml")
+        design_file = _write_toml(design_options, folder / "design.toml")
+        out = ["--out", str(folder)]
+        row: dict[str, Any] = {"gait_variant": gait, "design_variant": design}
+        try:
+            log(f"levers: [{gait}] [{design}]: gait ...")
+            g = _synth(["gait", model, "--options", str(gait_file), *out])
+            row["gait"] = {key: g.get(key) for key in ("step_time", "cmt", "step_length")}
+            log("levers: orbit ...")
+            _synth(["orbit", model, *out])
+            log("levers: design ...")
+            d = _synth(
+                ["design", model, "--options", str(design_file), "--modulo-yaw",
+                 "--no-observer", *out],
+            )["controller"]  # fmt: skip
+            row["design"] = {
+                "rho_per_stride": d["spectral_radius_final"],
+                "rho_per_step": d["spectral_radius_final"] ** 0.5,
+                "max_k_norm_A11_power_k": d["transient_bound"],
+                "seconds": d["seconds"],
+                "reason": d["reason"],
+            }
+            log("levers: robustness ...")
+            eps = [str(e) for e in args.eps]
+            workers = [] if args.workers is None else ["--workers", str(args.workers)]
+            r = _synth(["robustness", model, "--n", str(args.n), "--eps", *eps, *workers, *out])
+            row["robustness"] = {
+                key: r[key] for key in ("survival", "basin", "push_tolerance", "paper_push")
+            }
+        except RuntimeError as exc:
+            row["failed"] = str(exc)
+    row["seconds"] = time.perf_counter() - start
+    log(f"levers: row done in {row['seconds']:.0f} s: {json.dumps(row, default=str)[:400]}")
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; print one JSON object."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("model", nargs="?", default="biped3d")
+    parser.add_argument("--gaits", nargs="+", default=[""])
+    parser.add_argument("--designs", nargs="+", default=[""])
+    parser.add_argument("--n", type=int, default=10)
+    parser.add_argument("--eps", type=float, nargs="+", default=[0.01, 0.03])
+    parser.add_argument("--workers", type=int, default=None)
+    args = parser.parse_args(argv)
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    start = time.perf_counter()
+    rows = [_row(args.model, g, d, args, log) for g in args.gaits for d in args.designs]
+    out = {
+        "model": args.model,
+        "settings": {"n": args.n, "eps": args.eps, "mu": "synth robustness default"},
+        "rows": rows,
+        "total_seconds": time.perf_counter() - start,
+    }
+    print(json.dumps(out, indent=1, allow_nan=True, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
