@@ -20,6 +20,7 @@ from synth.analysis.sensitivity import controller_parameter_maps, observer_param
 from synth.control.virtual_constraints import mirror_output_matrix, output_gains
 from synth.design.controller import (
     gauge_fixed_basis,
+    regauged_outputs,
     screen_outputs,
     structured_outputs,
     synthesize_controller,
@@ -40,7 +41,7 @@ from synth.design.settings import DesignSettingsError, load_settings, settings_f
 from synth.errors import InvalidInput, SynthesisError
 from synth.gaits.orbit import load_orbit
 from synth.synthesis.certificates import lyapunov_rate
-from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL
+from tests.tolerances import DESIGN_FEEDBACK_FD_RTOL, DESIGN_RECOMPUTE_RTOL, REGAUGE_A11_RTOL
 
 
 def assert_certifies(A: np.ndarray, W: np.ndarray, rate: float, kappa: float) -> None:
@@ -230,6 +231,34 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     assert result.certificate.lyapunov_rate >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
     assert_certifies(A11, np.asarray(result.W), result.certified_rate * (1 + 1e-9), result.kappa)
     assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
+
+
+def test_regauged_outputs_keep_the_row_space_and_the_closed_loop(biped3d: tuple) -> None:
+    model, orbit, lin = biped3d
+    m, n_q = model.n_u, model.n_q
+    maps = controller_parameter_maps(model)
+    start = {d: np.asarray(v) for d, v in lin.controller.xi.items()}
+    theta0 = np.linalg.lstsq(
+        np.vstack([maps[d] for d in lin.domains]),
+        np.concatenate([start[d] for d in lin.domains]),
+        rcond=None,
+    )[0]
+    H0 = {d: v.reshape(m, n_q, order="F") for d, v in start.items()}
+    basis = gauge_fixed_basis(model, maps, H0)
+    # a far point of the slice: entries ~1e3, as a long BFGS run reaches
+    direction = basis @ np.random.default_rng(3).standard_normal(basis.shape[1])
+    theta = theta0 + 1e3 * direction / np.linalg.norm(direction)
+    far = {d: Pi @ theta for d, Pi in maps.items()}
+    out = regauged_outputs(far, start, m)
+    for d in lin.domains:
+        H, Hr = far[d].reshape(m, n_q, order="F"), out[d].reshape(m, n_q, order="F")
+        np.testing.assert_allclose(Hr @ Hr.T, H0[d] @ H0[d].T, atol=1e-9)
+        # the same row space: H_r = T H with T invertible
+        T = Hr @ np.linalg.pinv(H)
+        np.testing.assert_allclose(T @ H, Hr, atol=1e-9)
+    # and the same closed loop: A11 unchanged
+    A_far, A_out = lin.state_jacobian(far).A11, lin.state_jacobian(out).A11
+    assert np.max(np.abs(A_out - A_far)) <= REGAUGE_A11_RTOL * np.max(np.abs(A_far))
 
 
 def test_biped3d_trace_rate_descent_certifies_its_bound(biped3d: tuple, tmp_path) -> None:

@@ -71,6 +71,11 @@ WALKER_A11_FD_ATOL = 1e-6
 #: design repeats the same arithmetic on the same numbers (JSON keeps every float
 #: digit): only eigenvalue round-off differs, ~1e-15 relative; 1e-12.
 DESIGN_RECOMPUTE_RTOL = 1e-12
+#: The same closed loop through two gauges of H (H and T H, entries 1e3 and 1): each
+#: A11 comes from the collocation at DESIGN_COLLOCATION_TOL = 1e-8, within ~1.4e-9 of
+#: CVODES relative to max |A11| (bench/poincare.py), so they agree to a few 1e-9
+#: (measured 1.4e-9 on biped3d), not to round-off. 1e-8.
+REGAUGE_A11_RTOL = 1e-8
 #: d sigma_max(du/dx)/d xi vs central differences at step 1e-6: truncation ~1e-12
 #: relative, round-off ~ eps / 1e-6 ~ 2e-10 relative; 1e-5 leaves margin for a nearly
 #: repeated top singular value (then sigma_max is only one-sidedly smooth).

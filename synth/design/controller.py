@@ -84,6 +84,7 @@ __all__ = [
     "Screening",
     "screen_outputs",
     "gauge_fixed_basis",
+    "regauged_outputs",
     "synthesize_controller",
 ]
 
@@ -274,6 +275,33 @@ def gauge_fixed_basis(
     return np.asarray(scipy.linalg.null_space(np.vstack(rows)))
 
 
+def regauged_outputs(
+    xi: Mapping[str, FloatArray], xi_start: Mapping[str, FloatArray], n_u: int
+) -> dict[str, FloatArray]:
+    """Each ``H_v`` replaced by ``T_v H_v`` with the row Gram ``H H^T`` of the start.
+
+    ``H -> T H`` changes nothing (see :func:`gauge_fixed_basis`), but the slice
+    ``H_start + Delta H`` reaches row spaces far from the start's only with large
+    ``Delta H``: BFGS ended at entries of ~5e3 on biped3d, at which the CVODES
+    reference route stalled. ``T_v = G_v^(1/2) (H_v H_v^T)^(-1/2)``, ``G_v`` the
+    start's Gram, keeps the row space of ``H_v`` and restores the start's scale; for
+    mirrored domains ``T`` commutes with the mirror.
+
+    Args:
+        xi: ``vec H_v`` (column-major) of each domain, ``(n_u * n_q,)``.
+        xi_start: The start's, same shapes.
+        n_u: Rows of ``H``.
+    """
+    out = {}
+    for domain, v in xi.items():
+        H = np.asarray(v, dtype=float).reshape(n_u, -1, order="F")
+        H0 = np.asarray(xi_start[domain], dtype=float).reshape(n_u, -1, order="F")
+        gram = scipy.linalg.sqrtm(H0 @ H0.T).real
+        T = gram @ np.linalg.inv(scipy.linalg.sqrtm(H @ H.T).real)
+        out[domain] = (T @ H).reshape(-1, order="F")
+    return out
+
+
 class _ControllerProblem:
     """One controller synthesis on ``lin``: maps, gauge-fixed basis, start and caps.
 
@@ -323,6 +351,20 @@ class _ControllerProblem:
         )[0]
         self.tracker = Tracker(lin, "controller", self.evaluate, progress, self.feedback_reference)
         self._sensitivities: dict[bytes, FloatArray] = {}
+
+    def regauged(self, theta: FloatArray) -> FloatArray:
+        """``theta`` moved along the gauge orbit to the start's scale.
+
+        Each domain's ``H`` as :func:`regauged_outputs` gives it; ``theta`` itself if the
+        parameter maps cannot hold the result.
+        """
+        out = regauged_outputs(self.xi(theta), self.xi_start, self.tracker.lin.model.n_u)
+        stacked = np.vstack([self.maps[domain] for domain in out])
+        target = np.concatenate(list(out.values()))
+        regauged = np.linalg.lstsq(stacked, target, rcond=None)[0]
+        if np.linalg.norm(stacked @ regauged - target) > 1e-9 * np.linalg.norm(target):
+            return theta  # the domains' T disagree with their mirror
+        return regauged
 
     def reduce(self, A: FloatArray) -> FloatArray:
         """``A11`` (or its sensitivities) without the yaw, modulo yaw; else unchanged."""
@@ -538,7 +580,7 @@ def synthesize_controller(
                 f"dimension {p0.A.shape[0]} of A11 for method 'trace' (tr W = kappa, W >= I)"
             )
         found = problem.bfgs(theta0, "trace" if trace else "rho")
-        theta_final = theta0 + basis @ found.x
+        theta_final = problem.regauged(theta0 + basis @ found.x)
         A_final = tracker.point(theta_final).A
         if trace:
             W_last = trace_rate(A_final, options.kappa).W
