@@ -19,8 +19,8 @@ of ``A`` (unlike ``rho``), so BFGS minimises it well. Its gradient along sensiti
 ``g`` and ``dT/dg = -2 tr(P A W A^T) / g³``; the implicit function theorem gives
 ``d gamma / dA_i = -(dT/dA_i) / (dT/dg)``.
 
-This is the trace form the synthesis issue names (``max_k ||A^k|| gamma^-k <=
-sqrt(tr W_gamma)``); nothing here knows about robots.
+In particular ``max_k ||A^k|| gamma^-k <= sqrt(tr W_gamma)`` for every ``gamma > rho``.
+Nothing here knows about robots.
 """
 
 from __future__ import annotations
