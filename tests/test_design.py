@@ -129,6 +129,33 @@ def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None
     assert max(powers) <= math.sqrt(loaded.kappa) * (1 + 1e-9)
 
 
+def test_fivelink_observer_by_the_trace_rate(fivelink: tuple, tmp_path) -> None:
+    from dataclasses import replace
+
+    from synth.synthesis.trace import trace_rate
+
+    model, orbit, lin, options, seed = fivelink
+    options = replace(options, method="trace", bfgs_evaluations=200)
+    result = synthesize_observer(lin, orbit, options, None, seed)
+    assert result.converged, result.reason
+    assert result.notes["evaluations"] <= 200 and not result.iterations
+    # recomputed from the saved, loaded observer
+    path = save_result(DesignResult(None, result), tmp_path / "design.json")
+    loaded = load_result(path).observer
+    assert loaded is not None
+    A22 = lin.error_jacobian(observer_from_result(loaded, orbit).gains).A22
+    rho = float(np.max(np.abs(np.linalg.eigvals(A22))))
+    assert rho <= FIVELINK_OBSERVER_TARGET < result.spectral_radius_initial
+    assert rho == pytest.approx(result.spectral_radius_final, rel=DESIGN_RECOMPUTE_RTOL)
+    # the stored W is the trace certificate of that A22: I <= W, tr W = kappa
+    rate = trace_rate(A22, loaded.kappa)
+    assert rate.rate <= FIVELINK_OBSERVER_TARGET
+    np.testing.assert_allclose(np.asarray(loaded.W), rate.W, rtol=1e-9)
+    assert_certifies(A22, np.asarray(loaded.W), rate.rate * (1 + 1e-9), loaded.kappa)
+    with pytest.raises(InvalidInput, match="observer method must be one of bmi, trace"):
+        ObserverOptions(method="newton")
+
+
 def test_fivelink_gait_sets_rho_a11(fivelink: tuple) -> None:
     """One degree of underactuation: H cannot change A11; the result says so, no steps."""
     _, orbit, lin, _, _ = fivelink

@@ -59,6 +59,7 @@ from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import (
     Point,
     Tracker,
+    counted_objective,
     final_certificate,
     reduce_index,
     transient_fields,
@@ -101,9 +102,6 @@ SCREEN_FEEDBACK_PENALTY = 10.0
 #: End points of the screening may exceed a cap by this fraction (the penalties are zero
 #: up to the cap, so the searches end on it or just past it).
 SCREEN_CAP_SLACK = 0.01
-#: The BFGS methods print a progress line every this many evaluations (each is one true
-#: A11 with its sensitivities, ~0.1 s on biped3d).
-BFGS_PROGRESS_EVERY = 25
 
 
 def structured_outputs(
@@ -457,23 +455,8 @@ class _ControllerProblem:
         step).
         """
         basis, lin, kappa = self.basis, self.tracker.lin, self.options.kappa
-        budget, progress = self.options.bfgs_evaluations, self.tracker.progress
+        budget = self.options.bfgs_evaluations
         label = "rho" if objective == "rho" else f"trace-certified rate (kappa {kappa:g})"
-        seen = {"evaluations": 0, "best": math.inf, "start": time.perf_counter()}
-
-        def f(phi: FloatArray) -> tuple[float, FloatArray]:
-            value, gradient = evaluate(phi)
-            seen["evaluations"] += 1
-            seen["best"] = min(seen["best"], value)
-            if progress is not None and (
-                seen["evaluations"] % BFGS_PROGRESS_EVERY == 0 or seen["evaluations"] == 1
-            ):
-                progress(
-                    f"controller BFGS on the {label}: evaluation {seen['evaluations']}/"
-                    f"{budget}, best {seen['best']:.6g}, "
-                    f"{time.perf_counter() - seen['start']:.1f} s"
-                )
-            return value, gradient
 
         def evaluate(phi: FloatArray) -> tuple[float, FloatArray]:
             xi = self.xi(theta0 + basis @ phi)
@@ -490,6 +473,9 @@ class _ControllerProblem:
             rate = trace_rate(A, kappa, dA)
             return rate.rate, rate.gradient
 
+        f = counted_objective(
+            evaluate, self.tracker.progress, f"controller BFGS on the {label}", budget
+        )
         with blas_limited(1):
             return bfgs_minimize(
                 f, np.zeros(basis.shape[1]), max_evaluations=budget,

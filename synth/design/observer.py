@@ -28,6 +28,7 @@ velocity estimate 90 % below the true one. If the estimation error does not fall
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -54,6 +55,7 @@ from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import (
     Point,
     Tracker,
+    counted_objective,
     final_certificate,
     reduce_index,
     transient_fields,
@@ -63,6 +65,9 @@ from synth.errors import HybridSimulationError, SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
+from synth.synthesis.nonsmooth import BFGSResult, bfgs_minimize
+from synth.synthesis.trace import trace_rate
+from synth.threads import blas_limited
 
 if TYPE_CHECKING:
     from synth.gaits.orbit import ClosedLoopOrbit
@@ -214,6 +219,32 @@ class _ObserverProblem:
             accept=self.accept, max_step_scale=options.max_step_scale,
         )  # fmt: skip
 
+    def bfgs(self, phi: FloatArray, target: float, budget: int) -> tuple[FloatArray, BFGSResult]:
+        """BFGS on the trace-certified rate of A22 from ``phi``; ``(phi_final, result)``.
+
+        Each evaluation is the true (reduced) A22 and its sensitivities; a point where
+        the Jacobian cannot be computed counts as ``inf``.
+        """
+        basis, kappa = self.basis, self.options.kappa
+
+        def evaluate(x: FloatArray) -> tuple[float, FloatArray]:
+            at = phi + basis @ x
+            try:
+                A = reduce_index(self.tracker.lin.error_jacobian(self.gains(at)).A22, self.yaw)
+                dA = np.tensordot(basis.T, self.sensitivities(at), axes=1)
+            except (ValueError, np.linalg.LinAlgError):
+                return math.inf, np.zeros(basis.shape[1])
+            rate = trace_rate(A, kappa, dA)
+            return rate.rate, rate.gradient
+
+        label = f"observer BFGS on the trace-certified rate (kappa {kappa:g})"
+        f = counted_objective(evaluate, self.tracker.progress, label, budget)
+        with blas_limited(1):
+            found = bfgs_minimize(
+                f, np.zeros(basis.shape[1]), max_evaluations=budget, target=target
+            )
+        return phi + basis @ found.x, found
+
     def nonlinear_test(self, phi: FloatArray, target: float) -> dict[str, Any]:
         """:func:`estimation_error_test` of the observer at ``phi`` in its design's loop.
 
@@ -276,20 +307,32 @@ def synthesize_observer(
     reason = ""
     converged = False
     nonlinear_seconds = 0.0
+    evaluations = 0  # of the trace method
     while True:
-        budget = options.max_iterations - tracker.iteration
-        if budget <= 0:
-            reason = reason or f"iteration budget {options.max_iterations} spent"
-            break
-        result = problem.run(phi, target, budget, r)
-        phi = result.theta
-        approximations += list(result.approximations)
-        W = result.W
-        if result.history:
-            r = result.history[-1].trust_radius
-        reason = result.reason
-        converged = result.converged
-        if not result.converged or not options.nonlinear_check:
+        if options.method == "trace":
+            budget = options.bfgs_evaluations - evaluations
+            if budget <= 0:
+                reason = reason or f"evaluation budget {options.bfgs_evaluations} spent"
+                break
+            phi, found = problem.bfgs(phi, target, budget)
+            evaluations += found.evaluations
+            W = trace_rate(tracker.point(phi).A, options.kappa).W
+            reason = f"BFGS on the trace-certified rate (kappa {options.kappa:g}): {found.reason}"
+            converged = found.value <= target
+        else:
+            budget = options.max_iterations - tracker.iteration
+            if budget <= 0:
+                reason = reason or f"iteration budget {options.max_iterations} spent"
+                break
+            result = problem.run(phi, target, budget, r)
+            phi = result.theta
+            approximations += list(result.approximations)
+            W = result.W
+            if result.history:
+                r = result.history[-1].trust_radius
+            reason = result.reason
+            converged = result.converged
+        if not converged or not options.nonlinear_check:
             break
         t0 = time.perf_counter()
         check = problem.nonlinear_test(phi, target)
@@ -343,6 +386,8 @@ def synthesize_observer(
         reprepares=tracker.reprepares,
         seconds=seconds,
         notes={
+            "method": options.method,
+            "evaluations": evaluations if options.method == "trace" else None,
             "nonlinear_attempts": checks,
             "final_linear_target": target,
             "yaw_coordinate": options.yaw_coordinate,

@@ -21,6 +21,7 @@ from synth.synthesis.bmi import DEFAULT_SOLVER_OPTIONS, KAPPA
 
 __all__ = [
     "CONTROLLER_METHODS",
+    "OBSERVER_METHODS",
     "CONTROLLER_TARGET",
     "OBSERVER_TARGET",
     "OBSERVER_TARGET_NO_YAW",
@@ -41,6 +42,8 @@ __all__ = [
 #: The controller syntheses: the joint BMI steps, BFGS on the trace-certified rate, or BFGS
 #: on the true rho (the baseline).
 CONTROLLER_METHODS = ("bmi", "trace", "bfgs")
+#: The observer syntheses: the joint BMI steps, or BFGS on the trace-certified rate.
+OBSERVER_METHODS = ("bmi", "trace")
 #: Target of the controller's stride spectral radius rho(A11), full-state and modulo yaw
 #: (the paper's one-step 0.7621 is 0.581 per stride).
 CONTROLLER_TARGET = 0.6
@@ -196,6 +199,10 @@ class ObserverOptions:
         tol: Collocation tolerance the true Jacobian must keep.
         max_step_scale: Largest extrapolation of an accepted BMI step along its
             direction (1: the plain trust-region step).
+        method: ``"bmi"`` (the joint BMI steps) or ``"trace"`` (BFGS on the
+            trace-certified rate ``gamma_kappa`` of A22, :mod:`synth.synthesis.trace`).
+        bfgs_evaluations: True-Jacobian evaluations of the trace method in all
+            (continuations included).
     """
 
     target_radius: float | None = None
@@ -212,6 +219,14 @@ class ObserverOptions:
     yaw_coordinate: str = "qz"
     tol: float = DESIGN_COLLOCATION_TOL
     max_step_scale: float = MAX_STEP_SCALE
+    method: str = "bmi"
+    bfgs_evaluations: int = 1500
+
+    def __post_init__(self) -> None:
+        if self.method not in OBSERVER_METHODS:
+            raise InvalidInput(
+                f"observer method must be one of {', '.join(OBSERVER_METHODS)}, got {self.method!r}"
+            )
 
     def target(self) -> float:
         """The linear target in effect."""

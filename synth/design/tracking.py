@@ -17,6 +17,7 @@ later points use the new linearization.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -44,10 +45,39 @@ __all__ = [
     "transient_fields",
     "reduce_index",
     "yaw_index",
+    "BFGS_PROGRESS_EVERY",
+    "counted_objective",
 ]
 
 FloatArray = np.ndarray
 Progress = Callable[[str], None]
+Objective = Callable[[FloatArray], tuple[float, FloatArray]]
+
+#: The BFGS methods print a progress line every this many evaluations (each is one true
+#: Jacobian with its sensitivities, 0.04-0.1 s on biped3d).
+BFGS_PROGRESS_EVERY = 25
+
+
+def counted_objective(
+    f: Objective, progress: Progress | None, label: str, budget: int
+) -> Objective:
+    """``f`` that also prints ``label: evaluation i/budget, best v, t s`` now and then."""
+    seen = {"evaluations": 0, "best": math.inf, "start": time.perf_counter()}
+
+    def wrapped(x: FloatArray) -> tuple[float, FloatArray]:
+        value, gradient = f(x)
+        seen["evaluations"] += 1
+        seen["best"] = min(seen["best"], value)
+        count = int(seen["evaluations"])
+        if progress is not None and (count % BFGS_PROGRESS_EVERY == 0 or count == 1):
+            progress(
+                f"{label}: evaluation {count}/{budget}, best {seen['best']:.6g}, "
+                f"{time.perf_counter() - seen['start']:.1f} s"
+            )
+        return value, gradient
+
+    return wrapped
+
 
 #: Eigenvalues stored per iteration (largest moduli).
 STORED_EIGENVALUES = 6
