@@ -17,7 +17,9 @@ scaled coordinates ``eta = eta_0 + S phi``, with ``S`` each row's largest seed g
 trust region in ``phi`` is then a relative change of the gains. Each step is the
 joint BMI step (:func:`synth.synthesis.bmi.bmi_step`), whose certified rate bounds the
 spectral radius and, through ``kappa`` (:data:`~synth.design.options.OBSERVER_KAPPA`),
-the peaking of the linearized estimation error.
+the peaking of the linearized estimation error. With ``method = "trace"`` BFGS on the
+trace-certified rate of A22 (:mod:`synth.synthesis.trace`, the same ``kappa``) replaces
+the BMI steps, in the same scaled coordinates.
 
 *Nonlinear test*: a linear target alone does not make a good observer (peaking). After
 the target is reached, :func:`estimation_error_test` starts the observer with every
