@@ -62,17 +62,16 @@ def counted_objective(
     f: Objective, progress: Progress | None, label: str, budget: int
 ) -> Objective:
     """``f`` that also prints ``label: evaluation i/budget, best v, t s`` now and then."""
-    seen = {"evaluations": 0, "best": math.inf, "start": time.perf_counter()}
+    count, best, start = 0, math.inf, time.perf_counter()
 
     def wrapped(x: FloatArray) -> tuple[float, FloatArray]:
+        nonlocal count, best
         value, gradient = f(x)
-        seen["evaluations"] += 1
-        seen["best"] = min(seen["best"], value)
-        count = int(seen["evaluations"])
+        count, best = count + 1, min(best, value)
         if progress is not None and (count % BFGS_PROGRESS_EVERY == 0 or count == 1):
             progress(
-                f"{label}: evaluation {count}/{budget}, best {seen['best']:.6g}, "
-                f"{time.perf_counter() - seen['start']:.1f} s"
+                f"{label}: evaluation {count}/{budget}, best {best:.6g}, "
+                f"{time.perf_counter() - start:.1f} s"
             )
         return value, gradient
 

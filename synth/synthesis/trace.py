@@ -72,6 +72,11 @@ def trace_weight(A: ArrayLike, gamma: float) -> FloatArray:
         raise SynthesisError(
             f"trace_weight: gamma {gamma:.6g} <= rho(A) = {spectral_radius(A):.6g}"
         )
+    return _stein(A, gamma)
+
+
+def _stein(A: FloatArray, gamma: float) -> FloatArray:
+    """:func:`trace_weight` without its check (the caller keeps ``gamma > rho(A)``)."""
     W = scipy.linalg.solve_discrete_lyapunov(A / gamma, np.eye(A.shape[0]))
     return 0.5 * (W + W.T)
 
@@ -93,12 +98,13 @@ def trace_rate(A: ArrayLike, kappa: float, dA: ArrayLike | None = None) -> Trace
         raise SynthesisError(f"trace_rate: kappa {kappa:g} must exceed the dimension {n}")
     log_kappa = math.log(kappa)
 
-    def excess(gamma: float) -> float:
-        return math.log(float(np.trace(trace_weight(A, gamma)))) - log_kappa
-
     if not np.any(A):
         return TraceRate(0.0, np.zeros(0 if dA is None else np.shape(dA)[0]), np.eye(n))
     rho = spectral_radius(A)
+
+    def excess(gamma: float) -> float:  # every gamma tried is above rho
+        return math.log(float(np.trace(_stein(A, gamma)))) - log_kappa
+
     hi = 2.0 * max(float(np.linalg.norm(A, 2)), rho)
     while excess(hi) > 0.0:
         hi *= 2.0
@@ -114,7 +120,7 @@ def trace_rate(A: ArrayLike, kappa: float, dA: ArrayLike | None = None) -> Trace
             f"trace_rate: no gamma above rho(A) = {rho:.6g} reaches tr W = {kappa:g}"
         )
     gamma = scipy.optimize.brentq(excess, lo, hi, xtol=1e-300, rtol=RATE_RTOL)
-    W = trace_weight(A, gamma)
+    W = _stein(A, gamma)
     if dA is None:
         return TraceRate(gamma, np.zeros(0), W)
     dA = np.asarray(dA, dtype=float)
