@@ -152,6 +152,8 @@ def test_fivelink_observer_by_the_trace_rate(fivelink: tuple, tmp_path) -> None:
     assert rate.rate <= FIVELINK_OBSERVER_TARGET
     np.testing.assert_allclose(np.asarray(loaded.W), rate.W, rtol=1e-9)
     assert_certifies(A22, np.asarray(loaded.W), rate.rate * (1 + 1e-9), loaded.kappa)
+    with pytest.raises(InvalidInput, match="observer kappa 10 must exceed the dimension 10"):
+        synthesize_observer(lin, orbit, replace(options, kappa=10.0), None, seed)
     with pytest.raises(InvalidInput, match="observer method must be one of bmi, trace"):
         ObserverOptions(method="newton")
 

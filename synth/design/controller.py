@@ -62,10 +62,11 @@ from synth.design.tracking import (
     counted_objective,
     final_certificate,
     reduce_index,
+    require_trace_kappa,
     transient_fields,
     yaw_index,
 )
-from synth.errors import InvalidInput, SynthesisError
+from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
@@ -560,11 +561,8 @@ def synthesize_controller(
         )
     elif options.method in ("bfgs", "trace"):
         trace = options.method == "trace"
-        if trace and not options.kappa > p0.A.shape[0]:
-            raise InvalidInput(
-                f"{model.name}: controller kappa {options.kappa:g} must exceed the "
-                f"dimension {p0.A.shape[0]} of A11 for method 'trace' (tr W = kappa, W >= I)"
-            )
+        if trace:
+            require_trace_kappa(model.name, "controller", options.kappa, p0.A)
         found = problem.bfgs(theta0, "trace" if trace else "rho")
         theta_final = problem.regauged(theta0 + basis @ found.x)
         A_final = tracker.point(theta_final).A

@@ -60,6 +60,7 @@ from synth.design.tracking import (
     counted_objective,
     final_certificate,
     reduce_index,
+    require_trace_kappa,
     transient_fields,
     yaw_index,
 )
@@ -310,6 +311,8 @@ def synthesize_observer(
     converged = False
     nonlinear_seconds = 0.0
     evaluations = 0  # of the trace method
+    if options.method == "trace":
+        require_trace_kappa(model.name, "observer", options.kappa, p0.A)
     while True:
         if options.method == "trace":
             budget = options.bfgs_evaluations - evaluations

@@ -30,7 +30,7 @@ from synth.control.observer import ObserverGains
 from synth.control.virtual_constraints import VirtualConstraintController
 from synth.design.options import DESIGN_SOLVER_OPTIONS
 from synth.design.results import CertificateRecord, DesignIteration, eigenvalue_pairs
-from synth.errors import BMIInfeasible, IntegrationFailed, SynthesisError
+from synth.errors import BMIInfeasible, IntegrationFailed, InvalidInput, SynthesisError
 from synth.spectra import spectral_radius
 from synth.synthesis.bmi import certified_rate, fit_lyapunov_W, transient_bound
 from synth.synthesis.certificates import certify, lyapunov_rate
@@ -47,6 +47,7 @@ __all__ = [
     "yaw_index",
     "BFGS_PROGRESS_EVERY",
     "counted_objective",
+    "require_trace_kappa",
 ]
 
 FloatArray = np.ndarray
@@ -76,6 +77,21 @@ def counted_objective(
         return value, gradient
 
     return wrapped
+
+
+def require_trace_kappa(model: str, part: str, kappa: float, A: FloatArray) -> None:
+    """The trace method needs ``kappa > n`` (``tr W = kappa`` with ``W >= I``, ``n x n``).
+
+    Raises:
+        InvalidInput: One line naming the model, the part and the numbers.
+    """
+    n = int(np.shape(A)[0])
+    if not kappa > n:
+        name = "A11" if part == "controller" else "A22"
+        raise InvalidInput(
+            f"{model}: {part} kappa {kappa:g} must exceed the dimension {n} of {name} for "
+            f"method 'trace' (tr W = kappa, W >= I)"
+        )
 
 
 #: Eigenvalues stored per iteration (largest moduli).
