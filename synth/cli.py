@@ -369,7 +369,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     # cvxpy and the BMI engine load only for this command
     from dataclasses import replace
 
-    from synth.design.results import DesignResult, save_result
+    from synth.design.results import DesignResult, controller_from_result, save_result
     from synth.design.run import design
     from synth.design.settings import settings_for
     from synth.gaits.orbit import load_orbit
@@ -387,14 +387,21 @@ def _cmd_design(args: argparse.Namespace) -> int:
         if args.no_observer
         else replace(obs_options, yaw_measurements=not args.no_yaw_measurements)
     )
+    path = Path(model.package_dir) / "design.json"
+    kept = _kept_parts(path, orbit, controller is None, observer is None)
+    # an observer designed alone is tested in the stored controller's loop
+    loop = controller_from_result(kept["controller"], orbit) if "controller" in kept else None
     result, seconds = stages.run(
         "design",
         lambda: design(
-            model, orbit, controller, observer, progress=lambda line: print(line, file=sys.stderr)
+            model,
+            orbit,
+            controller,
+            observer,
+            progress=lambda line: print(line, file=sys.stderr),
+            loop=loop,
         ),
     )
-    path = Path(model.package_dir) / "design.json"
-    kept = _kept_parts(path, orbit, controller is None, observer is None)
     if kept:  # a part not run this time stays as stored
         result = DesignResult(
             result.controller or kept.get("controller"),

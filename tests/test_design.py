@@ -11,12 +11,14 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import controller_parameter_maps, observer_parameter_maps
+from synth.control.observer import high_gain_directions, high_gain_observer
 from synth.control.virtual_constraints import mirror_output_matrix, output_gains
 from synth.design.controller import (
     gauge_fixed_basis,
@@ -26,8 +28,19 @@ from synth.design.controller import (
     synthesize_controller,
 )
 from synth.design.feedback import feedback_constraint, feedback_gains
-from synth.design.observer import seed_observer_gains, synthesize_observer
-from synth.design.options import DESIGN_COLLOCATION_TOL, ControllerOptions, ObserverOptions
+from synth.design.observer import (
+    estimation_error_test,
+    seed_observer_gains,
+    synthesize_observer,
+)
+from synth.design.options import (
+    DESIGN_COLLOCATION_TOL,
+    OBSERVER_REDUCTION,
+    OBSERVER_REDUCTION_STEP5,
+    OBSERVER_TEST_STEPS,
+    ControllerOptions,
+    ObserverOptions,
+)
 from synth.design.results import (
     DesignFileError,
     DesignResult,
@@ -35,6 +48,7 @@ from synth.design.results import (
     load_result,
     observer_from_result,
     save_result,
+    stored_design,
 )
 from synth.design.run import design
 from synth.design.settings import DesignSettingsError, load_settings, settings_for
@@ -77,6 +91,7 @@ def fivelink() -> tuple:
         bandwidth=FIVELINK_SEED_BANDWIDTH,
         target_radius=FIVELINK_OBSERVER_TARGET,
         nonlinear_check=False,
+        structure="full",  # every entry of L0 (the paper's eta)
     )
     measurement = options.measurement(model)
     maps = observer_parameter_maps(model, measurement)
@@ -130,8 +145,6 @@ def test_fivelink_observer_from_unstable_seed(fivelink: tuple, tmp_path) -> None
 
 
 def test_fivelink_observer_by_the_trace_rate(fivelink: tuple, tmp_path) -> None:
-    from dataclasses import replace
-
     from synth.synthesis.trace import trace_rate
 
     model, orbit, lin, options, seed = fivelink
@@ -156,6 +169,63 @@ def test_fivelink_observer_by_the_trace_rate(fivelink: tuple, tmp_path) -> None:
         synthesize_observer(lin, orbit, replace(options, kappa=10.0), None, seed)
     with pytest.raises(InvalidInput, match="observer method must be one of bmi, trace"):
         ObserverOptions(method="newton")
+
+
+@pytest.fixture(scope="module")
+def biped3d_observed() -> tuple:
+    """biped3d's orbit tabulated with the 15 IMU angles, in the stored design's loop."""
+    from generated.biped3d import model
+
+    orbit = load_orbit(model)
+    controller, _, _ = stored_design(orbit)
+    options = ObserverOptions()
+    measurement = options.measurement(model)
+    lin = OrbitLinearization.from_orbit(
+        orbit, controller=controller, measurement=measurement, tol=DESIGN_COLLOCATION_TOL
+    )
+    return model, orbit, lin, options
+
+
+def test_biped3d_observer_step_in_the_channel_family(biped3d_observed: tuple) -> None:
+    """One BMI step from the 10 rad/s seed moves (a, b) of L0 = [C+ diag(a); C+ diag(b)]."""
+    model, orbit, lin, options = biped3d_observed
+    result = synthesize_observer(lin, orbit, replace(options, max_iterations=1))
+    assert result.effective_parameters == 2 * lin.measurement.size  # 30: (a, b) per angle
+    assert result.spectral_radius_initial >= 100.0  # the seed is unstable
+    (step,) = result.iterations
+    assert step.accepted, step.why
+    assert step.rate < step.rate_before
+    # recomputed: the designed gains' rho, and the gains still in the family
+    gains = observer_from_result(result, orbit, lin.controller).gains
+    rho = float(np.max(np.abs(np.linalg.eigvals(lin.error_jacobian(gains).A22))))
+    assert rho == pytest.approx(result.spectral_radius_final, rel=DESIGN_RECOMPUTE_RTOL)
+    assert rho < 1e-2 * result.spectral_radius_initial
+    C = lin.measurement.jacobian(model, orbit.x0[: model.n_q])
+    D = high_gain_directions(C, model.n_x).reshape(2 * C.shape[0], -1)
+    L0 = gains.L0[orbit.domain].ravel()
+    ab, *_ = np.linalg.lstsq(D.T, L0, rcond=None)
+    np.testing.assert_allclose(D.T @ ab, L0, rtol=0, atol=1e-9 * np.abs(L0).max())
+
+
+def test_biped3d_nonlinear_observer_test(biped3d_observed: tuple) -> None:
+    """From the paper's 0.1x and 1.9x starts: 40 rad/s passes, the 10 rad/s seed falls."""
+    model, orbit, lin, _ = biped3d_observed
+    measurement = lin.measurement
+    q0 = orbit.x0[: model.n_q]
+    fast = high_gain_observer(lin.controller, measurement, q0, 40.0)
+    check = estimation_error_test(model, fast, orbit.domain, orbit.x0)
+    assert check["passed"], check
+    assert [s["velocity_error"] for s in check["starts"]] == [-0.9, 0.9]
+    assert check["steps_walked"] == OBSERVER_TEST_STEPS
+    assert check["reduction_step1"] <= OBSERVER_REDUCTION
+    assert check["reduction_step5"] <= OBSERVER_REDUCTION_STEP5
+    slow = high_gain_observer(lin.controller, measurement, q0, 10.0)
+    check = estimation_error_test(model, slow, orbit.domain, orbit.x0, steps=3)
+    assert not check["passed"]
+    assert check["steps_walked"] < 3
+    # each walk ends by a named contact violation (here slips: mu = 0.6 is enforced)
+    contact = re.compile(r"friction exceeded|normal force|impulse")
+    assert all(contact.search(s["failure"]) for s in check["starts"]), check["starts"]
 
 
 def test_fivelink_gait_sets_rho_a11(fivelink: tuple) -> None:
@@ -325,8 +395,6 @@ def test_design_refuses_the_orbit_of_another_model(biped3d: tuple) -> None:
 
 
 def test_result_of_another_orbit_is_refused(biped3d: tuple, tmp_path) -> None:
-    from dataclasses import replace
-
     _, orbit, lin = biped3d
     result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
     assert result.iterations == () and not result.converged

@@ -11,6 +11,7 @@ from synth.control.observer import (
     IMU_BODIES,
     PAPER_VELOCITY_ERROR,
     MeasurementModel,
+    high_gain_directions,
     high_gain_L0,
     high_gain_observer,
     velocity_error_start,
@@ -107,3 +108,28 @@ def test_high_gain_L0_and_the_observer_refusing_unobservable_measurements() -> N
     torso_only = MeasurementModel(("torso",), ("pitch",))
     with pytest.raises(InvalidInput, match="do not determine q"):
         high_gain_observer(orbit.controller, torso_only, q, BANDWIDTH)
+
+
+def test_high_gain_directions_span_the_per_channel_family() -> None:
+    """d L0 / d(a, b) of L0 = [C+ diag(a); C+ diag(b)]; the seed is a = 2 w 1, b = w^2 1."""
+    model = importlib.import_module("generated.fivelink").model
+    q = load_orbit(model).x0[: model.n_q]
+    C = MeasurementModel(model.bodies, ("pitch",)).jacobian(model, q)
+    zeta = C.shape[0]
+    D = high_gain_directions(C, model.n_x)
+    assert D.shape == (2 * zeta, model.n_x, zeta)
+    weights = np.concatenate([np.full(zeta, 2 * BANDWIDTH), np.full(zeta, BANDWIDTH**2)])
+    np.testing.assert_allclose(
+        np.tensordot(weights, D, 1), high_gain_L0(C, BANDWIDTH), atol=HIGH_GAIN_ATOL
+    )
+    a, b = np.random.default_rng(0).uniform(1.0, 50.0, (2, zeta))
+    Cp = np.linalg.pinv(C)
+    np.testing.assert_allclose(
+        np.tensordot(np.concatenate([a, b]), D, 1),
+        np.vstack([Cp * a, Cp * b]),  # column c scaled by a_c, b_c
+        atol=HIGH_GAIN_ATOL,
+    )
+    # each channel's correction stays its own: column c of L0 moves with (a_c, b_c) only
+    assert np.count_nonzero(np.any(D != 0.0, axis=1), axis=1).tolist() == [1] * (2 * zeta)
+    with pytest.raises(InvalidInput, match="n_x 7 != 2 n_q"):
+        high_gain_directions(C, 7)

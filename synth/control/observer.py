@@ -36,6 +36,7 @@ __all__ = [
     "IMU_BODIES",
     "PAPER_VELOCITY_ERROR",
     "high_gain_L0",
+    "high_gain_directions",
     "high_gain_observer",
     "velocity_error_start",
     "MeasurementModel",
@@ -296,6 +297,31 @@ def high_gain_L0(C: np.ndarray, bandwidth: float) -> np.ndarray:
     """
     Cp = np.linalg.pinv(np.asarray(C, dtype=float))
     return np.vstack([2.0 * bandwidth * Cp, bandwidth**2 * Cp])
+
+
+def high_gain_directions(C: np.ndarray, n_x: int) -> np.ndarray:
+    """The span of the per-channel high-gain observers ``L0 = [C+ diag(a); C+ diag(b)]``.
+
+    :func:`high_gain_L0` is the point ``a = 2 w 1``, ``b = w^2 1``; giving every measured
+    channel its own pair moves each channel's error poles without coupling the channels
+    through ``L0`` (no peaking of one channel's estimate driven by another's error).
+
+    Args:
+        C: ``dh/dq`` ``(zeta, n_q)`` at a configuration, rad/rad.
+        n_x: State dimension ``2 n_q``.
+
+    Returns:
+        ``(2 zeta, n_x, zeta)``: ``d L0 / d a_c`` for ``c < zeta``, then ``d L0 / d b_c``.
+    """
+    Cp = np.linalg.pinv(np.asarray(C, dtype=float))
+    n_q, zeta = Cp.shape
+    if n_x != 2 * n_q:
+        raise InvalidInput(f"high-gain directions: n_x {n_x} != 2 n_q = {2 * n_q}")
+    out = np.zeros((2 * zeta, n_x, zeta))
+    for c in range(zeta):
+        out[c, :n_q, c] = Cp[:, c]
+        out[zeta + c, n_q:, c] = Cp[:, c]
+    return out
 
 
 def high_gain_observer(

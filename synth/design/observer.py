@@ -21,11 +21,19 @@ the peaking of the linearized estimation error. With ``method = "trace"`` BFGS o
 trace-certified rate of A22 (:mod:`synth.synthesis.trace`, the same ``kappa``) replaces
 the BMI steps, in the same scaled coordinates.
 
+*Gains moved* (``options.structure``): the per-channel high-gain family ``L0 = [C+
+diag(a); C+ diag(b)]`` (:func:`~synth.control.observer.high_gain_directions`, 2 zeta
+parameters) or every entry of ``L0``. The family keeps each measured channel's
+correction its own; the full ``L0`` reaches small rates with gains that fail the
+nonlinear test (:data:`~synth.design.options.OBSERVER_STRUCTURES`).
+
 *Nonlinear test*: a linear target alone does not make a good observer (peaking). After
-the target is reached, :func:`estimation_error_test` starts the observer with every
-velocity estimate 90 % below the true one. If the estimation error does not fall by
-``OBSERVER_REDUCTION`` within the first step, the iteration continues towards a target
-``CONTINUATION_FACTOR`` times lower, within the iteration budget.
+the target is reached, :func:`estimation_error_test` walks the loop from the paper's
+90 % velocity-estimate error (0.1x and 1.9x). If the estimation error does not fall by
+``OBSERVER_REDUCTION`` by the end of step 1 and ``OBSERVER_REDUCTION_STEP5`` by the end
+of step 5, or the robot falls within ``OBSERVER_TEST_STEPS`` steps, the iteration
+continues towards a target ``CONTINUATION_FACTOR`` times below the rate reached, within
+the iteration budget.
 """
 
 from __future__ import annotations
@@ -49,10 +57,16 @@ from synth.control.observer import (
     MeasurementModel,
     Observer,
     ObserverGains,
+    high_gain_directions,
     high_gain_L0,
     velocity_error_start,
 )
-from synth.design.options import OBSERVER_REDUCTION, ObserverOptions
+from synth.design.options import (
+    OBSERVER_REDUCTION,
+    OBSERVER_REDUCTION_STEP5,
+    OBSERVER_TEST_STEPS,
+    ObserverOptions,
+)
 from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import (
     Point,
@@ -65,6 +79,7 @@ from synth.design.tracking import (
     yaw_index,
 )
 from synth.errors import HybridSimulationError, SynthesisError
+from synth.gaits.closed_loop import FRICTION
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
@@ -73,6 +88,7 @@ from synth.synthesis.trace import trace_rate
 from synth.threads import blas_limited
 
 if TYPE_CHECKING:
+    from synth.control.virtual_constraints import VirtualConstraintController
     from synth.gaits.orbit import ClosedLoopOrbit
 
 __all__ = ["seed_observer_gains", "estimation_error_test", "synthesize_observer"]
@@ -106,52 +122,96 @@ def estimation_error_test(
     observer: Observer,
     domain: str,
     x0: FloatArray,
-    velocity_error: float = -PAPER_VELOCITY_ERROR,
-    reduction: float = OBSERVER_REDUCTION,
-    samples: int = 200,
+    *,
+    velocity_errors: tuple[float, ...] = (-PAPER_VELOCITY_ERROR, PAPER_VELOCITY_ERROR),
+    steps: int = OBSERVER_TEST_STEPS,
+    mu: float | None = FRICTION,
+    yaw: int | None = None,
 ) -> dict[str, Any]:
-    """Start the observer with ``velocity_error`` in every velocity estimate; one step.
+    """The paper's velocity-estimate error test of ``observer`` in its loop, from ``x0``.
 
+    For each ``velocity_error`` the walk starts at ``x0`` with the estimate
     ``x_hat(0) = (q0, (1 + velocity_error) dq0)``
-    (:func:`~synth.control.observer.velocity_error_start`); the default, the paper's
-    90 % error below the true velocities, starts from ``0.1 dq0``. The estimation error
-    ``max |x - x_hat|`` is sampled over the first step. The test passes when the error
-    just before the impact is below ``reduction`` times its initial value.
+    (:func:`~synth.control.observer.velocity_error_start`; the default pair starts from
+    ``0.1 dq0`` and ``1.9 dq0``) and walks up to ``steps`` steps, the friction cone ``mu``
+    enforced. The estimation error ``max |x - x_hat|`` just before the impacts of steps 1
+    and 5, relative to its start, must be at most ``OBSERVER_REDUCTION`` and
+    ``OBSERVER_REDUCTION_STEP5``, and every walk must last ``steps`` steps.
+
+    Args:
+        model: The generated model.
+        observer: The observer, feeding its controller.
+        domain: The domain of the first step.
+        x0: The plant's start ``(n_x,)`` (an orbit's start).
+        velocity_errors: The starts' velocity-estimate errors (fractions).
+        steps: Steps each walk must last.
+        mu: Friction coefficient of the stance foot (``None``: unilateral contact only).
+        yaw: A coordinate left out of the error with its rate (the yaw of an observer
+            that measures no yaw: its error settles to a constant, Prop. 1.1).
 
     Returns:
-        ``{"passed", "initial_error", "final_error", "reduction", "peak_ratio",
-        "failure"}`` (plain values; ``failure`` names a simulation error, else ``""``).
+        ``{"passed", "reduction_step1", "reduction_step5", "steps_walked", "required",
+        "starts"}``: the worst reductions and the fewest steps over the starts, and per
+        start ``{"velocity_error", "initial_error", "reduction_step1",
+        "reduction_step5", "steps_walked", "failure"}`` (plain values; ``failure`` names
+        the simulation error that ended the walk, else ``""``; a reduction not reached
+        is NaN).
     """
     from synth.sim.hybrid import simulate
 
     n = model.n_x
+    keep = np.ones(n, dtype=bool)
+    if yaw is not None:
+        keep[[yaw, model.n_q + yaw]] = False
     x0 = np.asarray(x0, dtype=float)
-    x_hat0 = velocity_error_start(x0, velocity_error)
-    e0 = float(np.max(np.abs(x0 - x_hat0)))
-    out: dict[str, Any] = {
-        "velocity_error": velocity_error,
-        "required_reduction": reduction,
-        "initial_error": e0,
-        "failure": "",
+    starts: list[dict[str, Any]] = []
+    for velocity_error in velocity_errors:
+        x_hat0 = velocity_error_start(x0, velocity_error)
+        e0 = float(np.max(np.abs(x0 - x_hat0)[keep]))
+        ends: list[float] = []
+        failure = ""
+        x, d, t = np.concatenate([x0, x_hat0]), domain, 0.0
+        for _ in range(steps):
+            try:
+                sim = simulate(model, observer, d, x, steps=1, t0=t, mu=mu)
+            except HybridSimulationError as exc:
+                failure = " ".join(str(exc).split())
+                break
+            rec = sim.steps[0]
+            xa = rec.trajectory(np.array([rec.t_impact]))[:, 0]
+            ends.append(float(np.max(np.abs(xa[:n] - xa[n:])[keep])) / e0)
+            x, d, t = sim.x, sim.domain, sim.t
+        starts.append(
+            {
+                "velocity_error": velocity_error,
+                "initial_error": e0,
+                "reduction_step1": ends[0] if ends else float("nan"),
+                "reduction_step5": ends[4] if len(ends) >= 5 else float("nan"),
+                "steps_walked": len(ends),
+                "failure": failure,
+            }
+        )
+    worst = {
+        key: max((float(s[key]) for s in starts), key=lambda v: math.inf if math.isnan(v) else v)
+        for key in ("reduction_step1", "reduction_step5")
     }
-    try:
-        sim = simulate(model, observer, domain, np.concatenate([x0, x_hat0]), steps=1)
-    except HybridSimulationError as exc:
-        out.update(passed=False, final_error=float("nan"), reduction=float("nan"))
-        out.update(peak_ratio=float("nan"), failure=" ".join(str(exc).split()))
-        return out
-    rec = sim.steps[0]
-    ts = np.linspace(rec.t_start, rec.t_impact, samples)
-    errors = np.array([float(np.max(np.abs(xa[:n] - xa[n:]))) for xa in rec.trajectory(ts).T])
-    final = errors[-1]
-    out.update(
-        passed=bool(final <= reduction * e0),
-        final_error=float(final),
-        reduction=float(final / e0),
-        peak_ratio=float(np.max(errors) / e0),
-        step_time=float(rec.duration),
-    )
-    return out
+    walked = min(int(s["steps_walked"]) for s in starts)
+    return {
+        "passed": bool(
+            walked == steps
+            and worst["reduction_step1"] <= OBSERVER_REDUCTION
+            and worst["reduction_step5"] <= OBSERVER_REDUCTION_STEP5
+        ),
+        **worst,
+        "steps_walked": walked,
+        "required": {
+            "reduction_step1": OBSERVER_REDUCTION,
+            "reduction_step5": OBSERVER_REDUCTION_STEP5,
+            "steps": steps,
+            "mu": mu,
+        },
+        "starts": starts,
+    }
 
 
 class _ObserverProblem:
@@ -188,7 +248,13 @@ class _ObserverProblem:
         rows = np.where(rows > 0.0, rows, 1.0)
         # vec L0 is column-major: row = k % n; eps (the last coordinate) unscaled
         self.S = np.concatenate([np.tile(rows, self.zeta), [1.0]])
-        self.basis = np.eye(self.eta0.size)[:, :-1]  # eps fixed: the gauge of L = L0 / eps
+        if options.structure == "channels":
+            C = measurement.jacobian(model, lin.x0[: model.n_q])
+            directions = high_gain_directions(C, self.n)
+            columns = [np.append(d.ravel(order="F"), 0.0) for d in directions]
+            self.basis = np.array(columns).T / self.S[:, None]
+        else:  # every entry of L0; eps fixed: the gauge of L = L0 / eps
+            self.basis = np.eye(self.eta0.size)[:, :-1]
         self.tracker = Tracker(lin, "observer", self.evaluate, progress)
 
     def gains(self, phi: FloatArray) -> ObserverGains:
@@ -248,29 +314,34 @@ class _ObserverProblem:
             )
         return phi + basis @ found.x, found
 
-    def nonlinear_test(self, phi: FloatArray, target: float) -> dict[str, Any]:
-        """:func:`estimation_error_test` of the observer at ``phi`` in its design's loop.
-
-        The loop is the linearization's controller, with the design's output gains.
-        """
+    def nonlinear_test(
+        self, phi: FloatArray, target: float, controller: VirtualConstraintController
+    ) -> dict[str, Any]:
+        """:func:`estimation_error_test` of the observer at ``phi`` feeding ``controller``."""
         lin = self.tracker.lin
-        observer = Observer(lin.controller, self.measurement, self.gains(phi))
-        check = estimation_error_test(lin.model, observer, lin.domains[0], lin.x0)
+        observer = Observer(controller, self.measurement, self.gains(phi))
+        check = estimation_error_test(lin.model, observer, lin.domains[0], lin.x0, yaw=self.yaw)
         check["linear_target"] = target
         check["spectral_radius"] = self.tracker.point(phi).radius
         check["iteration"] = self.tracker.iteration
         return check
 
 
+def _start_label(start: Mapping[str, Any]) -> str:
+    return f"{1 + start['velocity_error']:g}x"
+
+
 def _report(progress: Progress | None, check: Mapping[str, Any]) -> None:
     if progress is None:
         return
     verdict = "passed" if check["passed"] else "failed"
+    failures = "; ".join(s["failure"] for s in check["starts"] if s["failure"])
     progress(
-        f"observer nonlinear test at rho {check['spectral_radius']:.3g}: error "
-        f"{check['initial_error']:.3g} -> {check['final_error']:.3g} in the first "
-        f"step (peak {check['peak_ratio']:.3g}x) {verdict}"
-        + (f" ({check['failure']})" if check["failure"] else "")
+        f"observer nonlinear test at rho {check['spectral_radius']:.3g}: error x"
+        f"{check['reduction_step1']:.3g} after step 1, x{check['reduction_step5']:.3g} after "
+        f"step 5, {check['steps_walked']}/{check['required']['steps']} steps walked "
+        f"(starts {', '.join(_start_label(s) for s in check['starts'])}) "
+        f"{verdict}" + (f" ({failures})" if failures else "")
     )
 
 
@@ -280,6 +351,7 @@ def synthesize_observer(
     options: ObserverOptions = ObserverOptions(),
     progress: Progress | None = None,
     gains0: ObserverGains | None = None,
+    controller: VirtualConstraintController | None = None,
 ) -> SynthesisResult:
     """Iterative BMI synthesis of ``eta`` for ``rho(A22) <= target`` (module docstring).
 
@@ -289,6 +361,8 @@ def synthesize_observer(
         options: :class:`~synth.design.options.ObserverOptions`.
         progress: Called with one line per iteration.
         gains0: Seed gains (default :func:`seed_observer_gains` at ``options.bandwidth``).
+        controller: The controller of the nonlinear test's loop (default the
+            linearization's; A22 does not depend on its output matrix, the walk does).
 
     Raises:
         BMIInfeasible: A BMI step is infeasible (one line naming the iteration and why).
@@ -340,13 +414,14 @@ def synthesize_observer(
         if not converged or not options.nonlinear_check:
             break
         t0 = time.perf_counter()
-        check = problem.nonlinear_test(phi, target)
+        check = problem.nonlinear_test(phi, target, controller or lin.controller)
         nonlinear_seconds += time.perf_counter() - t0
         checks.append(check)
         _report(progress, check)
         if check["passed"]:
             break
-        target *= options.continuation_factor
+        # below the rate reached: a target it already meets would re-test the same gains
+        target = min(target, check["spectral_radius"]) * options.continuation_factor
         reason = f"nonlinear test failed at rho {check['spectral_radius']:.3g}; continuing"
     seconds = {"synthesis": time.perf_counter() - start - nonlinear_seconds}
     seconds["nonlinear"] = nonlinear_seconds

@@ -30,6 +30,9 @@ __all__ = [
     "FEEDBACK_LINEAR_MARGIN",
     "SEED_BANDWIDTH",
     "OBSERVER_REDUCTION",
+    "OBSERVER_REDUCTION_STEP5",
+    "OBSERVER_TEST_STEPS",
+    "OBSERVER_STRUCTURES",
     "CONTINUATION_FACTOR",
     "DESIGN_COLLOCATION_TOL",
     "DESIGN_SOLVER_OPTIONS",
@@ -49,8 +52,8 @@ OBSERVER_METHODS = ("bmi", "trace")
 CONTROLLER_TARGET = 0.6
 #: Targets of the observer's rho(A22): with 15 IMU angles; without the yaw angles (A22
 #: reduced modulo yaw).
-OBSERVER_TARGET = 1e-3
-OBSERVER_TARGET_NO_YAW = 1e-2
+OBSERVER_TARGET = 1e-5
+OBSERVER_TARGET_NO_YAW = 1e-3
 #: The largest ``||du/dx||_2`` over the orbit may grow to this multiple of its initial
 #: value. A descent on rho alone makes the decoupling matrix nearly singular: the gain
 #: grew 47x on biped3d, and the first-order model was then off by 1e-2 at
@@ -65,9 +68,23 @@ FEEDBACK_LINEAR_MARGIN = 0.02
 #: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) = 394 on
 #: biped3d's orbit before the yaw-free phase; 2.29 at 15 rad/s).
 SEED_BANDWIDTH = 10.0
-#: The nonlinear observer test: the estimation error must fall by this factor within the
-#: first step.
-OBSERVER_REDUCTION = 1e-6
+#: The nonlinear observer test (:func:`~synth.design.observer.estimation_error_test`),
+#: from the paper's 90 % velocity-estimate error in both directions (0.1x and 1.9x): the
+#: estimation error must fall by ``OBSERVER_REDUCTION`` by the end of step 1 and by
+#: ``OBSERVER_REDUCTION_STEP5`` by the end of step 5, and the robot walk
+#: ``OBSERVER_TEST_STEPS`` steps (friction cone enforced).
+OBSERVER_REDUCTION = 1e-2
+OBSERVER_REDUCTION_STEP5 = 1e-8
+OBSERVER_TEST_STEPS = 100
+#: The observer gains the synthesis moves: ``"channels"``, the per-channel high-gain
+#: family ``L0 = [C+ diag(a); C+ diag(b)]`` (2 zeta parameters,
+#: :func:`~synth.control.observer.high_gain_directions`), or ``"full"``, every entry of
+#: ``L0`` (the paper's eta). On biped3d from the 10 rad/s seed (rho(A22) 151) both reach
+#: a small linear rate, but the full L0 gets there with gains that fail from the paper's
+#: start: with the trace method (rho 8.7e-4) the error grew 1.7 -> 3.0 over step 1 and the
+#: robot fell in step 2; a descent on the norm of the error flow (rho 5e-8) lost contact
+#: at 0.23 s. The channel family (BMI, 7 iterations, rho 7.1e-7) cut it 150x in step 1.
+OBSERVER_STRUCTURES = ("channels", "full")
 #: A failed nonlinear test continues the synthesis towards a target this much lower.
 CONTINUATION_FACTOR = 0.1
 #: Collocation tolerance of the design's linearization. At 1e-8 biped3d's A is within
@@ -203,6 +220,7 @@ class ObserverOptions:
             trace-certified rate ``gamma_kappa`` of A22, :mod:`synth.synthesis.trace`).
         bfgs_evaluations: True-Jacobian evaluations of the trace method in all
             (continuations included).
+        structure: The gains moved, one of ``OBSERVER_STRUCTURES``.
     """
 
     target_radius: float | None = None
@@ -221,11 +239,17 @@ class ObserverOptions:
     max_step_scale: float = MAX_STEP_SCALE
     method: str = "bmi"
     bfgs_evaluations: int = 1500
+    structure: str = "channels"
 
     def __post_init__(self) -> None:
         if self.method not in OBSERVER_METHODS:
             raise InvalidInput(
                 f"observer method must be one of {', '.join(OBSERVER_METHODS)}, got {self.method!r}"
+            )
+        if self.structure not in OBSERVER_STRUCTURES:
+            raise InvalidInput(
+                f"observer structure must be one of {', '.join(OBSERVER_STRUCTURES)}, "
+                f"got {self.structure!r}"
             )
 
     def target(self) -> float:

@@ -95,8 +95,12 @@ def design(
     observer_options: ObserverOptions | None = ObserverOptions(),
     progress: Progress | None = None,
     reference: bool = True,
+    loop: VirtualConstraintController | None = None,
 ) -> tuple[DesignResult, dict[str, float]]:
     """Both syntheses on ``orbit`` (either may be skipped with ``None``).
+
+    The observer's nonlinear test walks the synthesized controller's loop; without a
+    controller synthesis, ``loop``'s (e.g. the stored design's; default the orbit's).
 
     One linearization is prepared (with the observer's measurements and seed), shared by
     both syntheses. The final spectral radii are re-verified by the CVODES route when
@@ -136,7 +140,9 @@ def design(
     if controller_options is not None:
         ctl = synthesize_controller(lin, orbit, controller_options, progress)
     if observer_options is not None:
-        obs = synthesize_observer(lin, orbit, observer_options, progress, gains0)
+        if ctl is not None:  # the nonlinear test walks the loop being designed
+            loop = controller_from_result(ctl, orbit)
+        obs = synthesize_observer(lin, orbit, observer_options, progress, gains0, loop)
     if reference:
         checked: list[SynthesisResult | None] = []
         for res in (ctl, obs):
