@@ -44,6 +44,26 @@ print(
 )
 
 # %% [markdown]
+# The observer (the 15 IMU angles; the BMI moves the per-channel high-gain family) and its
+# nonlinear test: the paper's 90 % velocity-estimate error, 0.1x and 1.9x, in the designed
+# loop.
+
+# %%
+obs = result.observer
+if obs is not None:
+    print(
+        f"observer: rho per stride {obs.spectral_radius_initial:.4g} -> "
+        f"{obs.spectral_radius_final:.3g} in {len(obs.iterations)} iterations "
+        f"(per step {np.sqrt(obs.spectral_radius_final):.3g}, paper 0.0053)"
+    )
+    test = obs.nonlinear or {}
+    step1, step5 = (test.get(k, float("nan")) for k in ("reduction_step1", "reduction_step5"))
+    print(
+        f"nonlinear test passed: {test.get('passed')}; error x{step1:.3g} after step 1, "
+        f"x{step5:.3g} after step 5, {test.get('steps_walked')} steps walked"
+    )
+
+# %% [markdown]
 # The per-iteration record: the certified rate falls at every accepted step; the spectral
 # radius follows it from above.
 

@@ -1,9 +1,9 @@
 # %% [markdown]
 # # 5. The sec. 6 experiments (figs. 2-6)
 #
-# The stored controller with a 40 rad/s high-gain observer (the stored design holds no
-# observer; see the synthesis notebook), the friction cone enforced (mu = 0.6, a slip is
-# a fall) and the torques recorded: the walk from a 90 % error in every velocity
+# The stored design's controller and observer (a 40 rad/s high-gain observer if the
+# design holds none; see the synthesis notebook), the friction cone enforced (mu = 0.6, a
+# slip is a fall) and the torques recorded: the walk from a 90 % error in every velocity
 # estimate (fig. 2), the same with a 70 N frontal push during 20 % of step 5 (fig. 3).
 # `HZDSYNTH_NOTEBOOK_QUICK=1` walks 8 steps instead of the paper's 100; `synth run
 # biped3d` runs all of it, figs. 4-6 included.
