@@ -146,8 +146,8 @@ def estimation_error_test(
         velocity_errors: The starts' velocity-estimate errors (fractions).
         steps: Steps each walk must last.
         mu: Friction coefficient of the stance foot (``None``: unilateral contact only).
-        yaw: A coordinate left out of the error with its rate (the yaw of an observer
-            that measures no yaw: its error settles to a constant, Prop. 1.1).
+        yaw: A coordinate left out of the error (the yaw of an observer that measures
+            no yaw: its error settles to a constant, Prop. 1.1).
 
     Returns:
         ``{"passed", "reduction_step1", "reduction_step5", "steps_walked", "required",
@@ -162,7 +162,7 @@ def estimation_error_test(
     n = model.n_x
     keep = np.ones(n, dtype=bool)
     if yaw is not None:
-        keep[[yaw, model.n_q + yaw]] = False
+        keep[yaw] = False  # as A22 modulo yaw: the yaw rate's error must still vanish
     x0 = np.asarray(x0, dtype=float)
     starts: list[dict[str, Any]] = []
     for velocity_error in velocity_errors:
