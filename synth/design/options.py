@@ -65,8 +65,8 @@ FEEDBACK_ROWS = 16
 #: The linearized constraint aims this fraction below the cap, so that the linearization
 #: error of ``sigma_max`` seldom pushes a trial over it.
 FEEDBACK_LINEAR_MARGIN = 0.02
-#: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) = 394 on
-#: biped3d's orbit before the yaw-free phase; 2.29 at 15 rad/s).
+#: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) 151 on biped3d's
+#: orbit with the 15 IMU angles; 4.6e-3 at 20 rad/s).
 SEED_BANDWIDTH = 10.0
 #: The nonlinear observer test (:func:`~synth.design.observer.estimation_error_test`),
 #: from the paper's 90 % velocity-estimate error in both directions (0.1x and 1.9x): the
@@ -83,7 +83,7 @@ OBSERVER_TEST_STEPS = 100
 #: a small linear rate, but the full L0 gets there with gains that fail from the paper's
 #: start: with the trace method (rho 8.7e-4) the error grew 1.7 -> 3.0 over step 1 and the
 #: robot fell in step 2; a descent on the norm of the error flow (rho 5e-8) lost contact
-#: at 0.23 s. The channel family (BMI, 7 iterations, rho 7.1e-7) cut it 150x in step 1.
+#: at 0.23 s. The channel family (BMI, 6 iterations, rho 2.4e-6) cut it 270x in step 1.
 OBSERVER_STRUCTURES = ("channels", "full")
 #: A failed nonlinear test continues the synthesis towards a target this much lower.
 CONTINUATION_FACTOR = 0.1

@@ -140,9 +140,9 @@ def design(
     if controller_options is not None:
         ctl = synthesize_controller(lin, orbit, controller_options, progress)
     if observer_options is not None:
-        if ctl is not None:  # the nonlinear test walks the loop being designed
-            loop = controller_from_result(ctl, orbit)
-        obs = synthesize_observer(lin, orbit, observer_options, progress, gains0, loop)
+        # the nonlinear test walks the loop being designed
+        tested = loop if ctl is None else controller_from_result(ctl, orbit)
+        obs = synthesize_observer(lin, orbit, observer_options, progress, gains0, tested)
     if reference:
         checked: list[SynthesisResult | None] = []
         for res in (ctl, obs):
