@@ -35,9 +35,23 @@ from synth.gaits.options import builtin_options_path
 
 
 def _overrides(variant: str) -> dict[str, Any]:
-    """``"a=1,b='x'"`` -> ``{"a": 1, "b": "x"}`` (each value parsed as TOML)."""
+    """``"a=1,b='x',c=[0.3,0.45]"`` -> ``{"a": 1, "b": "x", "c": [0.3, 0.45]}``.
+
+    Items are split at the commas outside brackets and braces; each value is parsed as
+    TOML.
+    """
+    items, depth, current = [], 0, ""
+    for char in variant:
+        depth += char in "[{"
+        depth -= char in "]}"
+        if char == "," and depth == 0:
+            items.append(current)
+            current = ""
+        else:
+            current += char
+    items.append(current)
     out: dict[str, Any] = {}
-    for item in filter(None, (part.strip() for part in variant.split(","))):
+    for item in filter(None, (part.strip() for part in items)):
         key, _, value = item.partition("=")
         out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
     return out
@@ -116,7 +130,8 @@ def _row(model: str, gait: str, design: str, args: argparse.Namespace, log: Any)
         except RuntimeError as exc:
             row["failed"] = str(exc)
     row["seconds"] = time.perf_counter() - start
-    log(f"levers: row done in {row['seconds']:.0f} s: {json.dumps(row, default=str)[:400]}")
+    # the whole row on one line: a later row's failure does not lose this one
+    log(f"levers: row done in {row['seconds']:.0f} s: {json.dumps(row, default=str)}")
     return row
 
 
@@ -134,6 +149,11 @@ def main(argv: list[str] | None = None) -> int:
     def log(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
+    for variant in (*args.gaits, *args.designs):  # refuse a malformed variant before any row
+        try:
+            _overrides(variant)
+        except (tomllib.TOMLDecodeError, ValueError) as exc:
+            parser.error(f"variant {variant!r}: {exc}")
     start = time.perf_counter()
     rows = [_row(args.model, g, d, args, log) for g in args.gaits for d in args.designs]
     out = {
