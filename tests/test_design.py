@@ -171,6 +171,25 @@ def test_fivelink_observer_by_the_trace_rate(fivelink: tuple, tmp_path) -> None:
         ObserverOptions(method="newton")
 
 
+def test_design_keeps_a_design_whose_reference_check_fails(fivelink: tuple, monkeypatch) -> None:
+    """A failed CVODES re-check is recorded (NaN reference, the error), the design kept."""
+    import synth.design.run as run_module
+    from synth.errors import IntegrationFailed
+
+    model, orbit, _, options, _ = fivelink
+
+    def failing(*_args: object, **_kwargs: object) -> float:
+        raise IntegrationFailed(model.name, "stance", 0.5, "variational equation: CV_TOO_MUCH_WORK")
+
+    monkeypatch.setattr(run_module, "reference_radius", failing)
+    result, _ = design(model, orbit, None, replace(options, max_iterations=1))
+    obs = result.observer
+    assert obs is not None and math.isnan(obs.spectral_radius_reference)
+    assert obs.notes["reference_agrees"] is False
+    assert "CV_TOO_MUCH_WORK" in obs.notes["reference_error"]
+    assert math.isfinite(obs.spectral_radius_final) and obs.iterations
+
+
 @pytest.fixture(scope="module")
 def biped3d_observed() -> tuple:
     """biped3d's orbit tabulated with the 15 IMU angles, in the stored design's loop."""

@@ -39,6 +39,7 @@ from synth.design.results import (
     observer_from_result,
 )
 from synth.design.tracking import reduce_index, yaw_index
+from synth.errors import HybridSimulationError
 from synth.spectra import spectral_radius
 
 if TYPE_CHECKING:
@@ -105,7 +106,9 @@ def design(
     One linearization is prepared (with the observer's measurements and seed), shared by
     both syntheses. The final spectral radii are re-verified by the CVODES route when
     ``reference`` (a mismatch beyond ``REFERENCE_RTOL`` is recorded in the result's
-    notes as ``reference_agrees = False``).
+    notes as ``reference_agrees = False``; a reference integration that fails, e.g.
+    CVODES giving up on stiff designed gains, as ``reference_error`` with a NaN
+    reference, and the design is kept).
 
     Returns:
         ``(result, seconds)`` with ``seconds["prepare"]`` the preparation time.
@@ -150,11 +153,16 @@ def design(
                 checked.append(None)
                 continue
             t1 = time.perf_counter()
-            ref = reference_radius(res, orbit, lin, lin.controller)  # the design's gains
+            notes = dict(res.notes)
+            try:
+                ref = reference_radius(res, orbit, lin, lin.controller)  # the design's gains
+            except HybridSimulationError as exc:  # the check failed, the design stands
+                ref = float("nan")
+                notes["reference_error"] = " ".join(str(exc).split())
             res.seconds["reference"] = time.perf_counter() - t1
             rel = _relative(res.spectral_radius_final, ref)
-            notes = {**res.notes, "reference_relative_difference": rel}
-            notes["reference_agrees"] = rel <= REFERENCE_RTOL
+            notes["reference_relative_difference"] = rel
+            notes["reference_agrees"] = rel <= REFERENCE_RTOL  # False for a NaN reference
             checked.append(replace(res, spectral_radius_reference=ref, notes=notes))
         ctl, obs = checked
     opts = {
