@@ -177,8 +177,7 @@ def estimation_error_test(
             except HybridSimulationError as exc:
                 failure = " ".join(str(exc).split())
                 break
-            rec = sim.steps[0]
-            xa = rec.trajectory(np.array([rec.t_impact]))[:, 0]
+            xa = sim.steps[0].x_minus  # plant and estimate just before the impact
             ends.append(float(np.max(np.abs(xa[:n] - xa[n:])[keep])) / e0)
             x, d, t = sim.x, sim.domain, sim.t
         starts.append(
