@@ -157,7 +157,7 @@ def estimation_error_test(
         the simulation error that ended the walk, else ``""``; a reduction not reached
         is NaN).
     """
-    from synth.sim.hybrid import simulate
+    from synth.sim.hybrid import simulate_steps
 
     n = model.n_x
     keep = np.ones(n, dtype=bool)
@@ -170,16 +170,15 @@ def estimation_error_test(
         e0 = float(np.max(np.abs(x0 - x_hat0)[keep]))
         ends: list[float] = []
         failure = ""
-        x, d, t = np.concatenate([x0, x_hat0]), domain, 0.0
-        for _ in range(steps):
-            try:
-                sim = simulate(model, observer, d, x, steps=1, t0=t, mu=mu)
-            except HybridSimulationError as exc:
-                failure = " ".join(str(exc).split())
-                break
-            xa = sim.steps[0].x_minus  # plant and estimate just before the impact
-            ends.append(float(np.max(np.abs(xa[:n] - xa[n:])[keep])) / e0)
-            x, d, t = sim.x, sim.domain, sim.t
+        walk = simulate_steps(
+            model, observer, domain, np.concatenate([x0, x_hat0]), steps=steps, mu=mu
+        )
+        try:
+            for rec in walk:
+                xa = rec.x_minus  # plant and estimate just before the impact
+                ends.append(float(np.max(np.abs(xa[:n] - xa[n:])[keep])) / e0)
+        except HybridSimulationError as exc:
+            failure = " ".join(str(exc).split())
         starts.append(
             {
                 "velocity_error": velocity_error,

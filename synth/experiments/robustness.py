@@ -6,7 +6,7 @@ with the friction cone enforced (``mu``; a slip is a fall, as the paper's domain
 admissibility requires) and the torques recorded.
 
 **Runs.** Every run starts at the beginning of the cycle's first domain and walks whole
-strides with :func:`synth.sim.hybrid.simulate` (compiled route), under state feedback
+strides with :func:`synth.sim.hybrid.simulate_steps` (compiled route), under state feedback
 (the plant driven by the designed controller) or with the observer in the loop (the
 controller fed the estimate). It ends at a fall (the simulator's error class is the
 failure), at convergence, or after ``strides`` strides.
@@ -78,7 +78,7 @@ from synth.experiments.walks import PAPER_FORCE, PAPER_PUSH_STEP
 from synth.gaits.orbit import ClosedLoopOrbit, load_orbit
 from synth.persistence import plain, record_hash
 from synth.sim.disturbance import Disturbance
-from synth.sim.hybrid import simulate
+from synth.sim.hybrid import simulate_steps
 from synth.sim.records import StepRecord
 
 __all__ = [
@@ -383,34 +383,35 @@ def execute(
         x_hat = velocity_error_start(orbit.x0, settings.velocity_error)
     loop = ctx.observer if observed else ctx.controller
     x = np.concatenate([x_plant, x_hat]) if observed else x_plant
-    domain, t = orbit.domain, 0.0
+
+    def pushes(step: int, t_start: float) -> list[Disturbance]:
+        if spec.kind == "basin" or step != settings.push_step:
+            return []
+        on = t_start + spec.onset * orbit.step_time
+        return [Disturbance(spec.force, on, on + settings.push_duration * orbit.step_time)]
+
+    walk = simulate_steps(
+        model, loop, orbit.domain, x, steps=spec.strides * ctx.stride_steps, pushes=pushes,
+        rtol=settings.rtol, atol=settings.rtol, mu=settings.mu,
+        max_step_time=settings.max_step_ratio * orbit.step_time,
+    )  # fmt: skip
     records: list[StepRecord] = []
     distances: list[float] = []
     failure = None
     converged = False
-    step = 0
     try:
-        for _stride in range(spec.strides):
-            for _ in range(ctx.stride_steps):
-                step += 1
-                pushes = []
-                if spec.kind != "basin" and step == settings.push_step:
-                    T = orbit.step_time
-                    on = t + spec.onset * T
-                    pushes = [Disturbance(spec.force, on, on + settings.push_duration * T)]
-                sim = simulate(
-                    model, loop, domain, x, steps=1, t0=t, disturbances=pushes,
-                    rtol=settings.rtol, atol=settings.rtol, mu=settings.mu,
-                    max_step_time=settings.max_step_ratio * orbit.step_time,
-                )  # fmt: skip
-                records.extend(sim.steps)
-                domain, x, t = sim.domain, sim.x, sim.t
-            distances.append(_distance(ctx, x))
+        for rec in walk:
+            records.append(rec)
+            step = len(records)
+            if step % ctx.stride_steps:
+                continue
+            distances.append(_distance(ctx, rec.x_plus))
             pushed = spec.kind == "basin" or step >= settings.push_step
             if pushed and distances[-1] <= settings.converged:
                 converged = True
                 break
     except HybridSimulationError as exc:
+        step = len(records) + 1
         failure = {"error": type(exc).__name__, "message": str(exc), "step": step, "t": exc.t}
     survived = failure is None
     peak = _peak_torque(ctx, records, observed) if records else None

@@ -2,11 +2,12 @@ r"""The walk engine of the sec. 6 experiments: long observer-in-the-loop walks, 
 
 :func:`walk` runs the augmented closed loop (plant ``x`` driven by Gamma(x_hat),
 estimate ``x_hat`` reset at impacts; :class:`~synth.control.observer.Observer`) from the
-start of the orbit's first domain, one :func:`~synth.sim.hybrid.simulate` call per step,
-so that a walk that falls stops at the failing step and reports it (:class:`Failure`:
-the step, the error class and its one-line message) instead of raising; an optional
-:class:`Push` acts during one step. The paper's experiments built on it (velocity
-error, push, yaw comparison) are :mod:`synth.experiments.paper`.
+start of the orbit's first domain, step by step
+(:func:`~synth.sim.hybrid.simulate_steps`), so that a walk that falls stops at the
+failing step and reports it (:class:`Failure`: the step, the error class and its
+one-line message) instead of raising; an optional :class:`Push` acts during one step.
+The paper's experiments built on it (velocity error, push, yaw comparison) are
+:mod:`synth.experiments.paper`.
 
 Metrics, per step start ``k = 0..n`` (``k`` = impacts so far; ``k = 0`` the initial state):
 
@@ -42,7 +43,8 @@ from synth.errors import HybridSimulationError, InvalidInput
 from synth.gaits.orbit import ClosedLoopOrbit
 from synth.persistence import finite_or_none
 from synth.sim.disturbance import Disturbance, check_point
-from synth.sim.hybrid import simulate
+from synth.sim.hybrid import simulate_steps
+from synth.sim.records import StepRecord
 
 __all__ = [
     "PAPER_FORCE",
@@ -400,37 +402,31 @@ def walk(
     x = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
     if x.shape != (2 * n_x,):
         raise InvalidInput(f"{model.name}: x0 and x_hat0 must have shape ({n_x},)")
-    domain, t = orbit.domain, 0.0
-    records = []
+    records: list[StepRecord] = []
     failure: Failure | None = None
     window: tuple[float, float] | None = None
-    for k in range(1, steps + 1):
-        pushes: list[Disturbance] = []
-        if push is not None and k == push.step:
-            T = orbit.step_time
-            window = (t + push.onset * T, t + (push.onset + push.duration) * T)
-            pushes = [Disturbance(push.force, *window, push.point)]
-        try:
-            sim = simulate(
-                model,
-                observer,
-                domain,
-                x,
-                disturbances=pushes,
-                steps=1,
-                t0=t,
-                rtol=cfg.rtol,
-                atol=cfg.atol,
-                mu=cfg.mu,
-                max_step_time=cfg.max_step_time,
-            )
-        except HybridSimulationError as exc:
-            failure = Failure(
-                k, type(exc).__name__, str(exc), exc.t, domain, _torque(observer, domain, exc.x)
-            )
-            break
-        records.append(sim.steps[0])
-        domain, x, t = sim.domain, sim.x, sim.t
+
+    def pushes(k: int, t: float) -> list[Disturbance]:
+        nonlocal window
+        if push is None or k != push.step:
+            return []
+        T = orbit.step_time
+        window = (t + push.onset * T, t + (push.onset + push.duration) * T)
+        return [Disturbance(push.force, *window, push.point)]
+
+    walked = simulate_steps(
+        model, observer, orbit.domain, x, steps=steps, pushes=pushes,
+        rtol=cfg.rtol, atol=cfg.atol, mu=cfg.mu, max_step_time=cfg.max_step_time,
+    )  # fmt: skip
+    try:
+        for rec in walked:
+            records.append(rec)
+    except HybridSimulationError as exc:
+        domain = records[-1].next_domain if records else orbit.domain
+        failure = Failure(
+            len(records) + 1, type(exc).__name__, str(exc), exc.t, domain,
+            _torque(observer, domain, exc.x),
+        )  # fmt: skip
     if window is not None and push is not None:  # the push stops at the impact or a fall
         end = records[push.step - 1].t_impact if len(records) >= push.step else np.inf
         if failure is not None and failure.step == push.step:

@@ -79,7 +79,7 @@ between samples. Units: s, rad, m, N, N s. Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -114,6 +114,7 @@ __all__ = [
     "Control",
     "VectorField",
     "simulate",
+    "simulate_steps",
     "swing_foot_ahead",
 ]
 
@@ -762,3 +763,50 @@ def simulate(
         records.append(rec)
         domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
     return Simulation(steps=tuple(records), domain=domain, x=x, t=t)
+
+
+def simulate_steps(
+    model: GeneratedModel,
+    controller: Controller | None,
+    domain: str,
+    x0: Any,
+    *,
+    steps: int,
+    t0: float = 0.0,
+    pushes: Callable[[int, float], Sequence[Disturbance]] | None = None,
+    **options: Any,
+) -> Iterator[StepRecord]:
+    """Walk ``steps`` steps one at a time, yielding each step's record as it ends.
+
+    The walk experiments need what happened up to a fall and pushes placed relative to
+    a step's start, which is only known once the previous step has ended; this is the one
+    loop that carries domain, state and time from step to step for them.
+
+    Args:
+        model: As :func:`simulate`.
+        controller: As :func:`simulate`.
+        domain: Domain of the first step.
+        x0: State at the first step's start, as :func:`simulate`'s ``x0``.
+        steps: Steps to walk (>= 1).
+        t0: Time of the first step's start, s.
+        pushes: ``pushes(k, t_start)`` -> the disturbances of step ``k`` (1-based) that
+            starts at ``t_start`` s (absolute times); ``None``: no pushes.
+        options: The other keyword arguments of :func:`simulate` (``rtol``, ``mu``, ...).
+
+    Yields:
+        One :class:`StepRecord` per impact, in order.
+
+    Raises:
+        HybridSimulationError: From the iteration, when a step fails (the records of the
+            steps before it have been yielded).
+    """
+    if steps < 1:
+        raise InvalidInput(f"steps must be >= 1, got {steps}")
+    x, t = np.asarray(x0, dtype=float), float(t0)
+    for k in range(1, steps + 1):
+        disturbances = () if pushes is None else tuple(pushes(k, t))
+        rec = simulate(
+            model, controller, domain, x, steps=1, t0=t, disturbances=disturbances, **options
+        ).steps[0]
+        yield rec
+        domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
