@@ -23,7 +23,8 @@ from synth.errors import (
     InvalidInput,
 )
 from synth.gaits.orbit import load_orbit
-from synth.sim.hybrid import simulate, swing_foot_ahead
+from synth.sim.disturbance import Disturbance
+from synth.sim.hybrid import simulate, simulate_steps, swing_foot_ahead
 from synth.sim.records import Simulation
 
 # ---------------------------------------------------------------- tolerances (why)
@@ -132,6 +133,38 @@ def test_closed_loop_control_is_called_with_absolute_time() -> None:
     assert closed.t_impact == open_loop.t_impact
     assert {d for d, _ in calls} == {"stance"}
     assert 5.0 <= min(t for _, t in calls) and max(t for _, t in calls) <= closed.t_impact + 0.01
+
+
+def test_simulate_steps_is_simulate_one_step_at_a_time(gait: Simulation) -> None:
+    """The step-by-step walk yields simulate's records; pushes see each step's start."""
+    calls: list[tuple[int, float]] = []
+
+    def no_push(k: int, t_start: float) -> list[Disturbance]:
+        calls.append((k, t_start))
+        return []
+
+    records = list(simulate_steps(model, None, "stance", X_GAIT, steps=3, pushes=no_push))
+    assert len(records) == 3
+    for rec, ref in zip(records, gait.steps, strict=True):
+        assert rec.t_impact == pytest.approx(ref.t_impact, abs=EVENT_TIME_ATOL)
+        np.testing.assert_allclose(rec.x_plus, ref.x_plus, atol=1e-9)
+    assert [k for k, _ in calls] == [1, 2, 3]
+    assert [t for _, t in calls] == [0.0, records[0].t_impact, records[1].t_impact]
+
+    # a fall raises from the iteration after the steps before it were yielded: a backward
+    # shove of the whole body in step 2 leaves the swing foot behind (no impact in 1 s)
+    def shove(k: int, t_start: float) -> list[Disturbance]:
+        return [Disturbance((0.0, -400.0, 0.0), t_start, t_start + 0.2)] if k == 2 else []
+
+    walked = []
+    with pytest.raises(HybridSimulationError):
+        for rec in simulate_steps(
+            model, None, "stance", X_GAIT, steps=3, pushes=shove, max_step_time=1.0
+        ):
+            walked.append(rec)
+    assert len(walked) == 1
+    with pytest.raises(InvalidInput, match="steps must be >= 1"):
+        list(simulate_steps(model, None, "stance", X_GAIT, steps=0))
 
 
 # ---------------------------------------------------------------- GuardNotReached
