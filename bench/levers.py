@@ -14,14 +14,19 @@ Variants are ``key=value`` lists separated by commas (values are TOML), e.g.
 --designs "" "method='trace',kappa=3000.0,bfgs_evaluations=300"`` (``""``: the
 built-in settings). A row takes ~3-6 min on 2 cores. Progress lines go to stderr.
 
+With ``--stored-gait`` the ``""`` gait variant copies the package's stored gait and
+orbit instead of solving them again (design levers on the shipped gait).
+
 Usage: ``python -m bench.levers [MODEL] [--gaits V ...] [--designs V ...] [--n N]
-[--eps E ...] [--workers W]``.
+[--eps E ...] [--workers W] [--stored-gait]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -90,6 +95,20 @@ def _synth(args: list[str]) -> dict[str, Any]:
     return json.loads(done.stdout)
 
 
+def _copy_stored(model: str, folder: Path) -> dict[str, Any]:
+    """Copy the package's model, gait and orbit (not its design) into ``folder/model``.
+
+    Returns the gait's step time, CMT and step length.
+    """
+    package = Path(importlib.import_module(f"generated.{model}").__file__).parent
+    target = folder / model
+    target.mkdir()
+    for name in ("__init__.py", "_casadi.py", "model.c", "model.json", "gait.json", "orbit.json"):
+        shutil.copy2(package / name, target / name)
+    gait = json.loads((target / "gait.json").read_text())
+    return {key: gait.get(key) for key in ("step_time", "cmt", "step_length")}
+
+
 def _row(model: str, gait: str, design: str, args: argparse.Namespace, log: Any) -> dict[str, Any]:
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-levers-") as tmp:
@@ -103,11 +122,15 @@ def _row(model: str, gait: str, design: str, args: argparse.Namespace, log: Any)
         out = ["--out", str(folder)]
         row: dict[str, Any] = {"gait_variant": gait, "design_variant": design}
         try:
-            log(f"levers: [{gait}] [{design}]: gait ...")
-            g = _synth(["gait", model, "--options", str(gait_file), *out])
-            row["gait"] = {key: g.get(key) for key in ("step_time", "cmt", "step_length")}
-            log("levers: orbit ...")
-            _synth(["orbit", model, *out])
+            if args.stored_gait and not gait:
+                log(f"levers: [stored gait] [{design}]: copying the package's gait and orbit")
+                row["gait"] = _copy_stored(model, folder)
+            else:
+                log(f"levers: [{gait}] [{design}]: gait ...")
+                g = _synth(["gait", model, "--options", str(gait_file), *out])
+                row["gait"] = {key: g.get(key) for key in ("step_time", "cmt", "step_length")}
+                log("levers: orbit ...")
+                _synth(["orbit", model, *out])
             log("levers: design ...")
             d = _synth(
                 ["design", model, "--options", str(design_file), "--modulo-yaw",
@@ -144,6 +167,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n", type=int, default=10)
     parser.add_argument("--eps", type=float, nargs="+", default=[0.01, 0.03])
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument(
+        "--stored-gait",
+        action="store_true",
+        help='the "" gait variant uses the package\'s stored gait and orbit instead of '
+        "solving them again (design levers only, ~5 min less per row)",
+    )
     args = parser.parse_args(argv)
 
     def log(line: str) -> None:
