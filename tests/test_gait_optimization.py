@@ -57,10 +57,15 @@ CONSTRAINT_ATOL = 1e-6
 PERIODICITY_ATOL = 1e-6
 #: Average speed L / T vs the target, relative (an equality constraint of the NLP).
 SPEED_RTOL = 1e-7
-#: The re-integration is deterministic (same compiled model, same integrator), but its
-#: periodicity error amplifies round-off by the open-loop instability (~e^(20 T)):
-#: recomputed vs stored agree to this relative tolerance.
+#: The stored re-integration (DOP853 at rtol 1e-10) and a recomputation agree to this
+#: relative tolerance, or to twice the stored method's own error measured here against an
+#: accurate re-integration (VERIFY_REFERENCE_RTOL), whichever is larger: the open-loop
+#: instability amplifies the adaptive steps' local errors, so the 1e-10 result depends on
+#: the machine's floating point (biped3d: 1.76e-1 stored; 1.753e-1 on another machine,
+#: where the rtol 1e-12 value is 1.761e-1).
 VERIFY_RTOL = 1e-3
+#: Tolerance of the accurate re-integration the stored values are checked against.
+VERIFY_REFERENCE_RTOL = 1e-12
 #: Upper bound on the open-loop periodicity error (max-abs, rad and rad/s) of the saved
 #: gaits: HONEST, not small: node defects ~2e-5 grow by the open-loop instability of
 #: these underactuated walkers (e-folding time ~50 ms for biped3d) to ~1e-2..3e-1 over a
@@ -188,10 +193,14 @@ def test_saved_gait_reintegration_is_reproducible(saved: tuple[Any, Gait]) -> No
     from synth.gaits.optimization import verify_gait
 
     model, gait = saved
-    v = verify_gait(model, gait)
     stored = gait.verification
+    v = verify_gait(model, gait, rtol=stored["rtol"], atol=stored["atol"])
+    tight = VERIFY_REFERENCE_RTOL
+    ref = verify_gait(model, gait, rtol=tight, atol=tight)
     for key in ("periodicity_error", "final_state_error", "cmt_integrated"):
-        assert v[key] == pytest.approx(stored[key], rel=VERIFY_RTOL, abs=1e-9), key
+        method_error = abs(v[key] - ref[key])  # the stored method's error, measured here
+        tol = max(2.0 * method_error, VERIFY_RTOL * abs(ref[key]), 1e-9)
+        assert abs(stored[key] - ref[key]) <= tol, (key, stored[key], ref[key], v[key])
     assert v["periodicity_error"] < OPEN_LOOP_PERIODICITY_MAX
     # the CMT re-integrated interval by interval is close to the collocation's quadrature
     # (the whole-step re-integration drifts off the open-loop-unstable orbit)
