@@ -35,6 +35,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from modelgen.build import GENERATED_FILES
 from synth.design.settings import builtin_settings_path
 from synth.gaits.options import builtin_options_path
 
@@ -103,7 +104,7 @@ def _copy_stored(model: str, folder: Path) -> dict[str, Any]:
     package = Path(importlib.import_module(f"generated.{model}").__file__).parent
     target = folder / model
     target.mkdir()
-    for name in ("__init__.py", "_casadi.py", "model.c", "model.json", "gait.json", "orbit.json"):
+    for name in (*GENERATED_FILES, "gait.json", "orbit.json"):
         shutil.copy2(package / name, target / name)
     gait = json.loads((target / "gait.json").read_text())
     return {key: gait.get(key) for key in ("step_time", "cmt", "step_length")}

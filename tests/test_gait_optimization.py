@@ -57,9 +57,9 @@ CONSTRAINT_ATOL = 1e-6
 PERIODICITY_ATOL = 1e-6
 #: Average speed L / T vs the target, relative (an equality constraint of the NLP).
 SPEED_RTOL = 1e-7
-#: The stored re-integration (DOP853 at rtol 1e-10) and a recomputation agree to this
-#: relative tolerance, or to twice the stored method's own error measured here against an
-#: accurate re-integration (VERIFY_REFERENCE_RTOL), whichever is larger: the open-loop
+#: The stored re-integration (DOP853 at rtol 1e-10) agrees with an accurate one
+#: (VERIFY_REFERENCE_RTOL) to this relative tolerance, or to twice the stored method's own
+#: error measured on this machine against the accurate one, whichever is larger: the open-loop
 #: instability amplifies the adaptive steps' local errors, so the 1e-10 result depends on
 #: the machine's floating point (biped3d: 1.76e-1 stored; 1.753e-1 on another machine,
 #: where the rtol 1e-12 value is 1.761e-1).

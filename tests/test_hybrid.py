@@ -151,16 +151,14 @@ def test_simulate_steps_is_simulate_one_step_at_a_time(gait: Simulation) -> None
     assert [k for k, _ in calls] == [1, 2, 3]
     assert [t for _, t in calls] == [0.0, records[0].t_impact, records[1].t_impact]
 
-    # a fall raises from the iteration after the steps before it were yielded: a backward
-    # shove of the whole body in step 2 leaves the swing foot behind (no impact in 1 s)
+    # a fall raises from the iteration after the steps before it were yielded: a 400 N
+    # backward shove in step 2 lifts the stance foot (normal force negative at ~0.86 s)
     def shove(k: int, t_start: float) -> list[Disturbance]:
         return [Disturbance((0.0, -400.0, 0.0), t_start, t_start + 0.2)] if k == 2 else []
 
     walked = []
-    with pytest.raises(HybridSimulationError):
-        for rec in simulate_steps(
-            model, None, "stance", X_GAIT, steps=3, pushes=shove, max_step_time=1.0
-        ):
+    with pytest.raises(ContactInfeasible, match="normal force becomes negative"):
+        for rec in simulate_steps(model, None, "stance", X_GAIT, steps=3, pushes=shove):
             walked.append(rec)
     assert len(walked) == 1
     with pytest.raises(InvalidInput, match="steps must be >= 1"):

@@ -432,8 +432,7 @@ def walk(
         if failure is not None and failure.step == push.step:
             end = failure.t
         window = (window[0], float(min(window[1], end)))
-    x_init = np.concatenate([np.asarray(x0, dtype=float), np.asarray(x_hat0, dtype=float)])
-    result = _result(model, orbit, x_init, records, steps, failure, name, push, window, cfg)
+    result = _result(model, orbit, x, records, steps, failure, name, push, window, cfg)
     return replace(result, physical=_physical(observer, orbit, records, result.trace))
 
 
