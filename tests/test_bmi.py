@@ -306,6 +306,58 @@ def test_bfgs_reaches_a_nonsmooth_minimum() -> None:
     assert all(b <= a for a, b in zip(result.history, result.history[1:], strict=False))
 
 
+def direct_transient(A: np.ndarray, powers: int = 400) -> float:
+    """``max_{1 <= k <= powers} ||A^k||_2`` by plain matrix powers."""
+    P, best = np.eye(A.shape[0]), 0.0
+    for _ in range(powers):
+        P = P @ A
+        best = max(best, float(np.linalg.norm(P, 2)))
+    return best
+
+
+def test_transient_gradient_matches_central_differences() -> None:
+    from synth.synthesis.nonsmooth import transient_gradient
+
+    # non-normal and stable: the largest power norm is at k > 1, so the sum over j counts
+    rng = np.random.default_rng(SEED + 11)
+    A0 = np.diag([0.9, 0.85, 0.5, -0.3]) + np.triu(rng.normal(size=(4, 4)), 1) * 3.0
+    dA = rng.normal(size=(3, 4, 4))
+    T0, grad = transient_gradient(A0, dA)
+    assert T0 == pytest.approx(direct_transient(A0), rel=1e-12)
+    assert T0 > float(np.linalg.norm(A0, 2)) * 1.1  # the maximum is not at k = 1
+    h = 1e-6
+    for k in range(3):
+        fd = (direct_transient(A0 + h * dA[k]) - direct_transient(A0 - h * dA[k])) / (2 * h)
+        assert grad[k] == pytest.approx(fd, rel=1e-5, abs=1e-8)
+
+
+def test_bounded_bfgs_meets_the_transient_cap_at_the_least_rho() -> None:
+    """``A = [[l, b], [0, l]]``, ``l = 0.9 - t``, ``b = 1 + 20 t``: rho falls with ``t`` while
+    the transient grows, so the least rho with ``T <= cap`` is at the root of ``T = cap``
+    (bisection on direct matrix powers here)."""
+    from synth.synthesis.nonsmooth import bfgs_minimize, bounded_radius_gradient
+
+    def A_of(t: float) -> np.ndarray:
+        return np.array([[0.9 - t, 1.0 + 20.0 * t], [0.0, 0.9 - t]])
+
+    dA = np.array([[[-1.0, 20.0], [0.0, -1.0]]])
+    cap = 12.0
+    lo, hi = 0.0, 0.8  # T(lo) < cap < T(hi)
+    assert direct_transient(A_of(lo)) < cap < direct_transient(A_of(hi))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if direct_transient(A_of(mid)) < cap else (lo, mid)
+    result = bfgs_minimize(
+        lambda th: bounded_radius_gradient(A_of(float(th[0])), dA, cap),
+        np.zeros(1), max_evaluations=300,
+    )  # fmt: skip
+    t = float(result.x[0])
+    assert direct_transient(A_of(t)) <= cap * (1 + 1e-4)
+    assert rho(A_of(t)) == pytest.approx(0.9 - lo, abs=1e-4), result.reason
+    with pytest.raises(SynthesisError, match="cap"):
+        bounded_radius_gradient(A_of(0.0), dA, 0.0)
+
+
 def test_extrapolated_steps_decrease_the_certified_rate_in_fewer_iterations() -> None:
     # A far-off planted start with a small trust radius: the plain trust region needs
     # many steps; extrapolating accepted steps along Delta reaches the target sooner,

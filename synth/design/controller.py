@@ -29,9 +29,12 @@ exceeds the cap; ``amplification_cap`` likewise rejects trials with a large entr
 *Methods*: the joint BMI steps (:func:`synth.synthesis.iteration.iterate`, every
 accepted step certified with ``I <= W <= kappa I``); with ``method = "trace"`` BFGS on
 the trace-certified rate ``gamma_kappa`` (:mod:`synth.synthesis.trace`), smooth, whose
-``W`` bounds the transient by the same ``sqrt(kappa)``; or with ``method = "bfgs"`` the
-nonsmooth baseline, BFGS on the true rho (:mod:`synth.synthesis.nonsmooth`), which bounds
-no transient. The screening may precede any of them.
+``W`` bounds the transient by the same ``sqrt(kappa)``; with ``method = "bounded"``
+BFGS on the true rho holding ``max_k ||A11^k||_2 <= sqrt(kappa)`` by an exact penalty
+(:mod:`synth.synthesis.nonsmooth`; the true transient, not a certificate's bound, so
+it reaches a lower rho at the same cap); or with ``method = "bfgs"`` the nonsmooth
+baseline, BFGS on the true rho, which bounds no transient. The screening may precede
+any of them.
 
 With one degree of underactuation ``H`` cannot change ``A11`` (every change of ``H``
 recombines the same outputs, so the zero dynamics and ``A11`` are the gait's): when the
@@ -70,7 +73,12 @@ from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
 from synth.synthesis.bmi import SENSITIVITY_RTOL, certified_weight, sensitivity_basis
 from synth.synthesis.iteration import IterationResult
-from synth.synthesis.nonsmooth import BFGSResult, bfgs_minimize, radius_gradient
+from synth.synthesis.nonsmooth import (
+    BFGSResult,
+    bfgs_minimize,
+    bounded_radius_gradient,
+    radius_gradient,
+)
 from synth.synthesis.trace import trace_rate
 from synth.threads import blas_limited
 
@@ -447,9 +455,10 @@ class _ControllerProblem:
         return not why, why
 
     def bfgs(self, theta0: FloatArray, objective: str) -> BFGSResult:
-        """BFGS over ``theta0 + N phi`` on the true rho or on the trace-certified rate.
+        """BFGS over ``theta0 + N phi`` on the true rho (bounded or not) or a certified rate.
 
-        ``objective`` is ``"rho"`` (the nonsmooth baseline) or ``"trace"``
+        ``objective`` is ``"rho"`` (the nonsmooth baseline), ``"bounded"`` (rho with
+        ``max_k ||A11^k||_2 <= sqrt(kappa)`` as an exact penalty) or ``"trace"``
         (``gamma_kappa`` with ``options.kappa``). Each evaluation is the true (reduced)
         A11 and its sensitivities; a point over the feedback cap, or where the outputs
         are singular on the orbit, counts as ``inf`` (the line search then shortens the
@@ -457,7 +466,11 @@ class _ControllerProblem:
         """
         basis, lin, kappa = self.basis, self.tracker.lin, self.options.kappa
         budget = self.options.bfgs_evaluations
-        label = "rho" if objective == "rho" else f"trace-certified rate (kappa {kappa:g})"
+        label = {
+            "rho": "rho",
+            "bounded": f"rho, transient <= {math.sqrt(kappa):.4g}",
+            "trace": f"trace-certified rate (kappa {kappa:g})",
+        }[objective]
 
         def evaluate(phi: FloatArray) -> tuple[float, FloatArray]:
             xi = self.xi(theta0 + basis @ phi)
@@ -471,6 +484,8 @@ class _ControllerProblem:
             dA = np.tensordot(basis.T, self.reduce(sens.derivatives), axes=1)
             if objective == "rho":
                 return radius_gradient(A, dA)
+            if objective == "bounded":
+                return bounded_radius_gradient(A, dA, math.sqrt(kappa))
             rate = trace_rate(A, kappa, dA)
             return rate.rate, rate.gradient
 
@@ -559,11 +574,11 @@ def synthesize_controller(
             f"{basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}; "
             f"{model.n_q - model.n_u} degree(s) of underactuation)"
         )
-    elif options.method in ("bfgs", "trace"):
+    elif options.method in ("bfgs", "bounded", "trace"):
         trace = options.method == "trace"
         if trace:
             require_trace_kappa(model.name, "controller", options.kappa, p0.A)
-        found = problem.bfgs(theta0, "trace" if trace else "rho")
+        found = problem.bfgs(theta0, {"bfgs": "rho"}.get(options.method, options.method))
         theta_final = problem.regauged(theta0 + basis @ found.x)
         A_final = tracker.point(theta_final).A
         if trace:
@@ -571,6 +586,12 @@ def synthesize_controller(
             reason = (
                 f"BFGS on the trace-certified rate (kappa {options.kappa:g}): {found.reason}"
                 f" (rate {found.value:.6g})"
+            )
+        elif options.method == "bounded":
+            W_last, _ = certified_weight(A_final, options.kappa)
+            reason = (
+                f"BFGS on the true rho with max_k ||A11^k|| <= {math.sqrt(options.kappa):.4g}:"
+                f" {found.reason} (objective {found.value:.6g})"
             )
         else:
             W_last, _ = certified_weight(A_final, options.kappa)

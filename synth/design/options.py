@@ -42,9 +42,9 @@ __all__ = [
     "ObserverOptions",
 ]
 
-#: The controller syntheses: the joint BMI steps, BFGS on the trace-certified rate, or BFGS
-#: on the true rho (the baseline).
-CONTROLLER_METHODS = ("bmi", "trace", "bfgs")
+#: The controller syntheses: the joint BMI steps, BFGS on the trace-certified rate, BFGS
+#: on the true rho with the transient bounded, or BFGS on the true rho (the baseline).
+CONTROLLER_METHODS = ("bmi", "trace", "bounded", "bfgs")
 #: The observer syntheses: the joint BMI steps, or BFGS on the trace-certified rate.
 OBSERVER_METHODS = ("bmi", "trace")
 #: Target of the controller's stride spectral radius rho(A11), full-state and modulo yaw
@@ -128,11 +128,14 @@ class ControllerOptions:
         modulo_yaw: Remark 9: H's yaw column held at zero, BMI on A11 without yaw.
         yaw_coordinate: Name of the yaw coordinate of the model.
         kappa: Transient cap of every certificate, ``I <= W <= kappa I``: an accepted
-            design has ``||A11^k||_2 <= sqrt(kappa) rate^k``.
+            design has ``||A11^k||_2 <= sqrt(kappa) rate^k``; the bounded method holds
+            ``max_k ||A11^k||_2 <= sqrt(kappa)``.
         method: ``"bmi"`` (the joint BMI steps), ``"trace"`` (BFGS on the trace-certified
             rate ``gamma_kappa``, :mod:`synth.synthesis.trace`: the same transient bound
-            ``sqrt(kappa)``) or ``"bfgs"`` (the nonsmooth baseline: BFGS on the true rho,
-            :mod:`synth.synthesis.nonsmooth`, no transient bound).
+            ``sqrt(kappa)``), ``"bounded"`` (BFGS on the true rho with
+            ``max_k ||A11^k||_2 <= sqrt(kappa)`` as an exact penalty,
+            :func:`~synth.synthesis.nonsmooth.bounded_radius_gradient`) or ``"bfgs"``
+            (the nonsmooth baseline: BFGS on the true rho, no transient bound).
         bfgs_evaluations: True-Jacobian evaluations of the two BFGS methods.
         tol: Collocation tolerance the true Jacobian must keep.
         outputs: The starting output matrix: ``H = B^T`` (xi0, the actuated joints)

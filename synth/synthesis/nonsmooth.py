@@ -10,8 +10,19 @@ right and left eigenvectors ``x`` and ``y``,
     d lambda / d theta_k = y^H dA_k x / (y^H x),
     d rho / d theta_k = Re(conj(lambda) d lambda / d theta_k) / |lambda|,
 
-so one set of sensitivities ``dA/dtheta`` gives the whole gradient. Nothing here knows
-about robots: :mod:`synth.design.controller` drives it with true Jacobians.
+so one set of sensitivities ``dA/dtheta`` gives the whole gradient.
+
+``rho`` alone bounds the decay, not the transient: a descent on it drives ``A`` toward a
+defective matrix whose powers first grow (Burke, Lewis & Overton). The bounded objective
+``rho(A) + w max(0, log(T(A) / cap))``, ``T(A) = max_k ||A^k||_2``, holds the transient
+to ``cap`` as an exact penalty. ``T`` is as nonsmooth as ``rho`` and as cheap to
+differentiate: at the maximising power ``k``, with ``(u, v)`` the top singular pair of
+``A^k``,
+
+    d ||A^k||_2 / d theta_i = sum_{j<k} (A^j^T u)^T dA_i (A^(k-1-j) v).
+
+Nothing here knows about robots: :mod:`synth.design.controller` drives it with true
+Jacobians.
 """
 
 from __future__ import annotations
@@ -26,10 +37,14 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from synth.errors import SynthesisError
+from synth.synthesis.bmi import transient_bound
 
 __all__ = [
     "BFGSResult",
     "radius_gradient",
+    "transient_gradient",
+    "bounded_radius_gradient",
+    "TRANSIENT_PENALTY_WEIGHT",
     "bfgs_minimize",
     "ARMIJO",
     "WOLFE",
@@ -41,6 +56,10 @@ FloatArray = NDArray[np.float64]
 ARMIJO = 1e-4
 #: Weak Wolfe curvature constant (Lewis & Overton: 0.5).
 WOLFE = 0.5
+#: Weight ``w`` of the transient penalty ``w log(T / cap)`` against ``rho``: exact once
+#: it exceeds the constraint's multiplier. On biped3d (cap 30) the bounded minimum had
+#: ``T = 30.0`` to 1e-5 with ``w = 1``.
+TRANSIENT_PENALTY_WEIGHT = 1.0
 #: Bracketing steps of one line search before it gives up.
 LINE_SEARCH_STEPS = 30
 
@@ -62,6 +81,44 @@ def radius_gradient(A: ArrayLike, dA: ArrayLike) -> tuple[float, FloatArray]:
         return 0.0, np.zeros(dA.shape[0])
     dlam = np.einsum("i,kij,j->k", y.conj(), dA, x) / (y.conj() @ x)
     return rho, np.real(np.conj(lam) * dlam) / rho
+
+
+def transient_gradient(A: ArrayLike, dA: ArrayLike) -> tuple[float, FloatArray]:
+    """``max_k ||A^k||_2`` and its gradient ``(p,)`` along ``dA`` ``(p, n, n)``.
+
+    The maximum is :func:`~synth.synthesis.bmi.transient_bound`'s; the gradient is the
+    module docstring's sum. At a tie of powers or of singular values it is one element of
+    the Clarke subdifferential, as in :func:`radius_gradient`.
+    """
+    A = np.asarray(A, dtype=float)
+    dA = np.asarray(dA, dtype=float)
+    T, k = transient_bound(A)
+    powers = [np.eye(A.shape[0])]
+    for _ in range(k):
+        powers.append(powers[-1] @ A)
+    U, _, Vt = np.linalg.svd(powers[k])
+    u, v = U[:, 0], Vt[0]
+    G = sum(np.outer(powers[j].T @ u, powers[k - 1 - j] @ v) for j in range(k))
+    return T, np.einsum("ab,iab->i", G, dA)
+
+
+def bounded_radius_gradient(
+    A: ArrayLike, dA: ArrayLike, cap: float, weight: float = TRANSIENT_PENALTY_WEIGHT
+) -> tuple[float, FloatArray]:
+    """``rho(A) + weight max(0, log(T(A) / cap))`` and its gradient ``(p,)`` along ``dA``.
+
+    ``T(A) = max_k ||A^k||_2`` (module docstring); ``dA`` is ``(p, n, n)``.
+
+    Raises:
+        SynthesisError: ``cap`` is not a number > 0.
+    """
+    if not cap > 0.0:
+        raise SynthesisError(f"bounded_radius_gradient: transient cap {cap:g} must be > 0")
+    rho, grad = radius_gradient(A, dA)
+    T, dT = transient_gradient(A, dA)
+    if T <= cap:
+        return rho, grad
+    return rho + weight * math.log(T / cap), grad + weight * dT / T
 
 
 @dataclass(frozen=True)
