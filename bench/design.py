@@ -5,11 +5,12 @@ yaw), then the nonlinear checks: the state feedback with the final xi from 1e-3
 off the orbit over 30 strides (per-stride contraction ratio vs the computed rho) and
 the synthesized observer's 90 % velocity-error test. Progress lines go to stderr.
 
-With ``--compare`` it runs instead the four controller syntheses side by side, from the
+With ``--compare`` it runs instead the five controller syntheses side by side, from the
 same start (the model's design settings) and on the same orbit: (a) the derivative-free
 screening on the true rho (``--screen-starts`` x ``--screen-evaluations``), (b) BFGS on
 the true rho with analytic eigenvalue gradients (``--bfgs-evaluations``), (c) BFGS on the
-trace-certified rate with the settings' kappa (same budget), (d) the joint BMI. Per
+trace-certified rate with the settings' kappa (same budget), (d) BFGS on the true rho
+with ``max_k ||A11^k|| <= sqrt(kappa)`` (same budget), (e) the joint BMI. Per
 method: final rho per stride and per step, ``max_k ||A11^k||`` computed directly,
 iterations, evaluations of A11 and seconds after the shared preparation.
 
@@ -117,6 +118,7 @@ def _compare(model: Any, orbit: Any, args: argparse.Namespace, log: Any) -> dict
         ),
         "bfgs": replace(base, method="bfgs", bfgs_evaluations=args.bfgs_evaluations),
         "trace": replace(base, method="trace", bfgs_evaluations=args.bfgs_evaluations),
+        "bounded": replace(base, method="bounded", bfgs_evaluations=args.bfgs_evaluations),
         "bmi": base,
     }  # fmt: skip
     rows = {}

@@ -14,8 +14,10 @@ so one set of sensitivities ``dA/dtheta`` gives the whole gradient.
 
 ``rho`` alone bounds the decay, not the transient: a descent on it drives ``A`` toward a
 defective matrix whose powers first grow (Burke, Lewis & Overton). The bounded objective
-``rho(A) + w max(0, log(T(A) / cap))``, ``T(A) = max_k ||A^k||_2``, holds the transient
-to ``cap`` as an exact penalty. ``T`` is as nonsmooth as ``rho`` and as cheap to
+``rho(A) + w max(0, log(T(A) / cap))``, ``T(A) = max_{1 <= k <= K} ||A^k||_2``, holds
+the transient to ``cap`` as an exact penalty. The horizon ``K`` keeps ``T`` finite at an
+unstable start (there the penalty is about ``K log rho``, a steep pull towards
+stability). ``T`` is as nonsmooth as ``rho`` and as cheap to
 differentiate: at the maximising power ``k``, with ``(u, v)`` the top singular pair of
 ``A^k``,
 
@@ -45,6 +47,7 @@ __all__ = [
     "transient_gradient",
     "bounded_radius_gradient",
     "TRANSIENT_PENALTY_WEIGHT",
+    "TRANSIENT_HORIZON",
     "bfgs_minimize",
     "ARMIJO",
     "WOLFE",
@@ -60,6 +63,10 @@ WOLFE = 0.5
 #: it exceeds the constraint's multiplier. On biped3d (cap 30) the bounded minimum had
 #: ``T = 30.0`` to 1e-5 with ``w = 1``.
 TRANSIENT_PENALTY_WEIGHT = 1.0
+#: Horizon ``K`` of the penalised transient, in steps of the map: ``rho^K`` stays finite
+#: in floating point for ``rho < 1e6``, and a stable design with ``rho <= 0.9`` reaches
+#: its largest power norm well before (biped3d: at k = 1 or 2).
+TRANSIENT_HORIZON = 50
 #: Bracketing steps of one line search before it gives up.
 LINE_SEARCH_STEPS = 30
 
@@ -84,15 +91,16 @@ def radius_gradient(A: ArrayLike, dA: ArrayLike) -> tuple[float, FloatArray]:
 
 
 def transient_gradient(A: ArrayLike, dA: ArrayLike) -> tuple[float, FloatArray]:
-    """``max_k ||A^k||_2`` and its gradient ``(p,)`` along ``dA`` ``(p, n, n)``.
+    """The transient ``T(A)`` and its gradient ``(p,)`` along ``dA`` ``(p, n, n)``.
 
-    The maximum is :func:`~synth.synthesis.bmi.transient_bound`'s; the gradient is the
-    module docstring's sum. At a tie of powers or of singular values it is one element of
-    the Clarke subdifferential, as in :func:`radius_gradient`.
+    ``T(A) = max_{1 <= k <= TRANSIENT_HORIZON} ||A^k||_2``, the maximum of
+    :func:`~synth.synthesis.bmi.transient_bound` over the horizon; the gradient is the
+    module docstring's sum. At a tie of powers or of singular values it is one element
+    of the Clarke subdifferential, as in :func:`radius_gradient`.
     """
     A = np.asarray(A, dtype=float)
     dA = np.asarray(dA, dtype=float)
-    T, k = transient_bound(A)
+    T, k = transient_bound(A, max_power=TRANSIENT_HORIZON)
     powers = [np.eye(A.shape[0])]
     for _ in range(k):
         powers.append(powers[-1] @ A)
@@ -107,7 +115,8 @@ def bounded_radius_gradient(
 ) -> tuple[float, FloatArray]:
     """``rho(A) + weight max(0, log(T(A) / cap))`` and its gradient ``(p,)`` along ``dA``.
 
-    ``T(A) = max_k ||A^k||_2`` (module docstring); ``dA`` is ``(p, n, n)``.
+    ``T(A) = max_{1 <= k <= TRANSIENT_HORIZON} ||A^k||_2`` (module docstring); ``dA`` is
+    ``(p, n, n)``.
 
     Raises:
         SynthesisError: ``cap`` is not a number > 0.
@@ -116,6 +125,8 @@ def bounded_radius_gradient(
         raise SynthesisError(f"bounded_radius_gradient: transient cap {cap:g} must be > 0")
     rho, grad = radius_gradient(A, dA)
     T, dT = transient_gradient(A, dA)
+    if not math.isfinite(T):  # rho >= 1e6: the line search shortens the step
+        return math.inf, np.zeros_like(grad)
     if T <= cap:
         return rho, grad
     return rho + weight * math.log(T / cap), grad + weight * dT / T
