@@ -580,6 +580,13 @@ def synthesize_controller(
             require_trace_kappa(model.name, "controller", options.kappa, p0.A)
         found = problem.bfgs(theta0, {"bfgs": "rho"}.get(options.method, options.method))
         theta_final = problem.regauged(theta0 + basis @ found.x)
+        # BFGS ran on the start's mesh: the final A keeps tol on a mesh of its own loop
+        # (biped3d's bounded design: rho 1.6e-4 off the CVODES route on the start's mesh,
+        # 1.2e-6 on its own; a nearly defective pair, eigenvalue condition 2.7e5)
+        controller = tracker.lin.controller.with_parameters(xi=problem.xi(theta_final))
+        why = tracker.refine(theta_final, options.tol, controller, None)
+        if why:
+            raise SynthesisError(f"{model.name}: the BFGS design's final Jacobian: {why}")
         A_final = tracker.point(theta_final).A
         if trace:
             W_last = trace_rate(A_final, options.kappa).W
