@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-yaw-measurements", action="store_true")
     parser.add_argument("--strides", type=int, default=30)
     parser.add_argument("--out", help="also write the design result file here")
-    parser.add_argument("--compare", action="store_true", help="screening vs BFGS vs trace vs BMI")
+    parser.add_argument("--compare", action="store_true", help="the five controller syntheses")
     parser.add_argument("--screen-starts", type=int, default=6)
     parser.add_argument("--screen-evaluations", type=int, default=2000)
     parser.add_argument("--bfgs-evaluations", type=int, default=300)
