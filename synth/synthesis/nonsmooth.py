@@ -17,9 +17,8 @@ defective matrix whose powers first grow (Burke, Lewis & Overton). The bounded o
 ``rho(A) + w max(0, log(T(A) / cap))``, ``T(A) = max_{1 <= k <= K} ||A^k||_2``, holds
 the transient to ``cap`` as an exact penalty. The horizon ``K`` keeps ``T`` finite at an
 unstable start (there the penalty is about ``K log rho``, a steep pull towards
-stability). ``T`` is as nonsmooth as ``rho`` and as cheap to
-differentiate: at the maximising power ``k``, with ``(u, v)`` the top singular pair of
-``A^k``,
+stability). ``T`` is as nonsmooth as ``rho`` and as cheap to differentiate: at the
+maximising power ``k``, with ``(u, v)`` the top singular pair of ``A^k``,
 
     d ||A^k||_2 / d theta_i = sum_{j<k} (A^j^T u)^T dA_i (A^(k-1-j) v).
 
@@ -61,7 +60,7 @@ ARMIJO = 1e-4
 WOLFE = 0.5
 #: Weight ``w`` of the transient penalty ``w log(T / cap)`` against ``rho``: exact once
 #: it exceeds the constraint's multiplier. On biped3d (cap 30) the bounded minimum had
-#: ``T = 30.0`` to 1e-5 with ``w = 1``.
+#: ``T`` 29.993 with ``w = 1``: the cap holds.
 TRANSIENT_PENALTY_WEIGHT = 1.0
 #: Horizon ``K`` of the penalised transient, in steps of the map: ``rho^K`` stays finite
 #: in floating point for ``rho < 1e6``, and a stable design with ``rho <= 0.9`` reaches
@@ -101,6 +100,8 @@ def transient_gradient(A: ArrayLike, dA: ArrayLike) -> tuple[float, FloatArray]:
     A = np.asarray(A, dtype=float)
     dA = np.asarray(dA, dtype=float)
     T, k = transient_bound(A, max_power=TRANSIENT_HORIZON)
+    if not math.isfinite(T):  # rho >= 1e6: no gradient (and no SVD of inf)
+        return T, np.zeros(dA.shape[0])
     powers = [np.eye(A.shape[0])]
     for _ in range(k):
         powers.append(powers[-1] @ A)
