@@ -383,7 +383,9 @@ def test_biped3d_trace_rate_descent_certifies_its_bound(biped3d: tuple, tmp_path
     from synth.synthesis.trace import trace_rate
 
     model, orbit, lin = biped3d
-    options = ControllerOptions(method="trace", bfgs_evaluations=6, kappa=900.0)
+    # tol 1e-6 keeps the six steps within the fixture's mesh: the final Jacobian is not
+    # re-prepared (23 s of suite time; the re-prepare runs in every bench.design design)
+    options = ControllerOptions(method="trace", bfgs_evaluations=6, kappa=900.0, tol=1e-6)
     result = synthesize_controller(lin, orbit, options)
     history = result.notes["bfgs"]["history"]
     assert len(history) >= 2 and all(b <= a for a, b in zip(history, history[1:], strict=False))
