@@ -454,23 +454,23 @@ class _ControllerProblem:
         why = self.tracker.refine(theta, self.options.tol, controller, None)
         return not why, why
 
-    def bfgs(self, theta0: FloatArray, objective: str) -> BFGSResult:
+    def bfgs(self, theta0: FloatArray) -> BFGSResult:
         """BFGS over ``theta0 + N phi`` on the true rho (bounded or not) or a certified rate.
 
-        ``objective`` is ``"rho"`` (the nonsmooth baseline), ``"bounded"`` (rho with
-        ``max_k ||A11^k||_2 <= sqrt(kappa)`` as an exact penalty) or ``"trace"``
-        (``gamma_kappa`` with ``options.kappa``). Each evaluation is the true (reduced)
-        A11 and its sensitivities; a point over the feedback cap, or where the outputs
-        are singular on the orbit, counts as ``inf`` (the line search then shortens the
-        step).
+        The objective is the options' method: ``"bfgs"`` (the true rho, the nonsmooth
+        baseline), ``"bounded"`` (rho with ``max_k ||A11^k||_2 <= sqrt(kappa)`` as an
+        exact penalty) or ``"trace"`` (``gamma_kappa`` with ``options.kappa``). Each
+        evaluation is the true (reduced) A11 and its sensitivities; a point over the
+        feedback cap, or where the outputs are singular on the orbit, counts as ``inf``
+        (the line search then shortens the step).
         """
         basis, lin, kappa = self.basis, self.tracker.lin, self.options.kappa
-        budget = self.options.bfgs_evaluations
+        budget, method = self.options.bfgs_evaluations, self.options.method
         label = {
-            "rho": "rho",
+            "bfgs": "rho",
             "bounded": f"rho, transient <= {math.sqrt(kappa):.4g}",
             "trace": f"trace-certified rate (kappa {kappa:g})",
-        }[objective]
+        }[method]
 
         def evaluate(phi: FloatArray) -> tuple[float, FloatArray]:
             xi = self.xi(theta0 + basis @ phi)
@@ -482,9 +482,9 @@ class _ControllerProblem:
                 return math.inf, np.zeros(basis.shape[1])
             A = self.reduce(sens.value)
             dA = np.tensordot(basis.T, self.reduce(sens.derivatives), axes=1)
-            if objective == "rho":
+            if method == "bfgs":
                 return radius_gradient(A, dA)
-            if objective == "bounded":
+            if method == "bounded":
                 return bounded_radius_gradient(A, dA, math.sqrt(kappa))
             rate = trace_rate(A, kappa, dA)
             return rate.rate, rate.gradient
@@ -578,7 +578,7 @@ def synthesize_controller(
         trace = options.method == "trace"
         if trace:
             require_trace_kappa(model.name, "controller", options.kappa, p0.A)
-        found = problem.bfgs(theta0, {"bfgs": "rho"}.get(options.method, options.method))
+        found = problem.bfgs(theta0)
         theta_final = problem.regauged(theta0 + basis @ found.x)
         # BFGS ran on the start's mesh: the final A keeps tol on a mesh of its own loop
         # (biped3d's bounded design: rho 1.6e-4 off the CVODES route on the start's mesh,
@@ -594,15 +594,12 @@ def synthesize_controller(
                 f"BFGS on the trace-certified rate (kappa {options.kappa:g}): {found.reason}"
                 f" (rate {found.value:.6g})"
             )
-        elif options.method == "bounded":
-            W_last, _ = certified_weight(A_final, options.kappa)
-            reason = (
-                f"BFGS on the true rho with max_k ||A11^k|| <= {math.sqrt(options.kappa):.4g}:"
-                f" {found.reason} (objective {found.value:.6g})"
-            )
         else:
             W_last, _ = certified_weight(A_final, options.kappa)
-            reason = f"BFGS on the true rho: {found.reason} (rho {found.value:.6g})"
+            bounded = options.method == "bounded"
+            cap = f" with max_k ||A11^k|| <= {math.sqrt(options.kappa):.4g}" if bounded else ""
+            value = "objective" if bounded else "rho"
+            reason = f"BFGS on the true rho{cap}: {found.reason} ({value} {found.value:.6g})"
         converged = found.value <= options.target_radius
         bfgs_notes = {
             "evaluations": found.evaluations,
