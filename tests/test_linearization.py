@@ -79,6 +79,9 @@ KERNEL_SENSITIVITY_RTOL = 1e-11
 #: Repeatability of the CVODES route (reltol = abstol = 1e-12, accuracy ~4e-10 on Phi)
 #: between runs whose other blocks differ.
 CVODES_REPEAT_RTOL = 1e-8
+#: The compiled orbit terms against the same SX graph in CasADi's virtual machine: the
+#: same IEEE operations (no fast-math), so round-off only, relative to each output's size.
+COMPILED_TERMS_RTOL = 1e-12
 #: theta of the normal equations vs the SVD least squares for O(1) parameters under
 #: signed-permutation maps (Gram matrix 2 I): round-off.
 PARAMETER_FIT_ATOL = 1e-14
@@ -161,6 +164,24 @@ def fivelink() -> tuple:
         orbit, measurement=measurement, gains=gains, tol=COLLOCATION_TOL
     )
     return model, orbit, observer, gains, lin
+
+
+def test_compiled_orbit_terms_equal_the_sx_graph(fivelink: tuple) -> None:
+    from synth.analysis.orbit_terms import compiled_orbit_terms, orbit_terms_function
+
+    model, orbit, *_ = fivelink
+    domain = orbit.domain
+    K = orbit.controller.curves[domain].coefficients.shape[1]
+    args = orbit.controller.parameter_arguments(domain)[1:]  # C, range, gains, p
+    rng = np.random.default_rng(5)
+    x = orbit.x0 + 0.1 * rng.standard_normal(model.n_x)
+    v, u = rng.standard_normal(model.n_q), rng.standard_normal(model.n_u)
+    ours = compiled_orbit_terms(model, domain, K)(x, v, u, *args)
+    ref = orbit_terms_function(model, domain, K)(x, v, u, *args)
+    assert len(ours) == len(ref) == 7
+    for a, b in zip(ours, ref, strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        assert np.max(np.abs(a - b)) <= COMPILED_TERMS_RTOL * max(np.max(np.abs(b)), 1.0)
 
 
 def test_fivelink_state_jacobian_matches_fd(fivelink: tuple) -> None:

@@ -2,23 +2,30 @@
 
 Per state of the orbit: the closed-loop field, ``F_x``, ``F_u``, ``G = N M^-1 B``, ``W``,
 ``Y``, ``Yd`` and the measurement Jacobian ``C`` (notation of
-:mod:`synth.analysis.linearization`), evaluated by mapped calls of plain SX graphs in
-CasADi's virtual machine (nothing is compiled), plus the closed-loop field for the
-nominal integration.
+:mod:`synth.analysis.linearization`), evaluated by mapped calls, plus the closed-loop
+field for the nominal integration. The large term function of an actuated model is
+compiled (cached beside the model; its mapped calls are ~8x faster than CasADi's virtual
+machine on biped3d, which dominated every linearization); the small ones (the measurement
+Jacobian, the passive model) are plain SX graphs built once per process.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from modelgen.compiler import LARGE_FUNCTION_FLAGS
 from modelgen.runtime import GeneratedModel
+from synth.control.compiled import compiled_function
 from synth.control.virtual_constraints import chebyshev_series_function, compiled_closed_loop
 
 __all__ = [
     "orbit_terms_function",
+    "compiled_orbit_terms",
+    "measurement_jacobian_function",
     "passive_terms_function",
     "node_terms",
     "mapped_outputs",
@@ -28,20 +35,22 @@ __all__ = [
 Array = np.ndarray
 
 
-def orbit_terms_function(
-    model: GeneratedModel, domain: str, measurement: Any, K: int
-) -> ca.Function:
-    """SX ``(x, v, u, C, range, gains, p) -> (M, R_x, N, B_x, Y, Yd, r[, C_h])``.
+#: SX functions of this process, by (model hash, kind, domain, measurement key): building
+#: one (symbolic Jacobians of M and h) costs more than evaluating it on a whole mesh.
+_SX_FUNCTIONS: dict[tuple[str, ...], ca.Function] = {}
+
+
+def orbit_terms_function(model: GeneratedModel, domain: str, K: int) -> ca.Function:
+    """SX ``(x, v, u, C, range, gains, p) -> (M, R_x, N, B_x, Y, Yd, r)``.
 
     At a state ``x`` with acceleration ``v = ddq`` ``(n_q,)`` and torques ``u``: ``M``
     ``(n_q, n_q)``; ``R_x = d(B u - h - M v)/dx`` at fixed ``(v, u)`` ``(n_q, n_x)`` (so
     ``d ddq/dx = M^-1 R_x``: the derivative of the dynamics without a symbolic solve);
     ``N = I - q*' dtau/dq``; ``B_x = d(N v + b)/dx`` at fixed ``v``, ``b = -(q*'' tau'^2 +
     q*' bias)`` (so ``d y''/dx = B_x + N d ddq/dx``); ``Y = dy/dx``, ``Yd = dy'/dx``
-    ``(n_q, n_x)``; ``r = y'' + k1 y' + k0 y`` ``(n_q,)`` (zero on an exact orbit) and,
-    with a ``measurement`` model (or ``None``), ``C_h = dh/dx`` ``(zeta, n_x)``. Everything
-    is a plain SX graph (derivatives of M and h in one direction each, no elimination), cheap to
-    evaluate in CasADi's virtual machine: no compilation is needed.
+    ``(n_q, n_x)``; ``r = y'' + k1 y' + k0 y`` ``(n_q,)`` (zero on an exact orbit).
+    A plain SX graph (derivatives of M and h in one direction each, no elimination);
+    :func:`compiled_orbit_terms` is its compiled form.
     """
     n, m = model.n_q, model.n_u
     Fm = model.casadi
@@ -67,24 +76,43 @@ def orbit_terms_function(
         ca.jacobian(dy, x),
         ddy + gains[1] * dy + gains[0] * y,
     ]
-    if measurement is not None:
-        outs.append(ca.jacobian(measurement.expression(model, q), x))
     return ca.Function(f"orbit_terms_{domain}", [x, v, u, C, rng, gains, p], outs)
 
 
-def passive_terms_function(
-    model: GeneratedModel, domain: str, measurement: Any = None
-) -> ca.Function:
-    """SX ``(x) -> (f, F_x[, C_h])`` of the unactuated model."""
-    n = model.n_q
-    x = ca.SX.sym("x", 2 * n)
-    q, dq = x[:n], x[n:]
-    Fm = model.casadi
-    f = ca.vertcat(dq, ca.solve(Fm[f"M_{domain}"](q), -Fm[f"h_{domain}"](q, dq, model.default_p)))
-    outs = [f, ca.jacobian(f, x)]
-    if measurement is not None:
-        outs.append(ca.jacobian(measurement.expression(model, q), x))
-    return ca.Function(f"passive_terms_{domain}", [x], outs)
+def compiled_orbit_terms(model: GeneratedModel, domain: str, K: int) -> ca.Function:
+    """:func:`orbit_terms_function` compiled (``-O1``: the function is large), cached by hash."""
+    return compiled_function(
+        model,
+        f"orbit_terms_{domain}",
+        f"{domain}:{K}",
+        lambda: orbit_terms_function(model, domain, K),
+        Path(__file__),
+        flags=LARGE_FUNCTION_FLAGS,
+    )
+
+
+def measurement_jacobian_function(model: GeneratedModel, measurement: Any) -> ca.Function:
+    """SX ``x -> C_h = dh/dx`` ``(zeta, n_x)`` of a measurement model (built once)."""
+    memo = (model.meta["hash"], "measurement", measurement.key())
+    if memo not in _SX_FUNCTIONS:
+        x = ca.SX.sym("x", model.n_x)
+        C_h = ca.jacobian(measurement.expression(model, x[: model.n_q]), x)
+        _SX_FUNCTIONS[memo] = ca.Function("measurement_jacobian", [x], [C_h])
+    return _SX_FUNCTIONS[memo]
+
+
+def passive_terms_function(model: GeneratedModel, domain: str) -> ca.Function:
+    """SX ``(x) -> (f, F_x)`` of the unactuated model (built once)."""
+    memo = (model.meta["hash"], "passive", domain)
+    if memo not in _SX_FUNCTIONS:
+        n = model.n_q
+        x = ca.SX.sym("x", 2 * n)
+        q, dq = x[:n], x[n:]
+        Fm = model.casadi
+        ddq = ca.solve(Fm[f"M_{domain}"](q), -Fm[f"h_{domain}"](q, dq, model.default_p))
+        f = ca.vertcat(dq, ddq)
+        _SX_FUNCTIONS[memo] = ca.Function(f"passive_terms_{domain}", [x], [f, ca.jacobian(f, x)])
+    return _SX_FUNCTIONS[memo]
 
 
 def node_terms(
@@ -100,10 +128,10 @@ def node_terms(
     """
     count, nq, n = xs.shape[0], model.n_q, model.n_x
     if controller is None:
-        outs = mapped_outputs(passive_terms_function(model, domain, measurement), [xs.T])
+        outs = mapped_outputs(passive_terms_function(model, domain), [xs.T])
         terms = {"f": outs[0][..., 0], "F_x": outs[1]}
         if measurement is not None:
-            terms["C"] = outs[2]
+            terms["C"] = _measurement_jacobians(model, measurement, xs)
         return terms
     K = controller.curves[domain].coefficients.shape[1]
     loop = compiled_closed_loop(model, domain, K)
@@ -111,10 +139,9 @@ def node_terms(
     dx, u = mapped_outputs(loop, [xs.T, *args])[:2]
     dx, u = dx[..., 0], u[..., 0]
     curve_args = args[1:]  # C, range, gains, p
-    outs = mapped_outputs(
-        orbit_terms_function(model, domain, measurement, K), [xs.T, dx[:, nq:].T, u.T, *curve_args]
+    M, R_x, N, B_x, Y, Yd, r = mapped_outputs(
+        compiled_orbit_terms(model, domain, K), [xs.T, dx[:, nq:].T, u.T, *curve_args]
     )
-    M, R_x, N, B_x, Y, Yd, r = outs[:7]
     Minv = np.linalg.solve(
         M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2)
     )
@@ -136,8 +163,12 @@ def node_terms(
         "r": r[..., 0],
     }
     if measurement is not None:
-        terms["C"] = outs[7]
+        terms["C"] = _measurement_jacobians(model, measurement, xs)
     return terms
+
+
+def _measurement_jacobians(model: GeneratedModel, measurement: Any, xs: Array) -> Array:
+    return mapped_outputs(measurement_jacobian_function(model, measurement), [xs.T])[0]
 
 
 def mapped_outputs(fn: ca.Function, args: list[Any]) -> list[Array]:
