@@ -17,7 +17,9 @@ import shutil
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +32,11 @@ __all__ = [
     "compiler",
     "library_path",
     "compile_library",
+    "LibrarySource",
     "cached_library",
+    "cached_libraries",
     "casadi_library",
+    "casadi_libraries",
     "casadi_source",
     "ctypes_library",
 ]
@@ -98,16 +103,11 @@ def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS
     return time.perf_counter() - start
 
 
-def cached_library(
-    directory: Path,
-    name: str,
-    generate: Callable[[], str],
-    key: str | None = None,
-    flags: tuple[str, ...] = C_FLAGS,
-) -> Path:
-    """Path of the compiled library ``name``, generating and compiling its C text if needed.
+@dataclass(frozen=True)
+class LibrarySource:
+    """One library for :func:`cached_libraries`.
 
-    Args:
+    Attributes:
         directory: Package folder; the library goes to ``directory/_build``.
         name: Library name (a C identifier).
         generate: Returns the complete C text.
@@ -115,27 +115,109 @@ def cached_library(
             ``None``: the text itself is hashed, which needs ``generate`` on every first
             load in a process but can never be stale.
         flags: Compiler flags (``C_FLAGS`` or ``LARGE_FUNCTION_FLAGS``); part of the key.
+    """
+
+    directory: Path
+    name: str
+    generate: Callable[[], str]
+    key: str | None = None
+    flags: tuple[str, ...] = C_FLAGS
+
+
+def cached_libraries(sources: Sequence[LibrarySource]) -> list[Path]:
+    """Paths of the compiled libraries of ``sources``, compiling the missing ones at once.
+
+    The C texts are generated one after the other (CasADi's code generation holds the
+    GIL); the compiler runs one process per core, so the libraries of a model's domains
+    build in the time of the largest.
 
     Returns:
-        ``directory/_build/<name>-<hash>.so``, compiled (atomically) if it was missing.
+        ``directory/_build/<name>-<hash>.so`` per source, in order.
+
+    Raises:
+        BuildError: A compile failed (the first failure's line, after the others ended);
+            no C file of a failed library stays behind.
     """
-    text = None
-    if key is None:
-        text = generate()
-        key = text
-    digest = hashlib.sha256((key + " ".join(flags)).encode()).hexdigest()[:16]
-    lib = Path(directory) / "_build" / f"{name}-{digest}.so"
-    if not lib.exists():
-        text = generate() if text is None else text
+    paths: list[Path] = []
+    pending: dict[Path, tuple[LibrarySource, str | None]] = {}
+    for source in sources:
+        text = None
+        key = source.key
+        if key is None:
+            text = source.generate()
+            key = text
+        digest = hashlib.sha256((key + " ".join(source.flags)).encode()).hexdigest()[:16]
+        lib = Path(source.directory) / "_build" / f"{source.name}-{digest}.so"
+        paths.append(lib)
+        if not lib.exists() and lib not in pending:
+            pending[lib] = (source, text)
+    jobs = []
+    for lib, (source, text) in pending.items():
+        text = source.generate() if text is None else text
         lib.parent.mkdir(parents=True, exist_ok=True)
         c_file = lib.with_suffix(".c")
         c_file.write_text(text)
-        try:
-            compile_library(c_file, lib, flags)
-        except BuildError:
+        jobs.append((c_file, lib, source.flags))
+    if jobs:
+        with ThreadPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as pool:
+            futures = [pool.submit(compile_library, *job) for job in jobs]
+        failures = [(job, f.exception()) for job, f in zip(jobs, futures, strict=True)]
+        failed = [(job, error) for job, error in failures if error is not None]
+        for (c_file, _, _), _ in failed:
             c_file.unlink()  # nothing half-built stays behind
-            raise
-    return lib
+        if failed:
+            raise failed[0][1]
+    return paths
+
+
+def cached_library(
+    directory: Path,
+    name: str,
+    generate: Callable[[], str],
+    key: str | None = None,
+    flags: tuple[str, ...] = C_FLAGS,
+) -> Path:
+    """Path of the compiled library ``name`` (:func:`cached_libraries` of one source)."""
+    return cached_libraries([LibrarySource(directory, name, generate, key, flags)])[0]
+
+
+def casadi_libraries(
+    directory: Path,
+    functions: Sequence[tuple[str, Callable[[], Any], str | None]],
+    flags: tuple[str, ...] = C_FLAGS,
+    options: dict[str, Any] | None = None,
+) -> list[Any]:
+    """Load compiled CasADi functions, compiling the missing ones at once.
+
+    Args:
+        directory: Package folder; the libraries go to ``directory/_build``.
+        functions: ``(name, build, key)`` each: the function name (a C identifier), a
+            callable returning the ``casadi.Function`` to generate, and the cache key (as
+            in :class:`LibrarySource`).
+        flags: Compiler flags (``C_FLAGS`` or ``LARGE_FUNCTION_FLAGS``); part of the key.
+        options: Options of ``casadi.external`` (e.g. ``{"enable_fd": True}``).
+
+    Returns:
+        One ``casadi.external`` per entry, loaded by explicit path.
+    """
+    import casadi as ca
+
+    def source(build: Callable[[], Any]) -> Callable[[], str]:
+        return lambda: casadi_source([build()])
+
+    libs = cached_libraries(
+        [
+            LibrarySource(directory, name, source(build), key, flags)
+            for name, build, key in functions
+        ]
+    )
+    loaded = []
+    for (name, _, _), lib in zip(functions, libs, strict=True):
+        memo = (lib, tuple(sorted((options or {}).items())))
+        if memo not in _LOADED:
+            _LOADED[memo] = ca.external(name, str(lib), options or {})
+        loaded.append(_LOADED[memo])
+    return loaded
 
 
 def casadi_library(
@@ -146,29 +228,8 @@ def casadi_library(
     flags: tuple[str, ...] = C_FLAGS,
     options: dict[str, Any] | None = None,
 ) -> Any:
-    """Load the compiled CasADi function ``name``, generating and compiling it if needed.
-
-    Args:
-        directory: Package folder; the library goes to ``directory/_build``.
-        name: Function name, a C identifier.
-        build: Returns the ``casadi.Function`` to generate.
-        key: As in :func:`cached_library`.
-        flags: Compiler flags (``C_FLAGS`` or ``LARGE_FUNCTION_FLAGS``); part of the key.
-        options: Options of ``casadi.external`` (e.g. ``{"enable_fd": True}``).
-
-    Returns:
-        A ``casadi.external`` loaded by explicit path.
-    """
-    import casadi as ca
-
-    lib = cached_library(directory, name, lambda: casadi_source([build()]), key, flags)
-    memo = (lib, tuple(sorted((options or {}).items())))
-    cached = _LOADED.get(memo)
-    if cached is not None:
-        return cached
-    function = ca.external(name, str(lib), options or {})
-    _LOADED[memo] = function
-    return function
+    """Load the compiled CasADi function ``name`` (:func:`casadi_libraries` of one)."""
+    return casadi_libraries(directory, [(name, build, key)], flags, options)[0]
 
 
 def ctypes_library(path: Path, signatures: Mapping[str, tuple[Any, list[Any]]]) -> ctypes.CDLL:

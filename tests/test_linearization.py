@@ -176,7 +176,7 @@ def test_compiled_orbit_terms_equal_the_sx_graph(fivelink: tuple) -> None:
     rng = np.random.default_rng(5)
     x = orbit.x0 + 0.1 * rng.standard_normal(model.n_x)
     v, u = rng.standard_normal(model.n_q), rng.standard_normal(model.n_u)
-    ours = compiled_orbit_terms(model, domain, K)(x, v, u, *args)
+    ours = compiled_orbit_terms(model, {domain: K})[domain](x, v, u, *args)
     ref = orbit_terms_function(model, domain, K)(x, v, u, *args)
     assert len(ours) == len(ref) == 7
     for a, b in zip(ours, ref, strict=True):

@@ -19,7 +19,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import simpson, solve_ivp
 
-from modelgen.compiler import cached_library
+from modelgen.compiler import LibrarySource, cached_libraries, cached_library
 from modelgen.errors import BuildError
 from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_observer
 from synth.control.virtual_constraints import DecouplingSingular
@@ -321,3 +321,26 @@ def test_compile_failure_is_one_line_and_leaves_nothing(tmp_path: Path) -> None:
     message = str(info.value)
     assert "\n" not in message and "broken" in message
     assert not list((tmp_path / "_build").iterdir())
+
+
+def test_libraries_compile_together_and_a_failure_leaves_only_the_good_ones(
+    tmp_path: Path,
+) -> None:
+    """A batch compiles every missing library; a broken one is named, the others build."""
+    good = "double f(double x) { return 2 * x; }\n"
+    sources = [
+        LibrarySource(tmp_path, "good", lambda: good, key="g"),
+        LibrarySource(tmp_path, "broken", lambda: "int f(void) { return }\n", key="b"),
+        LibrarySource(tmp_path, "also_good", lambda: good, key="a"),
+    ]
+    with pytest.raises(BuildError) as info:
+        cached_libraries(sources)
+    message = str(info.value)
+    assert "\n" not in message and "broken" in message
+    built = sorted(p.name.split("-")[0] for p in (tmp_path / "_build").glob("*.so"))
+    assert built == ["also_good", "good"]
+    assert not list((tmp_path / "_build").glob("broken*"))
+    # cached now: the same sources without the broken one give the same paths, no compile
+    paths = cached_libraries([sources[0], sources[2]])
+    assert [p.exists() for p in paths] == [True, True]
+    assert paths[0] == cached_library(tmp_path, "good", lambda: good, key="g")

@@ -11,6 +11,8 @@ Jacobian, the passive model) are plain SX graphs built once per process.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +21,7 @@ import numpy as np
 
 from modelgen.compiler import LARGE_FUNCTION_FLAGS
 from modelgen.runtime import GeneratedModel
-from synth.control.compiled import compiled_function
+from synth.control.compiled import compiled_functions
 from synth.control.virtual_constraints import chebyshev_series_function, compiled_closed_loop
 
 __all__ = [
@@ -79,16 +81,19 @@ def orbit_terms_function(model: GeneratedModel, domain: str, K: int) -> ca.Funct
     return ca.Function(f"orbit_terms_{domain}", [x, v, u, C, rng, gains, p], outs)
 
 
-def compiled_orbit_terms(model: GeneratedModel, domain: str, K: int) -> ca.Function:
-    """:func:`orbit_terms_function` compiled (``-O1``: the function is large), cached by hash."""
-    return compiled_function(
-        model,
-        f"orbit_terms_{domain}",
-        f"{domain}:{K}",
-        lambda: orbit_terms_function(model, domain, K),
-        Path(__file__),
-        flags=LARGE_FUNCTION_FLAGS,
-    )
+def compiled_orbit_terms(
+    model: GeneratedModel, series_lengths: Mapping[str, int]
+) -> dict[str, ca.Function]:
+    """:func:`orbit_terms_function` of each domain ``{domain: K}``, compiled, cached by hash.
+
+    The domains compile at once (``-O1``: the functions are large).
+    """
+    functions = [
+        (f"orbit_terms_{d}", f"{d}:{K}", functools.partial(orbit_terms_function, model, d, K))
+        for d, K in series_lengths.items()
+    ]
+    compiled = compiled_functions(model, functions, Path(__file__), flags=LARGE_FUNCTION_FLAGS)
+    return dict(zip(series_lengths, compiled, strict=True))
 
 
 def measurement_jacobian_function(model: GeneratedModel, measurement: Any) -> ca.Function:
@@ -139,8 +144,10 @@ def node_terms(
     dx, u = mapped_outputs(loop, [xs.T, *args])[:2]
     dx, u = dx[..., 0], u[..., 0]
     curve_args = args[1:]  # C, range, gains, p
+    series_lengths = {d: c.coefficients.shape[1] for d, c in controller.curves.items()}
     M, R_x, N, B_x, Y, Yd, r = mapped_outputs(
-        compiled_orbit_terms(model, domain, K), [xs.T, dx[:, nq:].T, u.T, *curve_args]
+        compiled_orbit_terms(model, series_lengths)[domain],
+        [xs.T, dx[:, nq:].T, u.T, *curve_args],
     )
     Minv = np.linalg.solve(
         M, np.concatenate([np.broadcast_to(model.B, (count, *model.B.shape)), R_x], axis=2)

@@ -13,6 +13,7 @@ biped3d with 15 IMU angles. The augmented state is x_a = (x, e) with e = x - x_h
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from modelgen.runtime import FastCall, GeneratedModel
-from synth.control.compiled import compiled_function
+from synth.control.compiled import compiled_functions
 from synth.control.virtual_constraints import (
     VirtualConstraintController,
     control_expressions,
@@ -229,16 +230,16 @@ class Observer:
         return Observer(controller, self.measurement, self.gains)
 
     def function(self, domain: str) -> ca.Function:
-        """The compiled augmented closed loop of ``domain``."""
+        """The compiled augmented closed loop of ``domain`` (every domain compiles at once)."""
         if domain not in self._functions:
-            K = self.controller.curves[domain].coefficients.shape[1]
-            self._functions[domain] = compiled_function(
-                self.model,
-                f"augmented_{domain}",
-                f"{domain}:{K}:{self.measurement.key()}",
-                lambda: augmented_function(self.model, domain, K, self.measurement),
-                Path(__file__),
-            )
+            domains = list(self.controller.curves)
+            functions = []
+            for d in domains:
+                K = self.controller.curves[d].coefficients.shape[1]
+                build = functools.partial(augmented_function, self.model, d, K, self.measurement)
+                functions.append((f"augmented_{d}", f"{d}:{K}:{self.measurement.key()}", build))
+            compiled = compiled_functions(self.model, functions, Path(__file__))
+            self._functions.update(zip(domains, compiled, strict=True))
         return self._functions[domain]
 
     def evaluate(self, domain: str, x: np.ndarray, x_hat: np.ndarray) -> dict[str, np.ndarray]:

@@ -39,6 +39,7 @@ __all__ = [
     "plant_loop",
     "observer_loop",
     "loop_definition",
+    "loop_domains",
 ]
 
 #: The scalar outputs of ``probe`` before the decoupling matrix.
@@ -326,3 +327,14 @@ def loop_definition(
             push_points,
         )
     return None
+
+
+def loop_domains(model: GeneratedModel, controller: Controller | None) -> tuple[str, ...]:
+    """The domains :func:`loop_definition` defines a loop of ``controller`` in."""
+    if controller is None:
+        return model.domains
+    if isinstance(controller, Observer):
+        return tuple(controller.controller.curves)
+    if isinstance(controller, VirtualConstraintController):
+        return tuple(controller.curves)
+    return ()

@@ -23,6 +23,7 @@ import ctypes
 import functools
 import hashlib
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,7 @@ import scipy
 # key holds scipy's version, so another release regenerates the library)
 from scipy.integrate._ivp import dop853_coefficients as dop853
 
-from modelgen.compiler import cached_library, casadi_source, ctypes_library
+from modelgen.compiler import LibrarySource, cached_libraries, casadi_source, ctypes_library
 from modelgen.emit import render_template
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller
@@ -53,6 +54,7 @@ __all__ = [
     "CompiledLoop",
     "compiled_loop",
     "loop_library",
+    "loop_libraries",
 ]
 
 TEMPLATE = "c/hybrid_stepper.c.jinja"
@@ -342,27 +344,51 @@ def compiled_loop(
     unforced model with parameters ``p``; ``push_points``: the points external forces push
     (a separate library). ``None`` if the controller has no loop definition
     (:func:`synth.sim.loops.loop_definition`).
-    The library is compiled on first use (a few seconds) and cached by content hash under
-    ``<package>/_build``; loaded libraries are shared by the threads of a process.
+    The library is compiled on first use (seconds; the other domains' libraries compile
+    beside it, one compiler per core, since a walk needs them all) and cached by content
+    hash under ``<package>/_build``; loaded libraries are shared by the threads of a
+    process.
     """
     definition = loops.loop_definition(model, controller, domain, p, push_points)
     if definition is None:
         return None
-    return CompiledLoop(loop_library(model, definition), definition)
+    others = [
+        loops.loop_definition(model, controller, d, p, push_points)
+        for d in loops.loop_domains(model, controller)
+        if d != domain
+    ]
+    libraries = loop_libraries(model, [definition, *(d for d in others if d is not None)])
+    return CompiledLoop(libraries[0], definition)
+
+
+def loop_libraries(
+    model: GeneratedModel, definitions: list[LoopDefinition], directory: Path | None = None
+) -> list[Path]:
+    """The compiled libraries of ``definitions``, the missing ones generated and compiled.
+
+    They live under ``directory/_build`` (default: the model's package) by content hash;
+    the missing ones compile at once (:func:`modelgen.compiler.cached_libraries`).
+    """
+    source_key = _source_key()
+
+    def generate(definition: LoopDefinition) -> Callable[[], str]:
+        return lambda: _c_text(model, definition)
+
+    sources = [
+        LibrarySource(
+            directory or model.package_dir,
+            d.name,
+            generate(d),
+            model.meta["hash"] + source_key + d.name + d.key,
+        )
+        for d in definitions
+    ]
+    with _COMPILE_LOCK:  # threads asking for the same library wait for one compile
+        return cached_libraries(sources)
 
 
 def loop_library(
     model: GeneratedModel, definition: LoopDefinition, directory: Path | None = None
 ) -> Path:
-    """The compiled library of ``definition``, generated and compiled if not cached yet.
-
-    It lives under ``directory/_build`` (default: the model's package) by content hash.
-    """
-    key = model.meta["hash"] + _source_key() + definition.name + definition.key
-    with _COMPILE_LOCK:  # threads asking for the same library wait for one compile
-        return cached_library(
-            directory or model.package_dir,
-            definition.name,
-            lambda: _c_text(model, definition),
-            key,
-        )
+    """The compiled library of ``definition`` (:func:`loop_libraries` of one)."""
+    return loop_libraries(model, [definition], directory)[0]
