@@ -494,6 +494,11 @@ def test_structured_outputs_and_settings(tmp_path) -> None:
     bad.write_text("[controller]\nkappa = -1.0\n")
     with pytest.raises(DesignSettingsError, match=r"bad.toml: controller.kappa: must be > 0"):
         load_settings(bad)
+    bad.write_text("[controller]\nkappa = 0.5\n")  # positive, but I <= W <= kappa I is empty
+    with pytest.raises(DesignSettingsError, match=r"bad.toml: controller: controller kappa must"):
+        load_settings(bad)
+    with pytest.raises(InvalidInput, match="controller kappa must be a finite number >= 1"):
+        ControllerOptions(method="bounded", kappa=-4.0)
     bad.write_text('[controller]\nmethod = "newton"\n')
     with pytest.raises(DesignSettingsError, match=r"bad.toml: controller: controller method must"):
         load_settings(bad)

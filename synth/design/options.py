@@ -194,6 +194,9 @@ class ControllerOptions:
                 f"controller settling_time must be a finite number > 0 s, got "
                 f"{self.settling_time!r}"
             )
+        if not (math.isfinite(self.kappa) and self.kappa >= 1):
+            # I <= W <= kappa I needs kappa >= 1; the bounded method's cap is sqrt(kappa)
+            raise InvalidInput(f"controller kappa must be a finite number >= 1, got {self.kappa!r}")
 
 
 @dataclass(frozen=True)
