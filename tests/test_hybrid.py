@@ -162,7 +162,7 @@ def test_simulate_steps_is_simulate_one_step_at_a_time(gait: Simulation) -> None
             walked.append(rec)
     assert len(walked) == 1
     with pytest.raises(InvalidInput, match="steps must be >= 1"):
-        list(simulate_steps(model, None, "stance", X_GAIT, steps=0))
+        simulate_steps(model, None, "stance", X_GAIT, steps=0)  # at the call, not on first use
 
 
 # ---------------------------------------------------------------- GuardNotReached

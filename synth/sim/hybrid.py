@@ -797,16 +797,20 @@ def simulate_steps(
         One :class:`StepRecord` per impact, in order.
 
     Raises:
+        InvalidInput: ``steps < 1`` (at the call, not at the first iteration).
         HybridSimulationError: From the iteration, when a step fails (the records of the
             steps before it have been yielded).
     """
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
-    x, t = np.asarray(x0, dtype=float), float(t0)
-    for k in range(1, steps + 1):
-        disturbances = () if pushes is None else tuple(pushes(k, t))
-        rec = simulate(
-            model, controller, domain, x, steps=1, t0=t, disturbances=disturbances, **options
-        ).steps[0]
-        yield rec
-        domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
+
+    def walk(domain: str, x: np.ndarray, t: float) -> Iterator[StepRecord]:
+        for k in range(1, steps + 1):
+            disturbances = () if pushes is None else tuple(pushes(k, t))
+            rec = simulate(
+                model, controller, domain, x, steps=1, t0=t, disturbances=disturbances, **options
+            ).steps[0]
+            yield rec
+            domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
+
+    return walk(domain, np.asarray(x0, dtype=float), float(t0))
