@@ -358,6 +358,45 @@ def test_bounded_bfgs_meets_the_transient_cap_at_the_least_rho() -> None:
         bounded_radius_gradient(A_of(0.0), dA, 0.0)
 
 
+def test_bounded_minimize_raises_the_penalty_until_the_cap_holds() -> None:
+    """Planted: ``rho = (x - 2)^2 + 0.1``, ``T = cap e^(x - 1)``, so the cap binds at
+    ``x* = 1`` with multiplier ``-rho'(1) = 2``. Weight 1 is below it (its minimum,
+    ``x = 1.5``, breaks the cap); weight 10 is above it (minimum at ``x*``)."""
+    from synth.synthesis.nonsmooth import (
+        TRANSIENT_CAP_RTOL,
+        TRANSIENT_PENALTY_GROWTH,
+        TRANSIENT_PENALTY_WEIGHT,
+        bfgs_minimize,
+        bounded_minimize,
+    )
+
+    cap = 30.0
+
+    def objective(weight: float):
+        def f(x: np.ndarray) -> tuple[float, np.ndarray]:
+            t = float(x[0])
+            value, slope = (t - 2.0) ** 2 + 0.1, 2.0 * (t - 2.0)
+            if t > 1.0:  # w log(T / cap) = w (t - 1)
+                value, slope = value + weight * (t - 1.0), slope + weight
+            return value, np.array([slope])
+
+        return f
+
+    def transient(x: np.ndarray) -> float:
+        return cap * float(np.exp(x[0] - 1.0))
+
+    alone = bfgs_minimize(objective(TRANSIENT_PENALTY_WEIGHT), np.zeros(1), max_evaluations=200)
+    assert float(alone.x[0]) == pytest.approx(1.5, abs=1e-6)  # the cap broken by e^0.5
+    result, weights = bounded_minimize(objective, transient, cap, np.zeros(1), max_evaluations=400)
+    assert weights == [
+        TRANSIENT_PENALTY_WEIGHT,
+        TRANSIENT_PENALTY_WEIGHT * TRANSIENT_PENALTY_GROWTH,
+    ]
+    assert transient(result.x) <= cap * (1 + TRANSIENT_CAP_RTOL)
+    assert float(result.x[0]) == pytest.approx(1.0, abs=1e-6), result.reason
+    assert result.evaluations <= 400 and len(result.history) == result.iterations + 2
+
+
 def test_extrapolated_steps_decrease_the_certified_rate_in_fewer_iterations() -> None:
     # A far-off planted start with a small trust radius: the plain trust region needs
     # many steps; extrapolating accepted steps along Delta reaches the target sooner,

@@ -71,11 +71,20 @@ from synth.design.tracking import (
 )
 from synth.errors import SynthesisError
 from synth.spectra import eigenvalues, spectral_radius
-from synth.synthesis.bmi import SENSITIVITY_RTOL, certified_weight, sensitivity_basis
+from synth.synthesis.bmi import (
+    SENSITIVITY_RTOL,
+    certified_weight,
+    sensitivity_basis,
+    transient_bound,
+)
 from synth.synthesis.iteration import IterationResult
 from synth.synthesis.nonsmooth import (
+    TRANSIENT_CAP_RTOL,
+    TRANSIENT_HORIZON,
+    TRANSIENT_PENALTY_WEIGHT,
     BFGSResult,
     bfgs_minimize,
+    bounded_minimize,
     bounded_radius_gradient,
     radius_gradient,
 )
@@ -454,49 +463,65 @@ class _ControllerProblem:
         why = self.tracker.refine(theta, self.options.tol, controller, None)
         return not why, why
 
-    def bfgs(self, theta0: FloatArray) -> BFGSResult:
+    def bfgs(self, theta0: FloatArray) -> tuple[BFGSResult, list[float]]:
         """BFGS over ``theta0 + N phi`` on the true rho (bounded or not) or a certified rate.
 
         The objective is the options' method: ``"bfgs"`` (the true rho, the nonsmooth
         baseline), ``"bounded"`` (rho with ``max_k ||A11^k||_2 <= sqrt(kappa)`` as an
-        exact penalty) or ``"trace"`` (``gamma_kappa`` with ``options.kappa``). Each
-        evaluation is the true (reduced) A11 and its sensitivities; a point over the
-        feedback cap, or where the outputs are singular on the orbit, counts as ``inf``
-        (the line search then shortens the step).
+        exact penalty, its weight raised until the cap holds:
+        :func:`~synth.synthesis.nonsmooth.bounded_minimize`) or ``"trace"``
+        (``gamma_kappa`` with ``options.kappa``). Each evaluation is the true (reduced)
+        A11 and its sensitivities; a point over the feedback cap, or where the outputs
+        are singular on the orbit, counts as ``inf`` (the line search then shortens the
+        step).
+
+        Returns:
+            The result (``x`` is ``phi``) and the penalty weights used (bounded only).
         """
         basis, lin, kappa = self.basis, self.tracker.lin, self.options.kappa
         budget, method = self.options.bfgs_evaluations, self.options.method
-        label = {
-            "bfgs": "rho",
-            "bounded": f"rho, transient <= {math.sqrt(kappa):.4g}",
-            "trace": f"trace-certified rate (kappa {kappa:g})",
-        }[method]
+        cap = math.sqrt(kappa)
 
-        def evaluate(phi: FloatArray) -> tuple[float, FloatArray]:
-            xi = self.xi(theta0 + basis @ phi)
-            try:
-                if feedback_measure(lin, xi) > self.limit:
+        def objective(weight: float) -> Callable[[FloatArray], tuple[float, FloatArray]]:
+            def evaluate(phi: FloatArray) -> tuple[float, FloatArray]:
+                xi = self.xi(theta0 + basis @ phi)
+                try:
+                    if feedback_measure(lin, xi) > self.limit:
+                        return math.inf, np.zeros(basis.shape[1])
+                    sens = controller_sensitivity(lin, xi, self.maps)
+                except (ValueError, np.linalg.LinAlgError):
                     return math.inf, np.zeros(basis.shape[1])
-                sens = controller_sensitivity(lin, xi, self.maps)
-            except (ValueError, np.linalg.LinAlgError):
-                return math.inf, np.zeros(basis.shape[1])
-            A = self.reduce(sens.value)
-            dA = np.tensordot(basis.T, self.reduce(sens.derivatives), axes=1)
-            if method == "bfgs":
-                return radius_gradient(A, dA)
-            if method == "bounded":
-                return bounded_radius_gradient(A, dA, math.sqrt(kappa))
-            rate = trace_rate(A, kappa, dA)
-            return rate.rate, rate.gradient
+                A = self.reduce(sens.value)
+                dA = np.tensordot(basis.T, self.reduce(sens.derivatives), axes=1)
+                if method == "bfgs":
+                    return radius_gradient(A, dA)
+                if method == "bounded":
+                    return bounded_radius_gradient(A, dA, cap, weight)
+                rate = trace_rate(A, kappa, dA)
+                return rate.rate, rate.gradient
 
-        f = counted_objective(
-            evaluate, self.tracker.progress, f"controller BFGS on the {label}", budget
-        )
+            label = {
+                "bfgs": "rho",
+                "bounded": f"rho, transient <= {cap:.4g} (penalty weight {weight:g})",
+                "trace": f"trace-certified rate (kappa {kappa:g})",
+            }[method]
+            progress = self.tracker.progress
+            return counted_objective(evaluate, progress, f"controller BFGS on the {label}", budget)
+
+        def transient(phi: FloatArray) -> float:
+            A = self.tracker.point(theta0 + basis @ phi).A
+            return transient_bound(A, max_power=TRANSIENT_HORIZON)[0]
+
+        phi0, target = np.zeros(basis.shape[1]), self.options.target_radius
         with blas_limited(1):
-            return bfgs_minimize(
-                f, np.zeros(basis.shape[1]), max_evaluations=budget,
-                target=self.options.target_radius,
-            )  # fmt: skip
+            if method == "bounded":
+                return bounded_minimize(
+                    objective, transient, cap, phi0, max_evaluations=budget, target=target
+                )
+            found = bfgs_minimize(
+                objective(TRANSIENT_PENALTY_WEIGHT), phi0, max_evaluations=budget, target=target
+            )
+            return found, []
 
     def constraint(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The linearized feedback cap of the step from ``theta``."""
@@ -578,7 +603,7 @@ def synthesize_controller(
         trace = options.method == "trace"
         if trace:
             require_trace_kappa(model.name, "controller", options.kappa, p0.A)
-        found = problem.bfgs(theta0)
+        found, weights = problem.bfgs(theta0)
         theta_final = problem.regauged(theta0 + basis @ found.x)
         # BFGS ran on the start's mesh: the final A keeps tol on a mesh of its own loop
         # (biped3d's bounded design: rho 1.6e-4 off the CVODES route on the start's mesh,
@@ -600,8 +625,15 @@ def synthesize_controller(
             cap = f" with max_k ||A11^k|| <= {math.sqrt(options.kappa):.4g}" if bounded else ""
             value = "objective" if bounded else "rho"
             reason = f"BFGS on the true rho{cap}: {found.reason} ({value} {found.value:.6g})"
+            T_final = transient_bound(A_final, max_power=TRANSIENT_HORIZON)[0]
+            if bounded and T_final > math.sqrt(options.kappa) * (1 + TRANSIENT_CAP_RTOL):
+                reason += (
+                    f"; the cap is not held: max_k ||A11^k|| {T_final:.4g} after penalty "
+                    f"weights {', '.join(f'{w:g}' for w in weights)}"
+                )
         converged = found.value <= options.target_radius
         bfgs_notes = {
+            **({"penalty_weights": weights} if weights else {}),
             "evaluations": found.evaluations,
             "iterations": found.iterations,
             "history": list(found.history),

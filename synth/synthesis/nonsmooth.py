@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
@@ -46,8 +46,12 @@ __all__ = [
     "transient_gradient",
     "bounded_radius_gradient",
     "TRANSIENT_PENALTY_WEIGHT",
+    "TRANSIENT_PENALTY_GROWTH",
+    "TRANSIENT_PENALTY_RAISES",
+    "TRANSIENT_CAP_RTOL",
     "TRANSIENT_HORIZON",
     "bfgs_minimize",
+    "bounded_minimize",
     "ARMIJO",
     "WOLFE",
 ]
@@ -62,6 +66,15 @@ WOLFE = 0.5
 #: it exceeds the constraint's multiplier. On biped3d (cap 30) the bounded minimum had
 #: ``T`` 29.993 with ``w = 1``: the cap holds.
 TRANSIENT_PENALTY_WEIGHT = 1.0
+#: Where it is not (a gait whose multiplier is larger: biped3d's clearance-and-friction
+#: gait ended at T 37.9 over the cap 30 with ``w = 1``), the design restarts from the
+#: minimum found with the weight times ``TRANSIENT_PENALTY_GROWTH``, at most
+#: ``TRANSIENT_PENALTY_RAISES`` times.
+TRANSIENT_PENALTY_GROWTH = 10.0
+TRANSIENT_PENALTY_RAISES = 2
+#: A bounded minimum ends on the cap's kink or just past it (the line search brackets
+#: it): ``T <= cap (1 + TRANSIENT_CAP_RTOL)`` counts as held.
+TRANSIENT_CAP_RTOL = 1e-3
 #: Horizon ``K`` of the penalised transient, in steps of the map: ``rho^K`` stays finite
 #: in floating point for ``rho < 1e6``, and a stable design with ``rho <= 0.9`` reaches
 #: its largest power norm well before (biped3d: at k = 1 or 2).
@@ -238,3 +251,54 @@ def bfgs_minimize(
         reason=reason,
         seconds=time.perf_counter() - start,
     )
+
+
+def bounded_minimize(
+    objective: Callable[[float], Callable[[FloatArray], tuple[float, FloatArray]]],
+    transient: Callable[[FloatArray], float],
+    cap: float,
+    x0: ArrayLike,
+    *,
+    max_evaluations: int,
+    target: float = -math.inf,
+) -> tuple[BFGSResult, list[float]]:
+    """:func:`bfgs_minimize` of a penalised objective, the weight raised until the cap holds.
+
+    The penalty ``w max(0, log(T / cap))`` is exact only above the constraint's
+    multiplier, which depends on the problem: while the minimum found has
+    ``transient(x) > cap (1 + TRANSIENT_CAP_RTOL)``, BFGS restarts there with ``w`` times
+    ``TRANSIENT_PENALTY_GROWTH``, at most ``TRANSIENT_PENALTY_RAISES`` times, all runs
+    within one evaluation budget.
+
+    Args:
+        objective: ``w -> f`` with ``f(x) -> (value, gradient)`` the objective penalised
+            with weight ``w`` (e.g. :func:`bounded_radius_gradient` with ``weight=w``).
+        transient: ``x -> T`` the penalised quantity.
+        cap: The cap on ``T`` (> 0).
+        x0: Start ``(p,)``.
+        max_evaluations: Budget of all runs together.
+        target: As :func:`bfgs_minimize`.
+
+    Returns:
+        The merged result (the last run's point, value and reason; evaluations,
+        iterations, history and seconds of all runs) and the weights used, in order.
+    """
+    weight, weights, runs = TRANSIENT_PENALTY_WEIGHT, [], []
+    x, budget = np.array(x0, dtype=float), max_evaluations
+    while True:
+        weights.append(weight)
+        found = bfgs_minimize(objective(weight), x, max_evaluations=budget, target=target)
+        runs.append(found)
+        x, budget = found.x, budget - found.evaluations
+        held = transient(x) <= cap * (1 + TRANSIENT_CAP_RTOL)
+        if held or len(weights) > TRANSIENT_PENALTY_RAISES or budget < 2:
+            break
+        weight *= TRANSIENT_PENALTY_GROWTH
+    merged = replace(
+        runs[-1],
+        evaluations=sum(r.evaluations for r in runs),
+        iterations=sum(r.iterations for r in runs),
+        history=tuple(v for r in runs for v in r.history),
+        seconds=sum(r.seconds for r in runs),
+    )
+    return merged, weights
