@@ -12,7 +12,8 @@ robustness (survival and basin fractions, push tolerance, the paper's 70 N push)
 Variants are ``key=value`` lists separated by commas (values are TOML), e.g.
 ``--gaits "" "touchdown_rate=-0.3" "touchdown_rate=-0.3,mu=0.3,clearance=0.04"
 --designs "" "method='trace',kappa=3000.0,bfgs_evaluations=300"`` (``""``: the
-built-in settings). A row takes ~3-6 min on 2 cores. Progress lines go to stderr.
+built-in settings). Each gait variant is solved once (~5 min) for all design variants;
+a row takes ~3-6 min more on 2 cores. Progress lines go to stderr.
 
 With ``--stored-gait`` the ``""`` gait variant copies the package's stored gait and
 orbit instead of solving them again (design levers on the shipped gait).
@@ -110,29 +111,38 @@ def _copy_stored(model: str, folder: Path) -> dict[str, Any]:
     return {key: gait.get(key) for key in ("step_time", "cmt", "step_length")}
 
 
-def _row(model: str, gait: str, design: str, args: argparse.Namespace, log: Any) -> dict[str, Any]:
+def _solve_gait(
+    model: str, gait: str, folder: Path, args: argparse.Namespace, log: Any
+) -> dict[str, Any]:
+    """The gait variant's gait and orbit in ``folder/model``; its step time, CMT, length."""
+    if args.stored_gait and not gait:
+        log("levers: [stored gait]: copying the package's gait and orbit")
+        return _copy_stored(model, folder)
+    gait_options = tomllib.loads(builtin_options_path(model).read_text())
+    gait_options["gait"].update(_overrides(gait))
+    gait_file = _write_toml(gait_options, folder / "gait.toml")
+    log(f"levers: [{gait}]: gait ...")
+    g = _synth(["gait", model, "--options", str(gait_file), "--out", str(folder)])
+    log("levers: orbit ...")
+    _synth(["orbit", model, "--out", str(folder)])
+    return {key: g.get(key) for key in ("step_time", "cmt", "step_length")}
+
+
+def _row(
+    model: str, gait_folder: Path, design: str, args: argparse.Namespace, log: Any
+) -> dict[str, Any]:
+    """Design and robustness of ``design`` on the gait and orbit in ``gait_folder/model``."""
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-levers-") as tmp:
         folder = Path(tmp)
-        gait_options = tomllib.loads(builtin_options_path(model).read_text())
-        gait_options["gait"].update(_overrides(gait))
+        shutil.copytree(gait_folder / model, folder / model)
         design_options = tomllib.loads(builtin_settings_path(model).read_text())
         design_options.setdefault("controller", {}).update(_overrides(design))
-        gait_file = _write_toml(gait_options, folder / "gait.toml")
         design_file = _write_toml(design_options, folder / "design.toml")
         out = ["--out", str(folder)]
-        row: dict[str, Any] = {"gait_variant": gait, "design_variant": design}
+        row: dict[str, Any] = {"design_variant": design}
         try:
-            if args.stored_gait and not gait:
-                log(f"levers: [stored gait] [{design}]: copying the package's gait and orbit")
-                row["gait"] = _copy_stored(model, folder)
-            else:
-                log(f"levers: [{gait}] [{design}]: gait ...")
-                g = _synth(["gait", model, "--options", str(gait_file), *out])
-                row["gait"] = {key: g.get(key) for key in ("step_time", "cmt", "step_length")}
-                log("levers: orbit ...")
-                _synth(["orbit", model, *out])
-            log("levers: design ...")
+            log(f"levers: [{design}]: design ...")
             d = _synth(
                 ["design", model, "--options", str(design_file), "--modulo-yaw",
                  "--no-observer", *out],
@@ -154,9 +164,26 @@ def _row(model: str, gait: str, design: str, args: argparse.Namespace, log: Any)
         except RuntimeError as exc:
             row["failed"] = str(exc)
     row["seconds"] = time.perf_counter() - start
-    # the whole row on one line: a later row's failure does not lose this one
-    log(f"levers: row done in {row['seconds']:.0f} s: {json.dumps(row, default=str)}")
     return row
+
+
+def _gait_rows(model: str, gait: str, args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
+    """Every design variant on one gait variant, whose gait and orbit are solved once."""
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="bench-levers-gait-") as tmp:
+        try:
+            info = _solve_gait(model, gait, Path(tmp), args, log)
+        except RuntimeError as exc:
+            return [{"gait_variant": gait, "failed": str(exc)}]
+        gait_seconds = time.perf_counter() - start
+        rows = []
+        for design in args.designs:
+            row = {"gait_variant": gait, "gait": info, "gait_seconds": gait_seconds}
+            row.update(_row(model, Path(tmp), design, args, log))
+            # the whole row on one line: a later row's failure does not lose this one
+            log(f"levers: row done in {row['seconds']:.0f} s: {json.dumps(row, default=str)}")
+            rows.append(row)
+        return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -185,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         except (tomllib.TOMLDecodeError, ValueError) as exc:
             parser.error(f"variant {variant!r}: {exc}")
     start = time.perf_counter()
-    rows = [_row(args.model, g, d, args, log) for g in args.gaits for d in args.designs]
+    rows = [row for g in args.gaits for row in _gait_rows(args.model, g, args, log)]
     out = {
         "model": args.model,
         "settings": {"n": args.n, "eps": args.eps, "mu": "synth robustness default"},
