@@ -19,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import asdict, replace
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from modelgen.runtime import GeneratedModel
 from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import observer_parameter_maps
@@ -45,7 +47,7 @@ from synth.spectra import spectral_radius
 if TYPE_CHECKING:
     from synth.gaits.orbit import ClosedLoopOrbit
 
-__all__ = ["reference_radius", "design"]
+__all__ = ["reference_radius", "reference_jacobian", "design"]
 
 Progress = Callable[[str], None]
 
@@ -58,10 +60,24 @@ def reference_radius(
 ) -> float:
     """The final spectral radius of ``result`` by the CVODES reference route.
 
-    Controller: :func:`synth.analysis.reference.state_feedback_jacobian` with the designed
-    xi; observer: :func:`~synth.analysis.reference.output_feedback_jacobian`'s A22 with the
-    designed gains, feeding ``controller`` (default the orbit's). Reduced modulo yaw as
-    the synthesis was.
+    ``spectral_radius`` of :func:`reference_jacobian` (same arguments).
+    """
+    return spectral_radius(reference_jacobian(result, orbit, lin, controller))
+
+
+def reference_jacobian(
+    result: SynthesisResult,
+    orbit: ClosedLoopOrbit,
+    lin: OrbitLinearization,
+    controller: VirtualConstraintController | None = None,
+) -> np.ndarray:
+    """The final block of ``result`` by the CVODES reference route, ``(n, n)``.
+
+    Controller: A11 of :func:`synth.analysis.reference.state_feedback_jacobian` with the
+    designed xi and output gains; observer:
+    :func:`~synth.analysis.reference.output_feedback_jacobian`'s A22 with the designed
+    gains, feeding ``controller`` (default the orbit's). Reduced modulo yaw as the
+    synthesis was. ``lin`` gives the model and the step times.
     """
     from synth.analysis.reference import output_feedback_jacobian, state_feedback_jacobian
 
@@ -82,7 +98,7 @@ def reference_radius(
         ).A22
         if result.modulo_yaw:
             A = reduce_index(A, yaw_index(model, result.notes["yaw_coordinate"]))
-    return spectral_radius(A)
+    return A
 
 
 def _relative(a: float, b: float) -> float:

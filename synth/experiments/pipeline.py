@@ -221,23 +221,17 @@ def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
 
 
 def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
-    """The stored controller's rho by the reference route and its W's certificate."""
-    from synth.analysis.linearization import OrbitLinearization
-    from synth.design.results import controller_from_result
-    from synth.design.run import reference_radius
-    from synth.design.tracking import reduce_index
+    """The stored controller's rho and its W's certificate on the CVODES reference route.
+
+    Both on the design's own loop (its xi and output gains), by a route independent of
+    the collocation tables the design was computed on.
+    """
+    from synth.design.run import reference_jacobian
+    from synth.spectra import spectral_radius
     from synth.synthesis.bmi import certified_rate
 
-    model = lin.model
-    reference = reference_radius(part, orbit, lin)
-    designed = controller_from_result(part, orbit)
-    if not np.array_equal(designed.gains, lin.controller.gains):
-        # the design's own output dynamics: the orbit's linearization is of other gains
-        lin = OrbitLinearization.from_orbit(orbit, controller=designed)
-    A11 = lin.state_jacobian(designed.xi).A11
-    if part.modulo_yaw:
-        yaw = model.coordinates.index(part.notes["yaw_coordinate"])
-        A11 = reduce_index(A11, lin.section.index(yaw))
+    A11 = reference_jacobian(part, orbit, lin)
+    reference = spectral_radius(A11)
     out: dict[str, Any] = {
         "spectral_radius_reference": reference,
         "reference_relative_difference": abs(reference - part.spectral_radius_final)
