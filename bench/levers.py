@@ -6,7 +6,8 @@ touched): ``synth gait`` with the built-in gait options plus the variant's overr
 ``synth orbit``, ``synth design --modulo-yaw --no-observer`` with the built-in design
 settings plus the design variant's overrides, and ``synth robustness`` (friction cone
 enforced, the same seed and perturbations for every row). Per row: the gait (step time,
-CMT), the design (rho per stride and per step, ``max_k ||A11^k||``, seconds) and the
+CMT), the design (rho per stride and per step, ``max_k ||A11^k||``, the certified rate of
+its W, seconds) and the
 robustness (survival and basin fractions, push tolerance, the paper's 70 N push).
 
 Variants are ``key=value`` lists separated by commas (values are TOML), e.g.
@@ -151,6 +152,9 @@ def _row(
                 "rho_per_stride": d["spectral_radius_final"],
                 "rho_per_step": d["spectral_radius_final"] ** 0.5,
                 "max_k_norm_A11_power_k": d["transient_bound"],
+                # ||L^-1 A L|| with the design's W (I <= W <= kappa I): below 1 a quadratic
+                # Lyapunov function falls every stride, which tracks push tolerance
+                "certified_rate": d.get("certified_rate"),
                 "seconds": d["seconds"],
                 "reason": d["reason"],
             }
