@@ -7,8 +7,8 @@ touched): ``synth gait`` with the built-in gait options plus the variant's overr
 settings plus the design variant's overrides, and ``synth robustness`` (friction cone
 enforced, the same seed and perturbations for every row). Per row: the gait (step time,
 CMT), the design (rho per stride and per step, ``max_k ||A11^k||``, the certified rate of
-its W, seconds) and the
-robustness (survival and basin fractions, push tolerance, the paper's 70 N push).
+its W, seconds) and the robustness (survival and basin fractions, push tolerance, the
+paper's 70 N push).
 
 Variants are ``key=value`` lists separated by commas (values are TOML), e.g.
 ``--gaits "" "touchdown_rate=-0.3" "touchdown_rate=-0.3,mu=0.3,clearance=0.04"
