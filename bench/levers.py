@@ -17,10 +17,13 @@ built-in settings). Each gait variant is solved once (~5 min) for all design var
 a row takes ~3-6 min more on 2 cores. Progress lines go to stderr.
 
 With ``--stored-gait`` the ``""`` gait variant copies the package's stored gait and
-orbit instead of solving them again (design levers on the shipped gait).
+orbit instead of solving them again (design levers on the shipped gait). With ``--keep
+DIR`` each row's gait, design, robustness record and push-map figure are kept in
+``DIR/g<i>-d<j>/`` (gait variant i, design variant j, from 0): the push maps across
+gaits, to look at side by side.
 
 Usage: ``python -m bench.levers [MODEL] [--gaits V ...] [--designs V ...] [--n N]
-[--eps E ...] [--workers W] [--stored-gait]``.
+[--eps E ...] [--workers W] [--stored-gait] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -129,10 +132,18 @@ def _solve_gait(
     return {key: g.get(key) for key in ("step_time", "cmt", "step_length")}
 
 
+#: The files of a row that ``--keep`` keeps.
+KEPT_FILES = ("gait.json", "design.json", "robustness.json", "robustness_push_map.png")
+
+
 def _row(
-    model: str, gait_folder: Path, design: str, args: argparse.Namespace, log: Any
-) -> dict[str, Any]:
-    """Design and robustness of ``design`` on the gait and orbit in ``gait_folder/model``."""
+    model: str, gait_folder: Path, design: str, args: argparse.Namespace, log: Any,
+    keep: Path | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """Design and robustness of ``design`` on the gait and orbit in ``gait_folder/model``.
+
+    ``keep``: a folder to copy the row's ``KEPT_FILES`` into (those that were written).
+    """
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-levers-") as tmp:
         folder = Path(tmp)
@@ -167,12 +178,20 @@ def _row(
             }
         except RuntimeError as exc:
             row["failed"] = str(exc)
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
+            for name in KEPT_FILES:
+                if (folder / model / name).is_file():
+                    shutil.copy2(folder / model / name, keep / name)
+            row["kept"] = str(keep)
     row["seconds"] = time.perf_counter() - start
     return row
 
 
-def _gait_rows(model: str, gait: str, args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
-    """Every design variant on one gait variant, whose gait and orbit are solved once."""
+def _gait_rows(
+    model: str, index: int, gait: str, args: argparse.Namespace, log: Any
+) -> list[dict[str, Any]]:
+    """Every design variant on gait variant ``index`` (``gait``), solved once for all."""
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-levers-gait-") as tmp:
         try:
@@ -181,9 +200,10 @@ def _gait_rows(model: str, gait: str, args: argparse.Namespace, log: Any) -> lis
             return [{"gait_variant": gait, "failed": str(exc)}]
         gait_seconds = time.perf_counter() - start
         rows = []
-        for design in args.designs:
+        for j, design in enumerate(args.designs):
             row = {"gait_variant": gait, "gait": info, "gait_seconds": gait_seconds}
-            row.update(_row(model, Path(tmp), design, args, log))
+            keep = None if args.keep is None else args.keep / f"g{index}-d{j}"
+            row.update(_row(model, Path(tmp), design, args, log, keep))
             # the whole row on one line: a later row's failure does not lose this one
             log(f"levers: row done in {row['seconds']:.0f} s: {json.dumps(row, default=str)}")
             rows.append(row)
@@ -205,6 +225,13 @@ def main(argv: list[str] | None = None) -> int:
         help='the "" gait variant uses the package\'s stored gait and orbit instead of '
         "solving them again (design levers only, ~5 min less per row)",
     )
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        default=None,
+        help="keep each row's gait, design, robustness record and push-map figure in "
+        "DIR/g<i>-d<j>/",
+    )
     args = parser.parse_args(argv)
 
     def log(line: str) -> None:
@@ -216,7 +243,9 @@ def main(argv: list[str] | None = None) -> int:
         except (tomllib.TOMLDecodeError, ValueError) as exc:
             parser.error(f"variant {variant!r}: {exc}")
     start = time.perf_counter()
-    rows = [row for g in args.gaits for row in _gait_rows(args.model, g, args, log)]
+    rows = [
+        row for i, g in enumerate(args.gaits) for row in _gait_rows(args.model, i, g, args, log)
+    ]
     out = {
         "model": args.model,
         "settings": {"n": args.n, "eps": args.eps, "mu": "synth robustness default"},
