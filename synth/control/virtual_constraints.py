@@ -227,7 +227,11 @@ def chebyshev_series_function(n: int, K: int) -> ca.Function:
     the decoupling matrix H (I - dq*/dtau dtau/dq) M^-1 B keeps its end value's form,
     where the degree-K series itself would grow like T_K(s). The margin keeps the orbit,
     whose phase runs exactly over the range, and its neighbourhood inside the analytic
-    series, so the Poincare map stays smooth there.
+    series, so the Poincare map stays smooth there. A bounded alternative that also holds
+    q* and dq*/dtau continuous, ``q_e + w (1 - e^(-h/w)) dq*_e`` (the leg stops, ``w`` a
+    tenth of the range), made biped3d's stored design far less robust: pushes
+    306/336/512/150 N -> 88/23/115/120 N and survival at 3e-2 85-95 % -> 45 %
+    (``synth robustness``, n 10): a late touchdown needs the swing leg to keep going.
     """
     t = ca.SX.sym("t")
     C = ca.SX.sym("C", n * K)
