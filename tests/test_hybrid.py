@@ -240,6 +240,33 @@ def test_contact_infeasible_located_in_time() -> None:
     _one_line(err)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the planted blow-up overflows
+def test_contact_loss_before_an_integrator_failure_is_the_reported_failure() -> None:
+    # The contact is checked once a segment is integrated; a field that blows up 50 ms
+    # after the stance foot unloads makes the segment fail. The loss of contact, which
+    # came first, is the failure reported, where the clean run locates it.
+    x0 = np.array([0.15, -0.3, -2.5, 1.0])
+    with pytest.raises(ContactInfeasible) as clean:
+        simulate(model, None, "stance", x0)
+    t_blow = clean.value.t + 0.05
+
+    def blowing_up(domain: str, t: float, x: np.ndarray) -> np.ndarray:
+        dx = np.asarray(model.dynamics(domain, x), dtype=float).ravel()
+        return dx + (1e7 * (t - t_blow) * x**3 if t > t_blow else 0.0)
+
+    with pytest.raises(ContactInfeasible) as info:
+        simulate(model, None, "stance", x0, vector_field=blowing_up)
+    assert info.value.t == pytest.approx(clean.value.t, abs=EVENT_TIME_ATOL)
+    assert "normal force" in _one_line(info.value)
+    # without the loss of contact the same blow-up is the integrator's failure
+    with pytest.raises(HybridSimulationError, match="integrator") as failed:
+        simulate(model, None, "stance", X_GAIT, vector_field=lambda d, t, x: (
+            np.asarray(model.dynamics(d, x), dtype=float).ravel()
+            + (1e7 * (t - 0.3) * x**3 if t > 0.3 else 0.0)
+        ))  # fmt: skip
+    assert failed.value.t > 0.3
+
+
 def test_contact_infeasible_friction() -> None:
     with pytest.raises(ContactInfeasible) as info:
         simulate(model, None, "stance", X_GAIT, mu=0.1)

@@ -139,6 +139,9 @@ LIFT_OFF_HEIGHT = 1e-10
 _RESTART_SKIP = 1e-9
 #: Safety bound on integration restarts within one step (ignored crossings and minima).
 _MAX_SEGMENTS = 2000
+#: Fractions of a segment whose integrator failed that are integrated again, in turn,
+#: for the contact check the failure skipped (:meth:`_StepSimulator.contact_before_failure`).
+FAILED_SEGMENT_FRACTIONS = (0.99, 0.9, 0.5)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -419,6 +422,29 @@ class _StepSimulator:
             )
         raise self.fail(ContactInfeasible, te, msg, sol(te))
 
+    def contact_before_failure(
+        self, t_seg: float, t_fail: float, x_seg: Array, events: tuple[Any, ...], above: bool,
+        t_start: float, forces: Array,
+    ) -> None:  # fmt: skip
+        """Raise the contact error that came before an integrator failure at ``t_fail``.
+
+        The contact is checked on a segment's dense output once the segment is done, and
+        a failed segment has none: a walker that slipped or lifted its stance foot and
+        then diverged would be reported as an integrator failure (biped3d after a 75 N
+        lateral push: friction exceeded 0.83 s into the step, the integrator failed at
+        1.02 s). The first of ``FAILED_SEGMENT_FRACTIONS`` of ``[t_seg, t_fail]`` that
+        integrates is checked; nothing is raised when none does or its contact holds.
+        """
+        for fraction in FAILED_SEGMENT_FRACTIONS:
+            t_stop = t_seg + fraction * (t_fail - t_seg)
+            if not t_stop > t_seg:
+                return
+            sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
+            if sol.status >= 0 and sol.sol is not None:
+                stats: dict[str, Any] = {"min_fn": np.inf, "max_ratio": 0.0, "s": []}
+                self.check_contact(sol.sol, t_seg, float(sol.t[-1]), t_start, stats, forces)
+                return
+
     # -- one step
     def run(self, t_start: float, x_start: Array) -> StepRecord:
         o, guard = self.o, self.guard
@@ -459,6 +485,7 @@ class _StepSimulator:
             sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
             t_last = float(sol.t[-1])
             if sol.status < 0:
+                self.contact_before_failure(t_seg, t_last, x_seg, events, above, t_start, forces)
                 raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
             mesh.extend(sol.t)
             if sol.status == 0 and t_stop < t_end:  # at a push switch: go on from there
