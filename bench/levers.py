@@ -133,7 +133,10 @@ def _solve_gait(
 
 
 #: The files of a row that ``--keep`` keeps.
-KEPT_FILES = ("gait.json", "design.json", "robustness.json", "robustness_push_map.png")
+KEPT_FILES = (
+    "gait.json", "design.json", "robustness.json", "robustness_push_map.png",
+    "robustness_convergence.png",
+)  # fmt: skip
 
 
 def _row(

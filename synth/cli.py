@@ -468,7 +468,7 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from synth.experiments.figures import push_map
+    from synth.experiments.figures import push_map, robustness_convergence
     from synth.experiments.robustness import (
         RobustnessSettings,
         measure_robustness,
@@ -502,8 +502,14 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     )
     package = Path(model.package_dir)
     record = result.to_json()
-    figure = stages.run("figure", lambda: push_map(result, package / "robustness_push_map.png"))
-    record["figures"] = {"push_map": str(figure.absolute())}
+    figures = stages.run(
+        "figures",
+        lambda: {
+            "push_map": push_map(result, package / "robustness_push_map.png"),
+            "convergence": robustness_convergence(result, package / "robustness_convergence.png"),
+        },
+    )
+    record["figures"] = {name: str(path.absolute()) for name, path in figures.items()}
     path = stages.run("write", lambda: write_json(package / "robustness.json", record))
     summary = {
         "command": "robustness",
@@ -539,7 +545,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             f"  push tolerance (first {settings.push_duration:.0%} of step "
             f"{settings.push_step}): {tolerance}",
             f"  paper push ({result.paper_push.spec.force[0]:.0f} N frontal): {fate}",
-            f"  written to {path}; push map {figure}",
+            f"  written to {path}; figures {figures['push_map']}, {figures['convergence'].name}",
         ],
     )
     return 0

@@ -37,11 +37,13 @@ SMALL = RobustnessSettings(
 
 
 @pytest.fixture(scope="module")
-def measured() -> dict:
-    return {
-        workers: measure_robustness(model, SMALL, workers=workers).to_json(timings=False)
-        for workers in (1, 2)
-    }
+def results() -> dict:
+    return {workers: measure_robustness(model, SMALL, workers=workers) for workers in (1, 2)}
+
+
+@pytest.fixture(scope="module")
+def measured(results: dict) -> dict:
+    return {workers: result.to_json(timings=False) for workers, result in results.items()}
 
 
 def test_same_seed_same_numbers_on_any_number_of_workers(measured: dict) -> None:
@@ -68,6 +70,20 @@ def test_the_result_has_the_documented_keys(measured: dict) -> None:
     assert out["survival"]["0.001"]["state_feedback"] == survived
     assert out["survival"]["0.001"]["observer"] >= fraction  # converged runs did not fall
     assert len(out["runs"]["push_map"]) == len(DIRECTIONS) * 1 * 2
+    # the distance after every stride is kept, the last one is the final distance
+    for run in runs:
+        assert len(run["distances"]) == run["strides"]
+        assert run["final_distance"] == (run["distances"][-1] if run["distances"] else None)
+    paper = out["paper_push"]
+    assert paper["final_distance"] == (paper["distances"][-1] if paper["distances"] else None)
+    assert out["stride_steps"] == 1 and out["modulo_yaw"] is False  # fivelink: one domain
+
+
+def test_convergence_figure_is_drawn(results: dict, tmp_path) -> None:
+    from synth.experiments.figures import robustness_convergence
+
+    path = robustness_convergence(results[1], tmp_path / "convergence.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
 
 
 def test_basin_perturbations_have_the_requested_size_and_stay_on_the_section() -> None:

@@ -1,7 +1,8 @@
 """Figures of the sec. 6 experiments (paper figs. 2-6), matplotlib with the Agg backend.
 
 Every function draws from :class:`~synth.experiments.walks.WalkResult` objects (the push
-map from a :class:`~synth.experiments.robustness.RobustnessResult`), writes
+map and the robustness convergence from a
+:class:`~synth.experiments.robustness.RobustnessResult`), writes
 one PNG (``DPI`` dots per inch, sizes in inches below) and returns its path. Angles are
 shown in degrees, rates in deg/s, positions in m, times in s. The walk figures take
 ``paper_figure`` (e.g. ``"2"``): the number of the paper's figure they redraw, shown
@@ -35,6 +36,7 @@ __all__ = [
     "failure_label",
     "phase_portraits",
     "push_map",
+    "robustness_convergence",
     "skeleton",
     "stick_strip",
     "velocity_estimation_errors",
@@ -493,4 +495,59 @@ def push_map(result: RobustnessResult, path: str | Path) -> Path:
         f"at the COM for {s.push_duration:.0%} of step {s.push_step}, mu = {s.mu:g})"
     )
     fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return _save(fig, path)
+
+
+def robustness_convergence(result: RobustnessResult, path: str | Path) -> Path:
+    """Relative distance to the orbit after each stride: the basin runs and the paper push.
+
+    Left: every basin run (colour by size, solid state feedback, dashed observer) until
+    it converged, fell (``x``) or ran out of strides; the point at stride ``k`` is the
+    distance at its end. Right: the paper's pushed run, its pushed stride shaded. Both on
+    a log scale with the convergence threshold dashed.
+    """
+    s = result.settings
+    fig, (ax_b, ax_p) = plt.subplots(1, 2, figsize=_WIDE, layout="constrained")
+    colours = {eps: f"C{i}" for i, eps in enumerate(s.epsilons)}
+    for run in result.basin_runs:
+        d = np.maximum(np.asarray(run.distances, dtype=float), 1e-16)
+        k = np.arange(1, d.size + 1)
+        style = "-" if run.spec.feedback == "state_feedback" else "--"
+        colour = colours[run.spec.eps]
+        if d.size:
+            ax_b.semilogy(k, d, style, color=colour, lw=0.8, alpha=0.6)
+        if run.failure is not None:
+            at = d[-1] if d.size else run.spec.eps
+            ax_b.plot(d.size + 1, at, "x", color=colour, ms=7, mew=1.5)
+    handles = [plt.Line2D([], [], color=colours[eps], label=f"eps {eps:g}") for eps in s.epsilons]
+    handles += [
+        plt.Line2D([], [], color="0.3", ls="-", label="state feedback"),
+        plt.Line2D([], [], color="0.3", ls="--", label="observer"),
+        plt.Line2D([], [], color="0.3", marker="x", ls="", label="fell (next stride)"),
+    ]
+    ax_b.legend(handles=handles, fontsize=8, loc="upper right")
+    ax_b.set_title(f"basin runs ({s.n} per size, mode and feedback)")
+    paper = result.paper_push
+    d = np.maximum(np.asarray(paper.distances, dtype=float), 1e-16)
+    pushed = (s.push_step - 1) // result.stride_steps + 1  # the stride holding the step
+    ax_p.axvspan(pushed - 1, pushed, color="tab:red", alpha=0.12,
+                 label=f"pushed stride (step {s.push_step})")  # fmt: skip
+    if d.size:
+        label = f"{paper.spec.force[0]:g} N along x for {s.push_duration:.0%} of the step"
+        ax_p.semilogy(np.arange(1, d.size + 1), d, ".-", color="k", lw=1.2, label=label)
+    if paper.failure is not None:
+        ax_p.plot(d.size + 1, d[-1] if d.size else 1.0, "x", color="tab:red", ms=10, mew=2,
+                  label=f"fell ({paper.failure['error']})")  # fmt: skip
+    ax_p.set_title("the paper's push (90 % velocity-estimate error, observer)")
+    ax_p.legend(fontsize=8, loc="upper right")
+    for ax in (ax_b, ax_p):
+        ax.axhline(s.converged, color="k", ls="--", lw=0.8)
+        ax.set_xlabel("stride")
+        yaw = " (modulo yaw)" if result.modulo_yaw else ""
+        ax.set_ylabel(f"relative distance to the orbit{yaw}")
+        ax.grid(alpha=0.3, which="both")
+    fig.suptitle(
+        f"{result.model}: convergence after perturbations and the paper's push "
+        f"(converged: {s.converged:g}, mu = {s.mu:g})"
+    )
     return _save(fig, path)

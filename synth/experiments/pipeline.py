@@ -283,8 +283,8 @@ _ROBUSTNESS_KEYS = ("basin", "survival", "push_tolerance", "paper_push", "settin
 def _measure_robustness(
     model: GeneratedModel, settings: RunSettings, out: Path, progress: Progress | None
 ) -> tuple[dict[str, Any], bool]:
-    """``synth robustness`` now, on the cluster of the settings; its push map into ``out``."""
-    from synth.experiments.figures import push_map
+    """``synth robustness`` now, on the cluster of the settings; its figures into ``out``."""
+    from synth.experiments.figures import push_map, robustness_convergence
     from synth.experiments.robustness import (
         RobustnessSettings,
         measure_robustness,
@@ -299,6 +299,8 @@ def _measure_robustness(
     summary = {k: record[k] for k in _ROBUSTNESS_KEYS}
     summary["of_stored_design"] = True
     summary["push_map"] = push_map(measured, out / "robustness_push_map.png").name
+    convergence = robustness_convergence(measured, out / "robustness_convergence.png")
+    summary["convergence"] = convergence.name
     return summary, False
 
 
@@ -538,6 +540,8 @@ def report(record: Mapping[str, Any]) -> str:
                   ""]  # fmt: skip
         if rob.get("push_map"):
             lines += [f"![push map]({rob['push_map']})", ""]
+        if rob.get("convergence"):
+            lines += [f"![convergence after perturbations]({rob['convergence']})", ""]
     if record["figures"] or record["figures_skipped"]:
         lines += ["## Figures", ""]
         lines += [f"![{name}]({path})" for name, path in record["figures"].items()]

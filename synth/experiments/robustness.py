@@ -448,6 +448,8 @@ class RobustnessResult:
         push_map: Every push-map run.
         orbit_peak_torque: ``max |u*|`` on the orbit, N m.
         seconds: Wall time, s; workers: How many ran the runs.
+        stride_steps: Steps per stride (the distances are recorded once a stride).
+        modulo_yaw: Whether the distances leave out the yaw angle.
     """
 
     model: str
@@ -464,6 +466,8 @@ class RobustnessResult:
     seconds: float = 0.0
     workers: int = 1
     failures: dict[str, dict[str, int]] = field(default_factory=dict)
+    stride_steps: int = 1
+    modulo_yaw: bool = False
 
     @property
     def survival(self) -> dict[str, dict[str, float]]:
@@ -480,7 +484,8 @@ class RobustnessResult:
         def run(o: RunOutcome) -> dict[str, Any]:
             out = {**asdict(o.spec), "survived": o.survived, "converged": o.converged,
                    "strides": o.strides, "final_distance": o.distances[-1] if o.distances
-                   else None, "failure": o.failure, **o.record()}  # fmt: skip
+                   else None, "distances": list(o.distances), "failure": o.failure,
+                   **o.record()}  # fmt: skip
             if timings:
                 out["seconds"] = o.seconds
             return out
@@ -500,6 +505,7 @@ class RobustnessResult:
                 "survived": paper.survived,
                 "converged": paper.converged,
                 "final_distance": paper.distances[-1] if paper.distances else None,
+                "distances": list(paper.distances),
                 "failure": paper.failure,
                 "peak_torque": paper.peak_torque,
                 "peak_torque_ratio": None
@@ -510,6 +516,8 @@ class RobustnessResult:
                 "min_clearance": paper.min_clearance,
             },
             "orbit_peak_torque": self.orbit_peak_torque,
+            "stride_steps": self.stride_steps,
+            "modulo_yaw": self.modulo_yaw,
             "runs": {
                 "basin": [run(o) for o in self.basin_runs],
                 "push_tolerance": [run(o) for o in self.push_runs],
@@ -705,6 +713,8 @@ def measure_robustness(
         seconds=time.perf_counter() - start,
         workers=n_workers,
         failures=failures,
+        stride_steps=ctx.stride_steps,
+        modulo_yaw=ctx.modulo_yaw,
     )
 
 
