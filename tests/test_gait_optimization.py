@@ -305,6 +305,24 @@ def _options_file(tmp_path: Path, text: str) -> Path:
     return path
 
 
+def test_a_gait_stored_before_an_option_existed_is_current_at_its_default() -> None:
+    # fivelink's stored gait predates scuff_window: made at its default (None, clearance
+    # everywhere), it is not stale, and `synth run fivelink` uses it as stored
+    import dataclasses
+
+    from synth.gaits.gait import stored_gait
+
+    model = importlib.import_module("generated.fivelink").model
+    gait = load_gait(model)
+    options = options_for(model, None, None)
+    assert "scuff_window" not in gait.options and options.scuff_window is None
+    assert stored_gait(model, options) is not None
+    # set away from its default, the missing option makes the stored gait stale
+    moved = dataclasses.replace(options, scuff_window=(0.3, 0.7))
+    assert stored_gait(model, moved) is None
+    assert stored_gait(model, dataclasses.replace(options, speed=options.speed + 0.1)) is None
+
+
 @pytest.mark.parametrize(
     ("text", "field"),
     [

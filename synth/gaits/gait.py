@@ -31,7 +31,7 @@ the file and the field on malformed files and, if asked, on a model-hash mismatc
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -221,9 +221,16 @@ class Gait:
         record["options"] = {k: v for k, v in record["options"].items() if k != "source"}
         return record_hash(record)
 
-    def same_options(self, options: dict[str, Any]) -> bool:
-        """Whether this gait was optimized with ``options`` (``GaitOptions.to_dict()``)."""
-        ours = {k: v for k, v in self.options.items() if k != "source"}
+    def same_options(self, options: dict[str, Any], defaults: dict[str, Any] | None = None) -> bool:
+        """Whether this gait was optimized with ``options`` (``GaitOptions.to_dict()``).
+
+        ``defaults`` (``to_dict()`` of the options with every optional field at its
+        default): an option missing from this gait's record was added after it was
+        written, and the gait was made with its default (an option is added with the
+        default that keeps the old behaviour).
+        """
+        missing = {k: v for k, v in plain(defaults or {}).items() if k not in self.options}
+        ours = {k: v for k, v in {**missing, **self.options}.items() if k != "source"}
         return ours == {k: v for k, v in plain(options).items() if k != "source"}
 
     def save(self, path: str | Path) -> Path:
@@ -369,7 +376,14 @@ def stored_gait(model: GeneratedModel, options: Any) -> Gait | None:
         gait = Gait.load(gait_path(model), model_hash=model.meta["hash"])
     except GaitFileError:
         return None
-    return gait if gait.same_options(options.to_dict()) else None
+    # the options' own required fields, every other field at its default
+    required = {
+        f.name: getattr(options, f.name)
+        for f in fields(options)
+        if f.default is MISSING and f.default_factory is MISSING
+    }
+    defaults = type(options)(**required).to_dict()
+    return gait if gait.same_options(options.to_dict(), defaults) else None
 
 
 # ---------------------------------------------------------------------- helpers
