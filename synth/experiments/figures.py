@@ -536,11 +536,13 @@ def robustness_convergence(result: RobustnessResult, path: str | Path) -> Path:
         label = f"{paper.spec.force[0]:g} N along x for {s.push_duration:.0%} of the step"
         ax_p.semilogy(np.arange(1, d.size + 1), d, ".-", color="k", lw=1.2, label=label)
     if paper.failure is not None:
+        fell = f"fell in step {paper.failure['step']} ({paper.failure['error']})"
         ax_p.plot(d.size + 1, d[-1] if d.size else 1.0, "x", color="tab:red", ms=10, mew=2,
-                  label=f"fell ({paper.failure['error']})")  # fmt: skip
+                  label=fell)  # fmt: skip
     ax_p.set_title("the paper's push (90 % velocity-estimate error, observer)")
     ax_p.legend(fontsize=8, loc="upper right")
     for ax in (ax_b, ax_p):
+        ax.set_yscale("log")  # also when a run fell before its first stride
         ax.axhline(s.converged, color="k", ls="--", lw=0.8)
         ax.set_xlabel("stride")
         yaw = " (modulo yaw)" if result.modulo_yaw else ""
