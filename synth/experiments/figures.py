@@ -539,7 +539,8 @@ def robustness_convergence(result: RobustnessResult, path: str | Path) -> Path:
         fell = f"fell in step {paper.failure['step']} ({paper.failure['error']})"
         ax_p.plot(d.size + 1, d[-1] if d.size else 1.0, "x", color="tab:red", ms=10, mew=2,
                   label=fell)  # fmt: skip
-    ax_p.set_title("the paper's push (90 % velocity-estimate error, observer)")
+    start = f"{abs(s.velocity_error):.0%} velocity-estimate error"
+    ax_p.set_title(f"the paper's push ({start}, observer)")
     ax_p.legend(fontsize=8, loc="upper right")
     for ax in (ax_b, ax_p):
         ax.set_yscale("log")  # also when a run fell before its first stride
