@@ -533,6 +533,15 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         f"{d} {'falls unpushed' if v is None else f'{v:.0f} N'}"
         for d, v in result.push_tolerance.items()
     )
+    below = result.push_tolerance_contradicted
+    if below:  # the search assumes monotone survival; the map saw smaller forces fall
+        tolerance += (
+            " (but the push map fell at "
+            + "; ".join(
+                f"{d} {', '.join(f'{f:g}' for f in forces)} N" for d, forces in below.items()
+            )
+            + ")"
+        )
     fall = result.paper_push.failure
     fate = "survived" if fall is None else f"fell in step {fall['step']} ({fall['error']})"
     _emit(

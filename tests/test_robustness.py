@@ -77,6 +77,7 @@ def test_the_result_has_the_documented_keys(measured: dict) -> None:
     paper = out["paper_push"]
     assert paper["final_distance"] == (paper["distances"][-1] if paper["distances"] else None)
     assert out["stride_steps"] == 1 and out["modulo_yaw"] is False  # fivelink: one domain
+    assert set(out["push_tolerance_contradicted"]) <= set(DIRECTIONS)
 
 
 def test_convergence_figure_is_drawn(results: dict, tmp_path) -> None:
@@ -84,6 +85,28 @@ def test_convergence_figure_is_drawn(results: dict, tmp_path) -> None:
 
     path = robustness_convergence(results[1], tmp_path / "convergence.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_map_falls_below_the_tolerance_are_listed() -> None:
+    from synth.experiments.robustness import RunOutcome, falls_below_tolerance
+
+    def outcome(force: tuple[float, float, float], onset: float, fell: bool) -> RunOutcome:
+        spec = RunSpec("map", "observer", 3, force=force, onset=onset)
+        failure = {"error": "ContactInfeasible", "message": "friction", "step": 5, "t": 1.0}
+        return RunOutcome(spec, not fell, False, 0, (), failure if fell else None,
+                          None, None, None, None, 0.0)  # fmt: skip
+
+    tolerance = {"+x": 80.0, "-x": 187.0, "+y": None, "-y": 50.0}
+    runs = [
+        outcome((-100.0, 0.0, 0.0), 0.0, True),  # below -x's 187 N: listed
+        outcome((-75.0, 0.0, 0.0), 0.0, True),  # listed
+        outcome((-50.0, 0.0, 0.0), 0.5, True),  # a later onset: not the tolerance's setting
+        outcome((100.0, 0.0, 0.0), 0.0, True),  # above +x's 80 N: consistent
+        outcome((40.0, 0.0, 0.0), 0.0, False),  # survived
+        outcome((0.0, 25.0, 0.0), 0.0, True),  # +y has no tolerance (falls unpushed)
+    ]
+    assert falls_below_tolerance(tolerance, runs) == {"-x": [75.0, 100.0]}
+    assert falls_below_tolerance(tolerance, []) == {}
 
 
 def test_basin_perturbations_have_the_requested_size_and_stay_on_the_section() -> None:

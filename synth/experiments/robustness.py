@@ -25,7 +25,8 @@ failure), at convergence, or after ``strides`` strides.
   sagittal) during the first ``push_duration`` of step ``push_step``. Survived: no fall
   within ``push_strides`` strides. The largest survived force is found to
   ``push_resolution`` N by doubling from ``push_start`` N, then bisection (survival is
-  taken as monotone in the force).
+  taken as monotone in the force; the push map's falls below it are listed,
+  :func:`falls_below_tolerance`).
 - *Paper push* (Fig. 3): 70 N along ``+x``, the same start and window; its final
   distance, peak torque and friction ratio.
 - *Push map*: survival over ``push_map_forces`` x ``push_map_onsets`` (fraction of the
@@ -91,6 +92,7 @@ __all__ = [
     "loop_context",
     "basin_start",
     "execute",
+    "falls_below_tolerance",
     "measure_robustness",
 ]
 
@@ -443,6 +445,7 @@ class RobustnessResult:
         basin_runs: Every basin run.
         push_tolerance: ``{direction: largest survived force, N}`` (``None``: the walk
             falls without a push).
+        push_tolerance_contradicted: :func:`falls_below_tolerance` of the push map.
         push_runs: Every run of the tolerance searches.
         paper_push: The paper's push run.
         push_map: Every push-map run.
@@ -468,6 +471,7 @@ class RobustnessResult:
     failures: dict[str, dict[str, int]] = field(default_factory=dict)
     stride_steps: int = 1
     modulo_yaw: bool = False
+    push_tolerance_contradicted: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def survival(self) -> dict[str, dict[str, float]]:
@@ -500,6 +504,7 @@ class RobustnessResult:
             "survival": self.survival,
             "basin_failures": self.failures,
             "push_tolerance": self.push_tolerance,
+            "push_tolerance_contradicted": self.push_tolerance_contradicted,
             "paper_push": {
                 "force": list(paper.spec.force),
                 "survived": paper.survived,
@@ -604,6 +609,30 @@ def _tolerances(
             else:
                 trial[d] = 0.5 * (low[d] + upper)
     return dict(low), runs
+
+
+def falls_below_tolerance(
+    tolerance: dict[str, float | None], map_runs: Iterable[RunOutcome]
+) -> dict[str, list[float]]:
+    """The push-map forces below a direction's push tolerance that fell, ``{dir: [N]}``.
+
+    Only the map's runs opening with the step count; forces sorted, directions without
+    any left out.
+
+    The doubling and bisection assume that survival is monotone in the force; on biped3d
+    a design with a -x tolerance of 187 N slipped at 75 and 100 N in the map, forces the
+    search never tried. Such a tolerance is an upper figure, and the map is the picture.
+    """
+    out: dict[str, list[float]] = {}
+    for run in map_runs:
+        if run.survived or run.spec.onset != 0.0:
+            continue
+        for name, unit in DIRECTIONS.items():
+            force = float(np.dot(run.spec.force, unit))
+            limit = tolerance.get(name)
+            if force > 0.0 and limit is not None and force < limit:
+                out.setdefault(name, []).append(force)
+    return {name: sorted(forces) for name, forces in out.items()}
 
 
 def _per_size(
@@ -715,6 +744,7 @@ def measure_robustness(
         failures=failures,
         stride_steps=ctx.stride_steps,
         modulo_yaw=ctx.modulo_yaw,
+        push_tolerance_contradicted=falls_below_tolerance(tolerance, push_map),
     )
 
 
