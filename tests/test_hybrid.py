@@ -248,22 +248,21 @@ def test_contact_loss_before_an_integrator_failure_is_the_reported_failure() -> 
     x0 = np.array([0.15, -0.3, -2.5, 1.0])
     with pytest.raises(ContactInfeasible) as clean:
         simulate(model, None, "stance", x0)
-    t_blow = clean.value.t + 0.05
 
-    def blowing_up(domain: str, t: float, x: np.ndarray) -> np.ndarray:
-        dx = np.asarray(model.dynamics(domain, x), dtype=float).ravel()
-        return dx + (1e7 * (t - t_blow) * x**3 if t > t_blow else 0.0)
+    def blowing_up(t_blow: float):
+        def field(domain: str, t: float, x: np.ndarray) -> np.ndarray:
+            dx = np.asarray(model.dynamics(domain, x), dtype=float).ravel()
+            return dx + (1e7 * (t - t_blow) * x**3 if t > t_blow else 0.0)
+
+        return field
 
     with pytest.raises(ContactInfeasible) as info:
-        simulate(model, None, "stance", x0, vector_field=blowing_up)
+        simulate(model, None, "stance", x0, vector_field=blowing_up(clean.value.t + 0.05))
     assert info.value.t == pytest.approx(clean.value.t, abs=EVENT_TIME_ATOL)
     assert "normal force" in _one_line(info.value)
     # without the loss of contact the same blow-up is the integrator's failure
     with pytest.raises(HybridSimulationError, match="integrator") as failed:
-        simulate(model, None, "stance", X_GAIT, vector_field=lambda d, t, x: (
-            np.asarray(model.dynamics(d, x), dtype=float).ravel()
-            + (1e7 * (t - 0.3) * x**3 if t > 0.3 else 0.0)
-        ))  # fmt: skip
+        simulate(model, None, "stance", X_GAIT, vector_field=blowing_up(0.3))
     assert failed.value.t > 0.3
 
 

@@ -424,7 +424,7 @@ class _StepSimulator:
 
     def contact_before_failure(
         self, t_seg: float, t_fail: float, x_seg: Array, events: tuple[Any, ...], above: bool,
-        t_start: float, forces: Array,
+        t_start: float, stats: dict[str, Any], forces: Array,
     ) -> None:  # fmt: skip
         """Raise the contact error that came before an integrator failure at ``t_fail``.
 
@@ -441,7 +441,6 @@ class _StepSimulator:
                 return
             sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
             if sol.status >= 0 and sol.sol is not None:
-                stats: dict[str, Any] = {"min_fn": np.inf, "max_ratio": 0.0, "s": []}
                 self.check_contact(sol.sol, t_seg, float(sol.t[-1]), t_start, stats, forces)
                 return
 
@@ -485,7 +484,9 @@ class _StepSimulator:
             sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
             t_last = float(sol.t[-1])
             if sol.status < 0:
-                self.contact_before_failure(t_seg, t_last, x_seg, events, above, t_start, forces)
+                self.contact_before_failure(
+                    t_seg, t_last, x_seg, events, above, t_start, stats, forces
+                )
                 raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
             mesh.extend(sol.t)
             if sol.status == 0 and t_stop < t_end:  # at a push switch: go on from there
