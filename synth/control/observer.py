@@ -25,6 +25,7 @@ import numpy as np
 
 from modelgen.runtime import FastCall, GeneratedModel
 from synth.control.compiled import compiled_functions
+from synth.control.linear_solves import mass_solve
 from synth.control.virtual_constraints import (
     VirtualConstraintController,
     control_expressions,
@@ -131,7 +132,7 @@ def augmented_function(
     q, dq = x[:n], x[n:]
     rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](q, dq, s["p"])
     M = F[f"M_{domain}"](q)
-    ddq = ca.solve(M, rhs) if symbolic_solve else ca.solve(M, rhs, "qr")
+    ddq = mass_solve(M, rhs, symbolic_solve)
     y_error = measurement.expression(model, q) - measurement.expression(model, x_hat[:n])
     L = ca.reshape(L0, 2 * n, measurement.size) / eps
     dx_hat = est["dx"] + ca.mtimes(L, y_error)

@@ -41,6 +41,7 @@ from scipy.optimize import brentq
 
 from modelgen.runtime import FastCall, GeneratedModel
 from synth.control.compiled import compiled_function
+from synth.control.linear_solves import general_solve, mass_solve
 from synth.errors import InvalidInput, SynthError
 
 __all__ = [
@@ -236,13 +237,20 @@ def chebyshev_series_function(n: int, K: int) -> ca.Function:
     t = ca.SX.sym("t")
     C = ca.SX.sym("C", n * K)
     rng = ca.SX.sym("range", 2)
+    scale = 2 / (rng[1] - rng[0])  # ds/dtau
     s = (2 * t - rng[0] - rng[1]) / (rng[1] - rng[0])
-    T = [ca.SX(1), s]
+    # T_k and its s-derivatives by their own three-term recurrences, shared by the n
+    # rows (the compiled field's largest single term: AD of the series costs ~30 % more)
+    two_s = 2 * s
+    T, dT, ddT = [ca.SX(1), s], [ca.SX(0), ca.SX(1)], [ca.SX(0), ca.SX(0)]
     for _ in range(2, K):
-        T.append(2 * s * T[-1] - T[-2])
-    q = ca.mtimes(ca.reshape(C, n, K), ca.vertcat(*T[:K]))
-    d1 = ca.jacobian(q, t)
-    d2 = ca.jacobian(d1, t)
+        ddT.append(4 * dT[-1] + two_s * ddT[-1] - ddT[-2])
+        dT.append(2 * T[-1] + two_s * dT[-1] - dT[-2])
+        T.append(two_s * T[-1] - T[-2])
+    coefficients = ca.reshape(C, n, K)
+    q = ca.mtimes(coefficients, ca.vertcat(*T[:K]))
+    d1 = scale * ca.mtimes(coefficients, ca.vertcat(*dT[:K]))
+    d2 = scale**2 * ca.mtimes(coefficients, ca.vertcat(*ddT[:K]))
     inside = ca.Function("phase_series", [t, C, rng], [q, d1, d2])
     tau = ca.SX.sym("tau")
     margin = PHASE_MARGIN * ca.fabs(rng[1] - rng[0])
@@ -274,9 +282,10 @@ def control_expressions(
     """Symbolic closed loop at state ``x``: dx, u, z, dz, decoupling.
 
     Works on MX (linear solves by QR at run time, the compiled path) or, with
-    ``symbolic_solve``, on SX with CasADi's symbolic solves (SX graphs cannot hold the
-    QR linear solver; the variational equations differentiate this form). Parameters
-    may be symbols or numbers (DM).
+    ``symbolic_solve``, on SX with symbolic solves (SX graphs cannot hold the QR linear
+    solver; the variational equations differentiate this form): the mass matrix by
+    LDLᵀ, the decoupling matrix by CasADi's ``solve`` (:mod:`synth.control.linear_solves`).
+    Parameters may be symbols or numbers (DM).
     """
     n, m = model.n_q, model.n_u
     F = model.casadi
@@ -290,13 +299,12 @@ def control_expressions(
     A = ca.mtimes(H, ca.DM.eye(n) - ca.mtimes(dqs, dtau))
     b = -ca.mtimes(H, ddqs * tau_rate**2 + dqs * bias)
 
-    def solve(A_: Any, b_: Any) -> Any:
-        return ca.solve(A_, b_) if symbolic_solve else ca.solve(A_, b_, "qr")
-
-    Y = solve(F[f"M_{domain}"](q), ca.horzcat(ca.DM(model.B), F[f"h_{domain}"](q, dq, p)))
+    Y = mass_solve(
+        F[f"M_{domain}"](q), ca.horzcat(ca.DM(model.B), F[f"h_{domain}"](q, dq, p)), symbolic_solve
+    )
     decoupling = ca.mtimes(A, Y[:, :m])
     lf2 = b - ca.mtimes(A, Y[:, m])
-    u = solve(decoupling, -lf2 - gains[1] * dz - gains[0] * z)
+    u = general_solve(decoupling, -lf2 - gains[1] * dz - gains[0] * z, symbolic_solve)
     ddq = ca.mtimes(Y[:, :m], u) - Y[:, m]
     return {"dx": ca.vertcat(dq, ddq), "u": u, "z": z, "dz": dz, "decoupling": decoupling}
 

@@ -6,9 +6,11 @@ pointer carries every controller and observer parameter):
 
 - ``field(z, P) -> dz``: the closed loop (:func:`closed_loop_function`, ``z = x``) or the
   observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the same formulas as
-  the compiled functions the scipy route integrates, generated as SX with CasADi's
-  symbolic solves instead of MX with run-time QR (one flat C function, faster; the two
-  agree to round-off, tests/test_stepper.py);
+  the compiled functions the scipy route integrates, generated as SX with symbolic
+  solves (the mass matrix by LDLᵀ, :mod:`synth.control.linear_solves`) instead of MX
+  with run-time QR, and with CasADi's common-subexpression elimination across the
+  model terms it inlines (one flat C function, faster; the two agree to round-off,
+  tests/test_stepper.py);
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
 - ``probe(z, P) -> (s, sigma, F_n, |F_t|, vec D)``: guard, stance-foot normal and
   tangential force (N, from the plant's closed-loop accelerations and the pushes) and the decoupling
@@ -28,6 +30,7 @@ import numpy as np
 
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller
+from synth.control.linear_solves import ldl_solve
 from synth.control.observer import MeasurementModel, Observer, augmented_function
 from synth.control.virtual_constraints import VirtualConstraintController, closed_loop_function
 from synth.sim.disturbance import point_jacobian
@@ -140,16 +143,19 @@ def _functions(
             J = point_jacobian(model, domain, point)(q)
             tau += ca.mtimes(J.T, forces[3 * i : 3 * i + 3])
             push_force += forces[3 * i : 3 * i + 3]
-        push = ca.solve(model.casadi[f"M_{domain}"](q), tau)
+        push = ldl_solve(model.casadi[f"M_{domain}"](q), tau)
         dz = ca.vertcat(dz[:n], dz[n : 2 * n] + push, dz[2 * n :])
         probe_ddq = probe_ddq + push
     probe = _probe_outputs(model, domain, z[: model.n_x], probe_ddq, decoupling, p, push_force)
     P_all = ca.vertcat(P, forces)
     s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
+    # cse: M, h, the phase terms and the IMU angles each inline their own kinematics of
+    # the same q; merging the equal subexpressions saves ~10 % of the field's instructions
+    cse = {"cse": True}
     return (
-        ca.Function("hz_loop_field", [z, P_all], [dz], ["z", "P"], ["dz"]),
-        ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"]),
-        ca.Function("hz_loop_probe", [z, P_all], [probe], ["z", "P"], ["probe"]),
+        ca.Function("hz_loop_field", [z, P_all], [dz], ["z", "P"], ["dz"], cse),
+        ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"], cse),
+        ca.Function("hz_loop_probe", [z, P_all], [probe], ["z", "P"], ["probe"], cse),
     )
 
 
@@ -166,7 +172,7 @@ def passive_loop(
         z = ca.SX.sym("z", model.n_x)
         P = ca.SX.sym("P", np.size(p))
         F = model.casadi
-        ddq = ca.solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P))
+        ddq = ldl_solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P))
         dz = ca.vertcat(z[n:], ddq)
         return _functions(model, domain, z, P, dz, ddq, ca.SX(0, 1), P, push_points)
 
@@ -261,7 +267,7 @@ def observer_loop(
         n, p = model.n_q, pieces[4]
         F = model.casadi
         rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
-        ddq = ca.solve(F[f"M_{domain}"](z[:n]), rhs)
+        ddq = ldl_solve(F[f"M_{domain}"](z[:n]), rhs)
         dz = ca.vertcat(dx, dx_hat)
         return _functions(model, domain, z, P, dz, ddq, decoupling, p, push_points)
 
