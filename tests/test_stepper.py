@@ -47,11 +47,11 @@ STATE_RTOL = 1e-9
 FORCE_RTOL = 1e-5
 #: Friction ratio over the same samples.
 RATIO_ATOL = 1e-6
-#: Mid-step clearance (m): the exact local minima where the swing foot has one inside
-#: the window (compass), else the sampled minimum near the window's edge, where the
-#: foot moves at ~0.5 m/s and the routes' samples differ by their meshes (measured
-#: 8.5e-7 m on fivelink).
-CLEARANCE_ATOL = 1e-5
+#: Mid-step clearance (m): the exact local minima inside the window or the exact
+#: heights at its edges, so only the routes' state difference (STATE_RTOL) enters
+#: (measured 1.7e-12 m on biped3d at 1e-10; the sampled minimum it replaced differed by
+#: 3.2e-5 m on fivelink once the routes' meshes parted by a step).
+CLEARANCE_ATOL = 1e-9
 #: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
 #: output at TOL and Simpson's rule on 2001 samples, ~1e-12 of the work.
 WORK_RTOL = 1e-8

@@ -622,10 +622,15 @@ class _StepSimulator:
             )
         T = t_imp - t_start
         lo, hi = t_start + 0.25 * T, t_start + 0.75 * T
+        trajectory = DenseTrajectory(pieces, mesh)
+        # The window's minimum is at a located local minimum or at an edge: both exact,
+        # so the clearance does not depend on the integrator's mesh (samples only add
+        # values above it).
+        edges = [float(self.guard(trajectory(t))[0]) for t in (lo, hi)]
         s_mid = [s for t, s in stats["s"] if lo <= t <= hi] + [
             s for t, s in minima if lo <= t <= hi
         ]
-        min_clearance = min(s_mid) if s_mid else min(s for _, s in stats["s"])
+        min_clearance = min(s_mid + edges)
         return StepRecord(
             domain=domain,
             next_domain=model.next_domain(domain),
@@ -640,7 +645,7 @@ class _StepSimulator:
             max_friction_ratio=float(stats["max_ratio"]),
             min_clearance=float(min_clearance),
             ground_crossings=tuple(crossings),
-            trajectory=DenseTrajectory(pieces, mesh),
+            trajectory=trajectory,
         )
 
 
