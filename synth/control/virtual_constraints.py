@@ -294,10 +294,13 @@ def control_expressions(
     qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
     H = ca.reshape(xi, m, n)  # vec(H) stacks columns, as CasADi's reshape reads them
     tau_rate = ca.mtimes(dtau, dq)
+    # H q*', H q*'' first (m-vectors): A = H - (H q*') dtau/dq is then an outer product
+    # instead of H times an n x n matrix
+    H_dqs, H_ddqs = ca.mtimes(H, dqs), ca.mtimes(H, ddqs)
     z = ca.mtimes(H, q - qs)
-    dz = ca.mtimes(H, dq - dqs * tau_rate)
-    A = ca.mtimes(H, ca.DM.eye(n) - ca.mtimes(dqs, dtau))
-    b = -ca.mtimes(H, ddqs * tau_rate**2 + dqs * bias)
+    dz = ca.mtimes(H, dq) - H_dqs * tau_rate
+    A = H - ca.mtimes(H_dqs, dtau)
+    b = -(H_ddqs * tau_rate**2 + H_dqs * bias)
 
     Y = mass_solve(
         F[f"M_{domain}"](q), ca.horzcat(ca.DM(model.B), F[f"h_{domain}"](q, dq, p)), symbolic_solve
