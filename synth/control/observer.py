@@ -109,23 +109,24 @@ def augmented_function(
     measurement: MeasurementModel,
     *,
     symbolic_solve: bool = False,
+    output_coefficients: bool = False,
 ) -> ca.Function:
     """MX ``F(x, x_hat, xi, C, range, gains, p, L0, eps) -> (dx, dx_hat, u, y_error)``.
 
     Shapes: x, x_hat (n_x); L0 (n_x * zeta, column-major vec); eps (1); others as in
-    ``closed_loop_function``. ``u`` is Gamma(x_hat, xi). With ``symbolic_solve`` an SX
-    function with symbolic solves (the compiled stepper's form).
+    ``closed_loop_function``. ``u`` is Gamma(x_hat, xi). ``symbolic_solve`` and
+    ``output_coefficients`` as there (together the compiled stepper's form).
     """
     n = model.n_q
     symbol: Any = ca.SX if symbolic_solve else ca.MX
     x = symbol.sym("x", 2 * n)
     x_hat = symbol.sym("x_hat", 2 * n)
-    s = controller_symbols(model, K, symbol)
+    s = controller_symbols(model, K, symbol, output_coefficients=output_coefficients)
     L0 = symbol.sym("L0", 2 * n * measurement.size)
     eps = symbol.sym("eps", 1)
     est = control_expressions(
         model, domain, K, x_hat, s["xi"], s["C"], s["range"], s["gains"], s["p"],
-        symbolic_solve=symbolic_solve,
+        symbolic_solve=symbolic_solve, output_coefficients=output_coefficients,
     )  # fmt: skip
     u = est["u"]
     F = model.casadi

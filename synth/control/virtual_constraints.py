@@ -278,6 +278,7 @@ def control_expressions(
     p: Any,
     *,
     symbolic_solve: bool = False,
+    output_coefficients: bool = False,
 ) -> dict[str, Any]:
     """Symbolic closed loop at state ``x``: dx, u, z, dz, decoupling.
 
@@ -285,19 +286,25 @@ def control_expressions(
     ``symbolic_solve``, on SX with symbolic solves (SX graphs cannot hold the QR linear
     solver; the variational equations differentiate this form): the mass matrix by
     LDLᵀ, the decoupling matrix by CasADi's ``solve`` (:mod:`synth.control.linear_solves`).
-    Parameters may be symbols or numbers (DM).
+    Parameters may be symbols or numbers (DM). With ``output_coefficients``, ``C`` holds
+    vec(H C_q) ``(n_u K)``, the coefficients of the outputs' curve H q*(tau) itself (the
+    series and its tangent continuation are linear in C, so this is H times q*'s): the
+    series then runs over n_u rows instead of n_q (the compiled stepper's form).
     """
     n, m = model.n_q, model.n_u
     F = model.casadi
     q, dq = x[:n], x[n:]
     tau, dtau, bias = F[f"phase_terms_{domain}"](q, dq)
-    qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
     H = ca.reshape(xi, m, n)  # vec(H) stacks columns, as CasADi's reshape reads them
-    tau_rate = ca.mtimes(dtau, dq)
-    # H q*', H q*'' first (m-vectors): A = H - (H q*') dtau/dq is then an outer product
+    # H q*, H q*', H q*'' (m-vectors): A = H - (H q*') dtau/dq is then an outer product
     # instead of H times an n x n matrix
-    H_dqs, H_ddqs = ca.mtimes(H, dqs), ca.mtimes(H, ddqs)
-    z = ca.mtimes(H, q - qs)
+    if output_coefficients:
+        H_qs, H_dqs, H_ddqs = chebyshev_series_function(m, K)(tau, C, rng)
+    else:
+        qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
+        H_qs, H_dqs, H_ddqs = ca.mtimes(H, qs), ca.mtimes(H, dqs), ca.mtimes(H, ddqs)
+    tau_rate = ca.mtimes(dtau, dq)
+    z = ca.mtimes(H, q) - H_qs
     dz = ca.mtimes(H, dq) - H_dqs * tau_rate
     A = H - ca.mtimes(H_dqs, dtau)
     b = -(H_ddqs * tau_rate**2 + H_dqs * bias)
@@ -312,14 +319,18 @@ def control_expressions(
     return {"dx": ca.vertcat(dq, ddq), "u": u, "z": z, "dz": dz, "decoupling": decoupling}
 
 
-def controller_symbols(model: GeneratedModel, K: int, symbol: Any = ca.MX) -> dict[str, Any]:
+def controller_symbols(
+    model: GeneratedModel, K: int, symbol: Any = ca.MX, *, output_coefficients: bool = False
+) -> dict[str, Any]:
     """Symbolic inputs of the controller: xi, C, range, gains, p (see closed_loop_function).
 
-    ``symbol``: ``casadi.MX`` (default) or ``casadi.SX``.
+    ``symbol``: ``casadi.MX`` (default) or ``casadi.SX``. C has ``n_q K`` entries, or
+    ``n_u K`` with ``output_coefficients`` (see :func:`control_expressions`).
     """
+    rows = model.n_u if output_coefficients else model.n_q
     return {
         "xi": symbol.sym("xi", model.n_u * model.n_q),
-        "C": symbol.sym("C", model.n_q * K),
+        "C": symbol.sym("C", rows * K),
         "range": symbol.sym("range", 2),
         "gains": symbol.sym("gains", 2),
         "p": symbol.sym("p", 1),
@@ -327,20 +338,26 @@ def controller_symbols(model: GeneratedModel, K: int, symbol: Any = ca.MX) -> di
 
 
 def closed_loop_function(
-    model: GeneratedModel, domain: str, K: int, *, symbolic_solve: bool = False
+    model: GeneratedModel,
+    domain: str,
+    K: int,
+    *,
+    symbolic_solve: bool = False,
+    output_coefficients: bool = False,
 ) -> ca.Function:
     """MX ``F(x, xi, C, range, gains, p) -> (dx, u, z, dz, decoupling)`` of ``domain``.
 
     Shapes: x (n_x), xi (n_u * n_q), C (n_q K: ``PhaseCurve.flat``), range (2),
-    gains (k0, k1), p (1). With ``symbolic_solve`` an SX function with symbolic solves
-    (see :func:`control_expressions`; the compiled stepper's form).
+    gains (k0, k1), p (1). With ``symbolic_solve`` an SX function with symbolic solves,
+    with ``output_coefficients`` C is vec(H C_q) (n_u K) (see
+    :func:`control_expressions`; both together are the compiled stepper's form).
     """
     symbol: Any = ca.SX if symbolic_solve else ca.MX
     x = symbol.sym("x", 2 * model.n_q)
-    s = controller_symbols(model, K, symbol)
+    s = controller_symbols(model, K, symbol, output_coefficients=output_coefficients)
     e = control_expressions(
         model, domain, K, x, s["xi"], s["C"], s["range"], s["gains"], s["p"],
-        symbolic_solve=symbolic_solve,
+        symbolic_solve=symbolic_solve, output_coefficients=output_coefficients,
     )  # fmt: skip
     names = ["dx", "u", "z", "dz", "decoupling"]
     return ca.Function(

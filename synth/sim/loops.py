@@ -43,6 +43,7 @@ __all__ = [
     "observer_loop",
     "loop_definition",
     "loop_domains",
+    "output_form",
 ]
 
 #: The scalar outputs of ``probe`` before the decoupling matrix.
@@ -83,6 +84,20 @@ def _push_suffix(points: tuple[str, ...]) -> str:
     if not points:
         return ""
     return "_push_" + "_".join("".join(c if c.isalnum() else "_" for c in p) for p in points)
+
+
+def output_form(model: GeneratedModel, arguments: list[np.ndarray]) -> list[np.ndarray]:
+    """Controller arguments ``xi, C, range, gains, p`` -> ``xi, vec(H C_q), range, gains, p``.
+
+    The stepper's fields take the coefficients of the outputs' curve H q*(tau) (``n_u K``,
+    column-major), so their series runs over n_u rows, not n_q (``output_coefficients``
+    of :func:`synth.control.virtual_constraints.control_expressions`).
+    """
+    xi, C, *rest = arguments
+    n, m = model.n_q, model.n_u
+    H = np.reshape(xi, (m, n), order="F")
+    HC = H @ np.reshape(C, (n, -1), order="F")
+    return [xi, HC.ravel(order="F"), *rest]
 
 
 def _split(P: ca.SX, sizes: list[int]) -> list[ca.SX]:
@@ -204,14 +219,15 @@ def plant_loop(
         model: The generated model.
         domain: The domain.
         K: Series length of the phase curve.
-        parameters: ``controller.parameter_arguments(domain)``: xi, C, range, gains, p.
+        parameters: xi, vec(H C_q), range, gains, p (:func:`output_form` of
+            ``controller.parameter_arguments(domain)``).
         singular_error: See :class:`LoopDefinition`.
         push_points: See :class:`LoopDefinition`.
     """
     sizes = [int(np.size(a)) for a in parameters]
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function]:
-        loop = closed_loop_function(model, domain, K, symbolic_solve=True)
+        loop = closed_loop_function(model, domain, K, symbolic_solve=True, output_coefficients=True)
         z = ca.SX.sym("z", model.n_x)
         P = ca.SX.sym("P", sum(sizes))
         pieces = _split(P, sizes)
@@ -246,7 +262,8 @@ def observer_loop(
         domain: The domain.
         K: Series length of the phase curve.
         measurement: What the observer measures.
-        parameters: xi, C, range, gains, p (as ``controller.parameter_arguments``), then
+        parameters: xi, vec(H C_q), range, gains, p (:func:`output_form` of
+            ``controller.parameter_arguments``), then
             vec L0 (column-major) and ``(eps,)``.
         singular_error: See :class:`LoopDefinition`.
         push_points: See :class:`LoopDefinition`.
@@ -255,8 +272,9 @@ def observer_loop(
     n_x = model.n_x
 
     def build() -> tuple[ca.Function, ca.Function, ca.Function]:
-        augmented = augmented_function(model, domain, K, measurement, symbolic_solve=True)
-        loop = closed_loop_function(model, domain, K, symbolic_solve=True)
+        stepper_form = {"symbolic_solve": True, "output_coefficients": True}
+        augmented = augmented_function(model, domain, K, measurement, **stepper_form)
+        loop = closed_loop_function(model, domain, K, **stepper_form)
         z = ca.SX.sym("z", 2 * n_x)
         P = ca.SX.sym("P", sum(sizes))
         pieces = _split(P, sizes)
@@ -304,7 +322,7 @@ def loop_definition(
         ctl = observer.controller
         gains = observer.gains
         parameters = [
-            *ctl.parameter_arguments(domain),
+            *output_form(ctl.model, ctl.parameter_arguments(domain)),
             gains.L0[domain].ravel(order="F"),
             np.array([gains.eps[domain]]),
         ]
@@ -328,7 +346,7 @@ def loop_definition(
             controller.model,
             domain,
             K,
-            controller.parameter_arguments(domain),
+            output_form(controller.model, controller.parameter_arguments(domain)),
             at_state,
             push_points,
         )
