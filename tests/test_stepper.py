@@ -52,6 +52,8 @@ RATIO_ATOL = 1e-6
 #: (measured 1.7e-12 m on biped3d at 1e-10; the sampled minimum it replaced differed by
 #: 3.2e-5 m on fivelink once the routes' meshes parted by a step).
 CLEARANCE_ATOL = 1e-9
+#: Two evaluation orders of the same sums (dense output, guard): a few ulps.
+ROUND_OFF = 1e-13
 #: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
 #: output at TOL and Simpson's rule on 2001 samples, ~1e-12 of the work.
 WORK_RTOL = 1e-8
@@ -131,6 +133,34 @@ def test_observer_routes_agree(name: str) -> None:
     x_hat = orbit.x0.copy()
     x_hat[model.n_q :] *= 1.1
     _both(model, observer, orbit.domain, np.concatenate([orbit.x0, x_hat]), steps=2)
+
+
+def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> None:
+    """The event root finders' fast paths: one state of the dense output (expanded
+    Horner weights) against the array path, and the loop library's guard against
+    ``model.guard``, on an observer segment of biped3d (36 states)."""
+    model = _model("biped3d")
+    orbit = load_orbit(model)
+    observer = high_gain_observer(
+        orbit.controller, MeasurementModel(IMU_BODIES), orbit.x0[: model.n_q], 40.0
+    )
+    loop = compiled_loop(model, observer, orbit.domain)
+    assert loop is not None
+    z0 = np.concatenate([orbit.x0, orbit.x0 * 1.01])
+    seg = loop.integrate(
+        0.0, z0, 0.2, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=np.inf
+    )  # lift = inf: no event
+    assert seg.steps is not None
+    times = np.linspace(0.0, seg.steps.t_max, 23)
+    array = seg.steps(times)
+    for k, t in enumerate(times):
+        z = seg.steps(float(t))
+        assert_allclose(z, array[:, k], rtol=0, atol=ROUND_OFF * np.abs(array).max())
+        assert_allclose(
+            loop.guard(z), model.guard(orbit.domain, z[: model.n_x]), rtol=0, atol=ROUND_OFF
+        )
+    with pytest.raises(ValueError, match="guard needs a state"):
+        loop.guard(z0[: model.n_x])
 
 
 def test_compass_push_routes_agree() -> None:

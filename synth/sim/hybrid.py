@@ -238,8 +238,10 @@ class _StepSimulator:
 
     def __init__(self, model: GeneratedModel, domain: str, opts: _Options) -> None:
         self.model, self.domain, self.o = model, domain, opts
-        self.guard = _Guard(model, domain)
         self.loop = None if opts.loop is None else opts.loop(domain)
+        self.guard: Callable[[Array], tuple[float, float]] = (
+            _Guard(model, domain) if self.loop is None else self.loop.guard
+        )
         self.points = push_points(opts.disturbances)
         axes = list(model.meta.get("translation_axes", []))
         self.normal_axis = axes.index("z") if "z" in axes else len(axes) - 1

@@ -76,6 +76,9 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
     ]),
     "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES]),
+    # raw addresses: the event root finders call it ~40 times a step, and ndpointer's
+    # checks cost more than the guard (the Python side checks shape and dtype)
+    "hz_guard_at": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p]),
     "hz_state_size": (ctypes.c_int, []),
     "hz_probe_size": (ctypes.c_int, []),
 }  # fmt: skip
@@ -107,16 +110,17 @@ class DenseSteps:
     def __call__(self, t: Any) -> Array:
         """State at ``t`` (s): ``(n,)`` for a scalar, ``(n, len(t))`` for an array."""
         ts = np.asarray(t, dtype=float)
-        if ts.ndim == 0:  # the event root finders' case: no fancy indexing
+        if ts.ndim == 0:  # the event root finders' case: scalar weights, one product
             k = bisect.bisect_left(self.ts, float(ts)) - 1
             k = min(max(k, 0), len(self.starts) - 1)
             x = (float(ts) - self.starts[k]) / (self.ends[k] - self.starts[k])
-            F = self.F[k]
-            y = np.zeros(self.y_old.shape[1])
-            for j in range(_POWER):
-                y += F[_POWER - 1 - j]
-                y *= x if j % 2 == 0 else 1.0 - x
-            return y + self.y_old[k]
+            # the Horner scheme below, expanded: F[m] carries the product of its factors
+            weights = np.empty(_POWER)
+            factor = 1.0
+            for i in range(_POWER - 1, -1, -1):
+                factor *= x if i % 2 == 0 else 1.0 - x
+                weights[_POWER - 1 - i] = factor
+            return weights @ self.F[k] + self.y_old[k]
         tt = np.atleast_1d(ts)
         i = np.searchsorted(self.ts, tt, side="left") - 1
         i = np.clip(i, 0, len(self.starts) - 1)
@@ -268,6 +272,22 @@ class CompiledLoop:
                 i = int(bad[0])
                 singular = (i, self.definition.singular_error(Z[i], float(rcond[i])))
         return out[:, 0], out[:, 2], out[:, 3], singular
+
+    def guard(self, z: Array) -> tuple[float, float]:
+        """Swing-foot height (m) and its rate (m/s) at the loop state ``z`` ``(n,)``.
+
+        The loop's own compiled guard (``model.guard`` of the plant part, without the
+        Python call layer: the event root finders call it ~40 times a step).
+        """
+        z = np.ascontiguousarray(z, dtype=float)
+        if z.shape != (self.n,):
+            raise ValueError(
+                f"{self.definition.name}: guard needs a state ({self.n},), got {z.shape}"
+            )
+        out = np.empty(2)
+        if self._lib.hz_guard_at(z.ctypes.data, out.ctypes.data) != 0:
+            raise FloatingPointError("guard evaluation failed")
+        return float(out[0]), float(out[1])
 
     def probe(self, Z: Array, forces: Array | None = None) -> Array:
         """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.sim.loops)."""
