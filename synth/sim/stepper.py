@@ -117,9 +117,9 @@ class DenseSteps:
             # the Horner scheme below, expanded: F[m] carries the product of its factors
             weights = np.empty(_POWER)
             factor = 1.0
-            for i in range(_POWER - 1, -1, -1):
-                factor *= x if i % 2 == 0 else 1.0 - x
-                weights[_POWER - 1 - i] = factor
+            for j in range(_POWER - 1, -1, -1):
+                factor *= x if j % 2 == 0 else 1.0 - x
+                weights[_POWER - 1 - j] = factor
             return weights @ self.F[k] + self.y_old[k]
         tt = np.atleast_1d(ts)
         i = np.searchsorted(self.ts, tt, side="left") - 1
