@@ -5,12 +5,16 @@ contact checks) of plant + observer (36 states) at rtol = atol = 1e-8, the scipy
 (``solve_ivp`` calling the compiled field from Python: the reference) against the
 compiled route (:mod:`synth.sim.stepper`), timed alternately in one run (median of
 ROUNDS); accuracy of each: the periodicity error ``max |P(z*) - z*|`` of one stride from
-the orbit with an exact estimate, and the field evaluations per stride. The same for the
-plant alone (``stride_plant``), ``walk_100_strides`` (100 strides of the observer loop,
-compiled route, one simulate call per step as in synth.experiments), ``batch``: 100
-independent strides from perturbed states by ``simulate_batch`` on 1 and on 2 threads,
-and ``first_compile``: generating and compiling the four loop libraries (plant and
-observer, both domains) into an empty folder.
+the orbit with an exact estimate, and the field evaluations per stride. These use the
+orbit's controller (20 ms output settling); ``stride_with_observer_design`` is the same
+with the stored design's controller, whose output gains (biped3d: 200 ms) set the
+evaluations per stride far more than the phase curves do. The same for the plant alone
+(``stride_plant``); ``walk_100_strides``: 100 strides of the walk experiment itself
+(:func:`synth.experiments.walks.walk` with the friction cone, records, trace and metrics)
+on both routes (``WalkSettings.integrator``); ``batch``: 100 independent strides from
+perturbed states by ``simulate_batch`` on 1 and on 2 threads; ``first_compile``:
+generating and compiling the four loop libraries (plant and observer, both domains)
+into an empty folder.
 
 Also: seconds per stride of both loops at several tolerances on the compiled route,
 the gait-optimization statistics from gait.json and the orbit's exactness.
@@ -39,7 +43,7 @@ from synth.control.observer import (
     high_gain_observer,
     velocity_error_start,
 )
-from synth.errors import HybridSimulationError
+from synth.experiments.walks import WalkSettings, walk
 from synth.gaits.closed_loop import measure_exactness
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit
@@ -60,6 +64,8 @@ BATCH_PERTURBATION = 1e-4
 TOLERANCES = (1e-6, 1e-7, 1e-8, 1e-10, 1e-12)
 #: Observer bandwidth for the benchmark's gains (rad/s), as in the fivelink test.
 BANDWIDTH = 40.0
+#: Friction coefficient of the timed walk (the paper experiments' mu).
+WALK_MU = 0.6
 
 
 def _best(fn, repeats: int = REPEATS) -> float:  # type: ignore[no-untyped-def]
@@ -102,12 +108,9 @@ def _stride_comparison(model, feedback, domain, z_start, z_star, step_time):  # 
     for route, integrator in (("reference", "scipy"), ("new", "compiled")):
         sim = stride(z_star, integrator)
         accuracy[f"{route}_periodicity_error_abs"] = float(np.max(np.abs(sim.x - z_star)))
-    loop = compiled_loop(model, feedback, domain)
-    # evaluations over one stride's duration, without impacts (lift = inf: no event)
-    segment = loop.integrate(
-        0.0, z_start, 2 * step_time, rtol=tol, atol=tol, max_step=0.01, mode=1, lift=np.inf
+    accuracy["field_evaluations_per_stride_time"] = _evaluations_per_stride(
+        model, feedback, domain, z_start, step_time
     )
-    accuracy["field_evaluations_per_stride_time"] = segment.evaluations
     accuracy["rtol"] = accuracy["atol"] = tol
     return _side_by_side(
         lambda: stride(z_start, "scipy"), lambda: stride(z_start, "compiled"), accuracy
@@ -136,35 +139,42 @@ def _batch_comparison(model, ctl, domain, x0):  # type: ignore[no-untyped-def]
     return out
 
 
-def _walk_100(model, observer, domain, z0):  # type: ignore[no-untyped-def]
-    """100 strides, one simulate call per step (as synth.experiments.walks), both routes."""
+def _walk_100(model, observer, orbit, z0):  # type: ignore[no-untyped-def]
+    """100 strides of the walk experiment itself (synth.experiments.walks.walk: friction
+    cone, records, trace and metrics), on both routes."""
 
-    def walk(integrator):  # type: ignore[no-untyped-def]
+    def run(integrator):  # type: ignore[no-untyped-def]
+        settings = WalkSettings(mu=WALK_MU, integrator=integrator)
         start = time.perf_counter()
-        z, d, t, steps, error = z0, domain, 0.0, 0, None
-        try:
-            for _ in range(200):
-                sim = simulate(
-                    model, observer, d, z, steps=1, t0=t, rtol=1e-8, atol=1e-8,
-                    integrator=integrator,
-                )  # fmt: skip
-                z, d, t, steps = sim.x, sim.domain, sim.t, steps + 1
-        except HybridSimulationError as exc:
-            error = type(exc).__name__
-        return {"seconds": time.perf_counter() - start, "steps": steps, "fell": error, "x": z}
+        result = walk(
+            model, observer, orbit, z0[: model.n_x], z0[model.n_x :], steps=200,
+            settings=settings,
+        )  # fmt: skip
+        return time.perf_counter() - start, result
 
-    reference, new = walk("scipy"), walk("compiled")
+    (ref_s, reference), (new_s, new) = run("scipy"), run("compiled")
     return {
         "strides": 100,
-        "rtol": 1e-8,
-        "reference_s": reference["seconds"],
-        "new_s": new["seconds"],
-        "speedup": reference["seconds"] / new["seconds"],
-        "reference_steps_walked": reference["steps"],
-        "new_steps_walked": new["steps"],
-        "fell": [reference["fell"], new["fell"]],
-        "final_state_difference_abs": float(np.max(np.abs(reference["x"] - new["x"]))),
+        "rtol": WalkSettings().rtol,
+        "mu": WALK_MU,
+        "reference_s": ref_s,
+        "new_s": new_s,
+        "speedup": ref_s / new_s,
+        "reference_steps_walked": reference.steps,
+        "new_steps_walked": new.steps,
+        "fell": [r.failure.error if r.failure else None for r in (reference, new)],
+        "final_distance": [reference.final_distance, new.final_distance],
     }
+
+
+def _evaluations_per_stride(model, feedback, domain, z_start, step_time):  # type: ignore[no-untyped-def]
+    """Field evaluations of DOP853 over one stride's duration at COMPARISON_TOL (no impacts)."""
+    loop = compiled_loop(model, feedback, domain)
+    segment = loop.integrate(
+        0.0, z_start, 2 * step_time, rtol=COMPARISON_TOL, atol=COMPARISON_TOL, max_step=0.01,
+        mode=1, lift=np.inf,
+    )  # fmt: skip
+    return segment.evaluations
 
 
 def _first_compile(model, controller, observer):  # type: ignore[no-untyped-def]
@@ -212,11 +222,15 @@ def main() -> int:
     plant_only = _stride_comparison(model, ctl, orbit.domain, x0, x0, T)
     print("batch of 100 strides, 1 vs 2 threads", file=sys.stderr, flush=True)
     batch = _batch_comparison(model, ctl, orbit.domain, x0)
-    print("100 strides with observer, both routes", file=sys.stderr, flush=True)
     designed, source = _designed(model, orbit)
     walk_observer = observer.with_controller(designed)
-    walk = _walk_100(model, walk_observer, orbit.domain, xa0)
-    walk["controller"] = source
+    print("side by side: stride with observer, the design's controller", file=sys.stderr)
+    with_observer_design = _stride_comparison(model, walk_observer, orbit.domain, xa0, z_star, T)
+    with_observer_design["controller"] = source
+    with_observer_design["output_gains"] = list(map(float, designed.gains))
+    print("100 strides with observer, both routes", file=sys.stderr, flush=True)
+    walk_100 = _walk_100(model, walk_observer, orbit, xa0)
+    walk_100["controller"] = source
     plant, augmented, accuracy = {}, {}, {}
     for tol in TOLERANCES:
         print(f"timing strides at rtol = atol = {tol:g}", file=sys.stderr, flush=True)
@@ -243,9 +257,10 @@ def main() -> int:
         },
         "model": MODEL,
         "stride_with_observer": with_observer,
+        "stride_with_observer_design": with_observer_design,
         "stride_plant": plant_only,
         "batch": batch,
-        "walk_100_strides": walk,
+        "walk_100_strides": walk_100,
         "first_compile": first_compile,
         "stride_seconds_plant": plant,
         "stride_seconds_plant_observer": augmented,

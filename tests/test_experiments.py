@@ -19,6 +19,7 @@ from numpy.testing import assert_allclose
 from modelgen.build import resolve_spec
 from synth import errors
 from synth.control.observer import MeasurementModel, high_gain_observer
+from synth.errors import InvalidInput
 from synth.experiments import (
     Push,
     WalkSettings,
@@ -45,6 +46,9 @@ SLOW_BANDWIDTH = 8.0
 STEPS = 6
 #: A sagittal push (fivelink is planar: world y is its walking direction), N.
 PUSH = Push(force=(0.0, 10.0, 0.0), step=2)
+#: The two routes' distances from the orbit after each step (the same DOP853 at the
+#: walk's rtol 1e-8; the distances are ~1e-2, the routes' states agree to ~1e-9).
+ROUTES_RTOL = 1e-6
 JSON_KEYS = {"survived", "steps", "final_distance", "final_estimation_error", "failure"}
 
 
@@ -94,6 +98,19 @@ def test_on_orbit_walk_stays_on_orbit(fivelink: dict[str, Any]) -> None:
         f["model"], f["observer"], f["orbit"], steps=2, velocity_error=0.0, settings=fine
     )
     assert res.survived and np.max(res.distances()) < 1e-8  # periodicity error ~1e-12
+
+
+def test_walk_runs_on_either_route(fivelink: dict[str, Any], walked: Any) -> None:
+    """``WalkSettings.integrator``: the scipy route walks the same steps as the default
+    (compiled) one; an unknown route is refused."""
+    f = fivelink
+    reference = velocity_error_walk(
+        f["model"], f["observer"], f["orbit"], steps=2, settings=WalkSettings(integrator="scipy")
+    )
+    assert reference.survived
+    assert_allclose(reference.distances(), walked.distances()[:3], rtol=ROUTES_RTOL)
+    with pytest.raises(InvalidInput, match="WalkSettings.integrator"):
+        WalkSettings(integrator="euler")
 
 
 def test_fall_is_reported_not_raised(fivelink: dict[str, Any]) -> None:

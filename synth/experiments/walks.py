@@ -43,7 +43,7 @@ from synth.errors import HybridSimulationError, InvalidInput
 from synth.gaits.orbit import ClosedLoopOrbit
 from synth.persistence import finite_or_none
 from synth.sim.disturbance import Disturbance, check_point
-from synth.sim.hybrid import simulate_steps
+from synth.sim.hybrid import INTEGRATORS, simulate_steps
 from synth.sim.records import StepRecord
 
 __all__ = [
@@ -81,6 +81,9 @@ class WalkSettings:
         modulo_yaw: Report ``final_distance`` and ``final_estimation_error`` without the
             yaw coordinate and its rate (no effect on models without yaw).
         max_step_time: Longest allowed step (s) before ``GuardNotReached``.
+        integrator: The simulator's route (:func:`synth.sim.hybrid.simulate`):
+            ``"auto"`` (the compiled stepper), ``"compiled"`` or ``"scipy"`` (the
+            reference, e.g. to time the walk itself on both, ``bench.simulate``).
     """
 
     rtol: float = 1e-8
@@ -89,11 +92,17 @@ class WalkSettings:
     sample_dt: float = 0.004
     modulo_yaw: bool = True
     max_step_time: float = 2.0
+    integrator: str = "auto"
 
     def __post_init__(self) -> None:
         for name in ("rtol", "atol", "sample_dt", "max_step_time"):
             if not getattr(self, name) > 0:
                 raise InvalidInput(f"WalkSettings.{name} must be > 0, got {getattr(self, name)}")
+        if self.integrator not in INTEGRATORS:
+            raise InvalidInput(
+                f"WalkSettings.integrator must be 'auto', 'compiled' or 'scipy', "
+                f"got {self.integrator!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -417,6 +426,7 @@ def walk(
     walked = simulate_steps(
         model, observer, orbit.domain, x, steps=steps, pushes=pushes,
         rtol=cfg.rtol, atol=cfg.atol, mu=cfg.mu, max_step_time=cfg.max_step_time,
+        integrator=cfg.integrator,
     )  # fmt: skip
     try:
         for rec in walked:

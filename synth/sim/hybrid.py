@@ -110,6 +110,7 @@ from synth.sim.stepper import EVENT, STEP_TOO_SMALL, compiled_loop
 
 __all__ = [
     "EVENT_XTOL",
+    "INTEGRATORS",
     "LIFT_OFF_HEIGHT",
     "Control",
     "VectorField",
@@ -119,6 +120,8 @@ __all__ = [
 ]
 
 Array = np.ndarray
+#: The routes of :func:`simulate` (its ``integrator``).
+INTEGRATORS = ("auto", "compiled", "scipy")
 #: Closed-loop input: ``control(domain, t, x) -> u`` (``(n_u,)``, N m) or ``None`` (no input).
 Control = Callable[[str, float, Array], Any]
 #: A compiled closed-loop field ``(domain, t, x) -> dx``, used instead of the model's
@@ -736,7 +739,7 @@ def simulate(
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
     require_model(model, controller=controller)
-    if integrator not in ("auto", "compiled", "scipy"):
+    if integrator not in INTEGRATORS:
         raise InvalidInput(f"integrator must be 'auto', 'compiled' or 'scipy', got {integrator!r}")
     explicit = control is not None or vector_field is not None
     pushes = tuple(disturbances)
