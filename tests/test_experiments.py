@@ -46,6 +46,10 @@ SLOW_BANDWIDTH = 8.0
 STEPS = 6
 #: A sagittal push (fivelink is planar: world y is its walking direction), N.
 PUSH = Push(force=(0.0, 10.0, 0.0), step=2)
+#: Peak torque from two samplings (2 ms + the mesh, and the 4 ms trace) of a torque that
+#: changes by up to ~1e3 N m/s near the impacts: 1 % of a peak of ~100 N m (measured
+#: 3e-14 on fivelink, whose peak is at a step's first instant, which both include).
+SAMPLED_PEAK_RTOL = 1e-2
 #: The two routes' distances from the orbit after each step (the same DOP853 at the
 #: walk's rtol 1e-8; the distances are ~1e-2, the routes' states agree to ~1e-9).
 ROUTES_RTOL = 1e-6
@@ -98,6 +102,17 @@ def test_on_orbit_walk_stays_on_orbit(fivelink: dict[str, Any]) -> None:
         f["model"], f["observer"], f["orbit"], steps=2, velocity_error=0.0, settings=fine
     )
     assert res.survived and np.max(res.distances()) < 1e-8  # periodicity error ~1e-12
+
+
+def test_peak_torque_is_the_feedback_at_the_estimate(fivelink: dict[str, Any], walked: Any) -> None:
+    """The simulator's sampled max |u| (mesh + every 2 ms) against the feedback evaluated
+    at the estimate on the walk's own 4 ms trace: two samplings of one smooth signal."""
+    controller, trace = fivelink["observer"].controller, walked.trace
+    on_trace = max(
+        float(np.max(np.abs(controller.control(trace.domain[k], x_hat))))
+        for k, x_hat in zip(trace.step, trace.x_hat, strict=True)
+    )
+    assert_allclose(walked.physical["peak_torque"], on_trace, rtol=SAMPLED_PEAK_RTOL)
 
 
 def test_walk_runs_on_either_route(fivelink: dict[str, Any], walked: Any) -> None:

@@ -41,9 +41,9 @@ IMPACT_TIME_ATOL = 1e-10
 #: States at the impacts, relative to max(1, |x|): a few steps of integration error at
 #: TOL, amplified by the closed loop's growth over a step (measured <= 2e-12).
 STATE_RTOL = 1e-9
-#: Stance-foot force statistics (N) are minima over *sampled* times, which include each
-#: route's own mesh: they differ by the force's variation between nearby samples
-#: (measured up to 6e-4 N on biped3d, whose normal force is ~300 N): 1e-5 relative.
+#: Stance-foot force and torque statistics (N, N m) are extremes over *sampled* times,
+#: which include each route's own mesh: they differ by the variation between nearby
+#: samples (measured up to 6e-4 N on biped3d, whose normal force is ~300 N): 1e-5 relative.
 FORCE_RTOL = 1e-5
 #: Friction ratio over the same samples.
 RATIO_ATOL = 1e-6
@@ -79,6 +79,7 @@ def _compare(a: Simulation, b: Simulation) -> None:
         assert_allclose(rb.x_plus, ra.x_plus, rtol=0, atol=STATE_RTOL * scale)
         assert_allclose(rb.min_normal_force, ra.min_normal_force, rtol=FORCE_RTOL)
         assert abs(rb.max_friction_ratio - ra.max_friction_ratio) < RATIO_ATOL
+        assert_allclose(rb.max_torque, ra.max_torque, rtol=FORCE_RTOL)
         assert abs(rb.min_clearance - ra.min_clearance) < CLEARANCE_ATOL
         assert len(ra.ground_crossings) == len(rb.ground_crossings)
         assert_allclose(rb.ground_crossings, ra.ground_crossings, rtol=0, atol=IMPACT_TIME_ATOL)
@@ -264,7 +265,7 @@ def test_probe_reports_a_singular_decoupling_matrix_as_the_controller_does() -> 
     loop = compiled_loop(model, ctl, orbit.domain)
     assert loop is not None
     states = np.array([orbit.x0, orbit.x0])
-    _s, _fn, _ft, singular = loop.contact_samples(states)
+    _s, _fn, _ft, _torque, singular = loop.contact_samples(states)
     assert singular is not None and singular[0] == 0
     with pytest.raises(DecouplingSingular) as expected:
         ctl.control(orbit.domain, orbit.x0)
@@ -272,7 +273,7 @@ def test_probe_reports_a_singular_decoupling_matrix_as_the_controller_does() -> 
     # the regular controller: no singular sample, forces as the numpy model computes them
     loop = compiled_loop(model, orbit.controller, orbit.domain)
     assert loop is not None
-    s, fn, ft, singular = loop.contact_samples(states)
+    s, fn, ft, _torque, singular = loop.contact_samples(states)
     assert singular is None
     F = model.grf(orbit.domain, orbit.x0, orbit.controller.control(orbit.domain, orbit.x0))
     assert_allclose(fn, F[2], rtol=1e-12)

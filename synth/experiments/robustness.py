@@ -103,8 +103,6 @@ DIRECTIONS: dict[str, tuple[float, float, float]] = {
     "+y": (0.0, 1.0, 0.0),
     "-y": (0.0, -1.0, 0.0),
 }
-#: Torque samples per step for the peak torque (plus both ends).
-TORQUE_SAMPLES = 24
 
 
 @dataclass(frozen=True)
@@ -228,7 +226,8 @@ class RunOutcome:
         strides: Strides completed.
         distances: Relative distance after each completed stride.
         failure: ``None``, or ``{"error", "message", "step", "t"}`` of the fall.
-        peak_torque: Largest sampled ``|u|``, N m (``None``: no step completed).
+        peak_torque: Largest sampled ``|u|`` of the completed steps
+            (``StepRecord.max_torque``), N m (``None``: no step completed).
         peak_friction_ratio: Largest ``|F_t| / F_n`` of the stance foot.
         min_normal_force: Smallest stance-foot normal force, N.
         min_clearance: Smallest mid-swing swing-foot height, m.
@@ -354,18 +353,6 @@ def basin_start(ctx: LoopContext, spec: RunSpec, seed: int) -> np.ndarray:
     return ctx.section.state(z)
 
 
-def _peak_torque(ctx: LoopContext, records: Sequence[StepRecord], observed: bool) -> float:
-    peak = 0.0
-    n_x = ctx.model.n_x
-    for rec in records:
-        ts = np.linspace(rec.t_start, rec.t_impact, TORQUE_SAMPLES)
-        for t in ts:
-            x = rec.trajectory(t)
-            state = x[n_x:] if observed else x[:n_x]
-            peak = max(peak, float(np.max(np.abs(ctx.controller.control(rec.domain, state)))))
-    return peak
-
-
 def execute(
     package_dir: str, design: str | None, settings: RobustnessSettings, spec: RunSpec
 ) -> RunOutcome:
@@ -416,7 +403,7 @@ def execute(
         step = len(records) + 1
         failure = {"error": type(exc).__name__, "message": str(exc), "step": step, "t": exc.t}
     survived = failure is None
-    peak = _peak_torque(ctx, records, observed) if records else None
+    peak = max((r.max_torque for r in records), default=None)
     return RunOutcome(
         spec=spec,
         survived=survived,

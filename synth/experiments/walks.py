@@ -229,7 +229,7 @@ class WalkResult:
         push: The push, if any; ``push_window`` its actual ``(t_on, t_off)``, s.
         metrics: The experiment's own metrics (plain JSON values).
         trace: The sampled walk.
-        physical: ``peak_torque`` (N m, sampled on the trace), ``orbit_peak_torque``,
+        physical: ``peak_torque`` (N m, the steps' ``max_torque``), ``orbit_peak_torque``,
             ``peak_torque_ratio``, ``peak_friction_ratio`` (``|F_t| / F_n``),
             ``min_normal_force`` (N), ``min_clearance`` (m, mid-swing) of the completed
             steps.
@@ -443,24 +443,18 @@ def walk(
             end = failure.t
         window = (window[0], float(min(window[1], end)))
     result = _result(model, orbit, x, records, steps, failure, name, push, window, cfg)
-    return replace(result, physical=_physical(observer, orbit, records, result.trace))
+    return replace(result, physical=_physical(orbit, records))
 
 
-def _physical(
-    observer: Observer, orbit: ClosedLoopOrbit, records: Sequence[Any], trace: WalkTrace | None
-) -> dict[str, Any]:
-    """Peak torque over the trace (the controller acts on the estimate), contact extremes.
+def _physical(orbit: ClosedLoopOrbit, records: Sequence[Any]) -> dict[str, Any]:
+    """Peak torque (the controller acts on the estimate) and contact extremes of the steps.
 
-    ``peak_torque`` (N m) is sampled at the trace's points; ``orbit_peak_torque`` is
-    :attr:`~synth.gaits.orbit.ClosedLoopOrbit.peak_torque`, so their ratio says how much harder than
-    the gait the walk pushed the motors.
+    ``peak_torque`` (N m) is the simulator's sampled ``StepRecord.max_torque`` (the mesh
+    and every ``sample_dt`` of the contact checks); ``orbit_peak_torque`` is
+    :attr:`~synth.gaits.orbit.ClosedLoopOrbit.peak_torque`, so their ratio says how much
+    harder than the gait the walk pushed the motors.
     """
-    peak = None
-    if trace is not None and trace.t.size:
-        peak = 0.0
-        for j in range(trace.t.size):
-            u = observer.controller.control(trace.domain[trace.step[j]], trace.x_hat[j])
-            peak = max(peak, float(np.max(np.abs(np.asarray(u, dtype=float)))))
+    peak = max((r.max_torque for r in records), default=None)
     orbit_peak = orbit.peak_torque
     return {
         "peak_torque": peak,

@@ -72,9 +72,10 @@ reaches the ground in the impact region with ``sigma >= 0``: a tangential touch 
 (stance-foot normal force negative, ``|F_t| > mu F_n``, or an impact impulse outside the
 friction cone or not pushing), ``IntegrationFailed``.
 
-Contact forces are sampled on the dense output at the integrator's mesh points plus a
-uniform grid of spacing ``sample_dt``; the first violation is located by ``brentq``
-between samples. Units: s, rad, m, N, N s. Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_u,)``.
+Contact forces (and the torques, ``StepRecord.max_torque``) are sampled on the dense
+output at the integrator's mesh points plus a uniform grid of spacing ``sample_dt``; the
+first violation is located by ``brentq`` between samples. Units: s, rad, m, N, N s.
+Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_u,)``.
 """
 
 from __future__ import annotations
@@ -270,23 +271,25 @@ class _StepSimulator:
             return True
         return swing_foot_ahead(self.model, self.domain, x) > self.o.min_step_length
 
-    def contact(self, t: float, x: Array, forces: Array) -> tuple[float, float]:
-        """(normal force N, tangential force magnitude N) on the stance foot.
+    def contact(self, t: float, x: Array, forces: Array) -> tuple[float, float, float]:
+        """(normal force N, tangential force magnitude N) on the stance foot, max |u| N m.
 
         Under push ``forces`` ``(3 k,)`` N the accelerations include the pushes and the
         ground reaction (Newton's law for the whole robot) excludes their total.
         """
         model, n = self.model, self.model.n_q
+        u = self.u(t, x)
         if not np.any(forces):
-            F = model.grf(self.domain, x[: model.n_x], self.u(t, x), self.o.p)
+            F = model.grf(self.domain, x[: model.n_x], u, self.o.p)
         else:
             q, dq = x[:n], x[n : 2 * n]
-            ddq = model.ddq(self.domain, q, dq, self.u(t, x), self.o.p)
+            ddq = model.ddq(self.domain, q, dq, u, self.o.p)
             ddq = ddq + push_acceleration(model, self.domain, q, self.points, forces)
             p = model.default_p if self.o.p is None else self.o.p
             F = np.asarray(model.casadi[f"grf_{self.domain}"](q, dq, ddq, p)).ravel()
             F = F - forces.reshape(-1, 3).sum(axis=0)
-        return float(F[2]), float(np.hypot(F[0], F[1]))
+        torque = float(np.max(np.abs(u))) if u is not None and np.size(u) else 0.0
+        return float(F[2]), float(np.hypot(F[0], F[1])), torque
 
     def fail(self, cls: type, t: float, problem: str, x: Any = None) -> Exception:
         error: Exception = cls(self.model.name, self.domain, t, problem, x)
@@ -354,26 +357,29 @@ class _StepSimulator:
 
     def contact_samples(
         self, times: Array, X: Array, forces: Array
-    ) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
-        """``(s, F_n, |F_t|, singular)`` at ``times`` (states ``X`` ``(n, N)``, push ``forces``).
+    ) -> tuple[Array, Array, Array, Array, tuple[int, Exception] | None]:
+        """``(s, F_n, |F_t|, max |u|, singular)`` at ``times`` (states ``X`` ``(n, N)``).
 
         ``singular`` is ``(index, error)`` of the first sample where the feedback fails
         (singular decoupling matrix); the scipy route evaluates no sample after it.
         """
         if self.loop is not None:
             return self.loop.contact_samples(X.T, forces)
-        s: list[float] = []
-        fn: list[float] = []
-        ft: list[float] = []
+        rows: list[tuple[float, float, float, float]] = []
+        singular = None
         for t, x in zip(times, X.T, strict=True):
             try:
-                n_, t_ = self.contact(t, x, forces)
+                n_, t_, u_ = self.contact(t, x, forces)
             except SynthError as error:  # the feedback's own failure at this sample
-                return np.array(s), np.array(fn), np.array(ft), (len(s), error)
-            s.append(self.guard(x)[0])
-            fn.append(n_)
-            ft.append(t_)
-        return np.array(s), np.array(fn), np.array(ft), None
+                singular = (len(rows), error)
+                break
+            rows.append((self.guard(x)[0], n_, t_, u_))
+        s, fn, ft, torque = (
+            (np.array(c) for c in zip(*rows, strict=True))
+            if rows
+            else (np.empty(0) for _ in range(4))
+        )
+        return s, fn, ft, torque, singular
 
     # -- contact check on one segment
     def check_contact(
@@ -387,7 +393,7 @@ class _StepSimulator:
             ts.extend(t0 + k * o.sample_dt for k in range(max(k0, 0), k1 + 1))
         times = np.unique(np.clip(np.asarray(ts + [a, b], dtype=float), a, b))
         X = sol(times)
-        s, fn, ft, singular = self.contact_samples(times, X, forces)
+        s, fn, ft, torque, singular = self.contact_samples(times, X, forces)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(fn > 0, ft / fn, np.inf)
         bad = fn < 0.0
@@ -401,6 +407,7 @@ class _StepSimulator:
             if fn.size:
                 stats["min_fn"] = min(stats["min_fn"], float(fn.min()))
                 stats["max_ratio"] = max(stats["max_ratio"], float(ratio.max()))
+                stats["max_torque"] = max(stats["max_torque"], float(torque.max()))
             return
         i = first_bad
         t = float(times[i])
@@ -409,7 +416,7 @@ class _StepSimulator:
         mu = o.mu if o.mu is not None else 0.0
 
         def margin(tt: float, normal: bool = bad_n, mu_: float = mu) -> float:
-            n_, t_ = self.contact(tt, sol(tt), forces)
+            n_, t_, _u = self.contact(tt, sol(tt), forces)
             return n_ if normal else mu_ * n_ - t_
 
         te = t
@@ -478,7 +485,7 @@ class _StepSimulator:
         mesh: list[float] = []
         crossings: list[float] = []
         minima: list[tuple[float, float]] = []
-        stats: dict[str, Any] = {"min_fn": np.inf, "max_ratio": 0.0, "s": []}
+        stats: dict[str, Any] = {"min_fn": np.inf, "max_ratio": 0.0, "max_torque": 0.0, "s": []}
 
         switches = [t for t in switch_times(o.disturbances) if t_start < t < t_end]
         for _ in range(_MAX_SEGMENTS):
@@ -648,6 +655,7 @@ class _StepSimulator:
             sigma_minus=float(sigma_m),
             min_normal_force=float(stats["min_fn"]),
             max_friction_ratio=float(stats["max_ratio"]),
+            max_torque=float(stats["max_torque"]),
             min_clearance=float(min_clearance),
             ground_crossings=tuple(crossings),
             trajectory=trajectory,

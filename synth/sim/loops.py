@@ -12,10 +12,11 @@ pointer carries every controller and observer parameter):
   model terms it inlines (one flat C function, faster; the two agree to round-off,
   tests/test_stepper.py);
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
-- ``probe(z, P) -> (s, sigma, F_n, |F_t|, vec D)``: guard, stance-foot normal and
-  tangential force (N, from the plant's closed-loop accelerations and the pushes) and the decoupling
-  matrix ``D = L_g L_f z`` (``(n_u, n_u)`` column-major) at the state the feedback is
-  evaluated at (``x``, or ``x_hat`` for the observer).
+- ``probe(z, P) -> (s, sigma, F_n, |F_t|, u, vec D)``: guard, stance-foot normal and
+  tangential force (N, from the plant's closed-loop accelerations and the pushes), the
+  torques the plant receives (``(n_u,)`` N m) and the decoupling matrix ``D = L_g L_f z``
+  (``(n_u, n_u)`` column-major) at the state the feedback is evaluated at (``x``, or
+  ``x_hat`` for the observer); the unforced model's probe ends after ``|F_t|``.
 
 :class:`LoopDefinition` carries them with ``P`` and a cache key.
 """
@@ -63,6 +64,8 @@ class LoopDefinition:
         build: Returns ``(field, guard, probe)`` as CasADi functions (see the module).
         singular_error: ``(z, rcond) -> DecouplingSingular``: the feedback's own error
             for a singular decoupling matrix found by the probe at ``z``.
+        n_torque: Torques in the probe after :data:`PROBE_FIELDS` (``n_u``; 0 for the
+            unforced model).
         push_points: Points (or ``"com"``) that external forces may push: the C
             functions then take ``P`` followed by the forces ``(3 k,)`` N in world axes,
             which add ``M^-1 sum_i J_i^T F_i`` to the plant's accelerations (as
@@ -76,6 +79,7 @@ class LoopDefinition:
     parameters: np.ndarray
     build: Callable[[], tuple[ca.Function, ca.Function, ca.Function]]
     singular_error: Callable[[np.ndarray, float], Exception]
+    n_torque: int
     push_points: tuple[str, ...] = ()
 
 
@@ -110,11 +114,12 @@ def _probe_outputs(
     domain: str,
     x: ca.SX,
     ddq: ca.SX,
+    u: ca.SX,
     decoupling: ca.SX,
     p: ca.SX,
     push_force: ca.SX | None = None,
 ) -> ca.SX:
-    """Probe outputs at plant state ``x`` with plant accelerations ``ddq`` (pushes included).
+    """Probe outputs at plant state ``x``, accelerations ``ddq`` (pushes in) and torques ``u``.
 
     The ground reaction is Newton's law for the whole robot, ``m a_com - m g``, less
     the total push force ``push_force`` ``(3,)`` N when one acts.
@@ -126,7 +131,7 @@ def _probe_outputs(
     if push_force is not None:
         grf = grf - push_force
     tangential = ca.sqrt(grf[0] ** 2 + grf[1] ** 2)
-    return ca.vertcat(s, sigma, grf[2], tangential, ca.vec(decoupling))  # vec: column-major
+    return ca.vertcat(s, sigma, grf[2], tangential, u, ca.vec(decoupling))  # vec: column-major
 
 
 def _functions(
@@ -136,13 +141,15 @@ def _functions(
     P: ca.SX,
     dz: ca.SX,
     probe_ddq: ca.SX,
+    u: ca.SX,
     decoupling: ca.SX,
     p: ca.SX,
     points: tuple[str, ...],
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
     """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``.
 
-    ``probe_ddq`` is the plant's acceleration the probe's contact forces use. With push
+    ``probe_ddq`` is the plant's acceleration the probe's contact forces use, ``u`` the
+    plant's torques (empty for the unforced model). With push
     ``points`` the functions take ``(P, forces)``: the field adds the pushes'
     accelerations to the plant part of ``dz``, and the probe adds them to
     ``probe_ddq`` and takes the pushes out of the ground reaction.
@@ -161,7 +168,7 @@ def _functions(
         push = ldl_solve(model.casadi[f"M_{domain}"](q), tau)
         dz = ca.vertcat(dz[:n], dz[n : 2 * n] + push, dz[2 * n :])
         probe_ddq = probe_ddq + push
-    probe = _probe_outputs(model, domain, z[: model.n_x], probe_ddq, decoupling, p, push_force)
+    probe = _probe_outputs(model, domain, z[: model.n_x], probe_ddq, u, decoupling, p, push_force)
     P_all = ca.vertcat(P, forces)
     s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
     # cse: M, h, the phase terms and the IMU angles each inline their own kinematics of
@@ -189,7 +196,8 @@ def passive_loop(
         F = model.casadi
         ddq = ldl_solve(F[f"M_{domain}"](z[:n]), -F[f"h_{domain}"](z[:n], z[n:], P))
         dz = ca.vertcat(z[n:], ddq)
-        return _functions(model, domain, z, P, dz, ddq, ca.SX(0, 1), P, push_points)
+        empty = ca.SX(0, 1)
+        return _functions(model, domain, z, P, dz, ddq, empty, empty, P, push_points)
 
     def never(z: np.ndarray, rcond: float) -> Exception:
         raise AssertionError("the unforced model has no decoupling matrix")
@@ -201,6 +209,7 @@ def passive_loop(
         parameters=np.atleast_1d(np.asarray(p, dtype=float)),
         build=build,
         singular_error=never,
+        n_torque=0,
         push_points=push_points,
     )
 
@@ -231,9 +240,9 @@ def plant_loop(
         z = ca.SX.sym("z", model.n_x)
         P = ca.SX.sym("P", sum(sizes))
         pieces = _split(P, sizes)
-        dx, _u, _z, _dz, decoupling = loop(z, *pieces)
+        dx, u, _z, _dz, decoupling = loop(z, *pieces)
         ddq = dx[model.n_q :]
-        return _functions(model, domain, z, P, dx, ddq, decoupling, pieces[-1], push_points)
+        return _functions(model, domain, z, P, dx, ddq, u, decoupling, pieces[-1], push_points)
 
     return LoopDefinition(
         name=f"plant_loop_{domain}" + _push_suffix(push_points),
@@ -242,6 +251,7 @@ def plant_loop(
         parameters=np.concatenate([np.ravel(a) for a in parameters]),
         build=build,
         singular_error=singular_error,
+        n_torque=model.n_u,
         push_points=push_points,
     )
 
@@ -287,7 +297,7 @@ def observer_loop(
         rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
         ddq = ldl_solve(F[f"M_{domain}"](z[:n]), rhs)
         dz = ca.vertcat(dx, dx_hat)
-        return _functions(model, domain, z, P, dz, ddq, decoupling, p, push_points)
+        return _functions(model, domain, z, P, dz, ddq, u, decoupling, p, push_points)
 
     return LoopDefinition(
         name=f"observer_loop_{domain}" + _push_suffix(push_points),
@@ -296,6 +306,7 @@ def observer_loop(
         parameters=np.concatenate([np.ravel(a) for a in parameters]),
         build=build,
         singular_error=singular_error,
+        n_torque=model.n_u,
         push_points=push_points,
     )
 

@@ -86,6 +86,8 @@ class StepRecord:
         sigma_minus: Swing-foot normal velocity just before the impact, m/s (< 0).
         min_normal_force: Smallest sampled stance-foot normal force (world z), N.
         max_friction_ratio: Largest sampled ``|F_t| / F_n`` of the stance foot.
+        max_torque: Largest sampled ``|u|`` the plant received, N m (an observer loop's
+            feedback acts at the estimate); 0 for the unforced model.
         min_clearance: Smallest swing-foot height over the middle half of the step
             ``[t_start + T/4, t_start + 3T/4]``, m; negative for the mid-stance dip of
             straight-legged walkers (see :mod:`synth.sim.hybrid`).
@@ -107,6 +109,7 @@ class StepRecord:
     sigma_minus: float
     min_normal_force: float
     max_friction_ratio: float
+    max_torque: float
     min_clearance: float
     ground_crossings: tuple[float, ...]
     trajectory: DenseTrajectory

@@ -251,27 +251,29 @@ class CompiledLoop:
 
     def contact_samples(
         self, Z: Array, forces: Array | None = None
-    ) -> tuple[Array, Array, Array, tuple[int, Exception] | None]:
-        """Swing-foot height (m), stance-foot normal and tangential force (N) at ``Z`` ``(N, n)``.
+    ) -> tuple[Array, Array, Array, Array, tuple[int, Exception] | None]:
+        """Swing-foot height (m), stance-foot forces (N) and torque at ``Z`` ``(N, n)``.
 
         ``forces`` are the push forces acting at those states (as in :meth:`integrate`).
 
         Returns:
-            ``(s, F_n, |F_t|, singular)``, each ``(N,)``; ``singular`` is ``(index,
-            error)`` of the first state with a singular decoupling matrix, else ``None``.
+            ``(s, F_n, |F_t|, max |u|, singular)``, each ``(N,)`` (``max |u|`` in N m, 0
+            for the unforced model); ``singular`` is ``(index, error)`` of the first state
+            with a singular decoupling matrix, else ``None``.
         """
         out = self.probe(Z, forces)
         singular = None
-        m2 = self.n_probe - len(loops.PROBE_FIELDS)
-        if m2:
-            m = int(round(m2**0.5))
-            D = out[:, len(loops.PROBE_FIELDS) :].reshape(-1, m, m).transpose(0, 2, 1)
+        first = len(loops.PROBE_FIELDS)
+        m = self.definition.n_torque
+        torque = np.abs(out[:, first : first + m]).max(axis=1) if m else np.zeros(len(out))
+        if m:
+            D = out[:, first + m :].reshape(-1, m, m).transpose(0, 2, 1)
             rcond = decoupling_rcond(D)
             bad = np.flatnonzero(~(rcond > DECOUPLING_RCOND))
             if bad.size:
                 i = int(bad[0])
                 singular = (i, self.definition.singular_error(Z[i], float(rcond[i])))
-        return out[:, 0], out[:, 2], out[:, 3], singular
+        return out[:, 0], out[:, 2], out[:, 3], torque, singular
 
     def guard(self, z: Array) -> tuple[float, float]:
         """Swing-foot height (m) and its rate (m/s) at the loop state ``z`` ``(n,)``.
