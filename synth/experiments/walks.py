@@ -551,9 +551,11 @@ def _trace(model: GeneratedModel, records: Sequence[Any], dt: float) -> WalkTrac
         pts = model.points(rec.domain, rec.x_minus[:n_q])
         feet.append(feet[-1] + pts[meta["swing"]] - pts[meta["stance"]])
     com = np.empty((t_all.size, 3))
-    for j in range(t_all.size):
-        rec = records[step[j]]
-        com[j] = feet[step[j]] + model.com(rec.domain, x_all[j, :n_x])[0]
+    for i, rec in enumerate(records):  # one mapped call per step (model.com per sample)
+        rows = np.flatnonzero(step == i)
+        com_map = model.casadi[f"com_{rec.domain}"].map(rows.size)
+        X = x_all[rows, :n_x].T
+        com[rows] = feet[i] + np.array(com_map(X[:n_q], X[n_q:])[0]).T
     return WalkTrace(
         t=t_all,
         step=step,
