@@ -5,7 +5,8 @@ contact checks) of plant + observer (36 states) at rtol = atol = 1e-8, the scipy
 (``solve_ivp`` calling the compiled field from Python: the reference) against the
 compiled route (:mod:`synth.sim.stepper`), timed alternately in one run (median of
 ROUNDS); accuracy of each: the periodicity error ``max |P(z*) - z*|`` of one stride from
-the orbit with an exact estimate, and the field evaluations per stride. These use the
+the orbit with an exact estimate, and the field evaluations of one stride (its two steps
+integrated again from their starts, no events). These use the
 orbit's controller (20 ms output settling); ``stride_with_observer_design`` is the same
 with the stored design's controller, whose output gains (biped3d: 200 ms) set the
 evaluations per stride far more than the phase curves do. The same for the plant alone
@@ -96,7 +97,7 @@ def _side_by_side(run_reference, run_new, accuracy, rounds=ROUNDS):  # type: ign
     }
 
 
-def _stride_comparison(model, feedback, domain, z_start, z_star, step_time):  # type: ignore[no-untyped-def]
+def _stride_comparison(model, feedback, domain, z_start, z_star):  # type: ignore[no-untyped-def]
     tol = COMPARISON_TOL
 
     def stride(z, integrator):  # type: ignore[no-untyped-def]
@@ -108,8 +109,8 @@ def _stride_comparison(model, feedback, domain, z_start, z_star, step_time):  # 
     for route, integrator in (("reference", "scipy"), ("new", "compiled")):
         sim = stride(z_star, integrator)
         accuracy[f"{route}_periodicity_error_abs"] = float(np.max(np.abs(sim.x - z_star)))
-    accuracy["field_evaluations_per_stride_time"] = _evaluations_per_stride(
-        model, feedback, domain, z_start, step_time
+    accuracy["field_evaluations_per_stride"] = _evaluations_per_stride(
+        model, feedback, domain, z_start
     )
     accuracy["rtol"] = accuracy["atol"] = tol
     return _side_by_side(
@@ -167,14 +168,22 @@ def _walk_100(model, observer, orbit, z0):  # type: ignore[no-untyped-def]
     }
 
 
-def _evaluations_per_stride(model, feedback, domain, z_start, step_time):  # type: ignore[no-untyped-def]
-    """Field evaluations of DOP853 over one stride's duration at COMPARISON_TOL (no impacts)."""
-    loop = compiled_loop(model, feedback, domain)
-    segment = loop.integrate(
-        0.0, z_start, 2 * step_time, rtol=COMPARISON_TOL, atol=COMPARISON_TOL, max_step=0.01,
-        mode=1, lift=np.inf,
-    )  # fmt: skip
-    return segment.evaluations
+def _evaluations_per_stride(model, feedback, domain, z_start):  # type: ignore[no-untyped-def]
+    """Field evaluations of DOP853 over the two steps of one stride from ``z_start`` at
+    COMPARISON_TOL: each step integrated again from its own start over its own duration
+    (no events), as the stride's segments are."""
+    stride = simulate(
+        model, feedback, domain, z_start, steps=2, rtol=COMPARISON_TOL, atol=COMPARISON_TOL
+    )
+    evaluations = 0
+    for rec in stride.steps:
+        z = rec.trajectory(rec.t_start)
+        segment = compiled_loop(model, feedback, rec.domain).integrate(
+            0.0, z, rec.duration, rtol=COMPARISON_TOL, atol=COMPARISON_TOL, max_step=0.01,
+            mode=1, lift=np.inf,
+        )  # fmt: skip
+        evaluations += segment.evaluations
+    return evaluations
 
 
 def _first_compile(model, controller, observer):  # type: ignore[no-untyped-def]
@@ -216,16 +225,15 @@ def main() -> int:
     print("first compile of the loop libraries", file=sys.stderr, flush=True)
     first_compile = _first_compile(model, ctl, observer)
     print("side by side: stride with observer", file=sys.stderr, flush=True)
-    T = orbit.step_time
-    with_observer = _stride_comparison(model, observer, orbit.domain, xa0, z_star, T)
+    with_observer = _stride_comparison(model, observer, orbit.domain, xa0, z_star)
     print("side by side: plant stride", file=sys.stderr, flush=True)
-    plant_only = _stride_comparison(model, ctl, orbit.domain, x0, x0, T)
+    plant_only = _stride_comparison(model, ctl, orbit.domain, x0, x0)
     print("batch of 100 strides, 1 vs 2 threads", file=sys.stderr, flush=True)
     batch = _batch_comparison(model, ctl, orbit.domain, x0)
     designed, source = _designed(model, orbit)
     walk_observer = observer.with_controller(designed)
     print("side by side: stride with observer, the design's controller", file=sys.stderr)
-    with_observer_design = _stride_comparison(model, walk_observer, orbit.domain, xa0, z_star, T)
+    with_observer_design = _stride_comparison(model, walk_observer, orbit.domain, xa0, z_star)
     with_observer_design["controller"] = source
     with_observer_design["output_gains"] = list(map(float, designed.gains))
     print("100 strides with observer, both routes", file=sys.stderr, flush=True)
