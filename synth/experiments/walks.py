@@ -99,9 +99,9 @@ class WalkSettings:
             if not getattr(self, name) > 0:
                 raise InvalidInput(f"WalkSettings.{name} must be > 0, got {getattr(self, name)}")
         if self.integrator not in INTEGRATORS:
+            routes = ", ".join(map(repr, INTEGRATORS))
             raise InvalidInput(
-                f"WalkSettings.integrator must be 'auto', 'compiled' or 'scipy', "
-                f"got {self.integrator!r}"
+                f"WalkSettings.integrator must be one of {routes}, got {self.integrator!r}"
             )
 
 

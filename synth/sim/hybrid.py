@@ -748,7 +748,8 @@ def simulate(
         raise InvalidInput(f"steps must be >= 1, got {steps}")
     require_model(model, controller=controller)
     if integrator not in INTEGRATORS:
-        raise InvalidInput(f"integrator must be 'auto', 'compiled' or 'scipy', got {integrator!r}")
+        routes = ", ".join(map(repr, INTEGRATORS))
+        raise InvalidInput(f"integrator must be one of {routes}, got {integrator!r}")
     explicit = control is not None or vector_field is not None
     pushes = tuple(disturbances)
     for push in pushes:  # bad input is reported before anything runs
