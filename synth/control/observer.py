@@ -135,8 +135,8 @@ def augmented_function(
     M = F[f"M_{domain}"](q)
     ddq = mass_solve(M, rhs, symbolic_solve)
     y_error = measurement.expression(model, q) - measurement.expression(model, x_hat[:n])
-    L = ca.reshape(L0, 2 * n, measurement.size) / eps
-    dx_hat = est["dx"] + ca.mtimes(L, y_error)
+    # L y = (L0 y) / eps: 2 n divisions instead of one per gain entry
+    dx_hat = est["dx"] + ca.mtimes(ca.reshape(L0, 2 * n, measurement.size), y_error) / eps
     return ca.Function(
         f"augmented_{domain}",
         [x, x_hat, *s.values(), L0, eps],
