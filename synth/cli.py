@@ -468,7 +468,7 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from synth.experiments.figures import push_map, robustness_convergence
+    from synth.experiments.figures import robustness_figures
     from synth.experiments.robustness import (
         RobustnessSettings,
         measure_robustness,
@@ -502,13 +502,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     )
     package = Path(model.package_dir)
     record = result.to_json()
-    figures = stages.run(
-        "figures",
-        lambda: {
-            "push_map": push_map(result, package / "robustness_push_map.png"),
-            "convergence": robustness_convergence(result, package / "robustness_convergence.png"),
-        },
-    )
+    figures = stages.run("figures", lambda: robustness_figures(result, package))
     record["figures"] = {name: str(path.absolute()) for name, path in figures.items()}
     path = stages.run("write", lambda: write_json(package / "robustness.json", record))
     summary = {

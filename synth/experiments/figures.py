@@ -37,6 +37,7 @@ __all__ = [
     "phase_portraits",
     "push_map",
     "robustness_convergence",
+    "robustness_figures",
     "skeleton",
     "stick_strip",
     "velocity_estimation_errors",
@@ -554,3 +555,17 @@ def robustness_convergence(result: RobustnessResult, path: str | Path) -> Path:
         f"(converged: {s.converged:g}, mu = {s.mu:g})"
     )
     return _save(fig, path)
+
+
+def robustness_figures(result: RobustnessResult, folder: str | Path) -> dict[str, Path]:
+    """``push_map`` and ``robustness_convergence`` of ``result`` into ``folder``.
+
+    Returns ``{"push_map": path, "convergence": path}`` (``robustness_push_map.png``,
+    ``robustness_convergence.png``): the names ``synth robustness`` and ``synth run``
+    write.
+    """
+    folder = Path(folder)
+    return {
+        "push_map": push_map(result, folder / "robustness_push_map.png"),
+        "convergence": robustness_convergence(result, folder / "robustness_convergence.png"),
+    }

@@ -284,7 +284,7 @@ def _measure_robustness(
     model: GeneratedModel, settings: RunSettings, out: Path, progress: Progress | None
 ) -> tuple[dict[str, Any], bool]:
     """``synth robustness`` now, on the cluster of the settings; its figures into ``out``."""
-    from synth.experiments.figures import push_map, robustness_convergence
+    from synth.experiments.figures import robustness_figures
     from synth.experiments.robustness import (
         RobustnessSettings,
         measure_robustness,
@@ -298,9 +298,8 @@ def _measure_robustness(
     record = measured.to_json()
     summary = {k: record[k] for k in _ROBUSTNESS_KEYS}
     summary["of_stored_design"] = True
-    summary["push_map"] = push_map(measured, out / "robustness_push_map.png").name
-    convergence = robustness_convergence(measured, out / "robustness_convergence.png")
-    summary["convergence"] = convergence.name
+    for name, path in robustness_figures(measured, out).items():  # push_map, convergence
+        summary[name] = path.name
     return summary, False
 
 
