@@ -77,10 +77,9 @@ def emit(out: Path) -> None:
         "plant": (orbit.controller, x0),
     }
     names = {getattr(ca, k): k[3:].lower() for k in dir(ca) if k.startswith("OP_")}
-    info = {"source": str(Path(ca.__file__).parent), "synth": None, "loops": {}}
     import synth
 
-    info["synth"] = str(Path(synth.__file__).resolve().parent.parent)
+    info: dict = {"synth": str(Path(synth.__file__).resolve().parent.parent), "loops": {}}
     for loop in LOOPS:
         feedback, z = states[loop]
         definition = loop_definition(model, feedback, orbit.domain)

@@ -374,11 +374,7 @@ class _StepSimulator:
                 singular = (len(rows), error)
                 break
             rows.append((self.guard(x)[0], n_, t_, u_))
-        s, fn, ft, torque = (
-            (np.array(c) for c in zip(*rows, strict=True))
-            if rows
-            else (np.empty(0) for _ in range(4))
-        )
+        s, fn, ft, torque = np.array(rows, dtype=float).reshape(-1, 4).T
         return s, fn, ft, torque, singular
 
     # -- contact check on one segment

@@ -265,8 +265,9 @@ class CompiledLoop:
         singular = None
         first = len(loops.PROBE_FIELDS)
         m = self.definition.n_torque
-        torque = np.abs(out[:, first : first + m]).max(axis=1) if m else np.zeros(len(out))
+        torque = np.zeros(len(out))
         if m:
+            torque = np.abs(out[:, first : first + m]).max(axis=1)
             D = out[:, first + m :].reshape(-1, m, m).transpose(0, 2, 1)
             rcond = decoupling_rcond(D)
             bad = np.flatnonzero(~(rcond > DECOUPLING_RCOND))
