@@ -53,6 +53,7 @@ DATA_FILES = (
     "design.json",
     "robustness.json",
     "robustness_push_map.png",
+    "robustness_convergence.png",
 )
 
 
