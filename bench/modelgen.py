@@ -42,7 +42,9 @@ BUILD = BENCH / "_build"
 MODELS = ("compass", "fivelink", "biped3d")
 
 # Flags of the timing programs. -O3 like the model library (modelgen.compiler.C_FLAGS);
-# no -march=native on either side, so neither gets an instruction set the other lacks.
+# no -march=native on either side, so neither gets an instruction set the other lacks:
+# Pinocchio's algorithms come compiled for any x86-64 in the wheel, and main() builds our
+# model libraries portable too (modelgen.compiler.PORTABLE_ENV).
 C_FLAGS = ("-O3", "-std=c11", "-Wall", "-Wextra")
 CXX_FLAGS = ("-std=c++17", "-O3", "-DNDEBUG")
 # The definitions of the wheel's pinocchio_headers target (also in the brief); used when
@@ -655,6 +657,9 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=20240521)
     parser.add_argument("--skip-build", action="store_true", help="skip the build timings")
     args = parser.parse_args()
+    from modelgen.compiler import PORTABLE_ENV
+
+    os.environ[PORTABLE_ENV] = "1"  # before the first build: see C_FLAGS above
     if args.states < 10_000:
         parser.error("--states must be >= 10000 (timer resolution and loop overhead)")
 
@@ -662,6 +667,7 @@ def main() -> int:
     doc: dict[str, Any] = {"machine": machine_info()}
     bench = Bench(args)
     from modelgen.compiler import C_FLAGS as LIB_FLAGS
+    from modelgen.compiler import build_flags
 
     doc["settings"] = {
         "states": args.states,
@@ -672,7 +678,7 @@ def main() -> int:
         "python_repetitions": args.py_reps,
         "seed": args.seed,
         "statistic": "minimum over repetitions and rounds",
-        "model_library_flags": list(LIB_FLAGS),
+        "model_library_flags": list(build_flags(LIB_FLAGS)),
         "timing_ours_cmd": bench.ours_cmd,
         "timing_pinocchio_cmd": bench.pin_cmd,
         "casadi_map_source": "both: external (compiled library, the one that matters) and sx",

@@ -11,6 +11,7 @@ never loaded and a changed one never overwritten in place.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -29,7 +30,11 @@ from modelgen.files import normal_mode, remove_stale, temporary_file
 __all__ = [
     "C_FLAGS",
     "LARGE_FUNCTION_FLAGS",
+    "HOST_FLAGS",
+    "PORTABLE_ENV",
     "compiler",
+    "host_flags",
+    "build_flags",
     "library_path",
     "compile_library",
     "LibrarySource",
@@ -41,11 +46,21 @@ __all__ = [
     "ctypes_library",
 ]
 
-#: Flags for the model library. No -ffast-math: results must match IEEE evaluation order.
-C_FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
+#: Flags for the model library. No -ffast-math and no contraction into fused multiply-adds
+#: (-ffp-contract=off; gcc contracts by default wherever the target has FMA): results must
+#: match IEEE evaluation order on every CPU.
+C_FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off")
 #: Flags for very large generated functions (the variational fields of the reference
 #: route): -O3 takes minutes on them for little gain; same IEEE semantics as ``C_FLAGS``.
-LARGE_FUNCTION_FLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
+LARGE_FUNCTION_FLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off")
+#: Tuning for the CPU that compiles (its vector instructions, AVX2 and wider where it has
+#: them), added to every library by :func:`compile_library`. It changes no rounding (no
+#: contraction, no reassociation) and makes biped3d's observer field 1.17x and the
+#: augmented kernel 1.2-1.3x faster (bench/field.py, bench/poincare.py).
+HOST_FLAGS = ("-march=native",)
+#: Set to a non-empty value to build without :data:`HOST_FLAGS`: for ``_build`` folders that
+#: must run on other CPUs than the one that compiled them.
+PORTABLE_ENV = "HZDSYNTH_PORTABLE"
 
 #: Libraries loaded in this process, by path (a path names its content) and load options.
 _LOADED: dict[tuple[Path, tuple[tuple[str, Any], ...]], Any] = {}
@@ -62,8 +77,41 @@ def compiler() -> str:
     raise BuildError("no C compiler found (set CC, or install gcc: apt-get install gcc)")
 
 
+@functools.cache
+def _host_target() -> tuple[tuple[str, ...], str]:
+    """The host flags the compiler accepts, and a name of the target they resolve to.
+
+    The name hashes the compiler's predefined macros under those flags (its CPU feature
+    macros among them), so a ``_build`` folder copied to a machine with another CPU
+    compiles its own libraries instead of loading instructions that CPU may lack.
+    """
+    if os.environ.get(PORTABLE_ENV):
+        return (), "portable"
+    probe = subprocess.run(
+        [compiler(), *HOST_FLAGS, "-dM", "-E", "-x", "c", os.devnull],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if probe.returncode != 0:  # e.g. a compiler without -march=native for this target
+        return (), "portable"
+    return HOST_FLAGS, hashlib.sha256(probe.stdout.encode()).hexdigest()[:12]
+
+
+def host_flags() -> tuple[str, ...]:
+    """:data:`HOST_FLAGS` if the compiler accepts them and :data:`PORTABLE_ENV` is unset."""
+    return _host_target()[0]
+
+
+def build_flags(flags: tuple[str, ...]) -> tuple[str, ...]:
+    """The command-line flags :func:`compile_library` uses for ``flags``."""
+    return (*flags, *host_flags())
+
+
 def _flags_tag(flags: tuple[str, ...]) -> str:
-    return hashlib.sha256(" ".join(flags).encode()).hexdigest()[:8]
+    """Names the flags and the host target in a library's file name (part of its key)."""
+    text = " ".join(build_flags(flags)) + " " + _host_target()[1]
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
 def library_path(package_dir: Path, name: str, digest: str) -> Path:
@@ -87,7 +135,7 @@ def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS
     start = time.perf_counter()
     try:
         proc = subprocess.run(
-            [cc, *flags, str(c_file), "-o", tmp_name, "-lm"],
+            [cc, *build_flags(flags), str(c_file), "-o", tmp_name, "-lm"],
             capture_output=True,
             text=True,
             check=False,
@@ -146,7 +194,7 @@ def cached_libraries(sources: Sequence[LibrarySource]) -> list[Path]:
         if key is None:
             text = source.generate()
             key = text
-        digest = hashlib.sha256((key + " ".join(source.flags)).encode()).hexdigest()[:16]
+        digest = hashlib.sha256((key + _flags_tag(source.flags)).encode()).hexdigest()[:16]
         lib = Path(source.directory) / "_build" / f"{source.name}-{digest}.so"
         paths.append(lib)
         if not lib.exists() and lib not in pending:
