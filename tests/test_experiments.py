@@ -53,6 +53,12 @@ SAMPLED_PEAK_RTOL = 1e-2
 #: The two routes' distances from the orbit after each step (the same DOP853 at the
 #: walk's rtol 1e-8; the distances are ~1e-2, the routes' states agree to ~1e-9).
 ROUTES_RTOL = 1e-6
+#: The trace's compiled COM and base angles against the model's own functions (the same
+#: expressions, evaluated compiled and interpreted: measured 0).
+TRACE_ATOL = 1e-12
+#: Their rate against central differences of step FD_STEP along dq (truncation ~1e-12,
+#: round-off ~1e-10 rad/s).
+RATE_FD_ATOL, FD_STEP = 1e-7, 1e-6
 JSON_KEYS = {"survived", "steps", "final_distance", "final_estimation_error", "failure"}
 
 
@@ -113,6 +119,27 @@ def test_peak_torque_is_the_feedback_at_the_estimate(fivelink: dict[str, Any], w
         for k, x_hat in zip(trace.step, trace.x_hat, strict=True)
     )
     assert_allclose(walked.physical["peak_torque"], on_trace, rtol=SAMPLED_PEAK_RTOL)
+
+
+def test_trace_is_the_model_at_its_samples(fivelink: dict[str, Any], walked: Any) -> None:
+    """The trace's compiled COM and base angles against the model's own functions: the
+    COM by ``model.com`` from the step's stance foot, the angle rate by central
+    differences of the angles along ``dq``."""
+    model, trace = fivelink["model"], walked.trace
+    base = model.bodies.index(model.meta.get("base_body", model.bodies[0]))
+
+    def angles(q: np.ndarray) -> np.ndarray:
+        return np.array(model.casadi["body_euler"](q)[base]).ravel()
+
+    n_q, h = model.n_q, FD_STEP
+    for i in np.linspace(0, trace.t.size - 1, 9).astype(int):
+        x, k = trace.x[i], trace.step[i]
+        com = trace.feet[k] + model.com(trace.domain[k], x)[0]
+        assert_allclose(trace.com[i], com, rtol=0, atol=TRACE_ATOL)
+        q, dq = x[:n_q], x[n_q:]
+        assert_allclose(trace.torso_euler[i], angles(q), rtol=0, atol=TRACE_ATOL)
+        rate = (angles(q + h * dq) - angles(q - h * dq)) / (2 * h)
+        assert_allclose(trace.torso_euler_rate[i], rate, rtol=0, atol=RATE_FD_ATOL)
 
 
 def test_walk_runs_on_either_route(fivelink: dict[str, Any], walked: Any) -> None:

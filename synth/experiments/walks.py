@@ -28,14 +28,17 @@ that turns every body about the world vertical. Units: s, m, rad, rad/s, N.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.compiled import compiled_functions
 from synth.control.feedback import require_model
 from synth.control.observer import Observer
 from synth.cycle import domain_cycle, stride_mirror
@@ -363,13 +366,27 @@ def orbit_start_states(model: GeneratedModel, orbit: ClosedLoopOrbit) -> dict[st
     return states
 
 
-def _euler_function(model: GeneratedModel) -> ca.Function:
-    """``(q, dq) -> (euler (3,), rate (3,))`` of the base body."""
-    q = ca.SX.sym("q", model.n_q)
-    dq = ca.SX.sym("dq", model.n_q)
-    base = model.bodies.index(model.meta.get("base_body", model.bodies[0]))
-    e = model.casadi["body_euler"](q)[base]
-    return ca.Function("base_euler", [q, dq], [e, ca.mtimes(ca.jacobian(e, q), dq)])
+def _trace_functions(model: GeneratedModel, domains: Sequence[str]) -> dict[str, ca.Function]:
+    """Per domain ``(q, dq) -> (euler (3,), rate (3,), com (3,))``, compiled together.
+
+    The base body's Euler angles (rad) and their rate (rad/s), and the centre of mass
+    (m) relative to the stance foot. Compiled (``synth.control.compiled``) because a
+    walk's trace has ~140 samples a step, and CasADi's SX interpreter takes ~7 us for
+    each (0.2 s of a 100-stride walk); the compiled map takes ~0.3 us.
+    """
+
+    def build(domain: str) -> ca.Function:
+        q = ca.SX.sym("q", model.n_q)
+        dq = ca.SX.sym("dq", model.n_q)
+        base = model.bodies.index(model.meta.get("base_body", model.bodies[0]))
+        e = model.casadi["body_euler"](q)[base]
+        com = model.casadi[f"com_{domain}"](q, dq)[0]
+        rate = ca.mtimes(ca.jacobian(e, q), dq)
+        return ca.Function(f"trace_{domain}", [q, dq], [e, rate, com])
+
+    entries = [(f"trace_{d}", d, functools.partial(build, d)) for d in domains]
+    compiled = compiled_functions(model, entries, Path(__file__))
+    return dict(zip(domains, compiled, strict=True))
 
 
 # ---------------------------------------------------------------------- the walk
@@ -540,30 +557,30 @@ def _trace(model: GeneratedModel, records: Sequence[Any], dt: float) -> WalkTrac
         xs.append(rec.trajectory(t).T)
         idx.append(np.full(t.size, i))
     t_all, x_all, step = np.concatenate(ts), np.concatenate(xs), np.concatenate(idx)
-    e, de = np.empty((3, 0)), np.empty((3, 0))
-    if t_all.size:
-        euler = _euler_function(model).map(t_all.size)
-        e, de = (np.array(v) for v in euler(x_all[:, :n_q].T, x_all[:, n_q:n_x].T))
     # World positions: each impact moves the stance foot to where the swing foot landed.
     feet = [np.zeros(3)]
     for rec in records:
         meta = next(d for d in model.meta["domains"] if d["name"] == rec.domain)
         pts = model.points(rec.domain, rec.x_minus[:n_q])
         feet.append(feet[-1] + pts[meta["swing"]] - pts[meta["stance"]])
-    com = np.empty((t_all.size, 3))
-    for i, rec in enumerate(records):  # one mapped call per step (model.com per sample)
-        rows = np.flatnonzero(step == i)
-        com_map = model.casadi[f"com_{rec.domain}"].map(rows.size)
+    euler, rate, com = (np.empty((t_all.size, 3)) for _ in range(3))
+    domain_of = np.array([rec.domain for rec in records] or [""])[step]
+    functions = _trace_functions(model, list(dict.fromkeys(rec.domain for rec in records)))
+    for domain, function in functions.items():  # one mapped call a domain
+        rows = np.flatnonzero(domain_of == domain)
         X = x_all[rows, :n_x].T
-        com[rows] = feet[i] + np.array(com_map(X[:n_q], X[n_q:])[0]).T
+        mapped = function.map(rows.size)
+        e, de, c = (np.array(v).T for v in mapped(X[:n_q], X[n_q:]))
+        euler[rows], rate[rows] = e, de
+        com[rows] = np.array(feet)[step[rows]] + c
     return WalkTrace(
         t=t_all,
         step=step,
         domain=tuple(r.domain for r in records),
         x=x_all[:, :n_x],
         x_hat=x_all[:, n_x:],
-        torso_euler=np.array(e).T,
-        torso_euler_rate=np.array(de).T,
+        torso_euler=euler,
+        torso_euler_rate=rate,
         com=com,
         feet=np.array(feet),
     )
