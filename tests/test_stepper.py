@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import simpson, solve_ivp
+from scipy.optimize import brentq
 
 from modelgen.compiler import LibrarySource, cached_libraries, cached_library
 from modelgen.errors import BuildError
@@ -30,7 +31,7 @@ from synth.sim.disturbance import Disturbance, point_jacobian
 from synth.sim.hybrid import simulate
 from synth.sim.loops import loop_definition
 from synth.sim.records import Simulation
-from synth.sim.stepper import CAPACITY, compiled_loop, loop_library
+from synth.sim.stepper import CAPACITY, EVENT, compiled_loop, loop_library
 
 # ---------------------------------------------------------------- tolerances (why)
 #: Integrator tolerance of the comparisons (rtol = atol).
@@ -54,6 +55,8 @@ RATIO_ATOL = 1e-6
 CLEARANCE_ATOL = 1e-9
 #: Two evaluation orders of the same sums (dense output, guard): a few ulps.
 ROUND_OFF = 1e-13
+#: Relative tolerance of the event roots (brentq's default, 4 EPS).
+ROOT_RTOL = 4 * float(np.finfo(float).eps)
 #: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
 #: output at TOL and Simpson's rule on 2001 samples, ~1e-12 of the work.
 WORK_RTOL = 1e-8
@@ -162,6 +165,42 @@ def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> Non
         )
     with pytest.raises(ValueError, match="guard needs a state"):
         loop.guard(z0[: model.n_x])
+
+
+def test_event_roots_in_c_agree_with_brentq() -> None:
+    """The C event function and Brent's method against the loop's guard on the dense
+    output and ``scipy.optimize.brentq``, on the step of biped3d where the swing foot
+    rises through 1 mm; and their errors."""
+    model = _model("biped3d")
+    orbit = load_orbit(model)
+    loop = compiled_loop(model, orbit.controller, orbit.domain)
+    assert loop is not None
+    lift = 1e-3
+    seg = loop.integrate(0.0, orbit.x0, 0.5, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=lift)
+    assert seg.status == EVENT and seg.steps is not None
+    last = seg.steps.last_step()
+    a, b = last.t_min, last.t_max
+
+    def height(t: float) -> float:
+        return loop.guard(last(t))[0] - lift
+
+    for t in np.linspace(a, b, 7):
+        assert_allclose(loop.event_value(last, 0, lift, t), height(t), rtol=0, atol=ROUND_OFF)
+        rate = loop.guard(last(t))[1]
+        assert_allclose(loop.event_value(last, 1, 0.0, t), rate, rtol=0, atol=ROUND_OFF)
+    for xtol in (1e-13, 1e-6):
+        ours = loop.event_root(last, 0, lift, a, b, xtol=xtol, rtol=ROOT_RTOL, maxiter=100)
+        theirs = brentq(height, a, b, xtol=xtol, rtol=ROOT_RTOL)
+        # both meet brentq's test: each within xtol + rtol t of the sign change
+        width = xtol + ROOT_RTOL * abs(b)
+        assert abs(ours - theirs) <= 2 * width
+        assert height(ours - width) < 0.0 < height(ours + width)
+    with pytest.raises(ValueError, match="different signs"):
+        loop.event_root(last, 0, lift, a, a + 0.5 * (b - a) * 1e-9, xtol=1e-13, rtol=0.0, maxiter=9)
+    with pytest.raises(RuntimeError, match="no convergence in 1 iterations"):
+        loop.event_root(last, 0, lift, a, b, xtol=1e-13, rtol=ROOT_RTOL, maxiter=1)
+    with pytest.raises(ValueError, match="one step"):
+        loop.event_value(seg.steps, 0, lift, a)
 
 
 def test_compass_push_routes_agree() -> None:

@@ -51,9 +51,11 @@ rate. An *impact* is a downward crossing ``s = 0, sigma < 0`` that satisfies bot
 
 Crossings are found by ``solve_ivp``'s event detection (sign change of ``s`` between
 integrator steps, terminal; the compiled route tests the same signs in C and solves for
-the root as ``solve_ivp`` does) and then located to ``EVENT_XTOL = 1e-13`` s with
-``scipy.optimize.brentq`` on ``s`` along the dense interpolant of that integrator step,
-so the impact time does not depend on the output grid or ``t_max_step``. A crossing that
+the root with solve_ivp's tolerances) and then located to ``EVENT_XTOL = 1e-13`` s by
+Brent's method on ``s`` along the dense interpolant of that integrator step
+(``scipy.optimize.brentq``; on the compiled route the stepper's C version with the same
+convergence test, :meth:`synth.sim.stepper.CompiledLoop.event_root`), so the impact time
+does not depend on the output grid or ``t_max_step``. A crossing that
 is not an impact stops the integration too, which restarts there (from the dense
 interpolant) with the foot counted as *below* the ground: it is *above* again, and
 downward crossings are watched again, only once ``s > LIFT_OFF_HEIGHT = 1e-10`` m. This
@@ -80,6 +82,7 @@ Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_u,)``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -129,7 +132,7 @@ Control = Callable[[str, float, Array], Any]
 #: dynamics plus ``control`` when given (``control`` still gives the contact forces).
 VectorField = Callable[[str, float, Array], Array]
 
-#: Absolute tolerance (s) of ``brentq`` on event times along the dense interpolant.
+#: Absolute tolerance (s) of Brent's method on event times along the dense interpolant.
 EVENT_XTOL = 1e-13
 #: solve_ivp's own event tolerance (xtol = rtol = 4 EPS), used the same way on the
 #: compiled route before the refinement to ``EVENT_XTOL``.
@@ -186,8 +189,15 @@ class _Guard:
         return self._val
 
 
-def _root(f: Callable[[float], float], a: float, b: float, guess: float) -> float:
-    """Root of ``f`` on ``[a, b]`` near ``guess`` by ``brentq`` (xtol ``EVENT_XTOL``)."""
+def _root(
+    f: Callable[[float], float], solve: Callable[[float, float], float], a: float, b: float,
+    guess: float,
+) -> float:  # fmt: skip
+    """Root of ``f`` on ``[a, b]`` near ``guess``.
+
+    The narrowest of a few growing brackets around ``guess`` with a sign change, solved
+    by ``solve(lo, hi)`` (Brent's method to ``EVENT_XTOL``).
+    """
     for delta in (1e-10, 1e-8, 1e-6, 1e-4, 1e-2, np.inf):
         lo, hi = max(a, guess - delta), min(b, guess + delta)
         flo, fhi = f(lo), f(hi)
@@ -196,8 +206,26 @@ def _root(f: Callable[[float], float], a: float, b: float, guess: float) -> floa
         if fhi == 0.0:
             return hi
         if flo * fhi < 0.0:
-            return float(brentq(f, lo, hi, xtol=EVENT_XTOL, maxiter=200))
+            return solve(lo, hi)
     return guess  # no sign change visible on the interpolant: keep solve_ivp's estimate
+
+
+@dataclass(frozen=True)
+class _GroundEvent:
+    """A ground event ``guard(x)[which] - offset`` (``which`` 0: s, 1: sigma).
+
+    Terminal, crossing in ``direction``: a ``solve_ivp`` event, and what the compiled
+    route's C root finder needs to evaluate it itself.
+    """
+
+    guard: Callable[[Array], tuple[float, float]]
+    which: int
+    offset: float
+    direction: int
+    terminal: bool = True
+
+    def __call__(self, t: float, x: Array) -> float:
+        return self.guard(x)[self.which] - self.offset
 
 
 @dataclass
@@ -338,22 +366,46 @@ class _StepSimulator:
         y_last = seg.y
         if seg.status == EVENT:
             # as solve_ivp: each active event's root on the last step's interpolant
-            # (brentq, xtol = rtol = 4 EPS); the earliest ends the segment there.
+            # (Brent's method, xtol = rtol = 4 EPS); the earliest ends the segment there.
             last = steps.last_step()
             roots = []
             for k in seg.active:
-
-                def g(t: float, k: int = k) -> float:
-                    return float(events[k](t, last(t)))
-
-                root = brentq(g, last.t_min, last.t_max, xtol=SCIPY_EVENT_TOL, rtol=SCIPY_EVENT_TOL)
-                roots.append((float(root), k))
+                root = self.event_root(
+                    last, events[k], last.t_min, last.t_max, SCIPY_EVENT_TOL, SCIPY_EVENT_TOL
+                )
+                roots.append((root, k))
             t_hit, k_hit = min(roots)
             t_events[k_hit] = np.array([t_hit])
             steps.ts[-1] = t_hit
             y_last = last(t_hit)
         status = 1 if seg.status == EVENT else 0
         return _Segment(status, "", steps.ts, y_last, t_events, steps, steps.last_step())
+
+    # -- ground events along one integrator step's dense output ``interp``
+    def event_value(self, interp: Any, event: _GroundEvent, t: float) -> float:
+        """``event`` at ``t`` (s) on ``interp``: in C on the compiled route."""
+        if self.loop is not None:
+            return float(self.loop.event_value(interp, event.which, event.offset, t))
+        return float(event(t, interp(t)))
+
+    def event_root(
+        self, interp: Any, event: _GroundEvent, a: float, b: float, xtol: float,
+        rtol: float = SCIPY_EVENT_TOL, maxiter: int = 100,
+    ) -> float:  # fmt: skip
+        """A root (s) of ``event`` on ``interp`` in ``[a, b]``.
+
+        ``brentq`` on the scipy route; the same method and convergence test in C on the
+        compiled route.
+        """
+        if self.loop is not None:
+            return float(
+                self.loop.event_root(
+                    interp, event.which, event.offset, a, b, xtol=xtol, rtol=rtol,
+                    maxiter=maxiter,
+                )
+            )  # fmt: skip
+        f = functools.partial(self.event_value, interp, event)
+        return float(brentq(f, a, b, xtol=xtol, rtol=rtol, maxiter=maxiter))
 
     def contact_samples(
         self, times: Array, X: Array, forces: Array
@@ -461,18 +513,9 @@ class _StepSimulator:
         # "below" mode (after a crossing that was not an impact, or at a start on the
         # ground): only the return above s = LIFT_OFF_HEIGHT. The hysteresis keeps
         # round-off in s (e.g. s = 0 identically with the legs together) from chattering.
-        def ev_down(t: float, x: Array) -> float:
-            return guard(x)[0]
-
-        def ev_min(t: float, x: Array) -> float:
-            return guard(x)[1]
-
-        def ev_up(t: float, x: Array) -> float:
-            return guard(x)[0] - LIFT_OFF_HEIGHT
-
-        for ev, direction in ((ev_down, -1), (ev_min, 1), (ev_up, 1)):
-            ev.terminal = True  # type: ignore[attr-defined]
-            ev.direction = direction  # type: ignore[attr-defined]
+        ev_down = _GroundEvent(guard, 0, 0.0, -1)
+        ev_min = _GroundEvent(guard, 1, 0.0, 1)
+        ev_up = _GroundEvent(guard, 0, LIFT_OFF_HEIGHT, 1)
 
         t_end = t_start + o.max_step_time
         t_seg, x_seg = t_start, np.array(x_start, dtype=float)
@@ -518,13 +561,12 @@ class _StepSimulator:
             t_hit, k = min(hits)
             ev = events[k]
 
-            def s_of(t: float, interp: Any = interp) -> float:
-                return guard(interp(t))[0]
-
-            def ev_of(t: float, interp: Any = interp, ev: Any = ev) -> float:
-                return float(ev(t, interp(t)))
-
-            root = _root(ev_of, lo_step, hi_step, t_hit)
+            s_of = functools.partial(self.event_value, interp, ev_down)
+            root = _root(
+                functools.partial(self.event_value, interp, ev),
+                functools.partial(self.event_root, interp, ev, xtol=EVENT_XTOL, maxiter=200),
+                lo_step, hi_step, t_hit,
+            )  # fmt: skip
             candidate: float | None = None  # a downward crossing of s = 0
             grazing = False
             t_next = root
@@ -539,7 +581,7 @@ class _StepSimulator:
                 if s_min < 0.0 < s_of(lo_step):
                     # A dip below the ground that began inside this integrator step: its
                     # downward crossing was invisible at the step ends; locate it.
-                    candidate = float(brentq(s_of, lo_step, root, xtol=EVENT_XTOL))
+                    candidate = self.event_root(interp, ev_down, lo_step, root, EVENT_XTOL)
                 else:
                     grazing = (
                         abs(s_min) <= o.graze_tol
@@ -549,7 +591,11 @@ class _StepSimulator:
                 # restart where sigma > 0 again (past the minimum)
                 skip = _RESTART_SKIP
                 t_next = min(root + skip, hi_step)
-                while skip < 1e-5 and guard(interp(t_next))[1] <= 0.0 and t_next < hi_step:
+                while (
+                    skip < 1e-5
+                    and self.event_value(interp, ev_min, t_next) <= 0.0
+                    and (t_next < hi_step)
+                ):
                     skip *= 10.0
                     t_next = min(root + skip, hi_step)
             impact = (

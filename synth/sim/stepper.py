@@ -79,6 +79,15 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     # raw addresses: the event root finders call it ~40 times a step, and ndpointer's
     # checks cost more than the guard (the Python side checks shape and dtype)
     "hz_guard_at": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p]),
+    # one step's start state and coefficients by address (DenseSteps' arrays), its span,
+    # which guard output, offset, then (t, g*) or (a, b, xtol, rtol, maxiter, root*)
+    "hz_event_at": (ctypes.c_int, [
+        ctypes.c_void_p, ctypes.c_void_p, _C, _C, ctypes.c_int, _C, _C, _DP,
+    ]),
+    "hz_event_root": (ctypes.c_int, [
+        ctypes.c_void_p, ctypes.c_void_p, _C, _C, ctypes.c_int, _C, _C, _C, _C, _C,
+        ctypes.c_int, _DP,
+    ]),
     "hz_state_size": (ctypes.c_int, []),
     "hz_probe_size": (ctypes.c_int, []),
 }  # fmt: skip
@@ -291,6 +300,58 @@ class CompiledLoop:
         if self._lib.hz_guard_at(z.ctypes.data, out.ctypes.data) != 0:
             raise FloatingPointError("guard evaluation failed")
         return float(out[0]), float(out[1])
+
+    def _one_step(self, steps: DenseSteps) -> tuple[int, int, float, float]:
+        """Addresses of the start state and coefficients of ``steps``' only step, its span."""
+        if len(steps.starts) != 1 or steps.F.shape[1:] != (_POWER, self.n):
+            raise ValueError(f"{self.definition.name}: event roots need one step of this loop")
+        if not (steps.F.flags.c_contiguous and steps.y_old.flags.c_contiguous):
+            raise ValueError(f"{self.definition.name}: the step's arrays must be contiguous")
+        return steps.y_old.ctypes.data, steps.F.ctypes.data, steps.t_min, steps.t_max
+
+    def event_value(self, steps: DenseSteps, which: int, offset: float, t: float) -> float:
+        """``guard(steps(t))[which] - offset`` on one step (``which`` 0: s, m; 1: sigma, m/s).
+
+        ``steps``: one step (:meth:`DenseSteps.last_step`); ``t`` (s) inside it.
+        """
+        g = ctypes.c_double(0.0)
+        if self._lib.hz_event_at(*self._one_step(steps), which, offset, t, ctypes.byref(g)):
+            raise FloatingPointError("guard evaluation failed")
+        return g.value
+
+    def event_root(
+        self,
+        steps: DenseSteps,
+        which: int,
+        offset: float,
+        a: float,
+        b: float,
+        *,
+        xtol: float,
+        rtol: float,
+        maxiter: int,
+    ) -> float:
+        """A root (s) in ``[a, b]`` of :meth:`event_value` by Brent's method, in C.
+
+        The same convergence test as ``scipy.optimize.brentq`` (half the bracket below
+        ``(xtol + rtol |t|) / 2``), and its errors.
+
+        Raises:
+            ValueError: ``f(a)`` and ``f(b)`` have one sign.
+            RuntimeError: No convergence in ``maxiter`` iterations.
+            FloatingPointError: The guard failed.
+        """
+        root = ctypes.c_double(0.0)
+        status = self._lib.hz_event_root(
+            *self._one_step(steps), which, offset, a, b, xtol, rtol, maxiter, ctypes.byref(root)
+        )
+        if status == 1:
+            raise ValueError("f(a) and f(b) must have different signs")
+        if status == 2:
+            raise RuntimeError(f"event root: no convergence in {maxiter} iterations")
+        if status != 0:
+            raise FloatingPointError("guard evaluation failed")
+        return root.value
 
     def probe(self, Z: Array, forces: Array | None = None) -> Array:
         """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.sim.loops)."""
