@@ -11,9 +11,10 @@ holds no global state and ctypes releases the GIL during a call, so threads can 
 segments in parallel (:func:`synth.sim.batch.simulate_batch`).
 
 :meth:`CompiledLoop.integrate` returns the accepted steps as a :class:`DenseSteps`,
-scipy's ``Dop853DenseOutput`` evaluated over many steps at once; event roots are then
-located by :mod:`synth.sim.hybrid` exactly as on the scipy route. The scipy route stays
-the reference: ``tests/test_stepper.py`` compares the two.
+scipy's ``Dop853DenseOutput`` evaluated over many steps at once; :mod:`synth.sim.hybrid`
+then locates the event roots on them as on the scipy route, by Brent's method with
+brentq's convergence test, but in C (:meth:`CompiledLoop.event_root`: one call a root).
+The scipy route stays the reference: ``tests/test_stepper.py`` compares the two.
 """
 
 from __future__ import annotations
