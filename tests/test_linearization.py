@@ -437,7 +437,8 @@ def test_batched_kernels_equal_the_reference(name: str, request: pytest.FixtureR
 
 def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> None:
     """One C call per domain (synth.analysis.compiled) gives the numpy batched kernel's
-    Phi_a and the observer's reduced stage solve; it serves configuration measurements
+    Phi_a, the controller block's steps and derivative pieces, and the observer's
+    reduced stage solve; it serves configuration measurements
     only (J22 of second-order form). Its adjoint weights are checked through dA22 in
     test_batched_kernels_equal_the_reference."""
     from dataclasses import replace
@@ -453,6 +454,26 @@ def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> Non
         batched = BatchedKernel().augmented_factor(model, tab, H, L)
         assert np.max(np.abs(Phi - batched)) <= KERNEL_RTOL * np.max(np.abs(batched))
         assert 1.0 <= bound < CHART_MAX_COND
+        # the controller block alone and the pieces of its derivative
+        steps = compiled.state_steps(model, tab, H)
+        st = BatchedKernel().state_factors(model, tab, H)
+        x = st.extra
+        assert st.slow is not None and st.slow.stage_matrix is not None
+        pairs = [
+            (steps.R, st.R), (steps.J, st.J), (steps.K, st.K), (steps.E, x["E"]),
+            (steps.V, x["basis"]), (steps.X_inv, x["X_inv"]), (steps.Xr_inv, x["Xr_inv"]),
+            (steps.Oq, x["Oq"]), (steps.C, x["C"]), (steps.Z21, x["Z21"]),
+            (steps.Z_slow, st.slow.Z), (steps.R_slow, st.slow.R),
+            (steps.S, st.slow.stage_matrix),
+        ]  # fmt: skip
+        pairs += zip(
+            CompiledKernel().state_derivative(model, tab, st),
+            BatchedKernel().state_derivative(model, tab, st),
+            strict=True,
+        )
+        for a, b in pairs:
+            assert a.shape == b.shape
+            assert np.max(np.abs(a - b)) <= KERNEL_RTOL * np.max(np.abs(b))
         J, prop = compiled.observer_propagators(model, tab, L)  # the observer alone
         reduced = collocation.second_order_propagators(J, tab.edges, model.n_q)
         for a, b in ((prop.Z, reduced.Z), (prop.R, reduced.R)):

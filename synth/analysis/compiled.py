@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,9 @@ __all__ = [
     "TEMPLATE",
     "applies",
     "augmented_factor",
+    "StateSteps",
+    "state_steps",
+    "state_pieces",
     "observer_propagators",
     "observer_adjoint_weights",
 ]
@@ -58,6 +62,11 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         ctypes.c_int,
         [ctypes.c_int] + [_DOUBLES] * 16 + [ctypes.POINTER(ctypes.c_double)],
     ),
+    "hz_state": (
+        ctypes.c_int,
+        [ctypes.c_int] + [_DOUBLES] * 25 + [ctypes.POINTER(ctypes.c_double)],
+    ),
+    "hz_state_pieces": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 24),
     "hz_observer": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 8),
     "hz_observer_adjoint": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 4),
 }
@@ -170,6 +179,112 @@ def augmented_factor(
     if status != 0:
         raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
     return Phi, bound.value
+
+
+@dataclass(frozen=True, eq=False)
+class StateSteps:
+    """The controller block of one domain from :func:`state_steps` (batched layout).
+
+    ``N`` steps, ``s`` stages, ``n = n_x``, ``m = n_u``, ``f2 = 2 m``, ``ns = n - f2``:
+    ``R`` step matrices ``(N, n, n)``; ``J = F_x + F_u K`` and ``K`` ``(N, s, n, n)``,
+    ``(N, s, m, n)``; ``E = (H G)^-1`` ``(N, s, m, m)``; chart bases ``V`` ``(N, n, n)``;
+    ``X_inv = (O V1)^-1`` ``(N, s, f2, f2)`` and at the right edges ``Xr_inv`` ``(N, f2,
+    f2)``; ``Oq = O V2`` ``(N, s, f2, ns)``; ``C = [C21, C22]`` ``(N, s, ns, n)``; slow
+    stage values ``Z_slow`` ``(N, s, ns, ns)`` and ``Z21`` ``(N, s, ns, f2)``; ``R_slow``
+    ``(N, ns, ns)``; the slow stage matrices ``S`` ``(N, s ns, s ns)``; ``bound``: the
+    largest chart bound ``max(|X|_F, 1) max(|X^-1|_F, 1)`` over the steps.
+    """
+
+    R: Array
+    J: Array
+    K: Array
+    E: Array
+    V: Array
+    X_inv: Array
+    Xr_inv: Array
+    Oq: Array
+    C: Array
+    Z_slow: Array
+    Z21: Array
+    R_slow: Array
+    S: Array
+    bound: float
+
+
+def state_steps(model: GeneratedModel, table: DomainTable, H: Array) -> StateSteps:
+    """The controller block's steps of one domain in one C call (no observer, no coupling).
+
+    The values of the batched kernel's ``state_factors`` (to round-off). ``table``: a
+    table that :func:`applies`; ``H``: output matrix ``(n_u, n_q)``.
+
+    Raises:
+        numpy.linalg.LinAlgError: A singular stage or chart matrix (names the step).
+    """
+    n, m = model.n_x, model.n_u
+    f2 = 2 * m
+    ns = n - f2
+    N, s = table.steps, collocation.GAUSS_STAGES
+    assert table.fast is not None
+    lib = _library(model, _measurement(table).shape[-2])
+    c = np.ascontiguousarray
+    shapes = {
+        "R": (N, n, n), "J": (N, s, n, n), "K": (N, s, m, n), "E": (N, s, m, m),
+        "V": (N, n, n), "X_inv": (N, s, f2, f2), "Xr_inv": (N, f2, f2),
+        "Oq": (N, s, f2, ns), "C": (N, s, ns, n), "Z_slow": (N, s, ns, ns),
+        "Z21": (N, s, ns, f2), "R_slow": (N, ns, ns), "S": (N, s * ns, s * ns),
+    }  # fmt: skip
+    out = {name: np.empty(shape) for name, shape in shapes.items()}
+    bound = ctypes.c_double(0.0)
+    status = lib.hz_state(
+        N, c(table.h), c(H, dtype=float), c(table.F_x), c(table.F_u), c(table.G),
+        c(table.W), c(table.Y), c(table.Yd), c(table.Y_edges), c(table.Yd_edges),
+        c(table.fast.step), c(table.fast.stage), *out.values(), ctypes.byref(bound),
+    )  # fmt: skip
+    if status != 0:
+        raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
+    return StateSteps(**out, bound=bound.value)
+
+
+def state_pieces(
+    model: GeneratedModel, table: DomainTable, R: Array, prefix: Array, suffix: Array,
+    arrays: dict[str, Array],
+) -> tuple[Array, Array]:  # fmt: skip
+    """The pieces ``(alpha, beta)`` of ``dPhi11(T)/dH`` in one C call.
+
+    The values of :func:`synth.analysis.kernels.base.derivative_pieces` from the batched
+    kernel's arrays (to round-off), in its order: ``alpha`` ``(c, n_x, n_u)``, ``beta``
+    ``(c, n_q, n_x)``, ``c = 4 N + 3 N s``.
+
+    Args:
+        model: The model of the table.
+        table: A table that :func:`applies`.
+        R: The step matrices ``(N, n_x, n_x)``.
+        prefix: ``Phi_k = R_{k-1} ... R_0`` ``(N, n_x, n_x)``.
+        suffix: ``P_k = R_{N-1} ... R_{k+1}`` ``(N, n_x, n_x)``.
+        arrays: The state's ``K``, ``E``, ``V``, ``X_inv``, ``Xr_inv``, ``Oq``, ``C``,
+            ``Z21``, ``Z_slow`` (as in :class:`StateSteps`) and ``O_edges``, the output
+            rows ``[H Y; H Yd]`` at the edges ``(N + 1, 2 n_u, n_x)``.
+
+    Raises:
+        numpy.linalg.LinAlgError: A singular chart or adjoint matrix (names the step).
+    """
+    n, m, nq = model.n_x, model.n_u, model.n_q
+    N, s = table.steps, collocation.GAUSS_STAGES
+    count = 4 * N + 3 * N * s
+    alpha, beta = np.empty((count, n, m)), np.empty((count, nq, n))
+    a = arrays
+    assert table.fast is not None
+    lib = _library(model, _measurement(table).shape[-2])
+    c = np.ascontiguousarray
+    status = lib.hz_state_pieces(
+        N, c(table.h), c(table.F_u), c(table.G), c(table.W), c(table.Y), c(table.Yd),
+        c(table.Y_edges), c(table.Yd_edges), c(a["K"]), c(R), c(prefix), c(suffix),
+        c(a["V"]), c(a["X_inv"]), c(a["Xr_inv"]), c(a["Oq"]), c(a["O_edges"]), c(a["C"]),
+        c(table.fast.stage), c(a["E"]), c(a["Z21"]), c(a["Z_slow"]), alpha, beta,
+    )  # fmt: skip
+    if status != 0:
+        raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
+    return alpha, beta
 
 
 def observer_propagators(

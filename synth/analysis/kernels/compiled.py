@@ -1,11 +1,11 @@
 r"""The compiled kernel: the batched kernel with the observer and ``Phi_a`` in C.
 
 :class:`CompiledKernel` is :class:`~synth.analysis.kernels.batched.BatchedKernel` with
-three parts replaced by one C call per domain (:mod:`synth.analysis.compiled`, the same
-formulas fused per step): the full ``Phi_a(T)``, the observer's stage solve and the
-adjoint weights of its derivative. It serves loops whose every table
-:func:`synth.analysis.compiled.applies` to (a controller and a configuration
-measurement: ``J22`` of second-order form); ``Phi11`` alone stays in numpy.
+four parts replaced by one C call per domain (:mod:`synth.analysis.compiled`, the same
+formulas fused per step): the full ``Phi_a(T)``, the steps of ``Phi11`` with what its
+derivative reuses, the observer's stage solve and the adjoint weights of its
+derivative. It serves loops whose every table :func:`synth.analysis.compiled.applies`
+to (a controller and a configuration measurement: ``J22`` of second-order form).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis import collocation, compiled
-from synth.analysis.kernels.base import CHART_MAX_COND, DomainError
+from synth.analysis.kernels.base import CHART_MAX_COND, DomainError, DomainState
 from synth.analysis.kernels.batched import BatchedKernel
 from synth.analysis.tables import DomainTable
 
@@ -34,6 +34,58 @@ class CompiledKernel(BatchedKernel):
     def serves(self, model: GeneratedModel, controller: Any, tables: Sequence[DomainTable]) -> bool:
         """A controlled loop whose every table :func:`synth.analysis.compiled.applies` to."""
         return controller is not None and all(compiled.applies(model, t) for t in tables)
+
+    def state_factors(
+        self,
+        model: GeneratedModel,
+        table: DomainTable,
+        H: Array | None,
+        charts: Array | None = None,
+    ) -> DomainState:
+        """The steps in one C call, their product in numpy.
+
+        Given ``charts``, or for a chart past the cheap bound, the batched kernel (as
+        :meth:`augmented_factor`).
+        """
+        if H is None or charts is not None:
+            return super().state_factors(model, table, H, charts)
+        steps = compiled.state_steps(model, table, H)
+        if not steps.bound < CHART_MAX_COND:
+            return super().state_factors(model, table, H, charts)
+        f2 = 2 * model.n_u
+        O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
+        assert table.fast is not None  # compiled.applies: a controlled, measured table
+        extra = {
+            "basis": steps.V,
+            "E": steps.E,
+            "Q": np.ascontiguousarray(np.swapaxes(steps.V[..., f2:], -1, -2)),
+            "O_edges": O_edges,
+            "X_inv": steps.X_inv,
+            "Xr_inv": steps.Xr_inv,
+            "Oq": steps.Oq,
+            "C": steps.C,
+            "fast_stage": table.fast.stage,
+            "Z21": steps.Z21,
+        }
+        slow = collocation.Propagators(
+            h=table.h, R=steps.R_slow, Z=steps.Z_slow, stage_matrix=steps.S
+        )
+        return DomainState(collocation.product(steps.R), steps.J, steps.K, steps.R, slow, extra)
+
+    def state_derivative(
+        self, model: GeneratedModel, table: DomainTable, st: DomainState
+    ) -> tuple[Array, Array]:
+        """The pieces in one C call from the state's arrays (either kernel's layout)."""
+        x = st.extra
+        assert st.slow is not None  # controlled loops always have a slow block
+        arrays = {
+            "K": st.K, "E": x["E"], "V": x["basis"], "X_inv": x["X_inv"],
+            "Xr_inv": x["Xr_inv"], "Oq": x["Oq"], "C": x["C"], "Z21": x["Z21"],
+            "Z_slow": st.slow.Z, "O_edges": x["O_edges"],
+        }  # fmt: skip
+        prefix = collocation.transition(st.R)[1]
+        suffix = collocation.suffix_products(st.R)
+        return compiled.state_pieces(model, table, st.R, prefix, suffix, arrays)
 
     def error_factors(self, model: GeneratedModel, table: DomainTable, L: Array) -> DomainError:
         """The reduced stage solve and the pairwise product in one C call."""
