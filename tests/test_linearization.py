@@ -76,6 +76,11 @@ KERNEL_RTOL = 3e-12
 #: The same for dA11/dxi: a difference of products with |A11| ~ 1e3 (rho 15.6) in
 #: which the charts are held, relative to max |dA11/dxi| (measured 3.4e-12 on biped3d).
 KERNEL_SENSITIVITY_RTOL = 1e-11
+#: dPhi11(T)/dH itself (all n_u n_q directions, before the charts and domains): ~3,000
+#: pieces a domain whose edge pieces nearly cancel in pairs, relative to max |dPhi11/dH|
+#: ~ 2e2. The three kernels' sums differ pairwise by up to 2.2e-11 on biped3d (the
+#: compiled one merges the pairs first); the contracted dA11/dxi agree to 3e-12.
+DPHI_RTOL = 5e-11
 #: Repeatability of the CVODES route (reltol = abstol = 1e-12, accuracy ~4e-10 on Phi)
 #: between runs whose other blocks differ.
 CVODES_REPEAT_RTOL = 1e-8
@@ -466,14 +471,16 @@ def test_compiled_augmented_kernel_equals_the_batched_one(biped3d: tuple) -> Non
             (steps.Z_slow, st.slow.Z), (steps.R_slow, st.slow.R),
             (steps.S, st.slow.stage_matrix),
         ]  # fmt: skip
-        pairs += zip(
-            CompiledKernel().state_derivative(model, tab, st),
-            BatchedKernel().state_derivative(model, tab, st),
-            strict=True,
-        )
+        # the pieces differ (merged at the edges); their sum dPhi11/dH may not
+        derivative = [
+            np.einsum("cia,cbj->iabj", *kernel.state_derivative(model, tab, st))
+            for kernel in (CompiledKernel(), BatchedKernel())
+        ]
         for a, b in pairs:
             assert a.shape == b.shape
             assert np.max(np.abs(a - b)) <= KERNEL_RTOL * np.max(np.abs(b))
+        scale = np.max(np.abs(derivative[1]))
+        assert np.max(np.abs(derivative[0] - derivative[1])) <= DPHI_RTOL * scale
         J, prop = compiled.observer_propagators(model, tab, L)  # the observer alone
         reduced = collocation.second_order_propagators(J, tab.edges, model.n_q)
         for a, b in ((prop.Z, reduced.Z), (prop.R, reduced.R)):

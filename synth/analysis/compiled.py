@@ -66,7 +66,7 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         ctypes.c_int,
         [ctypes.c_int] + [_DOUBLES] * 25 + [ctypes.POINTER(ctypes.c_double)],
     ),
-    "hz_state_pieces": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 24),
+    "hz_state_pieces": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 22),
     "hz_observer": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 8),
     "hz_observer_adjoint": (ctypes.c_int, [ctypes.c_int] + [_DOUBLES] * 4),
 }
@@ -246,31 +246,31 @@ def state_steps(model: GeneratedModel, table: DomainTable, H: Array) -> StateSte
 
 
 def state_pieces(
-    model: GeneratedModel, table: DomainTable, R: Array, prefix: Array, suffix: Array,
-    arrays: dict[str, Array],
-) -> tuple[Array, Array]:  # fmt: skip
-    """The pieces ``(alpha, beta)`` of ``dPhi11(T)/dH`` in one C call.
+    model: GeneratedModel, table: DomainTable, R: Array, arrays: dict[str, Array]
+) -> tuple[Array, Array]:
+    """Pieces ``(alpha, beta)`` of ``dPhi11(T)/dH`` in one C call, edge pieces merged.
 
-    The values of :func:`synth.analysis.kernels.base.derivative_pieces` from the batched
-    kernel's arrays (to round-off), in its order: ``alpha`` ``(c, n_x, n_u)``, ``beta``
-    ``(c, n_q, n_x)``, ``c = 4 N + 3 N s``.
+    ``dPhi11/dH[a, b] = sum_c alpha[c][:, a] beta[c][b, :]``, the sum of
+    :func:`synth.analysis.kernels.base.derivative_pieces` (to round-off) in fewer pieces:
+    an edge is the right edge of one step and the left edge of the next with the same
+    ``beta``, so its two pieces are one. ``alpha`` ``(c, n_x, n_u)``, ``beta`` ``(c, n_q,
+    n_x)``, ``c = 2 (N + 1) + 3 N s`` (the batched kernel's ``4 N + 3 N s``).
 
     Args:
         model: The model of the table.
         table: A table that :func:`applies`.
         R: The step matrices ``(N, n_x, n_x)``.
-        prefix: ``Phi_k = R_{k-1} ... R_0`` ``(N, n_x, n_x)``.
-        suffix: ``P_k = R_{N-1} ... R_{k+1}`` ``(N, n_x, n_x)``.
         arrays: The state's ``K``, ``E``, ``V``, ``X_inv``, ``Xr_inv``, ``Oq``, ``C``,
             ``Z21``, ``Z_slow`` (as in :class:`StateSteps`) and ``O_edges``, the output
             rows ``[H Y; H Yd]`` at the edges ``(N + 1, 2 n_u, n_x)``.
 
     Raises:
         numpy.linalg.LinAlgError: A singular chart or adjoint matrix (names the step).
+        MemoryError: No room for the suffix products.
     """
     n, m, nq = model.n_x, model.n_u, model.n_q
     N, s = table.steps, collocation.GAUSS_STAGES
-    count = 4 * N + 3 * N * s
+    count = 2 * (N + 1) + 3 * N * s
     alpha, beta = np.empty((count, n, m)), np.empty((count, nq, n))
     a = arrays
     assert table.fast is not None
@@ -278,10 +278,12 @@ def state_pieces(
     c = np.ascontiguousarray
     status = lib.hz_state_pieces(
         N, c(table.h), c(table.F_u), c(table.G), c(table.W), c(table.Y), c(table.Yd),
-        c(table.Y_edges), c(table.Yd_edges), c(a["K"]), c(R), c(prefix), c(suffix),
-        c(a["V"]), c(a["X_inv"]), c(a["Xr_inv"]), c(a["Oq"]), c(a["O_edges"]), c(a["C"]),
-        c(table.fast.stage), c(a["E"]), c(a["Z21"]), c(a["Z_slow"]), alpha, beta,
+        c(table.Y_edges), c(table.Yd_edges), c(a["K"]), c(R), c(a["V"]), c(a["X_inv"]),
+        c(a["Xr_inv"]), c(a["Oq"]), c(a["O_edges"]), c(a["C"]), c(table.fast.stage),
+        c(a["E"]), c(a["Z21"]), c(a["Z_slow"]), alpha, beta,
     )  # fmt: skip
+    if status < 0:
+        raise MemoryError(f"{model.name}: no memory for the suffix products")
     if status != 0:
         raise np.linalg.LinAlgError(f"{model.name}: singular matrix at step {status - 1}")
     return alpha, beta

@@ -75,7 +75,10 @@ class CompiledKernel(BatchedKernel):
     def state_derivative(
         self, model: GeneratedModel, table: DomainTable, st: DomainState
     ) -> tuple[Array, Array]:
-        """The pieces in one C call from the state's arrays (either kernel's layout)."""
+        """The pieces in one C call from the state's arrays (either kernel's layout).
+
+        Each inner edge's two pieces are one (:func:`synth.analysis.compiled.state_pieces`).
+        """
         x = st.extra
         assert st.slow is not None  # controlled loops always have a slow block
         arrays = {
@@ -83,9 +86,7 @@ class CompiledKernel(BatchedKernel):
             "Xr_inv": x["Xr_inv"], "Oq": x["Oq"], "C": x["C"], "Z21": x["Z21"],
             "Z_slow": st.slow.Z, "O_edges": x["O_edges"],
         }  # fmt: skip
-        prefix = collocation.transition(st.R)[1]
-        suffix = collocation.suffix_products(st.R)
-        return compiled.state_pieces(model, table, st.R, prefix, suffix, arrays)
+        return compiled.state_pieces(model, table, st.R, arrays)
 
     def error_factors(self, model: GeneratedModel, table: DomainTable, L: Array) -> DomainError:
         """The reduced stage solve and the pairwise product in one C call."""
