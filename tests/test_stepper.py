@@ -55,6 +55,10 @@ RATIO_ATOL = 1e-6
 CLEARANCE_ATOL = 1e-9
 #: Two evaluation orders of the same sums (dense output, guard): a few ulps.
 ROUND_OFF = 1e-13
+#: Two inverses of the same decoupling matrix by LU with partial pivoting (C, LAPACK):
+#: relative differences of |D^-1|_1 up to ~cond(D) eps, cond(D) <= 300 on the biped3d
+#: stride of the test: 7e-14 (measured 2.8e-15).
+RCOND_RTOL = 1e-13
 #: Relative tolerance of the event roots (brentq's default, 4 EPS).
 ROOT_RTOL = 4 * float(np.finfo(float).eps)
 #: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
@@ -318,6 +322,31 @@ def test_probe_reports_a_singular_decoupling_matrix_as_the_controller_does() -> 
     assert_allclose(fn, F[2], rtol=1e-12)
     assert_allclose(ft, np.hypot(F[0], F[1]), rtol=1e-12, atol=1e-12)
     assert_allclose(s, model.guard(orbit.domain, orbit.x0)[0], rtol=0, atol=1e-15)
+
+
+def test_probe_rcond_is_the_exact_one_norm_condition_of_its_decoupling_matrix() -> None:
+    """The probe's reciprocal condition numbers (C) against numpy's 1-norms of D and
+    its inverse, on an observer stride of biped3d (6 x 6 decoupling matrices)."""
+    model = _model("biped3d")
+    orbit = load_orbit(model)
+    observer = high_gain_observer(
+        orbit.controller, MeasurementModel(IMU_BODIES), orbit.x0[: model.n_q], 40.0
+    )
+    loop = compiled_loop(model, observer, orbit.domain)
+    assert loop is not None
+    z0 = np.concatenate([orbit.x0, orbit.x0 * 1.01])
+    seg = loop.integrate(0.0, z0, 0.4, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=np.inf)
+    assert seg.steps is not None
+    Z = seg.steps(np.linspace(0.0, seg.steps.t_max, 40)).T
+    rcond = np.empty(len(Z))
+    out = loop.probe(Z, rcond=rcond)
+    m, first = model.n_u, 4 + model.n_u  # the four fields, the torques, then vec(D)
+    D = out[:, first:].reshape(-1, m, m).transpose(0, 2, 1)  # column-major vec
+    norms = [np.linalg.norm(X, 1, axis=(1, 2)) for X in (D, np.linalg.inv(D))]
+    assert_allclose(rcond, 1.0 / (norms[0] * norms[1]), rtol=RCOND_RTOL)
+    assert np.all(rcond > 0.0) and np.all(rcond < 1.0)
+    with pytest.raises(ValueError, match="rcond must be"):
+        loop.probe(Z, rcond=np.empty(3))
 
 
 def test_batch_equals_single_calls() -> None:

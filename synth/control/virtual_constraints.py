@@ -92,31 +92,6 @@ def _rcond(A: np.ndarray) -> float:
     return float(rcond)
 
 
-def decoupling_rcond(matrices: np.ndarray) -> np.ndarray:
-    """Exact 1-norm reciprocal condition numbers of a stack of matrices ``(N, m, m)`` -> ``(N,)``.
-
-    0 where a matrix is singular or not finite. Exact (from the inverse), where
-    :func:`_rcond` is LAPACK's estimate of the same number (never below it); the batch
-    is for the compiled simulation's many samples.
-    """
-    A = np.asarray(matrices, dtype=float)
-    out = np.zeros(A.shape[0])
-    finite = np.all(np.isfinite(A), axis=(1, 2))
-    if not finite.any():
-        return out
-    try:
-        inverse = np.linalg.inv(A[finite])
-    except np.linalg.LinAlgError:  # an exactly singular one: one at a time
-        out[finite] = [_rcond(a) for a in A[finite]]
-        return out
-    norm = np.abs(A[finite]).sum(axis=1).max(axis=1)
-    norm_inv = np.abs(inverse).sum(axis=1).max(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = 1.0 / (norm * norm_inv)
-    out[finite] = np.where(np.isfinite(r), r, 0.0)
-    return out
-
-
 def output_gains(settling_time: float = SETTLING_TIME) -> tuple[float, float]:
     """Gains ``(k0, k1)`` of critically damped output dynamics with a 2 % settling time.
 

@@ -40,7 +40,7 @@ from modelgen.compiler import LibrarySource, cached_libraries, casadi_source, ct
 from modelgen.emit import render_template
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller
-from synth.control.virtual_constraints import DECOUPLING_RCOND, decoupling_rcond
+from synth.control.virtual_constraints import DECOUPLING_RCOND
 from synth.sim import loops
 from synth.sim.loops import LoopDefinition
 
@@ -76,7 +76,7 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         _DP, _DOUBLES, _DP, _C, _DOUBLES, _C, _C, _C, ctypes.c_int, _C, ctypes.c_int,
         _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
     ]),
-    "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES]),
+    "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ctypes.c_void_p]),
     # raw addresses: the event root finders call it ~40 times a step, and ndpointer's
     # checks cost more than the guard (the Python side checks shape and dtype)
     "hz_guard_at": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p]),
@@ -271,15 +271,14 @@ class CompiledLoop:
             for the unforced model); ``singular`` is ``(index, error)`` of the first state
             with a singular decoupling matrix, else ``None``.
         """
-        out = self.probe(Z, forces)
+        m = self.definition.n_torque
+        rcond = np.empty(len(Z)) if m else None
+        out = self.probe(Z, forces, rcond)
         singular = None
         first = len(loops.PROBE_FIELDS)
-        m = self.definition.n_torque
         torque = np.zeros(len(out))
-        if m:
+        if rcond is not None:
             torque = np.abs(out[:, first : first + m]).max(axis=1)
-            D = out[:, first + m :].reshape(-1, m, m).transpose(0, 2, 1)
-            rcond = decoupling_rcond(D)
             bad = np.flatnonzero(~(rcond > DECOUPLING_RCOND))
             if bad.size:
                 i = int(bad[0])
@@ -354,12 +353,30 @@ class CompiledLoop:
             raise FloatingPointError("guard evaluation failed")
         return root.value
 
-    def probe(self, Z: Array, forces: Array | None = None) -> Array:
-        """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.sim.loops)."""
+    def probe(self, Z: Array, forces: Array | None = None, rcond: Array | None = None) -> Array:
+        """Probe outputs ``(N, n_probe)`` at states ``Z`` ``(N, n)`` (see synth.sim.loops).
+
+        With ``rcond`` ``(N,)`` (a loop with a decoupling matrix), the matrices' exact
+        1-norm reciprocal condition numbers are written there (C's ``hz_rcond``: from the
+        inverse by LU with partial pivoting; 0 if singular or not finite).
+        """
         Z = np.ascontiguousarray(Z, dtype=float)
         out = np.empty((Z.shape[0], self.n_probe))
-        if Z.shape[0] and self._lib.hz_probe(Z.shape[0], Z, self._with_forces(forces), out) != 0:
-            raise FloatingPointError("probe evaluation failed")
+        if rcond is not None and not (
+            self.definition.n_torque
+            and rcond.shape == (Z.shape[0],)
+            and rcond.dtype == np.float64
+            and rcond.flags.c_contiguous
+            and rcond.flags.writeable
+        ):
+            raise ValueError(
+                f"{self.definition.name}: rcond must be a writable float array "
+                f"({Z.shape[0]},), for a loop with a decoupling matrix"
+            )
+        if Z.shape[0]:
+            target = None if rcond is None else rcond.ctypes.data
+            if self._lib.hz_probe(Z.shape[0], Z, self._with_forces(forces), out, target) != 0:
+                raise FloatingPointError("probe evaluation failed")
         return out
 
 
@@ -403,6 +420,9 @@ def _c_text(model: GeneratedModel, definition: LoopDefinition) -> str:
         casadi_code=casadi_source(list(functions)),
         n=definition.n_state,
         n_probe=int(probe.size1_out(0)),
+        # the decoupling matrix follows the fields and the torques (synth.sim.loops)
+        n_decoupling=definition.n_torque,
+        decoupling_offset=len(loops.PROBE_FIELDS) + definition.n_torque,
         A=[numbers(row) for row in dop853.A],
         B=numbers(dop853.B),
         C=numbers(dop853.C),
