@@ -143,10 +143,9 @@ def test_observer_routes_agree(name: str) -> None:
     _both(model, observer, orbit.domain, np.concatenate([orbit.x0, x_hat]), steps=2)
 
 
-def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> None:
-    """The event root finders' fast paths: one state of the dense output (expanded
-    Horner weights) against the array path, and the loop library's guard against
-    ``model.guard``, on an observer segment of biped3d (36 states)."""
+def _observer_segment(t_end: float) -> tuple[Any, Any, Any, Any, np.ndarray]:
+    """``(model, orbit, loop, segment, z0)``: biped3d's observer loop (40 rad/s) from the
+    orbit's start with a 1 % estimate error, integrated to ``t_end`` s without events."""
     model = _model("biped3d")
     orbit = load_orbit(model)
     observer = high_gain_observer(
@@ -156,8 +155,16 @@ def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> Non
     assert loop is not None
     z0 = np.concatenate([orbit.x0, orbit.x0 * 1.01])
     seg = loop.integrate(
-        0.0, z0, 0.2, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=np.inf
+        0.0, z0, t_end, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=np.inf
     )  # lift = inf: no event
+    return model, orbit, loop, seg, z0
+
+
+def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> None:
+    """The event root finders' fast paths: one state of the dense output (expanded
+    Horner weights) against the array path, and the loop library's guard against
+    ``model.guard``, on an observer segment of biped3d (36 states)."""
+    model, orbit, loop, seg, z0 = _observer_segment(0.2)
     assert seg.steps is not None
     times = np.linspace(0.0, seg.steps.t_max, 23)
     array = seg.steps(times)
@@ -327,15 +334,7 @@ def test_probe_reports_a_singular_decoupling_matrix_as_the_controller_does() -> 
 def test_probe_rcond_is_the_exact_one_norm_condition_of_its_decoupling_matrix() -> None:
     """The probe's reciprocal condition numbers (C) against numpy's 1-norms of D and
     its inverse, on an observer stride of biped3d (6 x 6 decoupling matrices)."""
-    model = _model("biped3d")
-    orbit = load_orbit(model)
-    observer = high_gain_observer(
-        orbit.controller, MeasurementModel(IMU_BODIES), orbit.x0[: model.n_q], 40.0
-    )
-    loop = compiled_loop(model, observer, orbit.domain)
-    assert loop is not None
-    z0 = np.concatenate([orbit.x0, orbit.x0 * 1.01])
-    seg = loop.integrate(0.0, z0, 0.4, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=np.inf)
+    model, _orbit, loop, seg, _z0 = _observer_segment(0.4)
     assert seg.steps is not None
     Z = seg.steps(np.linspace(0.0, seg.steps.t_max, 40)).T
     rcond = np.empty(len(Z))
