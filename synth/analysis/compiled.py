@@ -12,7 +12,9 @@ with LAPACK's signs. It reads the arrays of a
 :class:`~synth.analysis.tables.DomainTable` in place (they are contiguous), the fast
 exponentials included (:class:`~synth.analysis.output_coordinates.FastTerms`).
 
-The observer block alone has two more entry points: its stage solve
+The controller block alone has two more entry points: its steps with what the
+derivative reuses (:func:`state_steps`, for ``A11``) and the pieces of ``dPhi11/dH``
+(:func:`state_pieces`, for ``dA11/dxi``). So has the observer block: its stage solve
 (:func:`observer_propagators`, for ``A22`` and its derivative) and the adjoint weights of
 the exact derivative (:func:`observer_adjoint_weights`).
 
