@@ -12,8 +12,9 @@ with the stored design's controller, whose output gains (biped3d: 200 ms) set th
 evaluations per stride far more than the phase curves do. The same for the plant alone
 (``stride_plant``); ``walk_100_strides``: 100 strides of the walk experiment itself
 (:func:`synth.experiments.walks.walk` with the friction cone, records, trace and metrics)
-on both routes (``WalkSettings.integrator``); ``batch``: 100 independent strides from
-perturbed states by ``simulate_batch`` on 1 and on 2 threads; ``first_compile``:
+on both routes (``WalkSettings.integrator``; the compiled one WALK_ROUNDS times, median);
+``batch``: 100 independent strides from perturbed states by ``simulate_batch`` on 1 and
+on 2 threads; ``first_compile``:
 generating and compiling the four loop libraries (plant and observer, both domains)
 into an empty folder.
 
@@ -57,6 +58,9 @@ MODEL = "biped3d"
 REPEATS = 5
 #: Alternating rounds of the side-by-side comparisons (median reported).
 ROUNDS = 7
+#: Runs of the compiled route's 100-stride walk (median reported; the scipy route's
+#: ~20 s walk runs once).
+WALK_ROUNDS = 3
 #: Tolerance of the side-by-side comparisons (issue target: rtol = atol = 1e-8).
 COMPARISON_TOL = 1e-8
 #: Independent strides of the batch comparison and their velocity perturbation (rad/s).
@@ -153,13 +157,16 @@ def _walk_100(model, observer, orbit, z0):  # type: ignore[no-untyped-def]
         )  # fmt: skip
         return time.perf_counter() - start, result
 
-    (ref_s, reference), (new_s, new) = run("scipy"), run("compiled")
+    ref_s, reference = run("scipy")  # ~20 s: once
+    rounds = [run("compiled") for _ in range(WALK_ROUNDS)]
+    new_s, new = statistics.median(t for t, _ in rounds), rounds[-1][1]
     return {
         "strides": 100,
         "rtol": WalkSettings().rtol,
         "mu": WALK_MU,
         "reference_s": ref_s,
         "new_s": new_s,
+        "new_rounds_s": [t for t, _ in rounds],
         "speedup": ref_s / new_s,
         "reference_steps_walked": reference.steps,
         "new_steps_walked": new.steps,
