@@ -77,8 +77,8 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
     ]),
     "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ctypes.c_void_p]),
-    # raw addresses: the event root finders call it ~40 times a step, and ndpointer's
-    # checks cost more than the guard (the Python side checks shape and dtype)
+    # raw addresses: ndpointer's checks cost more than the guard (the Python side checks
+    # shape and dtype)
     "hz_guard_at": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p]),
     # one step's start state and coefficients by address (DenseSteps' arrays), its span,
     # which guard output, offset, then (t, g*) or (a, b, xtol, rtol, maxiter, root*)
@@ -289,7 +289,8 @@ class CompiledLoop:
         """Swing-foot height (m) and its rate (m/s) at the loop state ``z`` ``(n,)``.
 
         The loop's own compiled guard (``model.guard`` of the plant part, without the
-        Python call layer: the event root finders call it ~40 times a step).
+        Python call layer). The event root finders evaluate it in C instead
+        (:meth:`event_value`, :meth:`event_root`).
         """
         z = np.ascontiguousarray(z, dtype=float)
         if z.shape != (self.n,):
