@@ -23,7 +23,7 @@ from scipy.optimize import brentq
 from modelgen.compiler import LibrarySource, cached_libraries, cached_library
 from modelgen.errors import BuildError
 from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_observer
-from synth.control.virtual_constraints import DecouplingSingular
+from synth.control.virtual_constraints import DecouplingSingular, chebyshev_series_function
 from synth.errors import ContactInfeasible, GuardNotReached
 from synth.gaits.orbit import load_orbit
 from synth.sim.batch import simulate_batch
@@ -59,6 +59,11 @@ ROUND_OFF = 1e-13
 #: relative differences of |D^-1|_1 up to ~cond(D) eps, cond(D) <= 300 on the biped3d
 #: stride of the test: 7e-14 (measured 2.8e-15).
 RCOND_RTOL = 1e-13
+#: The C phase curve against the SX series, relative to each quantity's largest value:
+#: the derivative coefficients by one product instead of the basis' derivative
+#: recurrences, the basis four terms at a time and the sums in two halves, ~K eps
+#: (measured 1.8e-14 on biped3d, K = 63).
+SERIES_RTOL = 1e-13
 #: Relative tolerance of the event roots (brentq's default, 4 EPS).
 ROOT_RTOL = 4 * float(np.finfo(float).eps)
 #: Work-energy balance over a push window (as tests/test_disturbance.py): the dense
@@ -176,6 +181,39 @@ def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> Non
         )
     with pytest.raises(ValueError, match="guard needs a state"):
         loop.guard(z0[: model.n_x])
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_phase_curve_in_c_is_the_sx_series(name: str) -> None:
+    """The stepper's C phase curve (series block, vector loop) against
+    ``chebyshev_series_function`` of H C_q: on the range, in its margins and beyond
+    them (the tangent continuation, d2q*/dtau2 = 0), n_u 4 (fivelink) and 6 (biped3d,
+    rows padded to 8)."""
+    model = _model(name)
+    orbit = load_orbit(model)
+    ctl = orbit.controller
+    loop = compiled_loop(model, ctl, orbit.domain)
+    assert loop is not None
+    curve = ctl.curves[orbit.domain]
+    m, K = model.n_u, curve.coefficients.shape[1]
+    H = np.reshape(ctl.xi[orbit.domain], (m, model.n_q), order="F")
+    C = (H @ curve.coefficients).ravel(order="F")
+    series = chebyshev_series_function(m, K)
+    lo, hi = sorted((curve.tau_start, curve.tau_end))
+    width = hi - lo
+    edges = [lo, hi, lo - 1e-3 * width, hi + 1e-3 * width]
+    taus = np.concatenate([np.linspace(lo - 0.02 * width, hi + 0.02 * width, 401), edges])
+    ours = np.array([loop.phase_curve(t) for t in taus])
+    reference = np.array(
+        [[v.full().ravel() for v in series(t, C, [curve.tau_start, curve.tau_end])] for t in taus]
+    )
+    for j in range(3):  # q*, q*', q*'' each against its own size
+        scale = np.abs(reference[:, j]).max()
+        assert_allclose(ours[:, j], reference[:, j], rtol=0, atol=SERIES_RTOL * scale)
+    beyond = (taus < lo - 1e-3 * width) | (taus > hi + 1e-3 * width)
+    assert beyond.any() and np.all(ours[beyond, 2] == 0.0)
+    with pytest.raises(ValueError, match="no phase curve"):
+        compiled_loop(model, None, orbit.domain).phase_curve(lo)  # type: ignore[union-attr]
 
 
 def test_event_roots_in_c_agree_with_brentq() -> None:

@@ -109,24 +109,25 @@ def augmented_function(
     measurement: MeasurementModel,
     *,
     symbolic_solve: bool = False,
-    output_coefficients: bool = False,
+    series_values: bool = False,
 ) -> ca.Function:
     """MX ``F(x, x_hat, xi, C, range, gains, p, L0, eps) -> (dx, dx_hat, u, y_error)``.
 
     Shapes: x, x_hat (n_x); L0 (n_x * zeta, column-major vec); eps (1); others as in
     ``closed_loop_function``. ``u`` is Gamma(x_hat, xi). ``symbolic_solve`` and
-    ``output_coefficients`` as there (together the compiled stepper's form).
+    ``series_values`` as there (together the compiled stepper's form: then C and range
+    are ``series``, the outputs' curve at x_hat's phase).
     """
     n = model.n_q
     symbol: Any = ca.SX if symbolic_solve else ca.MX
     x = symbol.sym("x", 2 * n)
     x_hat = symbol.sym("x_hat", 2 * n)
-    s = controller_symbols(model, K, symbol, output_coefficients=output_coefficients)
+    s = controller_symbols(model, K, symbol, series_values=series_values)
     L0 = symbol.sym("L0", 2 * n * measurement.size)
     eps = symbol.sym("eps", 1)
     est = control_expressions(
-        model, domain, K, x_hat, s["xi"], s["C"], s["range"], s["gains"], s["p"],
-        symbolic_solve=symbolic_solve, output_coefficients=output_coefficients,
+        model, domain, K, x_hat, s["xi"], s.get("series", s.get("C")), s.get("range"),
+        s["gains"], s["p"], symbolic_solve=symbolic_solve, series_values=series_values,
     )  # fmt: skip
     u = est["u"]
     F = model.casadi

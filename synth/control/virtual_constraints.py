@@ -253,7 +253,7 @@ def control_expressions(
     p: Any,
     *,
     symbolic_solve: bool = False,
-    output_coefficients: bool = False,
+    series_values: bool = False,
 ) -> dict[str, Any]:
     """Symbolic closed loop at state ``x``: dx, u, z, dz, decoupling.
 
@@ -261,10 +261,10 @@ def control_expressions(
     ``symbolic_solve``, on SX with symbolic solves (SX graphs cannot hold the QR linear
     solver; the variational equations differentiate this form): the mass matrix by
     LDLᵀ, the decoupling matrix by CasADi's ``solve`` (:mod:`synth.control.linear_solves`).
-    Parameters may be symbols or numbers (DM). With ``output_coefficients``, ``C`` holds
-    vec(H C_q) ``(n_u K)``, the coefficients of the outputs' curve H q*(tau) itself (the
-    series and its tangent continuation are linear in C, so this is H times q*'s): the
-    series then runs over n_u rows instead of n_q (the compiled stepper's form).
+    Parameters may be symbols or numbers (DM). With ``series_values``, ``C`` holds the
+    outputs' curve at this state's phase, ``(H q*, H q*', H q*'')`` ``(3 n_u,)`` (q*' in
+    tau), and ``rng`` is unused: the compiled stepper evaluates the series itself
+    (:mod:`synth.sim.loops`), as :func:`chebyshev_series_function` defines it.
     """
     n, m = model.n_q, model.n_u
     F = model.casadi
@@ -273,8 +273,8 @@ def control_expressions(
     H = ca.reshape(xi, m, n)  # vec(H) stacks columns, as CasADi's reshape reads them
     # H q*, H q*', H q*'' (m-vectors): A = H - (H q*') dtau/dq is then an outer product
     # instead of H times an n x n matrix
-    if output_coefficients:
-        H_qs, H_dqs, H_ddqs = chebyshev_series_function(m, K)(tau, C, rng)
+    if series_values:
+        H_qs, H_dqs, H_ddqs = C[:m], C[m : 2 * m], C[2 * m :]
     else:
         qs, dqs, ddqs = chebyshev_series_function(n, K)(tau, C, rng)
         H_qs, H_dqs, H_ddqs = ca.mtimes(H, qs), ca.mtimes(H, dqs), ca.mtimes(H, ddqs)
@@ -295,18 +295,22 @@ def control_expressions(
 
 
 def controller_symbols(
-    model: GeneratedModel, K: int, symbol: Any = ca.MX, *, output_coefficients: bool = False
+    model: GeneratedModel, K: int, symbol: Any = ca.MX, *, series_values: bool = False
 ) -> dict[str, Any]:
     """Symbolic inputs of the controller: xi, C, range, gains, p (see closed_loop_function).
 
-    ``symbol``: ``casadi.MX`` (default) or ``casadi.SX``. C has ``n_q K`` entries, or
-    ``n_u K`` with ``output_coefficients`` (see :func:`control_expressions`).
+    ``symbol``: ``casadi.MX`` (default) or ``casadi.SX``. C has ``n_q K`` entries; with
+    ``series_values`` it is ``series`` ``(3 n_u,)`` and there is no range (see
+    :func:`control_expressions`).
     """
-    rows = model.n_u if output_coefficients else model.n_q
+    curve = (
+        {"series": symbol.sym("series", 3 * model.n_u)}
+        if series_values
+        else {"C": symbol.sym("C", model.n_q * K), "range": symbol.sym("range", 2)}
+    )
     return {
         "xi": symbol.sym("xi", model.n_u * model.n_q),
-        "C": symbol.sym("C", rows * K),
-        "range": symbol.sym("range", 2),
+        **curve,
         "gains": symbol.sym("gains", 2),
         "p": symbol.sym("p", 1),
     }
@@ -318,21 +322,23 @@ def closed_loop_function(
     K: int,
     *,
     symbolic_solve: bool = False,
-    output_coefficients: bool = False,
+    series_values: bool = False,
 ) -> ca.Function:
     """MX ``F(x, xi, C, range, gains, p) -> (dx, u, z, dz, decoupling)`` of ``domain``.
 
     Shapes: x (n_x), xi (n_u * n_q), C (n_q K: ``PhaseCurve.flat``), range (2),
-    gains (k0, k1), p (1). With ``symbolic_solve`` an SX function with symbolic solves,
-    with ``output_coefficients`` C is vec(H C_q) (n_u K) (see
-    :func:`control_expressions`; both together are the compiled stepper's form).
+    gains (k0, k1), p (1). With ``symbolic_solve`` an SX function with symbolic solves;
+    with ``series_values`` ``F(x, xi, series, gains, p)``, series (3 n_u) the outputs'
+    curve at x's phase (see :func:`control_expressions`; both together are the compiled
+    stepper's form).
     """
     symbol: Any = ca.SX if symbolic_solve else ca.MX
     x = symbol.sym("x", 2 * model.n_q)
-    s = controller_symbols(model, K, symbol, output_coefficients=output_coefficients)
+    s = controller_symbols(model, K, symbol, series_values=series_values)
+    curve = s.get("series", s.get("C"))
     e = control_expressions(
-        model, domain, K, x, s["xi"], s["C"], s["range"], s["gains"], s["p"],
-        symbolic_solve=symbolic_solve, output_coefficients=output_coefficients,
+        model, domain, K, x, s["xi"], curve, s.get("range"), s["gains"], s["p"],
+        symbolic_solve=symbolic_solve, series_values=series_values,
     )  # fmt: skip
     names = ["dx", "u", "z", "dz", "decoupling"]
     return ca.Function(

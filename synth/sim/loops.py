@@ -4,40 +4,61 @@
 CasADi functions of the state ``z`` and one packed parameter vector ``P`` (so one C
 pointer carries every controller and observer parameter):
 
-- ``field(z, P) -> dz``: the closed loop (:func:`closed_loop_function`, ``z = x``) or the
-  observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the same formulas as
-  the compiled functions the scipy route integrates, generated as SX with symbolic
-  solves (the mass matrix by LDLᵀ, :mod:`synth.control.linear_solves`) instead of MX
-  with run-time QR, and with CasADi's common-subexpression elimination across the
-  model terms it inlines (one flat C function, faster; the two agree to round-off,
-  tests/test_stepper.py);
+- ``field(z, P, series) -> dz``: the closed loop (:func:`closed_loop_function`,
+  ``z = x``) or the observer loop (:func:`augmented_function`, ``z = (x, x_hat)``): the
+  same formulas as the compiled functions the scipy route integrates, generated as SX
+  with symbolic solves (the mass matrix by LDLᵀ, :mod:`synth.control.linear_solves`)
+  instead of MX with run-time QR, and with CasADi's common-subexpression elimination
+  across the model terms it inlines (one flat C function, faster; the two agree to
+  round-off, tests/test_stepper.py);
+- ``phase(z) -> tau``: the phase (rad) the feedback's outputs are evaluated at (of ``x``,
+  or of ``x_hat`` for the observer). The stepper's C code evaluates the outputs' phase
+  curve there, ``series = (H q*, H q*', H q*'')`` ``(3 n_u,)`` (:class:`PhaseSeries`),
+  and hands it to ``field`` and ``probe``: as straight-line SX the series was a quarter
+  of the field's instructions, and in C it is one vectorized loop over the terms;
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
-- ``probe(z, P) -> (s, sigma, F_n, |F_t|, u, vec D)``: guard, stance-foot normal and
+- ``probe(z, P, series) -> (s, sigma, F_n, |F_t|, u, vec D)``: guard, stance-foot normal and
   tangential force (N, from the plant's closed-loop accelerations and the pushes), the
   torques the plant receives (``(n_u,)`` N m) and the decoupling matrix ``D = L_g L_f z``
   (``(n_u, n_u)`` column-major) at the state the feedback is evaluated at (``x``, or
   ``x_hat`` for the observer); the unforced model's probe ends after ``|F_t|``.
 
-:class:`LoopDefinition` carries them with ``P`` and a cache key.
+:class:`LoopDefinition` carries them with ``P`` and a cache key. The unforced model has no
+phase curve: its functions take ``(z, P)``.
+
+``P`` as the stepper passes it is the series block (:func:`series_block`, empty without a
+curve) followed by the CasADi functions' own ``P``.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
+from numpy.polynomial import chebyshev
 
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller
 from synth.control.linear_solves import ldl_solve
 from synth.control.observer import MeasurementModel, Observer, augmented_function
-from synth.control.virtual_constraints import VirtualConstraintController, closed_loop_function
+from synth.control.virtual_constraints import (
+    PHASE_MARGIN,
+    PhaseCurve,
+    VirtualConstraintController,
+    closed_loop_function,
+)
 from synth.sim.disturbance import point_jacobian
 
 __all__ = [
     "PROBE_FIELDS",
+    "SERIES_HEADER",
+    "SERIES_LANES",
+    "LoopFunctions",
+    "PhaseSeries",
     "LoopDefinition",
     "passive_loop",
     "plant_loop",
@@ -45,10 +66,97 @@ __all__ = [
     "loop_definition",
     "loop_domains",
     "output_form",
+    "series_block",
 ]
 
 #: The scalar outputs of ``probe`` before the decoupling matrix.
 PROBE_FIELDS = ("s", "sigma", "normal_force", "tangential_force")
+#: Entries of the series block before its coefficients: the phase range (tau_start,
+#: tau_end) and the ends of the range widened by ``PHASE_MARGIN`` (lo, hi), rad.
+SERIES_HEADER = 4
+#: Doubles in one of the series' C vectors: each of q*, q*', q*'' has its rows padded to
+#: a multiple of this.
+SERIES_LANES = 4
+
+
+@dataclass(frozen=True)
+class PhaseSeries:
+    """Shape of the outputs' phase curve the stepper's C code evaluates (``series_block``).
+
+    Attributes:
+        rows: Outputs (``n_u``).
+        length: Terms of the Chebyshev series (K).
+    """
+
+    rows: int
+    length: int
+
+    @property
+    def padded_rows(self) -> int:
+        """Rows rounded up to a multiple of ``SERIES_LANES``."""
+        return -(-self.rows // SERIES_LANES) * SERIES_LANES
+
+    @property
+    def padded_length(self) -> int:
+        """Terms rounded up to a multiple of 8.
+
+        The C code sums the terms in pairs and builds the basis T_k four at a time from
+        T_0 .. T_7.
+        """
+        return max(8, -(-self.length // 8) * 8)
+
+    @property
+    def size(self) -> int:
+        """Doubles in the block."""
+        return SERIES_HEADER + self.padded_length * 3 * self.padded_rows
+
+
+def series_block(curve: PhaseCurve, shape: PhaseSeries) -> np.ndarray:
+    """The outputs' curve ``curve`` (``(n_u, K)`` coefficients: H q*) packed for the C series.
+
+    Layout: :data:`SERIES_HEADER` entries, then for each term k (``shape.padded_length``,
+    zero past K) the coefficients of q*, dq*/dtau and d2q*/dtau2 (``PhaseCurve.series``),
+    each over ``shape.padded_rows`` rows (zero past n_u). The C code evaluates
+    :func:`synth.control.virtual_constraints.chebyshev_series_function`'s curve from it:
+    the series on the widened range, its tangent beyond.
+    """
+    lo, hi = sorted((curve.tau_start, curve.tau_end))
+    margin = PHASE_MARGIN * (hi - lo)
+    header = [curve.tau_start, curve.tau_end, lo - margin, hi + margin]
+    m, K = curve.coefficients.shape
+    # PhaseCurve.series' coefficients by one product (chebder's loop costs ~0.3 ms, and
+    # every simulation builds its loops' blocks)
+    D = _derivative_matrix(K) * (2.0 / (curve.tau_end - curve.tau_start))
+    first = curve.coefficients @ D
+    terms = np.zeros((shape.padded_length, 3, shape.padded_rows))
+    for j, c in enumerate((curve.coefficients, first, first @ D)):
+        terms[:K, j, :m] = c.T
+    return np.concatenate([header, terms.ravel()])
+
+
+@functools.lru_cache(maxsize=8)
+def _derivative_matrix(K: int) -> np.ndarray:
+    """``(K, K)`` D, read-only: ``c @ D`` is the s-derivative of the Chebyshev series ``c``.
+
+    ``c`` is ``(rows, K)``; the last column of the product is zero.
+    """
+    D = np.zeros((K, K))
+    D[:, : K - 1] = chebyshev.chebder(np.eye(K), axis=0).T
+    D.flags.writeable = False
+    return D
+
+
+class LoopFunctions(NamedTuple):
+    """The CasADi functions of one loop (see the module).
+
+    ``phase`` is ``None`` without a phase curve, and then ``field`` and ``probe`` take no
+    ``series``.
+    """
+
+    field: ca.Function
+    guard: ca.Function
+    probe: ca.Function
+    phase: ca.Function | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,8 +168,9 @@ class LoopDefinition:
         key: Everything the generated functions depend on besides the model (domain,
             series length, measurements); the cache key of the library.
         n_state: Size of ``z``: ``n_x`` (plant) or ``2 n_x`` (plant + estimate).
-        parameters: The packed ``P`` ``(n_P,)`` of this controller (and observer).
-        build: Returns ``(field, guard, probe)`` as CasADi functions (see the module).
+        parameters: The packed ``P`` ``(n_P,)`` of this controller (and observer): the
+            series block, then the CasADi functions' ``P``.
+        build: Returns the loop's :class:`LoopFunctions`.
         singular_error: ``(z, rcond) -> DecouplingSingular``: the feedback's own error
             for a singular decoupling matrix found by the probe at ``z``.
         n_torque: Torques in the probe after :data:`PROBE_FIELDS` (``n_u``; 0 for the
@@ -71,16 +180,18 @@ class LoopDefinition:
             which add ``M^-1 sum_i J_i^T F_i`` to the plant's accelerations (as
             :func:`synth.sim.disturbance.push_acceleration`) and whose total the probe
             takes out of the ground reaction.
+        series: Shape of the outputs' phase curve (``None``: the unforced model).
     """
 
     name: str
     key: str
     n_state: int
     parameters: np.ndarray
-    build: Callable[[], tuple[ca.Function, ca.Function, ca.Function]]
+    build: Callable[[], LoopFunctions]
     singular_error: Callable[[np.ndarray, float], Exception]
     n_torque: int
     push_points: tuple[str, ...] = ()
+    series: PhaseSeries | None = None
 
 
 def _push_suffix(points: tuple[str, ...]) -> str:
@@ -90,18 +201,20 @@ def _push_suffix(points: tuple[str, ...]) -> str:
     return "_push_" + "_".join("".join(c if c.isalnum() else "_" for c in p) for p in points)
 
 
-def output_form(model: GeneratedModel, arguments: list[np.ndarray]) -> list[np.ndarray]:
-    """Controller arguments ``xi, C, range, gains, p`` -> ``xi, vec(H C_q), range, gains, p``.
+def output_form(
+    model: GeneratedModel, arguments: list[np.ndarray]
+) -> tuple[PhaseSeries, np.ndarray, list[np.ndarray]]:
+    """Controller arguments ``xi, C, range, gains, p`` -> series shape, block, ``[xi, gains, p]``.
 
-    The stepper's fields take the coefficients of the outputs' curve H q*(tau) (``n_u K``,
-    column-major), so their series runs over n_u rows, not n_q (``output_coefficients``
-    of :func:`synth.control.virtual_constraints.control_expressions`).
+    The stepper evaluates the outputs' curve H q*(tau) (n_u rows, not n_q) in C from the
+    block (:func:`series_block`); its CasADi functions take the rest.
     """
-    xi, C, *rest = arguments
+    xi, C, rng, gains, p = arguments
     n, m = model.n_q, model.n_u
     H = np.reshape(xi, (m, n), order="F")
-    HC = H @ np.reshape(C, (n, -1), order="F")
-    return [xi, HC.ravel(order="F"), *rest]
+    curve = PhaseCurve(float(rng[0]), float(rng[1]), H @ np.reshape(C, (n, -1), order="F"))
+    shape = PhaseSeries(m, curve.coefficients.shape[1])
+    return shape, series_block(curve, shape), [xi, gains, p]
 
 
 def _split(P: ca.SX, sizes: list[int]) -> list[ca.SX]:
@@ -145,14 +258,18 @@ def _functions(
     decoupling: ca.SX,
     p: ca.SX,
     points: tuple[str, ...],
-) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """``(field, guard, probe)`` from the loop's expressions in the symbols ``z``, ``P``.
+    series: ca.SX | None = None,
+    feedback_state: ca.SX | None = None,
+) -> LoopFunctions:
+    """The loop's functions from its expressions in the symbols ``z``, ``P`` (and ``series``).
 
     ``probe_ddq`` is the plant's acceleration the probe's contact forces use, ``u`` the
     plant's torques (empty for the unforced model). With push
     ``points`` the functions take ``(P, forces)``: the field adds the pushes'
     accelerations to the plant part of ``dz``, and the probe adds them to
-    ``probe_ddq`` and takes the pushes out of the ground reaction.
+    ``probe_ddq`` and takes the pushes out of the ground reaction. With ``series`` (the
+    outputs' curve the expressions use) field and probe take it as their last input, and
+    ``phase`` is the phase of ``feedback_state`` (the part of ``z`` the feedback reads).
     """
     n = model.n_q
     forces = ca.SX.sym("forces", 3 * len(points))
@@ -169,15 +286,22 @@ def _functions(
         dz = ca.vertcat(dz[:n], dz[n : 2 * n] + push, dz[2 * n :])
         probe_ddq = probe_ddq + push
     probe = _probe_outputs(model, domain, z[: model.n_x], probe_ddq, u, decoupling, p, push_force)
-    P_all = ca.vertcat(P, forces)
+    inputs, names = [z, ca.vertcat(P, forces)], ["z", "P"]
+    phase = None
+    if series is not None:
+        assert feedback_state is not None
+        inputs, names = [*inputs, series], [*names, "series"]
+        tau = model.casadi[f"phase_terms_{domain}"](feedback_state[:n], feedback_state[n:])[0]
+        phase = ca.Function("hz_loop_phase", [z], [tau], ["z"], ["tau"], {"cse": True})
     s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
     # cse: M, h, the phase terms and the IMU angles each inline their own kinematics of
     # the same q; merging the equal subexpressions saves ~10 % of the field's instructions
     cse = {"cse": True}
-    return (
-        ca.Function("hz_loop_field", [z, P_all], [dz], ["z", "P"], ["dz"], cse),
+    return LoopFunctions(
+        ca.Function("hz_loop_field", inputs, [dz], names, ["dz"], cse),
         ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"], cse),
-        ca.Function("hz_loop_probe", [z, P_all], [probe], ["z", "P"], ["probe"], cse),
+        ca.Function("hz_loop_probe", inputs, [probe], names, ["probe"], cse),
+        phase,
     )
 
 
@@ -189,7 +313,7 @@ def passive_loop(
     Its probe has no decoupling matrix (``n_probe = 4``).
     """
 
-    def build() -> tuple[ca.Function, ca.Function, ca.Function]:
+    def build() -> LoopFunctions:
         n = model.n_q
         z = ca.SX.sym("z", model.n_x)
         P = ca.SX.sym("P", np.size(p))
@@ -217,7 +341,8 @@ def passive_loop(
 def plant_loop(
     model: GeneratedModel,
     domain: str,
-    K: int,
+    series: PhaseSeries,
+    block: np.ndarray,
     parameters: list[np.ndarray],
     singular_error: Callable[[np.ndarray, float], Exception],
     push_points: tuple[str, ...] = (),
@@ -227,39 +352,45 @@ def plant_loop(
     Args:
         model: The generated model.
         domain: The domain.
-        K: Series length of the phase curve.
-        parameters: xi, vec(H C_q), range, gains, p (:func:`output_form` of
-            ``controller.parameter_arguments(domain)``).
+        series: Shape of the outputs' phase curve.
+        block: Its series block.
+        parameters: xi, gains, p (:func:`output_form` of
+            ``controller.parameter_arguments(domain)``, as the block).
         singular_error: See :class:`LoopDefinition`.
         push_points: See :class:`LoopDefinition`.
     """
     sizes = [int(np.size(a)) for a in parameters]
 
-    def build() -> tuple[ca.Function, ca.Function, ca.Function]:
-        loop = closed_loop_function(model, domain, K, symbolic_solve=True, output_coefficients=True)
+    def build() -> LoopFunctions:
+        loop = closed_loop_function(
+            model, domain, series.length, symbolic_solve=True, series_values=True
+        )
         z = ca.SX.sym("z", model.n_x)
         P = ca.SX.sym("P", sum(sizes))
-        pieces = _split(P, sizes)
-        dx, u, _z, _dz, decoupling = loop(z, *pieces)
+        S = ca.SX.sym("series", 3 * series.rows)
+        xi, gains, p = _split(P, sizes)
+        dx, u, _z, _dz, decoupling = loop(z, xi, S, gains, p)
         ddq = dx[model.n_q :]
-        return _functions(model, domain, z, P, dx, ddq, u, decoupling, pieces[-1], push_points)
+        return _functions(model, domain, z, P, dx, ddq, u, decoupling, p, push_points, S, z)
 
     return LoopDefinition(
         name=f"plant_loop_{domain}" + _push_suffix(push_points),
-        key=f"{domain}:{K}:{sizes}:{push_points}",
+        key=f"{domain}:{series}:{sizes}:{push_points}",
         n_state=model.n_x,
-        parameters=np.concatenate([np.ravel(a) for a in parameters]),
+        parameters=np.concatenate([block, *(np.ravel(a) for a in parameters)]),
         build=build,
         singular_error=singular_error,
         n_torque=model.n_u,
         push_points=push_points,
+        series=series,
     )
 
 
 def observer_loop(
     model: GeneratedModel,
     domain: str,
-    K: int,
+    series: PhaseSeries,
+    block: np.ndarray,
     measurement: MeasurementModel,
     parameters: list[np.ndarray],
     singular_error: Callable[[np.ndarray, float], Exception],
@@ -270,44 +401,46 @@ def observer_loop(
     Args:
         model: The generated model.
         domain: The domain.
-        K: Series length of the phase curve.
+        series: Shape of the outputs' phase curve (evaluated at x_hat's phase).
+        block: Its series block.
         measurement: What the observer measures.
-        parameters: xi, vec(H C_q), range, gains, p (:func:`output_form` of
-            ``controller.parameter_arguments``), then
-            vec L0 (column-major) and ``(eps,)``.
+        parameters: xi, gains, p (:func:`output_form` of
+            ``controller.parameter_arguments``), then vec L0 (column-major) and ``(eps,)``.
         singular_error: See :class:`LoopDefinition`.
         push_points: See :class:`LoopDefinition`.
     """
     sizes = [int(np.size(a)) for a in parameters]
     n_x = model.n_x
 
-    def build() -> tuple[ca.Function, ca.Function, ca.Function]:
-        stepper_form = {"symbolic_solve": True, "output_coefficients": True}
-        augmented = augmented_function(model, domain, K, measurement, **stepper_form)
-        loop = closed_loop_function(model, domain, K, **stepper_form)
+    def build() -> LoopFunctions:
+        stepper_form = {"symbolic_solve": True, "series_values": True}
+        augmented = augmented_function(model, domain, series.length, measurement, **stepper_form)
+        loop = closed_loop_function(model, domain, series.length, **stepper_form)
         z = ca.SX.sym("z", 2 * n_x)
         P = ca.SX.sym("P", sum(sizes))
-        pieces = _split(P, sizes)
-        dx, dx_hat, _u, _y = augmented(z[:n_x], z[n_x:], *pieces)
+        S = ca.SX.sym("series", 3 * series.rows)
+        xi, gains, p, L0, eps = _split(P, sizes)
+        dx, dx_hat, _u, _y = augmented(z[:n_x], z[n_x:], xi, S, gains, p, L0, eps)
         # The probe needs only the plant's acceleration under Gamma(x_hat), not the
         # estimate's dynamics: the feedback at the estimate, then one plant solve.
-        _dx, u, _z, _dz, decoupling = loop(z[n_x:], *pieces[:5])
-        n, p = model.n_q, pieces[4]
+        _dx, u, _z, _dz, decoupling = loop(z[n_x:], xi, S, gains, p)
+        n = model.n_q
         F = model.casadi
         rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](z[:n], z[n:n_x], p)
         ddq = ldl_solve(F[f"M_{domain}"](z[:n]), rhs)
         dz = ca.vertcat(dx, dx_hat)
-        return _functions(model, domain, z, P, dz, ddq, u, decoupling, p, push_points)
+        return _functions(model, domain, z, P, dz, ddq, u, decoupling, p, push_points, S, z[n_x:])
 
     return LoopDefinition(
         name=f"observer_loop_{domain}" + _push_suffix(push_points),
-        key=f"{domain}:{K}:{measurement.key()}:{sizes}:{push_points}",
+        key=f"{domain}:{series}:{measurement.key()}:{sizes}:{push_points}",
         n_state=2 * n_x,
-        parameters=np.concatenate([np.ravel(a) for a in parameters]),
+        parameters=np.concatenate([block, *(np.ravel(a) for a in parameters)]),
         build=build,
         singular_error=singular_error,
         n_torque=model.n_u,
         push_points=push_points,
+        series=series,
     )
 
 
@@ -332,34 +465,34 @@ def loop_definition(
         observer = controller
         ctl = observer.controller
         gains = observer.gains
-        parameters = [
-            *output_form(ctl.model, ctl.parameter_arguments(domain)),
-            gains.L0[domain].ravel(order="F"),
-            np.array([gains.eps[domain]]),
-        ]
-        K = ctl.curves[domain].coefficients.shape[1]
+        series, block, parameters = output_form(ctl.model, ctl.parameter_arguments(domain))
+        parameters += [gains.L0[domain].ravel(order="F"), np.array([gains.eps[domain]])]
         n_x = observer.model.n_x
 
         def at_estimate(z: np.ndarray, rcond: float) -> Exception:
             return ctl.singular_decoupling(domain, z[n_x:], rcond)
 
         return observer_loop(
-            observer.model, domain, K, observer.measurement, parameters, at_estimate, push_points
+            observer.model,
+            domain,
+            series,
+            block,
+            observer.measurement,
+            parameters,
+            at_estimate,
+            push_points,
         )
     if isinstance(controller, VirtualConstraintController):
-        K = controller.curves[domain].coefficients.shape[1]
         state_feedback = controller
 
         def at_state(z: np.ndarray, rcond: float) -> Exception:
             return state_feedback.singular_decoupling(domain, z, rcond)
 
+        series, block, parameters = output_form(
+            controller.model, controller.parameter_arguments(domain)
+        )
         return plant_loop(
-            controller.model,
-            domain,
-            K,
-            output_form(controller.model, controller.parameter_arguments(domain)),
-            at_state,
-            push_points,
+            controller.model, domain, series, block, parameters, at_state, push_points
         )
     return None
 

@@ -56,6 +56,7 @@ __all__ = [
     "compiled_loop",
     "loop_library",
     "loop_libraries",
+    "loop_source",
 ]
 
 TEMPLATE = "c/hybrid_stepper.c.jinja"
@@ -89,6 +90,7 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         ctypes.c_void_p, ctypes.c_void_p, _C, _C, ctypes.c_int, _C, _C, _C, _C, _C,
         ctypes.c_int, _DP,
     ]),
+    "hz_series_at": (ctypes.c_int, [_DOUBLES, _C, _DOUBLES]),
     "hz_state_size": (ctypes.c_int, []),
     "hz_probe_size": (ctypes.c_int, []),
 }  # fmt: skip
@@ -285,6 +287,19 @@ class CompiledLoop:
                 singular = (i, self.definition.singular_error(Z[i], float(rcond[i])))
         return out[:, 0], out[:, 2], out[:, 3], torque, singular
 
+    def phase_curve(self, tau: float) -> Array:
+        """The outputs' phase curve ``(H q*, H q*', H q*'')`` ``(3, n_u)`` at ``tau`` (rad).
+
+        As the C code evaluates it for the field and the probe (q*' in tau).
+        """
+        series = self.definition.series
+        if series is None:
+            raise ValueError(f"{self.definition.name} has no phase curve")
+        out = np.empty(3 * series.rows)
+        if self._lib.hz_series_at(self.P, float(tau), out) != 0:
+            raise FloatingPointError("phase curve evaluation failed")
+        return out.reshape(3, series.rows)
+
     def guard(self, z: Array) -> tuple[float, float]:
         """Swing-foot height (m) and its rate (m/s) at the loop state ``z`` ``(n,)``.
 
@@ -400,9 +415,10 @@ def _source_key() -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
-def _c_text(model: GeneratedModel, definition: LoopDefinition) -> str:
-    field, guard, probe = definition.build()
-    functions = (field, guard, probe)
+def loop_source(model: GeneratedModel, definition: LoopDefinition) -> str:
+    """The C text of ``definition``'s stepper library (what :func:`loop_libraries` compiles)."""
+    field, guard, probe, phase = definition.build()
+    functions = tuple(f for f in (field, guard, probe, phase) if f is not None)
     sizes = {
         k: max(1, *(int(getattr(f, k)()) for f in functions))
         for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")
@@ -433,6 +449,9 @@ def _c_text(model: GeneratedModel, definition: LoopDefinition) -> str:
         field=field.name(),
         guard=guard.name(),
         probe=probe.name(),
+        phase=phase.name() if phase is not None else None,
+        series=definition.series,
+        series_header=loops.SERIES_HEADER,
         **sizes,
     )
 
@@ -478,7 +497,7 @@ def loop_libraries(
     source_key = _source_key()
 
     def generate(definition: LoopDefinition) -> Callable[[], str]:
-        return lambda: _c_text(model, definition)
+        return lambda: loop_source(model, definition)
 
     sources = [
         LibrarySource(
