@@ -16,8 +16,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 from scipy.integrate import simpson, solve_ivp
+
+# scipy's DOP853 tableau and dense output: the reference of the compiled stepper's
+from scipy.integrate._ivp import dop853_coefficients as dop853
+from scipy.integrate._ivp.rk import Dop853DenseOutput
 from scipy.optimize import brentq
 
 from modelgen.compiler import LibrarySource, cached_libraries, cached_library
@@ -55,6 +59,11 @@ RATIO_ATOL = 1e-6
 CLEARANCE_ATOL = 1e-9
 #: Two evaluation orders of the same sums (dense output, guard): a few ulps.
 ROUND_OFF = 1e-13
+#: Dense-output coefficients of one step, C against scipy's formulas in numpy, relative
+#: to the terms they sum (h |D| |K|: the higher ones cancel to ~1e-9 of that): the two
+#: fields (SX with LDLᵀ, MX with QR) agree to round-off (measured 1.2e-16 over 50
+#: compass steps).
+DENSE_RTOL = 1e-13
 #: Two inverses of the same decoupling matrix by LU with partial pivoting (C, LAPACK):
 #: relative differences of |D^-1|_1 up to ~cond(D) eps, cond(D) <= 300 on the biped3d
 #: stride of the test: 7e-14 (measured 2.8e-15).
@@ -121,6 +130,60 @@ def test_long_segment_takes_scipys_steps_across_buffer_refills() -> None:
     assert seg.steps.starts.size == ref.t.size - 1
     assert_allclose(seg.steps.starts, ref.t[:-1], rtol=0, atol=IMPACT_TIME_ATOL)
     assert_allclose(seg.y, ref.y[:, -1], rtol=0, atol=STATE_RTOL)
+
+
+def _scipy_dense_coefficients(
+    f: Any, t_old: float, t_new: float, y_old: np.ndarray, stages: np.ndarray
+) -> np.ndarray:
+    """scipy's ``DOP853._dense_output_impl`` in numpy: the three extra stages of field
+    ``f`` and the coefficients ``F`` ``(7, n)`` of one step from its 13 stages."""
+    h = t_new - t_old
+    K = np.zeros((dop853.N_STAGES_EXTENDED, y_old.size))
+    K[: dop853.N_STAGES + 1] = stages
+    for s in range(dop853.N_STAGES + 1, dop853.N_STAGES_EXTENDED):
+        K[s] = f(y_old + K[:s].T @ dop853.A[s, :s] * h)
+    delta = h * (K[: dop853.N_STAGES].T @ dop853.B)
+    F = np.empty((dop853.INTERPOLATOR_POWER, y_old.size))
+    F[0] = delta
+    F[1] = h * K[0] - delta
+    F[2] = 2 * delta - h * (K[dop853.N_STAGES] + K[0])
+    F[3:] = h * dop853.D @ K
+    return F
+
+
+def test_dense_output_is_computed_on_demand_as_scipy_computes_it() -> None:
+    """A step's coefficients, computed when it is first evaluated inside (hz_dense),
+    against scipy's dense-output formulas in numpy on the same stages with the model's own
+    field; the states at the mesh need none: the stored ones."""
+    model = _model("compass")
+    loop = compiled_loop(model, None, "stance")
+    assert loop is not None
+    seg = loop.integrate(
+        0.0, COMPASS_GAIT, 0.5, rtol=TOL, atol=TOL, max_step=0.01, mode=1, lift=np.inf
+    )
+    steps = seg.steps
+    assert steps is not None and steps.starts.size > 20
+    k = steps.starts.size
+    assert_array_equal(steps(steps.starts[0]), steps.y_old[0])
+    ends = steps(steps.ends).T  # each at x = 1 of its own step: y_old + (y_new - y_old)
+    expected = np.vstack([steps.y_old[1:], seg.y])
+    assert_allclose(ends, expected, rtol=0, atol=ROUND_OFF * np.abs(expected).max())
+    chosen = np.array([0, k // 2, k - 1])
+    F = steps.coefficients(chosen)
+    for j, Fj in zip(chosen, F, strict=True):
+        reference = _scipy_dense_coefficients(
+            lambda y: model.dynamics("stance", y),
+            steps.starts[j], steps.ends[j], steps.y_old[j], steps.stages[j],
+        )  # fmt: skip
+        # the size of the terms the coefficients sum: h |D| |K|
+        h = steps.ends[j] - steps.starts[j]
+        terms = h * np.abs(dop853.D).sum(axis=1).max() * np.abs(steps.stages[j]).max()
+        assert_allclose(Fj, reference, rtol=0, atol=DENSE_RTOL * terms)
+    middle = 0.5 * (steps.starts[chosen] + steps.ends[chosen])
+    inside = steps(middle)  # the coefficients just computed, by Horner
+    for c, j in enumerate(chosen):
+        scipy_step = Dop853DenseOutput(steps.starts[j], steps.ends[j], steps.y_old[j], F[c])
+        assert_allclose(inside[:, c], scipy_step(middle[c]), rtol=0, atol=ROUND_OFF)
 
 
 def test_compass_passive_gait_routes_agree() -> None:

@@ -65,6 +65,8 @@ FINISHED, EVENT, BUFFER_FULL, STEP_TOO_SMALL, EVAL_FAILED = 0, 1, 2, -1, -2
 #: Steps stored per C call; a longer segment continues in further calls.
 CAPACITY = 512
 _POWER = dop853.INTERPOLATOR_POWER
+#: Stages stored per accepted step (K_0 .. K_12; the template's HZ_KEPT).
+_KEPT_STAGES = dop853.N_STAGES + 1
 
 Array = np.ndarray
 _DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
@@ -76,6 +78,9 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "hz_integrate": (ctypes.c_int, [
         _DP, _DOUBLES, _DP, _C, _DOUBLES, _C, _C, _C, ctypes.c_int, _C, ctypes.c_int,
         _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
+    ]),
+    "hz_dense": (ctypes.c_int, [
+        ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES,
     ]),
     "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ctypes.c_void_p]),
     # raw addresses: ndpointer's checks cost more than the guard (the Python side checks
@@ -99,25 +104,78 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
 class DenseSteps:
     """Dense output of consecutive DOP853 steps (scipy's ``Dop853DenseOutput``, batched).
 
+    A step's coefficients cost three field evaluations, so they are computed when the
+    step is first evaluated inside (:meth:`coefficients`): the contact samples, a trace
+    and the event roots need few of a segment's steps. At a step's ends no coefficients
+    are needed: the value there is the stored state (at the end, ``y_old + F[0]`` with
+    ``F[0] = y_new - y_old``, which is what the polynomial gives).
+
     Args:
         starts: Step start times ``(k,)``, s; ``ends`` ``(k,)`` their ends.
         y_old: States at the step starts ``(k, n)``.
-        F: Dense-output coefficients ``(k, 7, n)`` (scipy's ``F``).
+        stages: The steps' stages ``(k, 13, n)`` (DOP853's K_0 .. K_12).
+        y_end: State at ``ends[-1]`` ``(n,)``.
         ts: The solution's mesh as ``solve_ivp`` reports it: step starts, then the last
             time reached (an event root or the segment's end); an evaluation at a mesh
             time uses the step to its left, as ``OdeSolution`` does.
+        dense: ``(starts, ends, y_old, stages) -> F`` ``(m, 7, n)`` (scipy's ``F``) of
+            ``m`` of these steps (:meth:`CompiledLoop.integrate` binds the segment's P).
+        cache: Coefficient array ``(k, 7, n)`` and its ``(k,)`` flags of computed steps to
+            share (:meth:`last_step`); default new ones.
     """
 
-    def __init__(self, starts: Array, ends: Array, y_old: Array, F: Array, ts: Array) -> None:
-        self.starts, self.ends, self.y_old, self.F = starts, ends, y_old, F
+    def __init__(
+        self,
+        starts: Array,
+        ends: Array,
+        y_old: Array,
+        stages: Array,
+        y_end: Array,
+        ts: Array,
+        dense: Callable[[Array, Array, Array, Array], Array],
+        cache: tuple[Array, Array] | None = None,
+    ) -> None:
+        self.starts, self.ends, self.y_old, self.stages = starts, ends, y_old, stages
+        self.y_end = y_end
         self.ts = ts
         self.t_min = float(starts[0])
         self.t_max = float(ends[-1])
+        self._dense = dense
+        k, n = y_old.shape
+        F, ready = cache or (np.empty((k, _POWER, n)), np.zeros(k, dtype=bool))
+        self._F: Array = F
+        self._ready: Array = ready
 
     def last_step(self) -> DenseSteps:
-        """The last step alone (its full span ``[t_min, t_max]``)."""
+        """The last step alone (its full span ``[t_min, t_max]``), sharing the cache."""
         k = len(self.starts) - 1
-        return DenseSteps(self.starts[k:], self.ends[k:], self.y_old[k:], self.F[k:], self.ts[-2:])
+        return DenseSteps(
+            self.starts[k:], self.ends[k:], self.y_old[k:], self.stages[k:], self.y_end,
+            self.ts[-2:], self._dense, (self._F[k:], self._ready[k:]),
+        )  # fmt: skip
+
+    def coefficients(self, index: Array | None = None) -> Array:
+        """Dense-output coefficients ``(m, 7, n)`` of the steps ``index`` (default all).
+
+        Computed once a step, on first use; with ``index`` ``None`` the cache itself.
+        """
+        wanted = np.arange(len(self.starts)) if index is None else np.asarray(index)
+        missing = np.unique(wanted[~self._ready[wanted]])
+        if missing.size:
+            self._F[missing] = self._dense(
+                self.starts[missing], self.ends[missing], self.y_old[missing],
+                self.stages[missing],
+            )  # fmt: skip
+            self._ready[missing] = True
+        return self._F if index is None else self._F[wanted]
+
+    def _end_state(self, k: Array) -> Array:
+        """States at the ends of the steps ``k`` (the next step's start, or ``y_end``)."""
+        nxt = np.asarray(k) + 1
+        last = nxt == len(self.starts)
+        out = self.y_old[np.where(last, 0, nxt)]
+        out[last] = self.y_end
+        return out
 
     def __call__(self, t: Any) -> Array:
         """State at ``t`` (s): ``(n,)`` for a scalar, ``(n, len(t))`` for an array."""
@@ -126,24 +184,35 @@ class DenseSteps:
             k = bisect.bisect_left(self.ts, float(ts)) - 1
             k = min(max(k, 0), len(self.starts) - 1)
             x = (float(ts) - self.starts[k]) / (self.ends[k] - self.starts[k])
+            if x == 0.0:
+                return self.y_old[k].copy()
+            if x == 1.0:
+                return (self._end_state(np.array([k]))[0] - self.y_old[k]) + self.y_old[k]
             # the Horner scheme below, expanded: F[m] carries the product of its factors
             weights = np.empty(_POWER)
             factor = 1.0
             for j in range(_POWER - 1, -1, -1):
                 factor *= x if j % 2 == 0 else 1.0 - x
                 weights[_POWER - 1 - j] = factor
-            return weights @ self.F[k] + self.y_old[k]
+            return weights @ self.coefficients(np.array([k]))[0] + self.y_old[k]
         tt = np.atleast_1d(ts)
         i = np.searchsorted(self.ts, tt, side="left") - 1
         i = np.clip(i, 0, len(self.starts) - 1)
         t_old = self.starts[i]
-        x = ((tt - t_old) / (self.ends[i] - t_old))[:, None]
-        F = self.F[i]
-        y = np.zeros((tt.size, self.y_old.shape[1]))
-        for j in range(_POWER):  # Horner in x and 1 - x, highest term first
-            y += F[:, _POWER - 1 - j]
-            y *= x if j % 2 == 0 else 1.0 - x
-        y += self.y_old[i]
+        x = (tt - t_old) / (self.ends[i] - t_old)
+        y = self.y_old[i]  # a copy; x = 0 stays there
+        end = x == 1.0
+        if end.any():
+            y[end] += self._end_state(i[end]) - self.y_old[i[end]]
+        inside = ~end & (x != 0.0)
+        if inside.any():
+            F = self.coefficients(i[inside])
+            xs = x[inside, None]
+            acc = np.zeros((F.shape[0], self.y_old.shape[1]))
+            for j in range(_POWER):  # Horner in x and 1 - x, highest term first
+                acc += F[:, _POWER - 1 - j]
+                acc *= xs if j % 2 == 0 else 1.0 - xs
+            y[inside] = acc + self.y_old[i[inside]]
         return y.T
 
 
@@ -157,7 +226,8 @@ class Segment:
         steps: The accepted steps (``None`` if none was taken).
         t: Time reached (end of the last step), s.
         y: State there ``(n,)``.
-        evaluations: Field evaluations in this call.
+        evaluations: Field evaluations in this call (the dense output's, made later and
+            only for the steps evaluated inside, not included).
     """
 
     status: int
@@ -228,16 +298,16 @@ class CompiledLoop:
         h_abs = ctypes.c_double(0.0)  # <= 0: scipy's initial step selection
         y = np.array(y0, dtype=float)
         n_steps, active, nfev = ctypes.c_int(0), ctypes.c_int(0), ctypes.c_long(0)
-        bounds, starts, coefficients = [], [], []
+        bounds, starts, stages = [], [], []
         evaluations = 0
         while True:
             ts = np.empty(CAPACITY + 1)
             Y0 = np.empty((CAPACITY, self.n))
-            F = np.empty((CAPACITY, _POWER, self.n))
+            K = np.empty((CAPACITY, _KEPT_STAGES, self.n))
             status = self._lib.hz_integrate(
                 ctypes.byref(t), y, ctypes.byref(h_abs), t_end, P,
                 rtol, atol, max_step, mode, lift,
-                CAPACITY, ts, Y0, F, ctypes.byref(n_steps), ctypes.byref(active),
+                CAPACITY, ts, Y0, K, ctypes.byref(n_steps), ctypes.byref(active),
                 ctypes.byref(nfev),
             )  # fmt: skip
             k = n_steps.value
@@ -245,7 +315,7 @@ class CompiledLoop:
             if k:
                 bounds.append(ts[: k + 1])
                 starts.append(Y0[:k])
-                coefficients.append(F[:k])
+                stages.append(K[:k])
             if status != BUFFER_FULL:
                 break
         steps = None
@@ -255,8 +325,10 @@ class CompiledLoop:
                 edges[:-1],
                 edges[1:],
                 np.concatenate(starts),
-                np.concatenate(coefficients),
+                np.concatenate(stages),
+                y.copy(),
                 edges.copy(),
+                functools.partial(self._dense_coefficients, P),
             )
         hit = tuple(i for i in range(2) if active.value >> i & 1)
         return Segment(status, hit, steps, float(t.value), y, evaluations)
@@ -317,13 +389,27 @@ class CompiledLoop:
             raise FloatingPointError("guard evaluation failed")
         return float(out[0]), float(out[1])
 
+    def _dense_coefficients(
+        self, P: Array, starts: Array, ends: Array, y_old: Array, stages: Array
+    ) -> Array:
+        """``F`` ``(m, 7, n)`` of ``m`` steps of a segment integrated under ``P`` (C)."""
+        F = np.empty((len(starts), _POWER, self.n))
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (starts, ends, y_old, stages)]
+        if self._lib.hz_dense(len(starts), *arrays, P, F) != 0:
+            raise FloatingPointError("dense output: field evaluation failed")
+        return F
+
     def _one_step(self, steps: DenseSteps) -> tuple[int, int, float, float]:
-        """Addresses of the start state and coefficients of ``steps``' only step, its span."""
-        if len(steps.starts) != 1 or steps.F.shape[1:] != (_POWER, self.n):
+        """Addresses of the start state and coefficients of ``steps``' only step, its span.
+
+        The coefficients are ``steps``' own cache, which lives as long as ``steps``.
+        """
+        F = steps.coefficients()
+        if len(steps.starts) != 1 or F.shape[1:] != (_POWER, self.n):
             raise ValueError(f"{self.definition.name}: event roots need one step of this loop")
-        if not (steps.F.flags.c_contiguous and steps.y_old.flags.c_contiguous):
+        if not (F.flags.c_contiguous and steps.y_old.flags.c_contiguous):
             raise ValueError(f"{self.definition.name}: the step's arrays must be contiguous")
-        return steps.y_old.ctypes.data, steps.F.ctypes.data, steps.t_min, steps.t_max
+        return steps.y_old.ctypes.data, F.ctypes.data, steps.t_min, steps.t_max
 
     def event_value(self, steps: DenseSteps, which: int, offset: float, t: float) -> float:
         """``guard(steps(t))[which] - offset`` on one step (``which`` 0: s, m; 1: sigma, m/s).
