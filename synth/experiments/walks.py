@@ -466,8 +466,9 @@ def walk(
 def _physical(orbit: ClosedLoopOrbit, records: Sequence[Any]) -> dict[str, Any]:
     """Peak torque (the controller acts on the estimate) and contact extremes of the steps.
 
-    ``peak_torque`` (N m) is the simulator's sampled ``StepRecord.max_torque`` (the mesh
-    and every ``sample_dt`` of the contact checks); ``orbit_peak_torque`` is
+    ``peak_torque`` (N m) is the simulator's sampled ``StepRecord.max_torque`` (the
+    contact checks' samples: the mesh, and every ``sample_dt`` inside longer steps);
+    ``orbit_peak_torque`` is
     :attr:`~synth.gaits.orbit.ClosedLoopOrbit.peak_torque`, so their ratio says how much
     harder than the gait the walk pushed the motors.
     """

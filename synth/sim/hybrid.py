@@ -74,10 +74,11 @@ reaches the ground in the impact region with ``sigma >= 0``: a tangential touch 
 (stance-foot normal force negative, ``|F_t| > mu F_n``, or an impact impulse outside the
 friction cone or not pushing), ``IntegrationFailed``.
 
-Contact forces (and the torques, ``StepRecord.max_torque``) are sampled on the dense
-output at the integrator's mesh points plus a uniform grid of spacing ``sample_dt``; the
-first violation is located by ``brentq`` between samples. Units: s, rad, m, N, N s.
-Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_u,)``.
+Contact forces (and the torques, ``StepRecord.max_torque``) are sampled at the
+integrator's mesh points and, inside the steps longer than ``sample_dt``, on the dense
+output at a uniform grid of that spacing: no two samples are further apart than
+``sample_dt``. The first violation is located by ``brentq`` between samples.
+Units: s, rad, m, N, N s. Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_u,)``.
 """
 
 from __future__ import annotations
@@ -434,12 +435,16 @@ class _StepSimulator:
         self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any], forces: Array
     ) -> None:
         o = self.o
-        ts = [t for t in sol.ts if a <= t <= b]
+        mesh = np.asarray(sol.ts, dtype=float)
+        ts = [mesh[(mesh >= a) & (mesh <= b)]]
         if o.sample_dt is not None:
             k0 = int(np.ceil((a - t0) / o.sample_dt))
             k1 = int(np.floor((b - t0) / o.sample_dt))
-            ts.extend(t0 + k * o.sample_dt for k in range(max(k0, 0), k1 + 1))
-        times = np.unique(np.clip(np.asarray(ts + [a, b], dtype=float), a, b))
+            grid = t0 + np.arange(max(k0, 0), k1 + 1) * o.sample_dt
+            # only inside the steps longer than sample_dt: the mesh is denser elsewhere
+            j = np.clip(np.searchsorted(mesh, grid, side="right") - 1, 0, mesh.size - 2)
+            ts.append(grid[mesh[j + 1] - mesh[j] > o.sample_dt])
+        times = np.unique(np.clip(np.concatenate([*ts, [a, b]]), a, b))
         X = sol(times)
         s, fn, ft, torque, singular = self.contact_samples(times, X, forces)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -765,8 +770,9 @@ def simulate(
             smooth there).
         graze_tol: A local minimum of the swing-foot height within this distance (m) of
             the ground, in the impact region, is a tangential touch (``FootScuff``).
-        sample_dt: Spacing (s) of the uniform dense-output samples for the contact checks
-            and statistics, in addition to the integrator's mesh; ``None`` = mesh only.
+        sample_dt: Largest gap (s) between the samples of the contact checks and
+            statistics: the integrator's mesh, and a uniform grid of this spacing inside
+            the steps longer than it; ``None`` = mesh only.
         integrator: ``"compiled"``: each continuous phase in one C call
             (:mod:`synth.sim.stepper`: the same DOP853 with the loop's field compiled in;
             needs a ``VirtualConstraintController``, an ``Observer`` or no feedback, and no
