@@ -48,11 +48,28 @@ __all__ = [
 
 #: Flags for the model library. No -ffast-math and no contraction into fused multiply-adds
 #: (-ffp-contract=off; gcc contracts by default wherever the target has FMA): results must
-#: match IEEE evaluation order on every CPU.
-C_FLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off")
+#: match IEEE evaluation order on every CPU. -fno-semantic-interposition lets gcc inline
+#: CasADi's helpers (casadi_sq, ...), which the generated code defines with external
+#: linkage: in a shared library they could otherwise be interposed, so each x^2 was a
+#: call (272 in biped3d's observer field; the stride 40.8 -> 37.5 ms, the same bits).
+C_FLAGS = (
+    "-O3",
+    "-fPIC",
+    "-shared",
+    "-fno-semantic-interposition",
+    "-fno-math-errno",
+    "-ffp-contract=off",
+)
 #: Flags for very large generated functions (the variational fields of the reference
 #: route): -O3 takes minutes on them for little gain; same IEEE semantics as ``C_FLAGS``.
-LARGE_FUNCTION_FLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off")
+LARGE_FUNCTION_FLAGS = (
+    "-O1",
+    "-fPIC",
+    "-shared",
+    "-fno-semantic-interposition",
+    "-fno-math-errno",
+    "-ffp-contract=off",
+)
 #: Tuning for the CPU that compiles (its vector instructions, AVX2 and wider where it has
 #: them), added to every library by :func:`compile_library`. It changes no rounding (no
 #: contraction, no reassociation) and makes biped3d's observer field 1.17x and the
