@@ -159,6 +159,8 @@ class DenseSteps:
 
         Computed once a step, on first use; with ``index`` ``None`` the cache itself.
         """
+        if index is None and self._ready.all():  # the event roots' case: one step, done
+            return self._F
         wanted = np.arange(len(self.starts)) if index is None else np.asarray(index)
         missing = np.unique(wanted[~self._ready[wanted]])
         if missing.size:
