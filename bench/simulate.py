@@ -6,7 +6,8 @@ contact checks) of plant + observer (36 states) at rtol = atol = 1e-8, the scipy
 compiled route (:mod:`synth.sim.stepper`), timed alternately in one run (median of
 ROUNDS); accuracy of each: the periodicity error ``max |P(z*) - z*|`` of one stride from
 the orbit with an exact estimate, and the field evaluations of one stride (its two steps
-integrated again from their starts, no events). These use the
+integrated again from their starts, no events; the integration's own, not the dense
+output's, which the stepper makes only for the steps evaluated inside). These use the
 orbit's controller (20 ms output settling); ``stride_with_observer_design`` is the same
 with the stored design's controller, whose output gains (biped3d: 200 ms) set the
 evaluations per stride far more than the phase curves do. The same for the plant alone
