@@ -26,6 +26,7 @@ the chosen output family, not on the robot.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -54,6 +55,7 @@ __all__ = [
     "PHASE_MARGIN",
     "closed_loop_function",
     "compiled_closed_loop",
+    "chebyshev_derivative_matrix",
     "chebyshev_series_function",
     "control_expressions",
     "controller_symbols",
@@ -143,14 +145,9 @@ class PhaseCurve:
     def series(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(n_q, K)`` coefficients of q*, dq*/dtau and d2q*/dtau2 (zero-padded)."""
         K = self.coefficients.shape[1]
-        ds = 2.0 / (self.tau_end - self.tau_start)
-
-        def derivative(c: np.ndarray) -> np.ndarray:
-            d = chebyshev.chebder(c.T, 1).T * ds
-            return np.hstack([d, np.zeros((c.shape[0], K - d.shape[1]))])
-
-        first = derivative(self.coefficients)
-        return self.coefficients, first, derivative(first)
+        D = chebyshev_derivative_matrix(K) * (2.0 / (self.tau_end - self.tau_start))
+        first = self.coefficients @ D
+        return self.coefficients, first, first @ D
 
     def __call__(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q*, dq*/dtau, d2q*/dtau2)`` at phase ``tau``, each ``(n_q,)``.
@@ -190,6 +187,20 @@ class PhaseCurve:
         s = (2.0 * tau - tau_start - tau_end) / (tau_end - tau_start)
         coefficients = chebyshev.chebfit(s, q_at_nodes, K - 1).T
         return cls(float(tau_start), float(tau_end), np.ascontiguousarray(coefficients))
+
+
+@functools.lru_cache(maxsize=8)
+def chebyshev_derivative_matrix(K: int) -> np.ndarray:
+    """``(K, K)`` D, read-only: ``c @ D`` is the s-derivative of the Chebyshev series ``c``.
+
+    ``c`` is ``(rows, K)``; the product's last column is zero. One product instead of
+    ``chebder``'s loop over the terms (~0.3 ms a curve; the stepper packs one for every
+    simulation, :func:`synth.sim.loops.series_block`).
+    """
+    D = np.zeros((K, K))
+    D[:, : K - 1] = chebyshev.chebder(np.eye(K), axis=0).T
+    D.flags.writeable = False
+    return D
 
 
 def chebyshev_series_function(n: int, K: int) -> ca.Function:

@@ -32,14 +32,12 @@ curve) followed by the CasADi functions' own ``P``.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
-from numpy.polynomial import chebyshev
 
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller
@@ -124,26 +122,10 @@ def series_block(curve: PhaseCurve, shape: PhaseSeries) -> np.ndarray:
     margin = PHASE_MARGIN * (hi - lo)
     header = [curve.tau_start, curve.tau_end, lo - margin, hi + margin]
     m, K = curve.coefficients.shape
-    # PhaseCurve.series' coefficients by one product (chebder's loop costs ~0.3 ms, and
-    # every simulation builds its loops' blocks)
-    D = _derivative_matrix(K) * (2.0 / (curve.tau_end - curve.tau_start))
-    first = curve.coefficients @ D
     terms = np.zeros((shape.padded_length, 3, shape.padded_rows))
-    for j, c in enumerate((curve.coefficients, first, first @ D)):
+    for j, c in enumerate(curve.series()):
         terms[:K, j, :m] = c.T
     return np.concatenate([header, terms.ravel()])
-
-
-@functools.lru_cache(maxsize=8)
-def _derivative_matrix(K: int) -> np.ndarray:
-    """``(K, K)`` D, read-only: ``c @ D`` is the s-derivative of the Chebyshev series ``c``.
-
-    ``c`` is ``(rows, K)``; the last column of the product is zero.
-    """
-    D = np.zeros((K, K))
-    D[:, : K - 1] = chebyshev.chebder(np.eye(K), axis=0).T
-    D.flags.writeable = False
-    return D
 
 
 class LoopFunctions(NamedTuple):
