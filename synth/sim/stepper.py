@@ -2,7 +2,7 @@
 
 ``solve_ivp`` calls the compiled field from Python at every stage (~30 us a call with its
 own overhead). Here one C call integrates a whole segment: the loop of
-:mod:`synth.sim.loops` (field, guard, probe) and ``templates/c/hybrid_stepper.c.jinja``
+:mod:`synth.sim.loops` (phase, field, guard, probe) and ``templates/c/hybrid_stepper.c.jinja``
 (a port of scipy's DOP853: tableau, error norm, step-size control, initial step and
 dense output, with the ground events of :mod:`synth.sim.hybrid` tested at every accepted
 step) are generated into one C file and compiled through
@@ -11,7 +11,8 @@ holds no global state and ctypes releases the GIL during a call, so threads can 
 segments in parallel (:func:`synth.sim.batch.simulate_batch`).
 
 :meth:`CompiledLoop.integrate` returns the accepted steps as a :class:`DenseSteps`,
-scipy's ``Dop853DenseOutput`` evaluated over many steps at once; :mod:`synth.sim.hybrid`
+scipy's ``Dop853DenseOutput`` evaluated over many steps at once, each step's
+coefficients computed in C when the step is first evaluated inside; :mod:`synth.sim.hybrid`
 then locates the event roots on them as on the scipy route, by Brent's method with
 brentq's convergence test, but in C (:meth:`CompiledLoop.event_root`: one call a root).
 The scipy route stays the reference: ``tests/test_stepper.py`` compares the two.
