@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose, assert_array_equal
 from scipy.integrate import solve_ivp
 
 from generated.compass import model
@@ -24,7 +25,7 @@ from synth.errors import (
 )
 from synth.gaits.orbit import load_orbit
 from synth.sim.disturbance import Disturbance
-from synth.sim.hybrid import simulate, simulate_steps, swing_foot_ahead
+from synth.sim.hybrid import contact_sample_times, simulate, simulate_steps, swing_foot_ahead
 from synth.sim.records import Simulation
 
 # ---------------------------------------------------------------- tolerances (why)
@@ -76,6 +77,25 @@ def test_event_location_independent_of_integrator_grid() -> None:
         times.append(rec.t_impact)
     assert max(times) - min(times) <= EVENT_TIME_ATOL, times
     assert abs(times[0] - GAIT_PERIOD) <= 1e-9
+
+
+def test_contact_samples_are_the_mesh_and_the_grid_inside_long_steps() -> None:
+    """No gap between contact samples exceeds sample_dt; grid samples fall only in the
+    mesh intervals longer than sample_dt, and every mesh time inside [a, b] is one."""
+    dt = 2e-3
+    # steps of 0.5, 5, 1.5 and 6.3 ms from t0 = 0.1 s; the window [a, b] starts inside
+    mesh = 0.1 + np.cumsum([0.0, 5e-4, 5e-3, 1.5e-3, 6.3e-3])
+    a, b = 0.1002, float(mesh[-1])
+    times = contact_sample_times(mesh, a, b, 0.1, dt)
+    assert times[0] == a and times[-1] == b and np.all(np.diff(times) > 0)
+    assert np.diff(times).max() <= dt * (1 + 1e-12)
+    assert set(mesh[mesh >= a]) <= set(times)
+    grid = set(times) - set(mesh) - {a, b}
+    long_steps = [(lo, hi) for lo, hi in zip(mesh[:-1], mesh[1:], strict=True) if hi - lo > dt]
+    assert grid and all(any(lo < t < hi for lo, hi in long_steps) for t in grid)
+    assert_allclose(sorted(grid), 0.1 + dt * np.array([1, 2, 4, 5, 6]), rtol=0, atol=1e-15)
+    bare = contact_sample_times(mesh, a, b, 0.1, None)
+    assert_array_equal(bare, np.unique(np.concatenate([mesh[mesh >= a], [a]])))
 
 
 def test_impact_time_independent_of_start_time() -> None:

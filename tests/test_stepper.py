@@ -19,7 +19,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 from scipy.integrate import simpson, solve_ivp
 
-# scipy's DOP853 tableau and dense output: the reference of the compiled stepper's
+# scipy's DOP853 tableau and dense output: the reference of the compiled stepper's own
 from scipy.integrate._ivp import dop853_coefficients as dop853
 from scipy.integrate._ivp.rk import Dop853DenseOutput
 from scipy.optimize import brentq

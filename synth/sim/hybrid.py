@@ -119,6 +119,7 @@ __all__ = [
     "LIFT_OFF_HEIGHT",
     "Control",
     "VectorField",
+    "contact_sample_times",
     "simulate",
     "simulate_steps",
     "swing_foot_ahead",
@@ -264,6 +265,26 @@ class _Segment:
     t_events: list[Array]
     sol: Any
     last: Any
+
+
+def contact_sample_times(
+    mesh: Array, a: float, b: float, t0: float, sample_dt: float | None
+) -> Array:
+    """Sorted times (s) of the contact checks on ``[a, b]`` of a step that began at ``t0``.
+
+    ``mesh`` ``(k,)``: the integrator's mesh (step starts, then the last time reached).
+    The samples are ``a``, ``b``, the mesh inside, and the grid ``t0 + j sample_dt``
+    inside the mesh intervals longer than ``sample_dt`` (elsewhere the mesh is denser),
+    so no gap exceeds ``sample_dt``; ``None``: the mesh and the ends only.
+    """
+    parts = [mesh[(mesh >= a) & (mesh <= b)], np.array([a, b], dtype=float)]
+    if sample_dt is not None and mesh.size > 1:
+        k0 = int(np.ceil((a - t0) / sample_dt))
+        k1 = int(np.floor((b - t0) / sample_dt))
+        grid = t0 + np.arange(max(k0, 0), k1 + 1) * sample_dt
+        j = np.clip(np.searchsorted(mesh, grid, side="right") - 1, 0, mesh.size - 2)
+        parts.append(grid[mesh[j + 1] - mesh[j] > sample_dt])
+    return np.unique(np.clip(np.concatenate(parts), a, b))
 
 
 class _StepSimulator:
@@ -435,16 +456,7 @@ class _StepSimulator:
         self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any], forces: Array
     ) -> None:
         o = self.o
-        mesh = np.asarray(sol.ts, dtype=float)
-        ts = [mesh[(mesh >= a) & (mesh <= b)]]
-        if o.sample_dt is not None:
-            k0 = int(np.ceil((a - t0) / o.sample_dt))
-            k1 = int(np.floor((b - t0) / o.sample_dt))
-            grid = t0 + np.arange(max(k0, 0), k1 + 1) * o.sample_dt
-            # only inside the steps longer than sample_dt: the mesh is denser elsewhere
-            j = np.clip(np.searchsorted(mesh, grid, side="right") - 1, 0, mesh.size - 2)
-            ts.append(grid[mesh[j + 1] - mesh[j] > o.sample_dt])
-        times = np.unique(np.clip(np.concatenate([*ts, [a, b]]), a, b))
+        times = contact_sample_times(np.asarray(sol.ts, dtype=float), a, b, t0, o.sample_dt)
         X = sol(times)
         s, fn, ft, torque, singular = self.contact_samples(times, X, forces)
         with np.errstate(divide="ignore", invalid="ignore"):
