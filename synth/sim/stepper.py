@@ -80,12 +80,10 @@ _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
         _DP, _DOUBLES, _DP, _C, _DOUBLES, _C, _C, _C, ctypes.c_int, _C, ctypes.c_int,
         _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
     ]),
-    "hz_dense": (ctypes.c_int, [
-        ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES,
-    ]),
     "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ctypes.c_void_p]),
-    # raw addresses: ndpointer's checks cost more than the guard (the Python side checks
-    # shape and dtype)
+    # raw addresses: ndpointer's checks cost more than the guard or a step's dense output
+    # (the Python side checks shape and dtype)
+    "hz_dense": (ctypes.c_int, [ctypes.c_int, *[ctypes.c_void_p] * 6]),
     "hz_guard_at": (ctypes.c_int, [ctypes.c_void_p, ctypes.c_void_p]),
     # one step's start state and coefficients by address (DenseSteps' arrays), its span,
     # which guard output, offset, then (t, g*) or (a, b, xtol, rtol, maxiter, root*)
@@ -160,11 +158,10 @@ class DenseSteps:
 
         Computed once a step, on first use; with ``index`` ``None`` the cache itself.
         """
-        if index is None and self._ready.all():  # the event roots' case: one step, done
-            return self._F
-        wanted = np.arange(len(self.starts)) if index is None else np.asarray(index)
-        missing = np.unique(wanted[~self._ready[wanted]])
-        if missing.size:
+        wanted = slice(None) if index is None else np.asarray(index)
+        ready = self._ready[wanted]
+        if not ready.all():  # (the event roots and repeated samples find them ready)
+            missing = np.unique(np.arange(len(self.starts))[wanted][~ready])
             self._F[missing] = self._dense(
                 self.starts[missing], self.ends[missing], self.y_old[missing],
                 self.stages[missing],
@@ -396,9 +393,14 @@ class CompiledLoop:
         self, P: Array, starts: Array, ends: Array, y_old: Array, stages: Array
     ) -> Array:
         """``F`` ``(m, 7, n)`` of ``m`` steps of a segment integrated under ``P`` (C)."""
-        F = np.empty((len(starts), _POWER, self.n))
+        m = len(starts)
+        F = np.empty((m, _POWER, self.n))
         arrays = [np.ascontiguousarray(a, dtype=float) for a in (starts, ends, y_old, stages)]
-        if self._lib.hz_dense(len(starts), *arrays, P, F) != 0:
+        shapes = [(m,), (m,), (m, self.n), (m, _KEPT_STAGES, self.n)]
+        if [a.shape for a in arrays] != shapes or not P.flags.c_contiguous:
+            raise ValueError(f"{self.definition.name}: dense output of steps of another shape")
+        addresses = [a.ctypes.data for a in (*arrays, P, F)]
+        if self._lib.hz_dense(m, *addresses) != 0:
             raise FloatingPointError("dense output: field evaluation failed")
         return F
 
