@@ -35,6 +35,7 @@ __all__ = [
     "Kernel",
     "check_chart",
     "feedback_terms",
+    "edge_outputs",
     "block_steps",
     "derivative_pieces",
 ]
@@ -102,8 +103,12 @@ def feedback_terms(table: DomainTable, H: Array) -> tuple[Array, Array, Array, A
     K = -E @ (H @ table.W)
     J = table.F_x + table.F_u @ K
     O_stages = np.concatenate([H @ table.Y, H @ table.Yd], axis=-2)
-    O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
-    return E, K, J, O_stages, O_edges
+    return E, K, J, O_stages, edge_outputs(table, H)
+
+
+def edge_outputs(table: DomainTable, H: Array) -> Array:
+    """The output rows ``[H Y; H Yd]`` at the edges ``(N + 1, 2 n_u, n_x)``."""
+    return np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
 
 
 def block_steps(R11: Array, R12: Array, R22: Array) -> Array:

@@ -18,7 +18,7 @@ import numpy as np
 
 from modelgen.runtime import GeneratedModel
 from synth.analysis import collocation, compiled
-from synth.analysis.kernels.base import CHART_MAX_COND, DomainError, DomainState
+from synth.analysis.kernels.base import CHART_MAX_COND, DomainError, DomainState, edge_outputs
 from synth.analysis.kernels.batched import BatchedKernel
 from synth.analysis.tables import DomainTable
 
@@ -53,13 +53,12 @@ class CompiledKernel(BatchedKernel):
         if not steps.bound < CHART_MAX_COND:
             return super().state_factors(model, table, H, charts)
         f2 = 2 * model.n_u
-        O_edges = np.concatenate([H @ table.Y_edges, H @ table.Yd_edges], axis=-2)
         assert table.fast is not None  # compiled.applies: a controlled, measured table
         extra = {
             "basis": steps.V,
             "E": steps.E,
             "Q": np.ascontiguousarray(np.swapaxes(steps.V[..., f2:], -1, -2)),
-            "O_edges": O_edges,
+            "O_edges": edge_outputs(table, H),
             "X_inv": steps.X_inv,
             "Xr_inv": steps.Xr_inv,
             "Oq": steps.Oq,
