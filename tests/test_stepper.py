@@ -500,6 +500,24 @@ def test_compiled_route_needs_a_known_feedback() -> None:
     assert compiled_loop(model, object(), "stance") is None
 
 
+def test_a_controllers_loop_is_built_once_and_carries_its_own_parameters() -> None:
+    """compiled_loop keeps a controller's loop (a walk asks at every step), and a
+    controller with other parameters gets its own loop with its own P."""
+    model = _model("fivelink")
+    ctl = load_orbit(model).controller
+    domain = next(iter(ctl.curves))
+    loop = compiled_loop(model, ctl, domain)
+    assert loop is not None and compiled_loop(model, ctl, domain) is loop
+    stiffer = ctl.with_parameters(gains=2.0 * np.asarray(ctl.gains))
+    other = compiled_loop(model, stiffer, domain)
+    assert other is not None and other is not loop
+    for feedback, compiled in ((ctl, loop), (stiffer, other)):
+        definition = loop_definition(model, feedback, domain)
+        assert definition is not None
+        assert_array_equal(compiled.P, definition.parameters)
+    assert not np.array_equal(loop.P, other.P)
+
+
 def test_generated_stepper_is_stamped_and_reproducible(tmp_path: Path) -> None:
     """The same loop generates the same C text (cache by content hash is sound)."""
     model = _model("compass")

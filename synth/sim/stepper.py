@@ -21,6 +21,7 @@ The scipy route stays the reference: ``tests/test_stepper.py`` compares the two.
 from __future__ import annotations
 
 import bisect
+import collections
 import ctypes
 import functools
 import hashlib
@@ -563,8 +564,42 @@ def compiled_loop(
     The library is compiled on first use (seconds; the other domains' libraries compile
     beside it, one compiler per core, since a walk needs them all) and cached by content
     hash under ``<package>/_build``; loaded libraries are shared by the threads of a
-    process.
+    process. The loops of the last LOOP_CACHE (controller, domain) pairs are kept: a walk
+    asks for its loop at every step (~0.3 ms of a 5 ms step to build again), and a
+    controller's parameters never change (its parameter arguments are cached the same
+    way). The cache holds the controllers (by identity), so it is bounded.
     """
+    if controller is None:  # the unforced model: keyed by p, rarely walked
+        return _new_compiled_loop(model, controller, domain, p, push_points)
+    key = (id(model), id(controller), domain, tuple(push_points))
+    with _LOOPS_LOCK:
+        if key in _LOOPS:
+            _LOOPS.move_to_end(key)
+            return _LOOPS[key][2]
+    loop = _new_compiled_loop(model, controller, domain, p, push_points)
+    with _LOOPS_LOCK:
+        _LOOPS[key] = (model, controller, loop)  # holding both keeps their ids unique
+        while len(_LOOPS) > LOOP_CACHE:
+            _LOOPS.popitem(last=False)
+    return loop
+
+
+#: Loops kept by :func:`compiled_loop` (most recently used).
+LOOP_CACHE = 32
+_LOOPS: collections.OrderedDict[tuple[int, int, str, tuple[str, ...]], Any] = (
+    collections.OrderedDict()
+)
+_LOOPS_LOCK = threading.Lock()
+
+
+def _new_compiled_loop(
+    model: GeneratedModel,
+    controller: Controller | None,
+    domain: str,
+    p: Any,
+    push_points: tuple[str, ...],
+) -> CompiledLoop | None:
+    """:func:`compiled_loop` without the cache of controllers' loops."""
     definition = loops.loop_definition(model, controller, domain, p, push_points)
     if definition is None:
         return None
