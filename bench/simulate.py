@@ -19,6 +19,11 @@ on 2 threads; ``first_compile``:
 generating and compiling the four loop libraries (plant and observer, both domains)
 into an empty folder.
 
+``evaluations_vs_output_gains``: what sets the evaluations per step (the plant loop's
+first step from the orbit's start, no events): the output gains scaled by GAIN_FACTORS
+(k_p by f², k_d by f, so the output poles by f) at three tolerances, and the orbit's
+gains with the phase curves cut to TRUNCATED_DEGREES (the same rtol 1e-8).
+
 Also: seconds per stride of both loops at several tolerances on the compiled route,
 the gait-optimization statistics from gait.json and the orbit's exactness.
 Run: python -m bench.simulate > simulate.json
@@ -26,6 +31,7 @@ Run: python -m bench.simulate > simulate.json
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import os
@@ -72,6 +78,11 @@ TOLERANCES = (1e-6, 1e-7, 1e-8, 1e-10, 1e-12)
 BANDWIDTH = 40.0
 #: Friction coefficient of the timed walk (the paper experiments' mu).
 WALK_MU = 0.6
+#: Scalings of the output poles and degrees of the cut phase curves of
+#: ``evaluations_vs_output_gains``.
+GAIN_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
+GAIN_TOLERANCES = (1e-6, 1e-8, 1e-10)
+TRUNCATED_DEGREES = (40, 20, 12)
 
 
 def _best(fn, repeats: int = REPEATS) -> float:  # type: ignore[no-untyped-def]
@@ -194,6 +205,47 @@ def _evaluations_per_stride(model, feedback, domain, z_start):  # type: ignore[n
     return evaluations
 
 
+def _evaluations_vs_output_gains(model, controller, domain, x0, duration):  # type: ignore[no-untyped-def]
+    """Field evaluations of the plant loop's step from ``x0`` over ``duration`` s (no
+    events, as :func:`_evaluations_per_stride`) under scaled output gains and under cut
+    phase curves; each with its accepted steps."""
+
+    def count(ctl, tol):  # type: ignore[no-untyped-def]
+        segment = compiled_loop(model, ctl, domain).integrate(
+            0.0, x0, duration, rtol=tol, atol=tol, max_step=0.01, mode=1, lift=np.inf
+        )
+        return {"evaluations": segment.evaluations, "steps": len(segment.steps.starts)}
+
+    kp, kd = controller.gains
+    by_gain = {
+        f"{f:g}": {
+            "gains": [kp * f * f, kd * f],
+            **{
+                f"{tol:g}": count(controller.with_parameters(gains=(kp * f * f, kd * f)), tol)
+                for tol in GAIN_TOLERANCES
+            },
+        }  # fmt: skip
+        for f in GAIN_FACTORS
+    }
+    by_degree = {}
+    for degree in TRUNCATED_DEGREES:
+        curves = {}
+        for d, curve in controller.curves.items():
+            coefficients = curve.coefficients.copy()
+            coefficients[:, degree + 1 :] = 0.0
+            curves[d] = dataclasses.replace(curve, coefficients=coefficients)
+        by_degree[str(degree)] = count(controller.with_parameters(curves=curves), COMPARISON_TOL)
+    return {
+        "step_s": duration,
+        "by_gain_factor": by_gain,
+        "by_curve_degree": {
+            "full": count(controller, COMPARISON_TOL),
+            **by_degree,
+            "rtol": COMPARISON_TOL,
+        },
+    }
+
+
 def _first_compile(model, controller, observer):  # type: ignore[no-untyped-def]
     """Seconds to generate and compile every loop library of the model into an empty folder."""
     out = {}
@@ -247,6 +299,8 @@ def main() -> int:
     print("100 strides with observer, both routes", file=sys.stderr, flush=True)
     walk_100 = _walk_100(model, walk_observer, orbit, xa0)
     walk_100["controller"] = source
+    print("evaluations against the output gains and the curves' degree", file=sys.stderr)
+    by_gains = _evaluations_vs_output_gains(model, ctl, orbit.domain, x0, orbit.step_time)
     plant, augmented, accuracy = {}, {}, {}
     for tol in TOLERANCES:
         print(f"timing strides at rtol = atol = {tol:g}", file=sys.stderr, flush=True)
@@ -278,6 +332,7 @@ def main() -> int:
         "batch": batch,
         "walk_100_strides": walk_100,
         "first_compile": first_compile,
+        "evaluations_vs_output_gains": by_gains,
         "stride_seconds_plant": plant,
         "stride_seconds_plant_observer": augmented,
         "stride_periodicity_error_abs": accuracy,
