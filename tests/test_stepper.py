@@ -228,6 +228,49 @@ def _observer_segment(t_end: float) -> tuple[Any, Any, Any, Any, np.ndarray]:
     return model, orbit, loop, seg, z0
 
 
+def test_mesh_probe_rows_are_the_probe_at_the_integrators_states() -> None:
+    """The rows hz_integrate evaluates with the field at each step's end are the probe's
+    at the stored states, to the bit, across buffer refills (compass, 1501 steps) and with
+    decoupling matrices (biped3d's observer loop); the contact samples use them at the
+    mesh and probe the dense output elsewhere."""
+    compass = compiled_loop(_model("compass"), None, "stance")
+    assert compass is not None
+    long = compass.integrate(
+        0.0, COMPASS_GAIT, 3.0, rtol=TOL, atol=TOL, max_step=0.002, mode=1, lift=np.inf
+    )
+    _model_, _orbit, observer, short, _z0 = _observer_segment(0.4)
+    for loop, seg in ((compass, long), (observer, short)):
+        steps = seg.steps
+        assert steps is not None
+        states = np.vstack([steps.y_old, steps.y_end])
+        rcond = np.empty(len(states))
+        with_decoupling = loop.definition.n_torque > 0
+        assert_array_equal(
+            steps.probes, loop.probe(states, rcond=rcond if with_decoupling else None)
+        )
+        if with_decoupling:
+            assert_array_equal(steps.rcond, rcond)
+        k = steps.starts.size
+        middles = 0.5 * (steps.starts + steps.ends)
+        times = np.sort(np.concatenate([steps.starts, middles, [steps.t_max]]))
+        rows = steps.probe_rows(times)
+        mesh = np.isin(times, steps.ts)
+        assert_array_equal(rows[mesh], np.arange(k + 1))
+        assert np.all(rows[~mesh] == -1)
+        Z = steps(times).T
+        Z[mesh] = states  # the integrator's own states, not the dense output's rounding
+        for ours, reference in zip(
+            loop.contact_samples_on(steps, times), loop.contact_samples(Z), strict=True
+        ):
+            if reference is None:
+                assert ours is None
+            else:
+                assert_array_equal(ours, reference)
+        # an event root ends the segment inside its last step: no row at the step's end
+        steps.ts[-1] = middles[-1]
+        assert_array_equal(steps.probe_rows(np.array([steps.ts[-2], steps.t_max])), [k - 1, -1])
+
+
 def test_scalar_dense_output_and_loop_guard_agree_with_their_references() -> None:
     """The event root finders' fast paths: one state of the dense output (expanded
     Horner weights) against the array path, and the loop library's guard against

@@ -430,18 +430,19 @@ class _StepSimulator:
         return float(brentq(f, a, b, xtol=xtol, rtol=rtol, maxiter=maxiter))
 
     def contact_samples(
-        self, times: Array, X: Array, forces: Array
+        self, sol: Any, times: Array, forces: Array
     ) -> tuple[Array, Array, Array, Array, tuple[int, Exception] | None]:
-        """``(s, F_n, |F_t|, max |u|, singular)`` at ``times`` (states ``X`` ``(n, N)``).
+        """``(s, F_n, |F_t|, max |u|, singular)`` at ``times`` on the segment's ``sol``.
 
         ``singular`` is ``(index, error)`` of the first sample where the feedback fails
-        (singular decoupling matrix); the scipy route evaluates no sample after it.
+        (singular decoupling matrix); the scipy route evaluates no sample after it. The
+        compiled route takes the rows at the mesh from the integration itself.
         """
         if self.loop is not None:
-            return self.loop.contact_samples(X.T, forces)
+            return self.loop.contact_samples_on(sol, times, forces)
         rows: list[tuple[float, float, float, float]] = []
         singular = None
-        for t, x in zip(times, X.T, strict=True):
+        for t, x in zip(times, sol(times).T, strict=True):
             try:
                 n_, t_, u_ = self.contact(t, x, forces)
             except SynthError as error:  # the feedback's own failure at this sample
@@ -457,8 +458,7 @@ class _StepSimulator:
     ) -> None:
         o = self.o
         times = contact_sample_times(np.asarray(sol.ts, dtype=float), a, b, t0, o.sample_dt)
-        X = sol(times)
-        s, fn, ft, torque, singular = self.contact_samples(times, X, forces)
+        s, fn, ft, torque, singular = self.contact_samples(sol, times, forces)
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(fn > 0, ft / fn, np.inf)
         bad = fn < 0.0

@@ -1,6 +1,6 @@
 """The closed loops as the compiled hybrid stepper sees them: field, guard, probe of ``(z, P)``.
 
-:mod:`synth.sim.stepper` integrates a continuous phase in C. It needs, per domain, three
+:mod:`synth.sim.stepper` integrates a continuous phase in C. It needs, per domain, these
 CasADi functions of the state ``z`` and one packed parameter vector ``P`` (so one C
 pointer carries every controller and observer parameter):
 
@@ -21,7 +21,12 @@ pointer carries every controller and observer parameter):
   tangential force (N, from the plant's closed-loop accelerations and the pushes), the
   torques the plant receives (``(n_u,)`` N m) and the decoupling matrix ``D = L_g L_f z``
   (``(n_u, n_u)`` column-major) at the state the feedback is evaluated at (``x``, or
-  ``x_hat`` for the observer); the unforced model's probe ends after ``|F_t|``.
+  ``x_hat`` for the observer); the unforced model's probe ends after ``|F_t|``;
+- ``field_probe(z, P, series) -> (dz, probe)``: both in one function, which the stepper
+  evaluates at every step's end (DOP853's last stage is the field there): the probe
+  shares all but ~3 % of the field's instructions, so the contact checks at the mesh
+  cost nothing more. Its outputs are the same expressions as ``field``'s and
+  ``probe``'s, so the same numbers to the bit.
 
 :class:`LoopDefinition` carries them with ``P`` and a cache key. The unforced model has no
 phase curve: its functions take ``(z, P)``.
@@ -131,14 +136,15 @@ def series_block(curve: PhaseCurve, shape: PhaseSeries) -> np.ndarray:
 class LoopFunctions(NamedTuple):
     """The CasADi functions of one loop (see the module).
 
-    ``phase`` is ``None`` without a phase curve, and then ``field`` and ``probe`` take no
-    ``series``.
+    ``phase`` is ``None`` without a phase curve, and then ``field``, ``probe`` and
+    ``field_probe`` take no ``series``.
     """
 
     field: ca.Function
     guard: ca.Function
     probe: ca.Function
     phase: ca.Function | None
+    field_probe: ca.Function
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,6 +290,7 @@ def _functions(
         ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"], cse),
         ca.Function("hz_loop_probe", inputs, [probe], names, ["probe"], cse),
         phase,
+        ca.Function("hz_loop_field_probe", inputs, [dz, probe], names, ["dz", "probe"], cse),
     )
 
 

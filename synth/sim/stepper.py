@@ -79,7 +79,7 @@ _C = ctypes.c_double
 _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "hz_integrate": (ctypes.c_int, [
         _DP, _DOUBLES, _DP, _C, _DOUBLES, _C, _C, _C, ctypes.c_int, _C, ctypes.c_int,
-        _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
+        _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES, _IP, _IP, _LP,
     ]),
     "hz_probe": (ctypes.c_int, [ctypes.c_int, _DOUBLES, _DOUBLES, _DOUBLES, ctypes.c_void_p]),
     # raw addresses: ndpointer's checks cost more than the guard or a step's dense output
@@ -120,6 +120,9 @@ class DenseSteps:
             time uses the step to its left, as ``OdeSolution`` does.
         dense: ``(starts, ends, y_old, stages) -> F`` ``(m, 7, n)`` (scipy's ``F``) of
             ``m`` of these steps (:meth:`CompiledLoop.integrate` binds the segment's P).
+        probes: The loop's probe rows ``(k + 1, n_probe)`` at the integrator's states at
+            ``starts`` and ``ends[-1]`` (evaluated with the field there), and ``rcond``
+            ``(k + 1,)`` their decoupling matrices' (0 without one).
         cache: Coefficient array ``(k, 7, n)`` and its ``(k,)`` flags of computed steps to
             share (:meth:`last_step`); default new ones.
     """
@@ -133,9 +136,12 @@ class DenseSteps:
         y_end: Array,
         ts: Array,
         dense: Callable[[Array, Array, Array, Array], Array],
+        probes: Array,
+        rcond: Array,
         cache: tuple[Array, Array] | None = None,
     ) -> None:
         self.starts, self.ends, self.y_old, self.stages = starts, ends, y_old, stages
+        self.probes, self.rcond = probes, rcond
         self.y_end = y_end
         self.ts = ts
         self.t_min = float(starts[0])
@@ -151,8 +157,22 @@ class DenseSteps:
         k = len(self.starts) - 1
         return DenseSteps(
             self.starts[k:], self.ends[k:], self.y_old[k:], self.stages[k:], self.y_end,
-            self.ts[-2:], self._dense, (self._F[k:], self._ready[k:]),
+            self.ts[-2:], self._dense, self.probes[k:], self.rcond[k:],
+            (self._F[k:], self._ready[k:]),
         )  # fmt: skip
+
+    def probe_rows(self, times: Array) -> Array:
+        """Rows of :attr:`probes` at ``times`` (s) ``(N,)``.
+
+        -1 where a time is not a step start or the end of the last step (``ts[-1]``
+        when no event root moved it).
+        """
+        k = len(self.starts)
+        j = np.minimum(np.searchsorted(self.starts, times), k - 1)
+        rows = np.where(self.starts[j] == times, j, -1)
+        if self.ts[-1] == self.t_max:
+            rows[times == self.t_max] = k
+        return rows
 
     def coefficients(self, index: Array | None = None) -> Array:
         """Dense-output coefficients ``(m, 7, n)`` of the steps ``index`` (default all).
@@ -299,16 +319,18 @@ class CompiledLoop:
         h_abs = ctypes.c_double(0.0)  # <= 0: scipy's initial step selection
         y = np.array(y0, dtype=float)
         n_steps, active, nfev = ctypes.c_int(0), ctypes.c_int(0), ctypes.c_long(0)
-        bounds, starts, stages = [], [], []
+        bounds, starts, stages, probes, rconds = [], [], [], [], []
         evaluations = 0
         while True:
             ts = np.empty(CAPACITY + 1)
             Y0 = np.empty((CAPACITY, self.n))
             K = np.empty((CAPACITY, _KEPT_STAGES, self.n))
+            R = np.empty((CAPACITY + 1, self.n_probe))
+            RC = np.empty(CAPACITY + 1)
             status = self._lib.hz_integrate(
                 ctypes.byref(t), y, ctypes.byref(h_abs), t_end, P,
                 rtol, atol, max_step, mode, lift,
-                CAPACITY, ts, Y0, K, ctypes.byref(n_steps), ctypes.byref(active),
+                CAPACITY, ts, Y0, K, R, RC, ctypes.byref(n_steps), ctypes.byref(active),
                 ctypes.byref(nfev),
             )  # fmt: skip
             k = n_steps.value
@@ -317,11 +339,17 @@ class CompiledLoop:
                 bounds.append(ts[: k + 1])
                 starts.append(Y0[:k])
                 stages.append(K[:k])
+                probes.append(R[: k + 1])
+                rconds.append(RC[: k + 1])
             if status != BUFFER_FULL:
                 break
         steps = None
         if bounds:
-            edges = np.concatenate([b[:-1] for b in bounds] + [bounds[-1][-1:]])
+            # each call's rows start where the previous call's ended: keep that one once
+            def joined(parts: list[Array]) -> Array:
+                return np.concatenate([b[:-1] for b in parts] + [parts[-1][-1:]])
+
+            edges = joined(bounds)
             steps = DenseSteps(
                 edges[:-1],
                 edges[1:],
@@ -330,6 +358,8 @@ class CompiledLoop:
                 y.copy(),
                 edges.copy(),
                 functools.partial(self._dense_coefficients, P),
+                joined(probes),
+                joined(rconds),
             )
         hit = tuple(i for i in range(2) if active.value >> i & 1)
         return Segment(status, hit, steps, float(t.value), y, evaluations)
@@ -346,18 +376,52 @@ class CompiledLoop:
             for the unforced model); ``singular`` is ``(index, error)`` of the first state
             with a singular decoupling matrix, else ``None``.
         """
+        rcond = np.empty(len(Z))
+        out = self.probe(Z, forces, rcond if self.definition.n_torque else None)
+        return self._contact_fields(out, rcond, lambda i: Z[i])
+
+    def contact_samples_on(
+        self, steps: DenseSteps, times: Array, forces: Array | None = None
+    ) -> tuple[Array, Array, Array, Array, tuple[int, Exception] | None]:
+        """:meth:`contact_samples` at ``times`` (s) ``(N,)`` on a segment's ``steps``.
+
+        At the mesh the rows are the integration's own (:attr:`DenseSteps.probes`, at
+        the integrator's states); the other times are probed at the dense output.
+        ``forces``: the segment's push forces.
+        """
+        times = np.asarray(times, dtype=float)
+        rows = steps.probe_rows(times)
+        out = np.empty((times.size, self.n_probe))
+        rcond = np.empty(times.size)
+        known = rows >= 0
+        out[known] = steps.probes[rows[known]]
+        rcond[known] = steps.rcond[rows[known]]
+        other = np.flatnonzero(~known)
+        if other.size:
+            measured = np.empty(other.size)
+            out[other] = self.probe(
+                steps(times[other]).T, forces, measured if self.definition.n_torque else None
+            )
+            rcond[other] = measured
+        return self._contact_fields(out, rcond, lambda i: steps(times[i]))
+
+    def _contact_fields(
+        self, out: Array, rcond: Array, state: Callable[[int], Array]
+    ) -> tuple[Array, Array, Array, Array, tuple[int, Exception] | None]:
+        """The contact checks' fields of probe rows ``out`` with their ``rcond``.
+
+        ``state(i)``: the state of row ``i`` (for the error of a singular matrix).
+        """
         m = self.definition.n_torque
-        rcond = np.empty(len(Z)) if m else None
-        out = self.probe(Z, forces, rcond)
         singular = None
         first = len(loops.PROBE_FIELDS)
         torque = np.zeros(len(out))
-        if rcond is not None:
+        if m:
             torque = np.abs(out[:, first : first + m]).max(axis=1)
             bad = np.flatnonzero(~(rcond > DECOUPLING_RCOND))
             if bad.size:
                 i = int(bad[0])
-                singular = (i, self.definition.singular_error(Z[i], float(rcond[i])))
+                singular = (i, self.definition.singular_error(state(i), float(rcond[i])))
         return out[:, 0], out[:, 2], out[:, 3], torque, singular
 
     def phase_curve(self, tau: float) -> Array:
@@ -509,8 +573,8 @@ def _source_key() -> str:
 
 def loop_source(model: GeneratedModel, definition: LoopDefinition) -> str:
     """The C text of ``definition``'s stepper library (what :func:`loop_libraries` compiles)."""
-    field, guard, probe, phase = definition.build()
-    functions = tuple(f for f in (field, guard, probe, phase) if f is not None)
+    field, guard, probe, phase, field_probe = definition.build()
+    functions = tuple(f for f in (field, guard, probe, phase, field_probe) if f is not None)
     sizes = {
         k: max(1, *(int(getattr(f, k)()) for f in functions))
         for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")
@@ -541,6 +605,7 @@ def loop_source(model: GeneratedModel, definition: LoopDefinition) -> str:
         field=field.name(),
         guard=guard.name(),
         probe=probe.name(),
+        field_probe=field_probe.name(),
         phase=phase.name() if phase is not None else None,
         series=definition.series,
         series_header=loops.SERIES_HEADER,
