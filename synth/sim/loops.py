@@ -17,16 +17,16 @@ pointer carries every controller and observer parameter):
   and hands it to ``field`` and ``probe``: as straight-line SX the series was a quarter
   of the field's instructions, and in C it is one vectorized loop over the terms;
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
-- ``probe(z, P, series) -> (s, sigma, F_n, |F_t|, u, vec D)``: guard, stance-foot normal and
-  tangential force (N, from the plant's closed-loop accelerations and the pushes), the
-  torques the plant receives (``(n_u,)`` N m) and the decoupling matrix ``D = L_g L_f z``
-  (``(n_u, n_u)`` column-major) at the state the feedback is evaluated at (``x``, or
-  ``x_hat`` for the observer); the unforced model's probe ends after ``|F_t|``;
-- ``field_probe(z, P, series) -> (dz, probe)``: both in one function, which the stepper
-  evaluates at every step's end (DOP853's last stage is the field there): the probe
-  shares all but ~3 % of the field's instructions, so the contact checks at the mesh
-  cost nothing more. Its outputs are the same expressions as ``field``'s and
-  ``probe``'s, so the same numbers to the bit.
+- ``probe(z, P, series) -> (dz, row)``: the field again and the probe row ``(s, sigma,
+  F_n, |F_t|, u, vec D)``: guard, stance-foot normal and tangential force (N, from the
+  plant's closed-loop accelerations and the pushes), the torques the plant receives
+  (``(n_u,)`` N m) and the decoupling matrix ``D = L_g L_f z`` (``(n_u, n_u)``
+  column-major) at the state the feedback is evaluated at (``x``, or ``x_hat`` for the
+  observer); the unforced model's row ends after ``|F_t|``. The stepper evaluates it
+  in place of the field at every step's end (DOP853's last stage is the field there), so
+  the contact checks at the mesh cost nothing more: the row shares all but ~3 % of the
+  field's instructions. ``dz`` is the same expression as ``field``'s, so the same number
+  to the bit.
 
 :class:`LoopDefinition` carries them with ``P`` and a cache key. The unforced model has no
 phase curve: its functions take ``(z, P)``.
@@ -136,15 +136,14 @@ def series_block(curve: PhaseCurve, shape: PhaseSeries) -> np.ndarray:
 class LoopFunctions(NamedTuple):
     """The CasADi functions of one loop (see the module).
 
-    ``phase`` is ``None`` without a phase curve, and then ``field``, ``probe`` and
-    ``field_probe`` take no ``series``.
+    ``phase`` is ``None`` without a phase curve, and then ``field`` and ``probe`` take no
+    ``series``.
     """
 
     field: ca.Function
     guard: ca.Function
     probe: ca.Function
     phase: ca.Function | None
-    field_probe: ca.Function
 
 
 @dataclass(frozen=True, eq=False)
@@ -288,9 +287,8 @@ def _functions(
     return LoopFunctions(
         ca.Function("hz_loop_field", inputs, [dz], names, ["dz"], cse),
         ca.Function("hz_loop_guard", [z], [ca.vertcat(s, sigma)], ["z"], ["s_sigma"], cse),
-        ca.Function("hz_loop_probe", inputs, [probe], names, ["probe"], cse),
+        ca.Function("hz_loop_probe", inputs, [dz, probe], names, ["dz", "probe"], cse),
         phase,
-        ca.Function("hz_loop_field_probe", inputs, [dz, probe], names, ["dz", "probe"], cse),
     )
 
 

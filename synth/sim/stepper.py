@@ -573,8 +573,8 @@ def _source_key() -> str:
 
 def loop_source(model: GeneratedModel, definition: LoopDefinition) -> str:
     """The C text of ``definition``'s stepper library (what :func:`loop_libraries` compiles)."""
-    field, guard, probe, phase, field_probe = definition.build()
-    functions = tuple(f for f in (field, guard, probe, phase, field_probe) if f is not None)
+    field, guard, probe, phase = definition.build()
+    functions = tuple(f for f in (field, guard, probe, phase) if f is not None)
     sizes = {
         k: max(1, *(int(getattr(f, k)()) for f in functions))
         for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")
@@ -592,7 +592,7 @@ def loop_source(model: GeneratedModel, definition: LoopDefinition) -> str:
         scipy_version=scipy.__version__,
         casadi_code=casadi_source(list(functions)),
         n=definition.n_state,
-        n_probe=int(probe.size1_out(0)),
+        n_probe=int(probe.size1_out(1)),
         # the decoupling matrix follows the fields and the torques (synth.sim.loops)
         n_decoupling=definition.n_torque,
         decoupling_offset=len(loops.PROBE_FIELDS) + definition.n_torque,
@@ -605,7 +605,6 @@ def loop_source(model: GeneratedModel, definition: LoopDefinition) -> str:
         field=field.name(),
         guard=guard.name(),
         probe=probe.name(),
-        field_probe=field_probe.name(),
         phase=phase.name() if phase is not None else None,
         series=definition.series,
         series_header=loops.SERIES_HEADER,
