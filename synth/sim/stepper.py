@@ -12,7 +12,9 @@ segments in parallel (:func:`synth.sim.batch.simulate_batch`).
 
 :meth:`CompiledLoop.integrate` returns the accepted steps as a :class:`DenseSteps`,
 scipy's ``Dop853DenseOutput`` evaluated over many steps at once, each step's
-coefficients computed in C when the step is first evaluated inside; :mod:`synth.sim.hybrid`
+coefficients computed in C when the step is first evaluated inside, with the loop's
+probe rows at the mesh (the field at a step's end is evaluated with the probe, for
+:meth:`CompiledLoop.contact_samples_on`); :mod:`synth.sim.hybrid`
 then locates the event roots on them as on the scipy route, by Brent's method with
 brentq's convergence test, but in C (:meth:`CompiledLoop.event_root`: one call a root).
 The scipy route stays the reference: ``tests/test_stepper.py`` compares the two.
