@@ -631,7 +631,7 @@ def compiled_loop(
     beside it, one compiler per core, since a walk needs them all) and cached by content
     hash under ``<package>/_build``; loaded libraries are shared by the threads of a
     process. The loops of the last LOOP_CACHE (controller, domain) pairs are kept: a walk
-    asks for its loop at every step (~0.3 ms of a 5 ms step to build again), and a
+    asks for its loop at every step (~0.15 ms of a 4.7 ms step to build again), and a
     controller's parameters never change (its parameter arguments are cached the same
     way). The cache holds the controllers (by identity), so it is bounded.
     """
