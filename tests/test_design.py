@@ -72,13 +72,14 @@ def _refuse(constant: str) -> None:
 
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
 FIVELINK_SEED_BANDWIDTH = 6.0
-#: fivelink's linear observer target (every link's pitch measured). Not lower: with
-#: kappa 1e6 the certified rate stalls at 0.10-0.11 on this model (stationary joint
-#: steps at 0.104-0.108 seen), so a target of 0.1 is met or missed by the last
-#: iterations, depending on the BLAS kernels (20 or 25 iterations without
-#: extrapolation on one machine, over the budget of 19 with it). 0.2 is reached in
-#: 6-12 iterations on every path seen.
-FIVELINK_OBSERVER_TARGET = 0.2
+#: fivelink's linear observer target (every link's pitch measured). Where the certified
+#: rate stalls (kappa 1e6) depends on the BLAS kernels' rounding: at 0.10-0.11 on one
+#: machine (stationary joint steps at 0.104-0.108; a target of 0.1 met or missed by the
+#: last iterations), and at 0.2177 after 14 iterations with OpenBLAS's Haswell kernels
+#: (its choice on an AMD Zen 5 machine, or OPENBLAS_CORETYPE=Haswell), where SkylakeX
+#: kernels reach 0.147 in 9. 0.25 lies above every stall seen: reached in 9 iterations
+#: on both kernels of that machine (0.247 and 0.209).
+FIVELINK_OBSERVER_TARGET = 0.25
 
 
 @pytest.fixture(scope="module")
