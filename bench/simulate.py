@@ -187,6 +187,14 @@ def _walk_100(model, observer, orbit, z0):  # type: ignore[no-untyped-def]
     }
 
 
+def _event_free_segment(model, feedback, domain, z, duration, tol):  # type: ignore[no-untyped-def]
+    """The compiled loop's integration from ``z`` over ``duration`` s at rtol = atol =
+    ``tol`` with no events (lift = inf), as a step's own segments are integrated."""
+    return compiled_loop(model, feedback, domain).integrate(
+        0.0, z, duration, rtol=tol, atol=tol, max_step=0.01, mode=1, lift=np.inf
+    )
+
+
 def _evaluations_per_stride(model, feedback, domain, z_start):  # type: ignore[no-untyped-def]
     """Field evaluations of DOP853 over the two steps of one stride from ``z_start`` at
     COMPARISON_TOL: each step integrated again from its own start over its own duration
@@ -194,15 +202,13 @@ def _evaluations_per_stride(model, feedback, domain, z_start):  # type: ignore[n
     stride = simulate(
         model, feedback, domain, z_start, steps=2, rtol=COMPARISON_TOL, atol=COMPARISON_TOL
     )
-    evaluations = 0
-    for rec in stride.steps:
-        z = rec.trajectory(rec.t_start)
-        segment = compiled_loop(model, feedback, rec.domain).integrate(
-            0.0, z, rec.duration, rtol=COMPARISON_TOL, atol=COMPARISON_TOL, max_step=0.01,
-            mode=1, lift=np.inf,
-        )  # fmt: skip
-        evaluations += segment.evaluations
-    return evaluations
+    return sum(
+        _event_free_segment(
+            model, feedback, rec.domain, rec.trajectory(rec.t_start), rec.duration,
+            COMPARISON_TOL,
+        ).evaluations
+        for rec in stride.steps
+    )  # fmt: skip
 
 
 def _evaluations_vs_output_gains(model, controller, domain, x0, duration):  # type: ignore[no-untyped-def]
@@ -211,22 +217,17 @@ def _evaluations_vs_output_gains(model, controller, domain, x0, duration):  # ty
     phase curves; each with its accepted steps."""
 
     def count(ctl, tol):  # type: ignore[no-untyped-def]
-        segment = compiled_loop(model, ctl, domain).integrate(
-            0.0, x0, duration, rtol=tol, atol=tol, max_step=0.01, mode=1, lift=np.inf
-        )
+        segment = _event_free_segment(model, ctl, domain, x0, duration, tol)
         return {"evaluations": segment.evaluations, "steps": len(segment.steps.starts)}
 
     kp, kd = controller.gains
-    by_gain = {
-        f"{f:g}": {
+    by_gain = {}
+    for f in GAIN_FACTORS:
+        scaled = controller.with_parameters(gains=(kp * f * f, kd * f))
+        by_gain[f"{f:g}"] = {
             "gains": [kp * f * f, kd * f],
-            **{
-                f"{tol:g}": count(controller.with_parameters(gains=(kp * f * f, kd * f)), tol)
-                for tol in GAIN_TOLERANCES
-            },
-        }  # fmt: skip
-        for f in GAIN_FACTORS
-    }
+            **{f"{tol:g}": count(scaled, tol) for tol in GAIN_TOLERANCES},
+        }
     by_degree = {}
     for degree in TRUNCATED_DEGREES:
         curves = {}
