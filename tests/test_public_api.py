@@ -1,4 +1,4 @@
-"""``synth`` re-exports what the README imports, lazily."""
+"""``synth`` re-exports what the README and the docs pages import, lazily (test_docs.py)."""
 
 from __future__ import annotations
 
