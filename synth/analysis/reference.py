@@ -106,6 +106,7 @@ __all__ = [
     "saltation_matrix",
     "impact_jacobian",
     "state_feedback_jacobian",
+    "curve_parameter_jacobians",
     "output_feedback_jacobian",
 ]
 
@@ -120,7 +121,9 @@ NOMINAL_TOL = 1e-12
 
 
 # ---------------------------------------------------------------------- fields
-def field_function(model: Any, controller: Any, domain: str) -> ca.Function:
+def field_function(
+    model: Any, controller: Any, domain: str, curve_directions: Array | None = None
+) -> ca.Function:
     """SX ``F(x) -> (f, J, u, J_ol)`` of ``domain`` with the controller's parameters fixed.
 
     ``f`` ``(n_x,)``: closed-loop field ``f + g Gamma(x, xi)`` of eq. (7) (the passive
@@ -136,6 +139,9 @@ def field_function(model: Any, controller: Any, domain: str) -> ca.Function:
         controller: A ``VirtualConstraintController`` (its ``curves[domain]``,
             ``xi[domain]``, gains and ``p``), or ``None`` for the passive model.
         domain: The domain.
+        curve_directions: ``G`` ``(n_q K, m_C)``: directions in the coefficients ``C`` of
+            ``curves[domain]`` (``PhaseCurve.flat``); adds the output ``f_C = df/dC G``
+            ``(n_x, m_C)``, forward AD with ``C`` symbolic, then ``C`` set to the curve's.
     """
     n, m = model.n_q, model.n_u
     F = model.casadi
@@ -152,13 +158,15 @@ def field_function(model: Any, controller: Any, domain: str) -> ca.Function:
         f = ca.vertcat(dq, ca.solve(M, -h))
     else:
         curve = controller.curves[domain]
+        flat = ca.DM(curve.flat())
+        C = flat if curve_directions is None else ca.SX.sym("C", flat.numel())
         e = control_expressions(
             model,
             domain,
             curve.coefficients.shape[1],
             x,
             ca.DM(controller.xi[domain]),
-            ca.DM(curve.flat()),
+            C,
             ca.DM([curve.tau_start, curve.tau_end]),
             ca.DM(controller.gains),
             p,
@@ -166,9 +174,20 @@ def field_function(model: Any, controller: Any, domain: str) -> ca.Function:
         )
         f, u = e["dx"], e["u"]
     J = ca.jacobian(f, x)
-    return ca.Function(
-        f"field_{domain}", [x], [f, J, u, j_ol(x, u)], ["x"], ["f", "J", "u", "J_ol"]
-    )
+    outputs, names = [f, J, u, j_ol(x, u)], ["f", "J", "u", "J_ol"]
+    if curve_directions is not None:
+        if controller is None:
+            raise InvalidInput(f"{model.name}: the passive model has no phase curves")
+        G = np.asarray(curve_directions, dtype=float)
+        if G.ndim != 2 or G.shape[0] != flat.numel():
+            raise InvalidInput(
+                f"{model.name}: curve directions of domain {domain!r} must have "
+                f"{flat.numel()} rows (n_q K), got shape {G.shape}"
+            )
+        f_C = ca.jtimes(f, C, ca.DM(G))
+        outputs = ca.substitute([*outputs, f_C], [C], [ca.SX(flat)])
+        names.append("f_C")
+    return ca.Function(f"field_{domain}", [x], outputs, ["x"], names)
 
 
 def _measurement_jacobian(model: Any, measurement: Any, x: ca.SX) -> ca.SX:
@@ -178,12 +197,17 @@ def _measurement_jacobian(model: Any, measurement: Any, x: ca.SX) -> ca.SX:
 
 
 def compiled_field(
-    model: Any, controller: Any, domain: str, measurement: Any = None
+    model: Any,
+    controller: Any,
+    domain: str,
+    measurement: Any = None,
+    curve_directions: Array | None = None,
 ) -> ca.Function:
     """``field_function``'s ``x -> (f, J)`` as C, compiled and cached by content hash.
 
     With a ``measurement`` model, ``x -> (f, J, J_ol, dh/dx)`` for the augmented
-    (observer) variational equation.
+    (observer) variational equation; with ``curve_directions``, ``f_C`` last (as in
+    :func:`field_function`; the directions enter the cache key).
 
     The controller's numbers (xi, q*(tau), gains, p) are constants of the C code, so a
     new xi compiles anew (biped3d: ~75 s per domain). It compiles with
@@ -205,6 +229,8 @@ def compiled_field(
     name = f"poincare_field_{domain}" if measurement is None else f"poincare_field_aug_{domain}"
     if measurement is not None:
         parts.append(measurement.key().encode())
+    if curve_directions is not None:
+        parts.append(np.asarray(curve_directions, dtype=float).tobytes())
     # the field's text follows from these numbers and the code of this module and of the
     # control expressions it evaluates
     key = (
@@ -213,13 +239,13 @@ def compiled_field(
     )
 
     def build() -> ca.Function:
-        field = field_function(model, controller, domain)
+        field = field_function(model, controller, domain, curve_directions)
         x = ca.SX.sym("x", model.n_x)
-        f, J, _, J_ol = field(x)
+        f, J, _, J_ol, *columns = field(x)
         if measurement is None:
-            return ca.Function(name, [x], [f, J])
+            return ca.Function(name, [x], [f, J, *columns])
         dh = _measurement_jacobian(model, measurement, x)
-        return ca.Function(name, [x], [f, J, J_ol, dh])
+        return ca.Function(name, [x], [f, J, J_ol, dh, *columns])
 
     return compiled_function(
         model, name, key, build, Path(__file__), {"enable_fd": True}, LARGE_FUNCTION_FLAGS
@@ -236,6 +262,7 @@ def variational_integrator(
     measurement: Any = None,
     field: ca.Function | None = None,
     compiled: bool = False,
+    curve_directions: Array | None = None,
 ) -> ca.Function:
     """CVODES integrator of ``x' = f(x)``, ``Phi' = J_a(x) Phi`` over ``[0, T]`` s.
 
@@ -251,11 +278,20 @@ def variational_integrator(
     of the domain if already built. With
     ``compiled``, ``f`` and ``J`` (and ``J_ol``, ``dh/dx``) come from :func:`compiled_field`
     and the ODE is an MX graph around it (same arithmetic, ~5-10x faster evaluation).
+
+    With ``curve_directions`` ``G`` ``(n_q K, m_C)`` (state feedback only), the state
+    also holds the parameter columns ``vec Phi_C`` ``(n_x, m_C)``, ``Phi_C' = J Phi_C +
+    f_C``, ``f_C = df/dC G`` (:func:`field_function`); started at zero they are the
+    sensitivity ``dx(T)/dC G`` at the fixed time ``T``. ``field`` must then have been
+    built with the same directions.
     """
     n = model.n_x
+    if curve_directions is not None and gain is not None:
+        raise InvalidInput(f"{model.name}: curve parameter columns are for state feedback only")
+    m_C = 0 if curve_directions is None else int(np.shape(curve_directions)[1])
     if compiled:
         xm = ca.MX.sym("x", n)
-        fn = field or compiled_field(model, controller, domain, measurement)
+        fn = field or compiled_field(model, controller, domain, measurement, curve_directions)
         outs = fn(xm)
         fe, Je = outs[0], outs[1]
         if gain is not None:
@@ -267,18 +303,22 @@ def variational_integrator(
             )
         k = Je.shape[0]
         Pm = ca.MX.sym("Phi", k, k)
+        Cm = ca.MX.sym("Phi_C", n, m_C)
+        ode_m = [fe, ca.vec(ca.mtimes(Je, Pm))]
+        if m_C:
+            ode_m.append(ca.vec(ca.mtimes(Je, Cm) + outs[-1]))
         return ca.integrator(
             f"variational_{domain}",
             "cvodes",
-            {"x": ca.vertcat(xm, ca.vec(Pm)), "ode": ca.vertcat(fe, ca.vec(ca.mtimes(Je, Pm)))},
+            {"x": ca.vertcat(xm, ca.vec(Pm), ca.vec(Cm)), "ode": ca.vertcat(*ode_m)},
             0.0,
             float(T),
             _cvodes_options(tol),
         )
     if field is None:
-        field = field_function(model, controller, domain)
+        field = field_function(model, controller, domain, curve_directions)
     x = ca.SX.sym("x", n)
-    f, J, _, J_ol = field(x)
+    f, J, _, J_ol, *columns = field(x)
     if gain is None:
         Ja = J
     else:
@@ -293,12 +333,16 @@ def variational_integrator(
         )
     k = Ja.shape[0]
     Phi = ca.SX.sym("Phi", k, k)
-    ode = ca.vertcat(f, ca.vec(ca.mtimes(Ja, Phi)))
+    Phi_C = ca.SX.sym("Phi_C", n, m_C)
+    parts = [f, ca.vec(ca.mtimes(Ja, Phi))]
+    if m_C:
+        parts.append(ca.vec(ca.mtimes(J, Phi_C) + columns[0]))
+    ode = ca.vertcat(*parts)
     opts = _cvodes_options(tol)
     return ca.integrator(
         f"variational_{domain}",
         "cvodes",
-        {"x": ca.vertcat(x, ca.vec(Phi)), "ode": ode},
+        {"x": ca.vertcat(x, ca.vec(Phi), ca.vec(Phi_C)), "ode": ode},
         0.0,
         float(T),
         opts,
@@ -362,7 +406,12 @@ def _jacobians(
     observer: Any = None,
     compiled: bool = False,
     step_times: Any = None,
-) -> tuple[StateJacobian, Array | None]:
+    curve_directions: Any = None,
+) -> tuple[StateJacobian, Array | None, tuple[Array, ...], tuple[Array, ...]]:
+    """The cycle's Jacobians, each step's post-impact start and parameter factors.
+
+    The parameter factors are ``D_v Pi_v Phi_C,v(T_v)`` (none without ``curve_directions``).
+    """
     x0 = np.asarray(x0, dtype=float)
     n = model.n_x
     cycle = domain_cycle(model, domain)
@@ -375,6 +424,8 @@ def _jacobians(
     P = np.eye(n)
     Aa = np.eye(2 * n) if observer is not None else None
     factors, times, end_error = [], [], 0.0
+    starts: list[Array] = []
+    curve_factors: list[Array] = []
     x_start = x0
     for k_step, (d, rec) in enumerate(zip(cycle, records, strict=True)):
         if rec is not None:
@@ -384,19 +435,24 @@ def _jacobians(
             T = float(step_times[k_step])
         L = observer.gains.L(d) if observer is not None else None
         meas = observer.measurement if observer is not None else None
+        G = None if curve_directions is None else np.asarray(curve_directions[d], dtype=float)
         field = (
-            compiled_field(model, controller, d, meas)
+            compiled_field(model, controller, d, meas, G)
             if compiled
-            else field_function(model, controller, d)
+            else field_function(model, controller, d, G)
         )
-        integrator = variational_integrator(model, controller, d, T, tol, L, meas, field, compiled)
+        integrator = variational_integrator(
+            model, controller, d, T, tol, L, meas, field, compiled, G
+        )
         k = n if L is None else 2 * n
-        y0 = np.concatenate([x_start, np.eye(k).ravel(order="F")])
+        m_C = 0 if G is None else G.shape[1]
+        y0 = np.concatenate([x_start, np.eye(k).ravel(order="F"), np.zeros(n * m_C)])
+        starts.append(x_start)
         try:
             y = np.asarray(integrator(x0=y0)["xf"]).ravel()
         except RuntimeError as exc:
             raise IntegrationFailed(model.name, d, T, f"variational equation: {exc}") from None
-        x_end, Phi = y[:n], y[n:].reshape(k, k, order="F")
+        x_end, Phi = y[:n], y[n : n + k * k].reshape(k, k, order="F")
         if rec is not None:
             x_minus = rec.x_minus
             end_error = max(end_error, float(np.max(np.abs(x_end - x_minus))))
@@ -417,6 +473,8 @@ def _jacobians(
             Pia[:n, :n] = Pi
             Aa = Da @ Pia @ Phi @ Aa
         factors.append(D @ Pi @ Phi11)
+        if G is not None:
+            curve_factors.append(D @ Pi @ y[n + k * k :].reshape(n, m_C, order="F"))
         times.append(T)
     sec = Section.at(model, domain, x0)
     A11 = np.delete(P, sec.dependent, axis=0) @ sec.tangent(x0)
@@ -430,7 +488,7 @@ def _jacobians(
         factors=tuple(factors),
         end_error=end_error,
     )
-    return result, Aa
+    return result, Aa, tuple(starts), tuple(curve_factors)
 
 
 def state_feedback_jacobian(
@@ -465,6 +523,52 @@ def state_feedback_jacobian(
     ]
 
 
+def curve_parameter_jacobians(
+    model: Any,
+    controller: Any,
+    domain: str,
+    x0: Array,
+    curve_directions: Any,
+    tol: float = VARIATIONAL_TOL,
+    compiled: bool = False,
+    step_times: Any = None,
+) -> tuple[StateJacobian, tuple[Array, ...], tuple[Array, ...]]:
+    """Per-step Jacobians of the post-impact states in the state and in the phase curves.
+
+    A change ``dC_v = G_v dbeta_v`` of domain ``v``'s curve coefficients during its step
+    moves the step's post-impact state by ``D_v Pi_v Phi_C,v(T_v) dbeta_v``: the
+    parameter columns ``Phi_C`` of the variational equation (``Phi_C' = J Phi_C + df/dC
+    G_v``, ``Phi_C(0) = 0``, :func:`variational_integrator`) at the nominal ``T_v``, then
+    the same saltation (the guard depends on ``x`` only, so a change of the impact time
+    enters as for a state perturbation) and impact Jacobian as ``M_v``.
+
+    Args:
+        model: A ``GeneratedModel``.
+        controller: The ``VirtualConstraintController`` (its curves are the nominal ones).
+        domain: First domain of the cycle.
+        x0: Post-impact fixed point of ``domain`` ``(n_x,)`` (rad, rad/s).
+        curve_directions: ``G_v`` ``(n_q K_v, m_v)`` of each domain of the cycle.
+        tol: ``reltol = abstol`` of the variational integration (CVODES Adams).
+        compiled: As in :func:`state_feedback_jacobian` (a library per set of directions).
+        step_times: As in :func:`state_feedback_jacobian`.
+
+    Returns:
+        ``(state, curve_factors, starts)``: the :class:`StateJacobian` (``factors`` are
+        ``M_v``), ``D_v Pi_v Phi_C,v(T_v)`` ``(n_x, m_v)`` and the post-impact start
+        ``x*_v`` ``(n_x,)`` of each step of the cycle, in order.
+    """
+    missing = [d for d in domain_cycle(model, domain) if d not in curve_directions]
+    if controller is None or missing:
+        raise InvalidInput(
+            f"{model.name}: curve parameter Jacobians need a controller and curve "
+            f"directions for every domain (missing {missing})"
+        )
+    state, _, starts, curve_factors = _jacobians(
+        model, controller, domain, x0, tol, None, compiled, step_times, curve_directions
+    )
+    return state, curve_factors, starts
+
+
 def output_feedback_jacobian(
     model: Any,
     observer: Any,
@@ -490,7 +594,7 @@ def output_feedback_jacobian(
     Returns:
         The :class:`~synth.analysis.jacobians.AugmentedJacobian` (full and reduced).
     """
-    state, Aa = _jacobians(
+    state, Aa, *_ = _jacobians(
         model, observer.controller, domain, x0, tol, observer, compiled, step_times
     )
     assert Aa is not None
