@@ -114,3 +114,38 @@ PHASE_END_CONTINUITY_RTOL = 1e-5
 #: The continuation's SX form (compiled controllers) against its numpy form: the same
 #: series and tangent, round-off of the series sum (~1e-13 measured); 1e-10.
 PHASE_CONTINUATION_ATOL = 1e-10
+
+#: Event-based curve updates (tests/test_event.py). Central-difference step in beta
+#: (rad) of the event-located one-step map at DOP853 1e-12. The map is strongly curved
+#: in beta (the correction acts through the phase curve's end, where the degree-60
+#: series has large derivatives): the truncation error of the quotient is c h^2 with
+#: c ~ 5e3 (fivelink) to 1e4 (biped3d) relative to max |B| (measured: 4.7e-7 / 9.6e-7
+#: at h = 1e-5, exactly 1e2 times their values at 1e-4), so h = 1e-5 sits at the
+#: target; at 2e-6 truncation is ~4e-8 and the integration error ~1e-12 / (2 h max|B|)
+#: ~ 5e-12 / 1e-5 ~ 4e-9 (max |B| ~ 70-90).
+EVENT_FD_STEP = 2e-6
+#: B_d = dP_d/dbeta from the variational parameter columns vs those central
+#: differences, relative to max |B_d| (issue target): the ~4e-8 FD error above
+#: (measured 2.4e-8-3.8e-8 on biped3d) plus CVODES's ~1e-10; 25x margin.
+EVENT_B_FD_RTOL = 1e-6
+#: A_d with the parameter columns vs state_feedback_jacobian's factors: the same
+#: route, CVODES choosing its steps for a larger state; each accurate to ~4e-10
+#: (reltol = abstol = 1e-12; measured 4.4e-11 on fivelink), relative to max |P|.
+EVENT_A_REPEAT_RTOL = 1e-8
+#: The one-step map from the orbit's post-impact state x*_d at beta = 0 vs x*_{d+1}
+#: (rad, rad/s): the stored orbits close to ~3e-12 relative (their periodicity error)
+#: and one DOP853 step at 1e-12 adds ~1e-11 (measured 1.7e-11); a beta of the basis
+#: moves the end state by ~70 |beta|.
+EVENT_ORBIT_ATOL = 1e-9
+#: The event basis in Chebyshev coefficients evaluated by numpy (dyadic coefficients):
+#: round-off of a length-63 series sum of O(1) terms, times the phase scale
+#: 2 / |tau_end - tau_start| ~ 5 for slopes; measured <= 3.6e-15 (slopes), 3e-16 (z, dz).
+EVENT_BASIS_ATOL = 1e-13
+#: Torque at the step's start with and without a cubic correction, relative to max |u|:
+#: the cubic's second derivative vanishes there too, so only round-off of the
+#: decoupling solve remains (k0 ~ 8.5e4 times ~1e-16 errors); measured 5e-13.
+EVENT_TORQUE_RTOL = 1e-9
+#: Round-off only: the law's scaling (one product with beta_max / peak), the SVD of a
+#: planted 3 x 4 PBH matrix, two orderings of products of three 5 x 5 matrices: a few
+#: ulps, ~1e-15 relative; 1e-13.
+EVENT_ROUNDOFF_RTOL = 1e-13

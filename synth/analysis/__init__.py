@@ -11,5 +11,7 @@
 - :mod:`synth.analysis.compiled`: the augmented A's per-step work in one C call per
   domain (templates/c/augmented_steps.c.jinja).
 - :mod:`synth.analysis.sensitivity`: dA11/dxi and dA22/deta (eqs. 35-36).
+- :mod:`synth.analysis.event_jacobian`: per-step A_d and B_d = dP_d/dbeta of the
+  event-based curve updates (parameter columns of the CVODES route).
 - :mod:`synth.analysis.structure`: Theorem 1 and Proposition 1 checks.
 """

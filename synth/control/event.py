@@ -54,6 +54,7 @@ import numpy as np
 from numpy.polynomial import chebyshev
 
 from modelgen.runtime import GeneratedModel
+from synth.control.feedback import require_model
 from synth.control.observer import Observer
 from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintController
 from synth.errors import InvalidInput
@@ -139,8 +140,12 @@ class EventBasis:
         if not cycle or unknown or len(set(cycle)) != len(cycle):
             raise InvalidInput(f"{model.name}: event basis cycle {cycle} is not a domain cycle")
         if self.joints is None:
-            rows = [int(np.flatnonzero(model.B[:, i])[0]) for i in range(model.n_u)]
-            joints = tuple(model.coordinates[r] for r in rows)
+            rows = [np.flatnonzero(model.B[:, i]) for i in range(model.n_u)]
+            if any(r.size != 1 for r in rows):
+                raise InvalidInput(
+                    f"{model.name}: B does not select single joints; name the event basis joints"
+                )
+            joints = tuple(model.coordinates[int(r[0])] for r in rows)
         else:
             joints = tuple(self.joints)
         missing = [j for j in joints if j not in model.coordinates]
@@ -218,10 +223,8 @@ class EventBasis:
             domain: The step's domain.
             beta: ``(m_beta,)`` rad.
         """
-        if controller.model is not self.model and (
-            controller.model.meta["hash"] != self.model.meta["hash"]
-        ):
-            raise InvalidInput(f"{self.model.name}: the controller is for {controller.model.name}")
+        require_model(self.model, controller=controller)
+        self._check_domain(domain)
         beta = self._check_beta(beta)
         if not np.any(beta):
             return controller
@@ -355,7 +358,11 @@ class EventUpdate:
 
         ``K_d``, with its yaw column zero when ``modulo_yaw``.
         """
-        self.basis.joint_directions(domain)  # names a domain outside the cycle
+        if domain not in self.gains:
+            raise InvalidInput(
+                f"{self.model.name}: domain {domain!r} is not in the event update's cycle "
+                f"{self.basis.cycle}"
+            )
         K = self.gains[domain]
         if not self.modulo_yaw:
             return K
