@@ -149,3 +149,13 @@ EVENT_TORQUE_RTOL = 1e-9
 #: planted 3 x 4 PBH matrix, two orderings of products of three 5 x 5 matrices: a few
 #: ulps, ~1e-15 relative; 1e-13.
 EVENT_ROUNDOFF_RTOL = 1e-13
+
+#: Periodic LQR (tests/test_periodic.py): the Riccati recursion, run to a relative change
+#: of 1e-12 per sweep, against scipy's DARE of the system lifted to one stride (Schur
+#: method, ~1e-13 relative on these well-conditioned weights); 1e-9 leaves margin for
+#: both and is far below any difference in the gains' meaning.
+PERIODIC_DARE_RTOL = 1e-9
+#: A periodic SDP's optimum against its closed form: Clarabel's gap and feasibility
+#: tolerances of 1e-7 put the optimal sigma within ~1e-7 relative (the radius is
+#: beta / sqrt(sigma)); measured 1.3e-7 on the diagonal case; 1e-5.
+PERIODIC_SDP_RTOL = 1e-5

@@ -36,6 +36,17 @@ from synth.synthesis.bmi import (
 )
 from synth.synthesis.certificates import Certificate, certify, hull_distance, lyapunov_rate
 from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
+from synth.synthesis.periodic import (
+    PeriodicCheck,
+    PeriodicLMI,
+    PeriodicLQR,
+    check_periodic,
+    closed_loop,
+    monodromy,
+    periodic_lmi,
+    periodic_lqr,
+    smallest_rate,
+)
 from synth.synthesis.trace import TraceRate, trace_rate, trace_weight
 
 __all__ = [
@@ -58,4 +69,13 @@ __all__ = [
     "TraceRate",
     "trace_rate",
     "trace_weight",
+    "PeriodicCheck",
+    "PeriodicLMI",
+    "PeriodicLQR",
+    "check_periodic",
+    "closed_loop",
+    "monodromy",
+    "periodic_lmi",
+    "periodic_lqr",
+    "smallest_rate",
 ]
