@@ -36,6 +36,7 @@ from synth.synthesis import (
     PeriodicLQR,
     check_periodic,
     closed_loop,
+    impulse_bounds,
     monodromy,
     periodic_lmi,
     periodic_lqr,
@@ -245,6 +246,41 @@ def test_input_bound_holds_along_trajectories_from_the_region_boundary() -> None
     # every state inside the guaranteed ball lies in E_0 and E_1
     for W in res.W:
         assert res.radius**2 * np.linalg.eigvalsh(np.linalg.inv(W))[-1] <= res.level * (1 + 1e-12)
+
+
+def test_impulse_bounds_hold_along_impulse_sequences() -> None:
+    A, B = random_system((4, 4), (2, 2), SEED + 11)
+    beta = 0.05
+    res = periodic_lmi(A, B, min(1.0, 1.1 * smallest_rate(A, B).rate), beta_max=beta)
+    rng = np.random.default_rng(SEED + 12)
+    E = [rng.standard_normal((4, 2)), np.zeros((4, 0))]  # pushes only in step 0
+    bounds = impulse_bounds(A, res, E)
+    assert bounds.single is not None and bounds.persistent is not None
+    assert bounds.single[1] == math.inf
+    # e_0 = ||L_1^-1 E_0||, computed here: the worst single impulse lands on E_1's boundary
+    L1 = np.linalg.cholesky(res.W[1])
+    Vt = np.linalg.svd(np.linalg.solve(L1, E[0]))[2]
+    w = bounds.single[0] * Vt[0]
+    jump = E[0] @ w
+    assert jump @ np.linalg.solve(res.W[1], jump) == pytest.approx(res.level, rel=1e-9)
+    # persistent impulses of the bound's size at every step 0 never leave the region
+    # nor break |u| <= beta; from x = 0, random impulses of norm <= 1 obey the ISS gain
+    x, z = np.zeros(4), np.zeros(4)
+    for step in range(60):
+        d = step % 2
+        u = res.K[d] @ x
+        assert np.max(np.abs(u)) <= beta * (1 + CHECK_RTOL)
+        assert x @ np.linalg.solve(res.W[d], x) <= res.level * (1 + CHECK_RTOL)
+        assert np.linalg.norm(z) <= bounds.iss_gain * (1 + CHECK_RTOL)
+        if d == 0:
+            v = rng.standard_normal(2)
+            x = A[0] @ x + B[0] @ u + E[0] @ (bounds.persistent * v / np.linalg.norm(v))
+            z = (A[0] + B[0] @ res.K[0]) @ z + E[0] @ (v / max(1.0, np.linalg.norm(v)))
+        else:
+            x, z = A[1] @ x + B[1] @ u, (A[1] + B[1] @ res.K[1]) @ z
+    # with E = I the single-impulse tolerance is the next region's smallest semi-axis
+    full = impulse_bounds(A, res, [np.eye(4)] * 2)
+    assert full.single == pytest.approx(res.semi_axes[::-1], rel=1e-12)
 
 
 def test_infeasible_rate_gives_one_line() -> None:

@@ -37,11 +37,13 @@ from synth.synthesis.bmi import (
 from synth.synthesis.certificates import Certificate, certify, hull_distance, lyapunov_rate
 from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
 from synth.synthesis.periodic import (
+    ImpulseBounds,
     PeriodicCheck,
     PeriodicLMI,
     PeriodicLQR,
     check_periodic,
     closed_loop,
+    impulse_bounds,
     monodromy,
     periodic_lmi,
     periodic_lqr,
@@ -69,11 +71,13 @@ __all__ = [
     "TraceRate",
     "trace_rate",
     "trace_weight",
+    "ImpulseBounds",
     "PeriodicCheck",
     "PeriodicLMI",
     "PeriodicLQR",
     "check_periodic",
     "closed_loop",
+    "impulse_bounds",
     "monodromy",
     "periodic_lmi",
     "periodic_lqr",

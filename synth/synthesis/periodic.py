@@ -82,6 +82,11 @@ neutral eigenvalues (yaw's 1), reported as ``spectral_radius_full``. Selecting
 coordinates (``V_d`` = columns of the identity) is deleting the neutral rows and
 columns.
 
+*Impulses* (:func:`impulse_bounds`). A push during step ``d`` adds ``E_d w`` to the
+next state. The certificate alone bounds the impulse that lands inside the region, the
+persistent impulses that never drive a state out of it, and the ISS gain from impulses
+at every phase to the state; no SDP is solved.
+
 Every solution is rechecked in numpy (:func:`check_periodic`): the LMI in its
 Schur-complement form, ``I <= W <= kappa I``, ``rho(M) <= r^N`` and the transient bound
 against directly computed ``||Phi(d+k, d)||_2``. An SDP whose solution fails the
@@ -113,10 +118,12 @@ __all__ = [
     "PeriodicLQR",
     "PeriodicLMI",
     "PeriodicCheck",
+    "ImpulseBounds",
     "periodic_lqr",
     "periodic_lmi",
     "smallest_rate",
     "check_periodic",
+    "impulse_bounds",
     "closed_loop",
     "monodromy",
     "RICCATI_RTOL",
@@ -1035,3 +1042,80 @@ def smallest_rate(
         f"periodic LMI: the eliminated SDP is feasible at rate {hi:.6g} but the full one "
         f"failed up to rate {rate:.6g}: {failure}"
     )
+
+
+# --------------------------------------------------------------------------- impulses
+
+
+@dataclass(frozen=True)
+class ImpulseBounds:
+    """What a certificate guarantees against impulses (pushes) entering at each phase.
+
+    An impulse ``w_d`` ``(p_d,)`` during step ``d`` moves the next state by ``E_d w_d``:
+    ``x_{d+1} = A_cl,d x_d + E_d w_d``. In the norm of the certificate,
+    ``nu_d(x) = (x^T W_d^-1 x)^(1/2)``, one step gives
+    ``nu_{d+1}(x_{d+1}) <= r nu_d(x_d) + e_d |w_d|`` with ``e_d = ||L_{d+1}^-1 E_d||_2``
+    (``W_d = L_d L_d^T``), from which every bound below follows.
+
+    Attributes:
+        single: Per phase ``d``, the largest ``|w|`` of one impulse in step ``d`` from the
+            orbit whose jump ``E_d w`` lands in the region ``E_{d+1}``: the state then
+            converges at the rate with ``|u_i| <= beta_max``. ``sqrt(level) / e_d``
+            (``None`` without ``beta_max``, ``inf`` for ``e_d = 0``).
+        persistent: The largest ``sup_k |w_k|`` of impulses at every step under which a
+            state in the region never leaves it: ``e_d |w| <= (1 - r) sqrt(level)``
+            keeps ``nu <= sqrt(level)`` (``None`` without ``beta_max``).
+        iss_gain: From ``x = 0`` (and asymptotically from any state),
+            ``|x_k| <= iss_gain sup_j |w_j|``: ``max_d sqrt(lambda_max(W_d)) S_d`` with
+            ``S_d = sum_{j<N} r^j e_{d-1-j} / (1 - r^N)``, the periodic sum of the
+            one-step bound (``inf`` for ``r = 1``).
+    """
+
+    single: tuple[float, ...] | None
+    persistent: float | None
+    iss_gain: float
+
+
+def impulse_bounds(
+    A: Sequence[ArrayLike], result: PeriodicLMI, E: Sequence[ArrayLike]
+) -> ImpulseBounds:
+    """Impulse tolerances and the ISS gain that ``result``'s certificate implies.
+
+    Args:
+        A: The ``A_d`` the result was designed for (full coordinates; for the shapes).
+        result: A checked :class:`PeriodicLMI`.
+        E: Impulse maps ``E_d`` ``(n_{d+1}, p_d)``, full coordinates (with a basis only
+            the stabilised part ``V_{d+1}^T E_d`` matters: the neutral directions are
+            not held). ``p_d = 0`` or zeros: no impulse in step ``d``.
+
+    Returns:
+        The :class:`ImpulseBounds` (norms in the stabilised coordinates).
+    """
+    As = _as_phases("A", A)
+    N = len(As)
+    Es = _as_phases("E", E, N)
+    if len(result.W) != N:
+        raise SynthesisError(f"impulse bounds: the result has {len(result.W)} phases, A has {N}")
+    e = []
+    for d in range(N):
+        nxt = (d + 1) % N
+        if Es[d].shape[0] != As[d].shape[0]:
+            raise SynthesisError(
+                f"impulse bounds: E[{d}] has {Es[d].shape[0]} rows, A[{d}] has {As[d].shape[0]}"
+            )
+        Ed = Es[d] if result.basis is None else result.basis[nxt].T @ Es[d]
+        L = np.linalg.cholesky(result.W[nxt])
+        whitened = scipy.linalg.solve_triangular(L, Ed, lower=True)
+        e.append(float(np.linalg.norm(whitened, 2)) if whitened.size else 0.0)
+    r = result.rate
+    if r < 1.0:
+        sums = [sum(r**j * e[(d - 1 - j) % N] for j in range(N)) / (1.0 - r**N) for d in range(N)]
+        iss = max(math.sqrt(float(np.linalg.eigvalsh(result.W[d])[-1])) * sums[d] for d in range(N))
+    else:
+        iss = math.inf if max(e) > 0.0 else 0.0
+    if result.beta_max is None:
+        return ImpulseBounds(single=None, persistent=None, iss_gain=iss)
+    root = math.sqrt(result.level)
+    single = tuple(root / ed if ed > 0.0 else math.inf for ed in e)
+    persistent = (1.0 - r) * root / max(e) if max(e) > 0.0 else math.inf
+    return ImpulseBounds(single=single, persistent=persistent, iss_gain=iss)
