@@ -134,6 +134,7 @@ __all__ = [
     "MAX_RATE_RAISES",
     "EIGENVALUE_ATOL",
     "MAX_CHECK_STEPS",
+    "SYMMETRY_RTOL",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -142,7 +143,7 @@ FloatArray = NDArray[np.float64]
 #: (relative, spectral norm): far below any gain's meaning, above round-off.
 RICCATI_RTOL = 1e-12
 #: Most sweeps of the Riccati recursion; each sweep shrinks the error by about
-#: ``rho^2`` of the closed loop, so this covers ``rho`` up to ~0.997 per stride.
+#: ``rho^2`` of the closed loop, so this covers ``rho`` up to ~0.998 per stride.
 MAX_SWEEPS = 10_000
 #: Margin of the rate, input and eliminated LMIs (``>= LMI_MARGIN * I``), standing in
 #: for strict ``> 0`` above Clarabel's 1e-8 feasibility tolerance, so that a solution
@@ -156,13 +157,16 @@ RATE_ATOL = 1e-3
 #: of an integrated map carry ~1e-9 of integration error, a real coupling is far larger.
 INVARIANCE_RTOL = 1e-6
 #: After the bisection, the full SDP is tried at the feasible end raised by
-#: ``RATE_ATOL * 2^j``, ``j < MAX_RATE_RAISES``, in case the margin of the full LMI makes
+#: ``rate_atol (2^j - 1)``, ``j < MAX_RATE_RAISES``, in case the margin of the full LMI makes
 #: the very edge of the eliminated one infeasible.
 MAX_RATE_RAISES = 4
 #: Eigenvalues of a defective monodromy (a deadbeat design's is nilpotent) are computed
 #: only to about ``(eps ||M||)^(1/p)`` for a Jordan block of size ``p``; ``rho(M) <= r^N``
 #: is checked to this absolute tolerance times ``max(1, ||M||_2)`` on top of ``CHECK_RTOL``.
 EIGENVALUE_ATOL = 1e-6
+#: Weights (``Q``, ``R``, ``W``) count as symmetric to this (relative to their largest
+#: entry): products such as ``M D M^T`` are symmetric only to round-off.
+SYMMETRY_RTOL = 1e-12
 #: Most transition steps checked against the transient bound (per start phase).
 MAX_CHECK_STEPS = 400
 
@@ -175,8 +179,8 @@ _ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 class _ListRecord:
     """``to_dict``/``from_dict`` of a frozen dataclass of floats, strings and matrices.
 
-    Matrix fields (tuples of arrays, one per phase) become nested lists; infinite or
-    NaN floats become ``None`` (JSON ``null``) and come back as ``inf``.
+    Matrix fields (tuples of arrays, one per phase) become nested lists; infinite
+    floats become ``None`` (JSON ``null``) and come back as ``inf``.
     """
 
     #: Fields holding one matrix per phase (``None`` allowed).
@@ -370,6 +374,17 @@ def _as_phases(name: str, mats: Sequence[ArrayLike], N: int | None = None) -> li
     return out
 
 
+def _symmetric(name: str, M: FloatArray, n: int) -> FloatArray:
+    """``M`` ``(n, n)`` symmetric to ``SYMMETRY_RTOL``, returned exactly symmetric."""
+    if M.shape != (n, n):
+        raise SynthesisError(f"{name} is {M.shape}, needs ({n}, {n})")
+    if float(np.max(np.abs(M - M.T), initial=0.0)) > SYMMETRY_RTOL * max(
+        1.0, float(np.max(np.abs(M), initial=0.0))
+    ):
+        raise SynthesisError(f"{name} is not symmetric")
+    return 0.5 * (M + M.T)
+
+
 def _system(A: Sequence[ArrayLike], B: Sequence[ArrayLike]) -> tuple[list[FloatArray], ...]:
     """Validated ``(A, B)``: ``A_d`` ``(n_{d+1}, n_d)``, ``B_d`` ``(n_{d+1}, m_d)``."""
     if len(A) == 0:
@@ -517,10 +532,8 @@ def periodic_lqr(
     Rs = _as_phases("R", R, N)
     for d in range(N):
         n, m = As[d].shape[1], Bs[d].shape[1]
-        if Qs[d].shape != (n, n) or float(np.max(np.abs(Qs[d] - Qs[d].T), initial=0.0)) > 0:
-            raise SynthesisError(f"periodic LQR: Q[{d}] must be symmetric ({n}, {n})")
-        if Rs[d].shape != (m, m) or float(np.max(np.abs(Rs[d] - Rs[d].T), initial=0.0)) > 0:
-            raise SynthesisError(f"periodic LQR: R[{d}] must be symmetric ({m}, {m})")
+        Qs[d] = _symmetric(f"periodic LQR: Q[{d}]", Qs[d], n)
+        Rs[d] = _symmetric(f"periodic LQR: R[{d}]", Rs[d], m)
         if m and float(np.linalg.eigvalsh(Rs[d])[0]) <= 0.0:
             raise SynthesisError(f"periodic LQR: R[{d}] is not positive definite")
         if n and float(np.linalg.eigvalsh(Qs[d])[0]) < -CHECK_RTOL * max(1.0, np.abs(Qs[d]).max()):
@@ -581,11 +594,8 @@ def periodic_lqr(
 
 def _weights(Ws: Sequence[ArrayLike], dims: list[int], kappa: float) -> list[FloatArray]:
     out = _as_phases("W", Ws, len(dims))
-    for d, (W, n) in enumerate(zip(out, dims, strict=True)):
-        if W.shape != (n, n):
-            raise SynthesisError(f"periodic certificate: W[{d}] is {W.shape}, needs ({n}, {n})")
-        if float(np.max(np.abs(W - W.T))) > 1e-12 * max(1.0, float(np.max(np.abs(W)))):
-            raise SynthesisError(f"periodic certificate: W[{d}] is not symmetric")
+    for d, n in enumerate(dims):
+        _symmetric(f"periodic certificate: W[{d}]", out[d], n)
     eig = [np.linalg.eigvalsh(W) for W in out]
     low, high = min(float(e[0]) for e in eig), max(float(e[-1]) for e in eig)
     if low < 1.0 - CHECK_RTOL or high > kappa * (1.0 + CHECK_RTOL):
@@ -697,7 +707,7 @@ def check_periodic(
             f"periodic certificate: spectral radius {rho:.9g} per stride exceeds rate^N = "
             f"{rate**N:.9g}"
         )
-    _transient_check(Acl, Ws, rate)
+    _transient_check(Acl, Ws, max(rate, achieved))  # W's own rate, within CHECK_RTOL of rate
     eig = [np.linalg.eigvalsh(Wd) for Wd in Ws]
     gains = [
         float(np.max(np.einsum("ij,jk,ik->i", k, Wd, k)))
@@ -842,7 +852,7 @@ def _solve(problem: cp.Problem, options: Mapping[str, Any]) -> bool:
             problem.solve(solver=cp.CLARABEL, **options)
     except cp.SolverError:
         return False
-    return problem.status in _ACCEPTED
+    return problem.status in _ACCEPTED and all(v.value is not None for v in problem.variables())
 
 
 def _options(solver_options: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -855,7 +865,7 @@ def _check_kappa(kappa: float) -> None:
 
 
 def _certify(
-    sys: tuple[list[FloatArray], list[FloatArray]],
+    system: tuple[list[FloatArray], list[FloatArray]],
     reduced: tuple[list[FloatArray], list[FloatArray], list[FloatArray] | None],
     design: _Design,
     rate: float,
@@ -892,13 +902,13 @@ def _certify(
     if design.sigma is not None:
         sigma = float(np.asarray(design.sigma.value)) / low
     Kfull = _lift(Ks, Vs)
-    check = check_periodic(sys[0], sys[1], Kfull, Ws, rate, kappa, basis=Vs)
+    check = check_periodic(system[0], system[1], Kfull, Ws, rate, kappa, basis=Vs)
     if sigma is not None and check.input_gain**2 > sigma * (1.0 + CHECK_RTOL) + LMI_MARGIN:
         raise SynthesisError(
             f"periodic certificate: input gain^2 {check.input_gain**2:.9g} exceeds the "
             f"saturation LMI's bound {sigma:.9g}"
         )
-    result = PeriodicLMI(
+    return PeriodicLMI(
         **{f.name: getattr(check, f.name) for f in dataclasses.fields(check)},
         K=Kfull,
         W=tuple(Ws),
@@ -911,7 +921,6 @@ def _certify(
         solves=1,
         seconds=time.perf_counter() - start,
     )
-    return result
 
 
 def _prepare(
@@ -965,9 +974,9 @@ def periodic_lmi(
     start = time.perf_counter()
     if not (0.0 < rate <= 1.0):
         raise SynthesisError(f"periodic LMI: rate must be in (0, 1], got {rate}")
-    sys, reduced = _prepare(A, B, kappa, beta_max, basis)
+    system, reduced = _prepare(A, B, kappa, beta_max, basis)
     design = _design_problem(reduced[0], reduced[1], kappa, beta_max is not None)
-    result = _certify(sys, reduced, design, rate, kappa, beta_max, _options(solver_options))
+    result = _certify(system, reduced, design, rate, kappa, beta_max, _options(solver_options))
     return dataclasses.replace(result, seconds=time.perf_counter() - start)
 
 
@@ -985,8 +994,8 @@ def smallest_rate(
 
     Bisection on ``r`` in ``(0, 1]`` with the eliminated SDP in ``W`` alone (module
     docstring; a solution whose numpy check fails counts as infeasible), then the full
-    SDP of :func:`periodic_lmi` at the feasible end (raised by ``rate_atol * 2^j`` if the
-    edge itself fails, ``j < MAX_RATE_RAISES``). The returned rate is within
+    SDP of :func:`periodic_lmi` at the feasible end (raised by ``rate_atol (2^j - 1)``,
+    ``j < MAX_RATE_RAISES``, while the edge itself fails). The returned rate is within
     ``rate_atol`` of the least feasible one, up to those raises.
 
     Args:
@@ -1009,7 +1018,7 @@ def smallest_rate(
     start = time.perf_counter()
     if not (0.0 < rate_atol < 1.0):
         raise SynthesisError(f"periodic LMI: rate_atol must be in (0, 1), got {rate_atol}")
-    sys, reduced = _prepare(A, B, kappa, beta_max, basis)
+    system, reduced = _prepare(A, B, kappa, beta_max, basis)
     Ar, Br, _ = reduced
     options = _options(solver_options)
     rp = _rate_problem(Ar, Br, kappa)
@@ -1033,7 +1042,7 @@ def smallest_rate(
         rate = min(1.0, hi + (rate_atol * (2**j - 1)))
         solves += 1
         try:
-            result = _certify(sys, reduced, design, rate, kappa, beta_max, options)
+            result = _certify(system, reduced, design, rate, kappa, beta_max, options)
         except SynthesisError as exc:
             failure = str(exc)
             continue
