@@ -24,12 +24,12 @@ from synth.synthesis import (
 )
 from synth.synthesis.bmi import (
     CHECK_RTOL,
-    KAPPA,
     RATE_RTOL,
     certified_weight,
     step_problem,
     transient_bound,
 )
+from synth.synthesis.settings import DEFAULT_SOLVER_OPTIONS, KAPPA
 from tests.tolerances import BMI_GAUGE_ATOL, BMI_HULL_ATOL, BMI_LINEAR_ATOL
 
 SEED = 20240611
@@ -244,6 +244,34 @@ def test_check_step_refuses_tampered_results() -> None:
     loose = {"max_threads": 1, "tol_gap_abs": 0.1, "tol_gap_rel": 0.1, "tol_feas": 0.1}
     loose_step = bmi_step(A0, dA, W0, trust_radius=1.0, solver_options=loose)
     assert_step_certificate(A0, dA, loose_step)
+
+
+def test_default_step_solves_with_the_default_solver_options(monkeypatch) -> None:
+    """Without ``solver_options`` every SDP gets exactly ``DEFAULT_SOLVER_OPTIONS``.
+
+    Also after a solve with other options on the same cached problem: a warm-started
+    Clarabel keeps the settings its caller does not name.
+    """
+    import cvxpy as cp
+
+    A0, dA, _ = planted(3, 2, SEED + 9, scale=0.5)
+    W0, _ = certified_weight(A0)
+    loose = {"max_threads": 1, "tol_gap_abs": 0.1, "tol_gap_rel": 0.1, "tol_feas": 0.1}
+    bmi_step(A0, dA, W0, trust_radius=1.0, solver_options=loose)
+    seen: list[dict] = []
+    solve = cp.Problem.solve
+
+    def spy(problem: cp.Problem, *args: object, **kwargs: object) -> object:
+        seen.append({k: v for k, v in kwargs.items() if k not in ("solver", "warm_start")})
+        return solve(problem, *args, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "solve", spy)
+    step = bmi_step(A0, dA, W0, trust_radius=1.0)
+    assert step.solves == len(seen) > 0
+    assert all(options == dict(DEFAULT_SOLVER_OPTIONS) for options in seen), seen
+    explicit = bmi_step(A0, dA, W0, trust_radius=1.0, solver_options=DEFAULT_SOLVER_OPTIONS)
+    np.testing.assert_array_equal(explicit.delta, step.delta)
+    np.testing.assert_array_equal(explicit.W, step.W)
 
 
 def test_hull_membership_and_hand_computed_distance() -> None:

@@ -29,92 +29,71 @@ over the linear models of the accepted steps, and the direct Lyapunov rate of th
 true Jacobian with the last ``W``. An infeasible BMI step stops a synthesis with one
 line (:class:`~synth.errors.BMIInfeasible`) naming the model, the synthesis, the
 iteration and why.
+
+The names are loaded on first use: reading a design file
+(:mod:`~synth.design.results`) or its options loads no solver, so a process that only
+simulates a stored design (a Dask worker of the robustness study) never imports cvxpy.
 """
 
-from synth.design.controller import (
-    Screening,
-    gauge_fixed_basis,
-    screen_outputs,
-    structured_outputs,
-    synthesize_controller,
-)
-from synth.design.feedback import feedback_constraint, feedback_gains, feedback_measure
-from synth.design.observer import (
-    estimation_error_test,
-    seed_observer_gains,
-    synthesize_observer,
-)
-from synth.design.options import (
-    CONTINUATION_FACTOR,
-    CONTROLLER_TARGET,
-    DESIGN_COLLOCATION_TOL,
-    DESIGN_SOLVER_OPTIONS,
-    FEEDBACK_GAIN_FACTOR,
-    FEEDBACK_LINEAR_MARGIN,
-    FEEDBACK_ROWS,
-    OBSERVER_REDUCTION,
-    OBSERVER_REDUCTION_STEP5,
-    OBSERVER_STRUCTURES,
-    OBSERVER_TARGET,
-    OBSERVER_TARGET_NO_YAW,
-    OBSERVER_TEST_STEPS,
-    REFERENCE_RTOL,
-    SEED_BANDWIDTH,
-    ControllerOptions,
-    ObserverOptions,
-)
-from synth.design.results import (
-    DesignResult,
-    SynthesisResult,
-    controller_from_result,
-    load_result,
-    observer_from_result,
-    save_result,
-)
-from synth.design.run import design, reference_radius
-from synth.design.settings import DesignSettingsError, load_settings, settings_for
-from synth.design.tracking import Point, Tracker
+from __future__ import annotations
 
-__all__ = [
-    "CONTINUATION_FACTOR",
-    "CONTROLLER_TARGET",
-    "DESIGN_COLLOCATION_TOL",
-    "DESIGN_SOLVER_OPTIONS",
-    "FEEDBACK_GAIN_FACTOR",
-    "FEEDBACK_LINEAR_MARGIN",
-    "FEEDBACK_ROWS",
-    "OBSERVER_REDUCTION",
-    "OBSERVER_REDUCTION_STEP5",
-    "OBSERVER_STRUCTURES",
-    "OBSERVER_TEST_STEPS",
-    "OBSERVER_TARGET",
-    "OBSERVER_TARGET_NO_YAW",
-    "REFERENCE_RTOL",
-    "SEED_BANDWIDTH",
-    "ControllerOptions",
-    "ObserverOptions",
-    "feedback_gains",
-    "feedback_measure",
-    "feedback_constraint",
-    "structured_outputs",
-    "Screening",
-    "screen_outputs",
-    "gauge_fixed_basis",
-    "synthesize_controller",
-    "seed_observer_gains",
-    "estimation_error_test",
-    "synthesize_observer",
-    "Point",
-    "Tracker",
-    "design",
-    "reference_radius",
-    "DesignResult",
-    "SynthesisResult",
-    "save_result",
-    "load_result",
-    "controller_from_result",
-    "observer_from_result",
-    "DesignSettingsError",
-    "load_settings",
-    "settings_for",
-]
+import importlib
+from typing import Any
+
+#: Module -> the public names it defines (loaded on first use, PEP 562).
+_MODULES: dict[str, tuple[str, ...]] = {
+    "synth.design.options": (
+        "CONTINUATION_FACTOR",
+        "CONTROLLER_TARGET",
+        "DESIGN_COLLOCATION_TOL",
+        "DESIGN_SOLVER_OPTIONS",
+        "FEEDBACK_GAIN_FACTOR",
+        "FEEDBACK_LINEAR_MARGIN",
+        "FEEDBACK_ROWS",
+        "OBSERVER_REDUCTION",
+        "OBSERVER_REDUCTION_STEP5",
+        "OBSERVER_STRUCTURES",
+        "OBSERVER_TEST_STEPS",
+        "OBSERVER_TARGET",
+        "OBSERVER_TARGET_NO_YAW",
+        "REFERENCE_RTOL",
+        "SEED_BANDWIDTH",
+        "ControllerOptions",
+        "ObserverOptions",
+    ),
+    "synth.design.feedback": ("feedback_gains", "feedback_measure", "feedback_constraint"),
+    "synth.design.controller": (
+        "structured_outputs",
+        "Screening",
+        "screen_outputs",
+        "gauge_fixed_basis",
+        "synthesize_controller",
+    ),
+    "synth.design.observer": (
+        "seed_observer_gains",
+        "estimation_error_test",
+        "synthesize_observer",
+    ),
+    "synth.design.tracking": ("Point", "Tracker"),
+    "synth.design.run": ("design", "reference_radius"),
+    "synth.design.results": (
+        "DesignResult",
+        "SynthesisResult",
+        "save_result",
+        "load_result",
+        "controller_from_result",
+        "observer_from_result",
+    ),
+    "synth.design.settings": ("DesignSettingsError", "load_settings", "settings_for"),
+}
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """Load a public name from its module on first use."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = globals()[name] = getattr(importlib.import_module(_EXPORTS[name]), name)
+    return value

@@ -17,7 +17,7 @@ from typing import Any
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import EULER_COMPONENTS, IMU_BODIES, MeasurementModel
 from synth.errors import InvalidInput
-from synth.synthesis.bmi import DEFAULT_SOLVER_OPTIONS, KAPPA
+from synth.synthesis.settings import DEFAULT_SOLVER_OPTIONS, KAPPA
 
 __all__ = [
     "CONTROLLER_METHODS",
@@ -92,9 +92,8 @@ CONTINUATION_FACTOR = 0.1
 #: reference check asks of the final spectral radius, at a third of the steps of 1e-10.
 DESIGN_COLLOCATION_TOL = 1e-8
 #: Clarabel options of the design's BMI steps: the engine's with tighter tolerances. The
-#: engine rechecks the trust region ``||Delta||^2 <= r^2`` to 1e-6 relative, and its
-#: default 1e-7 gaps missed that by up to 4e-6 on biped3d when the trust region was
-#: active. 1e-9 meets it, at about one interior-point iteration more.
+#: engine rechecks the trust region ``||Delta||^2 <= r^2`` to 1e-6 relative; with the
+#: trust region active, gaps of 1e-9 keep the solutions within that recheck.
 DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
     **DEFAULT_SOLVER_OPTIONS,
     **{key: 1e-9 for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas")},

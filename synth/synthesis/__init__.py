@@ -21,65 +21,56 @@ Jacobians of an orbit is :mod:`synth.design`. The subpackage offers:
   it by BFGS (:mod:`synth.synthesis.nonsmooth`).
 * :func:`certify`: Theorem 2's convex-hull LP and a direct Lyapunov check of the true
   final Jacobian. It returns a :class:`Certificate`.
+* :mod:`synth.synthesis.settings`: the transient cap ``KAPPA`` and the default solver
+  options, importable without a solver.
+
+The names are loaded on first use, so importing :mod:`synth.synthesis.settings` (as the
+option and file-format modules do) loads neither cvxpy nor Clarabel.
 """
 
-from synth.synthesis.bmi import (
-    BMIStep,
-    bmi_step,
-    certified_rate,
-    certified_weight,
-    check_step,
-    fit_lyapunov_W,
-    sensitivity_basis,
-    spectral_radius,
-    transient_bound,
-)
-from synth.synthesis.certificates import Certificate, certify, hull_distance, lyapunov_rate
-from synth.synthesis.iteration import IterationRecord, IterationResult, iterate
-from synth.synthesis.periodic import (
-    ImpulseBounds,
-    PeriodicCheck,
-    PeriodicLMI,
-    PeriodicLQR,
-    check_periodic,
-    closed_loop,
-    impulse_bounds,
-    monodromy,
-    periodic_lmi,
-    periodic_lqr,
-    smallest_rate,
-)
-from synth.synthesis.trace import TraceRate, trace_rate, trace_weight
+from __future__ import annotations
 
-__all__ = [
-    "BMIStep",
-    "bmi_step",
-    "certified_rate",
-    "certified_weight",
-    "transient_bound",
-    "check_step",
-    "fit_lyapunov_W",
-    "sensitivity_basis",
-    "spectral_radius",
-    "IterationRecord",
-    "IterationResult",
-    "iterate",
-    "Certificate",
-    "certify",
-    "hull_distance",
-    "lyapunov_rate",
-    "TraceRate",
-    "trace_rate",
-    "trace_weight",
-    "ImpulseBounds",
-    "PeriodicCheck",
-    "PeriodicLMI",
-    "PeriodicLQR",
-    "check_periodic",
-    "closed_loop",
-    "impulse_bounds",
-    "monodromy",
-    "periodic_lmi",
-    "periodic_lqr",
-    "smallest_rate",
-]
+import importlib
+from typing import Any
+
+#: Module -> the public names it defines (loaded on first use, PEP 562).
+_MODULES: dict[str, tuple[str, ...]] = {
+    "synth.synthesis.bmi": (
+        "BMIStep",
+        "bmi_step",
+        "certified_rate",
+        "certified_weight",
+        "transient_bound",
+        "check_step",
+        "fit_lyapunov_W",
+        "sensitivity_basis",
+        "spectral_radius",
+    ),
+    "synth.synthesis.iteration": ("IterationRecord", "IterationResult", "iterate"),
+    "synth.synthesis.certificates": ("Certificate", "certify", "hull_distance", "lyapunov_rate"),
+    "synth.synthesis.trace": ("TraceRate", "trace_rate", "trace_weight"),
+    "synth.synthesis.periodic": (
+        "ImpulseBounds",
+        "PeriodicCheck",
+        "PeriodicLMI",
+        "PeriodicLQR",
+        "check_periodic",
+        "closed_loop",
+        "impulse_bounds",
+        "monodromy",
+        "periodic_lmi",
+        "periodic_lqr",
+        "smallest_rate",
+    ),
+}
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """Load a public name from its module on first use."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = globals()[name] = getattr(importlib.import_module(_EXPORTS[name]), name)
+    return value

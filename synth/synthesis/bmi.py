@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from synth.errors import SynthesisError
 from synth.spectra import spectral_radius  # the project's one definition, re-exported
+from synth.synthesis.settings import DEFAULT_SOLVER_OPTIONS, KAPPA
 
 __all__ = [
     "BMIStep",
@@ -74,8 +75,6 @@ __all__ = [
     "sensitivity_basis",
     "spectral_radius",
     "SENSITIVITY_RTOL",
-    "DEFAULT_SOLVER_OPTIONS",
-    "KAPPA",
     "RATE_RTOL",
     "BISECTIONS",
     "JOINT_MARGIN",
@@ -84,10 +83,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Default transient cap ``kappa`` of ``I <= W <= kappa I``: the certificate then allows
-#: ``||A^k||_2 <= sqrt(kappa) rate^k``, i.e. at most 30x growth (the synthesis issue's
-#: ``max_k ||A11^k|| <= 30``).
-KAPPA = 900.0
 #: Bisection on ``c = rate^2`` stops when the feasible and infeasible ends are this close
 #: (relative): one percent of the rate is far below the step-to-step change.
 RATE_RTOL = 5e-3
@@ -108,15 +103,6 @@ LINEAR_ATOL = 1e-6
 #: ``max(1, ||A0||_2)`` count as zero (and as gauge directions in
 #: :func:`sensitivity_basis`).
 SENSITIVITY_RTOL = 1e-10
-#: Clarabel options. One thread measured faster on the shared 2-core machine (small
-#: dense PSD blocks); the numpy recheck decides acceptance, not the solver's tolerances.
-DEFAULT_SOLVER_OPTIONS: Mapping[str, Any] = {
-    "max_threads": 1,
-    "tol_gap_abs": 1e-7,
-    "tol_gap_rel": 1e-7,
-    "tol_feas": 1e-7,
-}
-
 _ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 
@@ -428,7 +414,8 @@ def bmi_step(
         kappa: Transient cap of ``W``.
         basis: Optional ``N`` ``(p, r)``: ``Delta = N theta`` (orthonormalised).
         linear_constraint: Optional ``(G (m, p), h (m,))``: ``G Delta <= h``.
-        solver_options: Clarabel options.
+        solver_options: Clarabel options (default
+            :data:`~synth.synthesis.settings.DEFAULT_SOLVER_OPTIONS`).
 
     Returns:
         The checked :class:`BMIStep`. With no better rate reachable it is the zero
@@ -473,7 +460,7 @@ def bmi_step(
     sp.r2.value = trust_radius**2
     if lin is not None and sp.G is not None and sp.h is not None:
         sp.G.value, sp.h.value = lin
-    options = dict(solver_options or {"max_threads": 1})
+    options = dict(DEFAULT_SOLVER_OPTIONS if solver_options is None else solver_options)
     rate_start = certified_rate(A0, W0)
 
     def solve(c: float) -> tuple[FloatArray, FloatArray] | None:

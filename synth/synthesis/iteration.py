@@ -49,7 +49,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from synth.errors import SynthesisError
 from synth.synthesis.bmi import (
-    KAPPA,
     RATE_RTOL,
     BMIStep,
     bmi_step,
@@ -57,6 +56,7 @@ from synth.synthesis.bmi import (
     certified_weight,
     spectral_radius,
 )
+from synth.synthesis.settings import KAPPA
 
 __all__ = [
     "IterationRecord",
