@@ -153,6 +153,7 @@ def test_fivelink_observer_by_the_trace_rate(fivelink: tuple, tmp_path) -> None:
     result = synthesize_observer(lin, orbit, options, None, seed)
     assert result.converged, result.reason
     assert result.notes["evaluations"] <= 200 and not result.iterations
+    assert result.method == "trace"
     # recomputed from the saved, loaded observer
     path = save_result(DesignResult(None, result), tmp_path / "design.json")
     loaded = load_result(path).observer
@@ -256,6 +257,7 @@ def test_fivelink_gait_sets_rho_a11(fivelink: tuple) -> None:
     assert result.reason.startswith(f"the gait sets rho(A11) = {rho:.6g}: dA11/dxi vanishes")
     assert "1 degree(s) of underactuation" in result.reason and "\n" not in result.reason
     assert result.iterations == () and result.parameters == result.initial_parameters
+    assert result.method == "gait-fixed"
     assert result.spectral_radius_final == pytest.approx(rho, rel=1e-12)
     assert result.converged == (rho <= ControllerOptions().target_radius)
 
@@ -388,6 +390,7 @@ def test_biped3d_trace_rate_descent_certifies_its_bound(biped3d: tuple, tmp_path
     # re-prepared (23 s of suite time; the re-prepare runs in every bench.design design)
     options = ControllerOptions(method="trace", bfgs_evaluations=6, kappa=900.0, tol=1e-6)
     result = synthesize_controller(lin, orbit, options)
+    assert result.method == "trace"
     history = result.notes["bfgs"]["history"]
     assert len(history) >= 2 and all(b <= a for a, b in zip(history, history[1:], strict=False))
     assert history[-1] < history[0]
@@ -435,6 +438,8 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
     stored = load_result(model.package_dir / "design.json")
     assert stored.controller is not None and stored.controller.W is not None
     ctl_stored = stored.controller
+    # the stored file keeps the method among its notes: it sets the field
+    assert ctl_stored.method == "bmi" and "method" not in ctl_stored.notes
     designed = controller_from_result(ctl_stored, orbit)
     # the design's own output gains (its settings may differ from the orbit's)
     np.testing.assert_array_equal(designed.gains, ctl_stored.parameters["gains"])
@@ -455,7 +460,14 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
     result = synthesize_controller(lin, orbit, ControllerOptions(max_iterations=0))
     good = json.loads(save_result(DesignResult(result, None), tmp_path / "d.json").read_text())
     assert ["controller", "spectral_radius_reference"] in [p for p, _ in good["non_finite"]]
+    assert good["controller"]["method"] == "bmi" and "method" not in good["controller"]["notes"]
     bad = tmp_path / "bad.json"
+    ctl = good["controller"]
+    legacy = {k: v for k, v in ctl.items() if k != "method"}
+    legacy["notes"] = {**ctl["notes"], "method": "fixed by the gait"}
+    bad.write_text(json.dumps({**good, "controller": legacy}))
+    loaded = load_result(bad).controller
+    assert loaded is not None and loaded.method == "gait-fixed" and "method" not in loaded.notes
 
     def refused(record: object, match: str) -> None:
         bad.write_text(json.dumps(record))
@@ -464,7 +476,7 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
         assert "\n" not in str(info.value)
 
     refused({**good, "format": 2}, "format: format 2 is not 3 .made by an older synth")
-    ctl = good["controller"]
+    refused({**good, "controller": {**ctl, "method": "newton"}}, r"controller\.method: must be")
     refused({**good, "controller": {**ctl, "spectral_radius_final": "0.5"}},
             r"controller\.spectral_radius_final: must be a number")  # fmt: skip
     refused({**good, "controller": {k: v for k, v in ctl.items() if k != "reason"}},

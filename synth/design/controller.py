@@ -26,20 +26,21 @@ linearized constraint of the step and as a rejection of any trial whose true mea
 exceeds the cap; ``amplification_cap`` likewise rejects trials with a large entry of
 ``A11``.
 
-*Methods*: the joint BMI steps (:func:`synth.synthesis.iteration.iterate`, every
-accepted step certified with ``I <= W <= kappa I``); with ``method = "trace"`` BFGS on
-the trace-certified rate ``gamma_kappa`` (:mod:`synth.synthesis.trace`), smooth, whose
-``W`` bounds the transient by the same ``sqrt(kappa)``; with ``method = "bounded"``
-BFGS on the true rho holding ``max_k ||A11^k||_2 <= sqrt(kappa)`` by an exact penalty
-(:mod:`synth.synthesis.nonsmooth`; the true transient, not a certificate's bound, so
-it reaches a lower rho at the same cap); or with ``method = "bfgs"`` the nonsmooth
-baseline, BFGS on the true rho, which bounds no transient. The screening may precede
-any of them.
+*Methods* (one function each, recorded as the result's ``method``): the joint BMI
+steps (:func:`synth.synthesis.iteration.iterate`, every accepted step certified with
+``I <= W <= kappa I``); with ``method = "trace"`` BFGS on the trace-certified rate
+``gamma_kappa`` (:mod:`synth.synthesis.trace`), smooth, whose ``W`` bounds the transient
+by the same ``sqrt(kappa)``; with ``method = "bounded"`` BFGS on the true rho holding
+``max_k ||A11^k||_2 <= sqrt(kappa)`` by an exact penalty (:mod:`synth.synthesis.nonsmooth`;
+the true transient, not a certificate's bound, so it reaches a lower rho at the same
+cap); or with ``method = "bfgs"`` the nonsmooth baseline, BFGS on the true rho, which
+bounds no transient. The screening may precede any of them.
 
 With one degree of underactuation ``H`` cannot change ``A11`` (every change of ``H``
 recombines the same outputs, so the zero dynamics and ``A11`` are the gait's): when the
 sensitivities vanish the synthesis does not iterate and reports "the gait sets
-rho(A11) = ..." as its result, and the observer synthesis runs as usual.
+rho(A11) = ..." as its result (method ``"gait-fixed"``), and the observer synthesis runs
+as usual.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -58,7 +59,7 @@ from synth.analysis.linearization import OrbitLinearization
 from synth.analysis.sensitivity import controller_parameter_maps, controller_sensitivity
 from synth.design.feedback import feedback_constraint, feedback_measure
 from synth.design.options import ControllerOptions
-from synth.design.results import SynthesisResult, eigenvalue_pairs, orbit_hash
+from synth.design.results import Method, SynthesisResult, eigenvalue_pairs, orbit_hash
 from synth.design.tracking import (
     Point,
     Tracker,
@@ -365,6 +366,8 @@ class _ControllerProblem:
             np.concatenate([self.xi_start[domain] for domain in lin.domains]),
             rcond=None,
         )[0]
+        #: The output gains ``[k0, k1]`` of the design (the linearization's).
+        self.output_gains: list[float] = lin.controller.gains.tolist()
         self.tracker = Tracker(lin, "controller", self.evaluate, progress, self.feedback_reference)
         self._sensitivities: dict[bytes, FloatArray] = {}
 
@@ -552,13 +555,180 @@ def _screening_notes(screening: Screening, options: ControllerOptions) -> dict[s
     }
 
 
+@dataclass(frozen=True)
+class _Start:
+    """Where the method starts (after the screening, if any).
+
+    Attributes:
+        theta: The parameters ``(p,)``.
+        point: The true (reduced) ``A11`` there.
+        derivatives: Its sensitivities ``dA11/dtheta`` along all ``p`` parameters
+            ``(p, n, n)`` (reduced).
+        directions: The same along the gauge-fixed basis ``(r, n, n)``.
+    """
+
+    theta: FloatArray
+    point: Point
+    derivatives: FloatArray
+    directions: FloatArray
+
+    @property
+    def sensitivity_size(self) -> float:
+        """``max |dA11|`` along the gauge-fixed directions (0 without directions)."""
+        return float(np.max(np.abs(self.directions))) if self.directions.size else 0.0
+
+    def fixed_by_the_gait(self) -> bool:
+        """``H`` cannot change ``A11``: its sensitivities vanish relative to ``||A11||_2``."""
+        scale = max(1.0, float(np.linalg.norm(self.point.A, 2)))
+        return self.sensitivity_size <= SENSITIVITY_RTOL * scale
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """What one method found: the final parameters, their weight and the verdict.
+
+    Attributes:
+        method: The method, as the result records it.
+        theta: The final parameters ``(p,)``.
+        W: A weight certifying the final true ``A11`` with ``I <= W <= kappa I``.
+        converged: Whether the method met the target.
+        reason: Why it stopped (one line).
+        approximations: The linear models of the accepted BMI steps (Theorem 2's
+            vertices); empty for the other methods.
+        notes: The method's own entries of the result's notes.
+    """
+
+    method: Method
+    theta: FloatArray
+    W: FloatArray
+    converged: bool
+    reason: str
+    approximations: tuple[FloatArray, ...] = ()
+    notes: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _gait_fixed(problem: _ControllerProblem, start: _Start) -> _Outcome:
+    """The gait sets ``A11``: the start, unchanged, with its own fitted weight."""
+    options, model = problem.options, problem.tracker.model
+    W, _ = certified_weight(start.point.A, options.kappa)
+    reason = (
+        f"the gait sets rho(A11) = {start.point.radius:.6g}: dA11/dxi vanishes along all "
+        f"{problem.basis.shape[1]} gauge-fixed directions (max |dA| = "
+        f"{start.sensitivity_size:.1e}; {model.n_q - model.n_u} degree(s) of underactuation)"
+    )
+    converged = start.point.radius <= options.target_radius
+    return _Outcome("gait-fixed", start.theta, W, converged, reason)
+
+
+def _bmi(problem: _ControllerProblem, start: _Start) -> _Outcome:
+    """The joint BMI steps from the start (:meth:`_ControllerProblem.run`)."""
+    result = problem.run(start.theta)
+    return _Outcome(
+        "bmi", result.theta, result.W, result.converged, result.reason, result.approximations
+    )
+
+
+def _bfgs_family(problem: _ControllerProblem, start: _Start) -> _Outcome:
+    """BFGS by ``options.method`` (``"trace"``, ``"bounded"`` or ``"bfgs"``) from the start.
+
+    The final parameters are regauged to the start's scale (:func:`regauged_outputs`)
+    and their true ``A11`` keeps ``tol`` on a mesh of its own closed loop (BFGS ran on
+    the start's mesh). ``W``: the trace certificate, or the fitted weight of the final
+    ``A11`` (:func:`~synth.synthesis.bmi.certified_weight`).
+
+    Raises:
+        InvalidInput: ``"trace"`` with ``kappa`` not above the dimension of ``A11``.
+        SynthesisError: The final Jacobian cannot keep ``tol``.
+    """
+    options, tracker, model = problem.options, problem.tracker, problem.tracker.model
+    method, kappa = options.method, options.kappa
+    if method == "trace":
+        require_trace_kappa(model.name, "controller", kappa, start.point.A)
+    found, weights = problem.bfgs(start.theta)
+    theta = problem.regauged(start.theta + problem.basis @ found.x)
+    controller = tracker.lin.controller.with_parameters(xi=problem.xi(theta))
+    why = tracker.refine(theta, options.tol, controller, None)
+    if why:
+        raise SynthesisError(f"{model.name}: the BFGS design's final Jacobian: {why}")
+    A = tracker.point(theta).A
+    if method == "trace":
+        W = trace_rate(A, kappa).W
+        reason = (
+            f"BFGS on the trace-certified rate (kappa {kappa:g}): {found.reason}"
+            f" (rate {found.value:.6g})"
+        )
+    else:
+        W, _ = certified_weight(A, kappa)
+        bounded = method == "bounded"
+        cap = f" with max_k ||A11^k|| <= {math.sqrt(kappa):.4g}" if bounded else ""
+        value = "objective" if bounded else "rho"
+        reason = f"BFGS on the true rho{cap}: {found.reason} ({value} {found.value:.6g})"
+        transient = transient_bound(A, max_power=TRANSIENT_HORIZON)[0]
+        if bounded and transient > math.sqrt(kappa) * (1 + TRANSIENT_CAP_RTOL):
+            reason += (
+                f"; the cap is not held: max_k ||A11^k|| {transient:.4g} after penalty "
+                f"weights {', '.join(f'{w:g}' for w in weights)}"
+            )
+    notes = {
+        **({"penalty_weights": weights} if weights else {}),
+        "evaluations": found.evaluations,
+        "iterations": found.iterations,
+        "history": list(found.history),
+        "seconds": found.seconds,
+    }
+    converged = found.value <= options.target_radius
+    return _Outcome(method, theta, W, converged, reason, notes={"bfgs": notes})
+
+
+def _notes(
+    problem: _ControllerProblem,
+    start: _Start,
+    outcome: _Outcome,
+    screening: Screening | None,
+    A_final: FloatArray,
+) -> dict[str, Any]:
+    """The result's diagnostics: the reference points, the caps, the method's entries."""
+    options, tracker = problem.options, problem.tracker
+    notes: dict[str, Any] = {
+        "gauge_rank_all_directions": int(sensitivity_basis(start.derivatives).shape[1]),
+        "feedback_cap_factor": options.feedback_factor,
+        "feedback_reference": "xi0 (H = B^T)",
+        "spectral_radius_xi0": spectral_radius(problem.A_xi0),
+        "spectral_radius_bmi_start": start.point.radius,
+        "amplification_cap": options.amplification_cap,
+        "amplification_xi0": float(np.max(np.abs(problem.A_xi0))),
+        "amplification_final": float(np.max(np.abs(A_final))),
+        "outputs": [list(pair) for pair in options.outputs],
+        "spectral_radius_start": spectral_radius(
+            problem.reduce(tracker.lin.state_jacobian(problem.xi_start).A11)
+        ),
+        **outcome.notes,
+    }
+    if screening is not None:
+        notes["screening"] = _screening_notes(screening, options)
+        notes["bmi_start_parameters"] = {
+            "xi": {domain: v.tolist() for domain, v in problem.xi(start.theta).items()}
+        }
+    if problem.chart_yaw is not None:
+        from synth.analysis.structure import yaw_column_error
+
+        A11 = tracker.lin.state_jacobian(problem.xi(outcome.theta)).A11
+        notes["yaw_coordinate"] = options.yaw_coordinate
+        notes["yaw_column_error"] = yaw_column_error(A11, problem.chart_yaw)
+        notes["spectral_radius_full_state"] = spectral_radius(A11)
+    return notes
+
+
 def synthesize_controller(
     lin: OrbitLinearization,
     orbit: ClosedLoopOrbit,
     options: ControllerOptions = ControllerOptions(),
     progress: Progress | None = None,
 ) -> SynthesisResult:
-    """Iterative BMI synthesis of ``xi`` for ``rho(A11) <= target`` (module docstring).
+    """Synthesis of ``xi`` for ``rho(A11) <= target`` by ``options.method`` (module docstring).
+
+    The optional screening chooses the start; when ``dA11/dxi`` vanishes there the gait
+    sets ``A11`` and no method runs (``method = "gait-fixed"``).
 
     Args:
         lin: The orbit's linearization (its controller is the starting xi).
@@ -575,110 +745,45 @@ def synthesize_controller(
         SynthesisError: The modulo-yaw start has a nonzero yaw column, or a step failed
             its numpy checks.
     """
-    start = time.perf_counter()
-    model = lin.model
-    bfgs_notes: dict[str, Any] | None = None
+    started = time.perf_counter()
     problem = _ControllerProblem(lin, options, progress)
-    tracker, basis = problem.tracker, problem.basis
     screening = problem.screen(progress) if options.screen_starts > 0 else None
     theta0 = problem.theta_start if screening is None else screening.theta
-    derivatives0 = problem.reduce(problem.start_sensitivities(theta0))
-    p0 = tracker.point(theta0)
-    dA0 = np.tensordot(basis.T, derivatives0, axes=1)
-    rank = sensitivity_basis(dA0).shape[1] if basis.shape[1] else 0
-    scale = max(1.0, float(np.linalg.norm(p0.A, 2)))
-    size = float(np.max(np.abs(dA0))) if dA0.size else 0.0
-    fixed = size <= SENSITIVITY_RTOL * scale
-    approximations: list[FloatArray] = []  # Theorem 2's vertices (BMI steps only)
-    if fixed:  # H cannot change A11: nothing to iterate on
-        theta_final = theta0
-        W_last, _ = certified_weight(p0.A, options.kappa)
-        converged = p0.radius <= options.target_radius
-        reason = (
-            f"the gait sets rho(A11) = {p0.radius:.6g}: dA11/dxi vanishes along all "
-            f"{basis.shape[1]} gauge-fixed directions (max |dA| = {size:.1e}; "
-            f"{model.n_q - model.n_u} degree(s) of underactuation)"
-        )
-    elif options.method in ("bfgs", "bounded", "trace"):
-        trace = options.method == "trace"
-        if trace:
-            require_trace_kappa(model.name, "controller", options.kappa, p0.A)
-        found, weights = problem.bfgs(theta0)
-        theta_final = problem.regauged(theta0 + basis @ found.x)
-        # BFGS ran on the start's mesh: the final A keeps tol on a mesh of its own loop
-        # (biped3d's bounded design: rho 1.6e-4 off the CVODES route on the start's mesh,
-        # 1.2e-6 on its own; a nearly defective pair, eigenvalue condition 2.7e5)
-        controller = tracker.lin.controller.with_parameters(xi=problem.xi(theta_final))
-        why = tracker.refine(theta_final, options.tol, controller, None)
-        if why:
-            raise SynthesisError(f"{model.name}: the BFGS design's final Jacobian: {why}")
-        A_final = tracker.point(theta_final).A
-        if trace:
-            W_last = trace_rate(A_final, options.kappa).W
-            reason = (
-                f"BFGS on the trace-certified rate (kappa {options.kappa:g}): {found.reason}"
-                f" (rate {found.value:.6g})"
-            )
-        else:
-            W_last, _ = certified_weight(A_final, options.kappa)
-            bounded = options.method == "bounded"
-            cap = f" with max_k ||A11^k|| <= {math.sqrt(options.kappa):.4g}" if bounded else ""
-            value = "objective" if bounded else "rho"
-            reason = f"BFGS on the true rho{cap}: {found.reason} ({value} {found.value:.6g})"
-            T_final = transient_bound(A_final, max_power=TRANSIENT_HORIZON)[0]
-            if bounded and T_final > math.sqrt(options.kappa) * (1 + TRANSIENT_CAP_RTOL):
-                reason += (
-                    f"; the cap is not held: max_k ||A11^k|| {T_final:.4g} after penalty "
-                    f"weights {', '.join(f'{w:g}' for w in weights)}"
-                )
-        converged = found.value <= options.target_radius
-        bfgs_notes = {
-            **({"penalty_weights": weights} if weights else {}),
-            "evaluations": found.evaluations,
-            "iterations": found.iterations,
-            "history": list(found.history),
-            "seconds": found.seconds,
-        }
+    derivatives = problem.reduce(problem.start_sensitivities(theta0))
+    directions = np.tensordot(problem.basis.T, derivatives, axes=1)
+    start = _Start(theta0, problem.tracker.point(theta0), derivatives, directions)
+    rank = sensitivity_basis(directions).shape[1] if problem.basis.shape[1] else 0
+    if start.fixed_by_the_gait():
+        outcome = _gait_fixed(problem, start)
+    elif options.method == "bmi":
+        outcome = _bmi(problem, start)
     else:
-        result = problem.run(theta0)
-        theta_final, approximations, W_last = result.theta, list(result.approximations), result.W
-        converged, reason = result.converged, result.reason
-    seconds = {"synthesis": time.perf_counter() - start}
-    final = tracker.point(theta_final)
-    t0 = time.perf_counter()
-    certificate = final_certificate(final.A, approximations, W_last)
-    seconds["certificate"] = time.perf_counter() - t0
-    xi_final = problem.xi(theta_final)
-    notes: dict[str, Any] = {
-        "gauge_rank_all_directions": int(sensitivity_basis(derivatives0).shape[1]),
-        "feedback_cap_factor": options.feedback_factor,
-        "feedback_reference": "xi0 (H = B^T)",
-        "spectral_radius_xi0": spectral_radius(problem.A_xi0),
-        "spectral_radius_bmi_start": p0.radius,
-        "amplification_cap": options.amplification_cap,
-        "amplification_xi0": float(np.max(np.abs(problem.A_xi0))),
-        "amplification_final": float(np.max(np.abs(final.A))),
-        "outputs": [list(pair) for pair in options.outputs],
-        "spectral_radius_start": spectral_radius(
-            problem.reduce(tracker.lin.state_jacobian(problem.xi_start).A11)
-        ),
-    }
-    notes["method"] = "fixed by the gait" if fixed else options.method
-    if bfgs_notes is not None:
-        notes["bfgs"] = bfgs_notes
-    if screening is not None:
-        notes["screening"] = _screening_notes(screening, options)
-        notes["bmi_start_parameters"] = {
-            "xi": {domain: v.tolist() for domain, v in problem.xi(theta0).items()}
-        }
-    if problem.chart_yaw is not None:
-        from synth.analysis.structure import yaw_column_error
+        outcome = _bfgs_family(problem, start)
+    seconds = {"synthesis": time.perf_counter() - started}
+    return _result(problem, orbit, start, outcome, screening, rank, seconds)
 
-        A11 = tracker.lin.state_jacobian(xi_final).A11
-        notes["yaw_coordinate"] = options.yaw_coordinate
-        notes["yaw_column_error"] = yaw_column_error(A11, problem.chart_yaw)
-        notes["spectral_radius_full_state"] = spectral_radius(A11)
-    gains = lin.controller.gains.tolist()  # the output dynamics the design was made with
+
+def _result(
+    problem: _ControllerProblem,
+    orbit: ClosedLoopOrbit,
+    start: _Start,
+    outcome: _Outcome,
+    screening: Screening | None,
+    rank: int,
+    seconds: dict[str, float],
+) -> SynthesisResult:
+    """The :class:`~synth.design.results.SynthesisResult` of ``outcome``."""
+    options, tracker, model = problem.options, problem.tracker, problem.tracker.model
+    final = tracker.point(outcome.theta)
+    t0 = time.perf_counter()
+    certificate = final_certificate(final.A, list(outcome.approximations), outcome.W)
+    seconds["certificate"] = time.perf_counter() - t0
+    notes = _notes(problem, start, outcome, screening, final.A)
+    gains = problem.output_gains
+
+    def record(theta: FloatArray) -> dict[str, Any]:
+        return {"xi": {d: v.tolist() for d, v in problem.xi(theta).items()}, "gains": gains}
+
     return SynthesisResult(
         kind="controller",
         model=model.name,
@@ -686,13 +791,10 @@ def synthesize_controller(
         orbit_hash=orbit_hash(orbit),
         modulo_yaw=options.modulo_yaw,
         measurement=None,
-        parameters={"xi": {domain: v.tolist() for domain, v in xi_final.items()}, "gains": gains},
-        initial_parameters={
-            "xi": {domain: v.tolist() for domain, v in problem.xi(problem.theta_start).items()},
-            "gains": gains,
-        },
-        parameter_count=int(theta0.size),
-        effective_parameters=int(basis.shape[1]),
+        parameters=record(outcome.theta),
+        initial_parameters=record(problem.theta_start),
+        parameter_count=int(start.theta.size),
+        effective_parameters=int(problem.basis.shape[1]),
         sensitivity_rank=int(rank),
         gauge="Delta H H^T = 0 (orthogonal to the gauge orbit H -> T H at the start)"
         + (", yaw column of H held at zero" if problem.yaw is not None else ""),
@@ -700,16 +802,17 @@ def synthesize_controller(
         spectral_radius_initial=notes["spectral_radius_start"],  # the real start (xi0 in notes)
         spectral_radius_final=final.radius,
         spectral_radius_reference=float("nan"),
-        eigenvalues_initial=eigenvalue_pairs(p0.eigenvalues),
+        eigenvalues_initial=eigenvalue_pairs(start.point.eigenvalues),
         eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
-        converged=converged,
-        reason=reason,
+        converged=outcome.converged,
+        reason=outcome.reason,
         iterations=tuple(tracker.records),
+        method=outcome.method,
         feedback_initial=problem.feedback_reference,
         feedback_final=final.feedback,
         feedback_limit=problem.limit,
         certificate=certificate,
-        **transient_fields(final.A, W_last, options.kappa),
+        **transient_fields(final.A, outcome.W, options.kappa),
         reprepares=tracker.reprepares,
         seconds=seconds,
         notes=notes,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import EULER_COMPONENTS, IMU_BODIES, MeasurementModel
@@ -20,6 +20,8 @@ from synth.errors import InvalidInput
 from synth.synthesis.settings import DEFAULT_SOLVER_OPTIONS, KAPPA
 
 __all__ = [
+    "ControllerMethod",
+    "ObserverMethod",
     "CONTROLLER_METHODS",
     "OBSERVER_METHODS",
     "CONTROLLER_TARGET",
@@ -44,9 +46,11 @@ __all__ = [
 
 #: The controller syntheses: the joint BMI steps, BFGS on the trace-certified rate, BFGS
 #: on the true rho with the transient bounded, or BFGS on the true rho (the baseline).
-CONTROLLER_METHODS = ("bmi", "trace", "bounded", "bfgs")
+ControllerMethod = Literal["bmi", "trace", "bounded", "bfgs"]
+CONTROLLER_METHODS: tuple[ControllerMethod, ...] = get_args(ControllerMethod)
 #: The observer syntheses: the joint BMI steps, or BFGS on the trace-certified rate.
-OBSERVER_METHODS = ("bmi", "trace")
+ObserverMethod = Literal["bmi", "trace"]
+OBSERVER_METHODS: tuple[ObserverMethod, ...] = get_args(ObserverMethod)
 #: Target of the controller's stride spectral radius rho(A11), full-state and modulo yaw
 #: (the paper's one-step 0.7621 is 0.581 per stride).
 CONTROLLER_TARGET = 0.6
@@ -168,7 +172,7 @@ class ControllerOptions:
     modulo_yaw: bool = False
     yaw_coordinate: str = "qz"
     kappa: float = KAPPA
-    method: str = "bmi"
+    method: ControllerMethod = "bmi"
     bfgs_evaluations: int = 200
     tol: float = DESIGN_COLLOCATION_TOL
     outputs: tuple[tuple[str, str], ...] = ()
@@ -242,7 +246,7 @@ class ObserverOptions:
     yaw_coordinate: str = "qz"
     tol: float = DESIGN_COLLOCATION_TOL
     max_step_scale: float = MAX_STEP_SCALE
-    method: str = "bmi"
+    method: ObserverMethod = "bmi"
     bfgs_evaluations: int = 1500
     structure: str = "channels"
 

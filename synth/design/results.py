@@ -92,6 +92,8 @@ RESULT_FORMAT = 3
 READABLE_FORMATS = (3,)
 
 Kind = Literal["controller", "observer"]
+#: How a synthesis found its parameters (:attr:`SynthesisResult.method`).
+Method = Literal["bmi", "trace", "bounded", "bfgs", "gait-fixed"]
 
 
 class DesignFileError(DataFileError):
@@ -250,6 +252,13 @@ class SynthesisResult:
         converged: ``spectral_radius_final <= target_radius``.
         reason: Why the iteration stopped (one line).
         iterations: One :class:`DesignIteration` per BMI step.
+        method: How the parameters were found: ``"bmi"`` (the joint BMI steps),
+            ``"trace"`` (BFGS on the trace-certified rate), ``"bounded"`` (BFGS on the
+            true rho with the transient bounded), ``"bfgs"`` (BFGS on the true rho), or
+            ``"gait-fixed"`` (the controller's ``A11`` does not depend on ``H``: nothing
+            was moved). Files of format 3 without this field hold it as
+            ``notes["method"]``, which then sets it (``"fixed by the gait"`` is
+            ``"gait-fixed"``).
         feedback_initial: Controller: largest ``||du/dx||_2`` over the orbit at the start.
         feedback_final: ... at the end. feedback_limit: The cap ``factor * initial``.
         certificate: The final certificate, or ``None`` if no step was accepted.
@@ -289,6 +298,7 @@ class SynthesisResult:
     converged: bool
     reason: str
     iterations: tuple[DesignIteration, ...]
+    method: Method = "bmi"
     feedback_initial: float | None = None
     feedback_final: float | None = None
     feedback_limit: float | None = None
@@ -301,6 +311,19 @@ class SynthesisResult:
     reprepares: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
     notes: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        """Move a format-3 file's ``notes["method"]`` into :attr:`method`."""
+        legacy = self.notes.get("method")
+        if legacy is None:
+            return
+        method = "gait-fixed" if legacy == "fixed by the gait" else legacy
+        if method not in get_args(Method):
+            raise InvalidInput(
+                f"{self.model}: {self.kind} design: notes.method: unknown method {legacy!r}"
+            )
+        object.__setattr__(self, "method", method)
+        object.__setattr__(self, "notes", {k: v for k, v in self.notes.items() if k != "method"})
 
     @property
     def accepted_iterations(self) -> int:

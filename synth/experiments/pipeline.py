@@ -197,7 +197,7 @@ def _design(
             if cached and kind == "controller":  # re-verify the stored numbers
                 summary["reverified"] = _reverify(part, orbit, lin)
             summary["modulo_yaw"] = part.modulo_yaw
-            method = str(part.notes.get("method", "bmi")).upper()
+            method = part.method.upper()
             summary["made_by"] = f"screening + {method}" if "screening" in part.notes else method
             record[kind] = summary
     if observer is None:
