@@ -354,6 +354,34 @@ def test_biped3d_one_bmi_step_lowers_the_true_radius(biped3d: tuple, tmp_path) -
     assert lyapunov_rate(A11, np.eye(A11.shape[0])) >= rho * (1 - DESIGN_RECOMPUTE_RTOL)
 
 
+def test_screened_result_reports_the_initial_spectrum_of_its_start(biped3d: tuple) -> None:
+    """With screening, the initial radius and eigenvalues both describe ``initial_parameters``.
+
+    The screening moves the BMI's start away from the initial parameters; the result's
+    initial spectrum must still be the one of the initial parameters (recomputed here).
+    """
+    model, orbit, lin = biped3d
+    torso = (("qRHS", "qx"), ("qRHF", "qy"))
+    options = ControllerOptions(
+        max_iterations=0, outputs=torso, screen_starts=1, screen_evaluations=25
+    )
+    result = synthesize_controller(lin, orbit, options)
+    largest = math.hypot(*result.eigenvalues_initial[0])
+    assert largest == pytest.approx(result.spectral_radius_initial, rel=DESIGN_RECOMPUTE_RTOL)
+    moved = result.notes["spectral_radius_bmi_start"]  # the screening moved the start
+    assert moved != pytest.approx(result.spectral_radius_initial, rel=DESIGN_RECOMPUTE_RTOL)
+    xi = {d: np.asarray(v) for d, v in result.initial_parameters["xi"].items()}
+    A11 = lin.state_jacobian(xi).A11
+    eig = np.linalg.eigvals(A11)
+    eig = eig[np.argsort(-np.abs(eig), kind="stable")]
+    assert result.spectral_radius_initial == pytest.approx(
+        np.abs(eig[0]), rel=DESIGN_RECOMPUTE_RTOL
+    )
+    stored = np.array([complex(re, im) for re, im in result.eigenvalues_initial])
+    # against the largest: A11 also has round-off eigenvalues near zero
+    np.testing.assert_allclose(stored, eig, rtol=0, atol=DESIGN_RECOMPUTE_RTOL * np.abs(eig[0]))
+
+
 def test_regauged_outputs_keep_the_row_space_and_the_closed_loop(biped3d: tuple) -> None:
     model, orbit, lin = biped3d
     m, n_q = model.n_u, model.n_q

@@ -685,9 +685,14 @@ def _notes(
     start: _Start,
     outcome: _Outcome,
     screening: Screening | None,
+    A_start: FloatArray,
     A_final: FloatArray,
 ) -> dict[str, Any]:
-    """The result's diagnostics: the reference points, the caps, the method's entries."""
+    """The result's diagnostics: the reference points, the caps, the method's entries.
+
+    ``A_start`` and ``A_final`` are the true (reduced) ``A11`` of the initial and the
+    final parameters.
+    """
     options, tracker = problem.options, problem.tracker
     notes: dict[str, Any] = {
         "gauge_rank_all_directions": int(sensitivity_basis(start.derivatives).shape[1]),
@@ -699,9 +704,7 @@ def _notes(
         "amplification_xi0": float(np.max(np.abs(problem.A_xi0))),
         "amplification_final": float(np.max(np.abs(A_final))),
         "outputs": [list(pair) for pair in options.outputs],
-        "spectral_radius_start": spectral_radius(
-            problem.reduce(tracker.lin.state_jacobian(problem.xi_start).A11)
-        ),
+        "spectral_radius_start": spectral_radius(A_start),
         **outcome.notes,
     }
     if screening is not None:
@@ -778,7 +781,10 @@ def _result(
     t0 = time.perf_counter()
     certificate = final_certificate(final.A, list(outcome.approximations), outcome.W)
     seconds["certificate"] = time.perf_counter() - t0
-    notes = _notes(problem, start, outcome, screening, final.A)
+    # the initial radius and spectrum: one A11 of the initial parameters, whatever the
+    # screening did (the method's start is in the notes)
+    A_start = problem.reduce(tracker.lin.state_jacobian(problem.xi_start).A11)
+    notes = _notes(problem, start, outcome, screening, A_start, final.A)
     gains = problem.output_gains
 
     def record(theta: FloatArray) -> dict[str, Any]:
@@ -799,10 +805,10 @@ def _result(
         gauge="Delta H H^T = 0 (orthogonal to the gauge orbit H -> T H at the start)"
         + (", yaw column of H held at zero" if problem.yaw is not None else ""),
         target_radius=options.target_radius,
-        spectral_radius_initial=notes["spectral_radius_start"],  # the real start (xi0 in notes)
+        spectral_radius_initial=spectral_radius(A_start),
         spectral_radius_final=final.radius,
         spectral_radius_reference=float("nan"),
-        eigenvalues_initial=eigenvalue_pairs(start.point.eigenvalues),
+        eigenvalues_initial=eigenvalue_pairs(eigenvalues(A_start)),
         eigenvalues_final=eigenvalue_pairs(final.eigenvalues),
         converged=outcome.converged,
         reason=outcome.reason,
