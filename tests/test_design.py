@@ -73,12 +73,8 @@ def _refuse(constant: str) -> None:
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
 FIVELINK_SEED_BANDWIDTH = 6.0
 #: fivelink's linear observer target (every link's pitch measured). Where the certified
-#: rate stalls (kappa 1e6) depends on the BLAS kernels' rounding: at 0.10-0.11 on one
-#: machine (stationary joint steps at 0.104-0.108; a target of 0.1 met or missed by the
-#: last iterations), and at 0.2177 after 14 iterations with OpenBLAS's Haswell kernels
-#: (its choice on an AMD Zen 5 machine, or OPENBLAS_CORETYPE=Haswell), where SkylakeX
-#: kernels reach 0.147 in 9. 0.25 lies above every stall seen: reached in 9 iterations
-#: on both kernels of that machine (0.247 and 0.209).
+#: rate stalls (kappa 1e6) depends on the BLAS kernels' rounding, between 0.10 and 0.22
+#: on the kernels seen; 0.25 lies above every stall seen.
 FIVELINK_OBSERVER_TARGET = 0.25
 
 
@@ -415,7 +411,7 @@ def test_biped3d_trace_rate_descent_certifies_its_bound(biped3d: tuple, tmp_path
 
     model, orbit, lin = biped3d
     # tol 1e-6 keeps the six steps within the fixture's mesh: the final Jacobian is not
-    # re-prepared (23 s of suite time; the re-prepare runs in every bench.design design)
+    # re-prepared here (the re-prepare runs in every bench.design design)
     options = ControllerOptions(method="trace", bfgs_evaluations=6, kappa=900.0, tol=1e-6)
     result = synthesize_controller(lin, orbit, options)
     assert result.method == "trace"

@@ -8,8 +8,8 @@ true Jacobian with its collocation error estimate (:class:`synth.design.tracking
 
 *Gauge*: ``H -> T H`` leaves the closed loop unchanged, so the BMI moves only
 ``Delta H`` orthogonal to the gauge orbit at the start, ``Delta H H^T = 0``
-(:func:`gauge_fixed_basis`; 18 of biped3d's 54 directions), and ``effective_parameters``
-reports its size.
+(:func:`gauge_fixed_basis`; ``m (n_q - m)`` of the ``m n_q`` entries of ``H``), and
+``effective_parameters`` reports its size.
 
 *Start*: ``H = B^T`` (xi0) or, with ``outputs``, xi0 with some rows measuring other
 coordinates (:func:`structured_outputs`, e.g. torso pitch and roll held by the stance
@@ -299,10 +299,11 @@ def regauged_outputs(
 
     ``H -> T H`` changes nothing (see :func:`gauge_fixed_basis`), but the slice
     ``H_start + Delta H`` reaches row spaces far from the start's only with large
-    ``Delta H``: BFGS ended at entries of ~5e3 on biped3d, at which the CVODES
-    reference route stalled. ``T_v = G_v^(1/2) (H_v H_v^T)^(-1/2)``, ``G_v`` the
-    start's Gram, keeps the row space of ``H_v`` and restores the start's scale; for
-    mirrored domains ``T`` commutes with the mirror.
+    ``Delta H``, and a long BFGS run ends at entries of ``H`` large enough to make the
+    closed loop stiff for the CVODES reference route.
+    ``T_v = G_v^(1/2) (H_v H_v^T)^(-1/2)``, ``G_v`` the start's Gram, keeps the row
+    space of ``H_v`` and restores the start's scale; for mirrored domains ``T``
+    commutes with the mirror.
 
     Args:
         xi: ``vec H_v`` (column-major) of each domain, ``(n_u * n_q,)``.

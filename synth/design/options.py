@@ -59,9 +59,9 @@ CONTROLLER_TARGET = 0.6
 OBSERVER_TARGET = 1e-5
 OBSERVER_TARGET_NO_YAW = 1e-3
 #: The largest ``||du/dx||_2`` over the orbit may grow to this multiple of its initial
-#: value. A descent on rho alone makes the decoupling matrix nearly singular: the gain
-#: grew 47x on biped3d, and the first-order model was then off by 1e-2 at
-#: ``||Delta|| = 1e-4``. Three times the 20 ms-settling feedback of xi_0 stays physical.
+#: value. A descent on rho alone drives the decoupling matrix towards singular, where the
+#: feedback grows without bound and the first-order model of a step no longer holds;
+#: three times the feedback of xi_0 (the paper's 20 ms settling) stays physical.
 FEEDBACK_GAIN_FACTOR = 3.0
 #: Stage gains entering the linearized feedback constraint (the largest ones). A fixed
 #: count keeps one cached DPP problem; the accept check guards all the other stages.
@@ -69,8 +69,9 @@ FEEDBACK_ROWS = 16
 #: The linearized constraint aims this fraction below the cap, so that the linearization
 #: error of ``sigma_max`` seldom pushes a trial over it.
 FEEDBACK_LINEAR_MARGIN = 0.02
-#: Bandwidth (rad/s) of the unstable high-gain seed observer (rho(A22) 151 on biped3d's
-#: orbit with the 15 IMU angles; 4.6e-3 at 20 rad/s).
+#: Bandwidth (rad/s) of the high-gain seed observer the synthesis starts from; on
+#: biped3d's orbit with the 15 IMU angles this seed is unstable (``rho(A22) > 1``), and
+#: the synthesis, not the seed's bandwidth, makes the observer converge.
 SEED_BANDWIDTH = 10.0
 #: The nonlinear observer test (:func:`~synth.design.observer.estimation_error_test`),
 #: from the paper's 90 % velocity-estimate error in both directions (0.1x and 1.9x): the
@@ -83,17 +84,18 @@ OBSERVER_TEST_STEPS = 100
 #: The observer gains the synthesis moves: ``"channels"``, the per-channel high-gain
 #: family ``L0 = [C+ diag(a); C+ diag(b)]`` (2 zeta parameters,
 #: :func:`~synth.control.observer.high_gain_directions`), or ``"full"``, every entry of
-#: ``L0`` (the paper's eta). On biped3d from the 10 rad/s seed (rho(A22) 151) both reach
-#: a small linear rate, but the full L0 gets there with gains that fail from the paper's
-#: start: with the trace method (rho 8.7e-4) the error grew 1.7 -> 3.0 over step 1 and the
-#: robot fell in step 2; a descent on the norm of the error flow (rho 5e-8) lost contact
-#: at 0.23 s. The channel family (BMI, 6 iterations, rho 2.4e-6) cut it 270x in step 1.
+#: ``L0`` (the paper's eta). Both reach a small linear rate from the seed, but a small
+#: ``rho(A22)`` bounds only the linearized error: the full ``L0`` gets there with gains
+#: whose nonlinear estimation error, from the paper's 90 % velocity error, can grow over
+#: the first step, while the channel family keeps each measured channel's correction
+#: its own (:func:`~synth.design.observer.estimation_error_test` decides).
 OBSERVER_STRUCTURES = ("channels", "full")
 #: A failed nonlinear test continues the synthesis towards a target this much lower.
 CONTINUATION_FACTOR = 0.1
-#: Collocation tolerance of the design's linearization. At 1e-8 biped3d's A is within
-#: 1.4e-9 of CVODES at 1e-12 (bench/poincare.py), far below the 1e-6 agreement the
-#: reference check asks of the final spectral radius, at a third of the steps of 1e-10.
+#: Collocation tolerance of the design's linearization: the error it leaves in ``A``
+#: (against CVODES, ``bench/poincare.py``) stays far below the ``REFERENCE_RTOL``
+#: agreement the reference check asks of the final spectral radius, on a coarser mesh
+#: than a tighter tolerance needs.
 DESIGN_COLLOCATION_TOL = 1e-8
 #: Clarabel options of the design's BMI steps: the engine's with tighter tolerances. The
 #: engine rechecks the trust region ``||Delta||^2 <= r^2`` to 1e-6 relative; with the
@@ -107,9 +109,9 @@ DESIGN_SOLVER_OPTIONS: Mapping[str, Any] = {
 #: controller's ``KAPPA``; ``sqrt(1e6)`` = 1000x growth of the estimation error at most.
 OBSERVER_KAPPA = 1e6
 #: Largest extrapolation of an accepted BMI step along its direction
-#: (:func:`~synth.synthesis.iteration.iterate`): six doublings. On biped3d's observer
-#: from the 10 rad/s seed, 19 iterations took rho(A22) from 125 to 0.0017 with it
-#: (1.12 after the first), to 0.042 without.
+#: (:func:`~synth.synthesis.iteration.iterate`): six doublings. Far from a solution the
+#: true map often keeps improving well beyond the trust region, and each doubling costs
+#: one true Jacobian, not a bisection of SDPs.
 MAX_STEP_SCALE = 64.0
 #: The final spectral radius must agree with the CVODES reference route to this
 #: (relative): the collocation error bound (DESIGN_COLLOCATION_TOL) times the
@@ -154,9 +156,9 @@ class ControllerOptions:
         seed: Seed of the perturbations.
         amplification_cap: Screening only: largest entry of ``A11`` its end points may
             have (``None``: no cap). The screening minimises rho, which bounds the decay,
-            not the transient; on biped3d a screened xi with rho 0.207 had entries of
-            2254 and lost contact from 1e-3 off the orbit. The BMI bounds the transient
-            by ``kappa`` instead.
+            not the transient: a screened xi may have a small rho and large entries of
+            ``A11``, whose transient carries a walk off the orbit from small offsets. The
+            BMI bounds the transient by ``kappa`` instead.
         max_step_scale: Largest extrapolation of an accepted BMI step along its
             direction (1: the plain trust-region step).
         settling_time: Output dynamics of the designed controller, the 2 % settling

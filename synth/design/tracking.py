@@ -55,7 +55,7 @@ Progress = Callable[[str], None]
 Objective = Callable[[FloatArray], tuple[float, FloatArray]]
 
 #: The BFGS methods print a progress line every this many evaluations (each is one true
-#: Jacobian with its sensitivities, 0.04-0.1 s on biped3d).
+#: Jacobian with its sensitivities).
 BFGS_PROGRESS_EVERY = 25
 
 

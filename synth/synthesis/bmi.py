@@ -195,8 +195,7 @@ def lmi_matrix(A_bar: ArrayLike, W: ArrayLike, rate: float) -> FloatArray:
 def sensitivity_basis(dA: ArrayLike, rtol: float = SENSITIVITY_RTOL) -> FloatArray:
     """Orthonormal basis ``N`` ``(p, r)`` of the directions that change ``sum Delta_k dA_k``.
 
-    The complement (``dA`` contracted with it vanishes) is the gauge. For biped3d's
-    ``A11``, 36 of the 54 directions of ``xi`` are gauge directions.
+    The complement (``dA`` contracted with it vanishes) is the gauge.
 
     Args:
         dA: Sensitivities ``(p, n, n)``.

@@ -63,13 +63,11 @@ ARMIJO = 1e-4
 #: Weak Wolfe curvature constant (Lewis & Overton: 0.5).
 WOLFE = 0.5
 #: Weight ``w`` of the transient penalty ``w log(T / cap)`` against ``rho``: exact once
-#: it exceeds the constraint's multiplier. On biped3d (cap 30) the bounded minimum had
-#: ``T`` 29.993 with ``w = 1``: the cap holds.
+#: it exceeds the constraint's multiplier.
 TRANSIENT_PENALTY_WEIGHT = 1.0
-#: Where it is not (a gait whose multiplier is larger: biped3d's clearance-and-friction
-#: gait ended at T 37.9 over the cap 30 with ``w = 1``), the design restarts from the
-#: minimum found with the weight times ``TRANSIENT_PENALTY_GROWTH``, at most
-#: ``TRANSIENT_PENALTY_RAISES`` times.
+#: Where it is not (a gait whose multiplier is larger, so that the minimum ends over the
+#: cap), the design restarts from the minimum found with the weight times
+#: ``TRANSIENT_PENALTY_GROWTH``, at most ``TRANSIENT_PENALTY_RAISES`` times.
 TRANSIENT_PENALTY_GROWTH = 10.0
 TRANSIENT_PENALTY_RAISES = 2
 #: A bounded minimum ends on the cap's kink or just past it (the line search brackets
@@ -77,7 +75,7 @@ TRANSIENT_PENALTY_RAISES = 2
 TRANSIENT_CAP_RTOL = 1e-3
 #: Horizon ``K`` of the penalised transient, in steps of the map: ``rho^K`` stays finite
 #: in floating point for ``rho < 1e6``, and a stable design with ``rho <= 0.9`` reaches
-#: its largest power norm well before (biped3d: at k = 1 or 2).
+#: its largest power norm well before.
 TRANSIENT_HORIZON = 50
 #: Bracketing steps of one line search before it gives up.
 LINE_SEARCH_STEPS = 30
