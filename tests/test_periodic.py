@@ -43,7 +43,7 @@ from synth.synthesis import (
     smallest_rate,
 )
 from synth.synthesis.bmi import CHECK_RTOL, KAPPA
-from synth.synthesis.periodic import RATE_ATOL
+from synth.synthesis.periodic import RATE_ATOL, SOLVE_TIGHTENING
 from tests.tolerances import PERIODIC_DARE_RTOL, PERIODIC_SDP_RTOL
 
 SEED = 20260335
@@ -212,8 +212,9 @@ def test_region_radius_matches_its_closed_form() -> None:
     I3 = np.eye(3)
     rate, beta = 0.5, 0.2
     res = periodic_lmi([a, a], [I3, I3], rate, beta_max=beta)
-    assert res.radius == pytest.approx(beta / (1.5 - rate), rel=PERIODIC_SDP_RTOL)
-    assert res.input_gain == pytest.approx(1.5 - rate, rel=PERIODIC_SDP_RTOL)
+    solved = rate * (1.0 - SOLVE_TIGHTENING)  # the SDP's rate: certified with room to spare
+    assert res.radius == pytest.approx(beta / (1.5 - solved), rel=PERIODIC_SDP_RTOL)
+    assert res.input_gain == pytest.approx(1.5 - solved, rel=PERIODIC_SDP_RTOL)
     assert_certificate([a, a], [I3, I3], res)
 
 

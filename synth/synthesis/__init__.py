@@ -21,6 +21,10 @@ Jacobians of an orbit is :mod:`synth.design`. The subpackage offers:
   it by BFGS (:mod:`synth.synthesis.nonsmooth`).
 * :func:`certify`: Theorem 2's convex-hull LP and a direct Lyapunov check of the true
   final Jacobian. It returns a :class:`Certificate`.
+* :func:`periodic_lqr`, :func:`periodic_lmi`, :func:`smallest_rate`: state feedback for a
+  periodic discrete-time system (a biped's step-to-step updates): the periodic Riccati
+  baseline and an LMI design certifying a rate, a transient bound and an input-bound
+  region, rechecked in numpy (:mod:`synth.synthesis.periodic`).
 * :mod:`synth.synthesis.settings`: the transient cap ``KAPPA`` and the default solver
   options, importable without a solver.
 

@@ -149,6 +149,11 @@ MAX_SWEEPS = 10_000
 #: for strict ``> 0`` above Clarabel's 1e-8 feasibility tolerance, so that a solution
 #: within the solver's accuracy is still exactly feasible.
 LMI_MARGIN = 1e-7
+#: The SDPs are solved at a rate and a cap this much (relative) tighter than the ones
+#: certified: Clarabel's tolerances are relative to the data's scale (``W`` up to
+#: ``kappa``), so a solution at the very edge can miss the nominal inequality by ~1e-5
+#: relative; solving tighter leaves the numpy recheck at the nominal values room to pass.
+SOLVE_TIGHTENING = 1e-4
 #: Bisection on the rate per step stops when the feasible and infeasible ends are this
 #: close: rates live in ``(0, 1]`` and a step-to-step factor 1e-3 apart is the same design.
 RATE_ATOL = 1e-3
@@ -748,6 +753,7 @@ def _design_problem(
 ) -> _Design:
     """Rate LMI, ``I <= W <= kappa I`` and the objective (module docstring)."""
     N = len(Ar)
+    kappa = kappa * (1.0 - SOLVE_TIGHTENING)
     c = cp.Parameter(nonneg=True, name="rate_squared")
     W = [
         cp.Variable((a.shape[1], a.shape[1]), symmetric=True, name=f"W{d}")
@@ -807,9 +813,10 @@ def _rate_problem(Ar: list[FloatArray], Br: list[FloatArray], kappa: float) -> _
     ]
     constraints = []
     projections = []
+    cap = kappa * (1.0 - SOLVE_TIGHTENING)
     for d in range(N):
         n = Ar[d].shape[1]
-        constraints += [W[d] >> np.eye(n), kappa * np.eye(n) - W[d] >> 0]
+        constraints += [W[d] >> np.eye(n), cap * np.eye(n) - W[d] >> 0]
         Bp = scipy.linalg.null_space(Br[d].T) if Br[d].shape[1] else np.eye(Ar[d].shape[0])
         if Bp.shape[1] == 0:
             continue  # every direction is actuated: a Y_d exists at any rate
@@ -828,7 +835,7 @@ def _rate_feasible(rp: _RateProblem, rate: float, options: Mapping[str, Any]) ->
     The check: ``I <= W <= kappa I`` (to ``CHECK_RTOL``) and each projected matrix
     exactly positive semidefinite (the imposed margin covers solver round-off).
     """
-    rp.c.value = rate**2
+    rp.c.value = (rate * (1.0 - SOLVE_TIGHTENING)) ** 2
     if not _solve(rp.problem, options):
         return False
     Ws = [_sym(np.asarray(w.value, dtype=float)) for w in rp.W]
@@ -881,7 +888,7 @@ def _certify(
     """
     start = time.perf_counter()
     Ar, Br, Vs = reduced
-    design.c.value = rate**2
+    design.c.value = (rate * (1.0 - SOLVE_TIGHTENING)) ** 2
     if not _solve(design.problem, options):
         raise BMIInfeasible(
             f"periodic LMI infeasible at rate {rate:.6g} with kappa = {kappa:g} "
