@@ -27,7 +27,11 @@ from scipy.optimize import brentq
 from modelgen.compiler import LibrarySource, cached_libraries, cached_library
 from modelgen.errors import BuildError
 from synth.control.observer import IMU_BODIES, MeasurementModel, high_gain_observer
-from synth.control.virtual_constraints import DecouplingSingular, chebyshev_series_function
+from synth.control.virtual_constraints import (
+    DecouplingSingular,
+    VirtualConstraintController,
+    chebyshev_series_function,
+)
 from synth.errors import ContactInfeasible, GuardNotReached
 from synth.gaits.orbit import load_orbit
 from synth.sim.batch import simulate_batch
@@ -530,6 +534,33 @@ def test_batch_returns_failures_in_place() -> None:
     assert isinstance(out[1], ContactInfeasible)
     with pytest.raises(ContactInfeasible):
         simulate_batch(model, None, "stance", x0s)
+
+
+def test_routes_agree_for_a_controller_on_another_slope() -> None:
+    """A controller built for another slope walks that slope on both routes: its
+    parameters are the plant's, in the field and in the contact forces alike."""
+    model = _model("fivelink")
+    orbit = load_orbit(model)
+    ctl = orbit.controller
+    steeper = VirtualConstraintController(
+        model, ctl.curves, ctl.xi, ctl.gains, p=model.default_p + 0.02
+    )
+    _both(model, steeper, orbit.domain, orbit.x0, steps=1)
+
+
+@pytest.mark.parametrize("integrator", ["scipy", "compiled"])
+def test_model_parameters_beside_a_controller_are_refused(integrator: str) -> None:
+    """``p`` is the unforced model's; a controller carries the plant's parameters."""
+    from synth.errors import InvalidInput
+
+    model = _model("fivelink")
+    orbit = load_orbit(model)
+    with pytest.raises(InvalidInput, match="p=") as info:
+        simulate(
+            model, orbit.controller, orbit.domain, orbit.x0, p=model.default_p + 0.02,
+            integrator=integrator,
+        )  # fmt: skip
+    assert "\n" not in str(info.value)
 
 
 def test_compiled_route_needs_a_known_feedback() -> None:

@@ -31,7 +31,8 @@ class Controller(Protocol):
         """Keyword options of :func:`synth.sim.hybrid.simulate` for this feedback.
 
         ``control(domain, t, x)`` (N m, ``(n_u,)``) and/or ``vector_field(domain, t, x)``
-        (the closed-loop ``dx``).
+        (the closed-loop ``dx``), and optionally ``p``: the plant's parameters the field
+        assumes (default the model's), which the contact forces then use too.
         """
         ...
 

@@ -258,14 +258,16 @@ class Observer:
         return {k: o.ravel() for k, o in zip(names, out, strict=True)}
 
     def simulation_options(self) -> dict[str, Any]:
-        """``control`` and ``vector_field`` of :func:`synth.sim.hybrid.simulate` for ``(x, x_hat)``.
+        """``control``, ``vector_field`` and ``p`` of :func:`synth.sim.hybrid.simulate`.
 
-        The plant is driven by ``Gamma(x_hat)``; states are ``(2 n_x,)``.
+        States are ``(x, x_hat)`` ``(2 n_x,)``; the plant is driven by ``Gamma(x_hat)``;
+        ``p`` is the controller's parameters, which the field gives plant and estimate.
         """
         n_x, ctl = self.model.n_x, self.controller
         return {
             "control": lambda d, _t, xa: ctl.control(d, xa[n_x:]),
             "vector_field": lambda d, _t, xa: self.rhs(d, xa),
+            "p": ctl.p,
         }
 
     def rhs(self, domain: str, x_aug: np.ndarray) -> np.ndarray:

@@ -507,13 +507,15 @@ class VirtualConstraintController:
         return fast.run((0,))[0].ravel()
 
     def simulation_options(self) -> dict[str, Any]:
-        """``control`` and ``vector_field`` of :func:`synth.sim.hybrid.simulate`.
+        """``control``, ``vector_field`` and ``p`` of :func:`synth.sim.hybrid.simulate`.
 
-        The vector field is the compiled closed loop; states are ``(n_x,)``.
+        The vector field is the compiled closed loop; states are ``(n_x,)``. ``p`` is the
+        plant's parameters the field assumes (this controller's).
         """
         return {
             "control": lambda d, _t, x: self.control(d, x),
             "vector_field": lambda d, _t, x: self.rhs(d, x),
+            "p": self.p,
         }
 
     def _check(self, domain: str, x: np.ndarray, decoupling: np.ndarray) -> None:

@@ -764,7 +764,11 @@ def simulate(
             faster); it must agree with ``control``. With a vector field the state may be
             augmented, ``x = (x_plant, x_hat)`` ``(2 n_x,)``: guard and contact forces
             use the plant part, and the impact map resets both (paper eq. 5).
-        p: Model parameters ``(slope,)`` rad; ``None`` for the model's default.
+        p: Parameters ``(slope,)`` rad of the unforced model or of the plant an explicit
+            ``control`` / ``vector_field`` drives; ``None`` for the model's default. With
+            a controller the plant's parameters are the controller's own (its
+            ``simulation_options``' ``p``), the same on both routes, and ``p`` must be
+            ``None``.
         steps: Number of impacts to simulate (>= 1).
         t0: Initial time, s.
         t_max_step: Largest integrator step, s (``solve_ivp``'s ``max_step``); bounds how
@@ -803,6 +807,7 @@ def simulate(
         FootScuff: Tangential or grazing touchdown in the impact region.
         ContactInfeasible: Negative normal force, friction exceeded, or a bad impulse.
         IntegrationFailed: The integrator failed.
+        InvalidInput: Bad input, e.g. ``p`` beside a controller.
     """
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
@@ -810,6 +815,11 @@ def simulate(
     if integrator not in INTEGRATORS:
         routes = ", ".join(map(repr, INTEGRATORS))
         raise InvalidInput(f"integrator must be one of {routes}, got {integrator!r}")
+    if controller is not None and p is not None:
+        raise InvalidInput(
+            f"{model.name}: simulate(p=...) sets the unforced model's parameters; a "
+            f"{type(controller).__name__} carries the plant's (build it with p=...)"
+        )
     explicit = control is not None or vector_field is not None
     pushes = tuple(disturbances)
     for push in pushes:  # bad input is reported before anything runs
@@ -841,6 +851,7 @@ def simulate(
         feedback = controller.simulation_options()
         control = feedback["control"] if control is None else control
         vector_field = feedback["vector_field"] if vector_field is None else vector_field
+        p = feedback.get("p")  # the plant's parameters, as the compiled loop's
     x = np.asarray(x0, dtype=float)
     sizes = (model.n_x, 2 * model.n_x) if vector_field is not None else (model.n_x,)
     if x.shape not in [(k,) for k in sizes]:
