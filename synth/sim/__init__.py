@@ -2,6 +2,9 @@
 
 - :mod:`synth.sim.hybrid`: ``simulate`` over the domains of a generated model, and the
   one-line errors of :mod:`synth.errors` when the walk fails.
+- :mod:`synth.sim.routes`: the two routes that integrate a continuous phase for it
+  (``solve_ivp``, the reference, and the compiled stepper), chosen once per call.
+- :mod:`synth.sim.contact`: the stance-foot contact checks and statistics of a step.
 - :mod:`synth.sim.records`: what a run returns: the ``Simulation`` and its per-step
   records (impact time, clearance, normal force, friction ratio, dense trajectory).
 - :mod:`synth.sim.batch`: ``simulate_batch``, many simulations on threads.

@@ -12,15 +12,13 @@ requested number of steps, recording a :class:`~synth.sim.records.StepRecord` pe
 (the value types of a run are in :mod:`synth.sim.records`; many runs on threads,
 :func:`~synth.sim.batch.simulate_batch`, in :mod:`synth.sim.batch`).
 
-Why one long module: it is one event loop, and the rules below (what an impact is, the
-hysteresis, how events are located, which errors) are stated beside the code that
-implements them, which both integration routes share.
-
-Two routes integrate a continuous phase, with the same steps up to round-off: the
-compiled one (:mod:`synth.sim.stepper`: scipy's DOP853 ported to C with the loop's field,
-one C call per segment, contact samples probed in one batch) and the reference,
-``scipy.integrate.solve_ivp`` calling the field from Python. Everything below (events,
-their location, impacts, checks, errors) is this module's Python, shared by both.
+This module is the event loop: the rules below (what an impact is, the hysteresis, how
+events are located, which errors) are stated beside the code that implements them. Two
+routes integrate a continuous phase, with the same steps up to round-off
+(:mod:`synth.sim.routes`: ``solve_ivp`` calling the field from Python, the reference, and
+scipy's DOP853 ported to C with the loop's field, :mod:`synth.sim.stepper`); one is
+chosen per call, and everything here runs the same on both. The stance-foot contact
+checks of a segment are :mod:`synth.sim.contact`'s.
 
 The guard and how an impact is recognised
 -----------------------------------------
@@ -36,13 +34,11 @@ rate. An *impact* is a downward crossing ``s = 0, sigma < 0`` that satisfies bot
    (the compass) pass the swing foot through the ground near mid-stance -- with both
    legs together ``s = 0`` identically, so unless the stance leg is exactly normal to
    the ground when the legs cross, the swing foot passes below the ground just before
-   (behind the stance foot) or just after (at most a few cm ahead) the crossing: 3.6 mm
-   deep for 0.09 s in the stable 3 deg compass gait, 0.09 mm in the unstable one. Like
-   Goswami, Thuilot & Espiau (1998) and McGeer (1990), this unavoidable scuffing of a
-   kneeless model is ignored: such crossings are recorded in
-   ``StepRecord.ground_crossings`` and the integration continues (``min_clearance``
-   shows the depth). Only a *downward* crossing can be an impact; the foot coming back
-   up through the ground is never one.
+   (behind the stance foot) or just after (a little ahead) the crossing. Like Goswami,
+   Thuilot & Espiau (1998) and McGeer (1990), this unavoidable scuffing of a kneeless
+   model is ignored: such crossings are recorded in ``StepRecord.ground_crossings`` and
+   the integration continues (``min_clearance`` shows the depth). Only a *downward*
+   crossing can be an impact; the foot coming back up through the ground is never one.
 2. **Minimum time.** Events within ``min_time`` of the start of the step are ignored
    (default 1 ms). We chose a minimum time over "the foot must first move up" because
    the post-impact ``s`` is zero only to round-off and its sign is arbitrary; rule 1
@@ -52,16 +48,16 @@ rate. An *impact* is a downward crossing ``s = 0, sigma < 0`` that satisfies bot
 Crossings are found by ``solve_ivp``'s event detection (sign change of ``s`` between
 integrator steps, terminal; the compiled route tests the same signs in C and solves for
 the root with solve_ivp's tolerances) and then located to ``EVENT_XTOL = 1e-13`` s by
-Brent's method on ``s`` along the dense interpolant of that integrator step
-(``scipy.optimize.brentq``; on the compiled route the stepper's C version with the same
-convergence test, :meth:`synth.sim.stepper.CompiledLoop.event_root`), so the impact time
-does not depend on the output grid or ``t_max_step``. A crossing that
-is not an impact stops the integration too, which restarts there (from the dense
-interpolant) with the foot counted as *below* the ground: it is *above* again, and
-downward crossings are watched again, only once ``s > LIFT_OFF_HEIGHT = 1e-10`` m. This
-hysteresis keeps round-off from chattering where ``s`` is zero identically (compass legs
-together) and also applies at the start of a step: a step that starts on the ground
-(``s <= LIFT_OFF_HEIGHT``, as after every impact) watches for impacts only after lift-off.
+Brent's method on ``s`` along the dense interpolant of that integrator step (the route's
+:meth:`~synth.sim.routes.Route.event_root`: ``scipy.optimize.brentq``, or its C version
+with the same convergence test), so the impact time does not depend on the output grid
+or ``t_max_step``. A crossing that is not an impact stops the integration too, which
+restarts there (from the dense interpolant) with the foot counted as *below* the ground:
+it is *above* again, and downward crossings are watched again, only once ``s >
+LIFT_OFF_HEIGHT = 1e-10`` m. This hysteresis keeps round-off from chattering where ``s``
+is zero identically (compass legs together) and also applies at the start of a step: a
+step that starts on the ground (``s <= LIFT_OFF_HEIGHT``, as after every impact) watches
+for impacts only after lift-off.
 Local minima of ``s`` (``sigma`` crossing zero upward, watched while above) are detected
 the same way: they give the mid-step clearance exactly, catch tangential touches, and
 catch a dip below the ground that starts and ends inside one integrator step (then the
@@ -74,10 +70,8 @@ reaches the ground in the impact region with ``sigma >= 0``: a tangential touch 
 (stance-foot normal force negative, ``|F_t| > mu F_n``, or an impact impulse outside the
 friction cone or not pushing), ``IntegrationFailed``.
 
-Contact forces (and the torques, ``StepRecord.max_torque``) are sampled at the
-integrator's mesh points and, inside the steps longer than ``sample_dt``, on the dense
-output at a uniform grid of that spacing: no two samples are further apart than
-``sample_dt``. The first violation is located by ``brentq`` between samples.
+Contact forces (and the torques, ``StepRecord.max_torque``) are sampled no further apart
+than ``sample_dt`` on every segment, pushes included (:mod:`synth.sim.contact`).
 Units: s, rad, m, N, N s. Shapes: ``x`` ``(n_x,)``, ``u`` ``(n_u,)``.
 """
 
@@ -89,29 +83,23 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from modelgen.runtime import GeneratedModel
 from synth.control.feedback import Controller, require_model
-from synth.errors import (
-    ContactInfeasible,
-    FootScuff,
-    GuardNotReached,
-    IntegrationFailed,
-    InvalidInput,
-    SynthError,
-)
-from synth.sim.disturbance import (
-    Disturbance,
-    check_point,
-    push_acceleration,
-    push_forces,
-    push_points,
-    switch_times,
-)
+from synth.errors import FootScuff, GuardNotReached, IntegrationFailed, InvalidInput
+from synth.sim.contact import ContactCheck, ContactStatistics, contact_sample_times
+from synth.sim.disturbance import Disturbance, check_point, push_forces, push_points, switch_times
 from synth.sim.records import DenseTrajectory, Simulation, StepRecord
-from synth.sim.stepper import EVENT, STEP_TOO_SMALL, compiled_loop
+from synth.sim.routes import (
+    INTEGRATORS,
+    Control,
+    GroundEvent,
+    IntegrationSettings,
+    PythonLoop,
+    Route,
+    VectorField,
+    route_choice,
+)
 
 __all__ = [
     "EVENT_XTOL",
@@ -126,19 +114,9 @@ __all__ = [
 ]
 
 Array = np.ndarray
-#: The routes of :func:`simulate` (its ``integrator``).
-INTEGRATORS = ("auto", "compiled", "scipy")
-#: Closed-loop input: ``control(domain, t, x) -> u`` (``(n_u,)``, N m) or ``None`` (no input).
-Control = Callable[[str, float, Array], Any]
-#: A compiled closed-loop field ``(domain, t, x) -> dx``, used instead of the model's
-#: dynamics plus ``control`` when given (``control`` still gives the contact forces).
-VectorField = Callable[[str, float, Array], Array]
 
 #: Absolute tolerance (s) of Brent's method on event times along the dense interpolant.
 EVENT_XTOL = 1e-13
-#: solve_ivp's own event tolerance (xtol = rtol = 4 EPS), used the same way on the
-#: compiled route before the refinement to ``EVENT_XTOL``.
-SCIPY_EVENT_TOL = 4 * float(np.finfo(float).eps)
 #: Hysteresis of the ground events (m): after a crossing of s = 0 that is not an impact,
 #: the foot counts as above the ground again only once s > LIFT_OFF_HEIGHT; far above
 #: the round-off of s (~1e-16 m), far below any physical clearance.
@@ -148,9 +126,6 @@ LIFT_OFF_HEIGHT = 1e-10
 _RESTART_SKIP = 1e-9
 #: Safety bound on integration restarts within one step (ignored crossings and minima).
 _MAX_SEGMENTS = 2000
-#: Fractions of a segment whose integrator failed that are integrated again, in turn,
-#: for the contact check the failure skipped (:meth:`_StepSimulator.contact_before_failure`).
-FAILED_SEGMENT_FRACTIONS = (0.99, 0.9, 0.5)
 
 
 # ---------------------------------------------------------------------- helpers
@@ -174,23 +149,6 @@ def swing_foot_ahead(model: GeneratedModel, domain: str, x: Any) -> float:
     return float(pts[d["swing"]][1] - pts[d["stance"]][1])
 
 
-class _Guard:
-    """``model.guard`` with a one-entry cache (solve_ivp calls each event separately)."""
-
-    def __init__(self, model: GeneratedModel, domain: str) -> None:
-        self.model, self.domain = model, domain
-        self._key: bytes | None = None
-        self._val = (0.0, 0.0)
-
-    def __call__(self, x: Array) -> tuple[float, float]:
-        plant = np.asarray(x, dtype=float)[: self.model.n_x]  # augmented: (x, x_hat)
-        key = plant.tobytes()
-        if key != self._key:
-            self._val = self.model.guard(self.domain, plant)
-            self._key = key
-        return self._val
-
-
 def _root(
     f: Callable[[float], float], solve: Callable[[float, float], float], a: float, b: float,
     guess: float,
@@ -212,32 +170,13 @@ def _root(
     return guess  # no sign change visible on the interpolant: keep solve_ivp's estimate
 
 
-@dataclass(frozen=True)
-class _GroundEvent:
-    """A ground event ``guard(x)[which] - offset`` (``which`` 0: s, 1: sigma).
-
-    Terminal, crossing in ``direction``: a ``solve_ivp`` event, and what the compiled
-    route's C root finder needs to evaluate it itself.
-    """
-
-    guard: Callable[[Array], tuple[float, float]]
-    which: int
-    offset: float
-    direction: int
-    terminal: bool = True
-
-    def __call__(self, t: float, x: Array) -> float:
-        return self.guard(x)[self.which] - self.offset
-
-
 @dataclass
 class _Options:
     control: Control | None
     vector_field: VectorField | None
     p: Any
-    t_max_step: float
-    rtol: float
-    atol: float
+    #: The route of a domain's step (:func:`synth.sim.routes.route_choice`).
+    route: Callable[[PythonLoop], Route]
     max_step_time: float
     mu: float | None
     min_step_length: float | None
@@ -245,46 +184,7 @@ class _Options:
     min_impact_speed: float
     graze_tol: float
     sample_dt: float | None
-    #: Compiled stepper of a domain (``None``: the scipy route).
-    loop: Callable[[str], Any] | None
     disturbances: tuple[Disturbance, ...]
-
-
-@dataclass(frozen=True)
-class _Segment:
-    """One integration segment, from either route: what :meth:`_StepSimulator.run` reads.
-
-    ``t``: mesh (step starts, then the time reached); ``sol``: callable dense output
-    with ``ts``; ``last``: the dense output of the last step (``t_min``, ``t_max``).
-    """
-
-    status: int  # 0 end reached, 1 terminal event, < 0 failure
-    message: str
-    t: Array
-    y_last: Array
-    t_events: list[Array]
-    sol: Any
-    last: Any
-
-
-def contact_sample_times(
-    mesh: Array, a: float, b: float, t0: float, sample_dt: float | None
-) -> Array:
-    """Sorted times (s) of the contact checks on ``[a, b]`` of a step that began at ``t0``.
-
-    ``mesh`` ``(k,)``: the integrator's mesh (step starts, then the last time reached).
-    The samples are ``a``, ``b``, the mesh inside, and the grid ``t0 + j sample_dt``
-    inside the mesh intervals longer than ``sample_dt`` (elsewhere the mesh is denser),
-    so no gap exceeds ``sample_dt``; ``None``: the mesh and the ends only.
-    """
-    parts = [mesh[(mesh >= a) & (mesh <= b)], np.array([a, b], dtype=float)]
-    if sample_dt is not None and mesh.size > 1:
-        k0 = int(np.ceil((a - t0) / sample_dt))
-        k1 = int(np.floor((b - t0) / sample_dt))
-        grid = t0 + np.arange(max(k0, 0), k1 + 1) * sample_dt
-        j = np.clip(np.searchsorted(mesh, grid, side="right") - 1, 0, mesh.size - 2)
-        parts.append(grid[mesh[j + 1] - mesh[j] > sample_dt])
-    return np.unique(np.clip(np.concatenate(parts), a, b))
 
 
 class _StepSimulator:
@@ -292,234 +192,20 @@ class _StepSimulator:
 
     def __init__(self, model: GeneratedModel, domain: str, opts: _Options) -> None:
         self.model, self.domain, self.o = model, domain, opts
-        self.loop = None if opts.loop is None else opts.loop(domain)
-        self.guard: Callable[[Array], tuple[float, float]] = (
-            _Guard(model, domain) if self.loop is None else self.loop.guard
-        )
-        self.points = push_points(opts.disturbances)
-        axes = list(model.meta.get("translation_axes", []))
-        self.normal_axis = axes.index("z") if "z" in axes else len(axes) - 1
-
-    # -- model pieces
-    def u(self, t: float, x: Array) -> Any:
-        return None if self.o.control is None else self.o.control(self.domain, t, x)
-
-    def rhs(self, t: float, x: Array, forces: Array) -> Array:
-        """Closed-loop field plus the push ``forces`` ``(3 k,)`` N on ``points``."""
-        if self.o.vector_field is not None:
-            dx = np.array(self.o.vector_field(self.domain, t, x), dtype=float)
-        else:
-            dx = np.asarray(self.model.dynamics(self.domain, x, self.u(t, x), self.o.p))
-        if np.any(forces):
-            n = self.model.n_q
-            dx = dx.copy()
-            dx[n : 2 * n] += push_acceleration(self.model, self.domain, x[:n], self.points, forces)
-        return dx
+        points = push_points(opts.disturbances)
+        loop = PythonLoop(model, domain, opts.control, opts.vector_field, opts.p, points)
+        self.route, self.points = opts.route(loop), points
+        self.guard = self.route.guard
+        self.contact = ContactCheck(self.route, loop, opts.mu, opts.sample_dt, EVENT_XTOL)
 
     def ahead(self, x: Array) -> bool:
         if self.o.min_step_length is None:
             return True
         return swing_foot_ahead(self.model, self.domain, x) > self.o.min_step_length
 
-    def contact(self, t: float, x: Array, forces: Array) -> tuple[float, float, float]:
-        """(normal force N, tangential force magnitude N) on the stance foot, max |u| N m.
-
-        Under push ``forces`` ``(3 k,)`` N the accelerations include the pushes and the
-        ground reaction (Newton's law for the whole robot) excludes their total.
-        """
-        model, n = self.model, self.model.n_q
-        u = self.u(t, x)
-        if not np.any(forces):
-            F = model.grf(self.domain, x[: model.n_x], u, self.o.p)
-        else:
-            q, dq = x[:n], x[n : 2 * n]
-            ddq = model.ddq(self.domain, q, dq, u, self.o.p)
-            ddq = ddq + push_acceleration(model, self.domain, q, self.points, forces)
-            p = model.default_p if self.o.p is None else self.o.p
-            F = np.asarray(model.casadi[f"grf_{self.domain}"](q, dq, ddq, p)).ravel()
-            F = F - forces.reshape(-1, 3).sum(axis=0)
-        torque = float(np.max(np.abs(u))) if u is not None and np.size(u) else 0.0
-        return float(F[2]), float(np.hypot(F[0], F[1])), torque
-
     def fail(self, cls: type, t: float, problem: str, x: Any = None) -> Exception:
         error: Exception = cls(self.model.name, self.domain, t, problem, x)
         return error
-
-    # -- one integration segment, by either route
-    def segment(
-        self,
-        t_seg: float,
-        t_end: float,
-        x_seg: Array,
-        events: tuple[Any, ...],
-        above: bool,
-        forces: Array,
-    ) -> _Segment:
-        o = self.o
-        if self.loop is None:
-            sol = solve_ivp(
-                lambda t, x: self.rhs(t, x, forces),
-                (t_seg, t_end),
-                x_seg,
-                method="DOP853",
-                dense_output=True,
-                events=events,
-                rtol=o.rtol,
-                atol=o.atol,
-                max_step=o.t_max_step,
-            )
-            last = sol.sol.interpolants[-1] if sol.sol is not None else None
-            return _Segment(
-                sol.status, str(sol.message), sol.t, sol.y[:, -1], sol.t_events, sol.sol, last
-            )
-        seg = self.loop.integrate(
-            t_seg, x_seg, t_end, rtol=o.rtol, atol=o.atol, max_step=o.t_max_step,
-            mode=0 if above else 1, lift=LIFT_OFF_HEIGHT, forces=forces,
-        )  # fmt: skip
-        if seg.status < 0 or seg.steps is None:
-            message = (
-                "Required step size is less than spacing between numbers."
-                if seg.status == STEP_TOO_SMALL
-                else "closed-loop field evaluation failed (non-finite value)"
-            )
-            return _Segment(-1, message, np.array([seg.t]), seg.y, [], None, None)
-        steps = seg.steps
-        t_events = [np.empty(0) for _ in events]
-        y_last = seg.y
-        if seg.status == EVENT:
-            # as solve_ivp: each active event's root on the last step's interpolant
-            # (Brent's method, xtol = rtol = 4 EPS); the earliest ends the segment there.
-            last = steps.last_step()
-            roots = []
-            for k in seg.active:
-                root = self.event_root(
-                    last, events[k], last.t_min, last.t_max, SCIPY_EVENT_TOL, SCIPY_EVENT_TOL
-                )
-                roots.append((root, k))
-            t_hit, k_hit = min(roots)
-            t_events[k_hit] = np.array([t_hit])
-            steps.ts[-1] = t_hit
-            y_last = last(t_hit)
-        status = 1 if seg.status == EVENT else 0
-        return _Segment(status, "", steps.ts, y_last, t_events, steps, steps.last_step())
-
-    # -- ground events along one integrator step's dense output ``interp``
-    def event_value(self, interp: Any, event: _GroundEvent, t: float) -> float:
-        """``event`` at ``t`` (s) on ``interp``: in C on the compiled route."""
-        if self.loop is not None:
-            return float(self.loop.event_value(interp, event.which, event.offset, t))
-        return float(event(t, interp(t)))
-
-    def event_root(
-        self, interp: Any, event: _GroundEvent, a: float, b: float, xtol: float,
-        rtol: float = SCIPY_EVENT_TOL, maxiter: int = 100,
-    ) -> float:  # fmt: skip
-        """A root (s) of ``event`` on ``interp`` in ``[a, b]``.
-
-        ``brentq`` on the scipy route; the same method and convergence test in C on the
-        compiled route.
-        """
-        if self.loop is not None:
-            return float(
-                self.loop.event_root(
-                    interp, event.which, event.offset, a, b, xtol=xtol, rtol=rtol,
-                    maxiter=maxiter,
-                )
-            )  # fmt: skip
-        f = functools.partial(self.event_value, interp, event)
-        return float(brentq(f, a, b, xtol=xtol, rtol=rtol, maxiter=maxiter))
-
-    def contact_samples(
-        self, sol: Any, times: Array, forces: Array
-    ) -> tuple[Array, Array, Array, Array, tuple[int, Exception] | None]:
-        """``(s, F_n, |F_t|, max |u|, singular)`` at ``times`` on the segment's ``sol``.
-
-        ``singular`` is ``(index, error)`` of the first sample where the feedback fails
-        (singular decoupling matrix); the scipy route evaluates no sample after it. The
-        compiled route takes the rows at the mesh from the integration itself.
-        """
-        if self.loop is not None:
-            return self.loop.contact_samples_on(sol, times, forces)
-        rows: list[tuple[float, float, float, float]] = []
-        singular = None
-        for t, x in zip(times, sol(times).T, strict=True):
-            try:
-                n_, t_, u_ = self.contact(t, x, forces)
-            except SynthError as error:  # the feedback's own failure at this sample
-                singular = (len(rows), error)
-                break
-            rows.append((self.guard(x)[0], n_, t_, u_))
-        s, fn, ft, torque = np.array(rows, dtype=float).reshape(-1, 4).T
-        return s, fn, ft, torque, singular
-
-    # -- contact check on one segment
-    def check_contact(
-        self, sol: Any, a: float, b: float, t0: float, stats: dict[str, Any], forces: Array
-    ) -> None:
-        o = self.o
-        times = contact_sample_times(np.asarray(sol.ts, dtype=float), a, b, t0, o.sample_dt)
-        s, fn, ft, torque, singular = self.contact_samples(sol, times, forces)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(fn > 0, ft / fn, np.inf)
-        bad = fn < 0.0
-        if o.mu is not None:
-            bad |= ft > o.mu * fn
-        first_bad = int(np.argmax(bad)) if bad.any() else None
-        if singular is not None and (first_bad is None or singular[0] <= first_bad):
-            raise singular[1]
-        stats["s"].extend(zip(times.tolist(), s.tolist(), strict=False))
-        if first_bad is None:
-            if fn.size:
-                stats["min_fn"] = min(stats["min_fn"], float(fn.min()))
-                stats["max_ratio"] = max(stats["max_ratio"], float(ratio.max()))
-                stats["max_torque"] = max(stats["max_torque"], float(torque.max()))
-            return
-        i = first_bad
-        t = float(times[i])
-        prev = float(times[i - 1]) if i > 0 else None
-        bad_n = bool(fn[i] < 0.0)
-        mu = o.mu if o.mu is not None else 0.0
-
-        def margin(tt: float, normal: bool = bad_n, mu_: float = mu) -> float:
-            n_, t_, _u = self.contact(tt, sol(tt), forces)
-            return n_ if normal else mu_ * n_ - t_
-
-        te = t
-        if prev is not None and margin(prev) > 0.0 > margin(t):
-            te = float(brentq(margin, prev, t, xtol=EVENT_XTOL))
-        if bad_n:
-            msg = (
-                f"stance-foot normal force becomes negative (unilateral contact lost; "
-                f"F_n = {fn[i]:.6g} N at t = {t:.9g} s)"
-            )
-        else:
-            msg = (
-                f"stance-foot friction exceeded: |F_t| > mu F_n with mu = {mu:g} "
-                f"(|F_t| = {ft[i]:.6g} N, F_n = {fn[i]:.6g} N at t = {t:.9g} s)"
-            )
-        raise self.fail(ContactInfeasible, te, msg, sol(te))
-
-    def contact_before_failure(
-        self, t_seg: float, t_fail: float, x_seg: Array, events: tuple[Any, ...], above: bool,
-        t_start: float, stats: dict[str, Any], forces: Array,
-    ) -> None:  # fmt: skip
-        """Raise the contact error that came before an integrator failure at ``t_fail``.
-
-        The contact is checked on a segment's dense output once the segment is done, and
-        a failed segment has none: a walker that slipped or lifted its stance foot and
-        then diverged would be reported as an integrator failure (biped3d after a 75 N
-        lateral push: friction exceeded 0.83 s into the step, the integrator failed at
-        1.02 s). The first of ``FAILED_SEGMENT_FRACTIONS`` of ``[t_seg, t_fail]`` that
-        integrates is checked; nothing is raised when none does or its contact holds.
-        """
-        for fraction in FAILED_SEGMENT_FRACTIONS:
-            t_stop = t_seg + fraction * (t_fail - t_seg)
-            if not t_stop > t_seg:
-                return
-            sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
-            if sol.status >= 0 and sol.sol is not None:
-                self.check_contact(sol.sol, t_seg, float(sol.t[-1]), t_start, stats, forces)
-                return
 
     # -- one step
     def run(self, t_start: float, x_start: Array) -> StepRecord:
@@ -530,9 +216,9 @@ class _StepSimulator:
         # "below" mode (after a crossing that was not an impact, or at a start on the
         # ground): only the return above s = LIFT_OFF_HEIGHT. The hysteresis keeps
         # round-off in s (e.g. s = 0 identically with the legs together) from chattering.
-        ev_down = _GroundEvent(guard, 0, 0.0, -1)
-        ev_min = _GroundEvent(guard, 1, 0.0, 1)
-        ev_up = _GroundEvent(guard, 0, LIFT_OFF_HEIGHT, 1)
+        ev_down = GroundEvent(guard, 0, 0.0, -1)
+        ev_min = GroundEvent(guard, 1, 0.0, 1)
+        ev_up = GroundEvent(guard, 0, LIFT_OFF_HEIGHT, 1)
 
         t_end = t_start + o.max_step_time
         t_seg, x_seg = t_start, np.array(x_start, dtype=float)
@@ -541,7 +227,7 @@ class _StepSimulator:
         mesh: list[float] = []
         crossings: list[float] = []
         minima: list[tuple[float, float]] = []
-        stats: dict[str, Any] = {"min_fn": np.inf, "max_ratio": 0.0, "max_torque": 0.0, "s": []}
+        stats = ContactStatistics()
 
         switches = [t for t in switch_times(o.disturbances) if t_start < t < t_end]
         for _ in range(_MAX_SEGMENTS):
@@ -549,21 +235,21 @@ class _StepSimulator:
             # a segment never straddles a push switch: the field is smooth inside it
             t_stop = min([t for t in switches if t > t_seg] + [t_end])
             forces = push_forces(o.disturbances, self.points, 0.5 * (t_seg + t_stop))
-            sol = self.segment(t_seg, t_stop, x_seg, events, above, forces)
+            sol = self.route.segment(t_seg, t_stop, x_seg, events, above, forces)
             t_last = float(sol.t[-1])
             if sol.status < 0:
-                self.contact_before_failure(
+                self.contact.before_failure(
                     t_seg, t_last, x_seg, events, above, t_start, stats, forces
                 )
                 raise self.fail(IntegrationFailed, t_last, f"integrator: {sol.message}", sol.y_last)
             mesh.extend(sol.t)
             if sol.status == 0 and t_stop < t_end:  # at a push switch: go on from there
-                self.check_contact(sol.sol, t_seg, t_last, t_start, stats, forces)
+                self.contact.check(sol.sol, t_seg, t_last, t_start, stats, forces)
                 pieces.append((t_seg, t_last, sol.sol))
                 t_seg, x_seg = t_last, np.asarray(sol.y_last, dtype=float)
                 continue
             if sol.status == 0:
-                self.check_contact(sol.sol, t_seg, t_last, t_start, stats, forces)
+                self.contact.check(sol.sol, t_seg, t_last, t_start, stats, forces)
                 raise self.fail(
                     GuardNotReached,
                     t_last,
@@ -578,10 +264,10 @@ class _StepSimulator:
             t_hit, k = min(hits)
             ev = events[k]
 
-            s_of = functools.partial(self.event_value, interp, ev_down)
+            s_of = functools.partial(self.route.event_value, interp, ev_down)
             root = _root(
-                functools.partial(self.event_value, interp, ev),
-                functools.partial(self.event_root, interp, ev, xtol=EVENT_XTOL, maxiter=200),
+                functools.partial(self.route.event_value, interp, ev),
+                functools.partial(self.route.event_root, interp, ev, xtol=EVENT_XTOL, maxiter=200),
                 lo_step, hi_step, t_hit,
             )  # fmt: skip
             candidate: float | None = None  # a downward crossing of s = 0
@@ -598,7 +284,7 @@ class _StepSimulator:
                 if s_min < 0.0 < s_of(lo_step):
                     # A dip below the ground that began inside this integrator step: its
                     # downward crossing was invisible at the step ends; locate it.
-                    candidate = self.event_root(interp, ev_down, lo_step, root, EVENT_XTOL)
+                    candidate = self.route.event_root(interp, ev_down, lo_step, root, EVENT_XTOL)
                 else:
                     grazing = (
                         abs(s_min) <= o.graze_tol
@@ -610,7 +296,7 @@ class _StepSimulator:
                 t_next = min(root + skip, hi_step)
                 while (
                     skip < 1e-5
-                    and self.event_value(interp, ev_min, t_next) <= 0.0
+                    and self.route.event_value(interp, ev_min, t_next) <= 0.0
                     and (t_next < hi_step)
                 ):
                     skip *= 10.0
@@ -621,7 +307,7 @@ class _StepSimulator:
                 and self.ahead(interp(candidate))
             )
             end = candidate if impact and candidate is not None else root
-            self.check_contact(sol.sol, t_seg, end, t_start, stats, forces)  # earliest error first
+            self.contact.check(sol.sol, t_seg, end, t_start, stats, forces)  # earliest error first
             if impact and candidate is not None:
                 pieces.append((t_seg, candidate, sol.sol))
                 return self.finish(
@@ -658,7 +344,7 @@ class _StepSimulator:
         mesh: list[float],
         crossings: list[float],
         minima: list[tuple[float, float]],
-        stats: dict[str, Any],
+        stats: ContactStatistics,
     ) -> StepRecord:
         o, model, domain = self.o, self.model, self.domain
         sigma_m = self.guard(x_minus)[1]
@@ -674,23 +360,7 @@ class _StepSimulator:
         if x_minus.size > model.n_x:  # augmented state: the estimate is reset too (eq. 5)
             x_plus = np.concatenate([x_plus, model.impact(domain, x_minus[model.n_x :])[0]])
         impulse = np.asarray(impulse, dtype=float)
-        i_n = float(impulse[self.normal_axis])
-        i_t = float(np.linalg.norm(np.delete(impulse, self.normal_axis)))
-        if i_n <= 0.0:
-            raise self.fail(
-                ContactInfeasible,
-                t_imp,
-                f"impact impulse normal component {i_n:.6g} N s <= 0 (the ground would pull)",
-                x_minus,
-            )
-        if o.mu is not None and i_t > o.mu * i_n:
-            raise self.fail(
-                ContactInfeasible,
-                t_imp,
-                f"impact impulse outside the friction cone: |I_t| = {i_t:.6g} N s > "
-                f"mu I_n = {o.mu:g} * {i_n:.6g} N s",
-                x_minus,
-            )
+        self.contact.check_impulse(impulse, t_imp, x_minus)
         T = t_imp - t_start
         lo, hi = t_start + 0.25 * T, t_start + 0.75 * T
         trajectory = DenseTrajectory(pieces, mesh)
@@ -698,7 +368,7 @@ class _StepSimulator:
         # so the clearance does not depend on the integrator's mesh (samples only add
         # values above it).
         edges = [float(self.guard(trajectory(t))[0]) for t in (lo, hi)]
-        s_mid = [s for t, s in stats["s"] if lo <= t <= hi] + [
+        s_mid = [s for t, s in stats.heights if lo <= t <= hi] + [
             s for t, s in minima if lo <= t <= hi
         ]
         min_clearance = min(s_mid + edges)
@@ -712,9 +382,9 @@ class _StepSimulator:
             x_plus=np.asarray(x_plus, dtype=float).copy(),
             impulse=impulse,
             sigma_minus=float(sigma_m),
-            min_normal_force=float(stats["min_fn"]),
-            max_friction_ratio=float(stats["max_ratio"]),
-            max_torque=float(stats["max_torque"]),
+            min_normal_force=float(stats.min_normal_force),
+            max_friction_ratio=float(stats.max_friction_ratio),
+            max_torque=float(stats.max_torque),
             min_clearance=float(min_clearance),
             ground_crossings=tuple(crossings),
             trajectory=trajectory,
@@ -760,8 +430,8 @@ def simulate(
         control: Closed-loop input ``control(domain, t, x) -> u`` ``(n_u,)`` N m, or
             ``None`` for the open-loop (unforced) model; also used for the contact forces.
         vector_field: Closed-loop field ``(domain, t, x) -> dx`` integrated instead of
-            ``model.dynamics`` with ``control`` (a compiled closed loop is several times
-            faster); it must agree with ``control``. With a vector field the state may be
+            ``model.dynamics`` with ``control`` (e.g. a compiled closed loop, one call a
+            stage); it must agree with ``control``. With a vector field the state may be
             augmented, ``x = (x_plant, x_hat)`` ``(2 n_x,)``: guard and contact forces
             use the plant part, and the impact map resets both (paper eq. 5).
         p: Parameters ``(slope,)`` rad of the unforced model or of the plant an explicit
@@ -789,15 +459,13 @@ def simulate(
         sample_dt: Largest gap (s) between the samples of the contact checks and
             statistics: the integrator's mesh, and a uniform grid of this spacing inside
             the steps longer than it; ``None`` = mesh only.
-        integrator: ``"compiled"``: each continuous phase in one C call
-            (:mod:`synth.sim.stepper`: the same DOP853 with the loop's field compiled in;
-            needs a ``VirtualConstraintController``, an ``Observer`` or no feedback, and no
-            explicit ``control`` / ``vector_field``); ``"scipy"``: ``solve_ivp`` calling
-            the field from Python (the reference route); ``"auto"``: compiled where
-            possible.
+        integrator: The route, :data:`INTEGRATORS` (:func:`synth.sim.routes.route_choice`):
+            ``"scipy"`` (the reference), ``"compiled"`` (a ``VirtualConstraintController``,
+            an ``Observer`` or no feedback, and nothing explicit) or ``"auto"``.
         disturbances: External pushes (:class:`~synth.sim.disturbance.Disturbance`,
             absolute times) on the plant, on either route; the integration stops and
-            restarts at each switch. The contact checks do not include them.
+            restarts at each switch. The contact checks include them: the accelerations
+            carry the pushes, and the ground reaction excludes their force.
 
     Returns:
         A :class:`Simulation` with one :class:`StepRecord` per impact.
@@ -812,41 +480,20 @@ def simulate(
     if steps < 1:
         raise InvalidInput(f"steps must be >= 1, got {steps}")
     require_model(model, controller=controller)
-    if integrator not in INTEGRATORS:
-        routes = ", ".join(map(repr, INTEGRATORS))
-        raise InvalidInput(f"integrator must be one of {routes}, got {integrator!r}")
     if controller is not None and p is not None:
         raise InvalidInput(
             f"{model.name}: simulate(p=...) sets the unforced model's parameters; a "
             f"{type(controller).__name__} carries the plant's (build it with p=...)"
         )
-    explicit = control is not None or vector_field is not None
     pushes = tuple(disturbances)
     for push in pushes:  # bad input is reported before anything runs
         check_point(model, push.point)
-    points = push_points(pushes)
-    if integrator == "compiled" and explicit:
-        raise InvalidInput(
-            f"{model.name}: the compiled integrator cannot run an explicit control or "
-            f"vector_field (use integrator='scipy')"
-        )
-    loop = None
-    first = None
-    if integrator != "scipy" and not explicit:
-        first = compiled_loop(model, controller, domain, p, points)
-        if first is None and integrator == "compiled":
-            raise InvalidInput(
-                f"{model.name}: the compiled integrator runs a VirtualConstraintController, "
-                f"an Observer or the unforced model, not {type(controller).__name__}"
-            )
-    if first is not None:
-        loops: dict[str, Any] = {domain: first}  # one per domain for all steps of this call
-
-        def loop(d: str) -> Any:
-            if d not in loops:
-                loops[d] = compiled_loop(model, controller, d, p, points)
-            return loops[d]
-
+    route = route_choice(
+        model, controller, domain, integrator,
+        explicit=control is not None or vector_field is not None, p=p,
+        push_points=push_points(pushes),
+        settings=IntegrationSettings(rtol=rtol, atol=atol, max_step=t_max_step),
+    )  # fmt: skip
     if controller is not None:  # explicit callables override the controller's own
         feedback = controller.simulation_options()
         control = feedback["control"] if control is None else control
@@ -861,9 +508,7 @@ def simulate(
         control=control,
         vector_field=vector_field,
         p=p,
-        t_max_step=t_max_step,
-        rtol=rtol,
-        atol=atol,
+        route=route,
         max_step_time=max_step_time,
         mu=mu,
         min_step_length=min_step_length,
@@ -871,7 +516,6 @@ def simulate(
         min_impact_speed=min_impact_speed,
         graze_tol=graze_tol,
         sample_dt=sample_dt,
-        loop=loop,
         disturbances=pushes,
     )
     records: list[StepRecord] = []
