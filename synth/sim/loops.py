@@ -14,8 +14,8 @@ pointer carries every controller and observer parameter):
 - ``phase(z) -> tau``: the phase (rad) the feedback's outputs are evaluated at (of ``x``,
   or of ``x_hat`` for the observer). The stepper's C code evaluates the outputs' phase
   curve there, ``series = (H q*, H q*', H q*'')`` ``(3 n_u,)`` (:class:`PhaseSeries`),
-  and hands it to ``field`` and ``probe``: as straight-line SX the series was a quarter
-  of the field's instructions, and in C it is one vectorized loop over the terms;
+  and hands it to ``field`` and ``probe``: in C the series is one vectorized loop over
+  the terms instead of straight-line SX inside the field;
 - ``guard(z) -> (s, sigma)``: swing-foot height and rate of the plant part (m, m/s);
 - ``probe(z, P, series) -> (dz, row)``: the field again and the probe row ``(s, sigma,
   F_n, |F_t|, u, vec D)``: guard, stance-foot normal and tangential force (N, from the
@@ -24,8 +24,8 @@ pointer carries every controller and observer parameter):
   column-major) at the state the feedback is evaluated at (``x``, or ``x_hat`` for the
   observer); the unforced model's row ends after ``|F_t|``. The stepper evaluates it
   in place of the field at every step's end (DOP853's last stage is the field there), so
-  the contact checks at the mesh cost nothing more: the row shares all but ~3 % of the
-  field's instructions. ``dz`` is the same expression as ``field``'s, so the same number
+  the contact checks at the mesh cost only the row's instructions that the field does
+  not already compute. ``dz`` is the same expression as ``field``'s, so the same number
   to the bit.
 
 :class:`LoopDefinition` carries them with ``P`` and a cache key. The unforced model has no
@@ -282,7 +282,7 @@ def _functions(
         phase = ca.Function("hz_loop_phase", [z], [tau], ["z"], ["tau"], {"cse": True})
     s, sigma = model.casadi[f"guard_{domain}"](z[:n], z[n : 2 * n])
     # cse: M, h, the phase terms and the IMU angles each inline their own kinematics of
-    # the same q; merging the equal subexpressions saves ~10 % of the field's instructions
+    # the same q; merging the equal subexpressions shortens the field
     cse = {"cse": True}
     return LoopFunctions(
         ca.Function("hz_loop_field", inputs, [dz], names, ["dz"], cse),

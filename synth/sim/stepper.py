@@ -1,7 +1,7 @@
 """The compiled continuous phase: scipy's DOP853 and the closed-loop field in one C library.
 
-``solve_ivp`` calls the compiled field from Python at every stage (~30 us a call with its
-own overhead). Here one C call integrates a whole segment: the loop of
+``solve_ivp`` calls the compiled field from Python at every stage, each call with its
+own overhead. Here one C call integrates a whole segment: the loop of
 :mod:`synth.sim.loops` (phase, field, guard, probe) and ``templates/c/hybrid_stepper.c.jinja``
 (a port of scipy's DOP853: tableau, error norm, step-size control, initial step and
 dense output, with the ground events of :mod:`synth.sim.hybrid` tested at every accepted
@@ -14,10 +14,11 @@ segments in parallel (:func:`synth.sim.batch.simulate_batch`).
 scipy's ``Dop853DenseOutput`` evaluated over many steps at once, each step's
 coefficients computed in C when the step is first evaluated inside, with the loop's
 probe rows at the mesh (the field at a step's end is evaluated with the probe, for
-:meth:`CompiledLoop.contact_samples_on`); :mod:`synth.sim.hybrid`
-then locates the event roots on them as on the scipy route, by Brent's method with
-brentq's convergence test, but in C (:meth:`CompiledLoop.event_root`: one call a root).
-The scipy route stays the reference: ``tests/test_stepper.py`` compares the two.
+:meth:`CompiledLoop.contact_samples_on`); :mod:`synth.sim.hybrid` (through
+:class:`synth.sim.routes.CompiledRoute`) then locates the event roots on them as on the
+scipy route, by Brent's method with brentq's convergence test, but in C
+(:meth:`CompiledLoop.event_root`: one call a root). The scipy route stays the reference:
+``tests/test_stepper.py`` compares the two.
 """
 
 from __future__ import annotations
@@ -624,16 +625,16 @@ def compiled_loop(
     """The compiled stepper of ``controller`` in ``domain``.
 
     ``controller``: a virtual-constraint controller, an observer, or ``None`` for the
-    unforced model with parameters ``p``; ``push_points``: the points external forces push
-    (a separate library). ``None`` if the controller has no loop definition
-    (:func:`synth.sim.loops.loop_definition`).
-    The library is compiled on first use (seconds; the other domains' libraries compile
-    beside it, one compiler per core, since a walk needs them all) and cached by content
-    hash under ``<package>/_build``; loaded libraries are shared by the threads of a
-    process. The loops of the last LOOP_CACHE (controller, domain) pairs are kept: a walk
-    asks for its loop at every step (~0.15 ms of a 4.7 ms step to build again), and a
-    controller's parameters never change (its parameter arguments are cached the same
-    way). The cache holds the controllers (by identity), so it is bounded.
+    unforced model with parameters ``p`` (a controller's loop carries the controller's
+    own); ``push_points``: the points external forces push (a separate library). ``None``
+    if the controller has no loop definition (:func:`synth.sim.loops.loop_definition`).
+    The library is compiled on first use (the other domains' libraries compile beside
+    it, one compiler per core, since a walk needs them all) and cached by content hash
+    under ``<package>/_build``; loaded libraries are shared by the threads of a process.
+    The loops of the last LOOP_CACHE (controller, domain) pairs are kept: a walk asks for
+    its loop at every step, and a controller's parameters never change (its parameter
+    arguments are cached the same way), so the loop is packed and loaded once. The
+    cache holds the controllers (by identity), so it is bounded.
     """
     if controller is None:  # the unforced model: keyed by p, rarely walked
         return _new_compiled_loop(model, controller, domain, p, push_points)
