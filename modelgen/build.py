@@ -2,8 +2,9 @@
 
 A package is derived again only when its build key (:func:`modelgen.hashing.build_key`:
 description, generator sources, templates, pinned versions) differs from the one stored
-in ``<package>/_build/build.json``. The content hash stamped into the files depends on
-the emitted text only (:func:`modelgen.hashing.content_hash`).
+in ``build.json`` of the package's build folder (:func:`modelgen.locations.build_dir`).
+The content hash stamped into the files depends on the emitted text only
+(:func:`modelgen.hashing.content_hash`).
 
 A build renders into a temporary folder beside the target and moves it into place only
 when everything, compilation included, has succeeded, so a failed build leaves the
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+from modelgen import locations
 from modelgen.compiler import compile_library, library_path
 from modelgen.errors import OutputError, SpecError
 from modelgen.files import normal_mode, remove_stale, temporary_dir
@@ -194,7 +196,7 @@ def build(
         stages.update(more)
         stages["compile"] = compile_library(tmp / "model.c", library_path(tmp, spec.name, digest))
         report("compile", stages["compile"])
-        (tmp / "_build" / "build.json").write_text(
+        (locations.build_dir(tmp) / "build.json").write_text(
             json.dumps({"build_key": key, "hash": digest, "stages": stages}, indent=2) + "\n"
         )
         _replace_dir(tmp, package)
@@ -237,7 +239,7 @@ def _current_hash(package: Path, key: str) -> str | None:
     """The content hash of the package at ``package`` if it was built with ``key``."""
     try:
         meta = json.loads((package / "model.json").read_text())
-        info = json.loads((package / "_build" / "build.json").read_text())
+        info = json.loads((locations.build_dir(package) / "build.json").read_text())
     except (OSError, ValueError):
         return None
     value = meta.get("hash")

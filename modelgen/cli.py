@@ -70,9 +70,11 @@ def _package_dir(model: str, out: str | None) -> Path:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
+    from modelgen.locations import build_dir
+
     package = _package_dir(args.model, args.out)
     meta = json.loads((package / "model.json").read_text())
-    build_info_path = package / "_build" / "build.json"
+    build_info_path = build_dir(package) / "build.json"
     build_info = json.loads(build_info_path.read_text()) if build_info_path.exists() else {}
     functions = meta["functions"]
     ops = {name: f["ops_after_cse"] for name, f in functions.items()}

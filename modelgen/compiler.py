@@ -3,9 +3,10 @@
 Every compiled library of the project goes through :func:`compile_library`: the model
 library of a generated package (:mod:`modelgen.runtime`, :mod:`modelgen.build`) and the
 CasADi functions synth generates beside it (:func:`casadi_library`: closed loops,
-observers, variational fields). Libraries live in ``<package>/_build/`` under a name that
-carries the content hash of what determines them and of the flags, so a stale library is
-never loaded and a changed one never overwritten in place.
+observers, variational fields). Libraries live in the package's build folder
+(:func:`modelgen.locations.build_dir`) under a name that carries the content hash of what
+determines them and of the flags, so a stale library is never loaded and a changed one
+never overwritten in place.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any
 
 from modelgen.errors import BuildError
 from modelgen.files import normal_mode, remove_stale, temporary_file
+from modelgen.locations import build_dir
 
 __all__ = [
     "C_FLAGS",
@@ -75,7 +77,7 @@ LARGE_FUNCTION_FLAGS = (
 #: contraction, no reassociation) and makes biped3d's observer field 1.17x and the
 #: augmented kernel 1.2-1.3x faster (bench/field.py, bench/poincare.py).
 HOST_FLAGS = ("-march=native",)
-#: Set to a non-empty value to build without :data:`HOST_FLAGS`: for ``_build`` folders that
+#: Set to a non-empty value to build without :data:`HOST_FLAGS`: for build folders that
 #: must run on other CPUs than the one that compiled them.
 PORTABLE_ENV = "HZDSYNTH_PORTABLE"
 
@@ -99,7 +101,7 @@ def _host_target() -> tuple[tuple[str, ...], str]:
     """The host flags the compiler accepts, and a name of the target they resolve to.
 
     The name hashes the compiler's predefined macros under those flags (its CPU feature
-    macros among them), so a ``_build`` folder copied to a machine with another CPU
+    macros among them), so a build folder copied to a machine with another CPU
     compiles its own libraries instead of loading instructions that CPU may lack.
     """
     if os.environ.get(PORTABLE_ENV):
@@ -133,7 +135,7 @@ def _flags_tag(flags: tuple[str, ...]) -> str:
 
 def library_path(package_dir: Path, name: str, digest: str) -> Path:
     """Where the compiled model library of a package with content hash ``digest`` lives."""
-    return package_dir / "_build" / f"lib{name}-{digest[:16]}-{_flags_tag(C_FLAGS)}.so"
+    return build_dir(package_dir) / f"lib{name}-{digest[:16]}-{_flags_tag(C_FLAGS)}.so"
 
 
 def compile_library(c_file: Path, target: Path, flags: tuple[str, ...] = C_FLAGS) -> float:
@@ -173,7 +175,8 @@ class LibrarySource:
     """One library for :func:`cached_libraries`.
 
     Attributes:
-        directory: Package folder; the library goes to ``directory/_build``.
+        directory: Package folder; the library goes to its build folder
+            (:func:`modelgen.locations.build_dir`).
         name: Library name (a C identifier).
         generate: Returns the complete C text.
         key: Everything the C text depends on (model hash, source text, parameters).
@@ -197,7 +200,7 @@ def cached_libraries(sources: Sequence[LibrarySource]) -> list[Path]:
     build in the time of the largest.
 
     Returns:
-        ``directory/_build/<name>-<hash>.so`` per source, in order.
+        ``<build folder of directory>/<name>-<hash>.so`` per source, in order.
 
     Raises:
         BuildError: A compile failed (the first failure's line, after the others ended);
@@ -212,7 +215,7 @@ def cached_libraries(sources: Sequence[LibrarySource]) -> list[Path]:
             text = source.generate()
             key = text
         digest = hashlib.sha256((key + _flags_tag(source.flags)).encode()).hexdigest()[:16]
-        lib = Path(source.directory) / "_build" / f"{source.name}-{digest}.so"
+        lib = build_dir(source.directory) / f"{source.name}-{digest}.so"
         paths.append(lib)
         if not lib.exists() and lib not in pending:
             pending[lib] = (source, text)
@@ -255,7 +258,8 @@ def casadi_libraries(
     """Load compiled CasADi functions, compiling the missing ones at once.
 
     Args:
-        directory: Package folder; the libraries go to ``directory/_build``.
+        directory: Package folder; the libraries go to its build folder
+            (:func:`modelgen.locations.build_dir`).
         functions: ``(name, build, key)`` each: the function name (a C identifier), a
             callable returning the ``casadi.Function`` to generate, and the cache key (as
             in :class:`LibrarySource`).

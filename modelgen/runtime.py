@@ -162,7 +162,11 @@ class GeneratedModel:
     # ------------------------------------------------------------------ loading
     @property
     def library(self) -> Path:
-        """Path of the compiled shared library for this package's content hash."""
+        """The compiled library for this package's content hash, in its build folder.
+
+        The build folder is :func:`modelgen.locations.build_dir`: ``_build`` in the
+        package, or the user cache for an installed package.
+        """
         return library_path(self.package_dir, self.name, self.meta["hash"])
 
     def external(self, fname: str) -> ca.Function:

@@ -23,8 +23,8 @@ I]`` (:func:`synth.analysis.collocation.second_order`: a configuration measureme
 :class:`synth.analysis.kernels.compiled.CompiledKernel` uses it for such tables. The
 library depends only on the dimensions: it is rendered from the template, compiled by
 :func:`modelgen.compiler.cached_library` (plain C, ``C_FLAGS``) into the model package's
-``_build`` folder under the hash of its text, and loaded with ctypes (which releases the
-GIL during the call).
+build folder (:func:`modelgen.locations.build_dir`) under the hash of its text, and
+loaded with ctypes (which releases the GIL during the call).
 """
 
 from __future__ import annotations

@@ -213,7 +213,8 @@ def compiled_field(
     new xi compiles anew (biped3d: ~75 s per domain). It compiles with
     :data:`modelgen.compiler.LARGE_FUNCTION_FLAGS` (-O1): gcc at -O3 takes over 10
     minutes on biped3d's ~130k-operation Jacobian, and -O1 code runs only modestly slower.
-    The library lives in ``<package>/_build/poincare_field_<domain>-<digest>.so``.
+    The library is ``poincare_field_<domain>-<digest>.so`` in the package's build folder
+    (:func:`modelgen.locations.build_dir`).
     Derivatives of the loaded function are by finite differences (``enable_fd``): CVODES
     builds, but never uses, them with functional iteration.
     """

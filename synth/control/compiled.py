@@ -46,7 +46,8 @@ def compiled_functions(
 
     Returns:
         One ``casadi.external`` per entry, loaded by explicit path from
-        ``<package>/_build`` (:func:`modelgen.compiler.casadi_libraries`).
+        the package's build folder (:func:`modelgen.locations.build_dir`;
+        :func:`modelgen.compiler.casadi_libraries`).
     """
     texts = [p.read_text() for p in dict.fromkeys((*EXPRESSION_SOURCES, source))]
     common = model.meta["hash"] + "".join(texts)

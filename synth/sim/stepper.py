@@ -630,7 +630,8 @@ def compiled_loop(
     if the controller has no loop definition (:func:`synth.sim.loops.loop_definition`).
     The library is compiled on first use (the other domains' libraries compile beside
     it, one compiler per core, since a walk needs them all) and cached by content hash
-    under ``<package>/_build``; loaded libraries are shared by the threads of a process.
+    in the package's build folder (:func:`modelgen.locations.build_dir`); loaded
+    libraries are shared by the threads of a process.
     The loops of the last LOOP_CACHE (controller, domain) pairs are kept: a walk asks for
     its loop at every step, and a controller's parameters never change (its parameter
     arguments are cached the same way), so the loop is packed and loaded once. The
@@ -684,7 +685,8 @@ def loop_libraries(
 ) -> list[Path]:
     """The compiled libraries of ``definitions``, the missing ones generated and compiled.
 
-    They live under ``directory/_build`` (default: the model's package) by content hash;
+    They live in the build folder (:func:`modelgen.locations.build_dir`) of ``directory``
+    (default: the model's package) by content hash;
     the missing ones compile at once (:func:`modelgen.compiler.cached_libraries`).
     """
     source_key = _source_key()
