@@ -9,6 +9,11 @@ The content hash stamped into the files depends on the emitted text only
 A build renders into a temporary folder beside the target and moves it into place only
 when everything, compilation included, has succeeded, so a failed build leaves the
 previous package untouched.
+
+An installed package (:func:`modelgen.locations.is_installed`, e.g. a built-in model of
+a wheel) is never written: it is the build that was installed, so building it again
+only compiles its library into the user cache when missing; a forced build, or a new
+package in an installed folder, is refused (build into another folder with ``out_dir``).
 """
 
 from __future__ import annotations
@@ -178,7 +183,13 @@ def build(
     key = build_key(spec)
     stages = {"parse": time.perf_counter() - start}
 
-    digest = _current_hash(package, key)
+    installed = locations.is_installed(package)
+    if installed and force:
+        raise OutputError(
+            f"{package.absolute()}: an installed package is not rebuilt "
+            "(build a copy into another folder: --out DIR)"
+        )
+    digest = _stamped_hash(package) if installed else _current_hash(package, key)
     if not force and digest is not None:
         lib = library_path(package, spec.name, digest)
         if not lib.exists():
@@ -226,6 +237,11 @@ def check_output_dir(folder: Path) -> None:
 
 
 def _prepare_output(out_dir: Path, package: Path) -> None:
+    if locations.is_installed(out_dir):
+        raise OutputError(
+            f"{out_dir.absolute()}: an installed package folder is not written "
+            "(choose another --out)"
+        )
     check_output_dir(package if package.exists() else out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -237,15 +253,23 @@ def _prepare_output(out_dir: Path, package: Path) -> None:
 
 def _current_hash(package: Path, key: str) -> str | None:
     """The content hash of the package at ``package`` if it was built with ``key``."""
+    value = _stamped_hash(package)
     try:
-        meta = json.loads((package / "model.json").read_text())
         info = json.loads((locations.build_dir(package) / "build.json").read_text())
     except (OSError, ValueError):
         return None
-    value = meta.get("hash")
-    if info.get("build_key") != key or info.get("hash") != value or not isinstance(value, str):
+    if info.get("build_key") != key or info.get("hash") != value:
         return None
     return value
+
+
+def _stamped_hash(package: Path) -> str | None:
+    """The content hash in the package's ``model.json`` (``None``: not a built package)."""
+    try:
+        value = json.loads((package / "model.json").read_text()).get("hash")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return value if isinstance(value, str) else None
 
 
 def _replace_dir(new: Path, target: Path) -> None:

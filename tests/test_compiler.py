@@ -8,7 +8,7 @@ with the variable set, must give bit-identical results.
 
 An installed package is never written: a copy of ``generated/compass`` faked as installed
 (``modelgen.locations.is_installed``) compiles its model library and synth's libraries
-into the user cache.
+into the user cache, and ``modelgen build`` keeps it as installed.
 """
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ import numpy as np
 import pytest
 
 from modelgen import locations
-from modelgen.compiler import C_FLAGS, PORTABLE_ENV, build_flags, cached_library
+from modelgen.build import build
+from modelgen.compiler import C_FLAGS, PORTABLE_ENV, build_flags, cached_library, library_path
+from modelgen.errors import OutputError
 from modelgen.runtime import GeneratedModel
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,3 +125,20 @@ def test_an_installed_package_compiles_into_the_user_cache(installed: Path, tmp_
     assert kernel.parent == cache and kernel.is_file()
     assert _files(installed) == before
     assert np.array_equal(mass, source_tree_model.M("stance", q))  # the same library text
+
+
+def test_modelgen_build_keeps_an_installed_package_as_installed(
+    installed: Path, tmp_path: Path
+) -> None:
+    package = installed / "compass"
+    before = _files(installed)
+    result = build("compass", installed)
+    assert result.cached and result.package_dir == package
+    assert result.digest == json.loads((package / "model.json").read_text())["hash"]
+    library = library_path(package, "compass", result.digest)
+    assert library.parent == tmp_path / "cache" / "compass" and library.is_file()
+    with pytest.raises(OutputError, match="installed package is not rebuilt"):
+        build("compass", installed, force=True)
+    with pytest.raises(OutputError, match="installed package folder is not written"):
+        build(str(ROOT / "examples" / "threelink.toml"), installed)
+    assert _files(installed) == before
