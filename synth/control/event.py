@@ -426,6 +426,29 @@ class EventUpdate:
             return observer, beta
         return observer.with_controller(controller), beta
 
+    def for_step(self, feedback: Any, domain: str, state: Any) -> tuple[Any, Array]:
+        """The feedback of the step that starts at ``state`` in ``domain``, and its beta.
+
+        Args:
+            feedback: The nominal ``VirtualConstraintController`` (``beta`` from the
+                post-impact state ``state`` ``(n_x,)``) or ``Observer`` (``beta`` from
+                the estimate, the second half of ``state`` ``(2 n_x,)``: output feedback).
+            domain: The step's domain.
+            state: The simulator's state at the step's start.
+
+        Returns:
+            ``(corrected feedback, beta)``, as :meth:`controller_for` / :meth:`observer_for`.
+        """
+        x = np.asarray(state, dtype=float)
+        if isinstance(feedback, Observer):
+            return self.observer_for(feedback, domain, x[self.model.n_x :])
+        if isinstance(feedback, VirtualConstraintController):
+            return self.controller_for(feedback, domain, x)
+        raise InvalidInput(
+            f"{self.model.name}: an event update corrects a VirtualConstraintController or "
+            f"an Observer, not {type(feedback).__name__}"
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """The update as plain lists and numbers (JSON), read by :meth:`from_dict`.
 

@@ -42,6 +42,9 @@ __all__ = [
     "REFERENCE_RTOL",
     "ControllerOptions",
     "ObserverOptions",
+    "EventOptions",
+    "EVENT_BETA_MAX",
+    "EVENT_RATE_MARGIN",
 ]
 
 #: The controller syntheses: the joint BMI steps, BFGS on the trace-certified rate, BFGS
@@ -278,3 +281,54 @@ class ObserverOptions:
         if components is None:
             components = EULER_COMPONENTS if self.yaw_measurements else ("roll", "pitch")
         return MeasurementModel(tuple(bodies), tuple(components))
+
+
+#: Bound on every correction of the stride-level layer, rad: the end configuration of a
+#: step moves by at most this much per actuated joint. A tighter bound gives up the
+#: largest pushes (the update is too weak to catch them); a looser one lets one update
+#: overshoot into a fall.
+EVENT_BETA_MAX = 0.05
+#: The layer's rate per step: the least certified one at ``kappa`` times this. At the
+#: least rate the certificate's transient constant sits at its cap; a few per cent
+#: slower lets it fall (a deadbeat update is the fastest and the most fragile).
+EVENT_RATE_MARGIN = 1.05
+
+
+@dataclass(frozen=True)
+class EventOptions:
+    """Options of :func:`~synth.design.event.design_event_layer` (the stride-level layer).
+
+    Attributes:
+        joints: The corrected joints (coordinate names); ``None``: the actuated joints.
+        shapes: Shape terms ``(a, c)`` of ``((1 + s)/2)^a ((1 - s)/2)^c`` (``a >= 2``:
+            zero value and slope at the step's start); default the end-moving cubic.
+        rate: Rate per step to certify; ``None``: the least certified one at ``kappa``
+            times ``rate_margin``.
+        rate_margin: See ``rate`` (``>= 1``).
+        rate_atol: Bisection tolerance of the least rate.
+        kappa: Cap of ``I <= W_d <= kappa I``; the certificate bounds the transient by
+            ``sqrt(kappa)``.
+        beta_max: Bound on every ``|beta_i|``, rad.
+        modulo_yaw: Leave the heading alone (stability modulo yaw); default full state.
+    """
+
+    joints: tuple[str, ...] | None = None
+    shapes: tuple[tuple[int, int], ...] = ((3, 0),)
+    rate: float | None = None
+    rate_margin: float = EVENT_RATE_MARGIN
+    rate_atol: float = 1e-3
+    kappa: float = KAPPA
+    beta_max: float = EVENT_BETA_MAX
+    modulo_yaw: bool = False
+
+    def __post_init__(self) -> None:
+        if self.rate is not None and not (0.0 < self.rate <= 1.0):
+            raise InvalidInput(f"event rate must be in (0, 1] per step, got {self.rate!r}")
+        if not (math.isfinite(self.rate_margin) and self.rate_margin >= 1.0):
+            raise InvalidInput(f"event rate_margin must be a number >= 1, got {self.rate_margin!r}")
+        if not (0.0 < self.rate_atol < 1.0):
+            raise InvalidInput(f"event rate_atol must be in (0, 1), got {self.rate_atol!r}")
+        if not (math.isfinite(self.kappa) and self.kappa >= 1.0):
+            raise InvalidInput(f"event kappa must be a finite number >= 1, got {self.kappa!r}")
+        if not (math.isfinite(self.beta_max) and self.beta_max > 0.0):
+            raise InvalidInput(f"event beta_max must be a number > 0 rad, got {self.beta_max!r}")

@@ -39,6 +39,7 @@ import numpy as np
 
 from modelgen.runtime import GeneratedModel
 from synth.control.compiled import compiled_functions
+from synth.control.event import EventUpdate
 from synth.control.feedback import require_model
 from synth.control.observer import Observer
 from synth.cycle import domain_cycle, stride_mirror
@@ -235,7 +236,7 @@ class WalkResult:
         physical: ``peak_torque`` (N m, the steps' ``max_torque``), ``orbit_peak_torque``,
             ``peak_torque_ratio``, ``peak_friction_ratio`` (``|F_t| / F_n``),
             ``min_normal_force`` (N), ``min_clearance`` (m, mid-swing) of the completed
-            steps.
+            steps, ``peak_beta`` (rad, the event update's largest correction, or ``None``).
     """
 
     name: str
@@ -401,6 +402,7 @@ def walk(
     name: str = "walk",
     push: Push | None = None,
     settings: WalkSettings | None = None,
+    update: EventUpdate | None = None,
 ) -> WalkResult:
     """Walk ``steps`` steps from ``(x0, x_hat0)`` at the start of ``orbit.domain``.
 
@@ -414,6 +416,9 @@ def walk(
         name: Experiment name recorded in the result.
         push: An optional push during one step.
         settings: Integration and recording settings.
+        update: Event-based updates of the virtual constraints, from the estimate at
+            each step's start (:func:`synth.sim.hybrid.simulate_steps`); ``None``: the
+            observer's continuous feedback only.
 
     Returns:
         The :class:`WalkResult`; a fall ends the walk with ``failure`` set.
@@ -443,7 +448,7 @@ def walk(
     walked = simulate_steps(
         model, observer, orbit.domain, x, steps=steps, pushes=pushes,
         rtol=cfg.rtol, atol=cfg.atol, mu=cfg.mu, max_step_time=cfg.max_step_time,
-        integrator=cfg.integrator,
+        integrator=cfg.integrator, update=update,
     )  # fmt: skip
     try:
         for rec in walked:
@@ -470,9 +475,11 @@ def _physical(orbit: ClosedLoopOrbit, records: Sequence[Any]) -> dict[str, Any]:
     contact checks' samples: the mesh, and every ``sample_dt`` inside longer steps);
     ``orbit_peak_torque`` is
     :attr:`~synth.gaits.orbit.ClosedLoopOrbit.peak_torque`, so their ratio says how much
-    harder than the gait the walk pushed the motors.
+    harder than the gait the walk pushed the motors. ``peak_beta`` (rad) is the largest
+    ``|beta_i|`` of an event update's corrections (``None`` without one).
     """
     peak = max((r.max_torque for r in records), default=None)
+    betas = [float(np.max(np.abs(r.beta), initial=0.0)) for r in records if r.beta is not None]
     orbit_peak = orbit.peak_torque
     return {
         "peak_torque": peak,
@@ -481,6 +488,7 @@ def _physical(orbit: ClosedLoopOrbit, records: Sequence[Any]) -> dict[str, Any]:
         "peak_friction_ratio": max((r.max_friction_ratio for r in records), default=None),
         "min_normal_force": min((r.min_normal_force for r in records), default=None),
         "min_clearance": min((r.min_clearance for r in records), default=None),
+        "peak_beta": max(betas) if betas else None,
     }
 
 

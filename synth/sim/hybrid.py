@@ -79,12 +79,13 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.event import EventUpdate
 from synth.control.feedback import Controller, require_model
 from synth.errors import FootScuff, GuardNotReached, IntegrationFailed, InvalidInput
 from synth.sim.contact import ContactCheck, ContactStatistics, contact_sample_times
@@ -536,6 +537,7 @@ def simulate_steps(
     steps: int,
     t0: float = 0.0,
     pushes: Callable[[int, float], Sequence[Disturbance]] | None = None,
+    update: EventUpdate | None = None,
     **options: Any,
 ) -> Iterator[StepRecord]:
     """Walk ``steps`` steps one at a time, yielding each step's record as it ends.
@@ -553,6 +555,11 @@ def simulate_steps(
         t0: Time of the first step's start, s.
         pushes: ``pushes(k, t_start)`` -> the disturbances of step ``k`` (1-based) that
             starts at ``t_start`` s (absolute times); ``None``: no pushes.
+        update: Event-based updates of the virtual constraints: at each step's start the
+            step runs ``update.for_step(controller, domain, x)`` (the controller's or the
+            observer's curve corrected from the state or the estimate), and its record
+            carries the ``beta`` used. ``None``: the controller as given. It is applied
+            above the integration, so both routes run the same corrected feedback.
         options: The other keyword arguments of :func:`simulate` (``rtol``, ``mu``, ...).
 
     Yields:
@@ -569,9 +576,14 @@ def simulate_steps(
     def walk(domain: str, x: np.ndarray, t: float) -> Iterator[StepRecord]:
         for k in range(1, steps + 1):
             disturbances = () if pushes is None else tuple(pushes(k, t))
+            feedback, beta = (
+                (controller, None) if update is None else update.for_step(controller, domain, x)
+            )
             rec = simulate(
-                model, controller, domain, x, steps=1, t0=t, disturbances=disturbances, **options
+                model, feedback, domain, x, steps=1, t0=t, disturbances=disturbances, **options
             ).steps[0]
+            if beta is not None:
+                rec = replace(rec, beta=beta)
             yield rec
             domain, x, t = rec.next_domain, rec.x_plus, rec.t_impact
 

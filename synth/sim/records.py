@@ -96,6 +96,8 @@ class StepRecord:
             back above it (``s = LIFT_OFF_HEIGHT`` of :mod:`synth.sim.hybrid`; the first
             entry is usually the lift-off right after the previous impact).
         trajectory: Dense state trajectory on ``[t_start, t_impact]``.
+        beta: The event update's correction of this step's phase curve (rad,
+            ``(m_beta,)``; :class:`synth.control.event.EventUpdate`), ``None`` without one.
     """
 
     domain: str
@@ -113,6 +115,7 @@ class StepRecord:
     min_clearance: float
     ground_crossings: tuple[float, ...]
     trajectory: DenseTrajectory
+    beta: Array | None = None
 
     @property
     def duration(self) -> float:
