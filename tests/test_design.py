@@ -499,7 +499,7 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
             load_result(bad)
         assert "\n" not in str(info.value)
 
-    refused({**good, "format": 2}, "format: format 2 is not 3 .made by an older synth")
+    refused({**good, "format": 2}, "format: format 2 is not 3 .made by another version of synth")
     refused({**good, "controller": {**ctl, "method": "newton"}}, r"controller\.method: must be")
     refused({**good, "controller": {**ctl, "spectral_radius_final": "0.5"}},
             r"controller\.spectral_radius_final: must be a number")  # fmt: skip

@@ -5,7 +5,8 @@ observer's ``(L0, eps)``): its parameters per domain, the spectra and modes of e
 BMI iteration (:class:`DesignIteration`), the certificate of the final true Jacobian
 (:class:`CertificateRecord`), the nonlinear check, the timings, and the model and orbit
 hashes it was computed for. A :class:`DesignResult` pairs the two. Every record has
-``to_json()`` and ``from_json()``. :func:`save_result` writes one JSON file atomically
+``to_json()`` and ``from_json()``, the latter :func:`synth.persistence.read_record` by
+the fields' annotations. :func:`save_result` writes one JSON file atomically
 (:func:`synth.persistence.write_json`) and :func:`load_result` reads it back, refusing a
 malformed file with one :class:`DesignFileError` line ``<file>: <field>: <problem>``;
 :func:`controller_from_result` and :func:`observer_from_result` rebuild the
@@ -20,41 +21,33 @@ N m s/rad, times are s.
 *Non-finite numbers.* A result holds NaN where nothing was computed (the reference
 radius of an unchecked synthesis, the hull distance without BMI steps, the radius of a
 step that was not tried) and may hold infinities (screening radii of singular outputs).
-Format 2 files are strict JSON: each non-finite float is written as ``null`` and listed
+The files are strict JSON: each non-finite float is written as ``null`` and listed
 under ``"non_finite"`` as ``[path, "nan" | "inf" | "-inf"]``, with ``path`` the keys
 and list indices leading to it; loading puts the same values back, so no number changes
-(a bare ``null`` alone could not tell NaN from a field that is ``None``). Format 1 files
-(the non-standard ``NaN`` literals of Python's ``json``) still load.
+(a bare ``null`` alone could not tell NaN from a field that is ``None``).
+
+*Formats.* Only the layout :data:`RESULT_FORMAT` is read (:data:`READABLE_FORMATS`): a
+file of another layout is refused in one line naming ``synth design``, which writes it
+again.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import types
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import (
-    TYPE_CHECKING,
-    Any,
-    ClassVar,
-    Literal,
-    Self,
-    Union,
-    cast,
-    get_args,
-    get_origin,
-    get_type_hints,
-)
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Self, cast, get_args
 
 import numpy as np
 
 from synth.errors import InvalidInput
 from synth.persistence import (
     DataFileError,
+    file_fields,
     finite_or_none,
     read_json,
+    read_record,
     record_hash,
     write_json,
 )
@@ -83,13 +76,12 @@ __all__ = [
     "stored_design",
 ]
 
-#: Version of the JSON layout written by :func:`save_result` (strict JSON, see above).
-#: Format 3: iterations of the joint BMI step (certified rates, no modes), the final
-#: Lyapunov weight and the transient bound.
+#: Version of the JSON layout written by :func:`save_result` (strict JSON, see above):
+#: iterations of the joint BMI step (certified rates), the final Lyapunov weight and
+#: the transient bound.
 RESULT_FORMAT = 3
-#: Versions :func:`load_result` reads. Formats 1 and 2 held the alternating engine's
-#: iterations; their files must be made again (``synth design``).
-READABLE_FORMATS = (3,)
+#: Versions :func:`load_result` reads: the one it writes.
+READABLE_FORMATS = (RESULT_FORMAT,)
 
 Kind = Literal["controller", "observer"]
 #: How a synthesis found its parameters (:attr:`SynthesisResult.method`).
@@ -123,7 +115,7 @@ class _FlatRecord:
     @classmethod
     def from_json(cls, record: Any, source: str = "<record>") -> Self:
         """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
-        return cast(Self, _read_record(cls, record, source, cls.WHERE))
+        return read_record(cls, record, source, cls.WHERE, DesignFileError)
 
 
 @dataclass(frozen=True)
@@ -383,7 +375,7 @@ class SynthesisResult:
             DesignFileError: ``<source>: <where>.<field>: <problem>`` for a missing,
                 unknown or mistyped field.
         """
-        return _read_record(cls, record, source, where)
+        return read_record(cls, record, source, where, DesignFileError)
 
 
 @dataclass(frozen=True)
@@ -418,22 +410,12 @@ class DesignResult:
     @classmethod
     def from_json(cls, record: Any, source: str = "<record>") -> DesignResult:
         """Rebuild from :meth:`to_json`'s dictionary; :class:`DesignFileError` if malformed."""
-        if not isinstance(record, dict):
-            raise DesignFileError(source, "top level", "must be a JSON object")
-        unknown = sorted(set(record) - {"options", "controller", "observer"})
-        if unknown:
-            raise DesignFileError(source, unknown[0], "unknown field")
-        parts = {}
+        result = read_record(cls, record, source, error=DesignFileError)
         for kind in ("controller", "observer"):
-            if kind not in record:
-                raise DesignFileError(source, kind, "missing")
-            raw = record[kind]
-            part = None if raw is None else SynthesisResult.from_json(raw, source, kind)
+            part = getattr(result, kind)
             if part is not None and part.kind != kind:
                 raise DesignFileError(source, f"{kind}.kind", f"must be {kind!r}")
-            parts[kind] = part
-        options = _check_value(record.get("options", {}), dict[str, Any], source, "options")
-        return cls(parts["controller"], parts["observer"], options)
+        return result
 
 
 # ---------------------------------------------------------------- files
@@ -490,74 +472,11 @@ def load_result(path: str | Path) -> DesignResult:
         DesignFileError: One line ``<file>: <field>: <problem>``.
     """
     source = str(path)
-    record = read_json(path, DesignFileError)
-    if not isinstance(record, dict):
-        raise DesignFileError(source, "top level", "must be a JSON object")
-    version = record.pop("format", None)
-    if version not in READABLE_FORMATS:
-        raise DesignFileError(
-            source,
-            "format",
-            f"format {version!r} is not {RESULT_FORMAT} (made by an older synth; run synth design)",
-        )
-    if version >= 2:
-        _restore(record, record.pop("non_finite", []), source)
+    record = file_fields(
+        read_json(path, DesignFileError), source, READABLE_FORMATS, DesignFileError, "design"
+    )
+    _restore(record, record.pop("non_finite", []), source)
     return DesignResult.from_json(record, source)
-
-
-# ---------------------------------------------------------------- field readers
-def _read_record(cls: Any, raw: Any, source: str, where: str) -> Any:
-    """The dataclass ``cls`` from ``raw``, every field checked against its annotation."""
-    if not isinstance(raw, dict):
-        raise DesignFileError(source, where, "must be a JSON object")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(raw) - set(fields))
-    if unknown:
-        raise DesignFileError(source, f"{where}.{unknown[0]}", "unknown field")
-    hints = get_type_hints(cls)
-    values = {}
-    for name, f in fields.items():
-        if name not in raw:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise DesignFileError(source, f"{where}.{name}", "missing")
-            continue
-        values[name] = _check_value(raw[name], hints[name], source, f"{where}.{name}")
-    return cls(**values)
-
-
-def _check_value(value: Any, tp: Any, source: str, where: str) -> Any:
-    """``value`` if it has the annotated type ``tp`` (numbers unchanged), else one error."""
-    origin, args = get_origin(tp), get_args(tp)
-    if tp is Any:
-        return value
-    if origin in (Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        (inner,) = (a for a in args if a is not type(None))
-        return _check_value(value, inner, source, where)
-    if origin is Literal:
-        if value not in args:
-            choices = " or ".join(repr(a) for a in args)
-            raise DesignFileError(source, where, f"must be {choices}, got {value!r}")
-        return value
-    if dataclasses.is_dataclass(tp):
-        return _read_record(tp, value, source, where)
-    if origin in (list, tuple):
-        if not isinstance(value, list):
-            raise DesignFileError(source, where, "must be a list")
-        items = [_check_value(v, args[0], source, f"{where}[{i}]") for i, v in enumerate(value)]
-        return items if origin is list else tuple(items)
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise DesignFileError(source, where, "must be a JSON object")
-        return {k: _check_value(v, args[1], source, f"{where}.{k}") for k, v in value.items()}
-    kinds = {float: (int, float), int: (int,), bool: (bool,), str: (str,)}
-    names = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
-    if tp not in kinds:
-        raise TypeError(f"design result field {where}: unhandled annotation {tp!r}")
-    if not isinstance(value, kinds[tp]) or (tp is not bool and isinstance(value, bool)):
-        raise DesignFileError(source, where, f"must be {names[tp]}, got {value!r}")
-    return value
 
 
 def _check_build(result: SynthesisResult, orbit: ClosedLoopOrbit) -> None:
@@ -594,7 +513,7 @@ def controller_from_result(
         raise InvalidInput(f"{result.model}: a {result.kind} design holds no controller")
     _check_build(result, orbit)
     xi = {d: np.asarray(v, dtype=float) for d, v in result.parameters["xi"].items()}
-    gains = result.parameters.get("gains")  # absent in older files: the orbit's gains
+    gains = result.parameters.get("gains")  # none stored: the orbit's gains
     return orbit.controller.with_parameters(
         xi=xi, gains=None if gains is None else np.asarray(gains, dtype=float)
     )

@@ -25,26 +25,33 @@ Units and shapes: ``t`` (K,) s; ``x`` (K, n_x) with ``x = (q, dq)``, rad and rad
 
 Files are deterministic JSON text: fixed key order, floats written with ``repr`` (so they
 round-trip exactly), one matrix row per line, written atomically. :meth:`Gait.load`
-raises a one-line :class:`GaitFileError` (a ``SynthError`` and ``ValueError``) naming
-the file and the field on malformed files and, if asked, on a model-hash mismatch.
+reads them with :func:`synth.persistence.read_record` (the field annotations state each
+field's type and range) and checks that the fields agree with each other; it raises a
+one-line :class:`GaitFileError` (a ``SynthError`` and ``ValueError``) naming the file
+and the field on malformed files and, if asked, on a model-hash mismatch.
 """
 
 from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
 from synth.persistence import (
+    NON_EMPTY,
     DataFileError,
-    matrix_field,
+    Finite,
+    Matrix,
+    Rule,
+    Vector,
+    file_fields,
     plain,
     read_json,
+    read_record,
     record_hash,
-    scalar_field,
     write_json,
 )
 
@@ -61,26 +68,10 @@ __all__ = [
 FORMAT_VERSION = 1
 
 Array = np.ndarray
-
-#: Keys of the JSON object, in the order they are written.
-_KEYS = (
-    "format",
-    "model",
-    "model_hash",
-    "domains",
-    "interpolation",
-    "step_time",
-    "step_length",
-    "speed",
-    "cmt",
-    "t",
-    "x",
-    "u",
-    "symmetry",
-    "options",
-    "solver",
-    "verification",
-)
+#: A non-empty string field.
+Name = Annotated[str, NON_EMPTY]
+#: A step time: finite and positive, s.
+Duration = Annotated[Finite, Rule(lambda v: v > 0, "must be > 0")]
 
 
 class GaitFileError(DataFileError):
@@ -116,18 +107,18 @@ class Gait:
         verification: Results of the open-loop re-integration (periodicity error, ...).
     """
 
-    model: str
-    model_hash: str
-    domains: list[str]
-    t: Array
-    x: Array
-    u: Array
-    step_time: float
-    step_length: float
-    speed: float
-    cmt: float
-    symmetry: Array
-    interpolation: str = "hermite-simpson"
+    model: Name
+    model_hash: Name
+    domains: Annotated[list[Name], NON_EMPTY]
+    t: Vector
+    x: Matrix
+    u: Matrix
+    step_time: Duration
+    step_length: Finite
+    speed: Finite
+    cmt: Finite
+    symmetry: Matrix
+    interpolation: Literal["hermite-simpson"] = "hermite-simpson"
     options: dict[str, Any] = field(default_factory=dict)
     solver: dict[str, Any] = field(default_factory=dict)
     verification: dict[str, Any] = field(default_factory=dict)
@@ -240,47 +231,26 @@ class Gait:
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<gait>") -> Gait:
-        """Validate a parsed JSON object and build the gait.
+        """Validate a parsed JSON object (:meth:`to_dict`'s) and build the gait.
 
         Raises:
             GaitFileError: On a missing, mistyped or inconsistent field.
         """
-        if not isinstance(data, dict):
-            raise GaitFileError(source, "top level", "must be a JSON object")
-        for key in _KEYS:
-            if key not in data:
-                raise GaitFileError(source, key, "missing")
-        if data["format"] != FORMAT_VERSION:
-            raise GaitFileError(
-                source, "format", f"unsupported version {data['format']!r} (want {FORMAT_VERSION})"
-            )
-        for key in ("model", "model_hash", "interpolation"):
-            if not isinstance(data[key], str) or not data[key]:
-                raise GaitFileError(source, key, "must be a non-empty string")
-        if data["interpolation"] != "hermite-simpson":
-            raise GaitFileError(source, "interpolation", "only 'hermite-simpson' is supported")
-        domains = data["domains"]
-        if (
-            not isinstance(domains, list)
-            or not domains
-            or not all(isinstance(d, str) for d in domains)
-        ):
-            raise GaitFileError(source, "domains", "must be a non-empty list of strings")
-        scalars = {k: _scalar(source, k, data[k]) for k in ("step_time", "step_length", "speed")}
-        cmt = _scalar(source, "cmt", data["cmt"])
-        if scalars["step_time"] <= 0:
-            raise GaitFileError(source, "step_time", "must be > 0")
-        t = _matrix(source, "t", data["t"], ndim=1)
-        x = _matrix(source, "x", data["x"], ndim=2)
-        u = _matrix(source, "u", data["u"], ndim=2)
-        sym = _matrix(source, "symmetry", data["symmetry"], ndim=2)
-        k = len(t)
+        fields = file_fields(data, source, (FORMAT_VERSION,), GaitFileError, "gait")
+        gait = read_record(cls, fields, source, error=GaitFileError)
+        gait._check_grid(source)
+        return gait
+
+    def _check_grid(self, source: str) -> None:
+        """Refuse (one line) a grid, shape or speed that disagrees with the other fields."""
+        t, k = self.t, len(self.t)
         if k < 3 or k % 2 == 0:
             raise GaitFileError(source, "t", f"needs an odd number >= 3 of points, got {k}")
         if not np.all(np.diff(t) > 0):
             raise GaitFileError(source, "t", "must be strictly increasing")
-        if abs(t[0]) > 1e-12 or abs(t[-1] - scalars["step_time"]) > 1e-9 * max(1.0, t[-1]):
+        if abs(t[0]) > 1e-12 or abs(t[-1] - self.step_time) > 1e-9 * max(1.0, t[-1]):
             raise GaitFileError(source, "t", "must run from 0 to step_time")
+        x, u, sym = self.x, self.u, self.symmetry
         if x.shape[0] != k or x.shape[1] < 2 or x.shape[1] % 2:
             raise GaitFileError(source, "x", f"must have shape ({k}, 2 n_q), got {x.shape}")
         if u.shape[0] != k:
@@ -288,29 +258,9 @@ class Gait:
         n_x = x.shape[1]
         if sym.shape != (n_x, n_x):
             raise GaitFileError(source, "symmetry", f"must be ({n_x}, {n_x}), got {sym.shape}")
-        speed = scalars["step_length"] / scalars["step_time"]
-        if abs(speed - scalars["speed"]) > 1e-9 * max(1.0, abs(speed)):
+        speed = self.step_length / self.step_time
+        if abs(speed - self.speed) > 1e-9 * max(1.0, abs(speed)):
             raise GaitFileError(source, "speed", "must equal step_length / step_time")
-        for key in ("options", "solver", "verification"):
-            if not isinstance(data[key], dict):
-                raise GaitFileError(source, key, "must be a JSON object")
-        return cls(
-            model=data["model"],
-            model_hash=data["model_hash"],
-            domains=list(domains),
-            t=t,
-            x=x,
-            u=u,
-            step_time=scalars["step_time"],
-            step_length=scalars["step_length"],
-            speed=scalars["speed"],
-            cmt=cmt,
-            symmetry=sym,
-            interpolation=data["interpolation"],
-            options=dict(data["options"]),
-            solver=dict(data["solver"]),
-            verification=dict(data["verification"]),
-        )
 
     @classmethod
     def load(cls, path: str | Path, *, model_hash: str | None = None) -> Gait:
@@ -384,12 +334,3 @@ def stored_gait(model: GeneratedModel, options: Any) -> Gait | None:
     }
     defaults = type(options)(**required).to_dict()
     return gait if gait.same_options(options.to_dict(), defaults) else None
-
-
-# ---------------------------------------------------------------------- helpers
-def _scalar(source: str, key: str, value: Any) -> float:
-    return scalar_field(source, key, value, GaitFileError)
-
-
-def _matrix(source: str, key: str, value: Any, *, ndim: int) -> Array:
-    return matrix_field(source, key, value, ndim=ndim, error=GaitFileError)

@@ -4,11 +4,13 @@
 q*(tau) was re-interpolated from the orbit (so that the orbit holds for every output
 matrix xi, paper Assumption 4), the post-impact state ``x0`` of the first domain, the
 step time, and the errors measured when it was computed. It is computed by
-:func:`synth.gaits.closed_loop.closed_loop_orbit`; :func:`save_orbit` writes every field
-to ``orbit.json`` beside the model and :func:`load_orbit` reads it back, rebuilding the
-controller from the stored q*(tau) and gains. An orbit file records the gait it was
-computed from (``gait_hash``) and the model build (``model_hash``); a stale one is refused
-with :class:`OrbitFileError` naming the command that refreshes it.
+:func:`synth.gaits.closed_loop.closed_loop_orbit`; :func:`save_orbit` writes its
+:class:`OrbitRecord` (every field, the controller as its q*(tau) and gains) to
+``orbit.json`` beside the model and :func:`load_orbit` reads it back
+(:func:`synth.persistence.read_record`), rebuilding the controller. An orbit file
+records the gait it was computed from (``gait_hash``) and the model build
+(``model_hash``); a stale one is refused with :class:`OrbitFileError` naming the command
+that refreshes it.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -25,14 +27,25 @@ from synth.control.virtual_constraints import PhaseCurve, VirtualConstraintContr
 from synth.cycle import curves_for_cycle, domain_cycle, xi_for_cycle
 from synth.gaits.gait import Gait, gait_path
 from synth.gaits.phase import PhaseFit
-from synth.persistence import DataFileError, read_json, write_json
+from synth.persistence import (
+    DataFileError,
+    Matrix,
+    Vector,
+    file_fields,
+    plain,
+    read_json,
+    read_record,
+    write_json,
+)
 from synth.sim.hybrid import simulate
 
 __all__ = [
     "DEFAULT_DEGREE",
     "ClosedLoopOrbit",
     "ORBIT_FILE",
+    "ORBIT_FORMAT",
     "OrbitFileError",
+    "OrbitRecord",
     "load_orbit",
     "orbit_path",
     "save_orbit",
@@ -44,6 +57,8 @@ DEFAULT_DEGREE = 60
 #: Integration tolerances of every orbit computation (DOP853).
 ORBIT_RTOL = 1e-12
 ORBIT_ATOL = 1e-12
+#: Version of the JSON layout written by :func:`save_orbit`.
+ORBIT_FORMAT = 1
 
 
 class OrbitFileError(DataFileError):
@@ -118,30 +133,140 @@ class ClosedLoopOrbit:
 
     @property
     def record(self) -> dict[str, Any]:
-        """The JSON object of the orbit file (plain lists and floats)."""
-        model = self.controller.model
-        curve = self.fit.curve
-        return {
-            "format": 1,
-            "model": model.name,
-            "model_hash": model.meta["hash"],
-            "gait_hash": self.gait_hash,
-            "domain": self.domain,
-            "x0": [float(v) for v in self.x0],
-            "step_time": float(self.step_time),
-            "tau_start": float(curve.tau_start),
-            "tau_end": float(curve.tau_end),
-            "degree": curve.degree,
-            "coefficients": [[float(c) for c in row] for row in curve.coefficients],
-            "gains": [float(g) for g in self.controller.gains],
-            "fit_max_error": float(self.fit.max_error),
-            "fit_max_velocity_error": float(self.fit.max_velocity_error),
-            "min_phase_rate": float(self.fit.min_phase_rate),
-            "newton_residuals": [float(r) for r in self.newton_residuals],
-            "periodicity_error": float(self.periodicity_error),
-            "invariance_error": float(self.invariance_error),
-            "decoupling_rcond": float(self.decoupling_rcond),
-        }
+        """The JSON object of the orbit file: ``format`` and the :class:`OrbitRecord`."""
+        return {"format": ORBIT_FORMAT, **plain(OrbitRecord.of(self))}
+
+
+@dataclass(frozen=True, eq=False)
+class OrbitRecord:
+    """The fields of an orbit file, in file order (:attr:`ClosedLoopOrbit.record`).
+
+    The controller is stored as its q*(tau) (the Chebyshev series of
+    :class:`~synth.control.virtual_constraints.PhaseCurve`) and output gains; the other
+    fields are those of :class:`ClosedLoopOrbit` and its :class:`PhaseFit`.
+
+    Attributes:
+        model: Model name. model_hash: ``model.meta["hash"]`` of the build.
+        gait_hash: The gait's fingerprint. domain: First domain of the cycle.
+        x0: Post-impact state ``(n_x,)``. step_time: Duration of one step, s.
+        tau_start, tau_end: Phase range of q*(tau), rad.
+        degree: Degree of the series (``coefficients`` has ``degree + 1`` columns).
+        coefficients: Chebyshev coefficients ``(n_q, degree + 1)``.
+        gains: Output gains ``(k0, k1)``.
+        fit_max_error, fit_max_velocity_error, min_phase_rate: The :class:`PhaseFit`.
+        newton_residuals, periodicity_error, invariance_error, decoupling_rcond: As
+            :class:`ClosedLoopOrbit`.
+    """
+
+    model: str
+    model_hash: str
+    gait_hash: str
+    domain: str
+    x0: Vector
+    step_time: float
+    tau_start: float
+    tau_end: float
+    degree: int
+    coefficients: Matrix
+    gains: tuple[float, float]
+    fit_max_error: float
+    fit_max_velocity_error: float
+    min_phase_rate: float
+    newton_residuals: tuple[float, ...]
+    periodicity_error: float
+    invariance_error: float
+    decoupling_rcond: float
+
+    @classmethod
+    def of(cls, orbit: ClosedLoopOrbit) -> Self:
+        """The record of ``orbit`` (plain floats)."""
+        model = orbit.controller.model
+        curve = orbit.fit.curve
+        k0, k1 = (float(g) for g in orbit.controller.gains)
+        return cls(
+            model=model.name,
+            model_hash=model.meta["hash"],
+            gait_hash=orbit.gait_hash,
+            domain=orbit.domain,
+            x0=np.asarray(orbit.x0, dtype=float),
+            step_time=float(orbit.step_time),
+            tau_start=float(curve.tau_start),
+            tau_end=float(curve.tau_end),
+            degree=curve.degree,
+            coefficients=np.asarray(curve.coefficients, dtype=float),
+            gains=(k0, k1),
+            fit_max_error=float(orbit.fit.max_error),
+            fit_max_velocity_error=float(orbit.fit.max_velocity_error),
+            min_phase_rate=float(orbit.fit.min_phase_rate),
+            newton_residuals=tuple(float(r) for r in orbit.newton_residuals),
+            periodicity_error=float(orbit.periodicity_error),
+            invariance_error=float(orbit.invariance_error),
+            decoupling_rcond=float(orbit.decoupling_rcond),
+        )
+
+    def orbit(self, model: GeneratedModel, source: str) -> ClosedLoopOrbit:
+        """The orbit of this record on ``model``, its controller rebuilt (inverse of :meth:`of`).
+
+        Raises:
+            OrbitFileError: ``<source>: <field>: <problem>`` for a record of another build
+                or gait, or one whose shapes do not fit ``model``.
+        """
+        self._check_lineage(model, source)
+        if self.domain not in model.domains:
+            raise OrbitFileError(
+                source, "domain", f"{self.domain!r} is not a domain of {model.name}"
+            )
+        if self.x0.shape != (model.n_x,):
+            raise OrbitFileError(source, "x0", f"need {model.n_x} entries")
+        if self.coefficients.shape[0] != model.n_q:
+            raise OrbitFileError(source, "coefficients", f"need {model.n_q} rows of equal length")
+        if self.tau_end == self.tau_start:
+            raise OrbitFileError(source, "tau_end", "must differ from tau_start")
+        curve = PhaseCurve(self.tau_start, self.tau_end, self.coefficients)
+        if self.degree != curve.degree:
+            raise OrbitFileError(
+                source, "degree", f"is not that of the coefficients ({curve.degree})"
+            )
+        controller = VirtualConstraintController(
+            model=model,
+            curves=curves_for_cycle(model, self.domain, curve),
+            xi=xi_for_cycle(model, self.domain, model.B.T),
+            gains=self.gains,
+        )
+        fit = PhaseFit(
+            curve=curve,
+            max_error=self.fit_max_error,
+            max_velocity_error=self.fit_max_velocity_error,
+            min_phase_rate=self.min_phase_rate,
+        )
+        return ClosedLoopOrbit(
+            controller=controller,
+            domain=self.domain,
+            x0=self.x0,
+            step_time=self.step_time,
+            fit=fit,
+            newton_residuals=self.newton_residuals,
+            periodicity_error=self.periodicity_error,
+            invariance_error=self.invariance_error,
+            decoupling_rcond=self.decoupling_rcond,
+            gait_hash=self.gait_hash,
+        )
+
+    def _check_lineage(self, model: GeneratedModel, source: str) -> None:
+        """Refuse an orbit of another model build or gait (stale: ``synth orbit`` refreshes)."""
+        if self.model_hash != model.meta["hash"]:
+            raise OrbitFileError(
+                source, "model_hash", f"made for another build of {model.name}", refresh="orbit"
+            )
+        if len(self.gait_hash) != 64:
+            raise OrbitFileError(
+                source, "gait_hash", "must be the gait's 64-digit hash", refresh="orbit"
+            )
+        gait_file = gait_path(model)
+        if gait_file.is_file() and Gait.load(gait_file).fingerprint != self.gait_hash:
+            raise OrbitFileError(
+                source, "gait_hash", f"computed from another gait than {gait_file}", refresh="orbit"
+            )
 
 
 #: File name of a stored closed-loop orbit beside its generated model.
@@ -187,85 +312,7 @@ def load_orbit(model: GeneratedModel, path: Path | None = None) -> ClosedLoopOrb
     """
     source = Path(path) if path is not None else orbit_path(model)
     where = str(source)
-    record = read_json(source, OrbitFileError)
-    if not isinstance(record, dict):
-        raise OrbitFileError(where, "top level", "must be a JSON object")
-    key = "top level"
-    try:
-        key = "model_hash"
-        if record[key] != model.meta["hash"]:
-            raise OrbitFileError(
-                where, key, f"made for another build of {model.name}", refresh="orbit"
-            )
-        key = "gait_hash"
-        gait_hash = record[key]
-        if not isinstance(gait_hash, str) or len(gait_hash) != 64:
-            raise OrbitFileError(where, key, "must be the gait's 64-digit hash", refresh="orbit")
-        gait_file = gait_path(model)
-        if gait_file.is_file() and Gait.load(gait_file).fingerprint != gait_hash:
-            raise OrbitFileError(
-                where, key, f"computed from another gait than {gait_file}", refresh="orbit"
-            )
-        key = "coefficients"
-        coefficients = np.array(record[key], dtype=float)
-        if coefficients.ndim != 2 or coefficients.shape[0] != model.n_q:
-            raise OrbitFileError(where, key, f"need {model.n_q} rows of equal length")
-        key = "tau_start"
-        tau_start = float(record[key])
-        key = "tau_end"
-        curve = PhaseCurve(tau_start, float(record[key]), coefficients)
-        key = "domain"
-        domain = str(record[key])
-        if domain not in model.domains:
-            raise OrbitFileError(where, key, f"{domain!r} is not a domain of {model.name}")
-        key = "x0"
-        x0 = np.array(record[key], dtype=float)
-        if x0.shape != (model.n_x,):
-            raise OrbitFileError(where, key, f"need {model.n_x} entries")
-        key = "gains"
-        gains = tuple(float(g) for g in record[key])
-        if len(gains) != 2:
-            raise OrbitFileError(where, key, "need two gains (k0, k1)")
-        values = {}
-        for key in (
-            "step_time",
-            "fit_max_error",
-            "fit_max_velocity_error",
-            "min_phase_rate",
-            "periodicity_error",
-            "invariance_error",
-            "decoupling_rcond",
-        ):
-            values[key] = float(record[key])
-        key = "newton_residuals"
-        residuals = tuple(float(r) for r in record[key])
-    except KeyError:
-        raise OrbitFileError(where, key, "missing") from None
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, OrbitFileError):
-            raise
-        raise OrbitFileError(where, key, f"malformed ({exc})") from None
-    controller = VirtualConstraintController(
-        model=model,
-        curves=curves_for_cycle(model, domain, curve),
-        xi=xi_for_cycle(model, domain, model.B.T),
-        gains=(gains[0], gains[1]),
-    )
-    fit = PhaseFit(
-        curve=curve,
-        max_error=values["fit_max_error"],
-        max_velocity_error=values["fit_max_velocity_error"],
-        min_phase_rate=values["min_phase_rate"],
-    )
-    return ClosedLoopOrbit(
-        controller=controller,
-        domain=domain,
-        x0=x0,
-        step_time=values["step_time"],
-        fit=fit,
-        newton_residuals=residuals,
-        periodicity_error=values["periodicity_error"],
-        invariance_error=values["invariance_error"],
-        decoupling_rcond=values["decoupling_rcond"],
-        gait_hash=gait_hash,
-    )
+    fields = file_fields(read_json(source, OrbitFileError), where, (ORBIT_FORMAT,),
+                         OrbitFileError, "orbit")  # fmt: skip
+    record = read_record(OrbitRecord, fields, where, error=OrbitFileError)
+    return record.orbit(model, where)
