@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +20,18 @@ from synth.cli import EXIT_USAGE, main
 from synth.errors import InvalidInput
 from synth.experiments.robustness import (
     DIRECTIONS,
+    RobustnessFileError,
+    RobustnessResult,
     RobustnessSettings,
+    RunOutcome,
     RunSpec,
     basin_start,
     execute,
+    load_robustness,
     loop_context,
     measure_robustness,
 )
+from synth.persistence import write_json
 
 PACKAGE = str(Path(model.package_dir).absolute())
 #: A few runs of every kind.
@@ -168,3 +174,113 @@ def test_bad_input_on_the_command_line(argv: list[str], needle: str) -> None:
 def test_json_output_is_plain(measured: dict) -> None:
     text = json.dumps(measured[1], allow_nan=False)  # no NaN or numpy scalars left
     assert json.loads(text) == measured[1]
+
+
+# ---------------------------------------------------------------------- robustness.json
+def _outcome(spec: RunSpec, distances: tuple[float, ...], fell: bool) -> RunOutcome:
+    failure = {"error": "ContactInfeasible", "message": "friction exceeded", "step": 3, "t": 0.9}
+    peaks = (None,) * 4 if fell and not distances else (12.5, 0.31, 40.0, 0.02)  # N m, 1, N, m
+    return RunOutcome(
+        spec=spec, survived=not fell, converged=not fell and distances[-1] < 1e-6,
+        strides=len(distances), distances=distances, failure=failure if fell else None,
+        peak_torque=peaks[0], peak_friction_ratio=peaks[1], min_normal_force=peaks[2],
+        min_clearance=peaks[3], seconds=0.25,
+    )  # fmt: skip
+
+
+def _synthetic() -> RobustnessResult:
+    """A small measurement built by hand: every kind of run, a fall, a missing peak."""
+    settings = RobustnessSettings(epsilons=(1e-3,), n=1, modes=("all",), push_strides=3)
+    basin = (
+        _outcome(RunSpec("basin", "state_feedback", 30, eps=1e-3, mode="all"), (1e-4, 1e-7), False),
+        _outcome(RunSpec("basin", "observer", 30, eps=1e-3, mode="all"), (), True),
+    )
+    pushes = (_outcome(RunSpec("push", "observer", 3, force=(8.0, 0.0, 0.0)), (0.1,), False),)
+    paper = _outcome(RunSpec("push", "observer", 3, force=(70.0, 0.0, 0.0)), (0.2, 0.01), True)
+    push_map = (_outcome(RunSpec("map", "observer", 8, force=(0.0, -25.0, 0.0), onset=0.5),
+                         (0.3,), False),)  # fmt: skip
+    return RobustnessResult(
+        model="fivelink", source="xi0 (no design file)", settings=settings,
+        lineage={"model_hash": "a" * 64, "orbit_hash": "b" * 64, "design_hash": ""},
+        basin={"0.001": {"state_feedback": 1.0, "observer": 0.0}}, basin_runs=basin,
+        push_tolerance={"+x": 8.0, "-x": None, "+y": 16.0, "-y": 8.0}, push_runs=pushes,
+        paper_push=paper, push_map=push_map, orbit_peak_torque=25.0, seconds=3.5, workers=2,
+        failures={"0.001/observer": {"ContactInfeasible": 1}}, stride_steps=1,
+        push_tolerance_contradicted={"-y": [25.0]}, figures={"push_map": "/tmp/map.png"},
+    )  # fmt: skip
+
+
+def _same(a: RobustnessResult, b: RobustnessResult) -> None:
+    assert a.to_json() == b.to_json()
+    for name in ("settings", "paper_push", "basin_runs", "push_runs", "push_map", "figures"):
+        assert getattr(a, name) == getattr(b, name), name
+
+
+def test_a_robustness_file_reads_back_to_the_same_result(results: dict, tmp_path: Path) -> None:
+    for result in (_synthetic(), results[1]):
+        path = write_json(tmp_path / "robustness.json", result.to_json())
+        _same(load_robustness(path), result)
+        # without timings: the wall times are not recorded (NaN), the rest is the same
+        light = RobustnessResult.from_json(json.loads(json.dumps(result.to_json(timings=False))))
+        assert light.to_json(timings=False) == result.to_json(timings=False)
+        assert np.isnan(light.seconds) and np.isnan(light.paper_push.seconds)
+
+
+def _broken(record: dict, change: str) -> dict:
+    runs = record["runs"]
+    if change == "no format":
+        del record["format"]
+    elif change == "survived":
+        runs["basin"][0]["survived"] = "yes"
+    elif change == "survival":
+        record["survival"]["0.001"]["observer"] = 0.5
+    elif change == "final_distance":
+        runs["push_map"][0]["final_distance"] = 1.0
+    elif change == "n":
+        record["settings"]["n"] = 0
+    elif change == "workers":
+        record["settings"]["workers"] = "two"
+    elif change == "paper_push":
+        record["paper_push"]["peak_torque"] = 1.0
+    elif change == "force":
+        runs["paper_push"]["force"] = [70.0, 0.0]
+    elif change == "unknown":
+        record["extra"] = 1
+    elif change == "lineage":
+        record["lineage"]["model_hash"] = 3
+    elif change == "missing run field":
+        del runs["push_tolerance"][0]["max_strides"]
+    return record
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [("no format", "format: format None is not 1"),
+     ("survived", r"runs\.basin\[0\]\.survived: must be true or false"),
+     ("survival", "survival: disagrees with the runs"),
+     ("final_distance", r"runs\.push_map\[0\]\.final_distance: is not the last distance"),
+     ("n", "settings: robustness settings: n: "),
+     ("workers", r"settings\.workers: must be an integer"),
+     ("paper_push", "paper_push: disagrees with the runs"),
+     ("force", r"runs\.paper_push\.force: must be a list of 3 items"),
+     ("unknown", "extra: unknown field"),
+     ("lineage", r"lineage\.model_hash: must be a string"),
+     ("missing run field", r"runs\.push_tolerance\[0\]\.max_strides: missing")],
+)  # fmt: skip
+def test_a_malformed_robustness_file_is_one_line(change: str, field: str, tmp_path: Path) -> None:
+    path = tmp_path / "robustness.json"
+    path.write_text(json.dumps(_broken(_synthetic().to_json(), change)))
+    with pytest.raises(RobustnessFileError, match=f"^{re.escape(str(path))}: {field}") as info:
+        load_robustness(path)
+    assert "\n" not in str(info.value)
+    if change == "no format":
+        assert info.value.refresh == "robustness"  # the CLI names `synth robustness ...`
+
+
+def test_an_unreadable_robustness_file_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "robustness.json"
+    with pytest.raises(RobustnessFileError, match="robustness.json: file: cannot read"):
+        load_robustness(path)
+    path.write_text('{"format": 1,')
+    with pytest.raises(RobustnessFileError, match="robustness.json: json: invalid JSON"):
+        load_robustness(path)

@@ -26,7 +26,6 @@ already saved stay: they are valid caches).
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -319,15 +318,18 @@ def _robustness(
     model: GeneratedModel, lineage: Mapping[str, str]
 ) -> tuple[dict[str, Any] | None, bool]:
     """The stored robustness measurement's summary, and whether it is of this design."""
+    from synth.experiments.robustness import RobustnessFileError, load_robustness
+
     path = Path(model.package_dir) / "robustness.json"
     if not path.is_file():
         return None, False
     try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError):
+        stored = load_robustness(path)
+    except RobustnessFileError:
         return None, False
-    summary = {k: record.get(k) for k in _ROBUSTNESS_KEYS}
-    summary["of_stored_design"] = record.get("lineage") == dict(lineage)
+    record = stored.to_json()
+    summary = {k: record[k] for k in _ROBUSTNESS_KEYS}
+    summary["of_stored_design"] = stored.lineage == dict(lineage)
     return summary, True
 
 

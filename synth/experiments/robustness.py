@@ -42,9 +42,10 @@ existing scheduler), and results are gathered as they finish. Each run's random 
 is seeded by its own index, and results are ordered by run, so the same seed gives the
 same numbers on any number of workers.
 
-One module (~700 lines) because the measurement is one definition: the settings, the
-run a worker executes and the searches built on it state the same quantities, and the
-JSON keys of the result are the issue's contract.
+One module because the measurement is one definition: the settings, the run a worker
+executes and the searches built on it state the same quantities, and
+:class:`RobustnessResult` writes and reads them as ``robustness.json``
+(:func:`load_robustness`).
 """
 
 from __future__ import annotations
@@ -77,7 +78,16 @@ from synth.design.results import design_path, load_result, orbit_hash, stored_de
 from synth.errors import HybridSimulationError, InvalidInput
 from synth.experiments.walks import PAPER_FORCE, PAPER_PUSH_STEP
 from synth.gaits.orbit import ClosedLoopOrbit, load_orbit
-from synth.persistence import plain, record_hash
+from synth.persistence import (
+    DataFileError,
+    file_fields,
+    finite_or_none,
+    plain,
+    read_json,
+    read_record,
+    read_value,
+    record_hash,
+)
 from synth.sim.disturbance import Disturbance
 from synth.sim.hybrid import simulate_steps
 from synth.sim.records import StepRecord
@@ -87,12 +97,15 @@ __all__ = [
     "RobustnessSettings",
     "RunSpec",
     "RunOutcome",
+    "ROBUSTNESS_FORMAT",
+    "RobustnessFileError",
     "RobustnessResult",
     "LoopContext",
     "loop_context",
     "basin_start",
     "execute",
     "falls_below_tolerance",
+    "load_robustness",
     "measure_robustness",
 ]
 
@@ -420,9 +433,17 @@ def execute(
 
 
 # ---------------------------------------------------------------------- the measurement
+#: Version of the JSON layout of :meth:`RobustnessResult.to_json` (``robustness.json``).
+ROBUSTNESS_FORMAT = 1
+
+
+class RobustnessFileError(DataFileError):
+    """A robustness file is unreadable or has an invalid field (one line)."""
+
+
 @dataclass(frozen=True, eq=False)
 class RobustnessResult:
-    """The measurement (``to_json`` is the ``synth robustness --json`` object).
+    """The measurement; :meth:`to_json` is the object of ``robustness.json``.
 
     Attributes:
         model: Model name. source: Where the controller and observer came from.
@@ -437,9 +458,12 @@ class RobustnessResult:
         paper_push: The paper's push run.
         push_map: Every push-map run.
         orbit_peak_torque: ``max |u*|`` on the orbit, N m.
-        seconds: Wall time, s; workers: How many ran the runs.
+        seconds: Wall time, s (NaN: not recorded); workers: How many ran the runs.
+        failures: ``{"<eps>/<feedback>": {error class: basin runs that fell by it}}``.
         stride_steps: Steps per stride (the distances are recorded once a stride).
         modulo_yaw: Whether the distances leave out the yaw angle.
+        figures: The figures drawn from the result, ``{name: path}`` (``synth
+            robustness`` draws them beside its file).
     """
 
     model: str
@@ -459,6 +483,7 @@ class RobustnessResult:
     stride_steps: int = 1
     modulo_yaw: bool = False
     push_tolerance_contradicted: dict[str, list[float]] = field(default_factory=dict)
+    figures: dict[str, str] = field(default_factory=dict)
 
     @property
     def survival(self) -> dict[str, dict[str, float]]:
@@ -470,55 +495,202 @@ class RobustnessResult:
         return _per_size(self.basin_runs, lambda o: o.survived)
 
     def to_json(self, *, timings: bool = True) -> dict[str, Any]:
-        """Plain JSON; ``timings=False`` leaves out the wall times (for comparisons)."""
+        """The object of ``robustness.json``: ``format`` and :class:`_StoredResult`'s fields.
 
-        def run(o: RunOutcome) -> dict[str, Any]:
-            out = {**asdict(o.spec), "survived": o.survived, "converged": o.converged,
-                   "strides": o.strides, "final_distance": o.distances[-1] if o.distances
-                   else None, "distances": list(o.distances), "failure": o.failure,
-                   **o.record()}  # fmt: skip
-            if timings:
-                out["seconds"] = o.seconds
-            return out
+        ``survival``, the ``paper_push`` summary and each run's ``final_distance`` are
+        derived from the runs, written for readers. ``timings=False`` leaves out the
+        wall times (to compare two measurements).
+        """
+        out: dict[str, Any] = {"format": ROBUSTNESS_FORMAT, **plain(_StoredResult.of(self))}
+        if not timings:
+            del out["seconds"]
+            runs = out["runs"]
+            for run in (*runs["basin"], *runs["push_tolerance"], *runs["push_map"]):
+                del run["seconds"]
+            del runs["paper_push"]["seconds"]
+        return out
 
-        paper = self.paper_push
-        out = {
-            "model": self.model,
-            "source": self.source,
-            "lineage": self.lineage,
-            "settings": {**asdict(self.settings), "workers": self.workers},
-            "basin": self.basin,
-            "survival": self.survival,
-            "basin_failures": self.failures,
-            "push_tolerance": self.push_tolerance,
-            "push_tolerance_contradicted": self.push_tolerance_contradicted,
-            "paper_push": {
-                "force": list(paper.spec.force),
-                "survived": paper.survived,
-                "converged": paper.converged,
-                "final_distance": paper.distances[-1] if paper.distances else None,
-                "distances": list(paper.distances),
-                "failure": paper.failure,
-                "peak_torque": paper.peak_torque,
-                "peak_torque_ratio": None
-                if paper.peak_torque is None
-                else paper.peak_torque / self.orbit_peak_torque,
-                "peak_friction_ratio": paper.peak_friction_ratio,
-                "min_normal_force": paper.min_normal_force,
-                "min_clearance": paper.min_clearance,
-            },
-            "orbit_peak_torque": self.orbit_peak_torque,
-            "stride_steps": self.stride_steps,
-            "modulo_yaw": self.modulo_yaw,
-            "runs": {
-                "basin": [run(o) for o in self.basin_runs],
-                "push_tolerance": [run(o) for o in self.push_runs],
-                "push_map": [run(o) for o in self.push_map],
-            },
+    @classmethod
+    def from_json(cls, record: Any, source: str = "<robustness>") -> RobustnessResult:
+        """Rebuild from :meth:`to_json`'s object (with or without timings).
+
+        Raises:
+            RobustnessFileError: One line ``<source>: <field>: <problem>``: a missing,
+                unknown or mistyped field, a file of another format, or a derived
+                field that disagrees with the runs.
+        """
+        error = RobustnessFileError
+        fields = file_fields(record, source, (ROBUSTNESS_FORMAT,), error, "robustness")
+        stored = read_record(_StoredResult, fields, source, error=error)
+        result = stored.result(source)
+        again = _StoredResult.of(result)
+        for key in ("survival", "paper_push"):
+            if plain(getattr(again, key)) != getattr(stored, key):
+                raise error(source, key, "disagrees with the runs")
+        return result
+
+
+def load_robustness(path: str | Path) -> RobustnessResult:
+    """Read a ``robustness.json`` (:meth:`RobustnessResult.to_json`).
+
+    Raises:
+        RobustnessFileError: One line naming the file and the field at fault.
+    """
+    return RobustnessResult.from_json(read_json(path, RobustnessFileError), str(path))
+
+
+@dataclass(frozen=True)
+class _StoredRun:
+    """One run as ``robustness.json`` holds it: the spec's fields, then the outcome's.
+
+    ``max_strides`` is the spec's ``strides`` (the run's length), ``strides`` those
+    completed; ``final_distance`` is the last of ``distances`` (``None``: none).
+    """
+
+    kind: str
+    feedback: str
+    max_strides: int
+    eps: float
+    mode: str
+    index: int
+    force: tuple[float, float, float]
+    onset: float
+    survived: bool
+    converged: bool
+    strides: int
+    final_distance: float | None
+    distances: tuple[float, ...]
+    failure: dict[str, Any] | None
+    peak_torque: float | None
+    peak_friction_ratio: float | None
+    min_normal_force: float | None
+    min_clearance: float | None
+    seconds: float | None = None
+
+    @classmethod
+    def of(cls, o: RunOutcome) -> _StoredRun:
+        """The stored form of ``o``."""
+        s = o.spec
+        return cls(
+            kind=s.kind, feedback=s.feedback, max_strides=s.strides, eps=s.eps, mode=s.mode,
+            index=s.index, force=s.force, onset=s.onset, survived=o.survived,
+            converged=o.converged, strides=o.strides,
+            final_distance=o.distances[-1] if o.distances else None,
+            distances=o.distances, failure=o.failure, seconds=finite_or_none(o.seconds),
+            **o.record(),
+        )  # fmt: skip
+
+    def outcome(self, source: str, where: str) -> RunOutcome:
+        """The run (inverse of :meth:`of`); a wrong ``final_distance`` is one line."""
+        if self.final_distance != (self.distances[-1] if self.distances else None):
+            raise RobustnessFileError(source, f"{where}.final_distance", "is not the last distance")
+        spec = RunSpec(
+            self.kind, self.feedback, self.max_strides, eps=self.eps, mode=self.mode,
+            index=self.index, force=self.force, onset=self.onset,
+        )  # fmt: skip
+        return RunOutcome(
+            spec=spec, survived=self.survived, converged=self.converged, strides=self.strides,
+            distances=self.distances, failure=self.failure, peak_torque=self.peak_torque,
+            peak_friction_ratio=self.peak_friction_ratio,
+            min_normal_force=self.min_normal_force, min_clearance=self.min_clearance,
+            seconds=math.nan if self.seconds is None else self.seconds,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _StoredRuns:
+    """Every run of a measurement, by search."""
+
+    basin: tuple[_StoredRun, ...]
+    push_tolerance: tuple[_StoredRun, ...]
+    push_map: tuple[_StoredRun, ...]
+    paper_push: _StoredRun
+
+
+@dataclass(frozen=True)
+class _StoredResult:
+    """The layout of ``robustness.json`` (after ``format``), key by key.
+
+    ``settings`` holds :class:`RobustnessSettings`' fields and ``workers``;
+    ``survival`` and ``paper_push`` (the paper push's summary, with its peak torque
+    relative to the orbit's) are derived from the runs.
+    """
+
+    model: str
+    source: str
+    lineage: dict[str, str]
+    settings: dict[str, Any]
+    basin: dict[str, dict[str, float]]
+    survival: dict[str, dict[str, float]]
+    basin_failures: dict[str, dict[str, int]]
+    push_tolerance: dict[str, float | None]
+    push_tolerance_contradicted: dict[str, list[float]]
+    paper_push: dict[str, Any]
+    orbit_peak_torque: float
+    stride_steps: int
+    modulo_yaw: bool
+    runs: _StoredRuns
+    seconds: float | None = None
+    figures: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, r: RobustnessResult) -> _StoredResult:
+        """The stored form of ``r``."""
+        paper = r.paper_push
+        runs = _StoredRuns(
+            basin=tuple(_StoredRun.of(o) for o in r.basin_runs),
+            push_tolerance=tuple(_StoredRun.of(o) for o in r.push_runs),
+            push_map=tuple(_StoredRun.of(o) for o in r.push_map),
+            paper_push=_StoredRun.of(paper),
+        )
+        summary = {
+            "force": list(paper.spec.force),
+            "survived": paper.survived,
+            "converged": paper.converged,
+            "final_distance": runs.paper_push.final_distance,
+            "distances": list(paper.distances),
+            "failure": paper.failure,
+            "peak_torque": paper.peak_torque,
+            "peak_torque_ratio": None
+            if paper.peak_torque is None
+            else paper.peak_torque / r.orbit_peak_torque,
+            **{k: v for k, v in paper.record().items() if k != "peak_torque"},
         }
-        if timings:
-            out["seconds"] = self.seconds
-        return plain(out)
+        return cls(
+            model=r.model, source=r.source, lineage=r.lineage,
+            settings={**asdict(r.settings), "workers": r.workers}, basin=r.basin,
+            survival=r.survival, basin_failures=r.failures, push_tolerance=r.push_tolerance,
+            push_tolerance_contradicted=r.push_tolerance_contradicted,
+            paper_push=plain(summary), orbit_peak_torque=r.orbit_peak_torque,
+            stride_steps=r.stride_steps, modulo_yaw=r.modulo_yaw, runs=runs,
+            seconds=finite_or_none(r.seconds), figures=r.figures,
+        )  # fmt: skip
+
+    def result(self, source: str) -> RobustnessResult:
+        """The measurement (inverse of :meth:`of`)."""
+        error = RobustnessFileError
+        settings = dict(self.settings)
+        workers = read_value(settings.pop("workers", 1), int, source, "settings.workers", error)
+
+        def outcomes(name: str, runs: tuple[_StoredRun, ...]) -> tuple[RunOutcome, ...]:
+            return tuple(run.outcome(source, f"runs.{name}[{i}]") for i, run in enumerate(runs))
+
+        return RobustnessResult(
+            model=self.model, source=self.source,
+            settings=read_record(RobustnessSettings, settings, source, "settings", error),
+            lineage=self.lineage, basin=self.basin,
+            basin_runs=outcomes("basin", self.runs.basin),
+            push_tolerance=self.push_tolerance,
+            push_runs=outcomes("push_tolerance", self.runs.push_tolerance),
+            paper_push=self.runs.paper_push.outcome(source, "runs.paper_push"),
+            push_map=outcomes("push_map", self.runs.push_map),
+            orbit_peak_torque=self.orbit_peak_torque,
+            seconds=math.nan if self.seconds is None else self.seconds, workers=workers,
+            failures=self.basin_failures, stride_steps=self.stride_steps,
+            modulo_yaw=self.modulo_yaw,
+            push_tolerance_contradicted=self.push_tolerance_contradicted,
+            figures=self.figures,
+        )  # fmt: skip
 
 
 Submit = Callable[[list[RunSpec]], list[RunOutcome]]
