@@ -42,6 +42,7 @@ from typing import Any
 
 from modelgen.build import GENERATED_FILES
 from synth.design.settings import builtin_settings_path
+from synth.gaits.gait import Gait
 from synth.gaits.options import builtin_options_path
 
 
@@ -111,8 +112,8 @@ def _copy_stored(model: str, folder: Path) -> dict[str, Any]:
     target.mkdir()
     for name in (*GENERATED_FILES, "gait.json", "orbit.json"):
         shutil.copy2(package / name, target / name)
-    gait = json.loads((target / "gait.json").read_text())
-    return {key: gait.get(key) for key in ("step_time", "cmt", "step_length")}
+    gait = Gait.load(target / "gait.json")
+    return {key: getattr(gait, key) for key in ("step_time", "cmt", "step_length")}
 
 
 def _solve_gait(

@@ -42,14 +42,14 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "model": args.model,
         "steps": args.steps,
-        "stages": record["stages"],
+        "stages": record.to_json()["stages"],
         "total_seconds": time.perf_counter() - start,
-        "source": record["source"],
+        "source": record.source,
         "experiments": {
             name: {k: exp[k] for k in ("survived", "steps", "final_distance", "failure")}
-            for name, exp in record["experiments"].items()
+            for name, exp in record.experiments.items()
         },
-        "figures": sorted(record["figures"]),
+        "figures": sorted(record.figures),
         "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
     }
     print(json.dumps(summary, indent=1))

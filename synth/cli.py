@@ -600,8 +600,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         model, target.spec, settings, progress=lambda line: print(line, file=sys.stderr),
         model_stage=(model_seconds, target.cached),
     )  # fmt: skip
-    lines = [f"{model.name}: {record['source']}"]
-    for name, exp in record["experiments"].items():
+    lines = [f"{model.name}: {record.source}"]
+    for name, exp in record.experiments.items():
         fate = "survived" if exp["survived"] else (
             f"fell in step {exp['failure']['step']} ({exp['failure']['error']})")  # fmt: skip
         lines.append(
@@ -609,7 +609,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             f"{exp['final_distance']}, estimation error {exp['final_estimation_error']}"
         )
     lines.append(f"  written to {settings.out} (result.json, report.md, figures)")
-    _emit(args, {"command": "run", **record, "folder": str(settings.out)}, lines)
+    _emit(args, {"command": "run", **record.to_json(), "folder": str(settings.out)}, lines)
     return 0
 
 

@@ -295,7 +295,8 @@ def test_run_reverifies_the_stored_biped3d_design(tmp_path: Path) -> None:
     stored = load_result(model.package_dir / "design.json").controller
     assert stored is not None
     record = run_paper(model, None, RunSettings(out=tmp_path / "run", steps=1, figures=False))
-    check = record["controller"]["reverified"]
+    assert record.controller is not None
+    check = record.controller["reverified"]
     assert check["lyapunov_check"], check
     assert check["certified_rate_recomputed"] == pytest.approx(stored.certified_rate, rel=1e-6)
     assert check["reference_relative_difference"] <= 1e-6  # REFERENCE_RTOL

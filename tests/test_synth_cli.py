@@ -21,6 +21,7 @@ from modelgen.runtime import GeneratedModel
 from synth.cli import EXIT_USAGE, main
 from synth.cycle import Section
 from synth.design.results import orbit_hash
+from synth.experiments.run_record import load_run
 from synth.gaits.closed_loop import measure_exactness
 from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit
@@ -245,8 +246,8 @@ def test_run_on_the_walker(
         else:
             assert exp["steps"] == 2
     # what was printed is what was written; no partial folder is left
-    written = json.loads((out / "result.json").read_text())
-    assert written["experiments"] == record["experiments"]
+    written = load_run(out)  # result.json, typed
+    assert written.experiments == record["experiments"] and written.source == record["source"]
     assert sorted(p.name for p in root.iterdir() if "partial" in p.name) == []
     report = (out / "report.md").read_text()
     assert report.startswith("# synth run threelink") and "| velocity_error |" in report

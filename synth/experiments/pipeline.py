@@ -17,7 +17,8 @@ Stages, in order, each timed and reported by one progress line (cached stages sa
 6. ``robustness``: the stored ``synth robustness`` measurement of this design, if any;
    with ``robustness`` it is measured now (on a dask ``LocalCluster``, or the running
    ``scheduler``), its push map drawn into the output folder;
-7. ``figures`` and ``report``: PNG figures, ``result.json`` and ``report.md``.
+7. ``figures`` and ``report``: PNG figures, ``result.json`` and ``report.md``
+   (:mod:`synth.experiments.run_record`).
 
 The output folder is written as a sibling temporary folder and renamed into place at the
 end, so a failing stage leaves no half-written output (the gait and orbit files it
@@ -31,13 +32,12 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from modelgen.files import write_text_atomic
 from modelgen.runtime import GeneratedModel
 from synth.control.observer import MeasurementModel, Observer, high_gain_observer
 from synth.experiments.paper import (
@@ -46,9 +46,18 @@ from synth.experiments.paper import (
     push_walk,
     velocity_error_walk,
 )
+from synth.experiments.run_record import (
+    GaitSummary,
+    InitialSpectra,
+    OrbitSummary,
+    RecordedSettings,
+    RunRecord,
+    StageTime,
+    save_run,
+)
 from synth.experiments.walks import WalkResult, WalkSettings, yaw_coordinate
 from synth.gaits.closed_loop import FRICTION
-from synth.persistence import dumps, record_hash
+from synth.persistence import record_hash
 
 __all__ = [
     "PAPER",
@@ -396,7 +405,7 @@ def run_paper(
     settings: RunSettings,
     progress: Progress | None = None,
     model_stage: tuple[float, bool] | None = None,
-) -> dict[str, Any]:
+) -> RunRecord:
     """Run the pipeline (module docstring); return ``result.json``'s record.
 
     Args:
@@ -434,30 +443,23 @@ def run_paper(
         figures: dict[str, Any] = {"paths": {}, "skipped": {}}
         if settings.figures:
             figures = stages.run("figures", lambda: _figures(model, spec, walks, partial))
-        record = {
-            "model": model.name,
-            "lineage": lineage,
-            "spec": None if spec is None else str(spec),
-            "settings": {
-                "steps": settings.steps,
-                "mu": settings.mu,
-                "redesign": settings.redesign,
-            },  # fmt: skip
-            "gait": {"speed": gait.speed, "step_time": gait.step_time, "cmt": gait.cmt},
-            "orbit": {
-                "periodicity_error": orbit.periodicity_error,
-                "invariance_error": orbit.invariance_error,
-            },  # fmt: skip
-            "spectra": spectra,
+        record = RunRecord(
+            model=model.name,
+            lineage=lineage,
+            spec=None if spec is None else str(spec),
+            settings=RecordedSettings(settings.steps, settings.mu, settings.redesign),
+            gait=GaitSummary(gait.speed, gait.step_time, gait.cmt),
+            orbit=OrbitSummary(orbit.periodicity_error, orbit.invariance_error),
+            spectra=InitialSpectra(**spectra),
             **loop["record"],
-            "experiments": {name: _experiment_record(w) for name, w in walks.items()},
-            "robustness": robustness,
-            "figures": figures["paths"],
-            "figures_skipped": figures["skipped"],
-            "paper": dict(PAPER),
-            "stages": stages.record,
-        }
-        stages.run("report", lambda: _write(partial, record))
+            experiments={name: _experiment_record(w) for name, w in walks.items()},
+            robustness=robustness,
+            figures=figures["paths"],
+            figures_skipped=figures["skipped"],
+            paper=dict(PAPER),
+            stages=_stage_times(stages),
+        )
+        stages.run("report", lambda: (save_run(record, partial), False))
         if out.exists():
             shutil.rmtree(out)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -465,87 +467,8 @@ def run_paper(
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    record["stages"] = stages.record
-    return record
+    return replace(record, stages=_stage_times(stages))
 
 
-def _write(folder: Path, record: dict[str, Any]) -> tuple[None, bool]:
-    write_text_atomic(folder / "result.json", dumps(record) + "\n")
-    write_text_atomic(folder / "report.md", report(record))
-    return None, False
-
-
-def _num(value: Any, digits: int = 4) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "–"
-    return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
-
-
-def report(record: Mapping[str, Any]) -> str:
-    """``report.md``: what ran, our numbers beside the paper's, the figures."""
-    lines = [f"# synth run {record['model']}", ""]
-    stages = ", ".join(
-        f"{k} {v['seconds']:.1f} s" + (" (cached)" if v["cached"] else "")
-        for k, v in record["stages"].items()
-    )
-    lines += [f"Stages: {stages}.", "", f"Design: {record['source']}."]
-    if record.get("observer_source"):
-        lines.append(f"Observer: {record['observer_source']}.")
-    lines += ["", "## Spectral radii (per step; per stride = per step squared)", "",
-              "| | ours, initial | ours, final | paper, initial | paper, final |",
-              "|---|---|---|---|---|"]  # fmt: skip
-    paper = record["paper"]
-    for kind in ("controller", "observer"):
-        part = record.get(kind)
-        ref = paper[f"{kind}_rho_per_step"]
-        if part is None:
-            lines.append(f"| {kind} | not designed | | {ref['initial']} | {ref['final']} |")
-            continue
-        step = part["spectral_radius_per_step"]
-        extra = " (modulo yaw)" if part.get("modulo_yaw") else ""
-        lines.append(
-            f"| {kind}{extra}, {part['made_by']} | {_num(step['initial'])} | "
-            f"{_num(step['final'])} | {ref['initial']} | {ref['final']} |"
-        )
-    xi0 = record["spectra"]["A11_xi0_per_step"]
-    lines += ["", f"At xi0 (H = B^T): rho(A11) per step {_num(xi0)} (paper 4.0307)."]
-    ctl = record.get("controller")
-    if ctl is not None:
-        lines += ["", f"Controller transient max_k ||A11^k|| = {_num(ctl.get('transient_bound'))}"
-                  f" (certified rate {_num(ctl.get('certified_rate'))}, kappa "
-                  f"{_num(ctl.get('kappa'))}).", ""]  # fmt: skip
-    lines += ["## Experiments (friction cone mu = " + _num(record["settings"]["mu"]) + ")", "",
-              "| experiment | survived | steps | final distance | final estimation error |"
-              " peak torque (x orbit) | peak friction ratio |",
-              "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for name, exp in record["experiments"].items():
-        phys = exp.get("physical", {})
-        fell = "" if exp["survived"] else (
-            f" (fell in step {exp['failure']['step']}: {exp['failure']['error']})")  # fmt: skip
-        lines.append(
-            f"| {name} | {'yes' if exp['survived'] else 'no' + fell} | {exp['steps']} | "
-            f"{_num(exp['final_distance'])} | {_num(exp['final_estimation_error'])} | "
-            f"{_num(phys.get('peak_torque'))} N m ({_num(phys.get('peak_torque_ratio'), 3)}) | "
-            f"{_num(phys.get('peak_friction_ratio'), 3)} |"
-        )
-    push = paper["push"]
-    lines += ["", f"The paper's fig. 3 walker survives a {push['force_N']:g} N push during "
-              f"{push['fraction_of_step']:.0%} of step {push['step']}.", ""]  # fmt: skip
-    rob = record.get("robustness")
-    if rob is None:
-        lines += ["Robustness: not measured (run `synth robustness " + record["model"] + "`).", ""]
-    else:
-        which = "this design" if rob.get("of_stored_design") else "another design"
-        lines += [f"Robustness ({which}): push tolerance {rob.get('push_tolerance')} N; "
-                  f"basin (converged) {rob.get('basin')}; survived {rob.get('survival')}.",
-                  ""]  # fmt: skip
-        if rob.get("push_map"):
-            lines += [f"![push map]({rob['push_map']})", ""]
-        if rob.get("convergence"):
-            lines += [f"![convergence after perturbations]({rob['convergence']})", ""]
-    if record["figures"] or record["figures_skipped"]:
-        lines += ["## Figures", ""]
-        lines += [f"![{name}]({path})" for name, path in record["figures"].items()]
-        lines += [f"- {name}: not drawn ({why})" for name, why in record["figures_skipped"].items()]
-        lines.append("")
-    return "\n".join(lines)
+def _stage_times(stages: _Stages) -> dict[str, StageTime]:
+    return {name: StageTime(**time) for name, time in stages.record.items()}
