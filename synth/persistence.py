@@ -14,6 +14,7 @@ Written files get the user's normal permissions (``0666`` masked by the umask).
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import hashlib
 import json
@@ -245,12 +246,12 @@ def read_value(
     """``value`` as the annotated type ``tp``, or one ``error`` line naming ``where``.
 
     Understood: ``Any`` (taken as is), ``X | None``, ``Literal[...]``, a dataclass
-    (:func:`read_record`), ``list[X]``, ``tuple[X, ...]``, ``tuple[X, Y, ...]`` (that
-    many items), ``dict[str, X]``, ``float`` (an int or float, kept as it is, so a file
-    read and written again is the same text), ``int``, ``bool``, ``str``, and
-    ``Annotated[X, ...]`` with :class:`FloatArray` (a float array) and :class:`Rule`
-    conditions, checked in order. Anything else is a ``TypeError``: the record type
-    is wrong, not the file.
+    (:func:`read_record`), an ``Enum`` (by its members' values), ``list[X]``,
+    ``tuple[X, ...]``, ``tuple[X, Y, ...]`` (that many items), ``dict[str, X]``,
+    ``float`` (an int or float, kept as it is, so a file read and written again is the
+    same text), ``int``, ``bool``, ``str``, and ``Annotated[X, ...]`` with
+    :class:`FloatArray` (a float array) and :class:`Rule` conditions, checked in order.
+    Anything else is a ``TypeError``: the record type is wrong, not the file.
     """
     origin, args = get_origin(tp), get_args(tp)
     if tp is Any:
@@ -279,6 +280,12 @@ def read_value(
         return value
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return read_record(tp, value, source, where, error)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        members = {m.value: m for m in tp}
+        if isinstance(value, bool) or value not in members:
+            choices = " or ".join(repr(v) for v in members)
+            raise error(source, where, f"must be {choices}, got {value!r}")
+        return members[value]
     if origin in (list, tuple):
         if not isinstance(value, list):
             raise error(source, where, "must be a list")
@@ -332,11 +339,13 @@ def finite_or_none(value: float | None) -> float | None:
 def plain(value: Any) -> Any:
     """Plain JSON values of nested dicts, lists, tuples, dataclasses and numpy values.
 
-    A dataclass becomes the object of its fields in their order: the inverse of
-    :func:`read_record`.
+    A dataclass becomes the object of its fields in their order and an ``Enum`` member
+    its value: the inverse of :func:`read_record`.
     """
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.Enum):
+        return plain(value.value)
     if isinstance(value, dict):
         return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):

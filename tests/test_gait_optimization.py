@@ -263,6 +263,13 @@ def _assert_one_line(exc: pytest.ExceptionInfo[GaitFileError], path: Path, field
         ("model_hash", lambda d: d.pop("model_hash")),
         ("x", lambda d: d["x"][3].__setitem__(0, None)),
         ("domains", lambda d: d.__setitem__("domains", [])),
+        ("domains[1]", lambda d: d.__setitem__("domains", ["stance", ""])),
+        ("step_time: must be > 0", lambda d: d.__setitem__("step_time", -0.4)),
+        ("cmt: must be a finite number", lambda d: d.__setitem__("cmt", float("nan"))),
+        ("interpolation", lambda d: d.__setitem__("interpolation", "linear")),
+        ("format: format 2 is not 1", lambda d: d.__setitem__("format", 2)),
+        ("options: must be a JSON object", lambda d: d.__setitem__("options", [])),
+        ("extra: unknown field", lambda d: d.__setitem__("extra", 1)),
     ],
 )
 def test_malformed_gait_file(

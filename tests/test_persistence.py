@@ -7,6 +7,7 @@ record of ``synth run`` (``result.json``).
 
 from __future__ import annotations
 
+import enum
 import importlib
 import json
 import re
@@ -37,6 +38,7 @@ from synth.persistence import (
     Matrix,
     Vector,
     file_fields,
+    plain,
     read_record,
     read_value,
 )
@@ -130,18 +132,28 @@ class _Checked:
             raise ValueError(f"size must be >= 0, got {self.size}")
 
 
+class _Method(enum.Enum):
+    BMI = "bmi"
+    BFGS = "bfgs"
+
+
 @dataclass(frozen=True)
 class _Grown:
-    """A record that got a field after files of it were written."""
+    """A record that got fields after files of it were written."""
 
     size: int
     method: Literal["bmi", "bfgs"] = "bmi"
+    engine: _Method = _Method.BMI
     notes: dict[str, Any] = field(default_factory=dict)
 
 
 def test_a_field_added_with_a_default_reads_older_files() -> None:
-    assert read_record(_Grown, {"size": 1}, "f.json") == _Grown(1, "bmi", {})
-    assert read_record(_Grown, {"size": 1, "method": "bfgs"}, "f.json").method == "bfgs"
+    assert read_record(_Grown, {"size": 1}, "f.json") == _Grown(1, "bmi", _Method.BMI, {})
+    grown = _Grown(2, "bfgs", _Method.BFGS, {"k": [1]})
+    assert plain(grown) == {"size": 2, "method": "bfgs", "engine": "bfgs", "notes": {"k": [1]}}
+    assert read_record(_Grown, plain(grown), "f.json") == grown
+    with pytest.raises(DataFileError, match="^f.json: engine: must be 'bmi' or 'bfgs', got 'x'"):
+        read_record(_Grown, {"size": 1, "engine": "x"}, "f.json")
     with pytest.raises(DataFileError, match="^f.json: checked: size must be >= 0, got -1"):
         read_value({"size": -1}, _Checked, "f.json", "checked")
 

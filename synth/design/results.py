@@ -1,7 +1,7 @@
 """Design results: what a synthesis found, saved as JSON and loaded back into objects.
 
 A :class:`SynthesisResult` holds one synthesis (the controller's ``xi`` or the
-observer's ``(L0, eps)``): its parameters per domain, the spectra and modes of every
+observer's ``(L0, eps)``): its parameters per domain, the rates and spectra of every
 BMI iteration (:class:`DesignIteration`), the certificate of the final true Jacobian
 (:class:`CertificateRecord`), the nonlinear check, the timings, and the model and orbit
 hashes it was computed for. A :class:`DesignResult` pairs the two. Every record has

@@ -236,8 +236,8 @@ class Gait:
         Raises:
             GaitFileError: On a missing, mistyped or inconsistent field.
         """
-        fields = file_fields(data, source, (FORMAT_VERSION,), GaitFileError, "gait")
-        gait = read_record(cls, fields, source, error=GaitFileError)
+        values = file_fields(data, source, (FORMAT_VERSION,), GaitFileError, "gait")
+        gait = read_record(cls, values, source, error=GaitFileError)
         gait._check_grid(source)
         return gait
 
