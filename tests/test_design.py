@@ -506,6 +506,8 @@ def test_result_files_load_old_and_refuse_malformed(biped3d: tuple, tmp_path) ->
     refused({**good, "controller": {k: v for k, v in ctl.items() if k != "reason"}},
             r"controller\.reason: missing")  # fmt: skip
     refused({**good, "controller": {**ctl, "kind": "observer"}}, r"controller\.kind: must be")
+    refused({**good, "controller": {**ctl, "colour": "red"}}, r"controller\.colour: unknown field")
+    refused({**good, "options": []}, "options: must be a JSON object")
     refused({**good, "non_finite": [[["controller", "nowhere", 0], "nan"]]},
             r"non_finite\[0\]: the path leads nowhere")  # fmt: skip
     bad.write_text("{")

@@ -62,7 +62,11 @@ def test_orbit_file_errors(tmp_path: Path) -> None:
     (tmp_path / "o.json").write_text(json.dumps(bad))
     with pytest.raises(OrbitFileError, match=r"o.json: model_hash: made for another build"):
         load_orbit(model, tmp_path / "o.json")
-    for field, value in (("coefficients", [[1.0]]), ("gains", [1.0]), ("domain", "flight")):
+    cases = (("coefficients", [[1.0]]), ("gains", [1.0]), ("domain", "flight"),
+             ("format", 2), ("degree", good["degree"] + 1), ("tau_end", good["tau_start"]),
+             ("x0", [float("nan")] * len(good["x0"])), ("newton_residuals", 1e-9),
+             ("step_time", "0.4"), ("extra", 1))  # fmt: skip
+    for field, value in cases:
         (tmp_path / "o.json").write_text(json.dumps(dict(good, **{field: value})))
         with pytest.raises(OrbitFileError, match=rf"o.json: {field}: ") as exc:
             load_orbit(model, tmp_path / "o.json")
