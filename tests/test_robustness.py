@@ -32,6 +32,7 @@ from synth.experiments.robustness import (
     measure_robustness,
 )
 from synth.persistence import write_json
+from tests.records import measurement
 
 PACKAGE = str(Path(model.package_dir).absolute())
 #: A few runs of every kind.
@@ -177,39 +178,6 @@ def test_json_output_is_plain(measured: dict) -> None:
 
 
 # ---------------------------------------------------------------------- robustness.json
-def _outcome(spec: RunSpec, distances: tuple[float, ...], fell: bool) -> RunOutcome:
-    failure = {"error": "ContactInfeasible", "message": "friction exceeded", "step": 3, "t": 0.9}
-    peaks = (None,) * 4 if fell and not distances else (12.5, 0.31, 40.0, 0.02)  # N m, 1, N, m
-    return RunOutcome(
-        spec=spec, survived=not fell, converged=not fell and distances[-1] < 1e-6,
-        strides=len(distances), distances=distances, failure=failure if fell else None,
-        peak_torque=peaks[0], peak_friction_ratio=peaks[1], min_normal_force=peaks[2],
-        min_clearance=peaks[3], seconds=0.25,
-    )  # fmt: skip
-
-
-def _synthetic() -> RobustnessResult:
-    """A small measurement built by hand: every kind of run, a fall, a missing peak."""
-    settings = RobustnessSettings(epsilons=(1e-3,), n=1, modes=("all",), push_strides=3)
-    basin = (
-        _outcome(RunSpec("basin", "state_feedback", 30, eps=1e-3, mode="all"), (1e-4, 1e-7), False),
-        _outcome(RunSpec("basin", "observer", 30, eps=1e-3, mode="all"), (), True),
-    )
-    pushes = (_outcome(RunSpec("push", "observer", 3, force=(8.0, 0.0, 0.0)), (0.1,), False),)
-    paper = _outcome(RunSpec("push", "observer", 3, force=(70.0, 0.0, 0.0)), (0.2, 0.01), True)
-    push_map = (_outcome(RunSpec("map", "observer", 8, force=(0.0, -25.0, 0.0), onset=0.5),
-                         (0.3,), False),)  # fmt: skip
-    return RobustnessResult(
-        model="fivelink", source="xi0 (no design file)", settings=settings,
-        lineage={"model_hash": "a" * 64, "orbit_hash": "b" * 64, "design_hash": ""},
-        basin={"0.001": {"state_feedback": 1.0, "observer": 0.0}}, basin_runs=basin,
-        push_tolerance={"+x": 8.0, "-x": None, "+y": 16.0, "-y": 8.0}, push_runs=pushes,
-        paper_push=paper, push_map=push_map, orbit_peak_torque=25.0, seconds=3.5, workers=2,
-        failures={"0.001/observer": {"ContactInfeasible": 1}}, stride_steps=1,
-        push_tolerance_contradicted={"-y": [25.0]}, figures={"push_map": "/tmp/map.png"},
-    )  # fmt: skip
-
-
 def _same(a: RobustnessResult, b: RobustnessResult) -> None:
     assert a.to_json() == b.to_json()
     for name in ("settings", "paper_push", "basin_runs", "push_runs", "push_map", "figures"):
@@ -217,7 +185,7 @@ def _same(a: RobustnessResult, b: RobustnessResult) -> None:
 
 
 def test_a_robustness_file_reads_back_to_the_same_result(results: dict, tmp_path: Path) -> None:
-    for result in (_synthetic(), results[1]):
+    for result in (measurement(), results[1]):
         path = write_json(tmp_path / "robustness.json", result.to_json())
         _same(load_robustness(path), result)
         # without timings: the wall times are not recorded (NaN), the rest is the same
@@ -269,7 +237,7 @@ def _broken(record: dict, change: str) -> dict:
 )  # fmt: skip
 def test_a_malformed_robustness_file_is_one_line(change: str, field: str, tmp_path: Path) -> None:
     path = tmp_path / "robustness.json"
-    path.write_text(json.dumps(_broken(_synthetic().to_json(), change)))
+    path.write_text(json.dumps(_broken(measurement().to_json(), change)))
     with pytest.raises(RobustnessFileError, match=f"^{re.escape(str(path))}: {field}") as info:
         load_robustness(path)
     assert "\n" not in str(info.value)

@@ -27,6 +27,7 @@ from synth.gaits.gait import load_gait
 from synth.gaits.orbit import load_orbit
 from synth.sim.poincare_map import fd_jacobian
 from synth.spectra import eigenvalues
+from tests.records import measurement
 from tests.tolerances import WALKER_A11_FD_ATOL
 
 SPEC = Path(__file__).resolve().parents[1] / "examples" / "threelink.toml"
@@ -254,6 +255,39 @@ def test_run_on_the_walker(
     for name in record["figures"].values():
         assert (out / name).is_file()
     assert set(record["figures"]) | set(record["figures_skipped"]) >= {"fig2_phase", "fig3_phase"}
+
+
+def test_run_reads_the_stored_robustness_measurement(
+    walker: dict[str, Any], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A stored robustness.json is summarized, said to be of this design or not; a
+    malformed one is left out."""
+    root = walker["package"].parents[1]
+    monkeypatch.chdir(root)
+    model = GeneratedModel(walker["package"])
+    ours = {"model_hash": model.meta["hash"], "orbit_hash": orbit_hash(load_orbit(model)),
+            "design_hash": ""}  # fmt: skip
+    stored = walker["package"] / "robustness.json"
+    argv = ["run", str(root / "threelink.toml"), "--steps", "1", "--no-figures", "--json",
+            "--out", str(root / "with_robustness")]  # fmt: skip
+    seen = {}
+    try:
+        for case, text in [
+            ("ours", json.dumps(measurement("threelink", ours).to_json())),
+            ("other", json.dumps(measurement("threelink").to_json())),
+            ("broken", "{"),
+        ]:
+            stored.write_text(text)
+            code, stdout, err = _run(argv, capsys)
+            assert code == 0, err
+            seen[case] = json.loads(stdout)["robustness"]
+    finally:
+        stored.unlink()
+    expected = measurement("threelink", ours).to_json()
+    keys = ("basin", "survival", "push_tolerance", "paper_push", "settings", "source")
+    assert seen["ours"] == {**{k: expected[k] for k in keys}, "of_stored_design": True}
+    assert seen["other"]["of_stored_design"] is False
+    assert seen["broken"] is None
 
 
 def test_run_stops_in_one_line_and_leaves_nothing(
