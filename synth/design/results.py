@@ -56,6 +56,7 @@ if TYPE_CHECKING:
     from modelgen.runtime import GeneratedModel
     from synth.control.observer import Observer
     from synth.control.virtual_constraints import VirtualConstraintController
+    from synth.design.event import EventDesign
     from synth.gaits.orbit import ClosedLoopOrbit
 
 __all__ = [
@@ -74,6 +75,8 @@ __all__ = [
     "observer_from_result",
     "design_path",
     "stored_design",
+    "event_from_result",
+    "stored_event",
 ]
 
 #: Version of the JSON layout written by :func:`save_result` (strict JSON, see above):
@@ -386,11 +389,14 @@ class DesignResult:
         controller: The controller's :class:`SynthesisResult` (``None`` if not run).
         observer: The observer's (``None`` if not run).
         options: The options used (plain values).
+        event: The stride-level layer (:meth:`synth.design.event.EventDesign.to_json`;
+            rebuilt on the model by :func:`event_from_result`), ``None`` if not designed.
     """
 
     controller: SynthesisResult | None
     observer: SynthesisResult | None
     options: dict[str, Any] = field(default_factory=dict)
+    event: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         """``{"controller": ..., "observer": ...}`` of the ``--json`` output."""
@@ -400,11 +406,12 @@ class DesignResult:
         }
 
     def to_json(self) -> dict[str, Any]:
-        """``{"options", "controller", "observer"}`` (inverse of :meth:`from_json`)."""
+        """``{"options", "controller", "observer", "event"}`` (inverse of :meth:`from_json`)."""
         return {
             "options": self.options,
             "controller": None if self.controller is None else self.controller.to_json(),
             "observer": None if self.observer is None else self.observer.to_json(),
+            "event": self.event,
         }
 
     @classmethod
@@ -543,6 +550,57 @@ def observer_from_result(
         {d: float(v) for d, v in result.parameters["eps"].items()},
     )
     return Observer(orbit.controller if controller is None else controller, measurement, gains)
+
+
+def event_from_result(
+    record: dict[str, Any],
+    orbit: ClosedLoopOrbit,
+    controller: VirtualConstraintController,
+    source: str = "<design>",
+) -> EventDesign:
+    """The stored stride-level layer, on ``orbit`` and the continuous ``controller``.
+
+    Raises:
+        DesignFileError: The record is malformed, or was made on another orbit or another
+            continuous controller (stale: ``synth design`` refreshes it).
+    """
+    from synth.design.event import EventDesign, controller_hash
+
+    try:
+        design = EventDesign.from_json(orbit.model, record)
+    except InvalidInput as exc:
+        raise DesignFileError(source, "event", str(exc)) from None
+    if design.orbit_hash != orbit_hash(orbit):
+        raise DesignFileError(source, "event.orbit_hash", "made for another orbit", "design")
+    if design.controller_hash != controller_hash(controller):
+        raise DesignFileError(
+            source, "event.controller_hash", "made for another controller", "design"
+        )
+    return design
+
+
+def stored_event(orbit: ClosedLoopOrbit, path: str | Path | None = None) -> EventDesign | None:
+    """The stride-level layer of the stored design on ``orbit``, or ``None`` if it has none.
+
+    Args:
+        orbit: The orbit the design must have been made on.
+        path: The design file; default :func:`design_path` of the orbit's model.
+
+    Raises:
+        DesignFileError: As :func:`stored_design`, and for a stale layer.
+    """
+    source = Path(path) if path is not None else design_path(orbit.model)
+    if path is None and not source.is_file():
+        return None
+    result = load_result(source)
+    if result.event is None:
+        return None
+    controller = (
+        orbit.controller
+        if result.controller is None
+        else controller_from_result(result.controller, orbit)
+    )
+    return event_from_result(result.event, orbit, controller, str(source))
 
 
 def design_path(model: GeneratedModel) -> Path:
