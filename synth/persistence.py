@@ -37,6 +37,7 @@ from typing import (
 import numpy as np
 
 from modelgen.files import write_text_atomic
+from modelgen.locations import data_dir, data_file
 from synth.errors import SynthError
 
 __all__ = [
@@ -51,6 +52,7 @@ __all__ = [
     "dumps",
     "file_fields",
     "finite_or_none",
+    "model_file",
     "plain",
     "read_json",
     "read_record",
@@ -91,6 +93,21 @@ def settings_file(path: str | Path | None, beside_spec: Path | None, builtin: Pa
         return Path(path)
     found = [p for p in (beside_spec, builtin) if p is not None and p.is_file()]
     return found[0] if found else None
+
+
+def model_file(package_dir: str | Path, name: str, *, write: bool = False) -> Path:
+    """The file ``name`` that synth keeps for the generated package at ``package_dir``.
+
+    Reading: :func:`modelgen.locations.data_file` (the file synth wrote, else the one
+    the package ships). Writing (``write``): in :func:`modelgen.locations.data_dir`,
+    created here; an installed package is never written, its files go to the user data
+    folder.
+    """
+    if not write:
+        return data_file(package_dir, name)
+    folder = data_dir(package_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / name
 
 
 def record_hash(record: Any) -> str:

@@ -46,6 +46,7 @@ from synth.persistence import (
     DataFileError,
     file_fields,
     finite_or_none,
+    model_file,
     read_json,
     read_record,
     record_hash,
@@ -603,9 +604,13 @@ def stored_event(orbit: ClosedLoopOrbit, path: str | Path | None = None) -> Even
     return event_from_result(result.event, orbit, controller, str(source))
 
 
-def design_path(model: GeneratedModel) -> Path:
-    """Where the design of a generated model lives: ``<package_dir>/design.json``."""
-    return Path(model.package_dir) / "design.json"
+def design_path(model: GeneratedModel, *, write: bool = False) -> Path:
+    """The design file ``design.json`` of a generated model, to read or to ``write``.
+
+    :func:`synth.persistence.model_file`: the package's own folder in a source tree, the
+    user data folder for an installed package.
+    """
+    return model_file(model.package_dir, "design.json", write=write)
 
 
 def stored_design(

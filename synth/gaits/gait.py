@@ -48,6 +48,7 @@ from synth.persistence import (
     Rule,
     Vector,
     file_fields,
+    model_file,
     plain,
     read_json,
     read_record,
@@ -287,9 +288,13 @@ class Gait:
         return gait
 
 
-def gait_path(model: GeneratedModel) -> Path:
-    """Where the gait of a generated model lives: ``<package_dir>/gait.json``."""
-    return Path(model.package_dir) / "gait.json"
+def gait_path(model: GeneratedModel, *, write: bool = False) -> Path:
+    """The gait file ``gait.json`` of a generated model, to read or to ``write``.
+
+    :func:`synth.persistence.model_file`: the package's own folder in a source tree, the
+    user data folder for an installed package.
+    """
+    return model_file(model.package_dir, "gait.json", write=write)
 
 
 def load_gait(model: GeneratedModel, *, check_hash: bool = True) -> Gait:

@@ -32,6 +32,7 @@ from synth.persistence import (
     Matrix,
     Vector,
     file_fields,
+    model_file,
     plain,
     read_json,
     read_record,
@@ -273,9 +274,13 @@ class OrbitRecord:
 ORBIT_FILE = "orbit.json"
 
 
-def orbit_path(model: GeneratedModel) -> Path:
-    """Where the orbit of a generated model lives: ``<package_dir>/orbit.json``."""
-    return Path(model.package_dir) / ORBIT_FILE
+def orbit_path(model: GeneratedModel, *, write: bool = False) -> Path:
+    """The orbit file of a generated model, to read or to ``write``.
+
+    :func:`synth.persistence.model_file` of :data:`ORBIT_FILE`: the package's own folder
+    in a source tree, the user data folder for an installed package.
+    """
+    return model_file(model.package_dir, ORBIT_FILE, write=write)
 
 
 def save_orbit(orbit: ClosedLoopOrbit, path: Path | None = None) -> Path:
@@ -283,7 +288,7 @@ def save_orbit(orbit: ClosedLoopOrbit, path: Path | None = None) -> Path:
 
     The file is written atomically (a temporary file beside it, then ``os.replace``).
     """
-    target = Path(path) if path is not None else orbit_path(orbit.controller.model)
+    target = Path(path) if path is not None else orbit_path(orbit.controller.model, write=True)
     return write_json(target, orbit.record)
 
 
