@@ -1,7 +1,8 @@
 """The robustness measurement on fivelink: basin and pushes, determinism, slips, bad input.
 
 Small settings (one size, one or two runs each, a few strides) keep this to seconds;
-``python -m synth.cli robustness biped3d`` is the full measurement (bench/README).
+``python -m synth.cli robustness biped3d`` is the full measurement (bench/README). A
+cluster that stays up between two designs runs each measurement on its own design.
 """
 
 from __future__ import annotations
@@ -9,7 +10,9 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import logging
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +23,7 @@ from synth.cli import EXIT_USAGE, main
 from synth.errors import InvalidInput
 from synth.experiments.robustness import (
     DIRECTIONS,
+    LoopFiles,
     RobustnessFileError,
     RobustnessResult,
     RobustnessSettings,
@@ -40,6 +44,12 @@ SMALL = RobustnessSettings(
     epsilons=(1e-3,), n=2, strides=3, push_strides=3, push_start=16.0, push_max=64.0,
     push_resolution=16.0, push_map_forces=(40.0,), push_map_onsets=(0.0, 0.5),
     push_map_strides=3,
+)  # fmt: skip
+#: The fewest runs of every kind: one basin run, one-round push searches.
+TINY = RobustnessSettings(
+    epsilons=(1e-2,), n=1, modes=("velocities",), feedbacks=("state_feedback",), strides=3,
+    push_strides=2, push_step=1, push_start=16.0, push_max=32.0, push_resolution=16.0,
+    push_map_forces=(40.0,), push_map_onsets=(0.0,), push_map_strides=2,
 )  # fmt: skip
 
 
@@ -117,7 +127,7 @@ def test_map_falls_below_the_tolerance_are_listed() -> None:
 
 
 def test_basin_perturbations_have_the_requested_size_and_stay_on_the_section() -> None:
-    ctx = loop_context(PACKAGE, None, SMALL.observer_bandwidth, None)
+    ctx = loop_context(LoopFiles.of(model), SMALL.observer_bandwidth, None)
     z_star = ctx.section.coords(ctx.orbit.x0)
     for mode in ("velocities", "all"):
         spec = RunSpec("basin", "state_feedback", 1, eps=1e-2, mode=mode, index=3)
@@ -133,7 +143,7 @@ def test_basin_perturbations_have_the_requested_size_and_stay_on_the_section() -
 def test_a_slip_is_a_failure() -> None:
     slippery = RobustnessSettings(epsilons=(1e-3,), n=1, strides=2, mu=0.05)
     spec = RunSpec("basin", "state_feedback", 2, eps=1e-3, mode="velocities", index=0)
-    outcome = execute(PACKAGE, None, slippery, spec)
+    outcome = execute(LoopFiles.of(model), slippery, spec)
     assert not outcome.survived and not outcome.converged
     assert outcome.failure is not None and outcome.failure["error"] == "ContactInfeasible"
     assert "friction exceeded" in outcome.failure["message"]
@@ -142,7 +152,8 @@ def test_a_slip_is_a_failure() -> None:
 @pytest.mark.parametrize(
     ("changes", "field"),
     [({"epsilons": (0.0,)}, "epsilons"), ({"epsilons": (-1e-2,)}, "epsilons"),
-     ({"n": 0}, "n"), ({"mu": float("nan")}, "mu"), ({"modes": ("some",)}, "modes")],
+     ({"n": 0}, "n"), ({"mu": float("nan")}, "mu"), ({"modes": ("some",)}, "modes"),
+     ({"seed": -1}, "seed")],
 )  # fmt: skip
 def test_bad_settings_are_one_line(changes: dict, field: str) -> None:
     with pytest.raises(InvalidInput, match=f"robustness settings: {field}: ") as info:
@@ -161,6 +172,7 @@ def _cli(argv: list[str]) -> tuple[int, str, str]:
     ("argv", "needle"),
     [(["--eps", "0"], "argument --eps"), (["--n", "0"], "argument --n"),
      (["--design", "no/such/design.json"], "design file does not exist"),
+     (["--seed", "-1"], "seed"),
      (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the dask scheduler")],
 )  # fmt: skip
 def test_bad_input_on_the_command_line(argv: list[str], needle: str) -> None:
@@ -252,3 +264,42 @@ def test_an_unreadable_robustness_file_is_one_line(tmp_path: Path) -> None:
     path.write_text('{"format": 1,')
     with pytest.raises(RobustnessFileError, match="robustness.json: json: invalid JSON"):
         load_robustness(path)
+
+
+def test_a_running_cluster_follows_a_new_design(tmp_path: Path) -> None:
+    """Workers that stay up between two measurements run each on the design of its time.
+
+    Two designs of one orbit (output dynamics of 50 and 200 ms) are written in turn to
+    the same file, each measured on one cluster; the second must be what new workers
+    measure on it.
+    """
+    from distributed import LocalCluster
+
+    from modelgen.build import build
+    from modelgen.runtime import GeneratedModel
+    from synth.design.options import ControllerOptions
+    from synth.design.results import design_path, save_result
+    from synth.design.run import design
+    from synth.gaits.orbit import load_orbit
+
+    package = build("fivelink", tmp_path).package_dir
+    for name in ("gait.json", "orbit.json"):
+        shutil.copy(Path(PACKAGE) / name, package / name)
+    copy = GeneratedModel(package)
+    orbit = load_orbit(copy)
+    designs = [
+        design(copy, orbit, ControllerOptions(settling_time=t), None, reference=False)[0]
+        for t in (0.05, 0.2)
+    ]
+    measured = []
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster:  # fmt: skip
+        for result in designs:
+            save_result(result, design_path(copy))
+            run = measure_robustness(copy, TINY, scheduler=cluster.scheduler_address)
+            measured.append(run.to_json(timings=False))
+    fresh = measure_robustness(copy, TINY, workers=1).to_json(timings=False)
+    first, second = measured
+    assert first["lineage"]["design_hash"] != second["lineage"]["design_hash"]
+    assert first["runs"] != second["runs"]  # the two designs walk differently
+    assert second == fresh

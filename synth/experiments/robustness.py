@@ -40,7 +40,9 @@ clearance (m).
 ``LocalCluster`` with one single-threaded worker process per core by default, or an
 existing scheduler), and results are gathered as they finish. Each run's random draw
 is seeded by its own index, and results are ordered by run, so the same seed gives the
-same numbers on any number of workers.
+same numbers on any number of workers. A worker builds its loop (:func:`loop_context`)
+once per content of the orbit and design files (:class:`LoopFiles`), so workers that
+stay up between measurements follow a new design.
 
 One module because the measurement is one definition: the settings, the run a worker
 executes and the searches built on it state the same quantities, and
@@ -77,11 +79,12 @@ from synth.design.options import ObserverOptions
 from synth.design.results import design_path, load_result, orbit_hash, stored_design
 from synth.errors import HybridSimulationError, InvalidInput
 from synth.experiments.walks import PAPER_FORCE, PAPER_PUSH_STEP
-from synth.gaits.orbit import ClosedLoopOrbit, load_orbit
+from synth.gaits.orbit import ClosedLoopOrbit, load_orbit, orbit_path
 from synth.persistence import (
     DataFileError,
     file_fields,
     finite_or_none,
+    model_file,
     plain,
     read_json,
     read_record,
@@ -101,12 +104,16 @@ __all__ = [
     "RobustnessFileError",
     "RobustnessResult",
     "LoopContext",
+    "LoopFiles",
     "loop_context",
     "basin_start",
     "execute",
     "falls_below_tolerance",
     "load_robustness",
+    "file_hash",
+    "lineage",
     "measure_robustness",
+    "robustness_path",
 ]
 
 #: Push directions: name -> unit world vector (x frontal, y sagittal / walking).
@@ -184,6 +191,8 @@ class RobustnessSettings:
             raise bad("epsilons", f"need finite sizes > 0, got {self.epsilons}")
         if self.n < 1:
             raise bad("n", f"need at least one run per size, got {self.n}")
+        if self.seed < 0:
+            raise bad("seed", f"must be >= 0, got {self.seed}")
         if not set(self.modes) <= {"velocities", "all"} or not self.modes:
             raise bad("modes", f"'velocities' and/or 'all', got {self.modes}")
         if not set(self.feedbacks) <= {"state_feedback", "observer"} or not self.feedbacks:
@@ -281,7 +290,8 @@ class LoopContext:
         modulo_yaw: Distances without the yaw angle.
         yaw: Index of the yaw angle in the state, or ``None``.
         section: The post-impact section of the first domain.
-        strides_steps: Steps per stride.
+        stride_steps: Steps per stride.
+        lineage: :func:`lineage` of the files the context was built from.
     """
 
     model: GeneratedModel
@@ -293,29 +303,115 @@ class LoopContext:
     yaw: int | None
     section: Section
     stride_steps: int
+    lineage: dict[str, str]
 
 
-@functools.lru_cache(maxsize=4)
+def file_hash(path: str | Path | None) -> str:
+    """SHA-256 of a file's text (:func:`synth.persistence.record_hash`); ``""`` if absent."""
+    if path is None or not Path(path).is_file():
+        return ""
+    return record_hash(Path(path).read_text())
+
+
+def lineage(model: GeneratedModel, orbit: ClosedLoopOrbit, design_hash: str) -> dict[str, str]:
+    """What a result was derived from, as ``robustness.json`` and ``result.json`` record it.
+
+    Args:
+        model: The model; its content hash.
+        orbit: The orbit; :func:`synth.design.results.orbit_hash`.
+        design_hash: :func:`file_hash` of the design file (``""``: no design file).
+    """
+    return {
+        "model_hash": model.meta["hash"],
+        "orbit_hash": orbit_hash(orbit),
+        "design_hash": design_hash,
+    }
+
+
+def robustness_path(model: GeneratedModel, *, write: bool = False) -> Path:
+    """The robustness file ``robustness.json`` of a generated model, to read or to ``write``.
+
+    :func:`synth.persistence.model_file`: the package's own folder in a source tree, the
+    user data folder for an installed package.
+    """
+    return model_file(model.package_dir, "robustness.json", write=write)
+
+
+@dataclass(frozen=True)
+class LoopFiles:
+    """The files a measurement's loop is built from, with the content they had when chosen.
+
+    Chosen once by the caller (:meth:`of`) and sent to every worker, so that all runs read
+    the same files; the content hashes key the workers' contexts (:func:`loop_context`).
+
+    Attributes:
+        package_dir: The model's package folder.
+        orbit_file: The orbit file. orbit_file_hash: :func:`file_hash` of its text.
+        design_file: The design file, or ``None`` for none (xi0).
+        design_file_hash: :func:`file_hash` of its text (``""`` without one).
+    """
+
+    package_dir: str
+    orbit_file: str
+    orbit_file_hash: str
+    design_file: str | None
+    design_file_hash: str
+
+    @classmethod
+    def of(cls, model: GeneratedModel, design: str | Path | None = None) -> LoopFiles:
+        """The files of ``model``: its orbit, and ``design`` or its stored design, if any."""
+        orbit = orbit_path(model)
+        file = Path(design) if design is not None else design_path(model)
+        chosen = str(file.absolute()) if design is not None or file.is_file() else None
+        return cls(
+            package_dir=str(Path(model.package_dir).absolute()),
+            orbit_file=str(orbit.absolute()),
+            orbit_file_hash=file_hash(orbit),
+            design_file=chosen,
+            design_file_hash=file_hash(chosen),
+        )
+
+    def check(self) -> None:
+        """Refuse files whose content changed since they were chosen (one line).
+
+        Raises:
+            InvalidInput: The orbit or design file changed during the measurement.
+        """
+        for path, digest in ((self.orbit_file, self.orbit_file_hash),
+                             (self.design_file, self.design_file_hash)):  # fmt: skip
+            if file_hash(path) != digest:
+                raise InvalidInput(f"{path}: changed during the robustness measurement")
+
+
 def loop_context(
-    package_dir: str,
-    design: str | None,
+    files: LoopFiles,
     bandwidth: float,
     modulo_yaw: bool | None,
     settling_time: float | None = None,
 ) -> LoopContext:
-    """Build (once per process) the context of the model in ``package_dir``.
+    """The context of the loop built from ``files`` (once per process and file content).
 
     Args:
-        package_dir: The model's package folder.
-        design: A design file, or ``None`` for the package's ``design.json`` (xi0 when
-            there is none).
+        files: The model's package, orbit and design files (:meth:`LoopFiles.of`).
         bandwidth: High-gain observer (rad/s) when the design holds no observer.
         modulo_yaw: As :class:`RobustnessSettings`.
         settling_time: As :class:`RobustnessSettings`.
+
+    Raises:
+        InvalidInput: A file's content is no longer what ``files`` recorded.
     """
-    model = GeneratedModel(Path(package_dir))
-    orbit = load_orbit(model)
-    controller, observer, source = stored_design(orbit, design)
+    files.check()
+    return _built_context(files, bandwidth, modulo_yaw, settling_time)
+
+
+@functools.lru_cache(maxsize=4)
+def _built_context(
+    files: LoopFiles, bandwidth: float, modulo_yaw: bool | None, settling_time: float | None
+) -> LoopContext:
+    """:func:`loop_context`, cached by its arguments: the files' content hashes among them."""
+    model = GeneratedModel(Path(files.package_dir))
+    orbit = load_orbit(model, Path(files.orbit_file))
+    controller, observer, source = stored_design(orbit, files.design_file)
     if settling_time is not None:
         controller = controller.with_parameters(gains=output_gains(settling_time))
         observer = None if observer is None else observer.with_controller(controller)
@@ -324,12 +420,12 @@ def loop_context(
         measurement = ObserverOptions().measurement(model)
         observer = high_gain_observer(controller, measurement, orbit.x0[: model.n_q], bandwidth)
         source += f"; observer: {bandwidth:g} rad/s high-gain seed on {measurement.key()}"
-    file = Path(design) if design is not None else design_path(model)
     design_modulo_yaw = False
-    if file.is_file():
-        stored = load_result(file).controller
+    if files.design_file is not None:
+        stored = load_result(files.design_file).controller
         design_modulo_yaw = bool(stored is not None and stored.modulo_yaw)
     yaw = model.coordinates.index("qz") if "qz" in model.coordinates else None
+    files.check()  # what was read is what the hashes name
     return LoopContext(
         model=model,
         orbit=orbit,
@@ -340,6 +436,7 @@ def loop_context(
         yaw=yaw,
         section=Section.at(model, orbit.domain, orbit.x0),
         stride_steps=len(domain_cycle(model, orbit.domain)),
+        lineage=lineage(model, orbit, files.design_file_hash),
     )
 
 
@@ -366,15 +463,10 @@ def basin_start(ctx: LoopContext, spec: RunSpec, seed: int) -> np.ndarray:
     return ctx.section.state(z)
 
 
-def execute(
-    package_dir: str, design: str | None, settings: RobustnessSettings, spec: RunSpec
-) -> RunOutcome:
+def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> RunOutcome:
     """Run ``spec`` (module docstring); module-level so that cluster workers can run it."""
     start = time.perf_counter()
-    ctx = loop_context(
-        package_dir, design, settings.observer_bandwidth, settings.modulo_yaw,
-        settings.settling_time,
-    )  # fmt: skip
+    ctx = _settings_context(files, settings)
     model, orbit = ctx.model, ctx.orbit
     observed = spec.feedback == "observer"
     if spec.kind == "basin":
@@ -778,9 +870,9 @@ def falls_below_tolerance(
     Only the map's runs opening with the step count; forces sorted, directions without
     any left out.
 
-    The doubling and bisection assume that survival is monotone in the force; on biped3d
-    a design with a -x tolerance of 187 N slipped at 75 and 100 N in the map, forces the
-    search never tried. Such a tolerance is an upper figure, and the map is the picture.
+    The doubling and bisection assume that survival is monotone in the force; a walker
+    can slip at a force below the tolerance that the search never tried. Such a
+    tolerance is an upper figure, and the map is the picture.
     """
     out: dict[str, list[float]] = {}
     for run in map_runs:
@@ -839,21 +931,15 @@ def measure_robustness(
     """
     start = time.perf_counter()
     report = progress or (lambda _line: None)
-    package = str(Path(model.package_dir).absolute())
-    design_arg = None if design is None else str(Path(design).absolute())
-    ctx = loop_context(
-        package, design_arg, settings.observer_bandwidth, settings.modulo_yaw,
-        settings.settling_time,
-    )  # fmt: skip
+    files = LoopFiles.of(model, design)
+    ctx = _settings_context(files, settings)
     with _cluster(scheduler, workers) as client:
         n_workers = len(client.scheduler_info()["workers"])
         done = [0]
         total = [0]
 
         def submit(specs: list[RunSpec]) -> list[RunOutcome]:
-            futures = [
-                client.submit(execute, package, design_arg, settings, s, pure=False) for s in specs
-            ]
+            futures = [client.submit(execute, files, settings, s, pure=False) for s in specs]
             index = {f.key: i for i, f in enumerate(futures)}
             out: list[RunOutcome | None] = [None] * len(specs)
             from distributed import as_completed
@@ -880,17 +966,11 @@ def measure_robustness(
         push_map = submit(map_specs)
         tolerance, push_runs = _tolerances(settings, submit)
         report(f"  push tolerance: {tolerance}")
-    file = Path(design) if design is not None else design_path(model)
-    lineage = {
-        "model_hash": model.meta["hash"],
-        "orbit_hash": orbit_hash(ctx.orbit),
-        "design_hash": record_hash(file.read_text()) if file.is_file() else "",
-    }
     return RobustnessResult(
         model=model.name,
         source=ctx.source,
         settings=settings,
-        lineage=lineage,
+        lineage=ctx.lineage,
         basin=basin,
         basin_runs=tuple(basin_runs),
         push_tolerance=tolerance,
@@ -904,6 +984,13 @@ def measure_robustness(
         stride_steps=ctx.stride_steps,
         modulo_yaw=ctx.modulo_yaw,
         push_tolerance_contradicted=falls_below_tolerance(tolerance, push_map),
+    )
+
+
+def _settings_context(files: LoopFiles, settings: RobustnessSettings) -> LoopContext:
+    """:func:`loop_context` with the settings' observer, yaw and output-gain choices."""
+    return loop_context(
+        files, settings.observer_bandwidth, settings.modulo_yaw, settings.settling_time
     )
 
 
