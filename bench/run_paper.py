@@ -20,6 +20,7 @@ from pathlib import Path
 
 from bench import run
 from synth.experiments.pipeline import RunSettings, run_paper
+from synth.experiments.stages import Stages
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,10 +35,11 @@ def main(argv: list[str] | None = None) -> int:
     loaded = time.perf_counter() - start
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp) / args.model
+        stages = Stages(lambda line: print(line, file=sys.stderr, flush=True))
+        stages.add("model", loaded, cached=True)
         record = run_paper(
             model, None, RunSettings(out=out.absolute(), steps=args.steps),
-            progress=lambda line: print(line, file=sys.stderr, flush=True),
-            model_stage=(loaded, True),
+            progress=stages.progress, stages=stages,
         )  # fmt: skip
     summary = {
         "model": args.model,

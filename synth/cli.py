@@ -5,7 +5,7 @@ Usage::
     synth gait   MODEL|SPEC [--speed V] [--options FILE] [--intervals N] [--out DIR]
                  [--force] [--json]
     synth orbit  MODEL|SPEC [--degree N] [--out DIR] [--force] [--json]
-    synth design MODEL|SPEC [--options FILE] [--modulo-yaw] [--no-yaw-measurements]
+    synth design MODEL|SPEC [--options FILE] [--[no-]modulo-yaw] [--[no-]yaw-measurements]
                  [--no-controller] [--no-observer] [--out DIR] [--json]
     synth robustness MODEL|SPEC [--design FILE] [--eps E ...] [--n N] [--seed S]
                  [--strides N] [--mu MU] [--settling-time S] [--workers W]
@@ -18,11 +18,16 @@ build``: ``robots/walker.toml`` becomes the package ``build/walker/``), cached b
 hash, and loaded by path with :class:`modelgen.runtime.GeneratedModel`. With ``--out
 DIR`` a built-in model is built into ``DIR`` too, leaving the installed package alone.
 
-Each stage's file records what it was derived from: the gait its model's hash and
-options, the orbit the gait's fingerprint, the design the orbit's hash. A stage whose
-file is up to date is not recomputed (``--force`` recomputes it); a consumer refuses a
-stale file with one line naming the command that refreshes it. Options are looked up
-in one order for models and specs (:func:`synth.gaits.options.options_for`).
+The commands are the stages of :mod:`synth.experiments.stages` (``synth run`` runs
+them all, :mod:`synth.experiments.pipeline`). Each stage's file records what it was
+derived from: the gait its model's hash and options, the orbit the gait's fingerprint,
+the design the orbit's hash. A stage whose file is up to date is not recomputed
+(``--force`` recomputes it); a consumer refuses a stale file with one line naming the
+command that refreshes it. Options are looked up in one order for models and specs
+(:func:`synth.gaits.options.options_for`, :func:`synth.design.settings.settings_for`);
+``--modulo-yaw`` and ``--yaw-measurements`` replace the design settings' values only
+when given. The files go where :mod:`modelgen.locations` says: beside the model's
+sources in a source tree, into the user data folder for an installed package.
 
 Progress lines (one per stage, with seconds) go to stderr; ``--json`` prints one JSON
 object on stdout. Bad input (unknown model, malformed spec or options, a gait that does
@@ -40,13 +45,15 @@ import json
 import math
 import shutil
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from modelgen.errors import HzdsynthError
+
+if TYPE_CHECKING:  # the stage layer loads with the first command that runs
+    from synth.experiments.stages import Stages
 
 __all__ = ["COMMANDS", "EXIT_USAGE", "Command", "CliError", "Target", "main", "resolve_target"]
 
@@ -58,27 +65,15 @@ class CliError(HzdsynthError):
     """A command-line input is at fault (one line naming it)."""
 
 
-def _progress(stage: str, seconds: float) -> None:
-    print(f"  {stage:<12s} {seconds:8.2f} s", file=sys.stderr, flush=True)
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
-class _Stages:
-    """Times the stages of a command and prints one progress line per stage."""
+def _stages() -> Stages:
+    """The stages of a command, one progress line each on stderr."""
+    from synth.experiments.stages import Stages
 
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-        self.start = time.perf_counter()
-
-    def run(self, name: str, work: Callable[[], Any]) -> Any:
-        t0 = time.perf_counter()
-        result = work()
-        self.seconds[name] = time.perf_counter() - t0
-        _progress(name, self.seconds[name])
-        return result
-
-    @property
-    def total(self) -> float:
-        return time.perf_counter() - self.start
+    return Stages(_stderr)
 
 
 # ---------------------------------------------------------------------- models
@@ -130,27 +125,33 @@ def resolve_target(target: str, out: Path | None) -> Target:
     out_dir = output_dir_for(target, out).absolute()
     package = out_dir / resolve_spec(target).name
     new = [d for d in (package, *package.parents) if not d.exists()]
-    result = build(target, out_dir, progress=lambda stage, s: _progress(f"build:{stage}", s))
+    from synth.experiments.stages import progress_line
+
+    def progress(stage: str, seconds: float) -> None:
+        _stderr(progress_line(f"build:{stage}", seconds))
+
+    result = build(target, out_dir, progress=progress)
     spec = None if target in names else path
     return Target(GeneratedModel(result.package_dir), spec, result.cached, tuple(new))
 
 
-def _resolve(args: argparse.Namespace, out: Path | None) -> Target:
-    """:func:`resolve_target` of the command's model, checked writable before any work.
+def _resolve(args: argparse.Namespace, out: Path | None) -> tuple[Target, bool]:
+    """:func:`resolve_target` of the command's model, its data folder checked writable.
 
     ``out`` is the build folder (``_out(args)``; ``synth run``'s ``--out`` is its results
     folder instead). A package this call creates is removed again if the command fails
-    (``args.created``).
+    (``args.created``). Returns ``(target, cached)`` for :meth:`Stages.run`.
     """
     from modelgen.build import check_output_dir
+    from modelgen.locations import data_dir
 
     target = resolve_target(args.model, out)
     args.created.extend(target.created)
-    check_output_dir(Path(target.model.package_dir))
-    return target
+    check_output_dir(data_dir(target.model.package_dir))
+    return target, target.cached
 
 
-def _actuated_with(args: argparse.Namespace, stages: _Stages, needs: str, what: str) -> Target:
+def _actuated_with(args: argparse.Namespace, stages: Stages, needs: str, what: str) -> Target:
     """The command's target, refused without actuators or without the file it ``needs``.
 
     ``needs`` is ``"gait"`` or ``"orbit"``: the stage whose file must exist first (the
@@ -159,7 +160,7 @@ def _actuated_with(args: argparse.Namespace, stages: _Stages, needs: str, what: 
     from synth.gaits.gait import gait_path
     from synth.gaits.orbit import orbit_path
 
-    target: Target = stages.run("model", lambda: _resolve(args, _out(args)))
+    target = stages.run("model", lambda: _resolve(args, _out(args)))
     model = target.model
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: {what}")
@@ -218,27 +219,19 @@ def _configure_gait(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
-def _gait_options(target: Target, path: str | None) -> Any:
+def _cmd_gait(args: argparse.Namespace) -> int:
+    from synth.experiments.stages import ensure_gait
+    from synth.gaits.gait import gait_path
     from synth.gaits.options import options_for
 
-    return options_for(target.model, path, target.spec)
-
-
-def _cmd_gait(args: argparse.Namespace) -> int:
-    from synth.gaits.gait import gait_path, stored_gait
-    from synth.gaits.optimization import optimize_gait
-
-    stages = _Stages()
+    stages = _stages()
     target = stages.run("model", lambda: _resolve(args, _out(args)))
     model = target.model
-    options = stages.run("options", lambda: _gait_options(target, args.options))
+    options = stages.timed("options", lambda: options_for(model, args.options, target.spec))
     options = options.replace(speed=args.speed, n_intervals=args.intervals)
-    gait = None if args.force else stored_gait(model, options)
-    cached = gait is not None
+    gait = stages.run("gait", lambda: ensure_gait(model, options, force=args.force, print_every=50))
+    cached = stages.cached("gait")
     path = gait_path(model)
-    if gait is None:
-        gait = stages.run("optimize", lambda: optimize_gait(model, options, print_every=50))
-        stages.run("write", lambda: gait.save(path))
     v = gait.verification
     summary = {
         "command": "gait",
@@ -294,26 +287,21 @@ def _a11(orbit: Any) -> Any:
 
 
 def _cmd_orbit(args: argparse.Namespace) -> int:
-    from synth.gaits.closed_loop import FRICTION, closed_loop_orbit
+    from synth.experiments.stages import ensure_orbit
     from synth.gaits.gait import load_gait
-    from synth.gaits.orbit import DEFAULT_DEGREE, orbit_path, save_orbit, stored_orbit
+    from synth.gaits.orbit import orbit_path
 
     if args.degree is not None and args.degree < 4:
         raise CliError(f"--degree: must be >= 4, got {args.degree}")
-    stages = _Stages()
+    stages = _stages()
     model = _actuated_with(args, stages, "gait", "no virtual-constraint orbit").model
-    gait = stages.run("gait", lambda: load_gait(model))
+    gait = stages.timed("gait", lambda: load_gait(model))
+    orbit = stages.run(
+        "orbit", lambda: ensure_orbit(model, gait, degree=args.degree, force=args.force)
+    )
+    cached = stages.cached("orbit")
     path = orbit_path(model)
-    orbit = None if args.force or args.degree is not None else stored_orbit(model)
-    cached = orbit is not None
-    if orbit is None:
-        degree = DEFAULT_DEGREE if args.degree is None else args.degree
-        orbit = stages.run(
-            "orbit", lambda: closed_loop_orbit(model, gait, degree=degree, mu=FRICTION)
-        )
-    jac = stages.run("A11", lambda: _a11(orbit))
-    if not cached:
-        stages.run("write", lambda: save_orbit(orbit, path))
+    jac = stages.timed("A11", lambda: _a11(orbit))
     eig = [[float(z.real), float(z.imag)] for z in jac.eigenvalues]
     summary = {
         "command": "orbit",
@@ -349,15 +337,11 @@ def _cmd_orbit(args: argparse.Namespace) -> int:
 def _configure_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="built-in model name or path to a robot .toml")
     p.add_argument("--options", help="design settings TOML (default: built-in / defaults)")
-    p.add_argument(
-        "--modulo-yaw",
-        action="store_true",
-        help="controller: H's yaw column held at zero, BMI on A11 without yaw (Remark 9)",
-    )
-    p.add_argument(
-        "--no-yaw-measurements",
-        action="store_true",
-        help="observer: roll and pitch only; BMI on A22 without yaw",
+    _yaw_choices(
+        p,
+        modulo_yaw="controller: H's yaw column held at zero, BMI on A11 without yaw (Remark 9)",
+        yaw_measurements="observer: the IMU yaw angles (without: roll and pitch, BMI on A22 "
+        "without yaw)",
     )
     p.add_argument("--no-controller", action="store_true", help="skip the controller BMI")
     p.add_argument("--no-observer", action="store_true", help="skip the observer BMI")
@@ -365,50 +349,36 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
+def _yaw_choices(p: argparse.ArgumentParser, modulo_yaw: str, yaw_measurements: str) -> None:
+    """``--[no-]modulo-yaw`` and ``--[no-]yaw-measurements``: unset, the design settings'."""
+    for flag, text in (("--modulo-yaw", modulo_yaw), ("--yaw-measurements", yaw_measurements)):
+        p.add_argument(
+            flag, action=argparse.BooleanOptionalAction, help=f"{text} (default: the settings)"
+        )
+
+
 def _cmd_design(args: argparse.Namespace) -> int:
     # cvxpy and the BMI engine load only for this command
-    from dataclasses import replace
-
-    from synth.design.results import DesignResult, controller_from_result, save_result
-    from synth.design.run import design
-    from synth.design.settings import settings_for
+    from synth.design.results import design_path
+    from synth.experiments.stages import design_options, new_design
     from synth.gaits.orbit import load_orbit
 
     if args.no_controller and args.no_observer:
         raise CliError("--no-controller and --no-observer: nothing to design")
-    stages = _Stages()
+    stages = _stages()
     target = _actuated_with(args, stages, "orbit", "nothing to design")
     model = target.model
-    orbit = stages.run("orbit", lambda: load_orbit(model))
-    ctl_options, obs_options = settings_for(model, args.options, target.spec)
-    controller = None if args.no_controller else replace(ctl_options, modulo_yaw=args.modulo_yaw)
-    observer = (
-        None
-        if args.no_observer
-        else replace(obs_options, yaw_measurements=not args.no_yaw_measurements)
+    orbit = stages.timed("orbit", lambda: load_orbit(model))
+    ctl_options, obs_options = design_options(
+        model, target.spec, args.options, modulo_yaw=args.modulo_yaw,
+        yaw_measurements=args.yaw_measurements,
+    )  # fmt: skip
+    controller = None if args.no_controller else ctl_options
+    observer = None if args.no_observer else obs_options
+    result, seconds = stages.timed(
+        "design", lambda: new_design(model, orbit, controller, observer, progress=_stderr)
     )
-    path = Path(model.package_dir) / "design.json"
-    kept = _kept_parts(path, orbit, controller is None, observer is None)
-    # an observer designed alone is tested in the stored controller's loop
-    loop = controller_from_result(kept["controller"], orbit) if "controller" in kept else None
-    result, seconds = stages.run(
-        "design",
-        lambda: design(
-            model,
-            orbit,
-            controller,
-            observer,
-            progress=lambda line: print(line, file=sys.stderr),
-            loop=loop,
-        ),
-    )
-    if kept:  # a part not run this time stays as stored
-        result = DesignResult(
-            result.controller or kept.get("controller"),
-            result.observer or kept.get("observer"),
-            result.options,
-        )
-    stages.run("write", lambda: save_result(result, path))
+    path = design_path(model)
     summary = {
         "command": "design",
         "model": model.name,
@@ -431,29 +401,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
-def _kept_parts(path: Path, orbit: Any, keep_controller: bool, keep_observer: bool) -> dict:
-    """The stored parts of ``design.json`` a partial run keeps: still valid for ``orbit``."""
-    from synth.design.results import DesignFileError, load_result, orbit_hash
-
-    if not path.is_file() or not (keep_controller or keep_observer):
-        return {}
-    try:
-        stored = load_result(path)
-    except DesignFileError:
-        return {}
-    parts = {"controller": stored.controller if keep_controller else None,
-             "observer": stored.observer if keep_observer else None}  # fmt: skip
-    valid = orbit_hash(orbit)
-    return {k: v for k, v in parts.items() if v is not None and v.orbit_hash == valid}
-
-
 # ---------------------------------------------------------------------- robustness
 def _configure_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", help="built-in model name or path to a robot .toml")
-    p.add_argument("--design", help="design file (default: the package's design.json)")
+    p.add_argument("--design", help="design file (default: the model's stored design)")
     p.add_argument("--eps", type=_positive(float), nargs="+", help="basin sizes (relative)")
     p.add_argument("--n", type=_positive(int), help="perturbations per size, mode, feedback")
-    p.add_argument("--seed", type=int, help="seed of the perturbations (default 0)")
+    p.add_argument("--seed", type=_at_least_zero, help="seed of the perturbations (default 0)")
     p.add_argument("--strides", type=_positive(int), help="longest basin run (default 30)")
     p.add_argument("--mu", type=_positive(float), help="friction coefficient (default 0.6)")
     p.add_argument(
@@ -467,14 +421,20 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
+def _at_least_zero(text: str) -> int:
+    """An argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
+
+
 def _cmd_robustness(args: argparse.Namespace) -> int:
-    from synth.experiments.figures import robustness_figures
-    from synth.experiments.robustness import (
-        RobustnessSettings,
-        measure_robustness,
-        with_changes,
-    )
-    from synth.persistence import write_json
+    from synth.experiments.robustness import RobustnessSettings, with_changes
+    from synth.experiments.stages import store_robustness
 
     settings = with_changes(
         RobustnessSettings(),
@@ -485,26 +445,18 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         mu=args.mu,
         settling_time=args.settling_time,
     )
-    stages = _Stages()
+    stages = _stages()
     model = _actuated_with(args, stages, "orbit", "no closed loop to perturb").model
     if args.design is not None and not Path(args.design).is_file():
         raise CliError(f"{Path(args.design).absolute()}: design file does not exist")
-    result = stages.run(
-        "runs",
-        lambda: measure_robustness(
-            model,
-            settings,
-            design=args.design,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            progress=lambda line: print(line, file=sys.stderr),
-        ),  # fmt: skip
-    )
-    package = Path(model.package_dir)
-    record = result.to_json()
-    figures = stages.run("figures", lambda: robustness_figures(result, package))
-    record["figures"] = {name: str(path.absolute()) for name, path in figures.items()}
-    path = stages.run("write", lambda: write_json(package / "robustness.json", record))
+    stored = stages.run(
+        "robustness",
+        lambda: store_robustness(
+            model, settings, design=args.design, scheduler=args.scheduler,
+            workers=args.workers, progress=_stderr,
+        ),
+    )  # fmt: skip
+    result, record, path, figures = stored.result, stored.record, stored.path, stored.figures
     summary = {
         "command": "robustness",
         "model": model.name,
@@ -561,13 +513,14 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=_positive(int), help="steps of every walk (default 100)")
     p.add_argument("--mu", type=_positive(float), help="friction coefficient (default 0.6)")
     p.add_argument("--redesign", action="store_true", help="run the syntheses (else stored)")
-    p.add_argument("--modulo-yaw", action="store_true", help="with --redesign: modulo yaw")
-    p.add_argument(
-        "--no-yaw-measurements", action="store_true", help="with --redesign: observer without yaw"
+    _yaw_choices(
+        p,
+        modulo_yaw="with --redesign: the controller modulo yaw",
+        yaw_measurements="with --redesign: the observer with the IMU yaw angles",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument(
-        "--robustness", action="store_true", help="measure robustness now (dask; ~5 min)"
+        "--robustness", action="store_true", help="measure robustness now and store it (dask)"
     )
     p.add_argument("--scheduler", help="with --robustness: a running dask scheduler's address")
     p.add_argument("--json", action="store_true", help="print result.json on stdout")
@@ -576,30 +529,25 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from synth.experiments.pipeline import RunSettings, run_paper
 
-    t0 = time.perf_counter()
-    target = _resolve(args, None)  # --out is the results folder here
+    if args.scheduler is not None and not args.robustness:
+        raise CliError("--scheduler: only with --robustness (the runs it distributes)")
+    stages = _stages()
+    target = stages.run("model", lambda: _resolve(args, None))  # --out: the results folder
     model = target.model
     if model.n_u == 0:
         raise CliError(f"{model.name}: has no actuators: no closed loop to run")
-    if args.scheduler is not None and not args.robustness:
-        raise CliError("--scheduler: only with --robustness (the runs it distributes)")
-    model_seconds = time.perf_counter() - t0
-    _progress("model", model_seconds)
     out = Path(args.out) if args.out else Path("results") / model.name
     settings = RunSettings(
         out=out.absolute(),
         redesign=args.redesign,
         modulo_yaw=args.modulo_yaw,
-        yaw_measurements=not args.no_yaw_measurements,
+        yaw_measurements=args.yaw_measurements,
         figures=not args.no_figures,
         robustness=args.robustness,
         scheduler=args.scheduler,
         **{k: v for k, v in (("steps", args.steps), ("mu", args.mu)) if v is not None},
     )
-    record = run_paper(
-        model, target.spec, settings, progress=lambda line: print(line, file=sys.stderr),
-        model_stage=(model_seconds, target.cached),
-    )  # fmt: skip
+    record = run_paper(model, target.spec, settings, progress=_stderr, stages=stages)
     lines = [f"{model.name}: {record.source}"]
     for name, exp in record.experiments.items():
         fate = "survived" if exp["survived"] else (

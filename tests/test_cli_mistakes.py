@@ -210,3 +210,69 @@ def test_a_stale_design_stops_a_bench_in_one_line(tmp_path: Path) -> None:
     assert lines[0].startswith("bench.experiments: stale or invalid input: biped3d: controller")
     assert "orbit_hash: made for another orbit (000000000000 != " in lines[0]
     assert lines[0].endswith("(refresh: synth design biped3d)")
+
+
+def _contents(folder: Path) -> dict[str, bytes]:
+    """Every file of a package but its compile cache and bytecode, with its bytes."""
+    skip = {"_build", "__pycache__"}
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and not skip & set(p.relative_to(folder).parts)
+    }
+
+
+def test_an_installed_package_is_never_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`synth design`, `synth robustness` and `synth run` of an installed package.
+
+    fivelink is taken for installed (:func:`modelgen.locations.is_installed`): the design
+    and the measurement go to the user data folder, are read back from there, and the
+    package's own files stay as shipped.
+    """
+    import functools
+
+    from modelgen import locations
+    from synth.experiments import robustness
+    from synth.experiments.robustness import RobustnessSettings, file_hash
+
+    package = (ROOT / "generated" / "fivelink").resolve()
+    data = tmp_path / "data"
+    cache = tmp_path / "cache"  # the compiled libraries stay where they are
+    cache.mkdir()
+    (package / "_build").mkdir(exist_ok=True)
+    (cache / "fivelink").symlink_to(package / "_build")
+    monkeypatch.setenv(locations.DATA_ENV, str(data))
+    monkeypatch.setenv(locations.CACHE_ENV, str(cache))
+    monkeypatch.setattr(locations, "is_installed", lambda folder: Path(folder).resolve() == package)
+    few = functools.partial(
+        RobustnessSettings, epsilons=(1e-2,), n=1, strides=2, push_strides=2, push_step=1,
+        push_start=16.0, push_max=32.0, push_resolution=16.0, push_map_forces=(40.0,),
+        push_map_onsets=(0.0,), push_map_strides=2,
+    )  # fmt: skip
+    monkeypatch.setattr(robustness, "RobustnessSettings", few)
+    shipped = _contents(package)
+    written = data / "fivelink"
+
+    code, out, err = _synth(["design", "fivelink", "--no-observer", "--json"], capsys)
+    assert code == 0, err
+    design = written / "design.json"
+    assert json.loads(out)["file"] == str(design) and design.is_file()
+
+    code, out, err = _synth(["robustness", "fivelink", "--workers", "1", "--json"], capsys)
+    assert code == 0, err
+    measured = json.loads(out)
+    assert measured["file"] == str(written / "robustness.json")
+    assert measured["source"].startswith(f"{design} (controller)")  # the design read back
+    stored = json.loads((written / "robustness.json").read_text())
+    assert stored["lineage"]["design_hash"] == file_hash(design)
+    assert {Path(p).parent for p in measured["figures"].values()} == {written}
+
+    argv = ["run", "fivelink", "--steps", "1", "--no-figures", "--out", str(tmp_path / "run")]
+    code, out, err = _synth([*argv, "--json"], capsys)
+    assert code == 0, err
+    run = json.loads(out)
+    assert run["source"].startswith(str(design))
+    assert run["lineage"] == stored["lineage"] and run["robustness"]["of_stored_design"]
+    assert _contents(package) == shipped

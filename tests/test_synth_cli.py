@@ -84,7 +84,7 @@ def test_walker_gait_from_cli(walker: dict[str, Any]) -> None:
     np.testing.assert_allclose(x_plus, gait.x0, rtol=0, atol=1e-6)
     # one progress line per stage, with seconds
     stages = [ln.split()[0] for ln in walker["gait_stderr"].splitlines() if ln.endswith(" s")]
-    for stage in ("model", "options", "optimize", "write"):
+    for stage in ("model", "options", "gait"):
         assert stage in stages
 
 
@@ -311,3 +311,72 @@ def test_run_stops_in_one_line_and_leaves_nothing(
         (["run", "biped3d", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler: only with"),
     ]:
         _one_line_error(*_run(argv, capsys), needle)
+
+
+def test_each_data_file_is_named_in_one_place() -> None:
+    """A model's data files are spelled only by their path helpers, nowhere else in synth."""
+    import ast
+
+    from modelgen.build import DATA_FILES
+
+    root = Path(__file__).resolve().parents[1] / "synth"
+    names = {name for name in DATA_FILES if name.endswith(".json")}
+    found: dict[str, list[str]] = {name: [] for name in names}
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Constant) and node.value in names:
+                found[node.value].append(f"{path.relative_to(root.parent)}:{node.lineno}")
+    assert all(len(where) == 1 for where in found.values()), found
+
+
+def test_one_default_for_the_yaw_choices(tmp_path: Path) -> None:
+    """`synth design`, `synth run` and RunSettings leave modulo yaw to the design settings."""
+    import argparse
+    import importlib
+
+    from synth.cli import COMMANDS
+    from synth.design.options import ControllerOptions, ObserverOptions
+    from synth.experiments.pipeline import RunSettings
+    from synth.experiments.stages import design_options
+
+    for cmd in (c for c in COMMANDS if c.name in ("design", "run")):
+        parser = argparse.ArgumentParser()
+        cmd.configure(parser)
+        unset = parser.parse_args(["fivelink"])
+        assert (unset.modulo_yaw, unset.yaw_measurements) == (None, None), cmd.name
+        given = parser.parse_args(["fivelink", "--modulo-yaw", "--no-yaw-measurements"])
+        assert (given.modulo_yaw, given.yaw_measurements) == (True, False), cmd.name
+    run = RunSettings(out=tmp_path)
+    assert (run.modulo_yaw, run.yaw_measurements) == (None, None)
+    fivelink = importlib.import_module("generated.fivelink").model
+    ctl, obs = design_options(fivelink)  # no settings file: the options' own defaults
+    assert ctl.modulo_yaw == ControllerOptions().modulo_yaw
+    assert obs.yaw_measurements == ObserverOptions().yaw_measurements
+    settings = tmp_path / "design.toml"
+    settings.write_text("[controller]\nmodulo_yaw = true\n[observer]\nyaw_measurements = false\n")
+    ctl, obs = design_options(fivelink, path=settings)
+    assert ctl.modulo_yaw and not obs.yaw_measurements
+    ctl, obs = design_options(fivelink, path=settings, modulo_yaw=False, yaw_measurements=True)
+    assert not ctl.modulo_yaw and obs.yaw_measurements
+
+
+def test_run_records_the_choices_of_a_redesign(
+    walker: dict[str, Any], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`synth run --redesign` writes result.json with the yaw choices its design used."""
+    root = walker["package"].parents[1]
+    monkeypatch.chdir(root)
+    out = root / "redesigned"
+    argv = ["run", str(root / "threelink.toml"), "--redesign", "--steps", "1", "--no-figures",
+            "--no-modulo-yaw", "--out", str(out), "--json"]  # fmt: skip
+    try:
+        code, stdout, err = _run(argv, capsys)
+        assert code == 0, err
+        record = json.loads(stdout)
+        assert record["settings"]["redesign"] is True
+        assert record["settings"]["modulo_yaw"] is False
+        assert record["settings"]["yaw_measurements"] is True  # the settings' default
+        assert json.loads((out / "result.json").read_text())["settings"] == record["settings"]
+        assert not record["stages"]["design"]["cached"]
+    finally:
+        (walker["package"] / "design.json").unlink(missing_ok=True)

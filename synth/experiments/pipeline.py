@@ -2,26 +2,26 @@
 
 Stages, in order, each timed and reported by one progress line (cached stages say so):
 
-1. ``gait``: the stored gait if it was optimized for this build with these options, else
-   IPOPT (:func:`synth.gaits.optimization.optimize_gait`), saved;
-2. ``orbit``: the stored exact closed-loop orbit of that gait, else Newton
-   (:func:`synth.gaits.closed_loop.closed_loop_orbit`), saved;
+1. ``gait``: :func:`synth.experiments.stages.ensure_gait` with the model's options;
+2. ``orbit``: :func:`synth.experiments.stages.ensure_orbit` of that gait;
 3. ``spectra``: rho(A11) at xi0, the start of any synthesis;
 4. ``design``: the stored design (re-verified: the controller's final rho by the CVODES
    reference route, and its stored ``W`` certifies the recomputed A11), or the
-   syntheses with ``redesign``; without any, xi0 with a high-gain observer (said so);
+   syntheses with ``redesign`` (:func:`synth.experiments.stages.ensure_design`);
+   without any, xi0 with a high-gain observer (said so);
 5. ``experiments``: the paper's section 6 walks with the friction cone enforced and the
    torques recorded (:mod:`synth.experiments.paper`): the 90 % velocity-error walk
    (fig. 2), the same with the 70 N push (fig. 3), on 3D models the walk without the IMU
    yaw angles (figs. 4-5), and the same start with xi0 and the seed observer;
 6. ``robustness``: the stored ``synth robustness`` measurement of this design, if any;
-   with ``robustness`` it is measured now (on a dask ``LocalCluster``, or the running
-   ``scheduler``), its push map drawn into the output folder;
+   with ``robustness`` it is measured now and stored as ``synth robustness`` stores it
+   (:func:`synth.experiments.stages.store_robustness`, on a dask ``LocalCluster`` or
+   the running ``scheduler``), its figures copied into the output folder;
 7. ``figures`` and ``report``: PNG figures, ``result.json`` and ``report.md``
    (:mod:`synth.experiments.run_record`).
 
 The output folder is written as a sibling temporary folder and renamed into place at the
-end, so a failing stage leaves no half-written output (the gait and orbit files it
+end, so a failing stage leaves no half-written output (the model's files a stage
 already saved stay: they are valid caches).
 """
 
@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 import os
 import shutil
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -55,9 +54,9 @@ from synth.experiments.run_record import (
     StageTime,
     save_run,
 )
+from synth.experiments.stages import Progress, Stages, ensure_design, ensure_gait, ensure_orbit
 from synth.experiments.walks import WalkResult, WalkSettings, yaw_coordinate
 from synth.gaits.closed_loop import FRICTION
-from synth.persistence import record_hash
 
 __all__ = [
     "PAPER",
@@ -65,8 +64,6 @@ __all__ = [
     "RunSettings",
     "run_paper",
 ]
-
-Progress = Callable[[str], None]
 
 #: The paper's figures (Akbari Hamed & Gregg, sec. 6) beside which the report shows ours.
 #: One-step maps (with the left/right mirror); per stride rho_step^2 on a symmetric gait.
@@ -77,9 +74,8 @@ PAPER: Mapping[str, Any] = {
     "push": {"force_N": 70.0, "step": 5, "fraction_of_step": 0.2, "survived": True},
     "steps": 100,
 }
-#: Bandwidth (rad/s) of the observer used when the design holds none: the high-gain
-#: observer that rejects the paper's 90 % velocity error on biped3d (1.94 -> 3.8e-5 in
-#: one step).
+#: Bandwidth (rad/s) of the observer used when the design holds none: a high-gain
+#: observer fast enough to reject the paper's 90 % velocity error within the first step.
 SEED_OBSERVER_BANDWIDTH = 40.0
 
 
@@ -92,8 +88,10 @@ class RunSettings:
         steps: Steps of every walk (the paper: 100).
         mu: Friction coefficient enforced in the walks (a slip is a fall).
         redesign: Run the syntheses instead of using the stored design.
-        modulo_yaw: With ``redesign``: the controller modulo yaw (Remark 9).
-        yaw_measurements: With ``redesign``: the observer with the IMU yaw angles.
+        modulo_yaw: With ``redesign``: the controller modulo yaw (Remark 9); ``None``:
+            as the model's design settings (as ``synth design``).
+        yaw_measurements: With ``redesign``: the observer with the IMU yaw angles;
+            ``None``: as the model's design settings.
         figures: Draw the figures.
         robustness: Measure robustness now (:func:`synth.experiments.robustness
             .measure_robustness`, default settings with ``mu``) instead of reading it.
@@ -104,54 +102,17 @@ class RunSettings:
     steps: int = PAPER_STEPS
     mu: float = FRICTION
     redesign: bool = False
-    modulo_yaw: bool = True
-    yaw_measurements: bool = True
+    modulo_yaw: bool | None = None
+    yaw_measurements: bool | None = None
     figures: bool = True
     robustness: bool = False
     scheduler: str | None = None
 
 
-class _Stages:
-    """Runs and times the stages; ``cached`` stages say so in their progress line."""
-
-    def __init__(self, progress: Progress | None) -> None:
-        self.progress = progress
-        self.record: dict[str, dict[str, Any]] = {}
-
-    def run(self, name: str, work: Callable[[], tuple[Any, bool]]) -> Any:
-        t0 = time.perf_counter()
-        value, cached = work()
-        seconds = time.perf_counter() - t0
-        self.record[name] = {"seconds": seconds, "cached": cached}
-        if self.progress is not None:
-            self.progress(f"  {name:<12s} {seconds:8.2f} s" + ("  (cached)" if cached else ""))
-        return value
-
-
 def _gait(model: GeneratedModel, spec: Path | None) -> tuple[Any, bool]:
-    from synth.gaits.gait import gait_path, stored_gait
-    from synth.gaits.optimization import optimize_gait
     from synth.gaits.options import options_for
 
-    options = options_for(model, None, spec)
-    gait = stored_gait(model, options)
-    if gait is not None:
-        return gait, True
-    gait = optimize_gait(model, options)
-    gait.save(gait_path(model))
-    return gait, False
-
-
-def _orbit(model: GeneratedModel, gait: Any) -> tuple[Any, bool]:
-    from synth.gaits.closed_loop import closed_loop_orbit
-    from synth.gaits.orbit import DEFAULT_DEGREE, orbit_path, save_orbit, stored_orbit
-
-    orbit = stored_orbit(model)
-    if orbit is not None:
-        return orbit, True
-    orbit = closed_loop_orbit(model, gait, degree=DEFAULT_DEGREE, mu=FRICTION)
-    save_orbit(orbit, orbit_path(model))
-    return orbit, False
+    return ensure_gait(model, options_for(model, None, spec))
 
 
 def _spectra(orbit: Any) -> tuple[tuple[dict[str, Any], Any], bool]:
@@ -168,32 +129,13 @@ def _design(
     progress: Progress | None,
 ) -> tuple[dict[str, Any], bool]:  # fmt: skip
     """The controller and observer of the run, and their record (re-verified)."""
-    from dataclasses import replace
+    from synth.design.results import design_path, stored_design
 
-    from synth.design.results import (
-        DesignResult,
-        design_path,
-        load_result,
-        save_result,
-        stored_design,
-    )
-    from synth.design.run import design
-
+    result, cached = ensure_design(
+        model, orbit, spec, force=settings.redesign, modulo_yaw=settings.modulo_yaw,
+        yaw_measurements=settings.yaw_measurements, progress=progress,
+    )  # fmt: skip
     path = design_path(model)
-    result: DesignResult | None = None
-    cached = path.is_file()  # the stored design is used
-    if settings.redesign:
-        from synth.design.settings import settings_for
-
-        ctl, obs = settings_for(model, None, spec)
-        result, _ = design(
-            model, orbit, replace(ctl, modulo_yaw=settings.modulo_yaw),
-            replace(obs, yaw_measurements=settings.yaw_measurements), progress=progress,
-        )  # fmt: skip
-        save_result(result, path)
-        cached = False
-    elif path.is_file():
-        result = load_result(path)
     controller, observer, source = stored_design(orbit, path if path.is_file() else None)
     record: dict[str, Any] = {"source": source, "controller": None, "observer": None}
     if result is not None:
@@ -217,7 +159,12 @@ def _design(
             f"{SEED_OBSERVER_BANDWIDTH:g} rad/s high-gain seed on "
             f"{','.join(measurement.bodies)} (the design holds no observer)"
         )
-    return {"record": record, "controller": controller, "observer": observer}, cached
+    used: dict[str, bool | None] = {"modulo_yaw": None, "yaw_measurements": None}
+    if settings.redesign and result is not None:
+        used["modulo_yaw"] = result.options["controller"]["modulo_yaw"]
+        used["yaw_measurements"] = result.options["observer"]["yaw_measurements"]
+    loop = {"record": record, "controller": controller, "observer": observer, "used": used}
+    return loop, cached
 
 
 def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
@@ -292,44 +239,40 @@ def _measure_robustness(
     model: GeneratedModel, settings: RunSettings, out: Path, progress: Progress | None
 ) -> tuple[dict[str, Any], bool]:
     """``synth robustness`` now, on the cluster of the settings; its figures into ``out``."""
-    from synth.experiments.figures import robustness_figures
-    from synth.experiments.robustness import (
-        RobustnessSettings,
-        measure_robustness,
-        with_changes,
-    )
+    from synth.experiments.robustness import RobustnessSettings, with_changes
+    from synth.experiments.stages import store_robustness
 
-    measured = measure_robustness(
+    stored, cached = store_robustness(
         model, with_changes(RobustnessSettings(), mu=settings.mu),
         scheduler=settings.scheduler, progress=progress,
     )  # fmt: skip
-    record = measured.to_json()
-    summary = {k: record[k] for k in _ROBUSTNESS_KEYS}
+    summary = {k: stored.record[k] for k in _ROBUSTNESS_KEYS}
     summary["of_stored_design"] = True
-    for name, path in robustness_figures(measured, out).items():  # push_map, convergence
+    for name, path in stored.figures.items():  # push_map, convergence
+        shutil.copy2(path, out / path.name)
         summary[name] = path.name
-    return summary, False
+    return summary, cached
 
 
 def _lineage(model: GeneratedModel, orbit: Any) -> dict[str, str]:
     """What the run came from, as ``synth robustness`` records it: model, orbit, design."""
-    from synth.design.results import design_path, orbit_hash
+    from synth.design.results import design_path
+    from synth.experiments.robustness import file_hash, lineage
 
-    design = design_path(model)
-    return {
-        "model_hash": model.meta["hash"],
-        "orbit_hash": orbit_hash(orbit),
-        "design_hash": record_hash(design.read_text()) if design.is_file() else "",
-    }
+    return lineage(model, orbit, file_hash(design_path(model)))
 
 
 def _robustness(
     model: GeneratedModel, lineage: Mapping[str, str]
 ) -> tuple[dict[str, Any] | None, bool]:
     """The stored robustness measurement's summary, and whether it is of this design."""
-    from synth.experiments.robustness import RobustnessFileError, load_robustness
+    from synth.experiments.robustness import (
+        RobustnessFileError,
+        load_robustness,
+        robustness_path,
+    )
 
-    path = Path(model.package_dir) / "robustness.json"
+    path = robustness_path(model)
     if not path.is_file():
         return None, False
     try:
@@ -404,7 +347,7 @@ def run_paper(
     spec: Path | None,
     settings: RunSettings,
     progress: Progress | None = None,
-    model_stage: tuple[float, bool] | None = None,
+    stages: Stages | None = None,
 ) -> RunRecord:
     """Run the pipeline (module docstring); return ``result.json``'s record.
 
@@ -412,28 +355,28 @@ def run_paper(
         model: The built model.
         spec: Its spec path for a user robot, ``None`` for a built-in model.
         settings: :class:`RunSettings`.
-        progress: Called with one line per stage (and the syntheses' lines).
-        model_stage: ``(seconds, cached)`` of the caller's model build, recorded first.
+        progress: Called with the syntheses' and the measurement's lines.
+        stages: The caller's stages (e.g. its model build), continued here; default new
+            ones reporting to ``progress``.
 
     Raises:
         HzdsynthError: A stage failed (one line naming it); no output folder is left.
     """
-    stages = _Stages(progress)
-    if model_stage is not None:
-        stages.record["model"] = {"seconds": model_stage[0], "cached": model_stage[1]}
+    stages = Stages(progress) if stages is None else stages
     out = settings.out
     partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
     try:
         gait = stages.run("gait", lambda: _gait(model, spec))
-        orbit = stages.run("orbit", lambda: _orbit(model, gait))
+        orbit = stages.run("orbit", lambda: ensure_orbit(model, gait))
         spectra, lin = stages.run("spectra", lambda: _spectra(orbit))
         loop = stages.run("design", lambda: _design(model, orbit, lin, spec, settings, progress))
         walks = stages.run(
             "experiments", lambda: _experiments(model, orbit, loop["observer"], settings)
         )
         lineage = _lineage(model, orbit)  # after the design stage: --redesign rewrites it
+        robustness: dict[str, Any] | None
         if settings.robustness:
             robustness = stages.run(
                 "robustness", lambda: _measure_robustness(model, settings, partial, progress)
@@ -447,11 +390,13 @@ def run_paper(
             model=model.name,
             lineage=lineage,
             spec=None if spec is None else str(spec),
-            settings=RecordedSettings(settings.steps, settings.mu, settings.redesign),
+            settings=RecordedSettings(
+                settings.steps, settings.mu, settings.redesign, **loop["used"]
+            ),
             gait=GaitSummary(gait.speed, gait.step_time, gait.cmt),
             orbit=OrbitSummary(orbit.periodicity_error, orbit.invariance_error),
             spectra=InitialSpectra(**spectra),
-            **loop["record"],
+            **_strict(loop["record"]),
             experiments={name: _experiment_record(w) for name, w in walks.items()},
             robustness=robustness,
             figures=figures["paths"],
@@ -470,5 +415,20 @@ def run_paper(
     return replace(record, stages=_stage_times(stages))
 
 
-def _stage_times(stages: _Stages) -> dict[str, StageTime]:
+def _stage_times(stages: Stages) -> dict[str, StageTime]:
     return {name: StageTime(**time) for name, time in stages.record.items()}
+
+
+def _strict(value: Any) -> Any:
+    """``value`` with every NaN and infinity as ``None``: ``result.json`` is strict JSON.
+
+    A design's summary holds NaN where nothing was computed (e.g. the hull distance of a
+    design without BMI steps); the design file keeps those values.
+    """
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_strict(v) for v in value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

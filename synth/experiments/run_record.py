@@ -80,11 +80,16 @@ class RecordedSettings:
         steps: Steps of every walk.
         mu: Friction coefficient enforced in the walks.
         redesign: Whether the syntheses ran (else the stored design was used).
+        modulo_yaw: The redesign's choice of stability modulo yaw (``None``: no
+            redesign, or the design settings decided).
+        yaw_measurements: The redesign's choice of the IMU yaw angles (as above).
     """
 
     steps: int
     mu: float
     redesign: bool
+    modulo_yaw: bool | None = None
+    yaw_measurements: bool | None = None
 
 
 @dataclass(frozen=True)
