@@ -10,6 +10,9 @@ Usage::
     synth robustness MODEL|SPEC [--design FILE] [--eps E ...] [--n N] [--seed S]
                  [--strides N] [--mu MU] [--settling-time S] [--workers W]
                  [--scheduler ADDRESS] [--out DIR] [--json]
+    synth run    MODEL|SPEC [--out DIR] [--steps N] [--mu MU] [--redesign]
+                 [--[no-]modulo-yaw] [--[no-]yaw-measurements] [--no-figures]
+                 [--robustness [--scheduler ADDRESS]] [--json]
 
 ``MODEL`` is a built-in name (``compass``, ``fivelink``, ``biped3d``: the installed
 package ``generated.<name>``); ``SPEC`` is the path of a robot TOML, built with

@@ -313,6 +313,38 @@ def test_run_stops_in_one_line_and_leaves_nothing(
         _one_line_error(*_run(argv, capsys), needle)
 
 
+# ---------------------------------------------------------------------- the command table
+def _usage(name: str) -> str:
+    """The lines of ``synth name`` in the module docstring's usage block, joined."""
+    import synth.cli
+
+    block = (synth.cli.__doc__ or "").split("Usage::")[1].split("``MODEL``")[0]
+    lines, inside = [], False
+    for line in block.splitlines():
+        words = line.split()
+        if words[:1] == ["synth"]:
+            inside = words[1] == name
+        if inside:
+            lines.append(line)
+    return " ".join(lines)
+
+
+def test_the_usage_shows_every_command_and_flag() -> None:
+    import argparse
+    import re
+
+    from synth.cli import COMMANDS
+
+    for cmd in COMMANDS:
+        shown = set()
+        for negatable, flag in re.findall(r"--(\[no-\])?([a-z][a-z-]*)", _usage(cmd.name)):
+            shown |= {f"--{flag}", f"--no-{flag}"} if negatable else {f"--{flag}"}
+        parser = argparse.ArgumentParser(prog=f"synth {cmd.name}")
+        cmd.configure(parser)
+        flags = set(re.findall(r"--[a-z][a-z-]*", parser.format_usage())) - {"--help"}
+        assert flags <= shown, f"synth {cmd.name}: the usage text lacks {sorted(flags - shown)}"
+
+
 def test_each_data_file_is_named_in_one_place() -> None:
     """A model's data files are spelled only by their path helpers, nowhere else in synth."""
     import ast
