@@ -236,6 +236,7 @@ def test_an_installed_package_is_never_written(
     from modelgen import locations
     from synth.experiments import robustness
     from synth.experiments.robustness import RobustnessSettings, file_hash
+    from tests.test_robustness import TINY_CHANGES
 
     package = (ROOT / "generated" / "fivelink").resolve()
     data = tmp_path / "data"
@@ -246,11 +247,7 @@ def test_an_installed_package_is_never_written(
     monkeypatch.setenv(locations.DATA_ENV, str(data))
     monkeypatch.setenv(locations.CACHE_ENV, str(cache))
     monkeypatch.setattr(locations, "is_installed", lambda folder: Path(folder).resolve() == package)
-    few = functools.partial(
-        RobustnessSettings, epsilons=(1e-2,), n=1, strides=2, push_strides=2, push_step=1,
-        push_start=16.0, push_max=32.0, push_resolution=16.0, push_map_forces=(40.0,),
-        push_map_onsets=(0.0,), push_map_strides=2,
-    )  # fmt: skip
+    few = functools.partial(RobustnessSettings, **TINY_CHANGES)  # the CLI's defaults, fewer
     monkeypatch.setattr(robustness, "RobustnessSettings", few)
     shipped = _contents(package)
     written = data / "fivelink"

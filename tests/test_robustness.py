@@ -46,11 +46,12 @@ SMALL = RobustnessSettings(
     push_map_strides=3,
 )  # fmt: skip
 #: The fewest runs of every kind: one basin run, one-round push searches.
-TINY = RobustnessSettings(
+TINY_CHANGES: dict = dict(
     epsilons=(1e-2,), n=1, modes=("velocities",), feedbacks=("state_feedback",), strides=3,
     push_strides=2, push_step=1, push_start=16.0, push_max=32.0, push_resolution=16.0,
     push_map_forces=(40.0,), push_map_onsets=(0.0,), push_map_strides=2,
 )  # fmt: skip
+TINY = RobustnessSettings(**TINY_CHANGES)
 
 
 @pytest.fixture(scope="module")

@@ -412,3 +412,36 @@ def test_run_records_the_choices_of_a_redesign(
         assert not record["stages"]["design"]["cached"]
     finally:
         (walker["package"] / "design.json").unlink(missing_ok=True)
+
+
+def test_run_measures_and_stores_robustness(
+    walker: dict[str, Any], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`synth run --robustness` stores the measurement as `synth robustness` does."""
+    import functools
+
+    from synth.experiments import robustness
+    from tests.test_robustness import TINY_CHANGES
+
+    few = functools.partial(robustness.RobustnessSettings, **TINY_CHANGES)
+    monkeypatch.setattr(robustness, "RobustnessSettings", few)  # the defaults, fewer runs
+    root, package = walker["package"].parents[1], walker["package"]
+    monkeypatch.chdir(root)
+    out = root / "measured"
+    argv = ["run", str(root / "threelink.toml"), "--robustness", "--steps", "1", "--no-figures",
+            "--out", str(out), "--json"]  # fmt: skip
+    before = {p.name for p in package.iterdir()}
+    try:
+        code, stdout, err = _run(argv, capsys)
+        assert code == 0, err
+        record = json.loads(stdout)
+        summary = record["robustness"]
+        written = {p.name for p in package.iterdir()} - before
+        stored = json.loads(next(package / n for n in written if n.endswith(".json")).read_text())
+        assert summary["of_stored_design"] and stored["lineage"] == record["lineage"]
+        assert summary["basin"] == stored["basin"] and summary["settings"] == stored["settings"]
+        for name in ("push_map", "convergence"):  # the figures, copied into the run's folder
+            assert (out / summary[name]).read_bytes() == (package / summary[name]).read_bytes()
+    finally:
+        for name in {p.name for p in package.iterdir()} - before:
+            (package / name).unlink()

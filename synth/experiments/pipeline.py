@@ -93,8 +93,9 @@ class RunSettings:
         yaw_measurements: With ``redesign``: the observer with the IMU yaw angles;
             ``None``: as the model's design settings.
         figures: Draw the figures.
-        robustness: Measure robustness now (:func:`synth.experiments.robustness
-            .measure_robustness`, default settings with ``mu``) instead of reading it.
+        robustness: Measure robustness now and store it
+            (:func:`synth.experiments.stages.store_robustness`, default settings with
+            ``mu``) instead of reading the stored measurement.
         scheduler: With ``robustness``: the address of a running dask scheduler.
     """
 
