@@ -8,6 +8,7 @@ written. The fuzz test over whole argument vectors is tests/test_cli_fuzz.py.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -231,7 +232,6 @@ def test_an_installed_package_is_never_written(
     and the measurement go to the user data folder, are read back from there, and the
     package's own files stay as shipped.
     """
-    import functools
 
     from modelgen import locations
     from synth.experiments import robustness
@@ -247,7 +247,16 @@ def test_an_installed_package_is_never_written(
     monkeypatch.setenv(locations.DATA_ENV, str(data))
     monkeypatch.setenv(locations.CACHE_ENV, str(cache))
     monkeypatch.setattr(locations, "is_installed", lambda folder: Path(folder).resolve() == package)
-    few = functools.partial(RobustnessSettings, **TINY_CHANGES)  # the CLI's defaults, fewer
+    # the CLI's defaults, fewer runs: a dataclass (robustness.json's reader resolves the
+    # settings' annotation to this name)
+    base = dataclasses.fields(RobustnessSettings)
+    few = dataclasses.make_dataclass(
+        "RobustnessSettings",
+        [(f.name, f.type, dataclasses.field(default=TINY_CHANGES[f.name]))
+         for f in base if f.name in TINY_CHANGES],
+        bases=(RobustnessSettings,),
+        frozen=True,
+    )  # fmt: skip
     monkeypatch.setattr(robustness, "RobustnessSettings", few)
     shipped = _contents(package)
     written = data / "fivelink"
