@@ -6,9 +6,10 @@ Usage::
                  [--force] [--json]
     synth orbit  MODEL|SPEC [--degree N] [--out DIR] [--force] [--json]
     synth design MODEL|SPEC [--options FILE] [--[no-]modulo-yaw] [--[no-]yaw-measurements]
-                 [--no-controller] [--no-observer] [--out DIR] [--json]
+                 [--no-controller] [--no-observer] [--no-stride-layer] [--out DIR]
+                 [--json]
     synth robustness MODEL|SPEC [--design FILE] [--eps E ...] [--n N] [--seed S]
-                 [--strides N] [--mu MU] [--settling-time S] [--workers W]
+                 [--strides N] [--mu MU] [--settling-time S] [--no-stride-layer] [--workers W]
                  [--scheduler ADDRESS] [--out DIR] [--json]
     synth run    MODEL|SPEC [--out DIR] [--steps N] [--mu MU] [--redesign]
                  [--[no-]modulo-yaw] [--[no-]yaw-measurements] [--no-figures]
@@ -348,6 +349,11 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-controller", action="store_true", help="skip the controller BMI")
     p.add_argument("--no-observer", action="store_true", help="skip the observer BMI")
+    p.add_argument(
+        "--no-stride-layer",
+        action="store_true",
+        help="skip the stride-level layer (event-based updates) the settings ask for",
+    )
     p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
@@ -362,12 +368,14 @@ def _yaw_choices(p: argparse.ArgumentParser, modulo_yaw: str, yaw_measurements: 
 
 def _cmd_design(args: argparse.Namespace) -> int:
     # cvxpy and the BMI engine load only for this command
+    from synth.design.event import EventDesign
     from synth.design.results import design_path
+    from synth.design.settings import event_settings_for
     from synth.experiments.stages import design_options, new_design
     from synth.gaits.orbit import load_orbit
 
-    if args.no_controller and args.no_observer:
-        raise CliError("--no-controller and --no-observer: nothing to design")
+    if args.no_controller and args.no_observer and args.no_stride_layer:
+        raise CliError("--no-controller, --no-observer and --no-stride-layer: nothing to design")
     stages = _stages()
     target = _actuated_with(args, stages, "orbit", "nothing to design")
     model = target.model
@@ -378,14 +386,23 @@ def _cmd_design(args: argparse.Namespace) -> int:
     )  # fmt: skip
     controller = None if args.no_controller else ctl_options
     observer = None if args.no_observer else obs_options
+    event = None if args.no_stride_layer else event_settings_for(model, args.options, target.spec)
+    if controller is None and observer is None and event is None:
+        raise CliError(
+            f"--no-controller and --no-observer: nothing to design ({model.name}'s design "
+            "settings have no [event] table for a stride-level layer)"
+        )
     result, seconds = stages.timed(
-        "design", lambda: new_design(model, orbit, controller, observer, progress=_stderr)
+        "design",
+        lambda: new_design(model, orbit, controller, observer, event=event, progress=_stderr),
     )
     path = design_path(model)
+    layer = None if result.event is None else EventDesign.from_json(model, result.event)
     summary = {
         "command": "design",
         "model": model.name,
         **result.summary(),
+        "event": None if layer is None else layer.summary(),
         "file": str(path.absolute()),
         "seconds": {**seconds, **stages.seconds, "total": stages.total},
     }
@@ -399,6 +416,15 @@ def _cmd_design(args: argparse.Namespace) -> int:
                 f"{part['spectral_radius_reference']}) in {part['iterations']} "
                 f"iterations, {part['seconds']:.1f} s; {part['reason']}"
             )
+    if layer is not None:
+        part = layer.summary()
+        lines.append(
+            f"{model.name} stride-level layer: rho {part['spectral_radius']:.4g} per stride "
+            f"({part['spectral_radius_per_step']:.4g} per step, "
+            f"{'modulo yaw' if part['modulo_yaw'] else 'full state'}), certified "
+            f"{part['certified_rate']:.4g}, max ||M^k|| {part['transient_bound']:.3g}, "
+            f"|beta| <= {part['beta_max']:g} rad, {part['seconds']:.1f} s"
+        )
     lines.append(f"  written to {path}")
     _emit(args, summary, lines)
     return 0
@@ -417,6 +443,13 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
         "--settling-time",
         type=_positive(float),
         help="output dynamics' 2 %% settling time, s (default: the design's gains)",
+    )
+    p.add_argument(
+        "--no-stride-layer",
+        dest="stride_layer",
+        action="store_false",
+        default=None,
+        help="run the continuous loop only, without the design's stride-level layer",
     )
     p.add_argument("--workers", type=_positive(int), help="local worker processes (default: cores)")
     p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port)")
@@ -447,6 +480,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         strides=args.strides,
         mu=args.mu,
         settling_time=args.settling_time,
+        stride_layer=args.stride_layer,
     )
     stages = _stages()
     model = _actuated_with(args, stages, "orbit", "no closed loop to perturb").model
@@ -465,7 +499,16 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         "model": model.name,
         **{
             k: record[k]
-            for k in ("basin", "survival", "push_tolerance", "paper_push", "settings", "source")
+            for k in (
+                "basin",
+                "survival",
+                "push_tolerance",
+                "paper_push",
+                "settings",
+                "source",
+                "distance_metric",
+                "stride_layer",
+            )
         },  # fmt: skip
         "file": str(path.absolute()),
         "figures": record["figures"],

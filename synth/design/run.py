@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,11 +27,13 @@ from synth.analysis.sensitivity import observer_parameter_maps
 from synth.control.feedback import require_model
 from synth.control.virtual_constraints import VirtualConstraintController, output_gains
 from synth.design.controller import synthesize_controller
+from synth.design.event import design_event_layer
 from synth.design.observer import seed_observer_gains, synthesize_observer
 from synth.design.options import (
     DESIGN_COLLOCATION_TOL,
     REFERENCE_RTOL,
     ControllerOptions,
+    EventOptions,
     ObserverOptions,
 )
 from synth.design.results import (
@@ -39,6 +41,7 @@ from synth.design.results import (
     SynthesisResult,
     controller_from_result,
     observer_from_result,
+    orbit_hash,
 )
 from synth.design.tracking import reduce_index, yaw_index
 from synth.errors import HybridSimulationError
@@ -113,8 +116,9 @@ def design(
     progress: Progress | None = None,
     reference: bool = True,
     loop: VirtualConstraintController | None = None,
+    event_options: EventOptions | None = None,
 ) -> tuple[DesignResult, dict[str, float]]:
-    """Both syntheses on ``orbit`` (either may be skipped with ``None``).
+    """Both syntheses on ``orbit`` (either may be skipped with ``None``), and the layer.
 
     The observer's nonlinear test walks the synthesized controller's loop; without a
     controller synthesis, ``loop``'s (e.g. the stored design's; default the orbit's).
@@ -124,7 +128,9 @@ def design(
     ``reference`` (a mismatch beyond ``REFERENCE_RTOL`` is recorded in the result's
     notes as ``reference_agrees = False``; a reference integration that fails, e.g.
     CVODES giving up on stiff designed gains, as ``reference_error`` with a NaN
-    reference, and the design is kept).
+    reference, and the design is kept). With ``event_options`` the stride-level layer
+    (:func:`synth.design.event.design_event_layer`) is designed last, on the
+    continuous loop's controller, and stored as the result's ``event`` part.
 
     Returns:
         ``(result, seconds)`` with ``seconds["prepare"]`` the preparation time.
@@ -150,6 +156,10 @@ def design(
         controller = controller.with_parameters(
             gains=output_gains(controller_options.settling_time)
         )
+    if controller_options is None and observer_options is None:  # the layer alone
+        seconds: dict[str, float] = {}
+        event = _event_part(orbit, loop, event_options, progress, seconds)
+        return DesignResult(None, None, _options_used(None, None, event_options), event), seconds
     lin = OrbitLinearization.prepare(
         model, controller, domain, orbit.x0, orbit.step_times,
         measurement=measurement, gains=gains0, tol=tol,
@@ -181,8 +191,46 @@ def design(
             notes["reference_agrees"] = rel <= REFERENCE_RTOL  # False for a NaN reference
             checked.append(replace(res, spectral_radius_reference=ref, notes=notes))
         ctl, obs = checked
-    opts = {
-        "controller": None if controller_options is None else asdict(controller_options),
-        "observer": None if observer_options is None else asdict(observer_options),
-    }
-    return DesignResult(ctl, obs, opts), seconds
+    continuous = loop if ctl is None else controller_from_result(ctl, orbit)
+    event = _event_part(orbit, continuous, event_options, progress, seconds)
+    opts = _options_used(controller_options, observer_options, event_options)
+    return DesignResult(ctl, obs, opts, event), seconds
+
+
+def _options_used(
+    controller: ControllerOptions | None,
+    observer: ObserverOptions | None,
+    event: EventOptions | None,
+) -> dict[str, Any]:
+    """The options of the parts that ran, as plain values (``None``: not run)."""
+    parts = {"controller": controller, "observer": observer, "event": event}
+    return {k: None if v is None else asdict(v) for k, v in parts.items()}
+
+
+def _event_part(
+    orbit: ClosedLoopOrbit,
+    continuous: VirtualConstraintController | None,
+    options: EventOptions | None,
+    progress: Progress | None,
+    seconds: dict[str, float],
+) -> dict[str, Any] | None:
+    """The stride-level layer's record on the ``continuous`` controller, or ``None``.
+
+    ``None`` when no layer is asked for; ``continuous`` defaults to the orbit's
+    controller; the time goes to ``seconds["event"]``.
+    """
+    if options is None:
+        return None
+    t0 = time.perf_counter()
+    layer = design_event_layer(
+        orbit, continuous or orbit.controller, options, orbit_hash=orbit_hash(orbit)
+    )
+    if progress is not None:
+        s = layer.summary()
+        progress(
+            f"  stride-level layer: rho {s['spectral_radius']:.4g} per stride "
+            f"({'modulo yaw' if s['modulo_yaw'] else 'full state'}), certified "
+            f"{s['certified_rate']:.4g}, max ||M^k|| {s['transient_bound']:.3g}"
+        )
+    seconds["event"] = time.perf_counter() - t0
+    return layer.to_json()

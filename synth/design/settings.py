@@ -11,6 +11,9 @@ A file holds a ``[controller]`` and an ``[observer]`` table whose keys are field
     [observer]
     bandwidth = 10.0                         # rad/s of the high-gain seed
 
+    [event]                                  # the stride-level layer (absent: none)
+    beta_max = 0.05                          # rad, bound on every correction
+
 Looked up in one order (:func:`settings_for`): ``synth design --options FILE``, else
 ``<spec>.design.toml`` beside a robot spec, else ``synth/design/builtin/<model>.toml``,
 else the defaults. Errors are one
@@ -26,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from modelgen.runtime import GeneratedModel
-from synth.design.options import ControllerOptions, ObserverOptions
+from synth.design.options import ControllerOptions, EventOptions, ObserverOptions
 from synth.errors import InvalidInput
 from synth.persistence import DataFileError, settings_file
 
@@ -35,6 +38,7 @@ __all__ = [
     "builtin_settings_path",
     "load_settings",
     "settings_for",
+    "event_settings_for",
     "spec_settings_path",
 ]
 
@@ -67,7 +71,16 @@ def _options(source: str, table: str, raw: Any, cls: type) -> Any:
                     source, f"{table}.{key}", "must be a table {joint = coordinate}"
                 )
             value = tuple(value.items())
-        elif key in ("bodies", "components"):
+        elif key == "shapes":
+            if not isinstance(value, list) or not all(
+                isinstance(v, list) and len(v) == 2 and all(isinstance(i, int) for i in v)
+                for v in value
+            ):
+                raise DesignSettingsError(
+                    source, f"{table}.{key}", "must be a list of [a, c] integer pairs"
+                )
+            value = tuple((int(a), int(c)) for a, c in value)
+        elif key in ("bodies", "components", "joints"):
             if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
                 raise DesignSettingsError(source, f"{table}.{key}", "must be a list of names")
             value = tuple(value)
@@ -108,13 +121,20 @@ def load_settings(path: str | Path) -> tuple[ControllerOptions, ObserverOptions]
         raise DesignSettingsError(source, "file", f"cannot read ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise DesignSettingsError(source, "file", f"invalid TOML ({exc})") from None
-    unknown = set(data) - {"controller", "observer"}
+    unknown = set(data) - {"controller", "observer", "event"}
     if unknown:
         raise DesignSettingsError(source, sorted(unknown)[0], "unknown table")
     return (
         _options(source, "controller", data.get("controller", {}), ControllerOptions),
         _options(source, "observer", data.get("observer", {}), ObserverOptions),
     )
+
+
+def _event_settings(path: Path) -> EventOptions | None:
+    """The ``[event]`` table of a settings file (checked by :func:`load_settings`)."""
+    load_settings(path)
+    raw = tomllib.loads(path.read_text()).get("event")
+    return None if raw is None else _options(str(path.absolute()), "event", raw, EventOptions)
 
 
 def spec_settings_path(spec: str | Path) -> Path:
@@ -133,6 +153,24 @@ def settings_for(
     3. ``synth/design/builtin/<model name>.toml``, if there is one;
     4. the defaults of :class:`ControllerOptions` and :class:`ObserverOptions`.
     """
-    beside = None if spec is None else spec_settings_path(spec)
-    file = settings_file(path, beside, builtin_settings_path(model.name))
+    file = _settings_file(model, path, spec)
     return (ControllerOptions(), ObserverOptions()) if file is None else load_settings(file)
+
+
+def event_settings_for(
+    model: GeneratedModel, path: str | Path | None = None, spec: str | Path | None = None
+) -> EventOptions | None:
+    """The stride-level layer's options of ``model`` (:func:`settings_for`'s file).
+
+    ``None`` when the file has no ``[event]`` table (or there is no file): the design
+    then has no layer.
+    """
+    file = _settings_file(model, path, spec)
+    return None if file is None else _event_settings(file)
+
+
+def _settings_file(
+    model: GeneratedModel, path: str | Path | None, spec: str | Path | None
+) -> Path | None:
+    beside = None if spec is None else spec_settings_path(spec)
+    return settings_file(path, beside, builtin_settings_path(model.name))

@@ -62,11 +62,12 @@ import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.event import EventUpdate
 from synth.control.observer import (
     PAPER_VELOCITY_ERROR,
     Observer,
@@ -76,7 +77,13 @@ from synth.control.observer import (
 from synth.control.virtual_constraints import output_gains
 from synth.cycle import Section, domain_cycle
 from synth.design.options import ObserverOptions
-from synth.design.results import design_path, load_result, orbit_hash, stored_design
+from synth.design.results import (
+    design_path,
+    load_result,
+    orbit_hash,
+    stored_design,
+    stored_event,
+)
 from synth.errors import HybridSimulationError, InvalidInput
 from synth.experiments.walks import PAPER_FORCE, PAPER_PUSH_STEP
 from synth.gaits.orbit import ClosedLoopOrbit, load_orbit, orbit_path
@@ -97,6 +104,7 @@ from synth.sim.records import StepRecord
 
 __all__ = [
     "DIRECTIONS",
+    "DistanceMetric",
     "RobustnessSettings",
     "RunSpec",
     "RunOutcome",
@@ -115,6 +123,9 @@ __all__ = [
     "measure_robustness",
     "robustness_path",
 ]
+
+#: What a measurement's distances to the orbit measure.
+DistanceMetric = Literal["full_state", "modulo_yaw"]
 
 #: Push directions: name -> unit world vector (x frontal, y sagittal / walking).
 DIRECTIONS: dict[str, tuple[float, float, float]] = {
@@ -157,6 +168,9 @@ class RobustnessSettings:
         settling_time: Output dynamics of the controller (s, 2 % settling of
             ``ddz + k1 dz + k0 z = 0``); ``None``: the design's gains (the orbit's,
             the paper's 20 ms, unless the design chose its own).
+        stride_layer: Run the design's stride-level layer (event-based updates of the
+            virtual constraints, :mod:`synth.design.event`) when it has one; it was made
+            for the design's output gains, so another ``settling_time`` runs without it.
     """
 
     epsilons: tuple[float, ...] = (1e-3, 1e-2, 3e-2, 1e-1)
@@ -182,6 +196,7 @@ class RobustnessSettings:
     rtol: float = 1e-8
     max_step_ratio: float = 3.0
     settling_time: float | None = None
+    stride_layer: bool = True
 
     def __post_init__(self) -> None:
         def bad(name: str, problem: str) -> InvalidInput:
@@ -287,6 +302,7 @@ class LoopContext:
         controller: The designed controller (state feedback).
         observer: The designed observer, or a high-gain one on the designed controller.
         source: Where the controller and observer came from (one line).
+        update: The stride-level layer's law, or ``None`` (the continuous loop only).
         modulo_yaw: Distances without the yaw angle.
         yaw: Index of the yaw angle in the state, or ``None``.
         section: The post-impact section of the first domain.
@@ -299,6 +315,7 @@ class LoopContext:
     controller: Any
     observer: Observer
     source: str
+    update: EventUpdate | None
     modulo_yaw: bool
     yaw: int | None
     section: Section
@@ -388,6 +405,7 @@ def loop_context(
     bandwidth: float,
     modulo_yaw: bool | None,
     settling_time: float | None = None,
+    stride_layer: bool = True,
 ) -> LoopContext:
     """The context of the loop built from ``files`` (once per process and file content).
 
@@ -396,17 +414,22 @@ def loop_context(
         bandwidth: High-gain observer (rad/s) when the design holds no observer.
         modulo_yaw: As :class:`RobustnessSettings`.
         settling_time: As :class:`RobustnessSettings`.
+        stride_layer: As :class:`RobustnessSettings`.
 
     Raises:
         InvalidInput: A file's content is no longer what ``files`` recorded.
     """
     files.check()
-    return _built_context(files, bandwidth, modulo_yaw, settling_time)
+    return _built_context(files, bandwidth, modulo_yaw, settling_time, stride_layer)
 
 
 @functools.lru_cache(maxsize=4)
 def _built_context(
-    files: LoopFiles, bandwidth: float, modulo_yaw: bool | None, settling_time: float | None
+    files: LoopFiles,
+    bandwidth: float,
+    modulo_yaw: bool | None,
+    settling_time: float | None,
+    stride_layer: bool,
 ) -> LoopContext:
     """:func:`loop_context`, cached by its arguments: the files' content hashes among them."""
     model = GeneratedModel(Path(files.package_dir))
@@ -421,9 +444,18 @@ def _built_context(
         observer = high_gain_observer(controller, measurement, orbit.x0[: model.n_q], bandwidth)
         source += f"; observer: {bandwidth:g} rad/s high-gain seed on {measurement.key()}"
     design_modulo_yaw = False
+    update = None
     if files.design_file is not None:
         stored = load_result(files.design_file).controller
         design_modulo_yaw = bool(stored is not None and stored.modulo_yaw)
+        layer = stored_event(orbit, files.design_file) if stride_layer else None
+        if layer is not None and settling_time is None:
+            update = layer.update
+            design_modulo_yaw = update.modulo_yaw  # the layer steers the heading unless
+            kind = "modulo yaw" if update.modulo_yaw else "full state"
+            source += f"; stride-level layer ({kind}, beta_max {update.beta_max:g} rad)"
+        elif layer is not None:
+            source += "; stride-level layer off (made for the design's output gains)"
     yaw = model.coordinates.index("qz") if "qz" in model.coordinates else None
     files.check()  # what was read is what the hashes name
     return LoopContext(
@@ -432,6 +464,7 @@ def _built_context(
         controller=controller,
         observer=observer,
         source=source,
+        update=update,
         modulo_yaw=design_modulo_yaw if modulo_yaw is None else modulo_yaw,
         yaw=yaw,
         section=Section.at(model, orbit.domain, orbit.x0),
@@ -487,7 +520,7 @@ def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> Ru
     walk = simulate_steps(
         model, loop, orbit.domain, x, steps=spec.strides * ctx.stride_steps, pushes=pushes,
         rtol=settings.rtol, atol=settings.rtol, mu=settings.mu,
-        max_step_time=settings.max_step_ratio * orbit.step_time,
+        max_step_time=settings.max_step_ratio * orbit.step_time, update=ctx.update,
     )  # fmt: skip
     records: list[StepRecord] = []
     distances: list[float] = []
@@ -554,6 +587,7 @@ class RobustnessResult:
         failures: ``{"<eps>/<feedback>": {error class: basin runs that fell by it}}``.
         stride_steps: Steps per stride (the distances are recorded once a stride).
         modulo_yaw: Whether the distances leave out the yaw angle.
+        stride_layer: Whether the runs used the design's stride-level layer.
         figures: The figures drawn from the result, ``{name: path}`` (``synth
             robustness`` draws them beside its file).
     """
@@ -576,6 +610,12 @@ class RobustnessResult:
     modulo_yaw: bool = False
     push_tolerance_contradicted: dict[str, list[float]] = field(default_factory=dict)
     figures: dict[str, str] = field(default_factory=dict)
+    stride_layer: bool = False
+
+    @property
+    def distance_metric(self) -> DistanceMetric:
+        """``"modulo_yaw"`` or ``"full_state"``: what the distances measure."""
+        return "modulo_yaw" if self.modulo_yaw else "full_state"
 
     @property
     def survival(self) -> dict[str, dict[str, float]]:
@@ -589,8 +629,8 @@ class RobustnessResult:
     def to_json(self, *, timings: bool = True) -> dict[str, Any]:
         """The object of ``robustness.json``: ``format`` and :class:`_StoredResult`'s fields.
 
-        ``survival``, the ``paper_push`` summary and each run's ``final_distance`` are
-        derived from the runs, written for readers. ``timings=False`` leaves out the
+        ``survival``, the ``paper_push`` summary, ``distance_metric`` and each run's
+        ``final_distance`` are derived, written for readers. ``timings=False`` leaves out the
         wall times (to compare two measurements).
         """
         out: dict[str, Any] = {"format": ROBUSTNESS_FORMAT, **plain(_StoredResult.of(self))}
@@ -616,7 +656,7 @@ class RobustnessResult:
         stored = read_record(_StoredResult, fields, source, error=error)
         result = stored.result(source)
         again = _StoredResult.of(result)
-        for key in ("survival", "paper_push"):
+        for key in ("survival", "paper_push", "distance_metric"):
             if plain(getattr(again, key)) != getattr(stored, key):
                 raise error(source, key, "disagrees with the runs")
         return result
@@ -724,6 +764,8 @@ class _StoredResult:
     runs: _StoredRuns
     seconds: float | None = None
     figures: dict[str, str] = field(default_factory=dict)
+    distance_metric: DistanceMetric = "full_state"
+    stride_layer: bool = False
 
     @classmethod
     def of(cls, r: RobustnessResult) -> _StoredResult:
@@ -756,6 +798,7 @@ class _StoredResult:
             paper_push=plain(summary), orbit_peak_torque=r.orbit_peak_torque,
             stride_steps=r.stride_steps, modulo_yaw=r.modulo_yaw, runs=runs,
             seconds=finite_or_none(r.seconds), figures=r.figures,
+            distance_metric=r.distance_metric, stride_layer=r.stride_layer,
         )  # fmt: skip
 
     def result(self, source: str) -> RobustnessResult:
@@ -781,7 +824,7 @@ class _StoredResult:
             failures=self.basin_failures, stride_steps=self.stride_steps,
             modulo_yaw=self.modulo_yaw,
             push_tolerance_contradicted=self.push_tolerance_contradicted,
-            figures=self.figures,
+            figures=self.figures, stride_layer=self.stride_layer,
         )  # fmt: skip
 
 
@@ -984,14 +1027,16 @@ def measure_robustness(
         stride_steps=ctx.stride_steps,
         modulo_yaw=ctx.modulo_yaw,
         push_tolerance_contradicted=falls_below_tolerance(tolerance, push_map),
+        stride_layer=ctx.update is not None,
     )
 
 
 def _settings_context(files: LoopFiles, settings: RobustnessSettings) -> LoopContext:
     """:func:`loop_context` with the settings' observer, yaw and output-gain choices."""
     return loop_context(
-        files, settings.observer_bandwidth, settings.modulo_yaw, settings.settling_time
-    )
+        files, settings.observer_bandwidth, settings.modulo_yaw, settings.settling_time,
+        settings.stride_layer,
+    )  # fmt: skip
 
 
 def with_changes(settings: RobustnessSettings, **changes: Any) -> RobustnessSettings:

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from modelgen.runtime import GeneratedModel
 
 if TYPE_CHECKING:
-    from synth.design.options import ControllerOptions, ObserverOptions
+    from synth.design.options import ControllerOptions, EventOptions, ObserverOptions
     from synth.design.results import DesignResult, SynthesisResult
     from synth.experiments.robustness import RobustnessResult, RobustnessSettings
     from synth.gaits.gait import Gait
@@ -187,12 +187,15 @@ def new_design(
     controller: ControllerOptions | None,
     observer: ObserverOptions | None,
     *,
+    event: EventOptions | None = None,
     progress: Progress | None = None,
 ) -> tuple[DesignResult, dict[str, float]]:
     """The syntheses of :func:`synth.design.run.design`, saved as the model's design.
 
     A part given ``None`` is not synthesized: the stored one stays if it was made for
     ``orbit``, and an observer designed alone is tested in the stored controller's loop.
+    The stride-level layer (``event``) rides on the controller: it is designed on the
+    new or kept controller, and a kept layer stays only with a kept controller.
 
     Returns:
         ``(result, seconds)`` of :func:`synth.design.run.design`, the result as written.
@@ -201,21 +204,44 @@ def new_design(
         DesignResult,
         controller_from_result,
         design_path,
+        load_result,
         save_result,
     )
     from synth.design.run import design
 
     kept = _kept_parts(design_path(model), orbit, controller is None, observer is None)
     loop = controller_from_result(kept["controller"], orbit) if "controller" in kept else None
-    result, seconds = design(model, orbit, controller, observer, progress=progress, loop=loop)
-    if kept:  # a part not run this time stays as stored
+    result, seconds = design(
+        model, orbit, controller, observer, progress=progress, loop=loop, event_options=event
+    )
+    if kept:  # a part not run this time stays as stored, with the options it was made by
+        layer = result.event
+        if layer is None and controller is None:
+            layer = _kept_event(design_path(model), orbit)
+        stored_options = load_result(design_path(model)).options
+        options = {
+            k: v if v is not None or k not in kept else stored_options.get(k)
+            for k, v in result.options.items()
+        }
         result = DesignResult(
             result.controller or kept.get("controller"),
             result.observer or kept.get("observer"),
-            result.options,
+            options,
+            layer,
         )
     save_result(result, design_path(model, write=True))
     return result, seconds
+
+
+def _kept_event(path: Path, orbit: ClosedLoopOrbit) -> dict[str, Any] | None:
+    """The stored layer's record, if it is still valid for ``orbit`` and its controller."""
+    from synth.design.results import DesignFileError, stored_event
+
+    try:
+        layer = stored_event(orbit, path)
+    except DesignFileError:
+        return None
+    return None if layer is None else layer.to_json()
 
 
 def _kept_parts(
@@ -249,7 +275,8 @@ def ensure_design(
     """The stored design (``None`` without one), or with ``force`` both syntheses.
 
     The syntheses use :func:`design_options` (the model's settings, ``modulo_yaw`` and
-    ``yaw_measurements`` when given) and are saved (:func:`new_design`).
+    ``yaw_measurements`` when given) and the settings' stride-level layer
+    (:func:`synth.design.settings.event_settings_for`), and are saved (:func:`new_design`).
 
     Raises:
         DesignFileError: The stored design is malformed.
@@ -259,10 +286,13 @@ def ensure_design(
     if not force:
         path = design_path(model)
         return (load_result(path), True) if path.is_file() else (None, False)
+    from synth.design.settings import event_settings_for
+
     controller, observer = design_options(
         model, spec, modulo_yaw=modulo_yaw, yaw_measurements=yaw_measurements
     )
-    return new_design(model, orbit, controller, observer, progress=progress)[0], False
+    event = event_settings_for(model, spec=spec)
+    return new_design(model, orbit, controller, observer, event=event, progress=progress)[0], False
 
 
 # ---------------------------------------------------------------------- robustness
