@@ -15,6 +15,9 @@ reports (the per-step metrics every walk carries are defined in
   yaw angles; the settled yaw estimation error and heading of each
   (:class:`YawComparison`).
 
+Each takes an optional ``update``: the stride-level layer's event-based corrections
+(:class:`~synth.control.event.EventUpdate`), from the estimate at each step's start.
+
 Units: s, m, rad, rad/s, N.
 """
 
@@ -27,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.event import EventUpdate
 from synth.control.observer import PAPER_VELOCITY_ERROR, Observer, velocity_error_start
 from synth.errors import InvalidInput
 from synth.experiments.walks import Push, WalkResult, WalkSettings, walk
@@ -65,6 +69,7 @@ def velocity_error_walk(
     velocity_error: float = PAPER_VELOCITY_ERROR,
     name: str = "velocity_error",
     settings: WalkSettings | None = None,
+    update: EventUpdate | None = None,
 ) -> WalkResult:
     """Fig. 2 (and 4-5 with other measurements): velocity estimates off, plant on the orbit.
 
@@ -76,7 +81,10 @@ def velocity_error_walk(
     """
     x0 = np.array(orbit.x0, dtype=float)
     x_hat0 = velocity_error_start(x0, velocity_error)
-    res = walk(model, observer, orbit, x0, x_hat0, steps=steps, name=name, settings=settings)
+    res = walk(
+        model, observer, orbit, x0, x_hat0, steps=steps, name=name, settings=settings,
+        update=update,
+    )  # fmt: skip
     d, e = res.distances(), res.estimation_errors()
     metrics = {
         "velocity_error": velocity_error,
@@ -103,6 +111,7 @@ def push_walk(
     recovery_distance: float = RECOVERY_DISTANCE,
     name: str = "push",
     settings: WalkSettings | None = None,
+    update: EventUpdate | None = None,
 ) -> WalkResult:
     """Fig. 3: the velocity-error walk plus a push during one step (default the paper's).
 
@@ -116,8 +125,9 @@ def push_walk(
     x0 = np.array(orbit.x0, dtype=float)
     x_hat0 = velocity_error_start(x0, velocity_error)
     res = walk(
-        model, observer, orbit, x0, x_hat0, steps=steps, name=name, push=push, settings=settings
-    )
+        model, observer, orbit, x0, x_hat0, steps=steps, name=name, push=push, settings=settings,
+        update=update,
+    )  # fmt: skip
     d = res.distances()
     after = d[push.step :]  # step starts after the pushed step's impact
     end = res.failure.t if res.failure is not None else float(res.t_starts[-1])

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from modelgen.runtime import GeneratedModel
+from synth.control.event import EventUpdate
 from synth.control.observer import MeasurementModel, Observer, high_gain_observer
 from synth.experiments.paper import (
     PAPER_STEPS,
@@ -130,7 +131,7 @@ def _design(
     progress: Progress | None,
 ) -> tuple[dict[str, Any], bool]:  # fmt: skip
     """The controller and observer of the run, and their record (re-verified)."""
-    from synth.design.results import design_path, stored_design
+    from synth.design.results import design_path, stored_design, stored_event
 
     result, cached = ensure_design(
         model, orbit, spec, force=settings.redesign, modulo_yaw=settings.modulo_yaw,
@@ -138,7 +139,13 @@ def _design(
     )  # fmt: skip
     path = design_path(model)
     controller, observer, source = stored_design(orbit, path if path.is_file() else None)
-    record: dict[str, Any] = {"source": source, "controller": None, "observer": None}
+    layer = stored_event(orbit, path) if path.is_file() else None
+    record: dict[str, Any] = {
+        "source": source,
+        "controller": None,
+        "observer": None,
+        "event": None if layer is None else layer.summary(),
+    }
     if result is not None:
         for kind in ("controller", "observer"):
             part = getattr(result, kind)
@@ -164,7 +171,13 @@ def _design(
     if settings.redesign and result is not None:
         used["modulo_yaw"] = result.options["controller"]["modulo_yaw"]
         used["yaw_measurements"] = result.options["observer"]["yaw_measurements"]
-    loop = {"record": record, "controller": controller, "observer": observer, "used": used}
+    loop = {
+        "record": record,
+        "controller": controller,
+        "observer": observer,
+        "update": None if layer is None else layer.update,
+        "used": used,
+    }
     return loop, cached
 
 
@@ -206,15 +219,32 @@ def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
 
 def _experiments(
     model: GeneratedModel, orbit: Any, observer: Observer, settings: RunSettings,
+    update: EventUpdate | None = None,
 ) -> tuple[dict[str, WalkResult], bool]:  # fmt: skip
-    walk_settings = WalkSettings(mu=settings.mu)
+    """The walks of the run, by name.
+
+    With the stride-level layer (``update``) the fig. 2 and 3 walks run with it and
+    again without it (``*_continuous``), their distances in the layer's metric (full
+    state unless it is modulo yaw).
+    """
+    modulo_yaw = True if update is None else update.modulo_yaw
+    walk_settings = WalkSettings(mu=settings.mu, modulo_yaw=modulo_yaw)
     n = settings.steps
     out = {
         "velocity_error": velocity_error_walk(
-            model, observer, orbit, steps=n, settings=walk_settings
+            model, observer, orbit, steps=n, settings=walk_settings, update=update
         ),
-        "push": push_walk(model, observer, orbit, steps=n, settings=walk_settings),
+        "push": push_walk(model, observer, orbit, steps=n, settings=walk_settings, update=update),
     }
+    if update is not None:
+        out["velocity_error_continuous"] = velocity_error_walk(
+            model, observer, orbit, steps=n, settings=walk_settings,
+            name="velocity_error_continuous",
+        )  # fmt: skip
+        out["push_continuous"] = push_walk(
+            model, observer, orbit, steps=n, settings=walk_settings, name="push_continuous"
+        )
+    walk_settings = WalkSettings(mu=settings.mu)
     if yaw_coordinate(model, orbit.x0[: model.n_q]) is not None:
         no_yaw = MeasurementModel(observer.measurement.bodies, ("roll", "pitch"))
         seed = high_gain_observer(
@@ -374,7 +404,8 @@ def run_paper(
         spectra, lin = stages.run("spectra", lambda: _spectra(orbit))
         loop = stages.run("design", lambda: _design(model, orbit, lin, spec, settings, progress))
         walks = stages.run(
-            "experiments", lambda: _experiments(model, orbit, loop["observer"], settings)
+            "experiments",
+            lambda: _experiments(model, orbit, loop["observer"], settings, loop["update"]),
         )
         lineage = _lineage(model, orbit)  # after the design stage: --redesign rewrites it
         robustness: dict[str, Any] | None

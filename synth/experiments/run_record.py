@@ -134,6 +134,9 @@ class RunRecord:
             ``None`` without a controller design.
         observer: The observer design's summary, or ``None``.
         observer_source: The seed observer used when the design holds none, or ``None``.
+        event: The stride-level layer's summary (:meth:`synth.design.event.EventDesign.
+            summary`), or ``None`` without one; the experiments then also ran without it
+            (``*_continuous``).
         experiments: The walks' records by name (their first ten per-step values).
         robustness: The robustness summary (``of_stored_design``: measured on this
             design), or ``None`` when none is stored.
@@ -154,6 +157,7 @@ class RunRecord:
     controller: dict[str, Any] | None
     observer: dict[str, Any] | None
     observer_source: str | None = None
+    event: dict[str, Any] | None = None
     experiments: dict[str, dict[str, Any]]
     robustness: dict[str, Any] | None
     figures: dict[str, str]
@@ -228,6 +232,13 @@ def report(record: RunRecord) -> str:
             f"| {kind}{extra}, {part['made_by']} | {_num(step['initial'])} | "
             f"{_num(step['final'])} | {ref['initial']} | {ref['final']} |"
         )
+    layer = record.event
+    if layer is not None:
+        metric = "modulo yaw" if layer["modulo_yaw"] else "full state"
+        lines.append(
+            f"| stride-level layer ({metric}), periodic LMI | | "
+            f"{_num(layer['spectral_radius_per_step'])} | | |"
+        )
     xi0 = record.spectra.A11_xi0_per_step
     lines += ["", f"At xi0 (H = B^T): rho(A11) per step {_num(xi0)} (paper 4.0307)."]
     ctl = record.controller
@@ -235,6 +246,11 @@ def report(record: RunRecord) -> str:
         lines += ["", f"Controller transient max_k ||A11^k|| = {_num(ctl.get('transient_bound'))}"
                   f" (certified rate {_num(ctl.get('certified_rate'))}, kappa "
                   f"{_num(ctl.get('kappa'))}).", ""]  # fmt: skip
+    if layer is not None:
+        lines += [f"Stride-level layer: rho {_num(layer['spectral_radius'])} per stride "
+                  f"(certified {_num(layer['certified_rate'])}, max_k ||M^k|| = "
+                  f"{_num(layer['transient_bound'])}, |beta_i| <= {_num(layer['beta_max'])} "
+                  "rad); the `*_continuous` walks run without it.", ""]  # fmt: skip
     lines += ["## Experiments (friction cone mu = " + _num(record.settings.mu) + ")", "",
               "| experiment | survived | steps | final distance | final estimation error |"
               " peak torque (x orbit) | peak friction ratio |",
