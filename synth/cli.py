@@ -9,8 +9,9 @@ Usage::
                  [--no-controller] [--no-observer] [--no-stride-layer] [--out DIR]
                  [--json]
     synth robustness MODEL|SPEC [--design FILE] [--eps E ...] [--n N] [--seed S]
-                 [--strides N] [--mu MU] [--settling-time S] [--no-stride-layer] [--workers W]
-                 [--scheduler ADDRESS] [--out DIR] [--json]
+                 [--strides N] [--mu MU] [--settling-time S] [--no-stride-layer]
+                 [--compare-continuous] [--workers W] [--scheduler ADDRESS] [--out DIR]
+                 [--json]
     synth run    MODEL|SPEC [--out DIR] [--steps N] [--mu MU] [--redesign]
                  [--[no-]modulo-yaw] [--[no-]yaw-measurements] [--no-figures]
                  [--robustness [--scheduler ADDRESS]] [--json]
@@ -451,6 +452,11 @@ def _configure_robustness(p: argparse.ArgumentParser) -> None:
         default=None,
         help="run the continuous loop only, without the design's stride-level layer",
     )
+    p.add_argument(
+        "--compare-continuous",
+        action="store_true",
+        help="measure again without the stride-level layer; draw both side by side",
+    )
     p.add_argument("--workers", type=_positive(int), help="local worker processes (default: cores)")
     p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port)")
     p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
@@ -490,7 +496,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         "robustness",
         lambda: store_robustness(
             model, settings, design=args.design, scheduler=args.scheduler,
-            workers=args.workers, progress=_stderr,
+            workers=args.workers, progress=_stderr, compare_continuous=args.compare_continuous,
         ),
     )  # fmt: skip
     result, record, path, figures = stored.result, stored.record, stored.path, stored.figures
@@ -514,6 +520,12 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         "figures": record["figures"],
         "seconds": {**stages.seconds, "total": stages.total},
     }
+    continuous = stored.continuous
+    if continuous is not None:
+        record_c = continuous.to_json()
+        summary["continuous"] = {
+            k: record_c[k] for k in ("basin", "survival", "push_tolerance", "paper_push")
+        }
 
     def per_size(fractions: dict[str, dict[str, float]]) -> str:
         return "; ".join(
@@ -521,10 +533,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             for eps, parts in fractions.items()
         )
 
-    tolerance = ", ".join(
-        f"{d} {'falls unpushed' if v is None else f'{v:.0f} N'}"
-        for d, v in result.push_tolerance.items()
-    )
+    tolerance = _tolerance_text(result.push_tolerance)
     below = result.push_tolerance_contradicted
     if below:  # the search assumes monotone survival; the map saw smaller forces fall
         tolerance += (
@@ -547,9 +556,35 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             f"{settings.push_step}): {tolerance}",
             f"  paper push ({result.paper_push.spec.force[0]:.0f} N frontal): {fate}",
             f"  written to {path}; figures {figures['push_map']}, {figures['convergence'].name}",
+            *_continuous_lines(stored.continuous, per_size, figures.get("stride_layer")),
         ],
     )
     return 0
+
+
+def _tolerance_text(push_tolerance: dict[str, float | None]) -> str:
+    """``+x 306 N, -x 336 N, ...``: the push tolerances in a line."""
+    return ", ".join(
+        f"{d} {'falls unpushed' if v is None else f'{v:.0f} N'}" for d, v in push_tolerance.items()
+    )
+
+
+def _continuous_lines(
+    continuous: Any, per_size: Callable[[dict[str, dict[str, float]]], str], figure: Any
+) -> list[str]:
+    """The text lines of ``--compare-continuous``'s second measurement (none without it)."""
+    if continuous is None:
+        return []
+    tolerance = _tolerance_text(continuous.push_tolerance)
+    fall = continuous.paper_push.failure
+    fate = "survived" if fall is None else f"fell in step {fall['step']} ({fall['error']})"
+    return [
+        "  without the stride-level layer (robustness_continuous.json):",
+        f"    basin: {per_size(continuous.basin)}",
+        f"    survived: {per_size(continuous.survival)}",
+        f"    push tolerance: {tolerance}; paper push: {fate}",
+        f"    side by side: {figure}",
+    ]
 
 
 # ---------------------------------------------------------------------- run

@@ -16,6 +16,7 @@ import stat
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -249,11 +250,12 @@ def test_an_installed_package_is_never_written(
     monkeypatch.setattr(locations, "is_installed", lambda folder: Path(folder).resolve() == package)
     # the CLI's defaults, fewer runs: a dataclass (robustness.json's reader resolves the
     # settings' annotation to this name)
-    base = dataclasses.fields(RobustnessSettings)
+    defaults = {f.name: f.default for f in dataclasses.fields(RobustnessSettings)}
+    assert dataclasses.MISSING not in defaults.values()  # every field has a plain default
     few = dataclasses.make_dataclass(
         "RobustnessSettings",
-        [(f.name, f.type, dataclasses.field(default=TINY_CHANGES[f.name]))
-         for f in base if f.name in TINY_CHANGES],
+        [(name, Any, dataclasses.field(default=TINY_CHANGES.get(name, default)))
+         for name, default in defaults.items()],
         bases=(RobustnessSettings,),
         frozen=True,
     )  # fmt: skip

@@ -100,3 +100,29 @@ def test_documented_imports_are_public() -> None:
                     names |= {alias.name for alias in node.names}
     assert {"simulate", "load_orbit", "OrbitLinearization"} <= names  # the blocks were read
     assert names <= set(synth.__all__), sorted(names - set(synth.__all__))
+
+
+# ---------------------------------------------------------------------- JSON keys
+def documented_keys(page: str) -> set[str]:
+    """The backquoted words of a docs page (``key`` and ``a``, ``b`` in ```a`, `b```)."""
+    text = (ROOT / "docs" / page).read_text()
+    return set(re.findall(r"`([A-Za-z_][A-Za-z0-9_]*)`", text))
+
+
+def test_result_json_keys_are_documented() -> None:
+    from dataclasses import fields
+
+    from synth.experiments.run_record import RunRecord
+
+    keys = {"format", *(f.name for f in fields(RunRecord))}
+    assert keys - documented_keys("experiments.md") == set()
+
+
+def test_stride_layer_keys_are_documented() -> None:
+    from generated.biped3d import model
+    from synth.design.results import design_path, stored_event
+    from synth.gaits.orbit import load_orbit
+
+    layer = stored_event(load_orbit(model), design_path(model))
+    assert layer is not None, "the stored biped3d design has no stride-level layer"
+    assert set(layer.summary()) - documented_keys("design.md") == set()

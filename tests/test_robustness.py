@@ -98,10 +98,23 @@ def test_the_result_has_the_documented_keys(measured: dict) -> None:
     assert set(out["push_tolerance_contradicted"]) <= set(DIRECTIONS)
 
 
+def test_every_key_of_the_file_is_documented(measured: dict) -> None:
+    from tests.test_docs import documented_keys
+
+    assert set(measured[1]) - documented_keys("robustness.md") == set()
+
+
 def test_convergence_figure_is_drawn(results: dict, tmp_path) -> None:
     from synth.experiments.figures import robustness_convergence
 
     path = robustness_convergence(results[1], tmp_path / "convergence.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_stride_layer_comparison_is_drawn(results: dict, tmp_path) -> None:
+    from synth.experiments.figures import stride_layer_robustness
+
+    path = stride_layer_robustness(results[1], results[2], tmp_path / "stride_layer.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
 
 
@@ -174,6 +187,7 @@ def _cli(argv: list[str]) -> tuple[int, str, str]:
     [(["--eps", "0"], "argument --eps"), (["--n", "0"], "argument --n"),
      (["--design", "no/such/design.json"], "design file does not exist"),
      (["--seed", "-1"], "seed"),
+     (["--no-stride-layer", "--compare-continuous"], "continuous already"),
      (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the dask scheduler")],
 )  # fmt: skip
 def test_bad_input_on_the_command_line(argv: list[str], needle: str) -> None:

@@ -1,8 +1,8 @@
 """Figures of the sec. 6 experiments (paper figs. 2-6), matplotlib with the Agg backend.
 
 Every function draws from :class:`~synth.experiments.walks.WalkResult` objects (the push
-map and the robustness convergence from a
-:class:`~synth.experiments.robustness.RobustnessResult`), writes
+map, the robustness convergence and the stride-level layer's robustness comparison from
+:class:`~synth.experiments.robustness.RobustnessResult` objects), writes
 one PNG (``DPI`` dots per inch, sizes in inches below) and returns its path. Angles are
 shown in degrees, rates in deg/s, positions in m, times in s. The walk figures take
 ``paper_figure`` (e.g. ``"2"``): the number of the paper's figure they redraw, shown
@@ -40,6 +40,8 @@ __all__ = [
     "robustness_figures",
     "skeleton",
     "stick_strip",
+    "stride_layer_robustness",
+    "stride_layer_walks",
     "velocity_estimation_errors",
     "yaw_comparison",
 ]
@@ -209,13 +211,18 @@ def convergence(
     ax_e.set_ylabel(f"estimation error |x - x_hat|{suffix} (rad, rad/s)")
     if threshold is not None:
         ax_d.axhline(threshold, color="k", ls="--", lw=0.8, label=f"recovery {threshold:g}")
-    for ax, title in ((ax_d, "distance at each step start"), (ax_e, "estimation error")):
+    _per_step_axes(((ax_d, "distance at each step start"), (ax_e, "estimation error")))
+    fig.suptitle(f"{items[0][1].model}: convergence per step")
+    return _save(fig, path, paper_figure)
+
+
+def _per_step_axes(panels: Sequence[tuple[Any, str]]) -> None:
+    """Title, step axis, grid and legend of each ``(axes, title)`` of a per-step figure."""
+    for ax, title in panels:
         ax.set_xlabel("step (impacts so far)")
         ax.set_title(title)
         ax.grid(alpha=0.3, which="both")
         ax.legend(loc="best", fontsize=8)
-    fig.suptitle(f"{items[0][1].model}: convergence per step")
-    return _save(fig, path, paper_figure)
 
 
 def yaw_comparison(
@@ -283,6 +290,110 @@ def com_top_view(
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=9)
     return _save(fig, path, paper_figure)
+
+
+def stride_layer_walks(
+    with_layer: WalkResult,
+    continuous: WalkResult,
+    path: str | Path,
+    *,
+    paper_figure: str | None = None,
+) -> Path:
+    """One walk with the stride-level layer and without it: full-state distance, heading.
+
+    Left: the distance to the orbit at each step start, yaw included, on a log scale (a
+    continuous design stable only modulo yaw settles at a new heading, so its full-state
+    distance stays up). Right: the heading (stride-averaged torso yaw, deg; defined from the
+    first full stride on). A push is shaded; a fall ends in an ``x``.
+    """
+    fig, (ax_d, ax_h) = plt.subplots(1, 2, figsize=_WIDE, layout="constrained")
+    runs = (("with the stride-level layer", with_layer), ("continuous only", continuous))
+    for label, res in runs:
+        k = np.arange(res.steps + 1)
+        d = np.maximum(res.distance, 1e-16)
+        (line,) = ax_d.semilogy(k, d, ".-", lw=1.0, ms=3, label=label)
+        ax_h.plot(k, res.heading * _RAD2DEG, ".-", lw=1.0, ms=3, color=line.get_color(),
+                  label=label)  # fmt: skip
+        if res.failure is not None:
+            fell = f"{label}: fell ({res.failure.error})"
+            ax_d.plot(res.failure.step, d[-1], "x", color=line.get_color(), ms=10, mew=2,
+                      label=fell)  # fmt: skip
+    push = with_layer.push
+    if push is not None:
+        for ax in (ax_d, ax_h):
+            ax.axvspan(push.step - 1, push.step, color="tab:red", alpha=0.12,
+                       label=f"pushed step {push.step}")  # fmt: skip
+    ax_d.set_ylabel("distance to the orbit, full state (rad, rad/s)")
+    ax_h.set_ylabel("heading: stride-mean torso yaw (deg)")
+    _per_step_axes(((ax_d, "distance at each step start"), (ax_h, "heading")))
+    fig.suptitle(f"{with_layer.model}: {with_layer.name}, with and without the stride-level layer")
+    return _save(fig, path, paper_figure)
+
+
+def stride_layer_robustness(
+    with_layer: RobustnessResult, continuous: RobustnessResult, path: str | Path
+) -> Path:
+    """Two robustness measurements side by side: with the stride-level layer and without.
+
+    Left: the basin per size, the fraction converged (solid bars) and the fraction that
+    did not fall (outlined), all modes and feedbacks pooled. Middle: the paper's push,
+    relative distance after each stride (log). Right: the push tolerance per direction
+    (a direction that falls unpushed shows 0).
+    """
+    runs = (("with the stride-level layer", with_layer), ("continuous only", continuous))
+    s = with_layer.settings
+    fig, (ax_b, ax_p, ax_t) = plt.subplots(1, 3, figsize=_WIDE, layout="constrained")
+    sizes = [float(e) for e in s.epsilons]
+    x = np.arange(len(sizes))
+    width = 0.38
+    for i, (label, res) in enumerate(runs):
+        colour = f"C{i}"
+        at = x + (i - 0.5) * width
+        done = _pooled(res, lambda o: o.converged)
+        alive = _pooled(res, lambda o: o.survived)
+        ax_b.bar(at, [done[e] for e in sizes], width, color=colour, label=f"{label}: converged")
+        ax_b.bar(at, [alive[e] for e in sizes], width, fill=False, edgecolor=colour, lw=1.5,
+                 label=f"{label}: did not fall")  # fmt: skip
+        paper = res.paper_push
+        d = np.maximum(np.asarray(paper.distances, dtype=float), 1e-16)
+        if d.size:
+            ax_p.semilogy(np.arange(1, d.size + 1), d, ".-", color=colour, lw=1.2, label=label)
+        if paper.failure is not None:
+            ax_p.plot(d.size + 1, d[-1] if d.size else 1.0, "x", color=colour, ms=10, mew=2,
+                      label=f"{label}: fell ({paper.failure['error']})")  # fmt: skip
+        names = list(with_layer.push_tolerance)
+        forces = [res.push_tolerance.get(n) or 0.0 for n in names]
+        ax_t.bar(np.arange(len(names)) + (i - 0.5) * width, forces, width, color=colour,
+                 label=label)  # fmt: skip
+    ax_b.set_xticks(x, [f"{e:g}" for e in sizes])
+    ax_b.set_xlabel("perturbation size (relative)")
+    ax_b.set_ylabel("fraction of the basin runs")
+    ax_b.set_ylim(0.0, 1.05)
+    ax_b.set_title(f"basin ({s.n} per size, mode and feedback; {s.strides} strides)")
+    pushed = (s.push_step - 1) // with_layer.stride_steps + 1
+    ax_p.axvspan(pushed - 1, pushed, color="tab:red", alpha=0.12, label="pushed stride")
+    ax_p.axhline(s.converged, color="k", ls="--", lw=0.8, label=f"converged {s.converged:g}")
+    ax_p.set_yscale("log")
+    ax_p.set_xlabel("stride")
+    ax_p.set_ylabel("relative distance to the orbit, full state")
+    ax_p.set_title(f"the paper's push ({with_layer.paper_push.spec.force[0]:g} N along x)")
+    ax_t.set_xticks(np.arange(len(with_layer.push_tolerance)), list(with_layer.push_tolerance))
+    ax_t.set_ylabel("largest push survived (N)")
+    ax_t.set_title(f"push tolerance ({s.push_duration:.0%} of step {s.push_step})")
+    for ax in (ax_b, ax_p, ax_t):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(loc="best", fontsize=7)
+    fig.suptitle(f"{with_layer.model}: robustness with and without the stride-level layer "
+                 f"(mu = {s.mu:g})")  # fmt: skip
+    return _save(fig, path)
+
+
+def _pooled(result: RobustnessResult, keep: Any) -> dict[float, float]:
+    """``{eps: fraction of the basin runs (all modes and feedbacks) for which keep(run)}``."""
+    out: dict[float, list[bool]] = {}
+    for run in result.basin_runs:
+        out.setdefault(float(run.spec.eps), []).append(bool(keep(run)))
+    return {eps: float(np.mean(flags)) for eps, flags in out.items()}
 
 
 # ---------------------------------------------------------------------- stick figures

@@ -342,6 +342,12 @@ def _figures(
          lambda p: fig.convergence({"pushed": push, "not pushed": ve}, p, paper_figure="3",
                                    threshold=push.metrics["recovery_distance"])),
     ]  # fmt: skip
+    if "push_continuous" in walks:  # the stride-level layer: fig. 3 with the heading
+        plans.append(
+            ("fig3_stride_layer", ("push", "push_continuous"),
+             lambda p: fig.stride_layer_walks(push, walks["push_continuous"], p,
+                                              paper_figure="3")),
+        )  # fmt: skip
     if "no_yaw" in walks:
         plans += [
             ("fig4_5_yaw", ("velocity_error", "no_yaw"),

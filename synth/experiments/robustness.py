@@ -345,13 +345,18 @@ def lineage(model: GeneratedModel, orbit: ClosedLoopOrbit, design_hash: str) -> 
     }
 
 
-def robustness_path(model: GeneratedModel, *, write: bool = False) -> Path:
+def robustness_path(
+    model: GeneratedModel, *, write: bool = False, continuous: bool = False
+) -> Path:
     """The robustness file ``robustness.json`` of a generated model, to read or to ``write``.
 
+    ``continuous``: ``robustness_continuous.json``, the measurement without the
+    stride-level layer that ``synth robustness --compare-continuous`` keeps beside it.
     :func:`synth.persistence.model_file`: the package's own folder in a source tree, the
     user data folder for an installed package.
     """
-    return model_file(model.package_dir, "robustness.json", write=write)
+    name = "robustness_continuous.json" if continuous else "robustness.json"
+    return model_file(model.package_dir, name, write=write)
 
 
 @dataclass(frozen=True)

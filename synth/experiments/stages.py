@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from modelgen.runtime import GeneratedModel
+from synth.errors import InvalidInput
 
 if TYPE_CHECKING:
     from synth.design.options import ControllerOptions, EventOptions, ObserverOptions
@@ -304,13 +305,17 @@ class StoredRobustness:
         result: The measurement.
         record: What the file holds: ``result.to_json()`` and the figures' paths.
         path: The file written.
-        figures: ``{"push_map": path, "convergence": path}`` written beside it.
+        figures: ``{"push_map": path, "convergence": path}`` written beside it, and
+            ``"stride_layer": path`` with ``continuous``.
+        continuous: The same measurement without the stride-level layer (written to
+            ``robustness_continuous.json``), or ``None`` when it was not asked for.
     """
 
     result: RobustnessResult
     record: dict[str, Any]
     path: Path
     figures: dict[str, Path]
+    continuous: RobustnessResult | None = None
 
 
 def store_robustness(
@@ -321,20 +326,42 @@ def store_robustness(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: Progress | None = None,
+    compare_continuous: bool = False,
 ) -> tuple[StoredRobustness, bool]:
     """Measure robustness now, and save it with its figures into the model's data folder.
 
     Arguments as :func:`synth.experiments.robustness.measure_robustness`; never cached.
+    ``compare_continuous`` (with ``settings.stride_layer``) measures the same loop again
+    without the stride-level layer, writes it to ``robustness_continuous.json`` and draws
+    :func:`~synth.experiments.figures.stride_layer_robustness`
+    (``robustness_stride_layer.png``).
+
+    Raises:
+        InvalidInput: ``compare_continuous`` without the layer in ``settings``.
     """
-    from synth.experiments.figures import robustness_figures
-    from synth.experiments.robustness import measure_robustness, robustness_path
+    from synth.experiments.figures import robustness_figures, stride_layer_robustness
+    from synth.experiments.robustness import measure_robustness, robustness_path, with_changes
     from synth.persistence import write_json
 
-    result = measure_robustness(
-        model, settings, design=design, scheduler=scheduler, workers=workers, progress=progress
-    )
+    if compare_continuous and not settings.stride_layer:
+        raise InvalidInput("--compare-continuous: the runs are continuous already")
+
+    def measure(s: RobustnessSettings) -> RobustnessResult:
+        return measure_robustness(
+            model, s, design=design, scheduler=scheduler, workers=workers, progress=progress
+        )
+
+    result = measure(settings)
+    if result.stride_layer is False and compare_continuous:  # the design holds no layer
+        raise InvalidInput(f"{model.name}: --compare-continuous: the design has no stride layer")
+    continuous = measure(with_changes(settings, stride_layer=False)) if compare_continuous else None
     path = robustness_path(model, write=True)
     figures = robustness_figures(result, path.parent)
+    if continuous is not None:
+        figures["stride_layer"] = stride_layer_robustness(
+            result, continuous, path.parent / "robustness_stride_layer.png"
+        )
+        write_json(robustness_path(model, write=True, continuous=True), continuous.to_json())
     record = {**result.to_json(), "figures": {k: str(p.absolute()) for k, p in figures.items()}}
     write_json(path, record)
-    return StoredRobustness(result, record, path, figures), False
+    return StoredRobustness(result, record, path, figures, continuous), False
