@@ -39,7 +39,7 @@ from synth.experiments.walks import Push, WalkResult, WalkSettings, walk
 from synth.gaits.orbit import load_orbit
 
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0)}
-#: Converged: the full-state relative distance after the last stride (the issue's 1e-6).
+#: Converged: the full-state relative distance after the last stride (synth robustness's).
 CONVERGED = 1e-6
 
 

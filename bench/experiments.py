@@ -12,7 +12,7 @@ Runs, with a given controller and observer:
 and writes the figures (fig. 6: COM top view of both walks and a stick-figure strip) to
 ``--figures DIR`` if given. Each experiment reports its wall time.
 
-Default controller and observers (until the synthesis of issue 9 is available): xi0 (the
+Default controller and observers (without ``--design``): xi0 (the
 orbit's controller) with a 40 rad/s high-gain observer on the 15 IMU angles, and for the
 walk without yaw the same construction on the 10 roll and pitch angles,
 L0 = [2 w C+; w^2 C+] with C+ the pseudo-inverse of the rank-deficient dh/dq: it injects

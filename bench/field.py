@@ -1,6 +1,6 @@
 """Native cost of the compiled stepper's closed-loop field (biped3d); prints JSON to stdout.
 
-The field is what DOP853 evaluates ~8,200 times per stride (issue 20): here the
+The field is what DOP853 evaluates thousands of times per stride: here the
 observer loop ``(x, x_hat)`` (36 states) and the plant loop (18 states) of the built-in
 model's first domain, at the orbit's post-impact state with a 10 % velocity-estimate
 error, under the 40 rad/s high-gain seed observer. Each loop's C text is the stepper

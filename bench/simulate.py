@@ -1,6 +1,6 @@
 """Benchmark of the closed-loop simulation of biped3d; prints JSON to stdout.
 
-``stride_with_observer`` (issue 11): one stride (R step + L step, event location and
+``stride_with_observer``: one stride (R step + L step, event location and
 contact checks) of plant + observer (36 states) at rtol = atol = 1e-8, the scipy route
 (``solve_ivp`` calling the compiled field from Python: the reference) against the
 compiled route (:mod:`synth.sim.stepper`), timed alternately in one run (median of
@@ -68,7 +68,7 @@ ROUNDS = 7
 #: Runs of the compiled route's 100-stride walk (median reported; the scipy route's
 #: ~20 s walk runs once).
 WALK_ROUNDS = 3
-#: Tolerance of the side-by-side comparisons (issue target: rtol = atol = 1e-8).
+#: Tolerance of the side-by-side comparisons (rtol = atol = 1e-8).
 COMPARISON_TOL = 1e-8
 #: Independent strides of the batch comparison and their velocity perturbation (rad/s).
 BATCH = 100

@@ -2,8 +2,9 @@
 
 - The *build key* (:func:`build_key`) covers everything that could change the generated
   text: the description's text, the generator sources, the templates and the pinned
-  library versions. ``modelgen build`` compares it with the one stored in
-  ``_build/build.json`` to decide whether to derive again; nothing else uses it.
+  library versions. ``modelgen build`` compares it with the one stored in ``build.json``
+  of the package's build folder (:func:`modelgen.locations.build_dir`) to decide whether
+  to derive again; nothing else uses it.
 - The *content hash* (:func:`content_hash`) is the hash of what was generated: the
   emitted text of every file, without the stamp lines that carry the hash itself, plus
   the pinned versions. It is stamped into every file and ``model.json`` (``"hash"``), and
