@@ -40,6 +40,9 @@ SEED = 7
 FD_STEP = 1e-5
 #: DOP853 tolerances of those map evaluations.
 SIM_TOL = 1e-12
+#: The nonlinear walk against the linear certificate: terms of second order in a 1e-4
+#: start, relative (the map's curvature ~1e2 times the start).
+SECOND_ORDER_REL = 0.05
 
 
 def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -122,6 +125,39 @@ def test_walker_a11_spectrum_matches_fd(walker: dict[str, Any]) -> None:
     np.testing.assert_allclose(cli, fd, rtol=0, atol=WALKER_A11_FD_ATOL)
     assert walker["orbit"]["A11_spectral_radius"] == pytest.approx(abs(fd[0]), abs=1e-6)
     assert walker["orbit"]["A11_spectral_radius"] < 1.0  # the walker's orbit is stable
+
+
+def test_walker_stride_layer_speeds_up_its_scalar_map(walker: dict[str, Any]) -> None:
+    """A planar walker's stride-level layer: one domain, a one-dimensional restricted map.
+
+    The certificate rechecks in numpy, the layer's map is faster than the walker's own,
+    and the nonlinear walk from a small start off the orbit keeps the certificate's
+    bound ``sqrt(cond W) r^k`` (to the second-order terms of a 1e-4 start).
+    """
+    from synth.design.event import design_event_layer, stride_map
+    from synth.design.options import EventOptions
+    from synth.sim.hybrid import simulate_steps
+    from synth.synthesis.periodic import check_periodic
+
+    model = GeneratedModel(walker["package"])
+    orbit = load_orbit(model)
+    layer = design_event_layer(orbit, orbit.controller, EventOptions())
+    K = tuple(layer.update.gains[d] for d in layer.update.basis.cycle)
+    check_periodic(layer.A, layer.B, K, layer.W, layer.rate, layer.kappa)
+    own = walker["orbit"]["A11_spectral_radius"]
+    assert layer.spectral_radius < own, (layer.spectral_radius, own)
+    assert abs(eigenvalues(stride_map(layer.A, layer.B, K))[0]) == pytest.approx(
+        layer.spectral_radius, rel=1e-9
+    )
+    x0 = orbit.x0.copy()
+    x0[model.n_q :] *= 1.0 + 1e-4  # on the section: the post-impact positions kept
+    d0 = float(np.linalg.norm(x0 - orbit.x0))
+    steps = list(
+        simulate_steps(model, orbit.controller, orbit.domain, x0, steps=6, update=layer.update)
+    )
+    bound = np.sqrt(layer.w_condition) * layer.rate ** np.arange(1, 7) * d0
+    d = np.array([np.linalg.norm(r.x_plus - orbit.x0) for r in steps])
+    assert np.all(d <= bound * (1 + SECOND_ORDER_REL) + SIM_TOL), (d, bound)
 
 
 def test_rerun_reuses_the_build(walker: dict[str, Any]) -> None:
