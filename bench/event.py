@@ -15,7 +15,7 @@ Every walk reports survival, the full-state distance to the orbit after the last
 and the largest correction ``|beta_i|``. Progress lines go to stderr.
 
 Usage: ``python -m bench.event [--steps N] [--forces F ...] [--eps E ...] [--n N]
-[--mu MU] [--beta-max B] [--modulo-yaw] [--out FILE]``.
+[--mu MU] [--beta-max B] [--modulo-yaw] [--no-region] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -82,6 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mu", type=float, default=0.6)
     parser.add_argument("--beta-max", type=float, default=EventOptions().beta_max)
     parser.add_argument("--modulo-yaw", action="store_true")
+    parser.add_argument(
+        "--no-region", dest="region", action="store_false",
+        help="the least cond W and the peak bound only (EventOptions.region = False)",
+    )  # fmt: skip
     parser.add_argument("--out", help="also write the JSON here")
     args = parser.parse_args(argv)
 
@@ -93,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         print("bench.event: the stored design holds no observer", file=sys.stderr)
         return 1
     t0 = time.perf_counter()
-    options = EventOptions(beta_max=args.beta_max, modulo_yaw=args.modulo_yaw)
+    options = EventOptions(beta_max=args.beta_max, modulo_yaw=args.modulo_yaw, region=args.region)
     layer = design_event_layer(orbit, controller, options, orbit_hash=orbit_hash(orbit))
     print(f"  layer designed in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     settings = WalkSettings(mu=args.mu, modulo_yaw=False)

@@ -234,6 +234,49 @@ def test_scaling_keeps_direction_and_bound() -> None:
         assert ctl is orbit.controller and not np.any(beta0)
 
 
+def _region(update: EventUpdate, radius: float) -> dict[str, np.ndarray]:
+    """A planted region: the ball of ``radius`` in a random metric per domain."""
+    rng = np.random.default_rng(SEED + 2)
+    n = update.model.n_x
+    out = {}
+    for d in update.basis.cycle:
+        Q = rng.normal(size=(n, n))
+        out[d] = (Q @ Q.T + np.eye(n)) / radius**2
+    return out
+
+
+def test_region_scaling_projects_onto_the_region_boundary() -> None:
+    orbit = _orbit("biped3d")
+    plain = _update(orbit, beta_max=1e3)  # a bound that never binds
+    update = _update(orbit, beta_max=1e3, region=_region(plain, 0.1))  # |dx| >> ulp(x*)
+    rng = np.random.default_rng(SEED + 3)
+    for d in update.basis.cycle:
+        P, x_star = update.region[d], update.starts[d]
+        direction = rng.normal(size=orbit.model.n_x)
+        level = float(direction @ P @ direction)
+        inside = direction * (0.5 / np.sqrt(level))  # level 0.25: the linear law
+        np.testing.assert_allclose(
+            update.beta(d, x_star + inside), plain.beta(d, x_star + inside),
+            rtol=EVENT_ROUNDOFF_RTOL,
+        )  # fmt: skip
+        # outside: the law at the boundary point along the same direction
+        boundary = direction / np.sqrt(level)
+        expected = plain.beta(d, x_star + boundary)
+        for far in (2.0, 30.0):  # round-off relative to the vector's size
+            np.testing.assert_allclose(
+                update.beta(d, x_star + far * boundary), expected, rtol=0.0,
+                atol=EVENT_ROUNDOFF_RTOL * np.max(np.abs(expected)),
+            )  # fmt: skip
+    tight = _update(orbit, beta_max=1e-6, region=update.region)  # the peak bound still holds
+    for d in tight.basis.cycle:
+        beta = tight.beta(d, tight.starts[d] + 0.1)
+        assert np.max(np.abs(beta)) <= 1e-6 * (1 + EVENT_ROUNDOFF_RTOL)
+    bad = dict(update.region)
+    bad["R"] = bad["R"] + np.triu(np.ones_like(bad["R"]), 1)
+    with pytest.raises(InvalidInput, match=r"region P\['R'\] is not symmetric"):
+        _update(orbit, region=bad)
+
+
 def test_modulo_yaw_ignores_the_heading() -> None:
     orbit = _orbit("biped3d")
     full, modulo = _update(orbit), _update(orbit, modulo_yaw=True)
@@ -271,12 +314,16 @@ def test_observer_gets_the_same_curves() -> None:
 
 def test_update_round_trips_through_json() -> None:
     orbit = _orbit("biped3d")
-    update = _update(orbit, modulo_yaw=True)
-    back = EventUpdate.from_dict(orbit.model, json.loads(json.dumps(update.to_dict())))
-    assert back.to_dict() == update.to_dict()
+    plain = _update(orbit, modulo_yaw=True)
+    update = _update(orbit, modulo_yaw=True, region=_region(plain, 1e-2))
+    for u in (plain, update):
+        back = EventUpdate.from_dict(orbit.model, json.loads(json.dumps(u.to_dict())))
+        assert back.to_dict() == u.to_dict()
+    assert back.region is not None and update.region is not None
     for d in update.basis.cycle:
         np.testing.assert_array_equal(back.gains[d], update.gains[d])
         np.testing.assert_array_equal(back.starts[d], update.starts[d])
+        np.testing.assert_array_equal(back.region[d], update.region[d])
     record = update.to_dict()
     record["gains"]["R"] = record["gains"]["R"][:-1]
     with pytest.raises(InvalidInput, match=r"event gain K\['R'\]"):

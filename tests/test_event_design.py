@@ -103,7 +103,11 @@ def test_corrections_stay_within_their_bound_along_a_large_perturbation() -> Non
     peaks = [float(np.abs(r.beta).max()) for r in records if r.beta is not None]
     assert len(peaks) == 8
     assert max(peaks) <= beta_max * (1 + EVENT_ROUNDOFF_RTOL)
-    assert max(peaks) == pytest.approx(beta_max, rel=EVENT_ROUNDOFF_RTOL)  # it was scaled
+    first = records[0]
+    linear = design.update.gain(first.domain) @ (x0 - design.update.starts[first.domain])
+    assert np.max(np.abs(linear)) > 2 * peaks[0]  # outside the region: it was scaled (~6x)
+    cosine = linear @ first.beta / (np.linalg.norm(linear) * np.linalg.norm(first.beta))
+    assert cosine == pytest.approx(1.0, abs=EVENT_ROUNDOFF_RTOL)  # along the law's direction
     assert peaks[-1] < peaks[0]  # and the walk converges back into the linear region
 
 

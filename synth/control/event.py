@@ -29,14 +29,18 @@ On a symmetric gait the cycle's alternate domains use the mirrored directions
 do): one ``beta`` means the same correction on either leg, mirrored.
 
 The law (:class:`EventUpdate`) is ``beta = c K_d (x - x*_d)`` with ``x*_d`` the orbit's
-post-impact state of ``d`` and the scaling
+post-impact state of ``d`` and the scaling ``c = c_region c_peak``:
 
-    c = min(1, beta_max / max_i |(K_d (x - x*_d))_i|),
+    c_region = min(1, 1 / sqrt(dx^T P_d dx)),    dx = x - x*_d,
+    c_peak = min(1, beta_max / max_i |c_region (K_d dx)_i|).
 
-which keeps ``beta``'s direction and holds ``|beta_i| <= beta_max``: inside a region where
-the linear law respects the bound it is the linear law, outside it is the linear law's
-direction, shortened. The compiled closed loops take the curve coefficients as inputs,
-so an updated controller runs without a new compile.
+Both keep ``beta``'s direction. ``P_d`` is the certified region ``{dx^T P_d dx <= 1}``
+(an invariant ellipsoid of the design): inside it the law is linear; outside it ``beta``
+is the linear law of the state's projection onto the region's boundary, so a large
+perturbation gets a correction no larger than the certificate covers and the
+continuous design carries it back. ``c_peak`` holds ``|beta_i| <= beta_max`` in any
+case (without a region it is the only scaling). The compiled closed loops take the curve
+coefficients as inputs, so an updated controller runs without a new compile.
 
 Units: rad (beta, beta_max, joint angles), rad/s; ``K_d`` maps state deviations (rad,
 rad/s) to rad.
@@ -316,6 +320,9 @@ class EventUpdate:
             update does not react to a change of heading (an orbit is then stabilized
             modulo yaw).
         yaw_coordinate: Name of the yaw coordinate (used with ``modulo_yaw``).
+        region: ``P_d`` ``(n_x, n_x)`` of each domain, symmetric positive semidefinite:
+            the region ``{dx^T P_d dx <= 1}`` of the unscaled law (module docstring);
+            ``None``: the peak bound only.
     """
 
     basis: EventBasis
@@ -324,6 +331,7 @@ class EventUpdate:
     beta_max: float
     modulo_yaw: bool = False
     yaw_coordinate: str = YAW_COORDINATE
+    region: Mapping[str, Array] | None = None
 
     def __post_init__(self) -> None:
         model, cycle = self.basis.model, self.basis.cycle
@@ -343,6 +351,19 @@ class EventUpdate:
                 f"{model.name}: no yaw coordinate {self.yaw_coordinate!r} "
                 f"(coordinates {', '.join(model.coordinates)})"
             )
+        if self.region is not None:
+            if set(self.region) != set(cycle):
+                raise InvalidInput(
+                    f"{model.name}: event update region needs the domains {cycle}, "
+                    f"got {sorted(self.region)}"
+                )
+            region = {}
+            for d in cycle:
+                P = _frozen(self.region[d], (n, n), f"event region P[{d!r}]", model)
+                if not np.allclose(P, P.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(P).max())):
+                    raise InvalidInput(f"{model.name}: event region P[{d!r}] is not symmetric")
+                region[d] = P
+            object.__setattr__(self, "region", MappingProxyType(region))
         object.__setattr__(self, "gains", MappingProxyType(gains))
         object.__setattr__(self, "starts", MappingProxyType(starts))
         object.__setattr__(self, "beta_max", beta_max)
@@ -383,7 +404,12 @@ class EventUpdate:
                 f"{self.model.name}: the step's start state must be {self.model.n_x} finite "
                 f"numbers, got shape {x.shape}"
             )
-        raw = self.gain(domain) @ (x - self.starts[domain])
+        dx = x - self.starts[domain]
+        raw = self.gain(domain) @ dx
+        if self.region is not None:
+            level = float(dx @ self.region[domain] @ dx)
+            if level > 1.0:  # outside the certified region: its boundary's correction
+                raw = raw / math.sqrt(level)
         peak = float(np.max(np.abs(raw))) if raw.size else 0.0
         return raw if peak <= self.beta_max else raw * (self.beta_max / peak)
 
@@ -454,9 +480,11 @@ class EventUpdate:
 
         Keys: ``basis`` (:meth:`EventBasis.to_dict`), ``gains`` ``{domain: K_d as m_beta
         rows of n_x}``, ``starts`` ``{domain: x*_d (n_x)}``, ``beta_max`` (rad),
-        ``modulo_yaw`` (bool), ``yaw_coordinate`` (str).
+        ``modulo_yaw`` (bool), ``yaw_coordinate`` (str), ``region`` (``{domain: P_d as
+        n_x rows of n_x}`` or ``null``).
         """
         cycle = self.basis.cycle
+        region = self.region
         return {
             "basis": self.basis.to_dict(),
             "gains": {d: self.gains[d].tolist() for d in cycle},
@@ -464,6 +492,7 @@ class EventUpdate:
             "beta_max": self.beta_max,
             "modulo_yaw": self.modulo_yaw,
             "yaw_coordinate": self.yaw_coordinate,
+            "region": None if region is None else {d: region[d].tolist() for d in cycle},
         }
 
     @classmethod
@@ -473,12 +502,14 @@ class EventUpdate:
         Raises:
             InvalidInput: A key is missing or malformed (one line).
         """
-        keys = ("basis", "gains", "starts", "beta_max", "modulo_yaw", "yaw_coordinate")
+        keys = ("basis", "gains", "starts", "beta_max", "modulo_yaw", "yaw_coordinate", "region")
         record = _record(model, record, "event update", keys)
         basis = EventBasis.from_dict(model, record["basis"])
-        gains, starts = record["gains"], record["starts"]
+        gains, starts, region = record["gains"], record["starts"], record["region"]
         if not isinstance(gains, Mapping) or not isinstance(starts, Mapping):
             raise InvalidInput(f"{model.name}: event update gains and starts must be mappings")
+        if region is not None and not isinstance(region, Mapping):
+            raise InvalidInput(f"{model.name}: event update region must be a mapping or null")
         if not isinstance(record["modulo_yaw"], bool):
             raise InvalidInput(f"{model.name}: event update modulo_yaw must be true or false")
         try:
@@ -487,5 +518,5 @@ class EventUpdate:
             raise InvalidInput(f"{model.name}: event update beta_max must be a number") from None
         return cls(
             basis, dict(gains), dict(starts), beta_max, record["modulo_yaw"],
-            str(record["yaw_coordinate"]),
+            str(record["yaw_coordinate"]), None if region is None else dict(region),
         )  # fmt: skip

@@ -21,9 +21,16 @@ the fastest and the most fragile, so a moderate rate leaves room for ``kappa`` t
 ``{V_d <= level}`` are invariant. On them ``|beta_i| <= sqrt(level k_i W_d k_i^T)``,
 so with ``level = beta_max^2 / max_{d,i} k_i W_d k_i^T`` the linear law never exceeds
 ``beta_max`` there: every state within ``radius = sqrt(level)`` of the orbit (``W_d >= I``)
-converges at the certified rate with ``c = 1``. Outside it the update keeps ``beta``'s
-direction and shortens it to ``beta_max`` (``c < 1``), which is never switched off:
-removing the correction is a larger change of the feedback than shortening it.
+converges at the certified rate with ``c = 1``. With ``options.region`` (the default)
+the LMI makes that region as large as it can under the cap ``kappa`` (the
+saturation-avoidance LMI, :func:`~synth.synthesis.periodic.periodic_lmi` with
+``beta_max``), and the update scales ``beta`` into it: outside the ellipsoid the state
+is projected onto its boundary, keeping ``beta``'s direction
+(:class:`~synth.control.event.EventUpdate`'s ``region``). A large perturbation then gets
+no more correction than the certificate covers, and the continuous design, which
+survives it alone, carries the state back. The update is never switched off: removing
+the correction is a larger change of the feedback than shortening it. Without
+``options.region`` the LMI minimises cond W and only the peak bound ``beta_max`` scales.
 
 **Full state or modulo yaw.** Proposition 1 makes the continuous loop neutral to the
 heading (the stride map's yaw eigenvalue is 1). With the yaw column of ``K`` free, the
@@ -78,6 +85,19 @@ def stride_map(A: tuple[Array, ...], B: tuple[Array, ...], K: tuple[Array, ...])
     for a, b, k in zip(A, B, K, strict=True):
         M = (a + b @ k) @ M
     return M
+
+
+def _region_shape(W: Array, V: Array | None, radius: float) -> Array:
+    """``P_d = V W_d^-1 V^T / radius^2``: the certified ellipsoid ``{dx^T P_d dx <= 1}``.
+
+    ``W_d`` lives in the stabilized coordinates ``V^T dx`` (``V = I`` without a basis);
+    ``radius`` (state units) is the level's square root (:func:`_radius`). Symmetrized
+    against round-off.
+    """
+    P = np.linalg.inv(W) / radius**2
+    if V is not None:
+        P = V @ P @ V.T
+    return 0.5 * (P + P.T)
 
 
 def _radius(K: tuple[Array, ...], W: tuple[Array, ...], V: tuple[Array, ...] | None) -> float:
@@ -275,14 +295,21 @@ def design_event_layer(
     if rate is None:
         least = smallest_rate(A, B, kappa=opts.kappa, basis=V, rate_atol=opts.rate_atol)
         rate = min(1.0, least.rate * opts.rate_margin)
-    lmi = periodic_lmi(A, B, rate, kappa=opts.kappa, basis=V)
+    beta_max = opts.beta_max if opts.region else None
+    lmi = periodic_lmi(A, B, rate, kappa=opts.kappa, beta_max=beta_max, basis=V)
     t2 = time.perf_counter()
     K = tuple(np.asarray(k, dtype=float) for k in lmi.K)
     W = tuple(np.asarray(w, dtype=float) for w in lmi.W)
+    radius = opts.beta_max * _radius(K, W, None if V is None else tuple(V))
     starts = dict(zip(cycle, (np.asarray(s, dtype=float) for s in jac.starts), strict=True))
+    region = None
+    if opts.region:
+        region = {d: _region_shape(w, None if V is None else V[i], radius)
+                  for i, (d, w) in enumerate(zip(cycle, W, strict=True))}  # fmt: skip
     update = EventUpdate(
-        basis, dict(zip(cycle, K, strict=True)), starts, opts.beta_max, opts.modulo_yaw
-    )
+        basis, dict(zip(cycle, K, strict=True)), starts, opts.beta_max, opts.modulo_yaw,
+        region=region,
+    )  # fmt: skip
     M = stride_map(A, B, K)
     if opts.modulo_yaw:
         yaw = model.coordinates.index(YAW_COORDINATE)
@@ -295,7 +322,7 @@ def design_event_layer(
         rate=float(lmi.rate),
         kappa=float(opts.kappa),
         w_condition=float(lmi.W_condition),
-        radius=opts.beta_max * _radius(K, W, None if V is None else tuple(V)),
+        radius=radius,
         spectral_radius=float(spectral_radius(M)),
         transient_bound=float(transient_bound(M)[0]),
         seconds={"jacobian": t1 - t0, "lmi": t2 - t1},

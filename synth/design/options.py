@@ -310,6 +310,9 @@ class EventOptions:
             ``sqrt(kappa)``.
         beta_max: Bound on every ``|beta_i|``, rad.
         modulo_yaw: Leave the heading alone (stability modulo yaw); default full state.
+        region: Design the largest certified region on which ``|beta_i| <= beta_max``
+            and scale ``beta`` into it (:mod:`synth.design.event`); ``False``: the least
+            cond W and the peak bound only.
     """
 
     joints: tuple[str, ...] | None = None
@@ -320,6 +323,7 @@ class EventOptions:
     kappa: float = KAPPA
     beta_max: float = EVENT_BETA_MAX
     modulo_yaw: bool = False
+    region: bool = True
 
     def __post_init__(self) -> None:
         if self.rate is not None and not (0.0 < self.rate <= 1.0):
