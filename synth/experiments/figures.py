@@ -336,9 +336,10 @@ def stride_layer_robustness(
     """Two robustness measurements side by side: with the stride-level layer and without.
 
     Left: the basin per size, the fraction converged (solid bars) and the fraction that
-    did not fall (outlined), all modes and feedbacks pooled. Middle: the paper's push,
-    relative distance after each stride (log). Right: the push tolerance per direction
-    (a direction that falls unpushed shows 0).
+    did not fall (outlined), all modes and feedbacks pooled, each in its own metric
+    (``distance_metric``: a continuous design stable modulo yaw converges modulo yaw).
+    Middle: the paper's push, relative distance after each stride (log). Right: the push
+    tolerance per direction (a direction that falls unpushed shows 0).
     """
     runs = (("with the stride-level layer", with_layer), ("continuous only", continuous))
     s = with_layer.settings
@@ -356,8 +357,10 @@ def stride_layer_robustness(
                  label=f"{label}: did not fall")  # fmt: skip
         paper = res.paper_push
         d = np.maximum(np.asarray(paper.distances, dtype=float), 1e-16)
+        metric = res.distance_metric.replace("_", " ")
         if d.size:
-            ax_p.semilogy(np.arange(1, d.size + 1), d, ".-", color=colour, lw=1.2, label=label)
+            ax_p.semilogy(np.arange(1, d.size + 1), d, ".-", color=colour, lw=1.2,
+                          label=f"{label} ({metric})")  # fmt: skip
         if paper.failure is not None:
             ax_p.plot(d.size + 1, d[-1] if d.size else 1.0, "x", color=colour, ms=10, mew=2,
                       label=f"{label}: fell ({paper.failure['error']})")  # fmt: skip
@@ -375,7 +378,7 @@ def stride_layer_robustness(
     ax_p.axhline(s.converged, color="k", ls="--", lw=0.8, label=f"converged {s.converged:g}")
     ax_p.set_yscale("log")
     ax_p.set_xlabel("stride")
-    ax_p.set_ylabel("relative distance to the orbit, full state")
+    ax_p.set_ylabel("relative distance to the orbit (each run's metric)")
     ax_p.set_title(f"the paper's push ({with_layer.paper_push.spec.force[0]:g} N along x)")
     ax_t.set_xticks(np.arange(len(with_layer.push_tolerance)), list(with_layer.push_tolerance))
     ax_t.set_ylabel("largest push survived (N)")
@@ -383,6 +386,7 @@ def stride_layer_robustness(
     for ax in (ax_b, ax_p, ax_t):
         ax.grid(alpha=0.3, which="both")
         ax.legend(loc="best", fontsize=7)
+    ax_b.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=7)
     fig.suptitle(f"{with_layer.model}: robustness with and without the stride-level layer "
                  f"(mu = {s.mu:g})")  # fmt: skip
     return _save(fig, path)
