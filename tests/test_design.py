@@ -217,7 +217,7 @@ def test_biped3d_observer_step_in_the_channel_family(biped3d_observed: tuple) ->
     rho = float(np.max(np.abs(np.linalg.eigvals(lin.error_jacobian(gains).A22))))
     assert rho == pytest.approx(result.spectral_radius_final, rel=DESIGN_RECOMPUTE_RTOL)
     assert rho < 1e-2 * result.spectral_radius_initial
-    C = lin.measurement.jacobian(model, orbit.x0[: model.n_q])
+    C = lin.measurement.directions(model, orbit.x0[: model.n_q])
     D = high_gain_directions(C, model.n_x).reshape(2 * C.shape[0], -1)
     L0 = gains.L0[orbit.domain].ravel()
     ab, *_ = np.linalg.lstsq(D.T, L0, rcond=None)

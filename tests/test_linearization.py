@@ -41,6 +41,7 @@ from synth.control.observer import (
     MeasurementModel,
     Observer,
     ObserverGains,
+    high_gain_L0,
     high_gain_observer,
 )
 from synth.sim.poincare_map import fd_jacobian, fixed_point
@@ -380,7 +381,8 @@ def test_biped3d_observer_sensitivity(biped3d: tuple) -> None:
 def test_proposition1_yaw_columns(biped3d: tuple) -> None:
     """Proposition 1 on biped3d: the phasing variable is measured in the heading frame, so
     with H's yaw column zero (xi0 = actuated joints) Gamma does not depend on the yaw and
-    A11's yaw column is e_yaw; with roll and pitch only (10 outputs) so is A22's."""
+    A11's yaw column is e_yaw; with roll and pitch only (10 outputs) so is A22's, and so
+    it stays with each body's gyro rate about the world vertical added (15 outputs)."""
     model, orbit, lin, *_ = biped3d
     yaw = model.coordinates.index("qz")
     assert lin.section.dependent != yaw  # the yaw keeps its index in the section chart
@@ -391,16 +393,18 @@ def test_proposition1_yaw_columns(biped3d: tuple) -> None:
         assert np.max(np.abs(dtau[:, yaw])) <= 1e-12 * np.max(np.abs(dtau))
     assert np.array_equal(lin.H(None, model.domains[0]), H0)
     assert yaw_column_error(lin.state_jacobian().A11, yaw) <= YAW_COLUMN_TOL
-    measurement = MeasurementModel(IMU_BODIES, ("roll", "pitch"))
-    yaw_free = OrbitLinearization.from_orbit(orbit, measurement=measurement, steps=lin.steps)
-    C = measurement.jacobian(model, orbit.x0[: model.n_q])
-    Cp = np.linalg.pinv(C)  # yaw is unobservable: observe the rest at 40 rad/s
-    gains = ObserverGains.uniform(np.vstack([80.0 * Cp, 1600.0 * Cp]), 1.0, model.domains)
-    A22 = yaw_free.error_jacobian(gains).A22
-    assert yaw_column_error(A22, yaw) <= YAW_COLUMN_TOL
-    dependence = yaw_dependence(yaw_free, yaw=yaw)
-    assert dependence["F_x"] <= 1e-14 and dependence["D"] <= 1e-14 and dependence["C"] == 0.0
-    assert dependence["K"] <= YAW_COLUMN_TOL  # the feedback du/dx has no yaw column either
+    for components in (("roll", "pitch"), ("roll", "pitch", "yaw_rate")):
+        measurement = MeasurementModel(IMU_BODIES, components)
+        yaw_free = OrbitLinearization.from_orbit(orbit, measurement=measurement, steps=lin.steps)
+        C = measurement.directions(model, orbit.x0[: model.n_q])
+        # yaw is unobservable: observe the rest at 40 rad/s (a gyro's rate: the velocities)
+        L0 = high_gain_L0(C, 40.0, measurement.rate_channels)
+        A22 = yaw_free.error_jacobian(ObserverGains.uniform(L0, 1.0, model.domains)).A22
+        assert yaw_column_error(A22, yaw) <= YAW_COLUMN_TOL, components
+        dependence = yaw_dependence(yaw_free, yaw=yaw)
+        assert dependence["F_x"] <= 1e-14 and dependence["D"] <= 1e-14
+        assert dependence["C"] <= 1e-14, components  # h (the gyro too) is yaw-free
+        assert dependence["K"] <= YAW_COLUMN_TOL  # the feedback du/dx has no yaw column either
 
 
 @pytest.mark.parametrize("name", ["fivelink", "biped3d"])

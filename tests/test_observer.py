@@ -19,7 +19,7 @@ from synth.control.observer import (
 from synth.errors import InvalidInput
 from synth.gaits.orbit import load_orbit
 from synth.sim.hybrid import simulate
-from tests.tolerances import HIGH_GAIN_ATOL, VELOCITY_START_RTOL
+from tests.tolerances import FD_RTOL, FD_STEP, HIGH_GAIN_ATOL, VELOCITY_START_RTOL
 
 #: Bandwidth of the high-gain observer (rad/s): the error dynamics linearize to
 #: e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e) with a double pole at -w, far
@@ -70,9 +70,37 @@ def test_biped3d_imu_measurements() -> None:
     assert seed.gains.L0[orbit.domain].shape == (model.n_x, 15)
     rng = np.random.default_rng(4)
     for meas, yaw_free in ((full, False), (no_yaw, True)):
-        J = meas.jacobian(model, rng.uniform(-0.3, 0.3, model.n_q))
+        J = meas.directions(model, rng.uniform(-0.3, 0.3, model.n_q))
         dz = np.abs(J[:, model.coordinates.index("qz")]).max()
         assert (dz == 0.0) if yaw_free else (dz > 0.5)
+
+
+def test_yaw_rate_is_the_world_z_angular_rate() -> None:
+    """A gyro's world-z rate: ``omega_z = (dR/dt R^T)[1, 0]`` of every IMU body equals a
+    central difference of the rotations along ``dq`` at seeded states, is linear in
+    ``dq`` (its direction row ``dh/d(dq)`` reproduces it) and does not change when the
+    whole robot turns about the vertical (the yaw ``qz`` shifted)."""
+    model = importlib.import_module("generated.biped3d").model
+    gyro = MeasurementModel(IMU_BODIES, ("roll", "yaw_rate"))
+    assert gyro.rate_channels == (False, True) * len(IMU_BODIES)
+    h = gyro.function(model)
+    rng = np.random.default_rng(7)
+    yaw = model.coordinates.index("qz")
+    for _ in range(4):
+        q, dq = rng.uniform(-0.4, 0.4, model.n_q), rng.uniform(-2.0, 2.0, model.n_q)
+        rates = np.asarray(h(np.concatenate([q, dq]))).ravel()[1::2]
+        up, down = model.body_rotations(q + FD_STEP * dq), model.body_rotations(q - FD_STEP * dq)
+        R = model.body_rotations(q)
+        fd = [((up[b] - down[b]) / (2 * FD_STEP) @ R[b].T)[1, 0] for b in IMU_BODIES]
+        np.testing.assert_allclose(rates, fd, rtol=FD_RTOL, atol=FD_RTOL * np.max(np.abs(fd)))
+        rows = gyro.directions(model, q)[1::2]
+        np.testing.assert_allclose(rows @ dq, rates, rtol=FD_RTOL, atol=0)
+        turned = q.copy()
+        turned[yaw] += 1.3
+        again = np.asarray(h(np.concatenate([turned, dq]))).ravel()[1::2]
+        np.testing.assert_allclose(again, rates, rtol=FD_RTOL, atol=0)
+    with pytest.raises(InvalidInput, match="measurement components"):
+        MeasurementModel(IMU_BODIES, ("yaw", "spin"))
 
 
 @pytest.mark.parametrize(
@@ -97,7 +125,7 @@ def test_high_gain_L0_and_the_observer_refusing_unobservable_measurements() -> N
     orbit = load_orbit(model)
     q = orbit.x0[: model.n_q]
     measurement = MeasurementModel(model.bodies, ("pitch",))
-    C = measurement.jacobian(model, q)
+    C = measurement.directions(model, q)
     L0 = high_gain_L0(C, BANDWIDTH)
     n = model.n_q
     np.testing.assert_allclose(L0[:n] @ C, 2 * BANDWIDTH * np.eye(n), atol=HIGH_GAIN_ATOL)
@@ -114,7 +142,7 @@ def test_high_gain_directions_span_the_per_channel_family() -> None:
     """d L0 / d(a, b) of L0 = [C+ diag(a); C+ diag(b)]; the seed is a = 2 w 1, b = w^2 1."""
     model = importlib.import_module("generated.fivelink").model
     q = load_orbit(model).x0[: model.n_q]
-    C = MeasurementModel(model.bodies, ("pitch",)).jacobian(model, q)
+    C = MeasurementModel(model.bodies, ("pitch",)).directions(model, q)
     zeta = C.shape[0]
     D = high_gain_directions(C, model.n_x)
     assert D.shape == (2 * zeta, model.n_x, zeta)

@@ -101,7 +101,7 @@ def measurement_jacobian_function(model: GeneratedModel, measurement: Any) -> ca
     memo = (model.meta["hash"], "measurement", measurement.key())
     if memo not in _SX_FUNCTIONS:
         x = ca.SX.sym("x", model.n_x)
-        C_h = ca.jacobian(measurement.expression(model, x[: model.n_q]), x)
+        C_h = ca.jacobian(measurement.expression(model, x), x)
         _SX_FUNCTIONS[memo] = ca.Function("measurement_jacobian", [x], [C_h])
     return _SX_FUNCTIONS[memo]
 

@@ -191,8 +191,8 @@ def field_function(
 
 
 def _measurement_jacobian(model: Any, measurement: Any, x: ca.SX) -> ca.SX:
-    """SX ``dh/dx`` ``(zeta, n_x)`` at ``x`` (the measurements depend on q only)."""
-    h = measurement.expression(model, x[: model.n_q])
+    """SX ``dh/dx`` ``(zeta, n_x)`` at ``x``."""
+    h = measurement.expression(model, x)
     return ca.jacobian(h, x)
 
 

@@ -93,21 +93,23 @@ class Sensitivity:
 def measurement_mirror(
     model: GeneratedModel, measurement: MeasurementModel, samples: int = 40, seed: int = 0
 ) -> Array | None:
-    """Signed permutation ``S_y`` with ``h(S q) = S_y h(q)`` for the coordinate mirror ``S``.
+    """Signed permutation ``S_y`` with ``h(S_x x) = S_y h(x)`` for the mirror ``S_x = diag(S, S)``.
 
-    Each mirrored output ``h_i(S q)`` is matched, on seeded configurations within 0.3 rad
-    of zero, to an output ``+-h_j(q)`` to ``MIRROR_TOL`` (mirroring swaps left and right
-    bodies and flips two of the three angles). Outputs that coincide as functions (a
-    tibia's yaw and roll equal its femur's: the knee only pitches) are matched in order,
-    any choice being exact. Returns None without a symmetry or a complete matching.
+    Each mirrored output ``h_i(S_x x)`` is matched, on seeded states within 0.3 rad (rad/s)
+    of zero, to an output ``+-h_j(x)`` to ``MIRROR_TOL`` (mirroring swaps left and right
+    bodies and flips two of the three angles, and the yaw rate). Outputs that coincide as
+    functions (a tibia's yaw and roll equal its femur's: the knee only pitches) are matched
+    in order, any choice being exact. Returns None without a symmetry or a complete
+    matching.
     """
     if model.symmetry is None:
         return None
     h = measurement.function(model)
     rng = np.random.default_rng(seed)
-    qs = rng.uniform(-0.3, 0.3, size=(samples, model.n_q))
-    Y0 = np.array([np.asarray(h(q)).ravel() for q in qs]).T
-    Y1 = np.array([np.asarray(h(model.symmetry @ q)).ravel() for q in qs]).T
+    xs = rng.uniform(-0.3, 0.3, size=(samples, model.n_x))
+    S_x = np.kron(np.eye(2), model.symmetry)
+    Y0 = np.array([np.asarray(h(x)).ravel() for x in xs]).T
+    Y1 = np.array([np.asarray(h(S_x @ x)).ravel() for x in xs]).T
     size = Y0.shape[0]
     S_y = np.zeros((size, size))
     used: set[int] = set()

@@ -5,16 +5,17 @@ The plant is driven by the virtual-constraint feedback evaluated at the *estimat
     dx/dt    = f(x) + g(x) Gamma(x_hat, xi)
     dx_hat/dt = f(x_hat) + g(x_hat) Gamma(x_hat, xi) + L (y - h(x_hat)),  L = L0 / eps
 
-with y = h(x) the measurements: (yaw,) roll and pitch of chosen bodies (IMUs). At the
-plant's impacts (detected by contact sensing) the estimate is reset with the same impact
-map, x_hat+ = Delta(x_hat-). The observer parameters are eta = (vec L0, eps), 271 for
+with y = h(x) the measurements: (yaw,) roll and pitch of chosen bodies (IMUs), and
+optionally their gyros' rate about the world vertical. At the plant's impacts (detected
+by contact sensing) the estimate is reset with the same impact map, x_hat+ =
+Delta(x_hat-). The observer parameters are eta = (vec L0, eps), 271 for
 biped3d with 15 IMU angles. The augmented state is x_a = (x, e) with e = x - x_hat.
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -36,7 +37,9 @@ from synth.errors import InvalidInput
 __all__ = [
     "EULER_COMPONENTS",
     "IMU_BODIES",
+    "MEASUREMENT_COMPONENTS",
     "PAPER_VELOCITY_ERROR",
+    "RATE_COMPONENTS",
     "high_gain_L0",
     "high_gain_directions",
     "high_gain_observer",
@@ -51,6 +54,10 @@ __all__ = [
 IMU_BODIES = ("torso", "right_femur", "left_femur", "right_tibia", "left_tibia")
 #: Order of the angles of each body in ``body_euler``: R = Rz(yaw) Ry(roll) Rx(pitch).
 EULER_COMPONENTS = ("yaw", "roll", "pitch")
+#: Rates a body can report: its angular rate about the world z axis (a gyro).
+RATE_COMPONENTS = ("yaw_rate",)
+#: Everything a body can report (:class:`MeasurementModel`).
+MEASUREMENT_COMPONENTS = EULER_COMPONENTS + RATE_COMPONENTS
 #: The paper's initial error of every velocity estimate, a fraction of the true velocity
 #: (sec. 6.4, fig. 2); :func:`velocity_error_start` applies it in either direction.
 PAPER_VELOCITY_ERROR = 0.9
@@ -58,48 +65,92 @@ PAPER_VELOCITY_ERROR = 0.9
 
 @dataclass(frozen=True)
 class MeasurementModel:
-    """IMU-like measurements: chosen Euler angles of chosen bodies, y = h(q) (rad).
+    """IMU-like measurements of chosen bodies, ``y = h(x)``: Euler angles and the yaw rate.
+
+    Each body reports the same ``components``: any of ``EULER_COMPONENTS`` (rad, functions
+    of ``q``) and ``"yaw_rate"``, the body's angular rate about the world z axis (rad/s,
+    a gyro's world-vertical component): with ``R`` the body's rotation and ``dR/dt =
+    sum_j dR/dq_j dq_j``, ``omega_z = (dR/dt R^T)[1, 0]``, linear in ``dq``. A rotation of
+    the whole robot about the world vertical leaves ``omega_z`` unchanged, so the yaw rate
+    does not depend on the yaw position (Proposition 1 holds with it).
 
     Attributes:
         bodies: Body names, in output order.
-        components: Which of ``EULER_COMPONENTS`` each body reports.
+        components: What each body reports, a subset of ``MEASUREMENT_COMPONENTS``.
     """
 
     bodies: tuple[str, ...]
     components: tuple[str, ...] = EULER_COMPONENTS
 
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.components if c not in MEASUREMENT_COMPONENTS]
+        if unknown or not self.components or len(set(self.components)) < len(self.components):
+            raise InvalidInput(
+                f"measurement components must be distinct names among "
+                f"{', '.join(MEASUREMENT_COMPONENTS)}, got {', '.join(self.components) or 'none'}"
+            )
+
     @property
     def size(self) -> int:
-        """Number of measured angles, zeta."""
+        """Number of measured signals, zeta."""
         return len(self.bodies) * len(self.components)
 
-    def expression(self, model: GeneratedModel, q: Any) -> Any:
-        """Symbolic ``h(q)`` as an MX column ``(zeta,)``."""
-        euler = model.casadi["body_euler"](q)
+    @property
+    def rate_channels(self) -> tuple[bool, ...]:
+        """Per output: whether it is a rate (a function of ``dq``), not an angle."""
+        return tuple(c in RATE_COMPONENTS for _ in self.bodies for c in self.components)
+
+    def expression(self, model: GeneratedModel, x: Any) -> Any:
+        """Symbolic ``h(x)`` ``(zeta,)`` at a state ``x = (q, dq)`` ``(n_x,)`` (SX or MX)."""
         names = list(model.bodies)
-        rows = [EULER_COMPONENTS.index(c) for c in self.components]
-        parts: list[Any] = []
         for body in self.bodies:
             if body not in names:
                 raise InvalidInput(f"{model.name}: unknown body {body!r} (have {names})")
-            angles = euler[names.index(body)]
-            parts.extend(angles[r] for r in rows)
+        euler = model.casadi["body_euler"](x[: model.n_q])
+        rates = _yaw_rate_function(model)(x) if "yaw_rate" in self.components else []
+        parts: list[Any] = []
+        for body in self.bodies:
+            k = names.index(body)
+            for c in self.components:
+                parts.append(rates[k] if c == "yaw_rate" else euler[k][EULER_COMPONENTS.index(c)])
         return ca.vertcat(*parts)
 
     def function(self, model: GeneratedModel) -> ca.Function:
-        """CasADi ``h(q) -> y``."""
-        q = ca.MX.sym("q", model.n_q)
-        return ca.Function("measurement", [q], [self.expression(model, q)], ["q"], ["y"])
+        """CasADi ``h(x) -> y`` (``x = (q, dq)``)."""
+        x = ca.SX.sym("x", model.n_x)
+        return ca.Function("measurement", [x], [self.expression(model, x)], ["x"], ["y"])
 
-    def jacobian(self, model: GeneratedModel, q: np.ndarray) -> np.ndarray:
-        """``dh/dq`` at ``q``, ``(zeta, n_q)`` (rad/rad)."""
-        qs = ca.MX.sym("q", model.n_q)
-        jac = ca.Function("dh_dq", [qs], [ca.jacobian(self.expression(model, qs), qs)])
-        return np.array(jac(np.asarray(q, dtype=float)))
+    def directions(self, model: GeneratedModel, q: np.ndarray) -> np.ndarray:
+        """What each output measures to first order, ``(zeta, n_q)``, at ``q``.
+
+        An angle's row is ``dh/dq``; a rate's is ``dh/d(dq)`` (a rate is linear in
+        ``dq``, so its row depends on ``q`` only). This is the ``C`` of the high-gain
+        observer (:func:`high_gain_L0`): an angle's error corrects the positions and
+        velocities along its row's pseudo-inverse, a rate's the velocities.
+        """
+        x = ca.SX.sym("x", model.n_x)
+        n = model.n_q
+        J = ca.jacobian(self.expression(model, x), x)
+        rows = [J[i, n:] if rate else J[i, :n] for i, rate in enumerate(self.rate_channels)]
+        at = np.concatenate([np.asarray(q, dtype=float), np.zeros(n)])  # rate rows: dq-free
+        return np.array(ca.Function("directions", [x], [ca.vertcat(*rows)])(at))
 
     def key(self) -> str:
         """Text that identifies this measurement model in cache keys."""
         return ",".join(self.bodies) + "|" + ",".join(self.components)
+
+
+@functools.cache
+def _yaw_rate_function(model: GeneratedModel) -> ca.Function:
+    """SX ``x -> omega_z`` of every body of ``model`` ``(n_bodies,)``, rad/s."""
+    n = model.n_q
+    x = ca.SX.sym("x", model.n_x)
+    velocity = ca.vertcat(x[n:], ca.SX.zeros(n))  # d/dt along (dq, 0)
+    rates = []
+    for R in model.casadi["body_rotations"](x[:n]):
+        dR = ca.reshape(ca.jtimes(ca.vec(R), x, velocity), 3, 3)
+        rates.append(ca.dot(dR[1, :], R[0, :]))  # (dR R^T)[1, 0]
+    return ca.Function("yaw_rates", [x], [ca.vertcat(*rates)])
 
 
 def augmented_function(
@@ -135,7 +186,7 @@ def augmented_function(
     rhs = ca.mtimes(ca.DM(model.B), u) - F[f"h_{domain}"](q, dq, s["p"])
     M = F[f"M_{domain}"](q)
     ddq = mass_solve(M, rhs, symbolic_solve)
-    y_error = measurement.expression(model, q) - measurement.expression(model, x_hat[:n])
+    y_error = measurement.expression(model, x) - measurement.expression(model, x_hat)
     # L y = (L0 y) / eps: 2 n divisions instead of one per gain entry
     dx_hat = est["dx"] + ca.mtimes(ca.reshape(L0, 2 * n, measurement.size), y_error) / eps
     return ca.Function(
@@ -287,46 +338,68 @@ class Observer:
         return np.concatenate([dx.ravel(), dx_hat.ravel()])
 
 
-def high_gain_L0(C: np.ndarray, bandwidth: float) -> np.ndarray:
-    """The high-gain observer's ``L0 = [2 w C+; w^2 C+]`` ``(n_x, zeta)``, for ``eps = 1``.
+def high_gain_L0(
+    C: np.ndarray, bandwidth: float, rates: Sequence[bool] | None = None
+) -> np.ndarray:
+    """The high-gain observer's ``L0`` ``(n_x, zeta)``, for ``eps = 1``.
 
-    With ``C = dh/dq`` ``(zeta, n_q)`` of full column rank and C+ its pseudo-inverse, the
-    error dynamics linearize to e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e): a
-    double pole at -w (rad/s), stable when w is well above the walking dynamics' rates.
-    With C rank deficient (e.g. no yaw angles measured) the pseudo-inverse leaves the
-    unobservable directions uncorrected: their error eigenvalues stay the plant's (the
-    yaw's 1, which "modulo yaw" removes).
+    With ``C`` ``(zeta, n_q)`` what each output measures (:meth:`MeasurementModel.directions`)
+    and ``C+`` its pseudo-inverse, an angle's column of ``L0`` is ``[2 w C+; w^2 C+]`` and
+    a rate's ``[0; w C+]``. With angles of full column rank the error dynamics linearize to
+    e_q' = e_v - 2 w e_q, e_v' = -w^2 e_q + O(|df/dx| e): a double pole at -w (rad/s),
+    stable when w is well above the walking dynamics' rates; a rate that measures a
+    velocity directly adds e_v' = -w e_v along its row. With ``C`` rank deficient (e.g. no
+    yaw angles measured) the pseudo-inverse leaves the unmeasured directions uncorrected:
+    their error eigenvalues stay the plant's (the yaw's 1, which "modulo yaw" removes).
 
     Args:
-        C: ``dh/dq`` at a configuration (:meth:`MeasurementModel.jacobian`), rad/rad.
+        C: ``(zeta, n_q)``: ``dh/dq`` of an angle, ``dh/d(dq)`` of a rate.
         bandwidth: w, rad/s.
+        rates: Per output whether it is a rate (:attr:`MeasurementModel.rate_channels`);
+            ``None``: angles only.
     """
     Cp = np.linalg.pinv(np.asarray(C, dtype=float))
-    return np.vstack([2.0 * bandwidth * Cp, bandwidth**2 * Cp])
+    rate = np.zeros(Cp.shape[1], dtype=bool) if rates is None else np.asarray(rates, dtype=bool)
+    if rate.shape != (Cp.shape[1],):
+        raise InvalidInput(f"high-gain L0: {rate.size} rate flags for {Cp.shape[1]} outputs")
+    a = np.where(rate, 0.0, 2.0 * bandwidth)
+    b = np.where(rate, bandwidth, bandwidth**2)
+    return np.vstack([Cp * a, Cp * b])
 
 
 def high_gain_directions(C: np.ndarray, n_x: int) -> np.ndarray:
-    """The span of the per-channel high-gain observers ``L0 = [C+ diag(a); C+ diag(b)]``.
+    """The span of the per-channel high-gain observers, plus the unmeasured velocities.
 
-    :func:`high_gain_L0` is the point ``a = 2 w 1``, ``b = w^2 1``; giving every measured
-    channel its own pair moves each channel's error poles without coupling the channels
-    through ``L0`` (no peaking of one channel's estimate driven by another's error).
+    ``L0 = [C+ diag(a); C+ diag(b) + N B]``: :func:`high_gain_L0` is a point of it; giving
+    every measured channel its own pair ``(a_c, b_c)`` moves each channel's error poles
+    without coupling the channels through ``L0`` (no peaking of one channel's estimate
+    driven by another's error). ``N`` ``(n_q, k)`` spans the null space of ``C`` (what no
+    output measures to first order, e.g. the yaw without yaw angles) and ``B`` ``(k,
+    zeta)`` is free: the outputs see those velocities only through the dynamics (the yaw
+    rate moves roll and pitch), and these entries let every channel correct them. The
+    positions along ``N`` stay uncorrected (a constant yaw error: stability modulo yaw).
+    With ``C`` of full column rank ``k = 0``.
 
     Args:
-        C: ``dh/dq`` ``(zeta, n_q)`` at a configuration, rad/rad.
+        C: ``(zeta, n_q)`` (:meth:`MeasurementModel.directions`) at a configuration.
         n_x: State dimension ``2 n_q``.
 
     Returns:
-        ``(2 zeta, n_x, zeta)``: ``d L0 / d a_c`` for ``c < zeta``, then ``d L0 / d b_c``.
+        ``((2 + k) zeta, n_x, zeta)``: ``d L0 / d a_c`` for ``c < zeta``, then ``d L0 /
+        d b_c``, then ``d L0 / d B[j, c]`` (``j`` major).
     """
-    Cp = np.linalg.pinv(np.asarray(C, dtype=float))
+    C = np.asarray(C, dtype=float)
+    Cp = np.linalg.pinv(C)
     n_q, zeta = Cp.shape
     if n_x != 2 * n_q:
         raise InvalidInput(f"high-gain directions: n_x {n_x} != 2 n_q = {2 * n_q}")
-    out = np.zeros((2 * zeta, n_x, zeta))
+    N = np.linalg.svd(C)[2][np.linalg.matrix_rank(C) :].T
+    out = np.zeros(((2 + N.shape[1]) * zeta, n_x, zeta))
     for c in range(zeta):
         out[c, :n_q, c] = Cp[:, c]
         out[zeta + c, n_q:, c] = Cp[:, c]
+        for j in range(N.shape[1]):
+            out[(2 + j) * zeta + c, n_q:, c] = N[:, j]
     return out
 
 
@@ -342,26 +415,29 @@ def high_gain_observer(
 
     Args:
         controller: The controller the observer feeds.
-        measurement: The measurement model; it must determine ``q`` (C of full column
-            rank at ``q``) unless ``require_rank`` is false.
-        q: Configuration at which C is evaluated ``(n_q,)`` (e.g. the orbit's start).
+        measurement: The measurement model; its angles must determine ``q`` (their
+            ``dh/dq`` of full column rank at ``q``) unless ``require_rank`` is false.
+        q: Configuration at which C (:meth:`MeasurementModel.directions`) is evaluated
+            ``(n_q,)`` (e.g. the orbit's start).
         bandwidth: w, rad/s.
-        require_rank: ``False`` accepts a rank-deficient C: the pseudo-inverse then
-            injects nothing into the unmeasured directions (e.g. the yaw without the IMU
-            yaw angles: a stand-in for a designed observer, figs. 4-5).
+        require_rank: ``False`` accepts angles that leave a position unmeasured (e.g.
+            the yaw without the IMU yaw angles, a yaw rate or not): its estimate is then
+            never corrected.
 
     Raises:
         InvalidInput: The measurements do not determine ``q`` (one line).
     """
     model = controller.model
-    C = measurement.jacobian(model, q)
-    rank = np.linalg.matrix_rank(C)
+    C = measurement.directions(model, q)
+    rates = measurement.rate_channels
+    angles = C[~np.asarray(rates, dtype=bool)]
+    rank = np.linalg.matrix_rank(angles) if angles.size else 0
     if require_rank and rank < model.n_q:
         raise InvalidInput(
             f"{model.name}: measurements {measurement.key()} do not determine q "
-            f"(rank {rank} < {model.n_q}); no high-gain observer"
+            f"(angles of rank {rank} < {model.n_q}); no high-gain observer"
         )
-    L0 = high_gain_L0(C, bandwidth)
+    L0 = high_gain_L0(C, bandwidth, rates)
     return Observer(controller, measurement, ObserverGains.uniform(L0, 1.0, model.domains))
 
 

@@ -112,7 +112,7 @@ def seed_observer_gains(
     leave the yaw unobservable (no yaw angles): the yaw error is then not corrected, and
     its eigenvalue 1 is what "modulo yaw" removes.
     """
-    L0 = high_gain_L0(measurement.jacobian(model, q), bandwidth)
+    L0 = high_gain_L0(measurement.directions(model, q), bandwidth, measurement.rate_channels)
     eta = np.concatenate([L0.ravel(order="F"), [1.0]])
     return observer_gains(eta, maps, model.n_x, measurement.size)
 
@@ -247,7 +247,7 @@ class _ObserverProblem:
         # vec L0 is column-major: row = k % n; eps (the last coordinate) unscaled
         self.S = np.concatenate([np.tile(rows, self.zeta), [1.0]])
         if options.structure == "channels":
-            C = measurement.jacobian(model, lin.x0[: model.n_q])
+            C = measurement.directions(model, lin.x0[: model.n_q])
             directions = high_gain_directions(C, self.n)
             columns = [np.append(d.ravel(order="F"), 0.0) for d in directions]
             self.basis = np.array(columns).T / self.S[:, None]
