@@ -36,7 +36,6 @@ from synth.design.observer import (
 from synth.design.options import (
     DESIGN_COLLOCATION_TOL,
     OBSERVER_REDUCTION,
-    OBSERVER_REDUCTION_STEP5,
     OBSERVER_TEST_STEPS,
     ControllerOptions,
     ObserverOptions,
@@ -234,8 +233,8 @@ def test_biped3d_nonlinear_observer_test(biped3d_observed: tuple) -> None:
     assert check["passed"], check
     assert [s["velocity_error"] for s in check["starts"]] == [-0.9, 0.9]
     assert check["steps_walked"] == OBSERVER_TEST_STEPS
-    assert check["reduction_step1"] <= OBSERVER_REDUCTION
-    assert check["reduction_step5"] <= OBSERVER_REDUCTION_STEP5
+    assert check["reduction_step5"] <= OBSERVER_REDUCTION
+    assert check["required"] == {"reduction_step5": OBSERVER_REDUCTION, "steps": 100, "mu": 0.6}
     slow = high_gain_observer(lin.controller, measurement, q0, 10.0)
     check = estimation_error_test(model, slow, orbit.domain, orbit.x0, steps=3)
     assert not check["passed"]

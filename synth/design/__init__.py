@@ -16,7 +16,8 @@ One module per job:
 * :mod:`~synth.design.controller`: the output matrices ``H`` (``xi``): structured
   starting outputs, screening, the gauge-fixed basis, :func:`synthesize_controller`.
 * :mod:`~synth.design.observer`: the observer gains (``eta``): the high-gain seed, the
-  nonlinear :func:`estimation_error_test`, :func:`synthesize_observer`.
+  nonlinear :func:`estimation_error_test` and :func:`largest_passing_start`,
+  :func:`synthesize_observer`.
 * :mod:`~synth.design.tracking`: what both syntheses share: the true Jacobian of each
   point once, the iteration records, re-preparation, the final certificate.
 * :mod:`~synth.design.run`: :func:`design` (both syntheses on one linearization) and
@@ -51,7 +52,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "FEEDBACK_LINEAR_MARGIN",
         "FEEDBACK_ROWS",
         "OBSERVER_REDUCTION",
-        "OBSERVER_REDUCTION_STEP5",
+        "OBSERVER_START_TOL",
         "OBSERVER_STRUCTURES",
         "OBSERVER_TEST_STEPS",
         "OBSERVER_TARGET",
@@ -72,6 +73,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
     "synth.design.observer": (
         "seed_observer_gains",
         "estimation_error_test",
+        "largest_passing_start",
         "synthesize_observer",
     ),
     "synth.design.tracking": ("Point", "Tracker"),

@@ -22,18 +22,24 @@ trace-certified rate of A22 (:mod:`synth.synthesis.trace`, the same ``kappa``) r
 the BMI steps, in the same scaled coordinates.
 
 *Gains moved* (``options.structure``): the per-channel high-gain family ``L0 = [C+
-diag(a); C+ diag(b)]`` (:func:`~synth.control.observer.high_gain_directions`, 2 zeta
-parameters) or every entry of ``L0``. The family keeps each measured channel's
-correction its own; the full ``L0`` reaches small rates with gains that fail the
-nonlinear test (:data:`~synth.design.options.OBSERVER_STRUCTURES`).
+diag(a); C+ diag(b) + N B]`` (:func:`~synth.control.observer.high_gain_directions`: 2
+zeta parameters, plus ``k zeta`` for the ``k`` velocities no output measures, e.g. the
+yaw rate without yaw angles) or every entry of ``L0``. The family keeps each measured
+channel's correction its own; the full ``L0`` reaches small rates with gains that fail
+the nonlinear test (:data:`~synth.design.options.OBSERVER_STRUCTURES`).
+
+*Modulo yaw* (Remark 9): without yaw angles (``options.yaw_measurements`` false; a yaw
+rate or not) the yaw position is unobservable, A22's yaw column is ``e_yaw`` (Prop.
+1.1) and the BMI runs on A22 without the yaw row and column.
 
 *Nonlinear test*: a linear target alone does not make a good observer (peaking). After
 the target is reached, :func:`estimation_error_test` walks the loop from the paper's
-90 % velocity-estimate error (0.1x and 1.9x). If the estimation error does not fall by
-``OBSERVER_REDUCTION`` by the end of step 1 and ``OBSERVER_REDUCTION_STEP5`` by the end
-of step 5, or the robot falls within ``OBSERVER_TEST_STEPS`` steps, the iteration
-continues towards a target ``CONTINUATION_FACTOR`` times below the rate reached, within
-the iteration budget.
+90 % velocity-estimate error (0.1x and 1.9x). If the robot falls within
+``OBSERVER_TEST_STEPS`` steps or the estimation error has not fallen by
+``OBSERVER_REDUCTION`` by the end of step 5, the iteration continues towards a target
+``CONTINUATION_FACTOR`` times below the rate reached, within the iteration budget. If
+the last test still fails, :func:`largest_passing_start` bisects for the largest
+velocity-estimate error the final gains pass, and the result records it.
 """
 
 from __future__ import annotations
@@ -63,7 +69,7 @@ from synth.control.observer import (
 )
 from synth.design.options import (
     OBSERVER_REDUCTION,
-    OBSERVER_REDUCTION_STEP5,
+    OBSERVER_START_TOL,
     OBSERVER_TEST_STEPS,
     ObserverOptions,
 )
@@ -91,7 +97,12 @@ if TYPE_CHECKING:
     from synth.control.virtual_constraints import VirtualConstraintController
     from synth.gaits.orbit import ClosedLoopOrbit
 
-__all__ = ["seed_observer_gains", "estimation_error_test", "synthesize_observer"]
+__all__ = [
+    "seed_observer_gains",
+    "estimation_error_test",
+    "largest_passing_start",
+    "synthesize_observer",
+]
 
 FloatArray = np.ndarray
 Progress = Callable[[str], None]
@@ -134,9 +145,10 @@ def estimation_error_test(
     ``x_hat(0) = (q0, (1 + velocity_error) dq0)``
     (:func:`~synth.control.observer.velocity_error_start`; the default pair starts from
     ``0.1 dq0`` and ``1.9 dq0``) and walks up to ``steps`` steps, the friction cone ``mu``
-    enforced. The estimation error ``max |x - x_hat|`` just before the impacts of steps 1
-    and 5, relative to its start, must be at most ``OBSERVER_REDUCTION`` and
-    ``OBSERVER_REDUCTION_STEP5``, and every walk must last ``steps`` steps.
+    enforced. It passes if every walk lasts ``steps`` steps and the estimation error
+    ``max |x - x_hat|`` just before the impact of step 5, relative to its start, is at
+    most ``OBSERVER_REDUCTION`` (:data:`~synth.design.options.OBSERVER_REDUCTION`: survived
+    and converged); the reduction by the end of step 1 is reported.
 
     Args:
         model: The generated model.
@@ -195,21 +207,75 @@ def estimation_error_test(
     }
     walked = min(int(s["steps_walked"]) for s in starts)
     return {
-        "passed": bool(
-            walked == steps
-            and worst["reduction_step1"] <= OBSERVER_REDUCTION
-            and worst["reduction_step5"] <= OBSERVER_REDUCTION_STEP5
-        ),
+        "passed": bool(walked == steps and worst["reduction_step5"] <= OBSERVER_REDUCTION),
         **worst,
         "steps_walked": walked,
-        "required": {
-            "reduction_step1": OBSERVER_REDUCTION,
-            "reduction_step5": OBSERVER_REDUCTION_STEP5,
-            "steps": steps,
-            "mu": mu,
-        },
+        "required": {"reduction_step5": OBSERVER_REDUCTION, "steps": steps, "mu": mu},
         "starts": starts,
     }
+
+
+def largest_passing_start(
+    model: GeneratedModel,
+    observer: Observer,
+    domain: str,
+    x0: FloatArray,
+    *,
+    upper: float = PAPER_VELOCITY_ERROR,
+    tol: float = OBSERVER_START_TOL,
+    steps: int = OBSERVER_TEST_STEPS,
+    mu: float | None = FRICTION,
+    yaw: int | None = None,
+) -> dict[str, Any]:
+    """The largest velocity-estimate error ``f <= upper`` whose test passes, by bisection.
+
+    The test of ``f`` is :func:`estimation_error_test` from the starts ``-f`` and ``+f``
+    (``(1 -+ f) dq0``; the other arguments as there). ``upper`` is tested first; if it
+    fails, ``[0, upper]`` is bisected until the bracket is narrower than ``tol``. The
+    bisection assumes that a larger error is never easier to pass; the bracket it
+    returns is the evidence.
+
+    Returns:
+        ``{"velocity_error", "failing", "tests", "check"}``: the largest fraction seen to
+        pass (0.0 if none did), the smallest seen to fail (``None`` if ``upper``
+        passed), the number of tests, and the passing test at ``velocity_error``
+        (``None`` if none passed).
+    """
+
+    def test(f: float) -> dict[str, Any]:
+        return estimation_error_test(
+            model, observer, domain, x0, velocity_errors=(-f, f), steps=steps, mu=mu, yaw=yaw
+        )
+
+    check = test(upper)
+    if check["passed"]:
+        return {"velocity_error": upper, "failing": None, "tests": 1, "check": check}
+    passing, failing, tests, best = 0.0, upper, 1, None
+    while failing - passing > tol:
+        mid = 0.5 * (passing + failing)
+        check = test(mid)
+        tests += 1
+        if check["passed"]:
+            passing, best = mid, check
+        else:
+            failing = mid
+    return {"velocity_error": passing, "failing": failing, "tests": tests, "check": best}
+
+
+def _parameter_scales(L0: FloatArray) -> FloatArray:
+    """``S`` of ``eta = eta_0 + S phi``: each row's largest seed gain, eps unscaled.
+
+    A row the seed leaves at zero (a velocity no output measures, e.g. the yaw rate
+    without yaw angles) takes the largest scale of its block (positions or velocities),
+    so that a step of a given relative size moves it as much as the measured rows.
+    ``vec L0`` is column-major: the row of entry ``k`` is ``k % n_x``.
+    """
+    rows = np.max(np.abs(L0), axis=1)
+    n_q = rows.size // 2
+    for block in (slice(0, n_q), slice(n_q, None)):
+        part = rows[block]
+        part[part == 0.0] = np.max(part) if np.any(part > 0.0) else 1.0
+    return np.concatenate([np.tile(rows, L0.shape[1]), [1.0]])
 
 
 class _ObserverProblem:
@@ -242,10 +308,7 @@ class _ObserverProblem:
         self.gains0 = gains0
         self.yaw = None if options.yaw_measurements else yaw_index(model, options.yaw_coordinate)
         self.eta0 = observer_sensitivity(lin, gains0, self.maps).parameters
-        rows = np.max(np.abs(gains0.L0[first]), axis=1)
-        rows = np.where(rows > 0.0, rows, 1.0)
-        # vec L0 is column-major: row = k % n; eps (the last coordinate) unscaled
-        self.S = np.concatenate([np.tile(rows, self.zeta), [1.0]])
+        self.S = _parameter_scales(gains0.L0[first])
         if options.structure == "channels":
             C = measurement.directions(model, lin.x0[: model.n_q])
             directions = high_gain_directions(C, self.n)
@@ -323,6 +386,14 @@ class _ObserverProblem:
         check["spectral_radius"] = self.tracker.point(phi).radius
         check["iteration"] = self.tracker.iteration
         return check
+
+    def largest_start(
+        self, phi: FloatArray, controller: VirtualConstraintController
+    ) -> dict[str, Any]:
+        """:func:`largest_passing_start` of the observer at ``phi`` feeding ``controller``."""
+        lin = self.tracker.lin
+        observer = Observer(controller, self.measurement, self.gains(phi))
+        return largest_passing_start(lin.model, observer, lin.domains[0], lin.x0, yaw=self.yaw)
 
 
 def _start_label(start: Mapping[str, Any]) -> str:
@@ -421,6 +492,17 @@ def synthesize_observer(
         # below the rate reached: a target it already meets would re-test the same gains
         target = min(target, check["spectral_radius"]) * options.continuation_factor
         reason = f"nonlinear test failed at rho {check['spectral_radius']:.3g}; continuing"
+    largest = None
+    if checks and not checks[-1]["passed"]:  # the paper's start fails: which start passes?
+        t0 = time.perf_counter()
+        largest = problem.largest_start(phi, controller or lin.controller)
+        nonlinear_seconds += time.perf_counter() - t0
+        if progress is not None:
+            progress(
+                f"observer: largest velocity-estimate error that passes "
+                f"{largest['velocity_error']:.3g} ({largest['tests']} tests; "
+                f"{largest['failing']:.3g} fails)"
+            )
     seconds = {"synthesis": time.perf_counter() - start - nonlinear_seconds}
     seconds["nonlinear"] = nonlinear_seconds
     final = tracker.point(phi)
@@ -431,7 +513,7 @@ def synthesize_observer(
     seconds["certificate"] = time.perf_counter() - t0
     nonlinear = checks[-1] if checks else None
     if nonlinear is not None:
-        nonlinear = {**nonlinear, "attempts": len(checks)}
+        nonlinear = {**nonlinear, "attempts": len(checks), "largest_passing_start": largest}
     measurement = problem.measurement
     return SynthesisResult(
         kind="observer",

@@ -32,7 +32,7 @@ __all__ = [
     "FEEDBACK_LINEAR_MARGIN",
     "SEED_BANDWIDTH",
     "OBSERVER_REDUCTION",
-    "OBSERVER_REDUCTION_STEP5",
+    "OBSERVER_START_TOL",
     "OBSERVER_TEST_STEPS",
     "OBSERVER_STRUCTURES",
     "CONTINUATION_FACTOR",
@@ -77,13 +77,19 @@ FEEDBACK_LINEAR_MARGIN = 0.02
 #: the synthesis, not the seed's bandwidth, makes the observer converge.
 SEED_BANDWIDTH = 10.0
 #: The nonlinear observer test (:func:`~synth.design.observer.estimation_error_test`),
-#: from the paper's 90 % velocity-estimate error in both directions (0.1x and 1.9x): the
-#: estimation error must fall by ``OBSERVER_REDUCTION`` by the end of step 1 and by
-#: ``OBSERVER_REDUCTION_STEP5`` by the end of step 5, and the robot walk
-#: ``OBSERVER_TEST_STEPS`` steps (friction cone enforced).
-OBSERVER_REDUCTION = 1e-2
-OBSERVER_REDUCTION_STEP5 = 1e-8
+#: from the paper's 90 % velocity-estimate error in both directions (0.1x and 1.9x),
+#: judges what matters physically: the robot walks ``OBSERVER_TEST_STEPS`` steps
+#: (friction cone enforced) and the estimate has converged by the end of step 5 (paper
+#: fig. 5), its error at most ``OBSERVER_REDUCTION`` of its start. A millionth of a
+#: 90 % velocity error is far below any IMU's resolution. How the error moves inside
+#: the first steps (a high-gain observer peaks) is reported, not judged: if it carries
+#: the robot off the gait the walk falls.
+OBSERVER_REDUCTION = 1e-6
 OBSERVER_TEST_STEPS = 100
+#: Bracket width (fraction of the true velocity) at which the bisection for the largest
+#: velocity-estimate error an observer passes stops
+#: (:func:`~synth.design.observer.largest_passing_start`): 1 % in 7 tests from 90 %.
+OBSERVER_START_TOL = 0.01
 #: The observer gains the synthesis moves: ``"channels"``, the per-channel high-gain
 #: family ``L0 = [C+ diag(a); C+ diag(b)]`` (2 zeta parameters,
 #: :func:`~synth.control.observer.high_gain_directions`), or ``"full"``, every entry of
@@ -214,10 +220,14 @@ class ObserverOptions:
     Attributes:
         target_radius: Linear target; default ``OBSERVER_TARGET`` with yaw measurements,
             ``OBSERVER_TARGET_NO_YAW`` without (then on A22 without yaw).
-        yaw_measurements: Measure the yaw of every IMU body.
+        yaw_measurements: Measure the yaw of every IMU body (the paper's set); without,
+            the yaw is unobservable and the design is modulo yaw (Remark 9).
+        yaw_rate: Every IMU body also reports its gyro's rate about the world vertical
+            (``"yaw_rate"``); with ``yaw_measurements`` false: no yaw angles plus gyro z.
         bodies: The IMU bodies (default ``IMU_BODIES``, else every body of the model).
         components: The angles each body reports (default yaw, roll and pitch, or roll
-            and pitch without yaw measurements; e.g. ``("pitch",)`` for a planar model).
+            and pitch without yaw measurements; e.g. ``("pitch",)`` for a planar model);
+            ``yaw_rate`` adds ``"yaw_rate"``.
         bandwidth: Bandwidth of the seed, rad/s.
         max_iterations: BMI steps in all (continuations included).
         trust_radius: Initial trust radius in the scaled coordinates ``phi``.
@@ -239,6 +249,7 @@ class ObserverOptions:
 
     target_radius: float | None = None
     yaw_measurements: bool = True
+    yaw_rate: bool = False
     bodies: tuple[str, ...] | None = None
     components: tuple[str, ...] | None = None
     bandwidth: float = SEED_BANDWIDTH
@@ -273,13 +284,15 @@ class ObserverOptions:
         return OBSERVER_TARGET if self.yaw_measurements else OBSERVER_TARGET_NO_YAW
 
     def measurement(self, model: GeneratedModel) -> MeasurementModel:
-        """The measurement model: yaw (optionally), roll and pitch of the IMU bodies."""
+        """The measurement: (yaw,) roll, pitch (and yaw rate) of the IMU bodies."""
         bodies = self.bodies
         if bodies is None:
             bodies = IMU_BODIES if set(IMU_BODIES) <= set(model.bodies) else tuple(model.bodies)
         components = self.components
         if components is None:
             components = EULER_COMPONENTS if self.yaw_measurements else ("roll", "pitch")
+        if self.yaw_rate and "yaw_rate" not in components:
+            components = (*components, "yaw_rate")
         return MeasurementModel(tuple(bodies), tuple(components))
 
 
