@@ -161,3 +161,29 @@ def test_high_gain_directions_span_the_per_channel_family() -> None:
     assert np.count_nonzero(np.any(D != 0.0, axis=1), axis=1).tolist() == [1] * (2 * zeta)
     with pytest.raises(InvalidInput, match="n_x 7 != 2 n_q"):
         high_gain_directions(C, 7)
+
+
+@pytest.mark.parametrize("gyro", [False, True])
+def test_high_gain_family_corrects_the_yaw_rate_no_angle_sees(gyro: bool) -> None:
+    """Without yaw angles no angle measures qz, so the family adds velocity corrections
+    along qz (N = e_qz, its sign free) from every channel, a gyro's too; its seed is a
+    point of the family: angles [2 w C+; w^2 C+], a rate [0; w C+]."""
+    model = importlib.import_module("generated.biped3d").model
+    components = ("roll", "pitch", "yaw_rate") if gyro else ("roll", "pitch")
+    measurement = MeasurementModel(IMU_BODIES, components)
+    C = measurement.directions(model, load_orbit(model).x0[: model.n_q])
+    rates = measurement.rate_channels
+    zeta, n = C.shape[0], model.n_q
+    D = high_gain_directions(C, model.n_x, rates)
+    assert D.shape == (3 * zeta, model.n_x, zeta)
+    yaw = model.coordinates.index("qz")
+    for c in range(zeta):
+        column = D[2 * zeta + c, :, c]
+        assert abs(column[n + yaw]) == pytest.approx(1.0, abs=HIGH_GAIN_ATOL)
+        assert np.count_nonzero(np.abs(column) > HIGH_GAIN_ATOL) == 1
+    rate = np.asarray(rates)
+    weights = np.concatenate([np.where(rate, 0.0, 2 * BANDWIDTH),
+                              np.where(rate, BANDWIDTH, BANDWIDTH**2), np.zeros(zeta)])  # fmt: skip
+    np.testing.assert_allclose(
+        np.tensordot(weights, D, 1), high_gain_L0(C, BANDWIDTH, rates), atol=HIGH_GAIN_ATOL
+    )

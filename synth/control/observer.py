@@ -367,22 +367,27 @@ def high_gain_L0(
     return np.vstack([Cp * a, Cp * b])
 
 
-def high_gain_directions(C: np.ndarray, n_x: int) -> np.ndarray:
+def high_gain_directions(
+    C: np.ndarray, n_x: int, rates: Sequence[bool] | None = None
+) -> np.ndarray:
     """The span of the per-channel high-gain observers, plus the unmeasured velocities.
 
     ``L0 = [C+ diag(a); C+ diag(b) + N B]``: :func:`high_gain_L0` is a point of it; giving
     every measured channel its own pair ``(a_c, b_c)`` moves each channel's error poles
     without coupling the channels through ``L0`` (no peaking of one channel's estimate
-    driven by another's error). ``N`` ``(n_q, k)`` spans the null space of ``C`` (what no
-    output measures to first order, e.g. the yaw without yaw angles) and ``B`` ``(k,
-    zeta)`` is free: the outputs see those velocities only through the dynamics (the yaw
-    rate moves roll and pitch), and these entries let every channel correct them. The
-    positions along ``N`` stay uncorrected (a constant yaw error: stability modulo yaw).
-    With ``C`` of full column rank ``k = 0``.
+    driven by another's error). ``N`` ``(n_q, k)`` spans the null space of the angles'
+    rows of ``C``, the positions no angle measures to first order (e.g. the yaw without
+    yaw angles, a gyro rate or not), and ``B`` ``(k, zeta)`` is free: the angles see
+    those velocities only through the dynamics (the yaw rate moves roll and pitch), and
+    these entries let every channel correct them. The positions along ``N`` stay
+    uncorrected (a constant yaw error: stability modulo yaw). With angles of full column
+    rank ``k = 0``.
 
     Args:
         C: ``(zeta, n_q)`` (:meth:`MeasurementModel.directions`) at a configuration.
         n_x: State dimension ``2 n_q``.
+        rates: Per output whether it is a rate (:attr:`MeasurementModel.rate_channels`);
+            ``None``: angles only.
 
     Returns:
         ``((2 + k) zeta, n_x, zeta)``: ``d L0 / d a_c`` for ``c < zeta``, then ``d L0 /
@@ -393,7 +398,12 @@ def high_gain_directions(C: np.ndarray, n_x: int) -> np.ndarray:
     n_q, zeta = Cp.shape
     if n_x != 2 * n_q:
         raise InvalidInput(f"high-gain directions: n_x {n_x} != 2 n_q = {2 * n_q}")
-    N = np.linalg.svd(C)[2][np.linalg.matrix_rank(C) :].T
+    rate = np.zeros(zeta, dtype=bool) if rates is None else np.asarray(rates, dtype=bool)
+    if rate.shape != (zeta,):
+        raise InvalidInput(f"high-gain directions: {rate.size} rate flags for {zeta} outputs")
+    angles = C[~rate]
+    rank = np.linalg.matrix_rank(angles) if angles.size else 0
+    N = np.linalg.svd(angles)[2][rank:].T if angles.size else np.eye(n_q)
     out = np.zeros(((2 + N.shape[1]) * zeta, n_x, zeta))
     for c in range(zeta):
         out[c, :n_q, c] = Cp[:, c]

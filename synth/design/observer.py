@@ -311,7 +311,7 @@ class _ObserverProblem:
         self.S = _parameter_scales(gains0.L0[first])
         if options.structure == "channels":
             C = measurement.directions(model, lin.x0[: model.n_q])
-            directions = high_gain_directions(C, self.n)
+            directions = high_gain_directions(C, self.n, measurement.rate_channels)
             columns = [np.append(d.ravel(order="F"), 0.0) for d in directions]
             self.basis = np.array(columns).T / self.S[:, None]
         else:  # every entry of L0; eps fixed: the gauge of L = L0 / eps
