@@ -8,6 +8,8 @@ Usage::
     synth design MODEL|SPEC [--options FILE] [--[no-]modulo-yaw] [--[no-]yaw-measurements]
                  [--no-controller] [--no-observer] [--no-stride-layer] [--out DIR]
                  [--json]
+    synth design MODEL|SPEC --observer-without-yaw {no_yaw,no_yaw_gyro} [--options FILE]
+                 [--out DIR] [--json]
     synth robustness MODEL|SPEC [--design FILE] [--eps E ...] [--n N] [--seed S]
                  [--strides N] [--mu MU] [--settling-time S] [--no-stride-layer]
                  [--compare-continuous] [--workers W] [--scheduler ADDRESS] [--out DIR]
@@ -355,6 +357,13 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip the stride-level layer (event-based updates) the settings ask for",
     )
+    p.add_argument(
+        "--observer-without-yaw",
+        choices=("no_yaw", "no_yaw_gyro"),
+        help="design only the observer without the IMU yaw angles (Remark 9) for the stored "
+        "controller, on roll and pitch (no_yaw) or plus each body's gyro z (no_yaw_gyro); "
+        "stored as its own part, the other parts kept",
+    )
     p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
@@ -375,6 +384,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from synth.experiments.stages import design_options, new_design
     from synth.gaits.orbit import load_orbit
 
+    if args.observer_without_yaw is not None:
+        return _design_observer_without_yaw(args)
     if args.no_controller and args.no_observer and args.no_stride_layer:
         raise CliError("--no-controller, --no-observer and --no-stride-layer: nothing to design")
     stages = _stages()
@@ -427,6 +438,55 @@ def _cmd_design(args: argparse.Namespace) -> int:
             f"|beta| <= {part['beta_max']:g} rad, {part['seconds']:.1f} s"
         )
     lines.append(f"  written to {path}")
+    _emit(args, summary, lines)
+    return 0
+
+
+def _design_observer_without_yaw(args: argparse.Namespace) -> int:
+    """``synth design --observer-without-yaw SET``: that part alone, the others kept."""
+    from synth.design.results import design_path
+    from synth.experiments.stages import ensure_modulo_yaw_observer
+    from synth.experiments.walks import yaw_coordinate
+    from synth.gaits.orbit import load_orbit
+
+    given = [f"--{n.replace('_', '-')}" for n in ("no_controller", "no_observer",
+             "no_stride_layer") if getattr(args, n)]  # fmt: skip
+    given += [f"--[no-]{n.replace('_', '-')}" for n in ("modulo_yaw", "yaw_measurements")
+              if getattr(args, n) is not None]  # fmt: skip
+    if given:
+        raise CliError(f"--observer-without-yaw designs one part alone: drop {', '.join(given)}")
+    stages = _stages()
+    target = _actuated_with(args, stages, "orbit", "nothing to design")
+    model = target.model
+    orbit = stages.timed("orbit", lambda: load_orbit(model))
+    if yaw_coordinate(model, orbit.x0[: model.n_q]) is None:
+        raise CliError(f"{model.name}: has no yaw coordinate: no observer without yaw angles")
+    name = args.observer_without_yaw
+    part = stages.run(
+        "design",
+        lambda: ensure_modulo_yaw_observer(
+            model, orbit, name, target.spec, path=args.options, force=True, progress=_stderr
+        ),
+    )
+    path = design_path(model)
+    summary = {
+        "command": "design",
+        "model": model.name,
+        "modulo_yaw_observers": {name: {**part.summary(), "measurement": part.measurement}},
+        "file": str(path.absolute()),
+        "seconds": {**stages.seconds, "total": stages.total},
+    }
+    s = part.summary()
+    test = part.nonlinear or {}
+    measured = part.measurement or {"bodies": [], "components": []}
+    lines = [
+        f"{model.name} observer {name} ({'+'.join(measured['components'])}"
+        f" of {len(measured['bodies'])} bodies): rho {s['spectral_radius_initial']:.6g}"
+        f" -> {s['spectral_radius_final']:.6g} per stride (A22 modulo yaw) in "
+        f"{s['iterations']} iterations, {s['seconds']:.1f} s; nonlinear test "
+        f"{'passed' if test.get('passed') else 'failed'}",
+        f"  written to {path}",
+    ]
     _emit(args, summary, lines)
     return 0
 

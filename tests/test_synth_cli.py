@@ -349,6 +349,29 @@ def test_run_stops_in_one_line_and_leaves_nothing(
         _one_line_error(*_run(argv, capsys), needle)
 
 
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--no-controller"], "drop --no-controller"),
+        (["--modulo-yaw"], "drop --[no-]modulo-yaw"),
+        (["--no-yaw-measurements"], "drop --[no-]yaw-measurements"),
+    ],
+)
+def test_design_without_yaw_refuses_other_parts(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`--observer-without-yaw` designs one part alone: other part flags are one line."""
+    base = ["design", "biped3d", "--observer-without-yaw", "no_yaw"]
+    _one_line_error(*_run(base + argv, capsys), "--observer-without-yaw", needle)
+
+
+def test_design_without_yaw_on_a_planar_model(capsys: pytest.CaptureFixture[str]) -> None:
+    _one_line_error(
+        *_run(["design", "fivelink", "--observer-without-yaw", "no_yaw_gyro"], capsys),
+        "fivelink: has no yaw coordinate",
+    )
+
+
 # ---------------------------------------------------------------------- the command table
 def _usage(name: str) -> str:
     """The lines of ``synth name`` in the module docstring's usage block, joined."""

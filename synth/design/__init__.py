@@ -57,6 +57,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "OBSERVER_TEST_STEPS",
         "OBSERVER_TARGET",
         "OBSERVER_TARGET_NO_YAW",
+        "MODULO_YAW_SETS",
         "REFERENCE_RTOL",
         "SEED_BANDWIDTH",
         "ControllerOptions",
@@ -85,6 +86,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "load_result",
         "controller_from_result",
         "observer_from_result",
+        "modulo_yaw_observer_from_result",
     ),
     "synth.design.settings": ("DesignSettingsError", "load_settings", "settings_for"),
 }

@@ -27,6 +27,7 @@ __all__ = [
     "CONTROLLER_TARGET",
     "OBSERVER_TARGET",
     "OBSERVER_TARGET_NO_YAW",
+    "MODULO_YAW_SETS",
     "FEEDBACK_GAIN_FACTOR",
     "FEEDBACK_ROWS",
     "FEEDBACK_LINEAR_MARGIN",
@@ -61,6 +62,12 @@ CONTROLLER_TARGET = 0.6
 #: reduced modulo yaw).
 OBSERVER_TARGET = 1e-5
 OBSERVER_TARGET_NO_YAW = 1e-3
+#: The measurement sets of the observers designed without the IMU yaw angles (the yaw
+#: unobservable, the BMI on A22 without its yaw row and column, Remark 9), by name: each
+#: IMU body's roll and pitch (the paper's set without yaw), and the same plus each body's
+#: gyro rate about the world vertical (real IMUs have it; it does not depend on the yaw
+#: position, so Prop. 1 holds). The value is :attr:`ObserverOptions.yaw_rate`.
+MODULO_YAW_SETS = {"no_yaw": False, "no_yaw_gyro": True}
 #: The largest ``||du/dx||_2`` over the orbit may grow to this multiple of its initial
 #: value. A descent on rho alone drives the decoupling matrix towards singular, where the
 #: feedback grows without bound and the first-order model of a step no longer holds;

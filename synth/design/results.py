@@ -77,6 +77,7 @@ __all__ = [
     "design_path",
     "stored_design",
     "event_from_result",
+    "modulo_yaw_observer_from_result",
     "stored_event",
 ]
 
@@ -392,12 +393,17 @@ class DesignResult:
         options: The options used (plain values).
         event: The stride-level layer (:meth:`synth.design.event.EventDesign.to_json`;
             rebuilt on the model by :func:`event_from_result`), ``None`` if not designed.
+        modulo_yaw_observers: Observers designed without the IMU yaw angles (Remark 9),
+            by measurement set (:data:`~synth.design.options.MODULO_YAW_SETS`): each its
+            own part beside the loop's observer, made for the stored controller (its
+            ``notes["controller_hash"]``; :func:`modulo_yaw_observer_from_result`).
     """
 
     controller: SynthesisResult | None
     observer: SynthesisResult | None
     options: dict[str, Any] = field(default_factory=dict)
     event: dict[str, Any] | None = None
+    modulo_yaw_observers: dict[str, SynthesisResult] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """``{"controller": ..., "observer": ...}`` of the ``--json`` output."""
@@ -407,12 +413,13 @@ class DesignResult:
         }
 
     def to_json(self) -> dict[str, Any]:
-        """``{"options", "controller", "observer", "event"}`` (inverse of :meth:`from_json`)."""
+        """The parts as plain values (inverse of :meth:`from_json`)."""
         return {
             "options": self.options,
             "controller": None if self.controller is None else self.controller.to_json(),
             "observer": None if self.observer is None else self.observer.to_json(),
             "event": self.event,
+            "modulo_yaw_observers": {k: v.to_json() for k, v in self.modulo_yaw_observers.items()},
         }
 
     @classmethod
@@ -423,6 +430,12 @@ class DesignResult:
             part = getattr(result, kind)
             if part is not None and part.kind != kind:
                 raise DesignFileError(source, f"{kind}.kind", f"must be {kind!r}")
+        for name, part in result.modulo_yaw_observers.items():
+            where = f"modulo_yaw_observers.{name}"
+            if part.kind != "observer" or not part.modulo_yaw:
+                raise DesignFileError(source, where, "must be an observer designed modulo yaw")
+            if not isinstance(part.notes.get("controller_hash"), str):
+                raise DesignFileError(source, f"{where}.notes.controller_hash", "missing")
         return result
 
 
@@ -551,6 +564,31 @@ def observer_from_result(
         {d: float(v) for d, v in result.parameters["eps"].items()},
     )
     return Observer(orbit.controller if controller is None else controller, measurement, gains)
+
+
+def modulo_yaw_observer_from_result(
+    result: SynthesisResult,
+    orbit: ClosedLoopOrbit,
+    controller: VirtualConstraintController,
+    source: str = "<design>",
+) -> Observer:
+    """A stored observer designed modulo yaw, feeding the ``controller`` it was made for.
+
+    Its nonlinear test walked that controller's loop; another controller would make the
+    stored verdict say nothing.
+
+    Raises:
+        DesignFileError: Made for another build, orbit or controller (stale: ``synth
+            design`` refreshes it).
+    """
+    from synth.design.event import controller_hash
+
+    if result.notes.get("controller_hash") != controller_hash(controller):
+        raise DesignFileError(
+            source, "modulo_yaw_observers.notes.controller_hash", "made for another controller",
+            "design",
+        )  # fmt: skip
+    return observer_from_result(result, orbit, controller)
 
 
 def event_from_result(

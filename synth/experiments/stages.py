@@ -15,6 +15,8 @@ in a source tree, the user data folder for an installed package;
   (:func:`synth.gaits.closed_loop.closed_loop_orbit`), saved;
 - :func:`ensure_design`: the stored design, or the syntheses (:func:`new_design`) with
   the model's settings (:func:`design_options`), saved;
+- :func:`ensure_modulo_yaw_observer`: the stored observer without the IMU yaw angles of
+  one measurement set, or its synthesis on the stored controller, saved as its own part;
 - :func:`store_robustness`: the robustness measurement now, saved with its figures.
 
 :class:`Stages` times the stages of a command and reports one progress line each.
@@ -45,6 +47,7 @@ __all__ = [
     "StoredRobustness",
     "design_options",
     "ensure_design",
+    "ensure_modulo_yaw_observer",
     "ensure_gait",
     "ensure_orbit",
     "new_design",
@@ -196,7 +199,9 @@ def new_design(
     A part given ``None`` is not synthesized: the stored one stays if it was made for
     ``orbit``, and an observer designed alone is tested in the stored controller's loop.
     The stride-level layer (``event``) rides on the controller: it is designed on the
-    new or kept controller, and a kept layer stays only with a kept controller.
+    new or kept controller, and a kept layer stays only with a kept controller. The
+    observers designed without the IMU yaw angles stay if they were made for the
+    controller written.
 
     Returns:
         ``(result, seconds)`` of :func:`synth.design.run.design`, the result as written.
@@ -230,8 +235,39 @@ def new_design(
             options,
             layer,
         )
+    parts = _kept_modulo_yaw_observers(design_path(model), orbit, result)
+    result = replace(result, modulo_yaw_observers=parts)
     save_result(result, design_path(model, write=True))
     return result, seconds
+
+
+def _kept_modulo_yaw_observers(
+    path: Path, orbit: ClosedLoopOrbit, result: DesignResult
+) -> dict[str, SynthesisResult]:
+    """The stored observers without yaw angles still valid for ``result``'s controller."""
+    from synth.design.results import (
+        DesignFileError,
+        controller_from_result,
+        load_result,
+        modulo_yaw_observer_from_result,
+    )
+
+    if not path.is_file():
+        return {}
+    try:
+        stored = load_result(path).modulo_yaw_observers
+    except DesignFileError:
+        return {}
+    part = result.controller
+    controller = orbit.controller if part is None else controller_from_result(part, orbit)
+    kept = {}
+    for name, observer in stored.items():
+        try:
+            modulo_yaw_observer_from_result(observer, orbit, controller)
+        except DesignFileError:
+            continue  # made for another controller or orbit: designed again when asked for
+        kept[name] = observer
+    return kept
 
 
 def _kept_event(path: Path, orbit: ClosedLoopOrbit) -> dict[str, Any] | None:
@@ -294,6 +330,84 @@ def ensure_design(
     )
     event = event_settings_for(model, spec=spec)
     return new_design(model, orbit, controller, observer, event=event, progress=progress)[0], False
+
+
+def ensure_modulo_yaw_observer(
+    model: GeneratedModel,
+    orbit: ClosedLoopOrbit,
+    name: str,
+    spec: str | Path | None = None,
+    *,
+    path: str | Path | None = None,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> tuple[SynthesisResult, bool]:
+    """The stored observer without the IMU yaw angles of the set ``name``, or a new one.
+
+    The observer feeds the stored design's controller (xi0 without a design file): the
+    BMI runs on A22 without its yaw row and column (Remark 9), with the settings'
+    observer options, no yaw angles and the set's gyro choice
+    (:data:`~synth.design.options.MODULO_YAW_SETS`); its nonlinear test walks that
+    controller's loop. A stored part is up to date when it was made for this model
+    build, orbit and controller. A new one is saved as the design's part ``name``; the
+    file's other parts are written back as they were read.
+
+    Args:
+        model: The generated model.
+        orbit: The orbit.
+        name: A key of ``MODULO_YAW_SETS``.
+        spec: The robot spec of a user model (its design settings).
+        path: Settings file (as ``synth design --options``).
+        force: Synthesize even if the stored part is up to date.
+        progress: Receiver of the synthesis' lines.
+
+    Raises:
+        InvalidInput: ``name`` is not a measurement set, or the model has no yaw.
+        DesignFileError: The stored design is malformed.
+    """
+    from synth.design.event import controller_hash
+    from synth.design.options import MODULO_YAW_SETS
+    from synth.design.results import (
+        DesignFileError,
+        DesignResult,
+        controller_from_result,
+        design_path,
+        load_result,
+        modulo_yaw_observer_from_result,
+        save_result,
+    )
+    from synth.design.run import design
+    from synth.errors import InvalidInput
+
+    if name not in MODULO_YAW_SETS:
+        raise InvalidInput(
+            f"{model.name}: unknown measurement set {name!r} (have {', '.join(MODULO_YAW_SETS)})"
+        )
+    file = design_path(model)
+    stored = load_result(file) if file.is_file() else DesignResult(None, None)
+    controller = (
+        orbit.controller
+        if stored.controller is None
+        else controller_from_result(stored.controller, orbit)
+    )
+    part = stored.modulo_yaw_observers.get(name)
+    if part is not None and not force:
+        try:
+            modulo_yaw_observer_from_result(part, orbit, controller, str(file))
+            return part, True
+        except DesignFileError:
+            pass  # stale: designed again below
+    observer = design_options(model, spec, path, yaw_measurements=False)[1]
+    observer = replace(observer, yaw_rate=MODULO_YAW_SETS[name], target_radius=None)
+    result, _ = design(model, orbit, None, observer, progress=progress, loop=controller)
+    assert result.observer is not None  # an observer was asked for
+    notes = {**result.observer.notes, "controller_hash": controller_hash(controller)}
+    notes["measurement_set"] = name
+    notes["options"] = result.options["observer"]
+    part = replace(result.observer, notes=notes)
+    parts = {**stored.modulo_yaw_observers, name: part}
+    save_result(replace(stored, modulo_yaw_observers=parts), design_path(model, write=True))
+    return part, False
 
 
 # ---------------------------------------------------------------------- robustness
