@@ -453,3 +453,44 @@ def test_extrapolated_steps_decrease_the_certified_rate_in_fewer_iterations() ->
     np.testing.assert_allclose(theta, scaled.theta, rtol=0, atol=1e-12)
     A_final = A0 + np.tensordot(scaled.theta, dA, axes=1)
     assert rho(A_final) <= rate_of(A_final, scaled.W) <= TARGET
+
+
+def test_reduced_bmi_stabilizes_a_planted_family_modulo_yaw() -> None:
+    """Remark 9 on a planted family: every A(theta)'s yaw column is e_yaw (Prop. 1.1, the
+    parameters cannot move it), so rho(A) >= 1 for every theta and the BMI on the whole
+    matrix cannot reach the target; on A without its yaw row and column it does. The
+    whole matrix's spectrum is then the reduced one plus the yaw's 1 (recomputed here),
+    and the reduced certificate is rechecked from its W."""
+    n, p, yaw = 6, 4, 2
+    A0r, dAr, _ = planted(n - 1, p, SEED + 11, scale=1.5)
+    rng = np.random.default_rng(SEED + 12)
+
+    def embed(Ar: np.ndarray, row: np.ndarray) -> np.ndarray:
+        """A with A[yaw] = row (the yaw's coupling), column yaw = e_yaw, rest Ar."""
+        A = np.zeros((n, n))
+        keep = [i for i in range(n) if i != yaw]
+        A[np.ix_(keep, keep)] = Ar
+        A[yaw, keep] = row
+        A[yaw, yaw] = 1.0
+        return A
+
+    A0 = embed(A0r, rng.standard_normal(n - 1))
+    dA = np.array([embed(d, rng.standard_normal(n - 1)) for d in dAr])
+    dA[:, yaw, yaw] = 0.0  # the yaw column does not depend on the parameters
+    full = iterate(np.zeros(p), *affine(A0, dA), TARGET, 10, trust_radius=0.5)
+    assert not full.converged
+    assert rho(A0 + np.tensordot(full.theta, dA, axes=1)) >= 1.0 - 1e-12
+
+    def reduced(th: np.ndarray) -> np.ndarray:
+        return np.delete(np.delete(A0 + np.tensordot(th, dA, axes=1), yaw, 0), yaw, 1)
+
+    sens = np.delete(np.delete(dA, yaw, 1), yaw, 2)
+    result = iterate(np.zeros(p), reduced, lambda th: sens, TARGET, 30, trust_radius=0.5)
+    assert result.converged, result.reason
+    A_final = A0 + np.tensordot(result.theta, dA, axes=1)
+    Ar = reduced(result.theta)
+    np.testing.assert_allclose(A_final[:, yaw], np.eye(n)[:, yaw], rtol=0, atol=0)
+    spectrum = np.sort_complex(np.linalg.eigvals(A_final))
+    expected = np.sort_complex(np.append(np.linalg.eigvals(Ar), 1.0))
+    np.testing.assert_allclose(spectrum, expected, rtol=0, atol=BMI_LINEAR_ATOL)
+    assert rho(Ar) <= rate_of(Ar, result.W) <= TARGET

@@ -69,6 +69,13 @@ def _refuse(constant: str) -> None:
     raise ValueError(f"non-standard JSON constant {constant}")
 
 
+#: The stored no-yaw observers' A22 recomputed on a fresh collocation (tolerance
+#: DESIGN_COLLOCATION_TOL = 1e-8) against the design's: the two meshes agree to the
+#: collocation tolerance, so rho and the certified rate to 1e-6 relative.
+STORED_A22_RTOL = 1e-6
+#: Prop. 1.1 on the stored gains: the yaw column of A22 is e_yaw to round-off of the
+#: collocation (as tests/test_linearization.py's YAW_COLUMN_TOL).
+STORED_YAW_COLUMN_TOL = 1e-10
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
 FIVELINK_SEED_BANDWIDTH = 6.0
 #: fivelink's linear observer target (every link's pitch measured). Where the certified
@@ -579,3 +586,45 @@ def test_screening_finds_the_planted_minimum() -> None:
     # must get within 10 % of it
     assert 0.5 - 1e-9 <= capped.radius <= 0.55
     assert abs(capped.theta[1]) <= 0.1 * 1.01 and capped.theta[0] <= 0.4 * 1.01
+
+
+def test_stored_observers_without_yaw_angles_are_certified() -> None:
+    """The stored observers designed without the IMU yaw angles (Remark 9), one per
+    measurement set: made for the stored controller, no yaw angle measured; A22
+    recomputed here from the loaded gains keeps the yaw column e_yaw (Prop. 1.1) and,
+    without the yaw row and column, is certified by the stored W in numpy; the CVODES
+    reference agreed; the nonlinear test walked 100 steps from the 90 % start."""
+    from generated.biped3d import model
+    from synth.analysis.structure import yaw_column_error
+    from synth.design.options import MODULO_YAW_SETS, REFERENCE_RTOL
+    from synth.design.results import design_path, modulo_yaw_observer_from_result
+
+    orbit = load_orbit(model)
+    stored = load_result(design_path(model))
+    assert stored.controller is not None
+    controller = controller_from_result(stored.controller, orbit)
+    assert set(stored.modulo_yaw_observers) == set(MODULO_YAW_SETS)
+    yaw = model.coordinates.index("qz")
+    for name, part in stored.modulo_yaw_observers.items():
+        observer = modulo_yaw_observer_from_result(part, orbit, controller)
+        gyro = ("yaw_rate",) if MODULO_YAW_SETS[name] else ()
+        assert observer.measurement.components == ("roll", "pitch", *gyro), name
+        lin = OrbitLinearization.from_orbit(
+            orbit, controller=controller, measurement=observer.measurement,
+            tol=DESIGN_COLLOCATION_TOL,
+        )  # fmt: skip
+        A22 = lin.error_jacobian(observer.gains).A22
+        assert yaw_column_error(A22, yaw) <= STORED_YAW_COLUMN_TOL, name
+        A = np.delete(np.delete(A22, yaw, 0), yaw, 1)
+        rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+        assert rho == pytest.approx(part.spectral_radius_final, rel=STORED_A22_RTOL), name
+        assert_certifies(A, np.asarray(part.W), part.certified_rate * (1 + STORED_A22_RTOL),
+                         part.kappa)  # fmt: skip
+        assert part.certified_rate < 1e-3  # the no-yaw target, OBSERVER_TARGET_NO_YAW
+        reference = part.spectral_radius_reference
+        assert abs(reference - part.spectral_radius_final) <= REFERENCE_RTOL * reference
+        test = part.nonlinear
+        assert test is not None and test["passed"], name
+        assert [s["velocity_error"] for s in test["starts"]] == [-0.9, 0.9]
+        assert test["steps_walked"] == OBSERVER_TEST_STEPS
+        assert test["reduction_step5"] <= OBSERVER_REDUCTION
