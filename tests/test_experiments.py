@@ -238,8 +238,16 @@ def test_figures_written(fivelink: dict[str, Any], walked: Any, tmp_path: Path) 
         figures.convergence({"walk": walked}, tmp_path / "conv.png", threshold=0.02),
         figures.com_top_view({"walk": walked}, tmp_path / "com.png"),
         figures.stick_strip(model, spec, walked, tmp_path / "stick.png", count=4, steps=2),
+        figures.yaw_roll_portraits({"a": walked, "b": walked}, tmp_path / "fig4.png"),
+        figures.estimation_errors({"walk": walked}, tmp_path / "fig5.png", model=model),
+        figures.full_state_and_modulo_yaw(
+            model, spec, {"a": walked, "b": walked}, tmp_path / "fig6.png", count=4, steps=2
+        ),
     ]
     sizes = {
+        "fig4.png": (13.0, 6.8),  # one row of 3.4 in per walk
+        "fig5.png": (13.0, 3.4),
+        "fig6.png": (13.0, 8.0),
         "vel.png": (13.0, 4.6),
         "conv.png": (13.0, 4.6),
         "com.png": (13.0, 5.0),

@@ -372,6 +372,33 @@ def test_design_without_yaw_on_a_planar_model(capsys: pytest.CaptureFixture[str]
     )
 
 
+def test_run_lists_the_walks_without_yaw_angles_with_their_measurements(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`synth run biped3d`: the stored observers without the IMU yaw angles walk as
+    experiments of their own name, each record naming its measurement set; result.json
+    carries their designs beside the loop's observer."""
+    from synth.design.options import MODULO_YAW_SETS
+
+    out = tmp_path / "run"
+    argv = ["run", "biped3d", "--steps", "1", "--no-figures", "--out", str(out), "--json"]
+    code, stdout, err = _run(argv, capsys)
+    assert code == 0, err
+    record = json.loads(stdout)
+    written = load_run(out)
+    for name, gyro in MODULO_YAW_SETS.items():
+        experiment = written.experiments[name]
+        measured = experiment["measurement"]
+        assert measured["components"] == ["roll", "pitch"] + (["yaw_rate"] if gyro else [])
+        assert len(measured["bodies"]) == 5
+        design = written.modulo_yaw_observers[name]
+        assert design["cached"] and design["measurement"] == measured
+        assert design["nonlinear"]["passed"]
+        assert experiment == record["experiments"][name]
+        assert experiment["survived"] and experiment["steps"] == 1
+    assert "| observer no_yaw (roll+pitch; A22 modulo yaw)" in (out / "report.md").read_text()
+
+
 # ---------------------------------------------------------------------- the command table
 def _usage(name: str) -> str:
     """The lines of ``synth name`` in the module docstring's usage block, joined."""

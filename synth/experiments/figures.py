@@ -33,7 +33,9 @@ __all__ = [
     "DPI",
     "com_top_view",
     "convergence",
+    "estimation_errors",
     "failure_label",
+    "full_state_and_modulo_yaw",
     "phase_portraits",
     "push_map",
     "robustness_convergence",
@@ -44,6 +46,7 @@ __all__ = [
     "stride_layer_walks",
     "velocity_estimation_errors",
     "yaw_comparison",
+    "yaw_roll_portraits",
 ]
 
 #: Resolution of the PNGs (dots per inch); with the sizes below, text of 10 pt is about
@@ -684,3 +687,146 @@ def robustness_figures(result: RobustnessResult, folder: str | Path) -> dict[str
         "push_map": push_map(result, folder / "robustness_push_map.png"),
         "convergence": robustness_convergence(result, folder / "robustness_convergence.png"),
     }
+
+
+# ---------------------------------------------------------------------- figs. 4-6 by rows
+def _rows(results: Mapping[str, WalkResult], columns: int, height: float = 3.4) -> Any:
+    """A figure with one row of ``columns`` axes per walk, ``(fig, axes[row][col])``."""
+    return plt.subplots(
+        len(results), columns, figsize=(13.0, height * len(results)), layout="constrained",
+        squeeze=False,
+    )  # fmt: skip
+
+
+def yaw_roll_portraits(
+    results: Mapping[str, WalkResult],
+    path: str | Path,
+    *,
+    steps: int = 50,
+    paper_figure: str | None = None,
+) -> Path:
+    """Fig. 4: torso yaw and roll against their rates over ``steps`` steps, one row per walk.
+
+    The paper's rows: the IMU yaw angles measured (full-state stability) and not
+    (stability modulo yaw: the yaw cycle shifted, the robot on a new straight line).
+    """
+    fig, axes = _rows(results, 2)
+    for row, (label, res) in zip(axes, results.items(), strict=True):
+        tr = _trace(res)
+        sel = tr.step < steps
+        for ax, (i, name) in zip(row, ((0, "yaw"), (1, "roll")), strict=True):
+            a, da = tr.torso_euler[sel, i] * _RAD2DEG, tr.torso_euler_rate[sel, i] * _RAD2DEG
+            ax.plot(a, da, lw=0.6, color="tab:blue")
+            ax.plot(a[0], da[0], "o", color="k", ms=5, label="start")
+            ax.set_xlabel(f"torso {name} (deg)")
+            ax.set_ylabel(f"torso {name} rate (deg/s)")
+            ax.set_title(f"{label}: torso {name}, {min(steps, res.steps)} steps")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=9)
+    fig.suptitle(f"{next(iter(results.values())).model}: torso phase portraits")
+    return _save(fig, path, paper_figure)
+
+
+def estimation_errors(
+    results: Mapping[str, WalkResult],
+    path: str | Path,
+    *,
+    model: GeneratedModel,
+    steps: int = 5,
+    paper_figure: str | None = None,
+) -> Path:
+    """Fig. 5: position and velocity estimation errors over the first ``steps`` steps.
+
+    One row per walk: left ``q - q_hat`` (rad), right ``dq - dq_hat`` (rad/s), each
+    coordinate; the yaw position error e1 is drawn thick, its value at the end of the
+    walk (after all its steps) written in the title: without the yaw angles it settles
+    at a nonzero constant (Prop. 1.1), with them it vanishes.
+    """
+    names = list(model.coordinates)
+    yaw = names.index("qz") if "qz" in names else None
+    fig, axes = _rows(results, 2)
+    for row, (label, res) in zip(axes, results.items(), strict=True):
+        tr = _trace(res)
+        sel = tr.step < steps
+        t, n = tr.t[sel], model.n_q
+        err = tr.x[sel] - tr.x_hat[sel]
+        for ax, block, unit in ((row[0], slice(0, n), "rad"), (row[1], slice(n, None), "rad/s")):
+            for i, e in enumerate(err[:, block].T):
+                thick = yaw is not None and block.start == 0 and i == yaw
+                prefix = "" if block.start == 0 else "d"
+                ax.plot(t, e, lw=2.2 if thick else 0.9, label=f"{prefix}{names[i]}"
+                        + (" (e1)" if thick else ""))  # fmt: skip
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel(f"estimation error ({unit})")
+            ax.grid(alpha=0.3)
+            _impacts(ax, res, float(t[-1]))
+            ax.legend(loc="upper right", fontsize=7, ncol=3)
+        final = ""
+        if yaw is not None:
+            e1 = float(res.x_starts[-1, yaw] - res.x_hat_starts[-1, yaw])
+            final = f"; e1 after {res.steps} steps {e1:.4g} rad"
+        row[0].set_title(f"{label}: positions, first {steps} steps{final}")
+        row[1].set_title(f"{label}: velocities, first {steps} steps")
+    fig.suptitle(f"{model.name}: estimation errors")
+    return _save(fig, path, paper_figure)
+
+
+def full_state_and_modulo_yaw(
+    model: GeneratedModel,
+    spec: Any,
+    results: Mapping[str, WalkResult],
+    path: str | Path,
+    *,
+    count: int = 10,
+    steps: int = 4,
+    paper_figure: str | None = None,
+) -> Path:
+    """Fig. 6: each walk's centre-of-mass top view and its stick strip, one row per walk.
+
+    Left: the COM path and footholds over the whole walk, world y forward and x to the
+    right (axes not to scale: a full-state walk returns to the y axis, a modulo-yaw one
+    walks along a new straight line). Right: ``count`` side-view snapshots over the
+    first ``steps`` steps with the COM path, as :func:`stick_strip`.
+    """
+    fig, axes = _rows(results, 2, height=4.0)
+    for (ax_top, ax_side), (label, res) in zip(axes, results.items(), strict=True):
+        tr = _trace(res)
+        ax_top.plot(tr.com[:, 1], tr.com[:, 0], lw=1.0, color="tab:blue", label="COM")
+        ax_top.plot(tr.feet[:, 1], tr.feet[:, 0], "s", ms=2, color="tab:blue", alpha=0.4,
+                    label="footholds")  # fmt: skip
+        ax_top.plot(0.0, 0.0, "ko", ms=5, label="start")
+        ax_top.set_xlabel("world y, walking direction (m)")
+        ax_top.set_ylabel("world x, lateral (m)")
+        ax_top.set_title(f"{label}: COM top view, {res.steps} steps (not to scale)")
+        ax_top.grid(alpha=0.3)
+        ax_top.legend(loc="best", fontsize=8)
+        _side_snapshots(ax_side, model, spec, res, count, steps)
+        ax_side.set_title(f"{label}: snapshots over the first {min(steps, res.steps)} steps")
+    fig.suptitle(f"{model.name}: full-state and modulo-yaw walks")
+    return _save(fig, path, paper_figure)
+
+
+def _side_snapshots(
+    ax: Any, model: GeneratedModel, spec: Any, result: WalkResult, count: int, steps: int
+) -> None:
+    """Side view (world y-z) of ``count`` snapshots at their true positions, COM path."""
+    tr = _trace(result)
+    last = min(steps, result.steps) - 1
+    times = np.linspace(0.0, result.t_starts[last + 1], count)
+    idx = [int(np.argmin(np.abs(tr.t - t))) for t in times]
+    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple")
+    for n, i in enumerate(idx):
+        k = int(tr.step[i])
+        _, segs = skeleton(model, spec, tr.domain[k], tr.x[i, : model.n_q], tr.feet[k])
+        shade = 0.3 + 0.7 * n / max(count - 1, 1)
+        for a, b, c in segs:
+            colour = "0.25" if c < 0 else colours[c % len(colours)]
+            ax.plot([a[1], b[1]], [a[2], b[2]], color=colour, lw=1.6, alpha=shade)
+    upto = tr.t <= result.t_starts[last + 1]
+    ax.plot(tr.com[upto, 1], tr.com[upto, 2], color="k", lw=0.8, ls="--", label="COM")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("world y, walking direction (m)")
+    ax.set_ylabel("world z (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)

@@ -167,6 +167,9 @@ def _design(
             f"{SEED_OBSERVER_BANDWIDTH:g} rad/s high-gain seed on "
             f"{','.join(measurement.bodies)} (the design holds no observer)"
         )
+    record["modulo_yaw_observers"], without_yaw = _observers_without_yaw(
+        model, orbit, controller, spec, settings, progress
+    )
     used: dict[str, bool | None] = {"modulo_yaw": None, "yaw_measurements": None}
     if settings.redesign and result is not None:
         used["modulo_yaw"] = result.options["controller"]["modulo_yaw"]
@@ -177,8 +180,36 @@ def _design(
         "observer": observer,
         "update": None if layer is None else layer.update,
         "used": used,
+        "without_yaw": without_yaw,
     }
     return loop, cached
+
+
+def _observers_without_yaw(
+    model: GeneratedModel, orbit: Any, controller: Any, spec: Path | None,
+    settings: RunSettings, progress: Progress | None,
+) -> tuple[dict[str, Any], dict[str, Observer]]:  # fmt: skip
+    """The design's observers without the IMU yaw angles, for figs. 4-5 (3D models only).
+
+    Each measurement set's stored part, or its synthesis on the run's controller when
+    it is missing, stale or ``redesign`` asks (:func:`ensure_modulo_yaw_observer`).
+    Returns their summaries (with the measurement set) and the observers, by set.
+    """
+    from synth.design.options import MODULO_YAW_SETS
+    from synth.design.results import modulo_yaw_observer_from_result
+    from synth.experiments.stages import ensure_modulo_yaw_observer
+
+    if yaw_coordinate(model, orbit.x0[: model.n_q]) is None:
+        return {}, {}
+    records: dict[str, Any] = {}
+    observers: dict[str, Observer] = {}
+    for name in MODULO_YAW_SETS:
+        part, cached = ensure_modulo_yaw_observer(
+            model, orbit, name, spec, force=settings.redesign, progress=progress
+        )
+        observers[name] = modulo_yaw_observer_from_result(part, orbit, controller)
+        records[name] = {**part.summary(), "measurement": part.measurement, "cached": cached}
+    return records, observers
 
 
 def _seed_measurement(model: GeneratedModel, orbit: Any) -> MeasurementModel:
@@ -219,13 +250,15 @@ def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
 
 def _experiments(
     model: GeneratedModel, orbit: Any, observer: Observer, settings: RunSettings,
-    update: EventUpdate | None = None,
+    update: EventUpdate | None = None, without_yaw: Mapping[str, Observer] | None = None,
 ) -> tuple[dict[str, WalkResult], bool]:  # fmt: skip
     """The walks of the run, by name.
 
     With the stride-level layer (``update``) the fig. 2 and 3 walks run with it and
     again without it (``*_continuous``), their distances in the layer's metric (full
-    state unless it is modulo yaw).
+    state unless it is modulo yaw). Each observer designed without the IMU yaw angles
+    (``without_yaw``, by measurement set: ``no_yaw``, ``no_yaw_gyro``) walks the fig. 2
+    start in the continuous loop, its record naming its measurement set.
     """
     modulo_yaw = True if update is None else update.modulo_yaw
     walk_settings = WalkSettings(mu=settings.mu, modulo_yaw=modulo_yaw)
@@ -245,15 +278,13 @@ def _experiments(
             model, observer, orbit, steps=n, settings=walk_settings, name="push_continuous"
         )
     walk_settings = WalkSettings(mu=settings.mu)
-    if yaw_coordinate(model, orbit.x0[: model.n_q]) is not None:
-        no_yaw = MeasurementModel(observer.measurement.bodies, ("roll", "pitch"))
-        seed = high_gain_observer(
-            observer.controller, no_yaw, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH,
-            require_rank=False,
-        )  # fmt: skip
-        out["no_yaw"] = velocity_error_walk(
-            model, seed, orbit, steps=n, name="no_yaw", settings=walk_settings
+    for name, designed in (without_yaw or {}).items():  # figs. 4-5: each measurement set
+        res = velocity_error_walk(
+            model, designed, orbit, steps=n, name=name, settings=walk_settings
         )
+        measured = designed.measurement
+        measurement = {"bodies": list(measured.bodies), "components": list(measured.components)}
+        out[name] = replace(res, metrics={**res.metrics, "measurement": measurement})
     initial = high_gain_observer(
         orbit.controller, observer.measurement, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH
     )
@@ -349,13 +380,32 @@ def _figures(
                                               paper_figure="3")),
         )  # fmt: skip
     if "no_yaw" in walks:
+        rows = {"with IMU yaw": "velocity_error", "without IMU yaw": "no_yaw",
+                "without IMU yaw, gyro z": "no_yaw_gyro"}  # fmt: skip
+        rows = {label: name for label, name in rows.items() if name in walks}
+        by_row = {label: walks[name] for label, name in rows.items()}
         plans += [
             ("fig4_5_yaw", ("velocity_error", "no_yaw"),
              lambda p: fig.yaw_comparison(compare_yaw_measurements(ve, walks["no_yaw"]), p,
                                           paper_figure="4-5")),
-            ("fig6_com", ("velocity_error", "no_yaw"),
-             lambda p: fig.com_top_view({"with IMU yaw": ve, "without IMU yaw": walks["no_yaw"]},
-                                        p, paper_figure="6")),
+            ("fig4_phase", tuple(rows.values()),
+             lambda p: fig.yaw_roll_portraits(by_row, p, paper_figure="4")),
+            ("fig5_estimation_errors", tuple(rows.values()),
+             lambda p: fig.estimation_errors(by_row, p, model=model, paper_figure="5")),
+        ]  # fmt: skip
+    # fig. 6: full state (the stride-level layer) beside modulo yaw (the continuous loop)
+    modulo = "velocity_error_continuous" if "velocity_error_continuous" in walks else "no_yaw"
+    if modulo in walks:
+        layer = modulo == "velocity_error_continuous"
+        first = "full state (stride-level layer)" if layer and not ve.modulo_yaw else "with IMU yaw"
+        second = "modulo yaw (continuous loop)" if layer else "without IMU yaw"
+        pair = {first: ve, second: walks[modulo]}
+        plans += [
+            ("fig6_com", ("velocity_error", modulo),
+             lambda p: fig.com_top_view(pair, p, paper_figure="6")),
+            ("fig6_walks", ("velocity_error", modulo),
+             lambda p: fig.full_state_and_modulo_yaw(model, spec_path, pair, p,
+                                                     paper_figure="6")),
         ]  # fmt: skip
     sticks = lambda p: fig.stick_strip(model, spec_path, ve, p, paper_figure="6")  # noqa: E731
     plans.append(("fig6_sticks", ("velocity_error",), sticks))
@@ -411,7 +461,9 @@ def run_paper(
         loop = stages.run("design", lambda: _design(model, orbit, lin, spec, settings, progress))
         walks = stages.run(
             "experiments",
-            lambda: _experiments(model, orbit, loop["observer"], settings, loop["update"]),
+            lambda: _experiments(
+                model, orbit, loop["observer"], settings, loop["update"], loop["without_yaw"]
+            ),
         )
         lineage = _lineage(model, orbit)  # after the design stage: --redesign rewrites it
         robustness: dict[str, Any] | None

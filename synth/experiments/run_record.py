@@ -20,7 +20,7 @@ objects.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -134,6 +134,10 @@ class RunRecord:
             ``None`` without a controller design.
         observer: The observer design's summary, or ``None``.
         observer_source: The seed observer used when the design holds none, or ``None``.
+        modulo_yaw_observers: The observers designed without the IMU yaw angles (figs.
+            4-5), by measurement set: each summary with its ``measurement`` (bodies and
+            components) and whether it was ``cached``; the walk of each is the
+            experiment of the same name.
         event: The stride-level layer's summary (:meth:`synth.design.event.EventDesign.
             summary`), or ``None`` without one; the experiments then also ran without it
             (``*_continuous``).
@@ -157,6 +161,7 @@ class RunRecord:
     controller: dict[str, Any] | None
     observer: dict[str, Any] | None
     observer_source: str | None = None
+    modulo_yaw_observers: dict[str, dict[str, Any]] = field(default_factory=dict)
     event: dict[str, Any] | None = None
     experiments: dict[str, dict[str, Any]]
     robustness: dict[str, Any] | None
@@ -231,6 +236,13 @@ def report(record: RunRecord) -> str:
         lines.append(
             f"| {kind}{extra}, {part['made_by']} | {_num(step['initial'])} | "
             f"{_num(step['final'])} | {ref['initial']} | {ref['final']} |"
+        )
+    for name, part in record.modulo_yaw_observers.items():
+        step = part["spectral_radius_per_step"]
+        measured = "+".join(part["measurement"]["components"])
+        lines.append(
+            f"| observer {name} ({measured}; A22 modulo yaw), {part['iterations']} iterations |"
+            f" {_num(step['initial'])} | {_num(step['final'])} | | |"
         )
     layer = record.event
     if layer is not None:
