@@ -628,3 +628,31 @@ def test_stored_observers_without_yaw_angles_are_certified() -> None:
         assert [s["velocity_error"] for s in test["starts"]] == [-0.9, 0.9]
         assert test["steps_walked"] == OBSERVER_TEST_STEPS
         assert test["reduction_step5"] <= OBSERVER_REDUCTION
+
+
+def test_largest_passing_start_bisects_to_the_tolerance(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bisection against a planted threshold: every start up to 0.37 passes, none
+    above. The 90 % start is tested first; the bracket [0, 0.9] is halved until it is
+    narrower than OBSERVER_START_TOL (7 halvings), and it holds the threshold."""
+    import synth.design.observer as observer_module
+    from synth.design.observer import largest_passing_start
+    from synth.design.options import OBSERVER_START_TOL
+
+    threshold, seen = 0.37, []
+
+    def planted(*args: object, velocity_errors: tuple[float, float], **kwargs: object) -> dict:
+        f = velocity_errors[1]
+        assert velocity_errors == (-f, f)
+        seen.append(f)
+        return {"passed": f <= threshold, "velocity_error": f}
+
+    monkeypatch.setattr(observer_module, "estimation_error_test", planted)
+    found = largest_passing_start(None, None, "R", np.zeros(2))  # type: ignore[arg-type]
+    assert seen[0] == 0.9 and found["tests"] == len(seen) == 8
+    assert found["velocity_error"] <= threshold < found["failing"]
+    assert found["failing"] - found["velocity_error"] <= OBSERVER_START_TOL
+    assert found["check"] == {"passed": True, "velocity_error": found["velocity_error"]}
+    seen.clear()
+    threshold = 0.95  # the 90 % start passes: no bisection
+    found = largest_passing_start(None, None, "R", np.zeros(2))  # type: ignore[arg-type]
+    assert found["velocity_error"] == 0.9 and found["failing"] is None and seen == [0.9]

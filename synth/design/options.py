@@ -95,7 +95,8 @@ OBSERVER_REDUCTION = 1e-6
 OBSERVER_TEST_STEPS = 100
 #: Bracket width (fraction of the true velocity) at which the bisection for the largest
 #: velocity-estimate error an observer passes stops
-#: (:func:`~synth.design.observer.largest_passing_start`): 1 % in 7 tests from 90 %.
+#: (:func:`~synth.design.observer.largest_passing_start`): from 90 %, 1 % after the first
+#: test and 7 halvings (0.9 / 2^7 = 0.007).
 OBSERVER_START_TOL = 0.01
 #: The observer gains the synthesis moves: ``"channels"``, the per-channel high-gain
 #: family ``L0 = [C+ diag(a); C+ diag(b)]`` (2 zeta parameters,
