@@ -237,12 +237,14 @@ def report(record: RunRecord) -> str:
             f"| {kind}{extra}, {part['made_by']} | {_num(step['initial'])} | "
             f"{_num(step['final'])} | {ref['initial']} | {ref['final']} |"
         )
+    iterations = paper["observer_rho_per_step"]["iterations"]  # with the yaw angles
     for name, part in record.modulo_yaw_observers.items():
         step = part["spectral_radius_per_step"]
         measured = "+".join(part["measurement"]["components"])
         lines.append(
-            f"| observer {name} ({measured}; A22 modulo yaw), {part['iterations']} iterations |"
-            f" {_num(step['initial'])} | {_num(step['final'])} | | |"
+            f"| observer {name} ({measured}; A22 modulo yaw), {part['iterations']} iterations"
+            f" (paper, with yaw: {iterations}) | {_num(step['initial'])} | "
+            f"{_num(step['final'])} | | |"
         )
     layer = record.event
     if layer is not None:
