@@ -10,8 +10,9 @@ start if the 90 % one fails) and the walk's targets: survived, the yaw estimatio
 e1 at steps 50 and 100 and their difference (rad), and the largest other estimation
 error at the start of step 10 (rad, rad/s).
 
-Run from the repository root: ``python -m bench.no_yaw [--sets angles,gyro]``. Progress
-goes to stderr, the JSON document to stdout.
+Run from the repository root: ``python -m bench.no_yaw [--sets no_yaw,no_yaw_gyro]`` (the
+names of :data:`synth.design.options.MODULO_YAW_SETS`). Progress goes to stderr, the JSON
+document to stdout.
 """
 
 from __future__ import annotations
@@ -24,8 +25,6 @@ from typing import Any
 
 import numpy as np
 
-#: The measurement sets, by name: whether each IMU body also reports its gyro z.
-SETS = {"angles": False, "gyro": True}
 #: The paper's observer iterations (sec. 6.4).
 PAPER_ITERATIONS = 19
 
@@ -53,7 +52,7 @@ def _walk_targets(walk: Any, yaw: int) -> dict[str, Any]:
 def run(names: list[str], velocity_error: float) -> dict[str, Any]:
     """Synthesize and walk each named measurement set; the JSON document."""
     from generated.biped3d import model
-    from synth.design.options import ObserverOptions
+    from synth.design.options import MODULO_YAW_SETS, ObserverOptions
     from synth.design.results import (
         controller_from_result,
         design_path,
@@ -72,7 +71,7 @@ def run(names: list[str], velocity_error: float) -> dict[str, Any]:
     yaw = yaw_index(model, "qz")
     out: dict[str, Any] = {"model": model.name, "paper_iterations": PAPER_ITERATIONS}
     for name in names:
-        options = ObserverOptions(yaw_measurements=False, yaw_rate=SETS[name])
+        options = ObserverOptions(yaw_measurements=False, yaw_rate=MODULO_YAW_SETS[name])
         t0 = time.perf_counter()
         result, seconds = design(
             model, orbit, None, options, progress=lambda s: print(s, file=sys.stderr),
@@ -114,11 +113,14 @@ def run(names: list[str], velocity_error: float) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments, run, print the JSON document."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sets", default="angles,gyro", help="comma-separated: angles, gyro")
+    from synth.design.options import MODULO_YAW_SETS
+
+    sets = ",".join(MODULO_YAW_SETS)
+    parser.add_argument("--sets", default=sets, help=f"comma-separated, of {sets}")
     parser.add_argument("--velocity-error", type=float, default=0.9)
     args = parser.parse_args(argv)
     names = [s for s in args.sets.split(",") if s]
-    unknown = [s for s in names if s not in SETS]
+    unknown = [s for s in names if s not in MODULO_YAW_SETS]
     if unknown:
         print(f"bench.no_yaw: unknown set(s) {', '.join(unknown)}", file=sys.stderr)
         return 2

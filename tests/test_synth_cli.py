@@ -365,6 +365,19 @@ def test_design_without_yaw_refuses_other_parts(
     _one_line_error(*_run(base + argv, capsys), "--observer-without-yaw", needle)
 
 
+def test_design_without_yaw_offers_the_measurement_sets() -> None:
+    """The CLI's choices are the design's measurement sets (the CLI loads no design code)."""
+    import argparse
+
+    from synth.cli import COMMANDS
+    from synth.design.options import MODULO_YAW_SETS
+
+    parser = argparse.ArgumentParser()
+    next(c for c in COMMANDS if c.name == "design").configure(parser)
+    (action,) = [a for a in parser._actions if a.dest == "observer_without_yaw"]
+    assert tuple(action.choices or ()) == tuple(MODULO_YAW_SETS)
+
+
 def test_design_without_yaw_on_a_planar_model(capsys: pytest.CaptureFixture[str]) -> None:
     _one_line_error(
         *_run(["design", "fivelink", "--observer-without-yaw", "no_yaw_gyro"], capsys),
