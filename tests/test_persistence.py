@@ -218,6 +218,14 @@ def test_a_run_record_reads_back_to_the_same_record(tmp_path: Path) -> None:
     assert "| velocity_error | no (fell in step 4: ContactInfeasible) | 3 |" in report
     light = replace(record, observer_source=None)
     assert load_run(save_run(light, tmp_path)).observer_source is None
+    # xi0's fall is labelled expected while xi0 is unstable (rho 2.0 per step), not after
+    xi0 = replace(record, experiments={"initial_controller": record.experiments["velocity_error"]})
+    save_run(xi0, tmp_path)
+    expected = "no (fell in step 4: ContactInfeasible; expected: rho(A11) at xi0 2 per step)"
+    assert f"| initial_controller | {expected} |" in (tmp_path / "report.md").read_text()
+    stable = replace(xi0, spectra=InitialSpectra(A11_xi0_per_stride=0.25, A11_xi0_per_step=0.5))
+    save_run(stable, tmp_path)
+    assert "| no (fell in step 4: ContactInfeasible) |" in (tmp_path / "report.md").read_text()
 
 
 @pytest.mark.parametrize(

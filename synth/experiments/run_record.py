@@ -237,8 +237,8 @@ def report(record: RunRecord) -> str:
             f"| {kind}{extra}, {part['made_by']} | {_num(step['initial'])} | "
             f"{_num(step['final'])} | {ref['initial']} | {ref['final']} |"
         )
-    iterations = paper["observer_rho_per_step"]["iterations"]  # with the yaw angles
     for name, part in record.modulo_yaw_observers.items():
+        iterations = paper["observer_rho_per_step"].get("iterations", "–")  # with yaw
         step = part["spectral_radius_per_step"]
         measured = "+".join(part["measurement"]["components"])
         lines.append(
@@ -269,10 +269,13 @@ def report(record: RunRecord) -> str:
               "| experiment | survived | steps | final distance | final estimation error |"
               " peak torque (x orbit) | peak friction ratio |",
               "|---|---|---|---|---|---|---|"]  # fmt: skip
+    # xi0's walk is expected to fall when xi0 is unstable
+    expected = f"; expected: rho(A11) at xi0 {_num(xi0)} per step" if xi0 > 1.0 else ""
     for name, exp in record.experiments.items():
         phys = exp.get("physical", {})
         fell = "" if exp["survived"] else (
-            f" (fell in step {exp['failure']['step']}: {exp['failure']['error']})")  # fmt: skip
+            f" (fell in step {exp['failure']['step']}: {exp['failure']['error']}"
+            + (expected if name == "initial_controller" else "") + ")")  # fmt: skip
         lines.append(
             f"| {name} | {'yes' if exp['survived'] else 'no' + fell} | {exp['steps']} | "
             f"{_num(exp['final_distance'])} | {_num(exp['final_estimation_error'])} | "
