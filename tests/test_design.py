@@ -76,6 +76,12 @@ STORED_A22_RTOL = 1e-6
 #: Prop. 1.1 on the stored gains: the yaw column of A22 is e_yaw to round-off of the
 #: collocation (as tests/test_linearization.py's YAW_COLUMN_TOL).
 STORED_YAW_COLUMN_TOL = 1e-10
+#: The stored no-yaw observers' walks from the 90 % starts: the yaw estimation error e1
+#: between the ends of steps 50 and 100 (rad), and every other estimation error at the
+#: end of step 10 (rad, rad/s). A millionth is far below any IMU's resolution and far
+#: above the integration error (~1e-12 after 100 steps).
+NO_YAW_E1_DRIFT = 1e-6
+NO_YAW_ERROR_10 = 1e-6
 #: fivelink's seed bandwidth (rad/s): an unstable high-gain observer (rho(A22) > 1).
 FIVELINK_SEED_BANDWIDTH = 6.0
 #: fivelink's linear observer target (every link's pitch measured). Where the certified
@@ -593,7 +599,8 @@ def test_stored_observers_without_yaw_angles_are_certified() -> None:
     measurement set: made for the stored controller, no yaw angle measured; A22
     recomputed here from the loaded gains keeps the yaw column e_yaw (Prop. 1.1) and,
     without the yaw row and column, is certified by the stored W in numpy; the CVODES
-    reference agreed; the nonlinear test walked 100 steps from the 90 % start."""
+    reference agreed; the nonlinear test walked 100 steps from the 90 % start, e1 settled
+    and the rest converged by step 10."""
     from generated.biped3d import model
     from synth.analysis.structure import yaw_column_error
     from synth.design.options import MODULO_YAW_SETS, REFERENCE_RTOL
@@ -628,6 +635,8 @@ def test_stored_observers_without_yaw_angles_are_certified() -> None:
         assert [s["velocity_error"] for s in test["starts"]] == [-0.9, 0.9]
         assert test["steps_walked"] == OBSERVER_TEST_STEPS
         assert test["reduction_step5"] <= OBSERVER_REDUCTION
+        # modulo yaw: e1 settled at a constant, the rest converged by step 10 (both starts)
+        assert test["yaw_drift"] <= NO_YAW_E1_DRIFT and test["error_step10"] <= NO_YAW_ERROR_10
 
 
 def test_largest_passing_start_bisects_to_the_tolerance(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -161,13 +161,18 @@ def estimation_error_test(
         yaw: A coordinate left out of the error (the yaw of an observer that measures
             no yaw: its error settles to a constant, Prop. 1.1).
 
+    Also reported, not judged: ``error_step10``, the estimation error just before the
+    impact of step 10 (rad, rad/s; not relative), and with ``yaw`` the drift of the yaw
+    error between the ends of the middle and the last step, ``yaw_drift`` (rad): the
+    yaw error settles at a constant when the rest converges.
+
     Returns:
-        ``{"passed", "reduction_step1", "reduction_step5", "steps_walked", "required",
-        "starts"}``: the worst reductions and the fewest steps over the starts, and per
-        start ``{"velocity_error", "initial_error", "reduction_step1",
-        "reduction_step5", "steps_walked", "failure"}`` (plain values; ``failure`` names
-        the simulation error that ended the walk, else ``""``; a reduction not reached
-        is NaN).
+        ``{"passed", "reduction_step1", "reduction_step5", "error_step10", "yaw_drift",
+        "steps_walked", "required", "starts"}``: the worst values and the fewest steps
+        over the starts, and per start ``{"velocity_error", "initial_error",
+        "reduction_step1", "reduction_step5", "error_step10", "yaw_drift",
+        "steps_walked", "failure"}`` (plain values; ``failure`` names the simulation
+        error that ended the walk, else ``""``; a value not reached is NaN).
     """
     from synth.sim.hybrid import simulate_steps
 
@@ -181,29 +186,36 @@ def estimation_error_test(
         x_hat0 = velocity_error_start(x0, velocity_error)
         e0 = float(np.max(np.abs(x0 - x_hat0)[keep]))
         ends: list[float] = []
+        yaw_errors: list[float] = []
         failure = ""
         walk = simulate_steps(
             model, observer, domain, np.concatenate([x0, x_hat0]), steps=steps, mu=mu
         )
         try:
             for rec in walk:
-                xa = rec.x_minus  # plant and estimate just before the impact
-                ends.append(float(np.max(np.abs(xa[:n] - xa[n:])[keep])) / e0)
+                e = rec.x_minus[:n] - rec.x_minus[n:]  # plant - estimate before the impact
+                ends.append(float(np.max(np.abs(e[keep]))) / e0)
+                yaw_errors.append(float("nan") if yaw is None else float(e[yaw]))
         except HybridSimulationError as exc:
             failure = " ".join(str(exc).split())
+        whole = len(ends) == steps
         starts.append(
             {
                 "velocity_error": velocity_error,
                 "initial_error": e0,
                 "reduction_step1": ends[0] if ends else float("nan"),
                 "reduction_step5": ends[4] if len(ends) >= 5 else float("nan"),
+                "error_step10": ends[9] * e0 if len(ends) >= 10 else float("nan"),
+                "yaw_drift": abs(yaw_errors[-1] - yaw_errors[steps // 2 - 1])
+                if whole and steps >= 2
+                else float("nan"),
                 "steps_walked": len(ends),
                 "failure": failure,
             }
         )
     worst = {
         key: max((float(s[key]) for s in starts), key=lambda v: math.inf if math.isnan(v) else v)
-        for key in ("reduction_step1", "reduction_step5")
+        for key in ("reduction_step1", "reduction_step5", "error_step10", "yaw_drift")
     }
     walked = min(int(s["steps_walked"]) for s in starts)
     return {
