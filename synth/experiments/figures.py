@@ -31,6 +31,7 @@ from synth.experiments.walks import WalkResult  # noqa: E402
 
 __all__ = [
     "DPI",
+    "body_frames",
     "com_top_view",
     "convergence",
     "estimation_errors",
@@ -404,21 +405,14 @@ def _pooled(result: RobustnessResult, keep: Any) -> dict[float, float]:
 
 
 # ---------------------------------------------------------------------- stick figures
-def skeleton(
+def body_frames(
     model: GeneratedModel, spec: Any, domain: str, q: Any, stance_foot: Any = (0.0, 0.0, 0.0)
-) -> tuple[dict[str, np.ndarray], list[tuple[np.ndarray, np.ndarray, int]]]:
-    """Body-frame origins and the segments of a stick figure at ``q`` (world, m).
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """World frame ``(origin (3,), R (3, 3))`` of every body at ``q``, m.
 
-    From the model's body rotations and the spec's joint offsets: the stance foot fixes
-    its body's origin, origins follow up and down the kinematic tree
-    (``o_child = o_parent + R_parent origin_joint``); segments join each joint to its
-    parent's origin and each named point to its body's origin, plus the base body from
-    its origin to twice its centre of mass (the top of a torso).
-
-    Returns:
-        ``(points, segments)``: world positions of the named points recomputed from the
-        chain, and ``(a, b, chain)`` segments with ``chain`` the index of the contact
-        whose leg the segment belongs to (``-1`` for the base body).
+    From the model's body rotations and the spec's joint offsets: the stance foot at
+    ``stance_foot`` fixes its body's origin, origins follow up and down the kinematic
+    tree (``o_child = o_parent + R_parent origin_joint``).
     """
     q = np.asarray(q, dtype=float)
     R = model.body_rotations(q)
@@ -441,6 +435,28 @@ def skeleton(
             if j.parent == parent:
                 origin[j.child] = origin[parent] + R[parent] @ np.asarray(j.origin)
                 pending.append(j.child)
+    return {b: (origin[b], R[b]) for b in model.bodies}
+
+
+def skeleton(
+    model: GeneratedModel, spec: Any, domain: str, q: Any, stance_foot: Any = (0.0, 0.0, 0.0)
+) -> tuple[dict[str, np.ndarray], list[tuple[np.ndarray, np.ndarray, int]]]:
+    """Body-frame origins and the segments of a stick figure at ``q`` (world, m).
+
+    The bodies' frames are :func:`body_frames`; segments join each joint to its
+    parent's origin and each named point to its body's origin, plus the base body from
+    its origin to twice its centre of mass (the top of a torso).
+
+    Returns:
+        ``(points, segments)``: world positions of the named points recomputed from the
+        chain, and ``(a, b, chain)`` segments with ``chain`` the index of the contact
+        whose leg the segment belongs to (``-1`` for the base body).
+    """
+    frames = body_frames(model, spec, domain, q, stance_foot)
+    origin = {b: o for b, (o, _) in frames.items()}
+    R = {b: r for b, (_, r) in frames.items()}
+    pts_by_name = {p.name: p for p in spec.points}
+    joint_of = {j.child: j for j in spec.joints}
 
     def chain(b: str) -> set[str]:
         out = {b}

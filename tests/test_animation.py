@@ -1,0 +1,315 @@
+"""Walk animations (synth.experiments.animation): the frames, and the page in Chromium.
+
+The frames are checked against the model's own functions; the page is loaded by headless
+Chromium (Debian's ``chromium``, installed by ``.ci/run``) from a file URL with the
+network off, driven over the DevTools protocol on a pipe: the scene must appear (robot
+pixels in its leg colour, unlike an empty page), the browser's animation must hold one
+key frame per sample, and seeking must show the pose of that time.
+"""
+
+from __future__ import annotations
+
+import base64
+import importlib
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from PIL import Image
+from scipy.spatial.transform import Rotation
+
+from modelgen.build import resolve_spec
+from synth.control.observer import MeasurementModel, high_gain_observer
+from synth.design.results import stored_design
+from synth.errors import InvalidInput
+from synth.experiments import Push, push_walk, velocity_error_walk
+from synth.experiments.animation import (
+    DISPLAY_FPS,
+    LEG_COLOURS,
+    WalkAnimation,
+    animate_steps,
+    animate_walk,
+    write_html,
+)
+from synth.gaits.orbit import load_orbit
+from synth.sim.hybrid import simulate
+
+#: Observer bandwidths (rad/s) of fivelink's walks, as in tests/test_experiments.py: the
+#: stable one, and one too slow for the 90 % velocity error (the walk falls in step 3).
+BANDWIDTH, SLOW_BANDWIDTH = 40.0, 8.0
+STEPS = 4
+#: The browser holds the poses as float32: 2^-24 relative, of positions up to a few m.
+FLOAT32_ATOL = 1e-5
+#: The trace's own state at its samples vs the frames that fall on them (interpolation
+#: at a sample returns it; the body frames repeat the model's points to round-off).
+TRACE_ATOL = 1e-9
+VIEW = (640, 480)
+#: A robot pixel: the first leg's colour, lit (red well above green and blue).
+MIN_ROBOT_PIXELS = 200
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Chromium runs on Linux only")
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    assert path, "chromium is missing: apt-get install -y chromium (.ci/run does this)"
+    return path
+
+
+class Browser:
+    """Headless Chromium driven over the DevTools protocol on a pipe (fds 3 and 4)."""
+
+    def __init__(self, width: int, height: int) -> None:
+        self.profile = tempfile.mkdtemp(prefix="hzd-chromium-")
+        commands_in, self._commands = os.pipe()
+        self._replies, replies_out = os.pipe()
+
+        def child() -> None:
+            a, b = os.dup(commands_in), os.dup(replies_out)
+            os.dup2(a, 3)
+            os.dup2(b, 4)
+
+        flags = [
+            "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--no-first-run", "--no-proxy-server", f"--user-data-dir={self.profile}",
+            f"--window-size={width},{height}", "--remote-debugging-pipe", "about:blank",
+        ]  # fmt: skip
+        self.proc = subprocess.Popen(
+            [_chromium(), *flags], preexec_fn=child, close_fds=False,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        os.close(commands_in)
+        os.close(replies_out)
+        self._buffer = b""
+        self._id = 0
+        self.events: list[dict[str, Any]] = []
+        pages = [t for t in self.call("Target.getTargets")["targetInfos"] if t["type"] == "page"]
+        attached = self.call("Target.attachToTarget", targetId=pages[0]["targetId"], flatten=True)
+        self.session = attached["sessionId"]
+        self.page(
+            "Emulation.setDeviceMetricsOverride",
+            width=width, height=height, deviceScaleFactor=1, mobile=False,
+        )  # fmt: skip
+
+    def call(self, method: str, session: str | None = None, **params: Any) -> Any:
+        self._id += 1
+        message: dict[str, Any] = {"id": self._id, "method": method, "params": params}
+        if session:
+            message["sessionId"] = session
+        os.write(self._commands, json.dumps(message).encode() + b"\0")
+        while True:
+            while b"\0" not in self._buffer:
+                chunk = os.read(self._replies, 1 << 20)
+                assert chunk, f"chromium closed the DevTools pipe during {method}"
+                self._buffer += chunk
+            raw, self._buffer = self._buffer.split(b"\0", 1)
+            reply = json.loads(raw)
+            if reply.get("id") == self._id:
+                assert "error" not in reply, f"{method}: {reply['error']}"
+                return reply["result"]
+            self.events.append(reply)
+
+    def page(self, method: str, **params: Any) -> Any:
+        return self.call(method, session=self.session, **params)
+
+    def evaluate(self, expression: str) -> Any:
+        reply = self.page(
+            "Runtime.evaluate", expression=expression, awaitPromise=True, returnByValue=True
+        )
+        assert "exceptionDetails" not in reply, reply["exceptionDetails"]
+        return reply["result"].get("value")
+
+    def open(self, path: Path, ready: str = "true") -> None:
+        """Load ``path`` offline and wait until the page is complete and ``ready`` holds."""
+        self.page("Network.enable")
+        self.page(
+            "Network.emulateNetworkConditions",
+            offline=True, latency=0, downloadThroughput=-1, uploadThroughput=-1,
+        )  # fmt: skip
+        self.page("Page.navigate", url=path.absolute().as_uri())
+        deadline = time.monotonic() + 60.0
+        while not self.evaluate(f"document.readyState === 'complete' && ({ready})"):
+            assert time.monotonic() < deadline, f"{path.name}: not loaded ({ready})"
+            time.sleep(0.05)
+
+    def screenshot(self) -> np.ndarray:
+        self.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        data = self.page("Page.captureScreenshot", format="png")["data"]
+        return np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB"))
+
+    def seek(self, t: float) -> None:
+        """Pause and move meshcat's animation to clip time ``t`` (s)."""
+        self.evaluate(f"viewer.animator.pause(); viewer.animator.seek({t!r});")
+
+    def requested_urls(self) -> list[str]:
+        return [
+            e["params"]["request"]["url"]
+            for e in self.events
+            if e.get("method") == "Network.requestWillBeSent"
+        ]
+
+    def close(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+        shutil.rmtree(self.profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Browser]:
+    b = Browser(*VIEW)
+    yield b
+    b.close()
+
+
+@pytest.fixture(scope="module")
+def fivelink() -> dict[str, Any]:
+    model = importlib.import_module("generated.fivelink").model
+    orbit = load_orbit(model)
+    measurement = MeasurementModel(model.bodies, ("pitch",))
+    q0 = orbit.x0[: model.n_q]
+    observer = high_gain_observer(orbit.controller, measurement, q0, BANDWIDTH)
+    push = Push(force=(0.0, 10.0, 0.0), step=2)
+    return {
+        "model": model,
+        "spec": resolve_spec("fivelink"),
+        "orbit": orbit,
+        "walk": push_walk(model, observer, orbit, steps=STEPS, push=push),
+        "slow": high_gain_observer(orbit.controller, measurement, q0, SLOW_BANDWIDTH),
+    }
+
+
+@pytest.fixture(scope="module")
+def biped3d() -> dict[str, Any]:
+    model = importlib.import_module("generated.biped3d").model
+    orbit = load_orbit(model)
+    _, observer, _ = stored_design(orbit)
+    assert observer is not None
+    return {
+        "model": model,
+        "spec": resolve_spec("biped3d"),
+        "walk": push_walk(model, observer, orbit, steps=STEPS, push=Push(step=2)),
+    }
+
+
+def _points(anim: WalkAnimation, spec: Any, frame: int) -> dict[str, np.ndarray]:
+    """World positions of the named points from the animation's body poses."""
+    out = {}
+    for p in spec.points:
+        b = anim.bodies.index(p.body)
+        R = Rotation.from_quat(anim.quaternions[frame, b]).as_matrix()
+        out[p.name] = anim.positions[frame, b] + R @ np.asarray(p.position)
+    return out
+
+
+# ---------------------------------------------------------------------- the frames
+def test_frames_sample_the_walk_at_the_display_rate(fivelink: dict[str, Any]) -> None:
+    model, spec, res = fivelink["model"], fivelink["spec"], fivelink["walk"]
+    anim = animate_walk(model, spec, res)
+    trace = res.trace
+    end = trace.t[-1]
+    grid = np.arange(int(np.floor(end * DISPLAY_FPS)) + 1) / DISPLAY_FPS
+    expected = grid if end - grid[-1] < 1e-9 else np.append(grid, end)
+    assert_allclose(anim.t, expected, rtol=0, atol=1e-12)
+    assert anim.positions.shape == (anim.frames, len(anim.bodies), 3)
+    assert anim.duration == pytest.approx(end)
+    # the first and last frames are trace samples: the model's points and the COM there
+    for frame, sample in ((0, 0), (anim.frames - 1, trace.t.size - 1)):
+        k = int(trace.step[sample])
+        ref = model.points(trace.domain[k], trace.x[sample, : model.n_q])
+        got = _points(anim, spec, frame)
+        for name in model.points_names:
+            assert_allclose(got[name], ref[name] + trace.feet[k], rtol=0, atol=TRACE_ATOL)
+        assert_allclose(anim.com[frame], trace.com[sample], rtol=0, atol=TRACE_ATOL)
+
+
+def test_steps_animate_their_dense_trajectories(fivelink: dict[str, Any]) -> None:
+    """From simulated steps: every frame is the model at the trajectory's state."""
+    model, spec, orbit = fivelink["model"], fivelink["spec"], fivelink["orbit"]
+    sim = simulate(model, orbit.controller, orbit.domain, orbit.x0, steps=2)
+    anim = animate_steps(model, spec, sim.steps, fps=60.0)
+    assert anim.t[-1] == pytest.approx(sim.t)
+    foot = np.zeros(3)
+    for rec in sim.steps:
+        frames = np.flatnonzero((anim.t >= rec.t_start) & (anim.t < rec.t_impact))
+        for f in frames[:: max(1, frames.size // 5)]:
+            ref = model.points(rec.domain, rec.trajectory(anim.t[f])[: model.n_q])
+            got = _points(anim, spec, f)
+            for name in model.points_names:
+                assert_allclose(got[name], ref[name] + foot, rtol=0, atol=TRACE_ATOL)
+        d = spec.domain(rec.domain)
+        pts = model.points(rec.domain, rec.x_minus[: model.n_q])
+        foot = foot + pts[d.swing] - pts[d.stance]
+
+
+def test_fall_and_push_are_named(fivelink: dict[str, Any], tmp_path: Path) -> None:
+    f = fivelink
+    fell = velocity_error_walk(f["model"], f["slow"], f["orbit"], steps=STEPS)
+    assert fell.failure is not None
+    page = write_html(animate_walk(f["model"], f["spec"], fell), tmp_path / "fell.html")
+    text = page.read_text()
+    assert f"fell in step {fell.failure.step}: {fell.failure.error}" in text
+    pushed = animate_walk(f["model"], f["spec"], f["walk"])
+    assert pushed.push is not None and "push 10 N at com in step 2" in pushed.caption[1]
+    with pytest.raises(InvalidInput, match="fps"):
+        animate_walk(f["model"], f["spec"], f["walk"], fps=0.0)
+
+
+# ---------------------------------------------------------------------- in the browser
+def _robot_pixels(image: np.ndarray) -> int:
+    """Pixels of the first leg's colour (red, lit or shaded)."""
+    r, g, b = (image[..., i].astype(int) for i in range(3))
+    assert LEG_COLOURS[0] == 0xD62728  # the test's notion of "red"
+    return int(np.count_nonzero((r > 110) & (r > 2 * g) & (r > 2 * b)))
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def test_page_shows_the_walk(
+    name: str, request: pytest.FixtureRequest, browser: Browser, tmp_path: Path
+) -> None:
+    walked = request.getfixturevalue(name)
+    anim = animate_walk(walked["model"], walked["spec"], walked["walk"], friction=0.6)
+    page = write_html(anim, tmp_path / f"walk_{name}.html")
+    empty = tmp_path / "empty.html"
+    empty.write_text("<!DOCTYPE html><html><body></body></html>")
+    browser.open(empty)
+    blank = browser.screenshot()
+
+    browser.open(page, "typeof viewer !== 'undefined' && viewer.animator.actions.length > 0")
+    assert all(u.startswith(("file:", "data:", "about:")) for u in browser.requested_urls())
+    counts = browser.evaluate(
+        "viewer.animator.actions.map(a => a._clip.tracks.map(t => [t.name, t.times.length]))"
+    )
+    poses = [n for clip in counts for t, n in clip if t in (".position", ".quaternion")]
+    assert len(poses) >= 2 * len(anim.bodies)
+    assert set(poses) == {anim.frames}, counts
+    duration = browser.evaluate("viewer.animator.duration")
+    assert duration == pytest.approx(anim.duration, abs=FLOAT32_ATOL)
+
+    base = anim.bodies.index(walked["spec"].base_body)
+    shots = []
+    for frame in (anim.frames // 3, 2 * anim.frames // 3):
+        browser.seek(float(anim.t[frame] - anim.t[0]))
+        shots.append(browser.screenshot())
+        where = browser.evaluate(
+            "(() => { const p = viewer.scene_tree.find(['meshcat', 'walk', 'robot', "
+            f"'{anim.bodies[base]}']).object.position; return [p.x, p.y, p.z]; }})()"
+        )
+        assert_allclose(where, anim.positions[frame, base], rtol=0, atol=FLOAT32_ATOL)
+    first, second = shots
+    assert first.shape == blank.shape == (VIEW[1], VIEW[0], 3)
+    assert np.count_nonzero(np.any(first != blank, axis=-1)) > first.size // 6
+    assert _robot_pixels(blank) == 0
+    assert _robot_pixels(first) > MIN_ROBOT_PIXELS and _robot_pixels(second) > MIN_ROBOT_PIXELS
+    assert np.count_nonzero(np.any(first != second, axis=-1)) > MIN_ROBOT_PIXELS
