@@ -246,7 +246,8 @@ def test_orbit_without_gait(
 # ---------------------------------------------------------------------- synth run
 #: The keys result.json documents (synth/experiments/pipeline.py).
 RUN_KEYS = {"model", "lineage", "stages", "controller", "observer", "figures", "experiments",
-            "spectra", "source", "robustness", "paper", "settings", "figures_skipped"}  # fmt: skip
+            "spectra", "source", "robustness", "paper", "settings", "figures_skipped",
+            "animations", "animations_skipped"}  # fmt: skip
 #: Every experiment record holds at least these.
 EXPERIMENT_KEYS = {"survived", "steps", "final_distance", "final_estimation_error", "failure",
                    "physical"}  # fmt: skip
@@ -266,7 +267,9 @@ def test_run_on_the_walker(
     record = json.loads(stdout)
     assert RUN_KEYS <= set(record)
     stages = record["stages"]
-    for stage in ("model", "gait", "orbit", "spectra", "design", "experiments", "figures"):
+    stage_names = ("model", "gait", "orbit", "spectra", "design", "experiments", "figures",
+                   "animations")  # fmt: skip
+    for stage in stage_names:
         assert stage in stages and stages[stage]["seconds"] >= 0, stage
         assert f"  {stage}" in err  # one progress line per stage
     assert stages["gait"]["cached"] and stages["orbit"]["cached"]  # the fixture's files
@@ -291,6 +294,16 @@ def test_run_on_the_walker(
     for name in record["figures"].values():
         assert (out / name).is_file()
     assert set(record["figures"]) | set(record["figures_skipped"]) >= {"fig2_phase", "fig3_phase"}
+    # an animation of every walk that completed a step, linked from the report
+    pages = record["animations"]
+    assert set(pages) | set(record["animations_skipped"]) == set(record["experiments"])
+    for name, exp in record["experiments"].items():
+        assert (name in pages) == (exp["steps"] >= 1), name
+    for name, page in pages.items():
+        assert page == f"walk_{name}.html" and f"]({page})" in report
+        assert "<script>" in (out / page).read_text()
+    for name, why in record["animations_skipped"].items():
+        assert f"- {name}: none ({why})" in report
 
 
 def test_run_reads_the_stored_robustness_measurement(
@@ -317,6 +330,10 @@ def test_run_reads_the_stored_robustness_measurement(
             code, stdout, err = _run(argv, capsys)
             assert code == 0, err
             seen[case] = json.loads(stdout)["robustness"]
+            if case == "ours":  # --no-figures: neither figures nor animations
+                record = json.loads(stdout)
+                assert record["animations"] == {} and "animations" not in record["stages"]
+                assert not list((root / "with_robustness").glob("*.html"))
     finally:
         stored.unlink()
     expected = measurement("threelink", ours).to_json()

@@ -33,6 +33,7 @@ import base64
 import functools
 import html
 import math
+import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -323,17 +324,23 @@ def animate_steps(
     fps: float = DISPLAY_FPS,
     friction: float | None = None,
     contact: bool = False,
+    push: Push | None = None,
+    window: tuple[float, float] | None = None,
+    failure: Failure | None = None,
 ) -> WalkAnimation:
     """The animation of simulated steps (:func:`synth.sim.hybrid.simulate`'s ``steps``).
 
     The plant's states are the first ``n_x`` of each record's trajectory (an observer
-    loop's estimates follow them). Arguments as :func:`animate_walk`; ``name`` titles it.
+    loop's estimates follow them). Arguments as :func:`animate_walk`; ``name`` titles it,
+    ``push`` is drawn during its actual ``window`` (s), and ``failure`` (the step after
+    the last record) is named.
     """
     motion = _motion_of_steps(model, steps, _check_fps(model, fps))
     lines = [f"{name}: {len(steps)} steps"]
     return _animation(
-        model, spec, motion, lines, None, None, None, fps=fps, friction=friction, contact=contact
-    )
+        model, spec, motion, lines, push, window, failure,
+        fps=fps, friction=friction, contact=contact,
+    )  # fmt: skip
 
 
 def write_html(animation: WalkAnimation, path: str | Path) -> Path:
@@ -546,7 +553,36 @@ def _commands(anim: WalkAnimation) -> list[dict[str, Any]]:
             "options": {"play": True, "repetitions": 1},
         }
     )
-    return cmds
+    return _numbered_uuids(cmds)
+
+
+def _numbered_uuids(cmds: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The commands with meshcat's time-based object ids replaced by numbered ones.
+
+    meshcat names every geometry, material and object by ``uuid1`` (clock and host); the
+    viewer only needs them unique within the scene, so the same walk gives the same page.
+    """
+    ids: dict[str, str] = {}
+
+    def collect(value: Any) -> None:
+        if isinstance(value, dict):
+            if isinstance(value.get("uuid"), str):
+                ids.setdefault(value["uuid"], str(uuid.UUID(int=len(ids) + 1)))
+            for v in value.values():
+                collect(v)
+        elif isinstance(value, list):
+            for v in value:
+                collect(v)
+
+    def renamed(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: renamed(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [renamed(v) for v in value]
+        return ids.get(value, value) if isinstance(value, str) else value
+
+    collect(cmds)
+    return [renamed(c) for c in cmds]
 
 
 def _ground(anim: WalkAnimation) -> list[dict[str, Any]]:

@@ -17,7 +17,9 @@ Stages, in order, each timed and reported by one progress line (cached stages sa
    with ``robustness`` it is measured now and stored as ``synth robustness`` stores it
    (:func:`synth.experiments.stages.store_robustness`, on a dask ``LocalCluster`` or
    the running ``scheduler``), its figures copied into the output folder;
-7. ``figures`` and ``report``: PNG figures, ``result.json`` and ``report.md``
+7. ``figures``, ``animations`` and ``report``: PNG figures, one self-contained HTML
+   animation ``walk_<experiment>.html`` of every walk that completed a step
+   (:mod:`synth.experiments.animation`), ``result.json`` and ``report.md``
    (:mod:`synth.experiments.run_record`).
 
 The output folder is written as a sibling temporary folder and renamed into place at the
@@ -62,7 +64,12 @@ from synth.gaits.closed_loop import FRICTION
 __all__ = [
     "PAPER",
     "SEED_OBSERVER_BANDWIDTH",
+    "RunLoop",
     "RunSettings",
+    "animation_file",
+    "experiment_plans",
+    "observers_without_yaw",
+    "run_loop",
     "run_paper",
 ]
 
@@ -93,7 +100,7 @@ class RunSettings:
             as the model's design settings (as ``synth design``).
         yaw_measurements: With ``redesign``: the observer with the IMU yaw angles;
             ``None``: as the model's design settings.
-        figures: Draw the figures.
+        figures: Draw the figures and write the walks' animations.
         robustness: Measure robustness now and store it
             (:func:`synth.experiments.stages.store_robustness`, default settings with
             ``mu``) instead of reading the stored measurement.
@@ -131,17 +138,14 @@ def _design(
     progress: Progress | None,
 ) -> tuple[dict[str, Any], bool]:  # fmt: skip
     """The controller and observer of the run, and their record (re-verified)."""
-    from synth.design.results import design_path, stored_design, stored_event
-
     result, cached = ensure_design(
         model, orbit, spec, force=settings.redesign, modulo_yaw=settings.modulo_yaw,
         yaw_measurements=settings.yaw_measurements, progress=progress,
     )  # fmt: skip
-    path = design_path(model)
-    controller, observer, source = stored_design(orbit, path if path.is_file() else None)
-    layer = stored_event(orbit, path) if path.is_file() else None
+    run = run_loop(model, orbit)
+    layer = run.layer
     record: dict[str, Any] = {
-        "source": source,
+        "source": run.source,
         "controller": None,
         "observer": None,
         "event": None if layer is None else layer.summary(),
@@ -158,17 +162,10 @@ def _design(
             method = part.method.upper()
             summary["made_by"] = f"screening + {method}" if "screening" in part.notes else method
             record[kind] = summary
-    if observer is None:
-        measurement = _seed_measurement(model, orbit)
-        observer = high_gain_observer(
-            controller, measurement, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH
-        )
-        record["observer_source"] = (
-            f"{SEED_OBSERVER_BANDWIDTH:g} rad/s high-gain seed on "
-            f"{','.join(measurement.bodies)} (the design holds no observer)"
-        )
-    record["modulo_yaw_observers"], without_yaw = _observers_without_yaw(
-        model, orbit, controller, spec, settings, progress
+    if run.observer_source is not None:
+        record["observer_source"] = run.observer_source
+    record["modulo_yaw_observers"], without_yaw = observers_without_yaw(
+        model, orbit, run.controller, spec, redesign=settings.redesign, progress=progress
     )
     used: dict[str, bool | None] = {"modulo_yaw": None, "yaw_measurements": None}
     if settings.redesign and result is not None:
@@ -176,18 +173,66 @@ def _design(
         used["yaw_measurements"] = result.options["observer"]["yaw_measurements"]
     loop = {
         "record": record,
-        "controller": controller,
-        "observer": observer,
-        "update": None if layer is None else layer.update,
+        "controller": run.controller,
+        "observer": run.observer,
+        "update": run.update,
         "used": used,
         "without_yaw": without_yaw,
     }
     return loop, cached
 
 
-def _observers_without_yaw(
-    model: GeneratedModel, orbit: Any, controller: Any, spec: Path | None,
-    settings: RunSettings, progress: Progress | None,
+@dataclass(frozen=True, eq=False)
+class RunLoop:
+    """The closed loop ``synth run`` walks: the stored design on the orbit.
+
+    Attributes:
+        controller: The design's controller (xi0 without a design).
+        observer: The design's observer, else a high-gain seed on the controller.
+        layer: The design's stride-level layer, or ``None``.
+        source: Where the controller and observer came from (one line).
+        observer_source: The seed observer used when the design holds none, or ``None``.
+    """
+
+    controller: Any
+    observer: Observer
+    layer: Any
+    source: str
+    observer_source: str | None
+
+    @property
+    def update(self) -> EventUpdate | None:
+        """The stride-level layer's law, or ``None``."""
+        return None if self.layer is None else self.layer.update
+
+
+def run_loop(model: GeneratedModel, orbit: Any) -> RunLoop:
+    """The stored design's loop on ``orbit``, as the ``experiments`` stage walks it.
+
+    Raises:
+        DesignFileError: The stored design is stale or malformed.
+    """
+    from synth.design.results import design_path, stored_design, stored_event
+
+    path = design_path(model)
+    controller, observer, source = stored_design(orbit, path if path.is_file() else None)
+    layer = stored_event(orbit, path) if path.is_file() else None
+    seeded = None
+    if observer is None:
+        measurement = _seed_measurement(model, orbit)
+        observer = high_gain_observer(
+            controller, measurement, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH
+        )
+        seeded = (
+            f"{SEED_OBSERVER_BANDWIDTH:g} rad/s high-gain seed on "
+            f"{','.join(measurement.bodies)} (the design holds no observer)"
+        )
+    return RunLoop(controller, observer, layer, source, seeded)
+
+
+def observers_without_yaw(
+    model: GeneratedModel, orbit: Any, controller: Any, spec: Path | None, *,
+    redesign: bool = False, progress: Progress | None = None,
 ) -> tuple[dict[str, Any], dict[str, Observer]]:  # fmt: skip
     """The design's observers without the IMU yaw angles, for figs. 4-5 (3D models only).
 
@@ -205,7 +250,7 @@ def _observers_without_yaw(
     observers: dict[str, Observer] = {}
     for name in MODULO_YAW_SETS:
         part, cached = ensure_modulo_yaw_observer(
-            model, orbit, name, spec, force=settings.redesign, progress=progress
+            model, orbit, name, spec, force=redesign, progress=progress
         )
         observers[name] = modulo_yaw_observer_from_result(part, orbit, controller)
         records[name] = {**part.summary(), "measurement": part.measurement, "cached": cached}
@@ -248,50 +293,70 @@ def _reverify(part: Any, orbit: Any, lin: Any) -> dict[str, Any]:
     return out
 
 
-def _experiments(
+def experiment_plans(
     model: GeneratedModel, orbit: Any, observer: Observer, settings: RunSettings,
     update: EventUpdate | None = None, without_yaw: Mapping[str, Observer] | None = None,
-) -> tuple[dict[str, WalkResult], bool]:  # fmt: skip
-    """The walks of the run, by name.
+) -> dict[str, Callable[[], WalkResult]]:  # fmt: skip
+    """The walks of the run, by name, each to be walked when called.
 
     With the stride-level layer (``update``) the fig. 2 and 3 walks run with it and
     again without it (``*_continuous``), their distances in the layer's metric (full
     state unless it is modulo yaw). Each observer designed without the IMU yaw angles
     (``without_yaw``, by measurement set: ``no_yaw``, ``no_yaw_gyro``) walks the fig. 2
-    start in the continuous loop, its record naming its measurement set.
+    start in the continuous loop, its record naming its measurement set. ``synth
+    animate --experiment`` walks one of them.
     """
     modulo_yaw = True if update is None else update.modulo_yaw
-    walk_settings = WalkSettings(mu=settings.mu, modulo_yaw=modulo_yaw)
+    layered = WalkSettings(mu=settings.mu, modulo_yaw=modulo_yaw)
+    plain = WalkSettings(mu=settings.mu)
     n = settings.steps
-    out = {
-        "velocity_error": velocity_error_walk(
-            model, observer, orbit, steps=n, settings=walk_settings, update=update
+    out: dict[str, Callable[[], WalkResult]] = {
+        "velocity_error": lambda: velocity_error_walk(
+            model, observer, orbit, steps=n, settings=layered, update=update
         ),
-        "push": push_walk(model, observer, orbit, steps=n, settings=walk_settings, update=update),
+        "push": lambda: push_walk(model, observer, orbit, steps=n, settings=layered, update=update),
     }
     if update is not None:
-        out["velocity_error_continuous"] = velocity_error_walk(
-            model, observer, orbit, steps=n, settings=walk_settings,
+        out["velocity_error_continuous"] = lambda: velocity_error_walk(
+            model, observer, orbit, steps=n, settings=layered,
             name="velocity_error_continuous",
         )  # fmt: skip
-        out["push_continuous"] = push_walk(
-            model, observer, orbit, steps=n, settings=walk_settings, name="push_continuous"
+        out["push_continuous"] = lambda: push_walk(
+            model, observer, orbit, steps=n, settings=layered, name="push_continuous"
         )
-    walk_settings = WalkSettings(mu=settings.mu)
-    for name, designed in (without_yaw or {}).items():  # figs. 4-5: each measurement set
-        res = velocity_error_walk(
-            model, designed, orbit, steps=n, name=name, settings=walk_settings
+
+    def measured_without_yaw(name: str, designed: Observer) -> Callable[[], WalkResult]:
+        def walk() -> WalkResult:  # figs. 4-5: one measurement set
+            res = velocity_error_walk(model, designed, orbit, steps=n, name=name, settings=plain)
+            m = designed.measurement
+            measurement = {"bodies": list(m.bodies), "components": list(m.components)}
+            return replace(res, metrics={**res.metrics, "measurement": measurement})
+
+        return walk
+
+    for name, designed in (without_yaw or {}).items():
+        out[name] = measured_without_yaw(name, designed)
+
+    def initial_controller() -> WalkResult:
+        initial = high_gain_observer(
+            orbit.controller, observer.measurement, orbit.x0[: model.n_q],
+            SEED_OBSERVER_BANDWIDTH,
+        )  # fmt: skip
+        return velocity_error_walk(
+            model, initial, orbit, steps=n, name="initial_controller", settings=plain
         )
-        measured = designed.measurement
-        measurement = {"bodies": list(measured.bodies), "components": list(measured.components)}
-        out[name] = replace(res, metrics={**res.metrics, "measurement": measurement})
-    initial = high_gain_observer(
-        orbit.controller, observer.measurement, orbit.x0[: model.n_q], SEED_OBSERVER_BANDWIDTH
-    )
-    out["initial_controller"] = velocity_error_walk(
-        model, initial, orbit, steps=n, name="initial_controller", settings=walk_settings
-    )
-    return out, False
+
+    out["initial_controller"] = initial_controller
+    return out
+
+
+def _experiments(
+    model: GeneratedModel, orbit: Any, observer: Observer, settings: RunSettings,
+    update: EventUpdate | None = None, without_yaw: Mapping[str, Observer] | None = None,
+) -> tuple[dict[str, WalkResult], bool]:  # fmt: skip
+    """The walks of the run (:func:`experiment_plans`), by name."""
+    plans = experiment_plans(model, orbit, observer, settings, update, without_yaw)
+    return {name: walk() for name, walk in plans.items()}, False
 
 
 _ROBUSTNESS_KEYS = ("basin", "survival", "push_tolerance", "paper_push", "settings", "source")
@@ -420,6 +485,35 @@ def _figures(
     return {"paths": paths, "skipped": skipped}, False
 
 
+def _animations(
+    model: GeneratedModel, spec: Path | None, walks: Mapping[str, WalkResult], out: Path,
+    mu: float,
+) -> tuple[dict[str, Any], bool]:  # fmt: skip
+    """``walk_<experiment>.html`` of every walk that completed a step (friction cone ``mu``).
+
+    A walk that fell shows its last recorded state and names its failure; one that fell
+    in its first step has nothing to show and is listed as skipped.
+    """
+    from modelgen.build import resolve_spec
+    from synth.experiments.animation import animate_walk, write_html
+
+    robot = resolve_spec(str(spec) if spec is not None else model.name)
+    paths: dict[str, str] = {}
+    skipped: dict[str, str] = {}
+    for name, res in walks.items():
+        if res.trace is None or not res.trace.domain:
+            skipped[name] = f"walk {name} fell before completing a step"
+            continue
+        anim = animate_walk(model, robot, res, friction=mu)
+        paths[name] = write_html(anim, out / animation_file(name)).name
+    return {"paths": paths, "skipped": skipped}, False
+
+
+def animation_file(experiment: str) -> str:
+    """File name of an experiment's animation in the run's folder."""
+    return f"walk_{experiment}.html"
+
+
 def _experiment_record(res: WalkResult) -> dict[str, Any]:
     record = res.to_json()
     for key in ("distance_per_step", "estimation_error_per_step"):
@@ -474,8 +568,12 @@ def run_paper(
         else:
             robustness = stages.run("robustness", lambda: _robustness(model, lineage))
         figures: dict[str, Any] = {"paths": {}, "skipped": {}}
+        animations: dict[str, Any] = {"paths": {}, "skipped": {}}
         if settings.figures:
             figures = stages.run("figures", lambda: _figures(model, spec, walks, partial))
+            animations = stages.run(
+                "animations", lambda: _animations(model, spec, walks, partial, settings.mu)
+            )
         record = RunRecord(
             model=model.name,
             lineage=lineage,
@@ -491,6 +589,8 @@ def run_paper(
             robustness=robustness,
             figures=figures["paths"],
             figures_skipped=figures["skipped"],
+            animations=animations["paths"],
+            animations_skipped=animations["skipped"],
             paper=dict(PAPER),
             stages=_stage_times(stages),
         )

@@ -146,6 +146,8 @@ class RunRecord:
             design), or ``None`` when none is stored.
         figures: File names of the figures drawn, by figure.
         figures_skipped: Why each figure not drawn was skipped.
+        animations: File names of the walks' HTML animations, by experiment.
+        animations_skipped: Why each walk without an animation has none.
         paper: The paper's numbers the report compares with.
         stages: Time of each stage, in the order they ran.
     """
@@ -167,6 +169,8 @@ class RunRecord:
     robustness: dict[str, Any] | None
     figures: dict[str, str]
     figures_skipped: dict[str, str]
+    animations: dict[str, str] = field(default_factory=dict)
+    animations_skipped: dict[str, str] = field(default_factory=dict)
     paper: dict[str, Any]
     stages: dict[str, StageTime]
 
@@ -302,4 +306,34 @@ def report(record: RunRecord) -> str:
         lines += [f"![{name}]({path})" for name, path in record.figures.items()]
         lines += [f"- {name}: not drawn ({why})" for name, why in record.figures_skipped.items()]
         lines.append("")
+    if record.animations or record.animations_skipped:
+        lines += ["## Animations", "",
+                  "Each walk as a self-contained 3D page (open it in a browser, offline): "
+                  "play, pause and a time slider, at real time.", ""]  # fmt: skip
+        for name, path in record.animations.items():
+            lines.append(f"- [{name}]({path}){_fig6(record, name)}")
+        lines += [f"- {name}: none ({why})" for name, why in record.animations_skipped.items()]
+        lines.append("")
     return "\n".join(lines)
+
+
+def _fig6(record: RunRecord, experiment: str) -> str:
+    """What of the paper's fig. 6 (the 90 % velocity-error walk) an animation shows.
+
+    With a stride-level layer the run walks fig. 6 twice: with the layer (its metric,
+    full state unless it is modulo yaw) and with the paper's continuous loop alone
+    (``velocity_error_continuous``, modulo yaw unless the controller holds yaw).
+    """
+    layer, ctl = record.event, record.controller
+    if experiment == "velocity_error" and layer is None:
+        return ": the paper's fig. 6 as an animation"
+    if experiment == "velocity_error" and layer is not None:
+        metric = "modulo yaw" if layer["modulo_yaw"] else "full state"
+        return f": the paper's fig. 6 as an animation, {metric} (with the stride-level layer)"
+    if experiment == "velocity_error_continuous":
+        metric = "modulo yaw" if ctl is None or ctl.get("modulo_yaw", True) else "full state"
+        return (
+            f": the paper's fig. 6 as an animation, {metric} (the continuous loop, "
+            "without the stride-level layer)"
+        )
+    return ""
