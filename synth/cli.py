@@ -17,6 +17,11 @@ Usage::
     synth run    MODEL|SPEC [--out DIR] [--steps N] [--mu MU] [--redesign]
                  [--[no-]modulo-yaw] [--[no-]yaw-measurements] [--no-figures]
                  [--robustness [--scheduler ADDRESS]] [--json]
+    synth animate MODEL|SPEC [-o FILE] [--steps N] [--mu MU] [--fps F] [--out DIR] [--json]
+                 [--experiment NAME [--results DIR]
+                  | --robustness-run RUN [--robustness-file FILE]
+                  | [--velocity-error E] [--push FX,FY,FZ [--step K] [--onset F]
+                    [--duration F]] [--no-stride-layer]]
 
 ``MODEL`` is a built-in name (``compass``, ``fivelink``, ``biped3d``: the installed
 package ``generated.<name>``); ``SPEC`` is the path of a robot TOML, built with
@@ -35,6 +40,11 @@ command that refreshes it. Options are looked up in one order for models and spe
 ``--modulo-yaw`` and ``--yaw-measurements`` replace the design settings' values only
 when given. The files go where :mod:`modelgen.locations` says: beside the model's
 sources in a source tree, into the user data folder for an installed package.
+
+``synth animate`` writes one self-contained HTML page (:mod:`synth.experiments.animation`)
+of a walk of the stored design: an experiment of ``synth run`` (default
+``velocity_error``), a fresh walk from a perturbation, or a run of the stored robustness
+measurement, falls included (:mod:`synth.experiments.replays`).
 
 Progress lines (one per stage, with seconds) go to stderr; ``--json`` prints one JSON
 object on stdout. Bad input (unknown model, malformed spec or options, a gait that does
@@ -702,6 +712,190 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- animate
+def _force(text: str) -> tuple[float, float, float]:
+    """An argparse type: ``FX,FY,FZ``, three finite numbers (N, world frame)."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"need FX,FY,FZ (three numbers, N), got {text!r}")
+    return values
+
+
+def _fraction(text: str) -> float:
+    """An argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _configure_animate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", help="built-in model name or path to a robot .toml")
+    p.add_argument(
+        "-o", "--output", help="HTML file to write (default: ./walk_<model>_<walk>.html)"
+    )
+    p.add_argument("--steps", type=_positive(int), help="steps of the walk (default 100)")
+    p.add_argument("--mu", type=_positive(float), help="friction coefficient (default 0.6)")
+    p.add_argument(
+        "--fps", type=_positive(float), help="frames per second of simulated time (default 30)"
+    )
+    source = p.add_argument_group("the walk (default: --experiment velocity_error)")
+    source.add_argument("--experiment", help="an experiment of synth run, walked again")
+    source.add_argument(
+        "--results", help="with --experiment: a synth run folder (its steps, mu and files)"
+    )
+    source.add_argument(
+        "--robustness-run",
+        metavar="RUN",
+        help="a run of the robustness measurement: GROUP:INDEX (basin:12, push_map:3, "
+        "paper_push) or its index over all runs",
+    )
+    source.add_argument(
+        "--robustness-file", help="with --robustness-run: robustness.json (default: stored)"
+    )
+    source.add_argument(
+        "--velocity-error",
+        type=_fraction,
+        help="fresh walk: every velocity estimate off by this fraction (paper: 0.9)",
+    )
+    source.add_argument(
+        "--push", type=_force, metavar="FX,FY,FZ", help="fresh walk: a push on the COM, N"
+    )
+    source.add_argument("--step", type=_positive(int), help="with --push: the pushed step (5)")
+    source.add_argument(
+        "--onset", type=_fraction, help="with --push: window start, fraction of the step (0.4)"
+    )
+    source.add_argument(
+        "--duration", type=_positive(float), help="with --push: window, fraction of the step (0.2)"
+    )
+    source.add_argument(
+        "--no-stride-layer",
+        action="store_true",
+        help="fresh walk: without the design's stride-level layer",
+    )
+    p.add_argument("--out", help="folder holding <name>/ (default: ./build for a spec)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _animate_source(args: argparse.Namespace) -> str:
+    """Which walk the options ask for: ``experiment``, ``robustness`` or ``fresh``."""
+    fresh = [f"--{k.replace('_', '-')}" for k in ("velocity_error", "push", "step", "onset",
+             "duration") if getattr(args, k) is not None]  # fmt: skip
+    fresh += ["--no-stride-layer"] if args.no_stride_layer else []
+    chosen = [
+        name
+        for name, given in (
+            ("--experiment", args.experiment is not None or args.results is not None),
+            ("--robustness-run", args.robustness_run is not None),
+            (" ".join(fresh), bool(fresh)),
+        )
+        if given
+    ]
+    if len(chosen) > 1:
+        raise CliError(f"{' and '.join(chosen)}: choose one walk to animate")
+    if args.results is not None and args.experiment is None:
+        args.experiment = "velocity_error"
+    if args.robustness_file is not None and args.robustness_run is None:
+        raise CliError("--robustness-file: only with --robustness-run")
+    if not args.push and any(getattr(args, k) is not None for k in ("step", "onset", "duration")):
+        raise CliError("--step, --onset, --duration: only with --push")
+    if args.robustness_run is not None:
+        if args.steps is not None or args.mu is not None:
+            raise CliError("--steps, --mu: a robustness run walks with its measurement's")
+        return "robustness"
+    return "fresh" if fresh else "experiment"
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from modelgen.build import resolve_spec
+    from synth.experiments import replays
+    from synth.experiments.animation import DISPLAY_FPS, write_html
+    from synth.experiments.paper import PAPER_STEPS
+    from synth.experiments.walks import Push
+    from synth.gaits.closed_loop import FRICTION
+    from synth.gaits.orbit import load_orbit
+
+    kind = _animate_source(args)
+    for flag in ("results", "robustness_file"):
+        given = getattr(args, flag)
+        if given is not None and not Path(given).exists():
+            raise CliError(f"{Path(given).absolute()}: does not exist")
+    stages = _stages()
+    target = _actuated_with(args, stages, "orbit", "no closed loop to animate")
+    model = target.model
+    spec = resolve_spec(str(target.spec) if target.spec is not None else model.name)
+    orbit = stages.timed("orbit", lambda: load_orbit(model))
+    fps = args.fps or DISPLAY_FPS
+    steps = args.steps
+    if kind == "experiment":
+        label = args.experiment or "velocity_error"
+        results = None if args.results is None else Path(args.results)
+
+        def animate() -> Any:
+            return replays.experiment_animation(
+                model, spec, orbit, label, results=results, steps=steps, mu=args.mu, fps=fps
+            )
+    elif kind == "robustness":
+        label = "robustness_" + args.robustness_run.replace(":", "_")
+        file = None if args.robustness_file is None else Path(args.robustness_file)
+
+        def animate() -> Any:
+            return replays.robustness_animation(
+                model, spec, orbit, args.robustness_run, path=file, fps=fps
+            )
+    else:
+        push = None
+        if args.push is not None:
+            window = {k: getattr(args, k) for k in ("step", "onset", "duration")}
+            push = Push(force=args.push, **{k: v for k, v in window.items() if v is not None})
+        label = "push" if push is not None else "walk"
+
+        def animate() -> Any:
+            return replays.perturbed_animation(
+                model, spec, orbit, steps=steps or PAPER_STEPS,
+                velocity_error=args.velocity_error or 0.0, push=push, mu=args.mu or FRICTION,
+                stride_layer=not args.no_stride_layer, fps=fps,
+            )  # fmt: skip
+
+    anim = stages.timed("walk", animate)
+    out = Path(args.output) if args.output else Path(f"walk_{model.name}_{label}.html")
+    path = stages.timed("page", lambda: write_html(anim, out))
+    size = path.stat().st_size
+    summary = {
+        "command": "animate",
+        "model": model.name,
+        "walk": anim.caption[0],
+        "caption": list(anim.caption),
+        "failure": None if anim.failure is None else anim.failure.to_json(),
+        "frames": anim.frames,
+        "duration": anim.duration,
+        "fps": anim.fps,
+        "bytes": size,
+        "file": str(path.absolute()),
+        "seconds": {**stages.seconds, "total": stages.total},
+    }
+    fate = "" if anim.failure is None else (
+        f"; fell in step {anim.failure.step} ({anim.failure.error})")  # fmt: skip
+    _emit(
+        args,
+        summary,
+        [
+            f"{model.name}: {anim.caption[0]}{fate}",
+            f"  {anim.frames} frames over {anim.duration:.2f} s at {anim.fps:g} frames/s, "
+            f"{size / 1e6:.2f} MB",
+            f"  written to {path} (open it in a browser)",
+        ],
+    )
+    return 0
+
+
 # ---------------------------------------------------------------------- table
 @dataclass(frozen=True)
 class Command:
@@ -734,6 +928,12 @@ COMMANDS: tuple[Command, ...] = (
         "the paper end to end: gait, orbit, design, sec. 6 experiments, figures, report",
         _configure_run,
         _cmd_run,
+    ),
+    Command(
+        "animate",
+        "a walk as a self-contained 3D HTML page: an experiment, a push, a robustness run",
+        _configure_animate,
+        _cmd_animate,
     ),
 )
 

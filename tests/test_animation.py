@@ -30,10 +30,11 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from modelgen.build import resolve_spec
+from synth.cli import EXIT_USAGE, main
 from synth.control.observer import MeasurementModel, high_gain_observer
 from synth.design.results import stored_design
 from synth.errors import InvalidInput
-from synth.experiments import Push, push_walk, velocity_error_walk
+from synth.experiments import PAPER_FORCE, Push, push_walk, velocity_error_walk
 from synth.experiments.animation import (
     DISPLAY_FPS,
     LEG_COLOURS,
@@ -42,6 +43,16 @@ from synth.experiments.animation import (
     animate_walk,
     write_html,
 )
+from synth.experiments.robustness import (
+    LoopFiles,
+    RobustnessResult,
+    RobustnessSettings,
+    RunSpec,
+    execute,
+    loop_context,
+    replay,
+)
+from synth.experiments.run_record import load_run
 from synth.gaits.orbit import load_orbit
 from synth.sim.hybrid import simulate
 
@@ -234,12 +245,31 @@ def test_frames_sample_the_walk_at_the_display_rate(fivelink: dict[str, Any]) ->
         assert_allclose(anim.com[frame], trace.com[sample], rtol=0, atol=TRACE_ATOL)
 
 
-def test_steps_animate_their_dense_trajectories(fivelink: dict[str, Any]) -> None:
-    """From simulated steps: every frame is the model at the trajectory's state."""
-    model, spec, orbit = fivelink["model"], fivelink["spec"], fivelink["orbit"]
-    sim = simulate(model, orbit.controller, orbit.domain, orbit.x0, steps=2)
+#: The compass's passive gait at its slope, near its period-one fixed point
+#: (tests/test_compass_gait.py finds it from a rough guess): ``(th1, th2, dth1, dth2)``.
+COMPASS_START = (0.27102868, -0.54205736, -1.09238359, 0.71500964)
+
+
+def _passive_or_driven(name: str) -> tuple[Any, Any, str, np.ndarray]:
+    """A model, its feedback (``None``: passive) and a start on its gait."""
+    model = importlib.import_module(f"generated.{name}").model
+    if name == "compass":
+        return model, None, model.domains[0], np.array(COMPASS_START)
+    orbit = load_orbit(model)
+    return model, orbit.controller, orbit.domain, orbit.x0
+
+
+@pytest.mark.parametrize("name", ["fivelink", "compass"])
+def test_steps_animate_their_dense_trajectories(name: str) -> None:
+    """From simulated steps, any model: every frame is the model at the trajectory's
+    state, and a planar model stays in its plane (world x = 0)."""
+    model, feedback, domain, x0 = _passive_or_driven(name)
+    spec = resolve_spec(name)
+    sim = simulate(model, feedback, domain, x0, steps=2)
     anim = animate_steps(model, spec, sim.steps, fps=60.0)
     assert anim.t[-1] == pytest.approx(sim.t)
+    assert_allclose(anim.positions[..., 0], 0.0, rtol=0, atol=TRACE_ATOL)
+    assert_allclose(anim.com[:, 0], 0.0, rtol=0, atol=TRACE_ATOL)
     foot = np.zeros(3)
     for rec in sim.steps:
         frames = np.flatnonzero((anim.t >= rec.t_start) & (anim.t < rec.t_impact))
@@ -313,3 +343,158 @@ def test_page_shows_the_walk(
     assert _robot_pixels(blank) == 0
     assert _robot_pixels(first) > MIN_ROBOT_PIXELS and _robot_pixels(second) > MIN_ROBOT_PIXELS
     assert np.count_nonzero(np.any(first != second, axis=-1)) > MIN_ROBOT_PIXELS
+
+
+# ---------------------------------------------------------------------- synth animate
+#: Friction coefficient of fivelink's run: its xi0 walks slip at the default 0.6 in step 1.
+FIVELINK_MU = 2.0
+#: A sagittal push (N) that topples biped3d in its pushed step (survived at +400 N).
+TOPPLING_PUSH = (0.0, -400.0, 0.0)
+
+
+def _one_line_error(code: int, out: str, err: str, says: str) -> None:
+    """Exit code 2, nothing on stdout, the progress lines, then one error line."""
+    lines = err.strip().splitlines()
+    assert code == EXIT_USAGE and out == "" and "Traceback" not in err
+    assert sum(ln.startswith("synth: error:") for ln in lines) == 1
+    assert lines[-1].startswith("synth: error: ") and says in lines[-1], err
+
+
+def _main(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _animate(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    return _main(["animate", *argv], capsys)
+
+
+def test_animate_a_fresh_push(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    page = tmp_path / "push.html"
+    argv = ["fivelink", "--push", "0,10,0", "--step", "2", "--steps", str(STEPS), "-o", str(page),
+            "--json"]  # fmt: skip
+    code, out, err = _animate(argv, capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["file"] == str(page.absolute()) and summary["bytes"] == page.stat().st_size
+    assert summary["caption"][1].startswith("push 10 N at com in step 2")
+    assert f"push: {STEPS} of {STEPS} steps" in page.read_text()
+    assert summary["frames"] == int(np.floor(summary["duration"] * DISPLAY_FPS)) + 2
+    for stage in ("model", "orbit", "walk", "page"):
+        assert f"  {stage}" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["nosuchrobot"], "nosuchrobot: unknown model"),
+        (["fivelink", "--push", "1,2"], "argument --push: need FX,FY,FZ"),
+        (["fivelink", "--push", "1,x,3"], "argument --push: need FX,FY,FZ"),
+        (["fivelink", "--experiment", "nope"], "no experiment 'nope'"),
+        (["fivelink", "--experiment", "push", "--push", "1,2,3"], "choose one walk"),
+        (["compass"], "compass: has no actuators"),
+    ],
+)
+def test_animate_refuses_bad_input(
+    argv: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One line, exit code 2, no file (not even a temporary one)."""
+    code, out, err = _animate([*argv, "--steps", "1", "-o", str(tmp_path / "x.html")], capsys)
+    _one_line_error(code, out, err, says)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture(scope="module")
+def measured(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A small robustness measurement of biped3d's stored design, run without a cluster."""
+    model = importlib.import_module("generated.biped3d").model
+    files = LoopFiles.of(model)
+    settings = RobustnessSettings(
+        epsilons=(1e-2,), n=1, modes=("all",), feedbacks=("observer",), strides=2,
+        push_step=2, push_strides=2, push_map_strides=2,
+    )  # fmt: skip
+    ctx = loop_context(files, settings.observer_bandwidth, None)
+    basin = execute(files, settings, RunSpec("basin", "observer", 2, eps=1e-2, mode="all"))
+    paper = execute(files, settings, RunSpec("push", "observer", 2, force=PAPER_FORCE))
+    fall = execute(files, settings, RunSpec("map", "observer", 2, force=TOPPLING_PUSH))
+    result = RobustnessResult(
+        model=model.name, source=ctx.source, settings=settings, lineage=ctx.lineage,
+        basin={}, basin_runs=(basin,), push_tolerance={}, push_runs=(), paper_push=paper,
+        push_map=(fall,), orbit_peak_torque=ctx.orbit.peak_torque,
+        stride_steps=ctx.stride_steps, modulo_yaw=ctx.modulo_yaw,
+    )  # fmt: skip
+    path = tmp_path_factory.mktemp("robustness") / "robustness.json"
+    path.write_text(json.dumps(result.to_json()))
+    return {"path": path, "result": result, "fall": fall, "basin": basin}
+
+
+def test_animate_a_robustness_run_that_fell(
+    measured: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The replayed run is the recorded one: the same strides and the same fall."""
+    fall = measured["fall"]
+    assert fall.failure is not None  # the push topples it, or this test checks nothing
+    page = tmp_path / "fell.html"
+    argv = ["biped3d", "--robustness-run", "push_map:0", "--robustness-file",
+            str(measured["path"]), "-o", str(page), "--json"]  # fmt: skip
+    code, out, err = _animate(argv, capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["failure"]["step"] == fall.failure["step"]
+    assert summary["failure"]["error"] == fall.failure["error"]
+    assert summary["failure"]["t"] == pytest.approx(fall.failure["t"], rel=0, abs=1e-9)
+    text = page.read_text()
+    assert f"fell in step {fall.failure['step']}: {fall.failure['error']}" in text
+    assert "push 400 N at com in step 2" in text
+    # the flat index names the same run: basin, push_tolerance, push_map, paper_push
+    again = tmp_path / "again.html"
+    argv[2], argv[6] = "1", str(again)
+    assert _animate(argv, capsys)[0] == 0
+    assert again.read_text() == text.replace("robustness push_map:0 ", "robustness 1 ")
+
+
+def test_replay_is_the_recorded_run(measured: dict[str, Any]) -> None:
+    model = importlib.import_module("generated.biped3d").model
+    basin, settings = measured["basin"], measured["result"].settings
+    run = replay(LoopFiles.of(model), settings, basin.spec)
+    assert run.failure is None and run.window is None
+    assert run.distances == basin.distances and len(run.records) == 2 * basin.strides
+
+
+@pytest.mark.parametrize("ref", ["basin:1", "push_map:9", "7", "nosuch:0", "basin:x"])
+def test_animate_refuses_unknown_runs(
+    ref: str, measured: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["biped3d", "--robustness-run", ref, "--robustness-file", str(measured["path"]),
+            "-o", str(tmp_path / "x.html")]  # fmt: skip
+    code, out, err = _animate(argv, capsys)
+    _one_line_error(code, out, err, "basin:0-0, push_tolerance:0--1, push_map:0-0, paper_push:0-0")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_animate_an_experiment_of_a_stored_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``synth run`` links an animation of each walk; ``synth animate --results`` walks
+    one again from the run's record: the same page, byte for byte."""
+    out = tmp_path / "results"
+    argv = ["run", "fivelink", "--steps", "2", "--mu", str(FIVELINK_MU), "--out", str(out)]
+    code, _, err = _main(argv, capsys)
+    assert code == 0, err
+    record = load_run(out)
+    assert set(record.animations) == set(record.experiments)  # fivelink walks them all
+    report = (out / "report.md").read_text()
+    assert "[velocity_error](walk_velocity_error.html): the paper's fig. 6" in report
+    again = tmp_path / "again.html"
+    argv = ["fivelink", "--results", str(out), "--experiment", "push", "-o", str(again)]
+    code, _, err = _animate(argv, capsys)
+    assert code == 0, err
+    assert again.read_text() == (out / record.animations["push"]).read_text()
+    # a run of other files is refused
+    stale = json.loads((out / "result.json").read_text())
+    stale["lineage"]["orbit_hash"] = "0" * 64
+    (out / "result.json").write_text(json.dumps(stale))
+    code, stdout, err = _animate([*argv[:-1], str(tmp_path / "stale.html")], capsys)
+    _one_line_error(code, stdout, err, "made from another build, orbit or design")
+    assert not (tmp_path / "stale.html").exists()

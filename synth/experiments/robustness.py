@@ -116,6 +116,8 @@ __all__ = [
     "loop_context",
     "basin_start",
     "execute",
+    "replay",
+    "RunSteps",
     "falls_below_tolerance",
     "load_robustness",
     "file_hash",
@@ -501,10 +503,29 @@ def basin_start(ctx: LoopContext, spec: RunSpec, seed: int) -> np.ndarray:
     return ctx.section.state(z)
 
 
-def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> RunOutcome:
-    """Run ``spec`` (module docstring); module-level so that cluster workers can run it."""
-    start = time.perf_counter()
-    ctx = _settings_context(files, settings)
+@dataclass(frozen=True, eq=False)
+class RunSteps:
+    """What one run simulated, step by step (:func:`replay`).
+
+    Attributes:
+        records: The completed steps (an observer run's records hold plant and estimate).
+        distances: Relative distance after each completed stride.
+        converged: The run stopped because the distance reached ``converged``.
+        failure: ``None``, or ``{"error", "message", "step", "t"}`` of the fall.
+        window: The push's ``(t_on, t_off)`` window, s, or ``None`` (no push opened).
+        domain: The domain of the step after the last record (the failing one).
+    """
+
+    records: tuple[StepRecord, ...]
+    distances: tuple[float, ...]
+    converged: bool
+    failure: dict[str, Any] | None
+    window: tuple[float, float] | None
+    domain: str
+
+
+def _follow(ctx: LoopContext, settings: RobustnessSettings, spec: RunSpec) -> RunSteps:
+    """Simulate run ``spec`` on ``ctx`` until it falls, converges or ends."""
     model, orbit = ctx.model, ctx.orbit
     observed = spec.feedback == "observer"
     if spec.kind == "basin":
@@ -515,12 +536,14 @@ def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> Ru
         x_hat = velocity_error_start(orbit.x0, settings.velocity_error)
     loop = ctx.observer if observed else ctx.controller
     x = np.concatenate([x_plant, x_hat]) if observed else x_plant
+    window: list[tuple[float, float]] = []
 
     def pushes(step: int, t_start: float) -> list[Disturbance]:
         if spec.kind == "basin" or step != settings.push_step:
             return []
         on = t_start + spec.onset * orbit.step_time
-        return [Disturbance(spec.force, on, on + settings.push_duration * orbit.step_time)]
+        window.append((on, on + settings.push_duration * orbit.step_time))
+        return [Disturbance(spec.force, *window[-1])]
 
     walk = simulate_steps(
         model, loop, orbit.domain, x, steps=spec.strides * ctx.stride_steps, pushes=pushes,
@@ -529,7 +552,7 @@ def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> Ru
     )  # fmt: skip
     records: list[StepRecord] = []
     distances: list[float] = []
-    failure = None
+    failure: dict[str, Any] | None = None
     converged = False
     try:
         for rec in walk:
@@ -545,6 +568,37 @@ def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> Ru
     except HybridSimulationError as exc:
         step = len(records) + 1
         failure = {"error": type(exc).__name__, "message": str(exc), "step": step, "t": exc.t}
+    opened = None
+    if window:  # the push stops at its step's impact or at the fall
+        on, off = window[0]
+        if len(records) >= settings.push_step:
+            off = min(off, records[settings.push_step - 1].t_impact)
+        elif failure is not None:
+            off = min(off, float(failure["t"]))
+        opened = (on, off)
+    return RunSteps(
+        records=tuple(records), distances=tuple(distances), converged=converged,
+        failure=failure, window=opened,
+        domain=records[-1].next_domain if records else orbit.domain,
+    )  # fmt: skip
+
+
+def replay(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> RunSteps:
+    """Simulate run ``spec`` again, as :func:`execute` did, keeping its steps.
+
+    The runs are deterministic (a basin draw is seeded by ``(seed, eps, mode, index)``),
+    so a recorded run is replayed from its :class:`RunSpec` and the measurement's settings
+    on the same files.
+    """
+    return _follow(_settings_context(files, settings), settings, spec)
+
+
+def execute(files: LoopFiles, settings: RobustnessSettings, spec: RunSpec) -> RunOutcome:
+    """Run ``spec`` (module docstring); module-level so that cluster workers can run it."""
+    start = time.perf_counter()
+    steps = replay(files, settings, spec)
+    records, distances, failure = list(steps.records), steps.distances, steps.failure
+    converged = steps.converged
     survived = failure is None
     peak = max((r.max_torque for r in records), default=None)
     return RunOutcome(
@@ -630,6 +684,42 @@ class RobustnessResult:
         asks (``converged`` within ``strides``) shows 0 there even when it never falls.
         """
         return _per_size(self.basin_runs, lambda o: o.survived)
+
+    def runs(self) -> dict[str, tuple[RunOutcome, ...]]:
+        """Every run by group, in the order of ``robustness.json``'s ``runs``."""
+        return {
+            "basin": self.basin_runs,
+            "push_tolerance": self.push_runs,
+            "push_map": self.push_map,
+            "paper_push": (self.paper_push,),
+        }
+
+    def run(self, ref: str) -> RunOutcome:
+        """One run: ``GROUP:INDEX`` (``basin:12``; ``paper_push`` alone) or ``INDEX``.
+
+        A bare ``INDEX`` counts every run in the order of :meth:`runs`, 0-based.
+
+        Raises:
+            InvalidInput: An unknown group or an index out of range (one line listing
+                the valid ones).
+        """
+        groups = self.runs()
+        sizes = ", ".join(f"{g}:0-{len(r) - 1}" for g, r in groups.items())
+        group, _, index = ref.partition(":")
+        if not index and group.lstrip("-").isdigit():
+            flat = [run for runs in groups.values() for run in runs]
+            group, index, chosen = "", group, flat
+        elif group in groups:
+            chosen = list(groups[group])
+            index = index or ("0" if len(chosen) == 1 else "")
+        else:
+            raise InvalidInput(f"robustness run {ref!r}: unknown group (runs: {sizes})")
+        if not index.isdigit() or int(index) >= len(chosen):
+            where = f"{len(chosen)} runs" + (f" in {group}" if group else "")
+            raise InvalidInput(
+                f"robustness run {ref!r}: index out of range ({where}; runs: {sizes})"
+            )
+        return chosen[int(index)]
 
     def to_json(self, *, timings: bool = True) -> dict[str, Any]:
         """The object of ``robustness.json``: ``format`` and :class:`_StoredResult`'s fields.
