@@ -56,3 +56,17 @@ display(
         )
     )
 )
+
+# %% [markdown]
+# The pushed walk as an interactive 3D animation (meshcat's viewer: play, pause and a
+# time slider, at real time; drag to orbit, scroll to zoom): the page `synth run` writes
+# as `walk_push.html`, shown here in an iframe. `synth animate biped3d --push 70,0,0
+# --velocity-error 0.9 -o walk.html` writes such a page on its own.
+
+# %%
+from modelgen.build import resolve_spec
+from synth.experiments.animation import animate_walk
+
+animation = animate_walk(model, resolve_spec("biped3d"), pushed, friction=0.6)
+assert animation.push is not None and animation.frames > steps  # the push is drawn
+animation
