@@ -82,7 +82,7 @@ LINK_RADIUS, TORSO_RADIUS, FOOT_RADIUS, COM_RADIUS = 0.028, 0.06, 0.042, 0.032
 GRID_SPACING, GROUND_MARGIN = 0.25, 1.0
 #: The camera's offset from the centre of mass (world x, y, z; robot heights): from the
 #: robot's +x side, behind and above it: a planar robot from its side, a sideways push in depth.
-CAMERA_OFFSET = (2.0, -1.4, 0.6)
+CAMERA_OFFSET = (1.4, -1.6, 0.5)
 #: Height of the followed point above the ground under the centre of mass (robot heights).
 FOLLOW_HEIGHT = 0.5
 #: three.js's discrete interpolation (``THREE.InterpolateDiscrete``).
