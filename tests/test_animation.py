@@ -290,6 +290,14 @@ def test_fall_and_push_are_named(fivelink: dict[str, Any], tmp_path: Path) -> No
     page = write_html(animate_walk(f["model"], f["spec"], fell), tmp_path / "fell.html")
     text = page.read_text()
     assert f"fell in step {fell.failure.step}: {fell.failure.error}" in text
+    # the last frame is the state at the fall (here at an impact: the same pose), its
+    # stance foot where the last step put it
+    anim = animate_walk(f["model"], f["spec"], fell)
+    assert fell.failure.x is not None and anim.t[-1] == fell.failure.t
+    ref = f["model"].points(fell.failure.domain, fell.failure.x[: f["model"].n_q])
+    got = _points(anim, f["spec"], anim.frames - 1)
+    for name in f["model"].points_names:
+        assert_allclose(got[name], ref[name] + fell.trace.feet[-1], rtol=0, atol=TRACE_ATOL)
     pushed = animate_walk(f["model"], f["spec"], f["walk"])
     assert pushed.push is not None and "push 10 N at com in step 2" in pushed.caption[1]
     with pytest.raises(InvalidInput, match="fps"):

@@ -297,8 +297,8 @@ def test_run_on_the_walker(
     # an animation of every walk that completed a step, linked from the report
     pages = record["animations"]
     assert set(pages) | set(record["animations_skipped"]) == set(record["experiments"])
-    for name, exp in record["experiments"].items():
-        assert (name in pages) == (exp["steps"] >= 1), name
+    for name, exp in record["experiments"].items():  # a fall shows the state it fell in
+        assert name in pages or exp["steps"] == 0, name
     for name, page in pages.items():
         assert page == f"walk_{name}.html" and f"]({page})" in report
         assert "<script>" in (out / page).read_text()

@@ -9,8 +9,9 @@ follow the kinematic tree with the model's body rotations), so a planar model mo
 its y-z plane with the same code. The ground (tilted by the
 model's slope, so that gravity points down on screen), the centre-of-mass path, a push
 as an arrow at its point during its window, and optionally the stance-foot contact with
-its friction cone complete the scene; a fall ends on the last recorded state, named in
-the caption.
+its friction cone complete the scene. A fall ends on the state the simulator stopped in
+(the failing step itself is not recorded: the last impact moves linearly to it), named
+in the caption.
 
 The motion is sampled at a display rate ``fps`` of simulated time (frame ``k`` at
 ``t_k = t_0 + k / fps``, plus the walk's last instant), not at the integrator's: at
@@ -60,6 +61,7 @@ __all__ = [
     "DISPLAY_FPS",
     "TEMPLATE",
     "WalkAnimation",
+    "animatable",
     "animate_steps",
     "animate_walk",
     "write_html",
@@ -168,11 +170,44 @@ def _step_of(t: Array, starts: Array) -> Array:
     return np.clip(np.searchsorted(starts, t, side="right") - 1, 0, starts.size - 1)
 
 
+def _with_fall(motion: _Motion, failure: Failure | None, n_x: int) -> _Motion:
+    """``motion`` and, if the fall's state is known, one last frame at the fall.
+
+    The failing step is not recorded (the simulator stops inside it), so the viewer
+    moves linearly from the last impact to the state at the fall. A fall at the last
+    impact itself (e.g. an impulse the ground cannot give) replaces that frame: the same
+    pose, in the failing step's coordinates.
+    """
+    if failure is None or failure.x is None:
+        return motion
+    keep = motion.t.size - (1 if failure.t <= motion.t[-1] + 1e-12 else 0)
+    return _Motion(
+        t=np.append(motion.t[:keep], max(failure.t, motion.t[-1])),
+        step=np.append(motion.step[:keep], len(motion.x_minus)),
+        x=np.vstack([motion.x[:keep], np.asarray(failure.x, dtype=float)[:n_x]]),
+        domains=(*motion.domains[: len(motion.x_minus)], failure.domain),
+        x_minus=motion.x_minus,
+    )
+
+
+def animatable(result: WalkResult) -> bool:
+    """Whether the walk has anything to show: a recorded step, or the state of its fall."""
+    recorded = result.trace is not None and bool(result.trace.domain)
+    return recorded or (result.failure is not None and result.failure.x is not None)
+
+
 def _motion_of_result(model: GeneratedModel, result: WalkResult, fps: float) -> _Motion:
-    """The walk's trace (every ``sample_dt`` and each impact) interpolated at the frames."""
+    """The walk's trace (every ``sample_dt``, each impact) at the frames, then its fall."""
     trace = result.trace
-    if trace is None or not trace.domain:
+    if not animatable(result):
         raise InvalidInput(f"{model.name}: walk {result.name!r} has no recorded step to animate")
+    if trace is None or not trace.domain:  # fell in its first step: the start, the fall
+        assert result.failure is not None
+        start = _Motion(
+            np.array([result.t_starts[0]]), np.array([0]), result.x_starts[:1, : model.n_x],
+            (result.failure.domain,), np.empty((0, model.n_x)),
+        )  # fmt: skip
+        return _with_fall(start, result.failure, model.n_x)
     n = len(trace.domain)
     starts = np.array([trace.t[trace.step == i][0] for i in range(n)])
     t = _frame_times(float(trace.t[0]), float(trace.t[-1]), fps)
@@ -186,11 +221,13 @@ def _motion_of_result(model: GeneratedModel, result: WalkResult, fps: float) -> 
         sel = step == i
         for c in range(model.n_x):  # linear within the step: the state jumps at impacts
             x[sel, c] = np.interp(t[sel], ts, xs[:, c])
-    return _Motion(t, step, x, tuple(trace.domain), x_minus)
+    return _with_fall(_Motion(t, step, x, tuple(trace.domain), x_minus), result.failure, model.n_x)
 
 
-def _motion_of_steps(model: GeneratedModel, steps: Sequence[StepRecord], fps: float) -> _Motion:
-    """The steps' dense trajectories evaluated at the frames (the plant's ``n_x`` states)."""
+def _motion_of_steps(
+    model: GeneratedModel, steps: Sequence[StepRecord], fps: float, failure: Failure | None
+) -> _Motion:
+    """The steps' dense trajectories (the plant's ``n_x`` states) at the frames, the fall."""
     if not steps:
         raise InvalidInput(f"{model.name}: no step to animate")
     starts = np.array([r.t_start for r in steps])
@@ -203,7 +240,8 @@ def _motion_of_steps(model: GeneratedModel, steps: Sequence[StepRecord], fps: fl
             ts = np.clip(t[sel], rec.t_start, rec.t_impact)
             x[sel] = rec.trajectory(ts)[: model.n_x].T
     x_minus = np.array([r.x_minus[: model.n_x] for r in steps])
-    return _Motion(t, step, x, tuple(r.domain for r in steps), x_minus)
+    return _with_fall(_Motion(t, step, x, tuple(r.domain for r in steps), x_minus), failure,
+                      model.n_x)  # fmt: skip
 
 
 # ---------------------------------------------------------------------- the animation
@@ -335,7 +373,7 @@ def animate_steps(
     ``push`` is drawn during its actual ``window`` (s), and ``failure`` (the step after
     the last record) is named.
     """
-    motion = _motion_of_steps(model, steps, _check_fps(model, fps))
+    motion = _motion_of_steps(model, steps, _check_fps(model, fps), failure)
     lines = [f"{name}: {len(steps)} steps"]
     return _animation(
         model, spec, motion, lines, push, window, failure,
@@ -370,7 +408,7 @@ def _animation(
     n_q = model.n_q
     # each impact moves the stance foot to where the swing foot landed
     feet = [np.zeros(3)]
-    for domain, xm in zip(motion.domains, motion.x_minus, strict=True):
+    for domain, xm in zip(motion.domains, motion.x_minus, strict=False):  # (the fall's: none)
         d = spec.domain(domain)
         pts = model.points(domain, xm[:n_q])
         feet.append(feet[-1] + pts[d.swing] - pts[d.stance])

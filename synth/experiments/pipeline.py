@@ -489,20 +489,20 @@ def _animations(
     model: GeneratedModel, spec: Path | None, walks: Mapping[str, WalkResult], out: Path,
     mu: float,
 ) -> tuple[dict[str, Any], bool]:  # fmt: skip
-    """``walk_<experiment>.html`` of every walk that completed a step (friction cone ``mu``).
+    """``walk_<experiment>.html`` of every walk (friction cone ``mu``).
 
-    A walk that fell shows its last recorded state and names its failure; one that fell
-    in its first step has nothing to show and is listed as skipped.
+    A walk that fell ends on the state of its fall and names the failure; one whose fall
+    left no state (and no completed step) has nothing to show and is listed as skipped.
     """
     from modelgen.build import resolve_spec
-    from synth.experiments.animation import animate_walk, write_html
+    from synth.experiments.animation import animatable, animate_walk, write_html
 
     robot = resolve_spec(str(spec) if spec is not None else model.name)
     paths: dict[str, str] = {}
     skipped: dict[str, str] = {}
     for name, res in walks.items():
-        if res.trace is None or not res.trace.domain:
-            skipped[name] = f"walk {name} fell before completing a step"
+        if not animatable(res):
+            skipped[name] = f"walk {name} fell before completing a step, at an unknown state"
             continue
         anim = animate_walk(model, robot, res, friction=mu)
         paths[name] = write_html(anim, out / animation_file(name)).name

@@ -216,7 +216,7 @@ def robustness_animation(
     if run.failure is not None:
         f = run.failure
         failure = Failure(int(f["step"]), str(f["error"]), str(f["message"]), float(f["t"]),
-                          run.domain)  # fmt: skip
+                          run.domain, x=run.x_fall)  # fmt: skip
     what = (
         f"basin run, eps {s.eps:g} ({s.mode}), draw {s.index}"
         if s.kind == "basin"

@@ -514,6 +514,7 @@ class RunSteps:
         failure: ``None``, or ``{"error", "message", "step", "t"}`` of the fall.
         window: The push's ``(t_on, t_off)`` window, s, or ``None`` (no push opened).
         domain: The domain of the step after the last record (the failing one).
+        x_fall: The plant's state at the fall ``(n_x,)``, if the simulator knew it.
     """
 
     records: tuple[StepRecord, ...]
@@ -522,6 +523,7 @@ class RunSteps:
     failure: dict[str, Any] | None
     window: tuple[float, float] | None
     domain: str
+    x_fall: np.ndarray | None = None
 
 
 def _follow(ctx: LoopContext, settings: RobustnessSettings, spec: RunSpec) -> RunSteps:
@@ -553,6 +555,7 @@ def _follow(ctx: LoopContext, settings: RobustnessSettings, spec: RunSpec) -> Ru
     records: list[StepRecord] = []
     distances: list[float] = []
     failure: dict[str, Any] | None = None
+    x_fall = None
     converged = False
     try:
         for rec in walk:
@@ -568,6 +571,7 @@ def _follow(ctx: LoopContext, settings: RobustnessSettings, spec: RunSpec) -> Ru
     except HybridSimulationError as exc:
         step = len(records) + 1
         failure = {"error": type(exc).__name__, "message": str(exc), "step": step, "t": exc.t}
+        x_fall = None if exc.x is None else exc.x[: model.n_x]
     opened = None
     if window:  # the push stops at its step's impact or at the fall
         on, off = window[0]
@@ -579,7 +583,7 @@ def _follow(ctx: LoopContext, settings: RobustnessSettings, spec: RunSpec) -> Ru
     return RunSteps(
         records=tuple(records), distances=tuple(distances), converged=converged,
         failure=failure, window=opened,
-        domain=records[-1].next_domain if records else orbit.domain,
+        domain=records[-1].next_domain if records else orbit.domain, x_fall=x_fall,
     )  # fmt: skip
 
 

@@ -161,6 +161,8 @@ class Failure:
             reached (``None`` if unknown): a finite escape of the feedback, e.g. a
             singular decoupling matrix, shows as an enormous torque with
             ``IntegrationFailed``.
+        x: The plant's state at ``t`` ``(n_x,)``, if the simulator knew it (the
+            animation's last frame; not in :meth:`to_json`).
     """
 
     step: int
@@ -169,6 +171,7 @@ class Failure:
     t: float
     domain: str
     max_torque: float | None = None
+    x: Any = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """Plain-JSON description."""
@@ -457,7 +460,7 @@ def walk(
         domain = records[-1].next_domain if records else orbit.domain
         failure = Failure(
             len(records) + 1, type(exc).__name__, str(exc), exc.t, domain,
-            _torque(observer, domain, exc.x),
+            _torque(observer, domain, exc.x), None if exc.x is None else exc.x[:n_x],
         )  # fmt: skip
     if window is not None and push is not None:  # the push stops at the impact or a fall
         end = records[push.step - 1].t_impact if len(records) >= push.step else np.inf
