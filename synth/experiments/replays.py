@@ -74,11 +74,11 @@ def experiment_animation(
         RunFileError: A malformed ``result.json``.
     """
     from synth.experiments.pipeline import RunSettings, experiment_plans, run_loop
-    from synth.experiments.run_record import load_run
+    from synth.experiments.run_record import RESULT_FILE, load_run
 
     if results is not None:
         record = load_run(results)
-        where = results / "result.json" if results.is_dir() else results
+        where = results / RESULT_FILE if results.is_dir() else results
         if record.model != model.name:
             raise InvalidInput(f"{where}: a run of {record.model}, not of {model.name}")
         if record.lineage != _lineage(model, orbit):
