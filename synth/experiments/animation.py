@@ -80,6 +80,8 @@ GROUND_COLOUR, GRID_COLOUR = 0xE4E1D8, 0xA8A398
 COM_COLOUR, PUSH_COLOUR, CONE_COLOUR = 0x222222, 0xFF7F0E, 0xE6B800
 #: Sizes as fractions of the robot's height (its highest point in the first frame).
 LINK_RADIUS, TORSO_RADIUS, FOOT_RADIUS, COM_RADIUS = 0.028, 0.06, 0.042, 0.032
+#: Distance between a planar model's drawn legs (robot heights), which share one plane.
+PLANAR_LEG_GAP = 0.09
 #: Ground grid spacing (m) and the margin of the ground around the walk (robot heights).
 GRID_SPACING, GROUND_MARGIN = 0.25, 1.0
 #: The camera's offset from the centre of mass (world x, y, z; robot heights): from the
@@ -117,9 +119,16 @@ def _leg_of(spec: RobotSpec) -> dict[str, int]:
     return legs
 
 
-def _parts(spec: RobotSpec, size: float) -> dict[str, list[_Part]]:
-    """The solids of every body (body frame, m): links, torso, point feet."""
+def _parts(spec: RobotSpec, size: float, planar: bool = False) -> dict[str, list[_Part]]:
+    """The solids of every body (body frame, m): links, torso, point feet.
+
+    A planar model's legs share one plane and would be drawn through each other: they are
+    drawn side by side instead, leg ``i`` of ``L`` moved by ``(i - (L - 1) / 2)
+    PLANAR_LEG_GAP`` robot heights along x (the axis of every rotation, so the offset stays
+    a world-x offset; the poses are not changed).
+    """
     legs = _leg_of(spec)
+    count = len(set(legs.values()))
     contacts = set(spec.contacts())
     base_has_foot = any(spec.point(c).body == spec.base_body for c in contacts)
     out: dict[str, list[_Part]] = {b.name: [] for b in spec.bodies}
@@ -143,6 +152,13 @@ def _parts(spec: RobotSpec, size: float) -> dict[str, list[_Part]]:
         p = spec.point(c)
         colour = LEG_COLOURS[legs.get(p.body, 0) % len(LEG_COLOURS)]
         out[p.body].append(_Part(np.asarray(p.position, float), None, FOOT_RADIUS * size, colour))
+    if planar and count > 1:
+        for body, leg in legs.items():
+            shift = np.array([(leg - (count - 1) / 2) * PLANAR_LEG_GAP * size, 0.0, 0.0])
+            out[body] = [
+                _Part(q.a + shift, None if q.b is None else q.b + shift, q.radius, q.colour)
+                for q in out[body]
+            ]
     return {b: parts for b, parts in out.items() if parts}
 
 
@@ -423,7 +439,7 @@ def _animation(
     ]
     size = float(max(heights))
     size = size if size > 1e-3 else 1.0
-    parts = _parts(spec, size)
+    parts = _parts(spec, size, planar=int(model.meta.get("dimension", 3)) == 2)
     bodies = tuple(b for b in model.bodies if b in parts)
     positions = np.array([[f[b][0] for b in bodies] for f in frames])
     rotations = np.array([[f[b][1] for b in bodies] for f in frames])
