@@ -17,7 +17,8 @@ Usage::
     synth run    MODEL|SPEC [--out DIR] [--steps N] [--mu MU] [--redesign]
                  [--[no-]modulo-yaw] [--[no-]yaw-measurements] [--no-figures]
                  [--robustness [--scheduler ADDRESS]] [--json]
-    synth animate MODEL|SPEC [-o FILE] [--steps N] [--mu MU] [--fps F] [--out DIR] [--json]
+    synth animate MODEL|SPEC [-o FILE] [--steps N] [--mu MU] [--fps F] [--no-cone]
+                 [--contact] [--out DIR] [--json]
                  [--experiment NAME [--results DIR]
                   | --robustness-run RUN [--robustness-file FILE]
                   | [--velocity-error E] [--push FX,FY,FZ [--step K] [--onset F]
@@ -707,7 +708,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             f"  {name}: {exp['steps']} steps, {fate}, final distance "
             f"{exp['final_distance']}, estimation error {exp['final_estimation_error']}"
         )
-    lines.append(f"  written to {settings.out} (result.json, report.md, figures)")
+    lines.append(f"  written to {settings.out} (result.json, report.md, figures, animations)")
     _emit(args, {"command": "run", **record.to_json(), "folder": str(settings.out)}, lines)
     return 0
 
@@ -746,6 +747,10 @@ def _configure_animate(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--fps", type=_positive(float), help="frames per second of simulated time (default 30)"
     )
+    p.add_argument(
+        "--no-cone", action="store_true", help="leave out the stance foot's friction cone"
+    )
+    p.add_argument("--contact", action="store_true", help="mark the stance foot's contact")
     source = p.add_argument_group("the walk (default: --experiment velocity_error)")
     source.add_argument("--experiment", help="an experiment of synth run, walked again")
     source.add_argument(
@@ -834,21 +839,23 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     orbit = stages.timed("orbit", lambda: load_orbit(model))
     fps = args.fps or DISPLAY_FPS
     steps = args.steps
+    overlays = {"cone": not args.no_cone, "contact": args.contact}
     if kind == "experiment":
         label = args.experiment or "velocity_error"
         results = None if args.results is None else Path(args.results)
 
         def animate() -> Any:
             return replays.experiment_animation(
-                model, spec, orbit, label, results=results, steps=steps, mu=args.mu, fps=fps
-            )
+                model, spec, orbit, label, results=results, steps=steps, mu=args.mu, fps=fps,
+                **overlays,
+            )  # fmt: skip
     elif kind == "robustness":
         label = "robustness_" + args.robustness_run.replace(":", "_")
         file = None if args.robustness_file is None else Path(args.robustness_file)
 
         def animate() -> Any:
             return replays.robustness_animation(
-                model, spec, orbit, args.robustness_run, path=file, fps=fps
+                model, spec, orbit, args.robustness_run, path=file, fps=fps, **overlays
             )
     else:
         push = None
@@ -861,7 +868,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             return replays.perturbed_animation(
                 model, spec, orbit, steps=steps or PAPER_STEPS,
                 velocity_error=args.velocity_error or 0.0, push=push, mu=args.mu or FRICTION,
-                stride_layer=not args.no_stride_layer, fps=fps,
+                stride_layer=not args.no_stride_layer, fps=fps, **overlays,
             )  # fmt: skip
 
     anim = stages.timed("walk", animate)

@@ -43,6 +43,7 @@ from synth.experiments.animation import (
     animate_walk,
     write_html,
 )
+from synth.experiments.replays import perturbed_animation
 from synth.experiments.robustness import (
     LoopFiles,
     RobustnessResult,
@@ -506,3 +507,16 @@ def test_animate_an_experiment_of_a_stored_run(
     code, stdout, err = _animate([*argv[:-1], str(tmp_path / "stale.html")], capsys)
     _one_line_error(code, stdout, err, "made from another build, orbit or design")
     assert not (tmp_path / "stale.html").exists()
+
+
+@pytest.mark.parametrize(("cone", "contact"), [(True, False), (False, True), (False, False)])
+def test_overlays_are_optional(cone: bool, contact: bool) -> None:
+    """The friction cone (with its disc) and the contact marker are drawn when asked."""
+    model = importlib.import_module("generated.fivelink").model
+    anim = perturbed_animation(
+        model, resolve_spec("fivelink"), load_orbit(model), steps=1, mu=FIVELINK_MU,
+        cone=cone, contact=contact,
+    )  # fmt: skip
+    paths = {c["path"] for c in anim.commands() if c["type"] == "set_object"}
+    assert ("/meshcat/walk/stance/cone" in paths) == cone
+    assert ("/meshcat/walk/stance/disc" in paths) == (cone or contact)

@@ -16,8 +16,8 @@ files than the current ones (its ``lineage``):
   (:meth:`~synth.experiments.robustness.RobustnessResult.run`), re-simulated from its
   recorded perturbation (:func:`~synth.experiments.robustness.replay`), falls included.
 
-Each returns a :class:`~synth.experiments.animation.WalkAnimation` with the friction cone
-of the walk's ``mu`` drawn.
+Each returns a :class:`~synth.experiments.animation.WalkAnimation`, by default with the
+friction cone of the walk's ``mu`` drawn at the stance foot.
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ def experiment_animation(
     steps: int | None = None,
     mu: float | None = None,
     fps: float = DISPLAY_FPS,
+    cone: bool = True,
+    contact: bool = False,
 ) -> WalkAnimation:
     """``synth run``'s experiment ``name`` walked again.
 
@@ -68,6 +70,8 @@ def experiment_animation(
         steps: Steps of the walk (default: the run's, else the paper's 100).
         mu: Friction coefficient (default: the run's, else 0.6).
         fps: Display frames per second.
+        cone: Draw the stance foot's friction cone of the walk's ``mu``.
+        contact: Draw a marker at the stance foot (with ``cone``: always).
 
     Raises:
         InvalidInput: An unknown experiment, or a run of other files (one line).
@@ -100,7 +104,9 @@ def experiment_animation(
         raise InvalidInput(
             f"{model.name}: no experiment {name!r} (experiments: {', '.join(plans)})"
         )
-    return animate_walk(model, spec, plans[name](), fps=fps, friction=mu)
+    return animate_walk(
+        model, spec, plans[name](), fps=fps, friction=mu if cone else None, contact=contact
+    )
 
 
 def perturbed_animation(
@@ -114,6 +120,8 @@ def perturbed_animation(
     mu: float = FRICTION,
     stride_layer: bool = True,
     fps: float = DISPLAY_FPS,
+    cone: bool = True,
+    contact: bool = False,
 ) -> WalkAnimation:
     """A fresh walk of the stored design from the orbit's start, perturbed.
 
@@ -128,6 +136,8 @@ def perturbed_animation(
         mu: Friction coefficient enforced (a slip is a fall).
         stride_layer: Walk with the design's stride-level layer, if it has one.
         fps: Display frames per second.
+        cone: Draw the stance foot's friction cone of the walk's ``mu``.
+        contact: Draw a marker at the stance foot (with ``cone``: always).
     """
     from synth.experiments.pipeline import run_loop
 
@@ -147,7 +157,7 @@ def perturbed_animation(
         )  # fmt: skip
     if velocity_error:
         res = _named(res, f"{res.name}, velocity estimates {velocity_error:+.0%} off")
-    return animate_walk(model, spec, res, fps=fps, friction=mu)
+    return animate_walk(model, spec, res, fps=fps, friction=mu if cone else None, contact=contact)
 
 
 def _named(res: WalkResult, name: str) -> WalkResult:
@@ -162,6 +172,8 @@ def robustness_animation(
     *,
     path: Path | None = None,
     fps: float = DISPLAY_FPS,
+    cone: bool = True,
+    contact: bool = False,
 ) -> WalkAnimation:
     """Run ``ref`` of the stored robustness measurement, simulated again from its record.
 
@@ -173,6 +185,8 @@ def robustness_animation(
             over all runs (:meth:`~synth.experiments.robustness.RobustnessResult.run`).
         path: The ``robustness.json`` (default: the model's stored one).
         fps: Display frames per second.
+        cone: Draw the stance foot's friction cone of the walk's ``mu``.
+        contact: Draw a marker at the stance foot (with ``cone``: always).
 
     Raises:
         InvalidInput: No measurement, an unknown run, a measurement of other files, or
@@ -225,6 +239,7 @@ def robustness_animation(
     fate = "converged" if outcome.converged else ("fell" if outcome.failure else "survived")
     name = f"robustness {ref} ({what}; {s.feedback}; {fate})"
     return animate_steps(
-        model, spec, run.records, name=name, fps=fps, friction=stored.settings.mu,
+        model, spec, run.records, name=name, fps=fps, contact=contact,
+        friction=stored.settings.mu if cone else None,
         push=push, window=run.window, failure=failure,
     )  # fmt: skip
