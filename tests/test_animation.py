@@ -295,6 +295,7 @@ def test_fall_and_push_are_named(fivelink: dict[str, Any], tmp_path: Path) -> No
     # stance foot where the last step put it
     anim = animate_walk(f["model"], f["spec"], fell)
     assert fell.failure.x is not None and anim.t[-1] == fell.failure.t
+    assert fell.trace is not None
     ref = f["model"].points(fell.failure.domain, fell.failure.x[: f["model"].n_q])
     got = _points(anim, f["spec"], anim.frames - 1)
     for name in f["model"].points_names:
@@ -357,8 +358,8 @@ def test_page_shows_the_walk(
 # ---------------------------------------------------------------------- synth animate
 #: Friction coefficient of fivelink's run: its xi0 walks slip at the default 0.6 in step 1.
 FIVELINK_MU = 2.0
-#: A sagittal push (N) that topples biped3d in its pushed step (survived at +400 N).
-TOPPLING_PUSH = (0.0, -400.0, 0.0)
+#: Backward (-y) pushes (N) tried in turn until one topples biped3d in its pushed step.
+TOPPLING_PUSHES = (400.0, 800.0, 1600.0)
 
 
 def _one_line_error(code: int, out: str, err: str, says: str) -> None:
@@ -426,7 +427,10 @@ def measured(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     ctx = loop_context(files, settings.observer_bandwidth, None)
     basin = execute(files, settings, RunSpec("basin", "observer", 2, eps=1e-2, mode="all"))
     paper = execute(files, settings, RunSpec("push", "observer", 2, force=PAPER_FORCE))
-    fall = execute(files, settings, RunSpec("map", "observer", 2, force=TOPPLING_PUSH))
+    for force in TOPPLING_PUSHES:
+        fall = execute(files, settings, RunSpec("map", "observer", 2, force=(0.0, -force, 0.0)))
+        if fall.failure is not None:
+            break
     result = RobustnessResult(
         model=model.name, source=ctx.source, settings=settings, lineage=ctx.lineage,
         basin={}, basin_runs=(basin,), push_tolerance={}, push_runs=(), paper_push=paper,
@@ -455,7 +459,7 @@ def test_animate_a_robustness_run_that_fell(
     assert summary["failure"]["t"] == pytest.approx(fall.failure["t"], rel=0, abs=1e-9)
     text = page.read_text()
     assert f"fell in step {fall.failure['step']}: {fall.failure['error']}" in text
-    assert "push 400 N at com in step 2" in text
+    assert f"push {-fall.spec.force[1]:.4g} N at com in step 2" in text
     # the flat index names the same run: basin, push_tolerance, push_map, paper_push
     again = tmp_path / "again.html"
     argv[2], argv[6] = "1", str(again)
