@@ -91,6 +91,12 @@ SYNTH_FLAGS: dict[str, dict[str, list[str] | None]] = {
     "design": {"--options": list(OPTIONS), "--out": FOLDERS, "--json": None,
                "--modulo-yaw": None, "--no-controller": None, "--no-observer": None,
                "--no-yaw-measurements": None},
+    "animate": {"--push": ["1,2,3", "1,2", "a,b,c", "nan,0,0", ""], "--step": NUMBERS,
+                "--steps": NUMBERS, "--fps": NUMBERS, "--velocity-error": NUMBERS,
+                "--experiment": ["push", "nope"], "--results": FOLDERS,
+                "--robustness-run": ["basin:0", "x", "7", "paper_push"],
+                "-o": ["x.html", "afile", "sub", "deep/er/x.html"], "--out": FOLDERS,
+                "--json": None, "--no-cone": None},
 }  # fmt: skip
 MODELGEN_FLAGS: dict[str, dict[str, list[str] | None]] = {
     "build": {"--out": FOLDERS, "--force": None},
