@@ -314,12 +314,22 @@ def _robot_pixels(image: np.ndarray) -> int:
     return int(np.count_nonzero((r > 110) & (r > 2 * g) & (r > 2 * b)))
 
 
-@pytest.mark.parametrize("name", ["fivelink", "biped3d"])
+def _page_animation(name: str, request: pytest.FixtureRequest) -> tuple[WalkAnimation, Any]:
+    """The animation a page test loads, and the model's spec: a walk, or passive steps."""
+    if name == "compass":  # passive: its simulated steps, no friction cone
+        model, _, domain, x0 = _passive_or_driven(name)
+        sim = simulate(model, None, domain, x0, steps=STEPS)
+        return animate_steps(model, resolve_spec(name), sim.steps), resolve_spec(name)
+    walked = request.getfixturevalue(name)
+    spec = walked["spec"]
+    return animate_walk(walked["model"], spec, walked["walk"], friction=0.6), spec
+
+
+@pytest.mark.parametrize("name", ["fivelink", "biped3d", "compass"])
 def test_page_shows_the_walk(
     name: str, request: pytest.FixtureRequest, browser: Browser, tmp_path: Path
 ) -> None:
-    walked = request.getfixturevalue(name)
-    anim = animate_walk(walked["model"], walked["spec"], walked["walk"], friction=0.6)
+    anim, spec = _page_animation(name, request)
     page = write_html(anim, tmp_path / f"walk_{name}.html")
     empty = tmp_path / "empty.html"
     empty.write_text("<!DOCTYPE html><html><body></body></html>")
@@ -337,7 +347,7 @@ def test_page_shows_the_walk(
     duration = browser.evaluate("viewer.animator.duration")
     assert duration == pytest.approx(anim.duration, abs=FLOAT32_ATOL)
 
-    base = anim.bodies.index(walked["spec"].base_body)
+    base = anim.bodies.index(spec.base_body)
     shots = []
     for frame in (anim.frames // 3, 2 * anim.frames // 3):
         browser.seek(float(anim.t[frame] - anim.t[0]))
