@@ -846,8 +846,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
         def animate() -> Any:
             return replays.experiment_animation(
-                model, spec, orbit, label, results=results, steps=steps, mu=args.mu, fps=fps,
-                **overlays,
+                model, spec, orbit, label, results=results, spec_path=target.spec,
+                steps=steps, mu=args.mu, fps=fps, **overlays,
             )  # fmt: skip
     elif kind == "robustness":
         label = "robustness_" + args.robustness_run.replace(":", "_")

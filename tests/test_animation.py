@@ -534,3 +534,14 @@ def test_overlays_are_optional(cone: bool, contact: bool) -> None:
     paths = {c["path"] for c in anim.commands() if c["type"] == "set_object"}
     assert ("/meshcat/walk/stance/cone" in paths) == cone
     assert ("/meshcat/walk/stance/disc" in paths) == (cone or contact)
+
+
+def test_animate_an_observer_without_yaw(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The figs. 4-5 walks of an observer without the IMU yaw angles are experiments too."""
+    page = tmp_path / "no_yaw.html"
+    argv = ["biped3d", "--experiment", "no_yaw", "--steps", "2", "-o", str(page), "--json"]
+    code, out, err = _animate(argv, capsys)
+    assert code == 0, err
+    assert json.loads(out)["walk"].startswith("no_yaw: ") and page.is_file()

@@ -18,8 +18,8 @@ Stages, in order, each timed and reported by one progress line (cached stages sa
    (:func:`synth.experiments.stages.store_robustness`, on a dask ``LocalCluster`` or
    the running ``scheduler``), its figures copied into the output folder;
 7. ``figures``, ``animations`` and ``report``: PNG figures, one self-contained HTML
-   animation ``walk_<experiment>.html`` of every walk that completed a step
-   (:mod:`synth.experiments.animation`), ``result.json`` and ``report.md``
+   animation ``walk_<experiment>.html`` of every walk (:mod:`synth.experiments.animation`),
+   ``result.json`` and ``report.md``
    (:mod:`synth.experiments.run_record`).
 
 The output folder is written as a sibling temporary folder and renamed into place at the

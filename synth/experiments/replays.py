@@ -24,13 +24,14 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from modelgen.runtime import GeneratedModel
 from modelgen.spec import RobotSpec
 from synth.errors import InvalidInput
 from synth.experiments.animation import DISPLAY_FPS, WalkAnimation, animate_steps, animate_walk
 from synth.experiments.paper import PAPER_STEPS, push_walk, velocity_error_walk
-from synth.experiments.walks import Failure, Push, WalkResult, WalkSettings
+from synth.experiments.walks import Failure, Push, WalkResult, WalkSettings, yaw_coordinate
 from synth.gaits.closed_loop import FRICTION
 from synth.gaits.orbit import ClosedLoopOrbit
 
@@ -51,6 +52,7 @@ def experiment_animation(
     name: str,
     *,
     results: Path | None = None,
+    spec_path: Path | None = None,
     steps: int | None = None,
     mu: float | None = None,
     fps: float = DISPLAY_FPS,
@@ -67,6 +69,8 @@ def experiment_animation(
         results: A ``synth run`` output folder (or its ``result.json``): its steps and
             friction coefficient, and it must have run this experiment on the current
             model, orbit and design.
+        spec_path: The robot spec's path for a user robot (its design settings for an
+            observer without the IMU yaw angles that has to be designed first).
         steps: Steps of the walk (default: the run's, else the paper's 100).
         mu: Friction coefficient (default: the run's, else 0.6).
         fps: Display frames per second.
@@ -77,7 +81,13 @@ def experiment_animation(
         InvalidInput: An unknown experiment, or a run of other files (one line).
         RunFileError: A malformed ``result.json``.
     """
-    from synth.experiments.pipeline import RunSettings, experiment_plans, run_loop
+    from synth.design.options import MODULO_YAW_SETS
+    from synth.experiments.pipeline import (
+        RunSettings,
+        experiment_plans,
+        observers_without_yaw,
+        run_loop,
+    )
     from synth.experiments.run_record import RESULT_FILE, load_run
 
     if results is not None:
@@ -99,10 +109,16 @@ def experiment_animation(
     mu = FRICTION if mu is None else mu
     loop = run_loop(model, orbit)
     settings = RunSettings(out=Path(), steps=PAPER_STEPS if steps is None else steps, mu=mu)
-    plans = experiment_plans(model, orbit, loop.observer, settings, loop.update)
+    without_yaw: dict[str, Any] = {}
+    if name in MODULO_YAW_SETS:  # its observer: stored, else designed as synth run does
+        _, without_yaw = observers_without_yaw(model, orbit, loop.controller, spec_path)
+    plans = experiment_plans(model, orbit, loop.observer, settings, loop.update, without_yaw)
     if name not in plans:
+        names = [*plans]
+        if yaw_coordinate(model, orbit.x0[: model.n_q]) is not None:
+            names[-1:-1] = [n for n in MODULO_YAW_SETS if n not in plans]
         raise InvalidInput(
-            f"{model.name}: no experiment {name!r} (experiments: {', '.join(plans)})"
+            f"{model.name}: no experiment {name!r} (experiments: {', '.join(names)})"
         )
     return animate_walk(
         model, spec, plans[name](), fps=fps, friction=mu if cone else None, contact=contact
