@@ -381,14 +381,6 @@ def _measure_robustness(
     return summary, cached
 
 
-def _lineage(model: GeneratedModel, orbit: Any) -> dict[str, str]:
-    """What the run came from, as ``synth robustness`` records it: model, orbit, design."""
-    from synth.design.results import design_path
-    from synth.experiments.robustness import file_hash, lineage
-
-    return lineage(model, orbit, file_hash(design_path(model)))
-
-
 def _robustness(
     model: GeneratedModel, lineage: Mapping[str, str]
 ) -> tuple[dict[str, Any] | None, bool]:
@@ -543,6 +535,8 @@ def run_paper(
     Raises:
         HzdsynthError: A stage failed (one line naming it); no output folder is left.
     """
+    from synth.experiments.robustness import stored_lineage
+
     stages = Stages(progress) if stages is None else stages
     out = settings.out
     partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
@@ -559,7 +553,7 @@ def run_paper(
                 model, orbit, loop["observer"], settings, loop["update"], loop["without_yaw"]
             ),
         )
-        lineage = _lineage(model, orbit)  # after the design stage: --redesign rewrites it
+        lineage = stored_lineage(model, orbit)  # after the design stage: --redesign rewrites it
         robustness: dict[str, Any] | None
         if settings.robustness:
             robustness = stages.run(

@@ -38,13 +38,6 @@ from synth.gaits.orbit import ClosedLoopOrbit
 __all__ = ["experiment_animation", "perturbed_animation", "robustness_animation"]
 
 
-def _lineage(model: GeneratedModel, orbit: ClosedLoopOrbit) -> dict[str, str]:
-    from synth.design.results import design_path
-    from synth.experiments.robustness import file_hash, lineage
-
-    return lineage(model, orbit, file_hash(design_path(model)))
-
-
 def experiment_animation(
     model: GeneratedModel,
     spec: RobotSpec,
@@ -91,11 +84,13 @@ def experiment_animation(
     from synth.experiments.run_record import RESULT_FILE, load_run
 
     if results is not None:
+        from synth.experiments.robustness import stored_lineage
+
         record = load_run(results)
         where = results / RESULT_FILE if results.is_dir() else results
         if record.model != model.name:
             raise InvalidInput(f"{where}: a run of {record.model}, not of {model.name}")
-        if record.lineage != _lineage(model, orbit):
+        if record.lineage != stored_lineage(model, orbit):
             raise InvalidInput(
                 f"{where}: made from another build, orbit or design than the current one "
                 f"(run synth run {model.name} again)"
@@ -211,6 +206,7 @@ def robustness_animation(
     """
     from synth.experiments.robustness import (
         LoopFiles,
+        lineage,
         load_robustness,
         replay,
         robustness_path,
@@ -222,7 +218,7 @@ def robustness_animation(
     stored = load_robustness(file)
     outcome = stored.run(ref)
     files = LoopFiles.of(model)
-    current = {**_lineage(model, orbit), "design_hash": files.design_file_hash}
+    current = lineage(model, orbit, files.design_file_hash)
     if stored.lineage != current:
         raise InvalidInput(
             f"{file}: measured on another build, orbit or design than the current one "

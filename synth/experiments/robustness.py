@@ -122,6 +122,7 @@ __all__ = [
     "load_robustness",
     "file_hash",
     "lineage",
+    "stored_lineage",
     "measure_robustness",
     "robustness_path",
 ]
@@ -345,6 +346,11 @@ def lineage(model: GeneratedModel, orbit: ClosedLoopOrbit, design_hash: str) -> 
         "orbit_hash": orbit_hash(orbit),
         "design_hash": design_hash,
     }
+
+
+def stored_lineage(model: GeneratedModel, orbit: ClosedLoopOrbit) -> dict[str, str]:
+    """:func:`lineage` with the model's stored design file (:func:`file_hash`; ``""``: none)."""
+    return lineage(model, orbit, file_hash(design_path(model)))
 
 
 def robustness_path(
