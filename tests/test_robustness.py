@@ -188,6 +188,7 @@ def _cli(argv: list[str]) -> tuple[int, str, str]:
      (["--design", "no/such/design.json"], "design file does not exist"),
      (["--seed", "-1"], "seed"),
      (["--no-stride-layer", "--compare-continuous"], "continuous already"),
+     (["--compare-continuous"], "the design has no stride layer"),
      (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach the dask scheduler")],
 )  # fmt: skip
 def test_bad_input_on_the_command_line(argv: list[str], needle: str) -> None:

@@ -451,14 +451,23 @@ def store_robustness(
     (``robustness_stride_layer.png``).
 
     Raises:
-        InvalidInput: ``compare_continuous`` without the layer in ``settings``.
+        InvalidInput: ``compare_continuous`` without the layer in ``settings`` or in the
+            design.
     """
     from synth.experiments.figures import robustness_figures, stride_layer_robustness
     from synth.experiments.robustness import measure_robustness, robustness_path, with_changes
     from synth.persistence import write_json
 
-    if compare_continuous and not settings.stride_layer:
-        raise InvalidInput("--compare-continuous: the runs are continuous already")
+    if compare_continuous:  # refused before any run is spent on it
+        if not settings.stride_layer:
+            raise InvalidInput("--compare-continuous: the runs are continuous already")
+        from synth.design.results import design_path, load_result
+
+        file = Path(design) if design is not None else design_path(model)
+        if not file.is_file() or load_result(file).event is None:
+            raise InvalidInput(
+                f"{model.name}: --compare-continuous: the design has no stride layer"
+            )
 
     def measure(s: RobustnessSettings) -> RobustnessResult:
         return measure_robustness(
@@ -466,8 +475,6 @@ def store_robustness(
         )
 
     result = measure(settings)
-    if result.stride_layer is False and compare_continuous:  # the design holds no layer
-        raise InvalidInput(f"{model.name}: --compare-continuous: the design has no stride layer")
     continuous = measure(with_changes(settings, stride_layer=False)) if compare_continuous else None
     path = robustness_path(model, write=True)
     figures = robustness_figures(result, path.parent)
