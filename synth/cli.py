@@ -614,8 +614,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             )
             + ")"
         )
-    fall = result.paper_push.failure
-    fate = "survived" if fall is None else f"fell in step {fall['step']} ({fall['error']})"
+    fate = _fate(result.paper_push.failure)
     _emit(
         args,
         summary,
@@ -633,6 +632,11 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fate(failure: dict[str, Any] | None) -> str:
+    """``survived`` or ``fell in step K (Error)``: a robustness run's ending in a line."""
+    return "survived" if failure is None else f"fell in step {failure['step']} ({failure['error']})"
+
+
 def _tolerance_text(push_tolerance: dict[str, float | None]) -> str:
     """``+x 306 N, -x 336 N, ...``: the push tolerances in a line."""
     return ", ".join(
@@ -647,8 +651,7 @@ def _continuous_lines(
     if continuous is None:
         return []
     tolerance = _tolerance_text(continuous.push_tolerance)
-    fall = continuous.paper_push.failure
-    fate = "survived" if fall is None else f"fell in step {fall['step']} ({fall['error']})"
+    fate = _fate(continuous.paper_push.failure)
     return [
         "  without the stride-level layer (robustness_continuous.json):",
         f"    basin: {per_size(continuous.basin)}",

@@ -349,6 +349,7 @@ def stride_layer_robustness(
     s = with_layer.settings
     fig, (ax_b, ax_p, ax_t) = plt.subplots(1, 3, figsize=_WIDE, layout="constrained")
     sizes = [float(e) for e in s.epsilons]
+    names = list(with_layer.push_tolerance)  # the directions, in the measurement's order
     x = np.arange(len(sizes))
     width = 0.38
     for i, (label, res) in enumerate(runs):
@@ -368,7 +369,6 @@ def stride_layer_robustness(
         if paper.failure is not None:
             ax_p.plot(d.size + 1, d[-1] if d.size else 1.0, "x", color=colour, ms=10, mew=2,
                       label=f"{label}: fell ({paper.failure['error']})")  # fmt: skip
-        names = list(with_layer.push_tolerance)
         forces = [res.push_tolerance.get(n) or 0.0 for n in names]
         ax_t.bar(np.arange(len(names)) + (i - 0.5) * width, forces, width, color=colour,
                  label=label)  # fmt: skip
@@ -384,7 +384,7 @@ def stride_layer_robustness(
     ax_p.set_xlabel("stride")
     ax_p.set_ylabel("relative distance to the orbit (each run's metric)")
     ax_p.set_title(f"the paper's push ({with_layer.paper_push.spec.force[0]:g} N along x)")
-    ax_t.set_xticks(np.arange(len(with_layer.push_tolerance)), list(with_layer.push_tolerance))
+    ax_t.set_xticks(np.arange(len(names)), names)
     ax_t.set_ylabel("largest push survived (N)")
     ax_t.set_title(f"push tolerance ({s.push_duration:.0%} of step {s.push_step})")
     for ax in (ax_b, ax_p, ax_t):
